@@ -1,0 +1,3 @@
+from rtlctl.cli import main
+
+main()

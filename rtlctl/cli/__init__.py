@@ -1,0 +1,36 @@
+"""The typer app. Each command lives in its own module and only parses, calls and renders."""
+
+from __future__ import annotations
+
+import typer
+
+app = typer.Typer(
+    name="rtlctl",
+    help=(
+        "Upload and verify PX4 Return-mode (RTL) parameters, trigger Return and watch it live, "
+        "and fly the return offboard when the autopilot cannot.\n\n"
+        "Exit codes: 0 ok, 1 differences/check failed, 2 bad input, 3 no vehicle, "
+        "4 refused, 5 pilot took over, 6 mode change/failsafe, 7 link lost, 8 timeout, "
+        "130 interrupted."
+    ),
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+    rich_markup_mode=None,
+)
+
+# Importing a command module registers its commands on `app`.
+from rtlctl.cli import (  # noqa: E402, F401
+    check,
+    demo,
+    params,
+    plan,
+    plot,
+    ret,
+    sim,
+    status,
+)
+
+
+def main() -> None:
+    app()

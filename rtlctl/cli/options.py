@@ -1,0 +1,34 @@
+"""Options shared by every command that talks to a vehicle, so they read the same everywhere."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+import typer
+
+DEFAULT_CONNECT = "udpin://127.0.0.1:14540"
+
+ConnectOpt = Annotated[
+    str,
+    typer.Option(
+        "--connect",
+        "-c",
+        envvar="RTLCTL_CONNECT",
+        help=(
+            "MAVLink connection URL: udpin://HOST:PORT (listen), udpout://HOST:PORT, "
+            "tcpout://HOST:PORT, serial:///dev/ttyUSB0:57600. Default listens on loopback only, "
+            "where PX4 SITL and `rtlctl sim` send; use udpin://0.0.0.0:14540 to accept "
+            "vehicles on every interface (anyone on the network can then inject MAVLink)."
+        ),
+    ),
+]
+TimeoutOpt = Annotated[
+    float,
+    typer.Option("--timeout", "-t", min=0.1, help="Seconds to wait for the vehicle to be heard."),
+]
+JsonOpt = Annotated[
+    bool, typer.Option("--json", help="Machine-readable JSON on stdout instead of tables.")
+]
+YesOpt = Annotated[
+    bool, typer.Option("--yes", "-y", help="Do not ask for confirmation (needed without a TTY).")
+]

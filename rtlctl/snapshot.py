@@ -1,0 +1,76 @@
+"""One moment of vehicle state, as plain data.
+
+The adapter (`vehicle.py`) turns MAVSDK telemetry into these; everything downstream (monitor,
+dashboard, fallback, checklist, recorder) reads only snapshots, so it can be tested without a
+vehicle and never depends on MAVSDK types.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import StrEnum
+
+
+class FlightMode(StrEnum):
+    """PX4 flight modes as rtlctl names them (decoded from HEARTBEAT custom_mode)."""
+
+    UNKNOWN = "UNKNOWN"
+    MANUAL = "MANUAL"
+    ALTCTL = "ALTCTL"
+    POSCTL = "POSCTL"
+    TAKEOFF = "TAKEOFF"
+    HOLD = "HOLD"
+    MISSION = "MISSION"
+    RETURN = "RETURN"
+    LAND = "LAND"
+    OFFBOARD = "OFFBOARD"
+    OTHER = "OTHER"
+
+
+class LandedState(StrEnum):
+    UNKNOWN = "UNKNOWN"
+    ON_GROUND = "ON_GROUND"
+    IN_AIR = "IN_AIR"
+    TAKING_OFF = "TAKING_OFF"
+    LANDING = "LANDING"
+
+
+class VtolState(StrEnum):
+    UNDEFINED = "UNDEFINED"
+    TRANSITION_TO_FW = "TRANSITION_TO_FW"
+    TRANSITION_TO_MC = "TRANSITION_TO_MC"
+    MC = "MC"
+    FW = "FW"
+
+
+@dataclass(frozen=True)
+class GeoPoint:
+    lat_deg: float
+    lon_deg: float
+    alt_amsl_m: float
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """Latest known state. `time_s` is the ground station's monotonic clock."""
+
+    time_s: float
+    connected: bool
+    position: GeoPoint | None  # None until a global position is known
+    alt_rel_m: float | None  # above home
+    home: GeoPoint | None
+    velocity_ned_m_s: tuple[float, float, float] | None
+    flight_mode: FlightMode
+    armed: bool
+    in_air: bool
+    landed_state: LandedState
+    vtol_state: VtolState
+    battery_percent: float | None  # 0..100
+    battery_voltage_v: float | None
+    gps_fix_type: (
+        int  # MAVLink GPS_FIX_TYPE: 0/1 none, 2 2D, 3 3D, 4 DGPS, 5 RTK float, 6 RTK fixed
+    )
+    satellites: int
+    hdop: float | None
+    heartbeat_age_s: float | None  # None: no heartbeat yet
+    link_loss_percent: float | None
