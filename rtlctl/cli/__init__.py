@@ -19,6 +19,25 @@ app = typer.Typer(
     rich_markup_mode=None,
 )
 
+
+
+def _version(value: bool) -> None:
+    if value:
+        from rtlctl import __version__
+
+        typer.echo(f"rtlctl {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: bool = typer.Option(
+        False, "--version", callback=_version, is_eager=True, help="Print the version and exit."
+    ),
+) -> None:
+    """Keeps `rtlctl` a command group whatever commands are registered."""
+
+
 # Importing a command module registers its commands on `app`.
 from rtlctl.cli import (  # noqa: E402, F401
     check,

@@ -1,0 +1,182 @@
+"""`rtlctl status`: who the vehicle is, where it is, and the RTL parameters it will use.
+
+Fast on purpose: it reads only the RTL parameters (not the whole list) and waits at most
+TELEMETRY_WAIT_S for the first position/battery/GPS so the values are not empty.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import math
+from typing import Any
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from rtlctl.cli import app
+from rtlctl.cli.options import DEFAULT_CONNECT, ConnectOpt, JsonOpt, TimeoutOpt
+from rtlctl.cli.runner import run_command
+from rtlctl.returnlogic import haversine_m
+from rtlctl.snapshot import GeoPoint, Snapshot
+
+TELEMETRY_WAIT_S = 2.0
+STATUS_PARAMS: tuple[str, ...] = (
+    "RTL_RETURN_ALT",
+    "RTL_DESCEND_ALT",
+    "RTL_LAND_DELAY",
+    "RTL_MIN_DIST",
+    "RTL_CONE_ANG",
+    "RTL_LOITER_RAD",
+    "NAV_LOITER_RAD",
+    "NAV_ACC_RAD",
+    "COM_RC_OVERRIDE",
+)
+SCHEMA_VERSION = 1
+
+_FIX_NAMES = {0: "no GPS", 1: "no fix", 2: "2D", 3: "3D", 4: "DGPS", 5: "RTK float", 6: "RTK fixed"}
+
+
+def _point(p: GeoPoint | None) -> dict[str, float] | None:
+    if p is None:
+        return None
+    return {"lat_deg": p.lat_deg, "lon_deg": p.lon_deg, "alt_amsl_m": round(p.alt_amsl_m, 2)}
+
+
+def _round(v: float | None, nd: int = 1) -> float | None:
+    return None if v is None or not math.isfinite(v) else round(v, nd)
+
+
+def build_report(
+    url: str,
+    info: Any,
+    snap: Snapshot,
+    params: dict[str, dict[str, Any]],
+    missing: list[str],
+) -> dict[str, Any]:
+    """The --json document (schema in the README); the table renders the same dict."""
+    distance = None
+    if snap.position is not None and snap.home is not None:
+        distance = haversine_m(
+            snap.position.lat_deg, snap.position.lon_deg, snap.home.lat_deg, snap.home.lon_deg
+        )
+    return {
+        "schema": SCHEMA_VERSION,
+        "connect": url,
+        "vehicle": {
+            "sysid": info.sysid,
+            "type": info.vehicle_type,
+            "mav_type": info.mav_type,
+            "autopilot": info.autopilot,
+            "flight_sw_version": info.flight_sw_version,
+            "release": info.release,
+        },
+        "state": {
+            "connected": snap.connected,
+            "mode": snap.flight_mode.value,
+            "armed": snap.armed,
+            "in_air": snap.in_air,
+            "landed_state": snap.landed_state.value,
+            "vtol_state": snap.vtol_state.value,
+            "heartbeat_age_s": _round(snap.heartbeat_age_s, 2),
+        },
+        "position": _point(snap.position),
+        "alt_rel_m": _round(snap.alt_rel_m, 2),
+        "home": _point(snap.home),
+        "distance_to_home_m": _round(distance, 1),
+        "battery": {
+            "percent": _round(snap.battery_percent, 0),
+            "voltage_v": _round(snap.battery_voltage_v, 2),
+        },
+        "gps": {
+            "fix_type": snap.gps_fix_type,
+            "fix": _FIX_NAMES.get(snap.gps_fix_type, str(snap.gps_fix_type)),
+            "satellites": snap.satellites,
+            "hdop": _round(snap.hdop, 2),
+        },
+        "rtl_params": params,
+        "rtl_params_missing": missing,
+    }
+
+
+def _fmt(v: Any, unit: str = "") -> str:
+    if v is None:
+        return "—"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    return f"{v}{unit}"
+
+
+def _fmt_point(p: dict[str, float] | None) -> str:
+    if p is None:
+        return "—"
+    return f"{p['lat_deg']:.7f}, {p['lon_deg']:.7f}, {p['alt_amsl_m']:.1f} m AMSL"
+
+
+def render_table(report: dict[str, Any], console: Console) -> None:
+    v, s = report["vehicle"], report["state"]
+    table = Table(title=f"rtlctl status — {report['connect']}", show_header=False)
+    table.add_column("what", style="bold")
+    table.add_column("value")
+    version = v["release"] or "unknown (no AUTOPILOT_VERSION)"
+    table.add_row("vehicle", f"{v['type']} (MAV_TYPE {_fmt(v['mav_type'])}), sysid {v['sysid']}")
+    table.add_row("autopilot", f"{v['autopilot']} {version}")
+    table.add_row("mode", s["mode"])
+    table.add_row("armed", _fmt(s["armed"]))
+    table.add_row("in air", f"{_fmt(s['in_air'])} ({s['landed_state']})")
+    table.add_row("position", _fmt_point(report["position"]))
+    table.add_row("altitude above home", _fmt(report["alt_rel_m"], " m"))
+    table.add_row("home", _fmt_point(report["home"]))
+    table.add_row("distance to home", _fmt(report["distance_to_home_m"], " m"))
+    b = report["battery"]
+    table.add_row("battery", f"{_fmt(b['percent'], ' %')}, {_fmt(b['voltage_v'], ' V')}")
+    g = report["gps"]
+    table.add_row("GPS", f"{g['fix']}, {g['satellites']} satellites, HDOP {_fmt(g['hdop'])}")
+    table.add_row("heartbeat age", _fmt(s["heartbeat_age_s"], " s"))
+    console.print(table)
+    ptable = Table(title="RTL parameters")
+    ptable.add_column("parameter", style="bold")
+    ptable.add_column("value", justify="right")
+    ptable.add_column("type")
+    for name, p in report["rtl_params"].items():
+        ptable.add_row(name, f"{p['value']:g}", p["type"])
+    for name in report["rtl_params_missing"]:
+        ptable.add_row(name, "—", "not on this autopilot")
+    console.print(ptable)
+
+
+async def _read_params(vehicle: Any) -> tuple[dict[str, dict[str, Any]], list[str]]:
+    values, missing = await vehicle.read_params(STATUS_PARAMS)
+    params = {n: {"value": p.value, "type": p.type} for n, p in values.items()}
+    return params, missing
+
+
+async def _status(url: str, timeout_s: float) -> dict[str, Any]:
+    from rtlctl.vehicle import connect
+
+    async with connect(url, timeout_s) as vehicle:
+        info, (params, missing), _ = await asyncio.gather(
+            vehicle.info(), _read_params(vehicle), vehicle.wait_for_telemetry(TELEMETRY_WAIT_S)
+        )
+        return build_report(vehicle.url, info, vehicle.snapshot(), params, missing)
+
+
+@app.command()
+def status(
+    connect: ConnectOpt = DEFAULT_CONNECT,
+    timeout: TimeoutOpt = 10.0,
+    json_out: JsonOpt = False,
+) -> None:
+    """Show the vehicle: type, autopilot and version, mode, armed, position, home, battery, GPS,
+    and the RTL parameters it will return with."""
+
+    async def body() -> int:
+        report = await _status(connect, timeout)
+        if json_out:
+            typer.echo(json.dumps(report, indent=2))
+        else:
+            render_table(report, Console())
+        return 0
+
+    run_command(body)

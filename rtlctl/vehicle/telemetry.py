@@ -1,0 +1,258 @@
+"""The latest vehicle state, kept current by MAVSDK callbacks and read as a Snapshot.
+
+Why callbacks into a cache instead of async streams: MAVSDK streams don't replay and their queues
+are unbounded (mavsdk4-notes.md pitfalls 3-4), so a reader that wants "now" would read stale values
+or wait for the next message. The callbacks run on MAVSDK threads and only store references
+(atomic under the GIL); nothing here ever blocks them. The HEARTBEAT is taken raw through
+MavlinkDirect because it is the only source of PX4's exact mode, the MAV_TYPE (VTOL) and the
+heartbeat timing used for link-health estimates.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import collections
+import contextlib
+import json
+import math
+import time
+from collections.abc import AsyncIterator, Callable
+from typing import Any
+
+from mavsdk.plugins.mavlink_direct import MavlinkDirect
+from mavsdk.plugins.telemetry import Telemetry
+
+from rtlctl.snapshot import FlightMode, GeoPoint, LandedState, Snapshot, VtolState
+from rtlctl.vehicle.decode import MAV_AUTOPILOT_PX4, mavsdk_flight_mode, px4_flight_mode
+
+LINK_WINDOW_S = 10.0  # heartbeat-loss estimate window
+HEARTBEAT_PERIOD_S = 1.0  # PX4 sends HEARTBEAT at 1 Hz
+STATUS_TEXT_BACKLOG = 200
+
+_STREAMS = (
+    "position",
+    "home",
+    "velocity_ned",
+    "in_air",
+    "landed_state",
+    "vtol_state",
+    "battery",
+    "gps_info",
+    "raw_gps",
+    "flight_mode",
+    "armed",
+    "status_text",
+    "heading",
+)
+
+
+def _finite(value: float) -> float | None:
+    return value if value is not None and math.isfinite(value) else None
+
+
+class Heartbeat:
+    """The last HEARTBEAT fields we care about, plus arrival times for the loss estimate."""
+
+    __slots__ = ("autopilot", "base_mode", "custom_mode", "mav_type", "system_status", "time_s")
+
+    def __init__(self, fields: dict[str, Any], time_s: float) -> None:
+        self.mav_type = int(fields.get("type", 0))
+        self.autopilot = int(fields.get("autopilot", 0))
+        self.base_mode = int(fields.get("base_mode", 0))
+        self.custom_mode = int(fields.get("custom_mode", 0))
+        self.system_status = int(fields.get("system_status", 0))
+        self.time_s = time_s
+
+
+class TelemetryCache:
+    """Owns the Telemetry and MavlinkDirect subscriptions of one vehicle."""
+
+    def __init__(self, raw_system: Any, sysid: int, loop: asyncio.AbstractEventLoop) -> None:
+        self._loop = loop
+        self._sysid = sysid
+        self._system = raw_system
+        self.telemetry = Telemetry(raw_system)
+        self.direct = MavlinkDirect(raw_system)
+        self._latest: dict[str, Any] = {}
+        self._heartbeat: Heartbeat | None = None
+        self._hb_times: collections.deque[float] = collections.deque(maxlen=64)
+        self._first_hb_s: float | None = None
+        self._text_backlog: collections.deque[str] = collections.deque(maxlen=STATUS_TEXT_BACKLOG)
+        self._text_queues: list[asyncio.Queue[str]] = []
+        self._handles: list[tuple[Callable[[Any], None], Any]] = []
+        self._closed = False
+        # Streams don't replay: seed what MAVSDK already decoded from the discovery heartbeat.
+        try:
+            self._latest["flight_mode"] = self.telemetry.flight_mode()
+            self._latest["armed"] = self.telemetry.armed()
+        except Exception:
+            pass
+        for name in _STREAMS:
+            subscribe = getattr(self.telemetry, f"subscribe_{name}")
+            unsubscribe = getattr(self.telemetry, f"unsubscribe_{name}")
+            self._handles.append((unsubscribe, subscribe(self._store_cb(name))))
+        self._handles.append(
+            (
+                self.direct.unsubscribe_message,
+                self.direct.subscribe_message("HEARTBEAT", self._on_heartbeat),
+            )
+        )
+
+    # -- callbacks (MAVSDK threads) ---------------------------------------------------------
+    def _store_cb(self, name: str) -> Callable[[Any, Any], None]:
+        def store(data: Any, _user_data: Any) -> None:
+            try:
+                self._latest[name] = data
+                if name == "status_text":
+                    self._on_status_text(data)
+            except Exception:
+                pass  # never raise into MAVSDK (it would print to stdout)
+
+        return store
+
+    def _on_heartbeat(self, msg: Any, _user_data: Any) -> None:
+        try:
+            if msg.system_id != self._sysid or msg.component_id != 1:
+                return
+            now = time.monotonic()
+            self._heartbeat = Heartbeat(json.loads(msg.fields_json), now)
+            self._hb_times.append(now)
+            if self._first_hb_s is None:
+                self._first_hb_s = now
+        except Exception:
+            pass
+
+    def _on_status_text(self, data: Any) -> None:
+        text = str(getattr(data, "text", ""))
+        if not text:
+            return
+        self._text_backlog.append(text)
+        for queue in list(self._text_queues):
+            try:
+                self._loop.call_soon_threadsafe(queue.put_nowait, text)
+            except RuntimeError:
+                return  # loop closed: we are shutting down
+
+    # -- readers (event loop) -----------------------------------------------------------------
+    @property
+    def heartbeat(self) -> Heartbeat | None:
+        return self._heartbeat
+
+    def has(self, name: str) -> bool:
+        if name == "heartbeat":
+            return self._heartbeat is not None
+        return name in self._latest
+
+    def heartbeat_age_s(self, now: float | None = None) -> float | None:
+        hb = self._heartbeat
+        if hb is None:
+            return None
+        return max(0.0, (now if now is not None else time.monotonic()) - hb.time_s)
+
+    def link_loss_percent(self, now: float | None = None) -> float | None:
+        """Share of the heartbeats expected in the last LINK_WINDOW_S that did not arrive.
+
+        An estimate: it assumes PX4's 1 Hz heartbeat and counts a silent link as 100 % loss.
+        """
+        if self._first_hb_s is None:
+            return None
+        now = now if now is not None else time.monotonic()
+        start = max(now - LINK_WINDOW_S, self._first_hb_s)
+        span = now - start
+        if span < 2 * HEARTBEAT_PERIOD_S:
+            return 0.0
+        received = sum(1 for t in self._hb_times if t >= start)
+        expected = span / HEARTBEAT_PERIOD_S
+        return round(max(0.0, min(100.0, 100.0 * (1.0 - received / expected))), 1)
+
+    def heading_deg(self) -> float | None:
+        heading = self._latest.get("heading")
+        return _finite(heading.heading_deg) if heading is not None else None
+
+    def flight_mode(self) -> FlightMode:
+        hb = self._heartbeat
+        if hb is not None and hb.autopilot == MAV_AUTOPILOT_PX4:
+            return px4_flight_mode(hb.custom_mode)
+        if "flight_mode" in self._latest:
+            return mavsdk_flight_mode(int(self._latest["flight_mode"]))
+        return FlightMode.UNKNOWN
+
+    def snapshot(self) -> Snapshot:
+        now = time.monotonic()
+        get = self._latest.get
+        pos = get("position")
+        position: GeoPoint | None = None
+        alt_rel: float | None = None
+        if pos is not None and _finite(pos.latitude_deg) is not None:
+            position = GeoPoint(pos.latitude_deg, pos.longitude_deg, pos.absolute_altitude_m)
+            alt_rel = _finite(pos.relative_altitude_m)
+        home_raw = get("home")
+        home: GeoPoint | None = None
+        if home_raw is not None and _finite(home_raw.latitude_deg) is not None:
+            home = GeoPoint(
+                home_raw.latitude_deg, home_raw.longitude_deg, home_raw.absolute_altitude_m
+            )
+        vel = get("velocity_ned")
+        velocity = (vel.north_m_s, vel.east_m_s, vel.down_m_s) if vel is not None else None
+        hb = self._heartbeat
+        armed = bool(hb.base_mode & 128) if hb is not None else bool(get("armed", False))
+        landed = get("landed_state")
+        vtol = get("vtol_state")
+        battery = get("battery")
+        gps = get("gps_info")
+        raw_gps = get("raw_gps")
+        connected = bool(self._system.is_connected()) if not self._closed else False
+        return Snapshot(
+            time_s=now,
+            connected=connected,
+            position=position,
+            alt_rel_m=alt_rel,
+            home=home,
+            velocity_ned_m_s=velocity,
+            flight_mode=self.flight_mode(),
+            armed=armed,
+            in_air=bool(get("in_air", False)),
+            landed_state=LandedState[landed.name] if landed is not None else LandedState.UNKNOWN,
+            vtol_state=VtolState[vtol.name] if vtol is not None else VtolState.UNDEFINED,
+            battery_percent=_finite(battery.remaining_percent) if battery is not None else None,
+            battery_voltage_v=_finite(battery.voltage_v) if battery is not None else None,
+            gps_fix_type=int(gps.fix_type) if gps is not None else 0,
+            satellites=int(gps.num_satellites) if gps is not None else 0,
+            hdop=_finite(raw_gps.hdop) if raw_gps is not None else None,
+            heartbeat_age_s=self.heartbeat_age_s(now),
+            link_loss_percent=self.link_loss_percent(now),
+        )
+
+    async def wait_for(self, names: tuple[str, ...], timeout_s: float) -> bool:
+        """Wait (bounded) until every named stream delivered once; True if they all did."""
+        deadline = time.monotonic() + timeout_s
+        while not all(self.has(n) for n in names):
+            if time.monotonic() >= deadline:
+                return False
+            await asyncio.sleep(0.05)
+        return True
+
+    async def status_texts(self, *, backlog: bool = False) -> AsyncIterator[str]:
+        """STATUSTEXT lines from now on (or also the kept backlog), one async iterator each."""
+        queue: asyncio.Queue[str] = asyncio.Queue(maxsize=0)
+        if backlog:
+            for text in list(self._text_backlog):
+                queue.put_nowait(text)
+        self._text_queues.append(queue)
+        try:
+            while True:
+                yield await queue.get()
+        finally:
+            if queue in self._text_queues:
+                self._text_queues.remove(queue)
+
+    def close(self) -> None:
+        """Unsubscribe everything; safe to call twice. Runs before Mavsdk.destroy()."""
+        if self._closed:
+            return
+        self._closed = True
+        self._text_queues.clear()
+        for unsubscribe, handle in self._handles:
+            with contextlib.suppress(Exception):
+                unsubscribe(handle)
+        self._handles.clear()

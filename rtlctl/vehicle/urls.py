@@ -1,0 +1,77 @@
+"""Checks a --connect URL before MAVSDK sees it, so a typo gets a fix instead of a bare error code.
+
+Pure (no MAVSDK import): the accepted forms are the ones MAVSDK 4.1 parses, minus the deprecated
+`udp://`/`tcp://` spellings, plus a concrete suggestion for the common mistakes.
+"""
+
+from __future__ import annotations
+
+import re
+
+from rtlctl.errors import UsageError
+
+ACCEPTED_FORMS = (
+    "udpin://HOST:PORT, udpout://HOST:PORT, tcpin://HOST:PORT, tcpout://HOST:PORT, "
+    "serial:///dev/PATH[:BAUD]"
+)
+
+_NET_RE = re.compile(r"^(udpin|udpout|tcpin|tcpout)://(?P<host>[^:/]*)(?::(?P<port>[^:/]*))?$")
+_SERIAL_RE = re.compile(
+    r"^(serial|serial_flowcontrol)://(?P<path>/[^:]+|COM\d+)(?::(?P<baud>[^:]*))?$"
+)
+
+
+def _bad(url: str, problem: str, fix: str | None = None) -> UsageError:
+    hint = f" Try {fix}." if fix else ""
+    return UsageError(
+        f"bad --connect URL {url!r}: {problem}.{hint} Accepted forms: {ACCEPTED_FORMS}."
+    )
+
+
+def _port_ok(port: str | None) -> bool:
+    return port is not None and port.isdigit() and 1 <= int(port) <= 65535
+
+
+def validate_connection_url(url: str) -> str:
+    """Return the URL unchanged if MAVSDK 4.1 accepts it; raise UsageError (exit 2) otherwise."""
+    url = url.strip()
+    if not url:
+        raise _bad(url, "it is empty", "udpin://127.0.0.1:14540")
+    if url.isdigit():
+        raise _bad(url, "a bare port is not a URL", f"udpin://127.0.0.1:{url}")
+    legacy = re.match(r"^(udp|tcp)://([^:/]*):(\d+)$", url)
+    if legacy:
+        scheme, host, port = legacy.groups()
+        if scheme == "udp":
+            fix = f"udpin://{host or '0.0.0.0'}:{port}"
+        else:
+            fix = f"tcpout://{host or '127.0.0.1'}:{port}"
+        raise _bad(url, f"'{scheme}://' is deprecated in MAVSDK 4", fix)
+    net = _NET_RE.match(url)
+    if net:
+        scheme = url.split("://", 1)[0]
+        host, port = net.group("host"), net.group("port")
+        if not host:
+            listen = scheme in ("udpin", "tcpin")
+            fix = f"{scheme}://127.0.0.1:{port or 14540}"
+            if listen:
+                fix += (
+                    f" (this machine only) or {scheme}://0.0.0.0:{port or 14540} (every interface)"
+                )
+            raise _bad(url, "MAVSDK 4.1 needs a host before the port", fix)
+        if not _port_ok(port):
+            raise _bad(url, "the port must be a number 1-65535", f"{scheme}://{host}:14540")
+        return url
+    serial = _SERIAL_RE.match(url)
+    if serial:
+        baud = serial.group("baud")
+        if baud is not None and not (baud.isdigit() and int(baud) > 0):
+            fix = f"serial://{serial.group('path')}:57600"
+            raise _bad(url, "the baud rate must be a number", fix)
+        return url
+    if url.startswith("serial://") and not url.startswith("serial:///"):
+        raise _bad(url, "a serial device path starts with '/'", "serial:///dev/ttyUSB0:57600")
+    if "://" not in url:
+        raise _bad(url, "it has no scheme", f"udpin://{url}" if ":" in url else None)
+    scheme = url.split("://", 1)[0]
+    raise _bad(url, f"unknown scheme '{scheme}'")
