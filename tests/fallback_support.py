@@ -1,0 +1,151 @@
+"""Helpers for the fallback's flight tests: fly OffboardReturn against `rtlctl sim --no-rtl`,
+record the sim's own `state` (sim time, position, mode) while it flies, compare profiles."""
+
+from __future__ import annotations
+
+import asyncio
+import itertools
+import math
+import threading
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+from rtlctl.fallback import OffboardReturn, load_return_params
+from rtlctl.fallback.executor import FallbackResult
+from rtlctl.returnlogic import Airframe, Plan, Rule, haversine_m, plan_return
+from rtlctl.snapshot import VtolState
+from rtlctl.vehicle import ParamType, Vehicle, connect
+
+
+@dataclass
+class Recorder:
+    """Samples the sim's `state` from a thread (the sim's clock, not ours)."""
+
+    sim: Any
+    period_s: float = 0.05
+    samples: list[dict[str, Any]] = field(default_factory=list)
+    _stop: threading.Event = field(default_factory=threading.Event)
+    _thread: threading.Thread | None = None
+
+    def start(self) -> None:
+        def run() -> None:
+            while not self._stop.is_set():
+                try:
+                    self.samples.append(self.sim.state())
+                except Exception:
+                    return
+                time.sleep(self.period_s)
+
+        self._thread = threading.Thread(target=run, daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(5)
+
+    def between(self, first: int = 0) -> list[dict[str, Any]]:
+        return self.samples[first:]
+
+
+@dataclass(frozen=True)
+class Profile:
+    peak_alt_m: float
+    path_length_m: float
+    duration_s: float
+    cruise_alts_m: tuple[float, ...]
+    final: dict[str, Any]
+
+
+def profile_of(samples: list[dict[str, Any]], active: str) -> Profile:
+    """Profile from the first sample in an `active` mode (OFFBOARD / AUTO.RTL / AUTO.LAND) to
+    touchdown (or the last active sample)."""
+    modes = active.split("|")
+    keep: list[dict[str, Any]] = []
+    for s in samples:
+        if not keep and s["mode"] not in modes:
+            continue
+        if keep and s["mode"] not in modes and not s["landed"]:
+            break
+        keep.append(s)
+        if s["landed"]:
+            break
+    assert keep, f"no samples in {active}"
+    path = 0.0
+    for a, b in itertools.pairwise(keep):
+        path += math.dist((a["n"], a["e"], a["up"]), (b["n"], b["e"], b["up"]))
+    return Profile(
+        peak_alt_m=max(s["up"] for s in keep),
+        path_length_m=path,
+        duration_s=keep[-1]["sim_time"] - keep[0]["sim_time"],
+        cruise_alts_m=tuple(s["up"] for s in keep),
+        final=keep[-1],
+    )
+
+
+async def set_params(vehicle: Vehicle, params: Mapping[str, tuple[float, ParamType]]) -> None:
+    for name, (value, ptype) in params.items():
+        await vehicle.set_param(name, value, ptype)
+
+
+async def plan_here(vehicle: Vehicle, rule: Rule) -> tuple[Plan, str]:
+    snap = vehicle.snapshot()
+    assert snap.position is not None and snap.home is not None
+    info = await vehicle.info()
+    params, source = await load_return_params(vehicle, None)
+    airframe = Airframe(info.vehicle_type)
+    d = haversine_m(
+        snap.position.lat_deg, snap.position.lon_deg, snap.home.lat_deg, snap.home.lon_deg
+    )
+    plan = plan_return(
+        distance_m=d,
+        altitude_m=snap.position.alt_amsl_m - snap.home.alt_amsl_m,
+        params=params,
+        rule=rule,
+        airframe=airframe,
+        in_fixed_wing=snap.vtol_state is VtolState.FW or airframe is Airframe.FW,
+    )
+    return plan, source
+
+
+async def ready(vehicle: Vehicle, timeout_s: float = 10.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        s = vehicle.snapshot()
+        if s.position is not None and s.home is not None and s.in_air and s.armed:
+            return
+        await asyncio.sleep(0.05)
+    raise AssertionError(f"vehicle never ready: {vehicle.snapshot()}")
+
+
+async def fly_fallback(
+    url: str,
+    *,
+    rule: Rule = Rule.SEED,
+    params: Mapping[str, tuple[float, ParamType]] | None = None,
+    stop_when_holding_s: float | None = None,
+    events: list[str] | None = None,
+    on_event: Callable[[str], None] | None = None,
+    **kwargs: Any,
+) -> tuple[FallbackResult, Plan, OffboardReturn]:
+    async with connect(url, timeout_s=10) as vehicle:
+        await ready(vehicle)
+        if params:
+            await set_params(vehicle, params)
+        plan, source = await plan_here(vehicle, rule)
+        snap = vehicle.snapshot()
+        assert snap.position is not None and snap.home is not None
+        fb = OffboardReturn(
+            vehicle,
+            plan,
+            home=snap.home,
+            start=snap.position,
+            params_source=source,
+            on_event=on_event or (events.append if events is not None else None),
+            stop_when_holding_s=stop_when_holding_s,
+            **kwargs,
+        )
+        result = await fb.run()
+        return result, plan, fb

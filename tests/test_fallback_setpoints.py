@@ -1,0 +1,245 @@
+"""The fallback's pure parts: setpoints from plan + phase + position, safety decisions, setup.
+
+The full matrix of cone angles, starts inside/outside RTL_MIN_DIST and above/below RTL_RETURN_ALT
+is covered here (cheap); the flight tests fly a few of its cells for real.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from rtlctl.errors import ModeChangedError, PilotTookOverError, RefusedError
+from rtlctl.fallback.safety import (
+    LinkLossAction,
+    battery_critical,
+    link_loss_warnings,
+    mode_verdict,
+    refusal,
+    sticks_moved,
+    sticks_take_over,
+)
+from rtlctl.fallback.setpoints import Track
+from rtlctl.fallback.setup import choose_rule, return_params_from
+from rtlctl.returnlogic import (
+    CONE_ANGLES_DEG,
+    Airframe,
+    Phase,
+    ReturnParams,
+    Rule,
+    haversine_m,
+    ned_from,
+    offset_deg,
+    plan_return,
+    version_for_release,
+)
+from rtlctl.snapshot import FlightMode, GeoPoint, LandedState, Snapshot, VtolState
+from rtlctl.vehicle import VehicleInfo
+
+HOME = GeoPoint(47.397742, 8.545594, 488.0)
+PARAMS = ReturnParams(
+    return_alt_m=30, descend_alt_m=10, land_delay_s=0, min_dist_m=10, cone_angle_deg=45,
+    acc_rad_m=2, loiter_radius_m=80,
+)
+
+
+def at(n: float, e: float, up: float) -> GeoPoint:
+    lat, lon = offset_deg(HOME.lat_deg, HOME.lon_deg, n, e)
+    return GeoPoint(lat, lon, HOME.alt_amsl_m + up)
+
+
+def track_for(n: float, e: float, up: float, params: ReturnParams = PARAMS,
+              rule: Rule = Rule.SEED, airframe: Airframe = Airframe.MC) -> Track:
+    start = at(n, e, up)
+    d = haversine_m(start.lat_deg, start.lon_deg, HOME.lat_deg, HOME.lon_deg)
+    plan = plan_return(distance_m=d, altitude_m=up, params=params, rule=rule, airframe=airframe,
+                       in_fixed_wing=airframe is Airframe.FW)
+    return Track.build(plan, HOME, start, cruise_m_s=5.0)
+
+
+def local(sp_lat: float, sp_lon: float) -> tuple[float, float]:
+    return ned_from(HOME.lat_deg, HOME.lon_deg, sp_lat, sp_lon)
+
+
+# -- setpoints ------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("cone", CONE_ANGLES_DEG)
+@pytest.mark.parametrize("start", [(6, 4, 3), (60, 40, 15), (120, -80, 45), (-30, 200, 20)])
+@pytest.mark.parametrize("rule", list(Rule))
+def test_every_phase_flies_the_plans_altitude(cone: int, start: tuple[float, float, float],
+                                              rule: Rule) -> None:
+    """The matrix: cone angles × inside/outside RTL_MIN_DIST × above/below RTL_RETURN_ALT."""
+    params = ReturnParams(**{**PARAMS.__dict__, "cone_angle_deg": cone})
+    track = track_for(*start, params=params, rule=rule)
+    plan = track.plan
+    pos = at(*start)
+    for step in plan.steps:
+        sp = track.setpoint(step.phase, pos)
+        if step.phase in (Phase.LAND, Phase.LANDED):
+            continue
+        assert sp.alt_amsl_m - HOME.alt_amsl_m == pytest.approx(step.target_alt_m, abs=1e-6)
+    cruise = track.setpoint(Phase.RETURN, pos)
+    assert cruise.alt_amsl_m - HOME.alt_amsl_m == pytest.approx(plan.return_alt_m, abs=1e-6)
+
+
+def test_multicopter_climbs_over_the_start_point() -> None:
+    track = track_for(60, 40, 5)
+    sp = track.setpoint(Phase.CLIMB, at(60, 40, 5))
+    n, e = local(sp.lat_deg, sp.lon_deg)
+    assert (n, e) == (pytest.approx(60, abs=0.01), pytest.approx(40, abs=0.01))
+    assert sp.alt_amsl_m == pytest.approx(HOME.alt_amsl_m + track.plan.return_alt_m)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.floats(-400, 400), st.floats(-400, 400),  # start
+    st.floats(0, 1), st.floats(-15, 15),  # where along the line, how far off it
+)
+def test_return_carrot_is_on_the_line_ahead_and_never_past_home(
+    sn: float, se: float, frac: float, off: float
+) -> None:
+    if math.hypot(sn, se) < 5:
+        return
+    track = track_for(sn, se, 40)
+    length = track.length_m
+    # a vehicle somewhere near the line
+    pn = sn + track.dir_n * frac * length - track.dir_e * off
+    pe = se + track.dir_e * frac * length + track.dir_n * off
+    sp = track.setpoint(Phase.RETURN, at(pn, pe, 40))
+    cn, ce = local(sp.lat_deg, sp.lon_deg)
+    assert abs(track.cross_track_m(cn, ce)) < 0.05  # on the start→home line
+    s_vehicle = track.along_track_m(pn, pe)
+    s_carrot = track.along_track_m(cn, ce)
+    assert s_carrot >= s_vehicle - 0.05  # ahead of the vehicle
+    assert s_carrot <= length + 0.05  # never beyond home
+    if s_vehicle + track.lead_m < length:
+        assert s_carrot - s_vehicle == pytest.approx(track.lead_m, abs=0.05)
+
+
+def test_fixed_wing_aims_at_home_and_circles_it() -> None:
+    track = track_for(400, 0, 50, params=ReturnParams(**{**PARAMS.__dict__, "land_delay_s": -1}),
+                      airframe=Airframe.FW)
+    for phase in (Phase.CLIMB, Phase.RETURN, Phase.DESCEND, Phase.CIRCLING):
+        sp = track.setpoint(phase, at(300, 10, 60))
+        assert local(sp.lat_deg, sp.lon_deg) == (pytest.approx(0, abs=1e-6),
+                                                 pytest.approx(0, abs=1e-6))
+    assert track.plan.phases[-1] is Phase.CIRCLING
+
+
+def test_offboard_landing_descends_at_landing_speed_to_below_home() -> None:
+    track = track_for(0.5, 0.5, 10)
+    sp = track.land_setpoint(at(0, 0, 10))
+    assert sp.alt_amsl_m - HOME.alt_amsl_m == pytest.approx(10 - track.land_speed_m_s)
+    low = track.land_setpoint(at(0, 0, 0.2))
+    assert low.alt_amsl_m < HOME.alt_amsl_m
+
+
+# -- safety ---------------------------------------------------------------------------------
+
+
+def snap(**kw: object) -> Snapshot:
+    base: dict[str, object] = dict(
+        time_s=0.0, connected=True, position=at(50, 0, 20), alt_rel_m=20.0, home=HOME,
+        velocity_ned_m_s=(0.0, 0.0, 0.0), flight_mode=FlightMode.HOLD, armed=True, in_air=True,
+        landed_state=LandedState.IN_AIR, vtol_state=VtolState.UNDEFINED, battery_percent=80.0,
+        battery_voltage_v=16.0, gps_fix_type=3, satellites=12, hdop=0.8, heartbeat_age_s=0.2,
+        link_loss_percent=0.0,
+    )
+    base.update(kw)
+    return Snapshot(**base)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize(
+    ("kw", "word"),
+    [
+        ({"in_air": False, "landed_state": LandedState.ON_GROUND}, "on the ground"),
+        ({"armed": False}, "on the ground"),
+        ({"position": None}, "global position"),
+        ({"gps_fix_type": 2}, "global position"),
+        ({"home": None}, "home"),
+        ({"connected": False}, "not connected"),
+    ],
+)
+def test_refuses_to_start(kw: dict[str, object], word: str) -> None:
+    err = refusal(snap(**kw))
+    assert isinstance(err, RefusedError) and err.exit_code == 4
+    assert word in err.message and ";" in err.message  # problem; fix
+
+
+def test_starts_in_the_air_with_gps_and_home() -> None:
+    assert refusal(snap()) is None
+
+
+def test_mode_change_verdicts() -> None:
+    allowed = frozenset({FlightMode.OFFBOARD})
+    assert mode_verdict(FlightMode.OFFBOARD, allowed) is None
+    assert mode_verdict(FlightMode.UNKNOWN, allowed) is None
+    for pilot in (FlightMode.POSCTL, FlightMode.ALTCTL, FlightMode.MANUAL):
+        stop = mode_verdict(pilot, allowed)
+        assert stop is not None and isinstance(stop.error, PilotTookOverError)
+        assert stop.error.exit_code == 5 and "pilot has control" in stop.message
+    for other in (FlightMode.HOLD, FlightMode.LAND, FlightMode.RETURN):
+        stop = mode_verdict(other, allowed)
+        assert stop is not None and isinstance(stop.error, ModeChangedError)
+        assert stop.error.exit_code == 6
+
+
+def test_sticks() -> None:
+    assert sticks_take_over(1, critical_battery=False)  # bit0: sticks take over a return
+    assert sticks_take_over(2, critical_battery=False)
+    assert not sticks_take_over(0, critical_battery=False)
+    assert not sticks_take_over(3, critical_battery=True)  # PX4 ignores them then
+    assert sticks_moved((0, 0, 0, 0), (0.8, -0.7, 0, 0))
+    assert not sticks_moved((0.5, 0, 0, 0), (0.6, 0, 0, 0))
+
+
+def test_battery_critical() -> None:
+    assert battery_critical(6.0, 0.07)
+    assert not battery_critical(8.0, 0.07)
+    assert not battery_critical(None, 0.07)
+    assert battery_critical(5.0, None)
+
+
+@pytest.mark.parametrize(("action", "loud"), [(0, False), (4, False), (5, False), (6, True),
+                                               (7, True)])
+def test_link_loss_warnings(action: int, loud: bool) -> None:
+    lines = link_loss_warnings(LinkLossAction(1.0, action), 1)
+    assert lines[0].startswith("DANGER") is loud
+    assert "1 s (COM_OF_LOSS_T)" in lines[0] and f"COM_OBL_RC_ACT {action}" in lines[0]
+    if action == 7:
+        assert "DISARMS" in lines[0]
+    if action == 6:
+        assert "TERMINATES" in lines[0]
+
+
+# -- setup ----------------------------------------------------------------------------------
+
+
+def info(autopilot: str = "PX4", version: int | None = None) -> VehicleInfo:
+    return VehicleInfo("mc", autopilot, version, None, 1, 2)  # type: ignore[arg-type]
+
+
+def test_choose_rule() -> None:
+    assert choose_rule(None, None) is Rule.SEED
+    assert choose_rule(info(version=None), None) is Rule.SEED
+    assert choose_rule(info(version=version_for_release(1, 16)), None) is Rule.PX4_1_16
+    assert choose_rule(info(version=version_for_release(1, 14)), None) is Rule.PX4_1_15
+    assert choose_rule(info(version=version_for_release(1, 16)), Rule.SEED) is Rule.SEED
+    assert choose_rule(info("ArduPilot", version_for_release(4, 5)), None) is Rule.SEED
+
+
+def test_return_params_source() -> None:
+    p, src = return_params_from({"RTL_RETURN_ALT": 45.0, "RTL_DESCEND_ALT": 12.0,
+                                 "RTL_LAND_DELAY": 1.0, "RTL_MIN_DIST": 5.0, "RTL_CONE_ANG": 25,
+                                 "NAV_ACC_RAD": 2.0}, None, "")
+    assert (p.return_alt_m, p.cone_angle_deg, src) == (45.0, 25, "vehicle parameters")
+    p, src = return_params_from({"RTL_RETURN_ALT": 45.0}, None, "")
+    assert p.return_alt_m == 45.0 and "seed-page defaults" in src and "RTL_DESCEND_ALT" in src
+    p, src = return_params_from({}, {"RTL_RETURN_ALT": 70.0}, "profile x.yaml")
+    assert p.return_alt_m == 70.0 and src.startswith("profile x.yaml")
+    p, src = return_params_from({"MPC_XY_CRUISE": 5.0}, None, "")
+    assert p == ReturnParams() and src.startswith("seed-page defaults")
