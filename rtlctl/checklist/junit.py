@@ -1,0 +1,75 @@
+"""JUnit XML for CI dashboards: one <testcase> per step, written atomically.
+
+Atomic (temp file + rename in the same folder) so a dashboard polling the file never reads half a
+report, and an interrupted run leaves the previous report intact.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+from rtlctl.checklist.result import CheckReport, Status
+from rtlctl.errors import UsageError
+
+
+def junit_xml(report: CheckReport) -> str:
+    suite = ET.Element(
+        "testsuite",
+        {
+            "name": report.checklist,
+            "tests": str(len(report.results)),
+            "failures": str(report.count(Status.FAIL)),
+            "errors": "0",
+            "skipped": str(report.count(Status.SKIPPED)),
+            "time": f"{report.duration_s:.3f}",
+        },
+    )
+    props = ET.SubElement(suite, "properties")
+    ET.SubElement(props, "property", {"name": "file", "value": report.path})
+    for key, value in report.vehicle.items():
+        ET.SubElement(props, "property", {"name": f"vehicle.{key}", "value": str(value)})
+    for r in report.results:
+        case = ET.SubElement(
+            suite,
+            "testcase",
+            {
+                "classname": f"{report.checklist}.{r.type}",
+                "name": f"{r.index:02d} {r.name}",
+                "time": f"{r.duration_s:.3f}",
+                "line": str(r.line),
+            },
+        )
+        detail = f"measured: {r.measured_text}\nexpected: {r.expected_text}\n{r.message}"
+        if r.status is Status.FAIL:
+            failure = ET.SubElement(case, "failure", {"message": r.message, "type": r.type})
+            failure.text = detail
+        elif r.status is Status.SKIPPED:
+            ET.SubElement(case, "skipped", {"message": r.message})
+        out = ET.SubElement(case, "system-out")
+        out.text = detail if r.status is not Status.WARN else f"WARNING: {detail}"
+    ET.indent(suite)
+    return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(suite, "unicode") + "\n"
+
+
+def write_junit(path: str | Path, report: CheckReport) -> None:
+    target = Path(path)
+    folder = target.parent if str(target.parent) else Path(".")
+    if not folder.is_dir():
+        raise UsageError(f"--junit {path}: folder {folder} does not exist; create it first")
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=folder)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(junit_xml(report))
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, target)
+    except OSError as exc:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise UsageError(
+            f"--junit {path}: cannot write it ({exc.strerror}); check the path"
+        ) from None

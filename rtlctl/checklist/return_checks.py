@@ -1,0 +1,132 @@
+"""Steps about the return itself: the planned return altitude and whether anyone can fly it.
+
+The altitude comes from `rtlctl.planning` (the code `rtlctl plan` runs), so a checklist and `plan`
+can never disagree. Whether Return is available is judged from what the vehicle says about itself,
+without sending it anything that could change it (see `ReturnSupport`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from rtlctl.checklist.model import ReturnAltitudeStep, ReturnAvailableStep
+from rtlctl.checklist.result import Outcome, outcome
+from rtlctl.planning import PlanReport
+from rtlctl.snapshot import Snapshot
+
+
+@dataclass(frozen=True)
+class ReturnSupport:
+    """Can this vehicle return? `None` means "not known"; `basis` says how it was judged."""
+
+    has_return: bool | None
+    return_basis: str
+    offboard: bool | None
+    offboard_basis: str
+
+
+def check_return_altitude(
+    step: ReturnAltitudeStep, report: PlanReport | None, why_not: str = ""
+) -> Outcome:
+    exp: dict[str, float] = {}
+    exp_txt: list[str] = []
+    if step.min_m is not None:
+        exp["min_m"] = step.min_m
+        exp_txt.append(f"≥ {step.min_m:g} m")
+    if step.max_m is not None:
+        exp["max_m"] = step.max_m
+        exp_txt.append(f"≤ {step.max_m:g} m")
+    if report is None:
+        return outcome(
+            [why_not or "cannot plan the return"],
+            {"return_altitude_m": None},
+            exp,
+            "—",
+            ", ".join(exp_txt),
+        )
+    plan = report.plan
+    alt = plan.return_alt_m
+    fails: list[str] = []
+    if step.min_m is not None and alt < step.min_m:
+        fails.append(f"return altitude {alt:.1f} m is below {step.min_m:g} m")
+    if step.max_m is not None and alt > step.max_m:
+        fails.append(f"return altitude {alt:.1f} m is above {step.max_m:g} m")
+    measured = {
+        "return_altitude_m": round(alt, 3),
+        "rule": plan.rule.value,
+        "case": plan.return_altitude.case.name.lower(),
+        "distance_m": round(report.start.distance_m, 2),
+        "altitude_m": round(report.start.altitude_m, 2),
+    }
+    start = report.start
+    origin = f"from {start.distance_m:.0f} m out at {start.altitude_m:.0f} m"
+    m_txt = f"{alt:.1f} m {origin} (rule {plan.rule.value}: {plan.return_altitude.case.value})"
+    return outcome(fails, measured, exp, m_txt, ", ".join(exp_txt))
+
+
+def check_return_available(
+    step: ReturnAvailableStep, support: ReturnSupport, snap: Snapshot | None = None
+) -> Outcome:
+    """Available = someone can fly it now: PX4 rejects Return (and the fallback refuses) without a
+    global position and a home, so those are part of the verdict."""
+    missing = []
+    if snap is not None:
+        missing = [w for w, v in (("position", snap.position), ("home", snap.home)) if v is None]
+    measured: dict[str, object] = {
+        "has_return": support.has_return,
+        "return_basis": support.return_basis,
+        "offboard": support.offboard,
+        "offboard_basis": support.offboard_basis,
+    }
+    measured["position"] = snap is not None and snap.position is not None
+    measured["home"] = snap is not None and snap.home is not None
+    expected = {"allow_fallback": step.allow_fallback}
+    exp_txt = "autopilot Return" + (" or the offboard fallback" if step.allow_fallback else "")
+    if missing:
+        return outcome(
+            [f"Return needs GPS and a home position: no {' and no '.join(missing)} yet"],
+            measured,
+            expected,
+            f"no {' and no '.join(missing)}",
+            exp_txt,
+        )
+    if support.has_return:
+        return outcome(
+            [],
+            measured,
+            expected,
+            f"Return: {support.return_basis}",
+            exp_txt,
+            ok_message="the autopilot has Return",
+        )
+    no_return = (
+        f"no Return mode ({support.return_basis})"
+        if support.has_return is False
+        else f"Return not known ({support.return_basis})"
+    )
+    if not step.allow_fallback:
+        return outcome(
+            [no_return + "; this step requires the autopilot's own Return"],
+            measured,
+            expected,
+            no_return,
+            exp_txt,
+        )
+    if support.offboard:
+        return outcome(
+            [],
+            measured,
+            expected,
+            f"{no_return}; Offboard: {support.offboard_basis}",
+            exp_txt,
+            warnings=[
+                f"{no_return}; the offboard fallback can fly it (`rtlctl return --fallback auto`)"
+            ],
+        )
+    return outcome(
+        [f"{no_return}, and Offboard is not available ({support.offboard_basis})"],
+        measured,
+        expected,
+        f"{no_return}; Offboard: {support.offboard_basis}",
+        exp_txt,
+    )

@@ -1,0 +1,92 @@
+"""`rtlctl check CHECKLIST`: run a field checklist against the vehicle; exit 0 pass, 1 fail."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from rtlctl.checklist import CheckReport, RunOptions, StepResult, load_checklist, run_checklist
+from rtlctl.checklist.junit import write_junit
+from rtlctl.checklist.render import step_line, verdict_line
+from rtlctl.cli import app
+from rtlctl.cli.options import DEFAULT_CONNECT, ConnectOpt, JsonOpt, TimeoutOpt, YesOpt
+from rtlctl.cli.runner import echo_lines, run_command
+from rtlctl.errors import UsageError
+
+TELEMETRY_WARMUP_S = 3.0  # position, home, battery and GPS arrive within a second or two
+
+
+async def ask_on_terminal(question: str) -> bool:
+    """typer.confirm on stderr (stdout may carry --json), off the event loop."""
+    loop = asyncio.get_running_loop()
+    return bool(
+        await loop.run_in_executor(None, lambda: typer.confirm(question, default=False, err=True))
+    )
+
+
+def _check_junit_path(path: str) -> None:
+    folder = Path(path).parent if str(Path(path).parent) else Path(".")
+    if not folder.is_dir():
+        raise UsageError(f"--junit {path}: folder {folder} does not exist; create it first")
+    if Path(path).is_dir():
+        raise UsageError(f"--junit {path} is a folder; give a file name such as report.xml")
+
+
+@app.command("check")
+def check_command(
+    checklist: Annotated[str, typer.Argument(help="Checklist YAML file (examples/checklists/).")],
+    junit: Annotated[
+        str | None, typer.Option("--junit", help="Also write JUnit XML (one test case a step).")
+    ] = None,
+    yes: YesOpt = False,
+    connect: ConnectOpt = DEFAULT_CONNECT,
+    timeout: TimeoutOpt = 10.0,
+    as_json: JsonOpt = False,
+) -> None:
+    """Run every step of a checklist; ✔ pass, ✘ fail, ! warning or skipped.
+
+    The vehicle is never changed, except by a `params` step with `apply: true`.
+    Exit codes: 0 all steps passed; 1 a step failed; 2 bad checklist or option; 3 no vehicle.
+    """
+
+    async def body() -> int:
+        cl = load_checklist(checklist)  # a bad file stops here, before connecting (exit 2)
+        if junit is not None:
+            _check_junit_path(junit)
+        from rtlctl.gather import VehicleProbe
+        from rtlctl.vehicle import connect as connect_vehicle
+
+        def live(result: StepResult) -> None:
+            if not as_json:
+                echo_lines([step_line(result)])
+
+        interactive = sys.stdin.isatty()
+        options = RunOptions(
+            assume_yes=yes, ask=ask_on_terminal if interactive else None, on_result=live
+        )
+        async with connect_vehicle(connect, timeout) as vehicle:
+            info = await vehicle.info()
+            await vehicle.wait_for_telemetry(timeout_s=min(timeout, TELEMETRY_WARMUP_S))
+            if not as_json:
+                release = info.release or "release unknown"
+                echo_lines([f"{cl.name} — {info.autopilot} {release}, {info.vehicle_type}"])
+            report = await run_checklist(cl, VehicleProbe(vehicle, info, timeout), options)
+        finish(report, as_json, junit)
+        return 0 if report.passed else 1
+
+    run_command(body)
+
+
+def finish(report: CheckReport, as_json: bool, junit: str | None) -> None:
+    if junit is not None:
+        write_junit(junit, report)
+    if as_json:
+        sys.stdout.write(json.dumps(report.as_json(), indent=2) + "\n")
+        sys.stdout.flush()
+    else:
+        echo_lines([verdict_line(report)])

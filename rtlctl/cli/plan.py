@@ -1,0 +1,144 @@
+"""`rtlctl plan`: the return the vehicle will fly from here (or from --from, offline)."""
+
+from __future__ import annotations
+
+import json
+import sys
+from typing import Annotated
+
+import typer
+
+from rtlctl.cli import app
+from rtlctl.cli.options import DEFAULT_CONNECT, ConnectOpt, JsonOpt, TimeoutOpt
+from rtlctl.cli.runner import echo_lines, run_command
+from rtlctl.errors import UsageError
+from rtlctl.planning import (
+    PlanReport,
+    build_report,
+    parse_airframe,
+    parse_from,
+    parse_rule,
+    report_from_snapshot,
+    report_to_dict,
+    start_from_offset,
+)
+from rtlctl.planview import render
+from rtlctl.returnlogic import Airframe, Rule
+
+
+def profile_values(path: str) -> tuple[dict[str, float], str | None]:
+    """A profile's values (validated like set-params does) and the vehicle type it names."""
+    from rtlctl.params.formats import read_profile
+    from rtlctl.params.validate import validate_offline
+
+    profile = read_profile(path)
+    targets = validate_offline(profile.settings())
+    return {t.name: float(t.value) for t in targets}, profile.vehicle
+
+
+def offline_report(
+    from_text: str,
+    rule: Rule | None,
+    profile: str | None,
+    vehicle: str | None,
+    in_fw: bool,
+) -> PlanReport:
+    north, east, up = parse_from(from_text)
+    values, profile_vehicle = profile_values(profile) if profile else ({}, None)
+    airframe = parse_airframe(vehicle) if vehicle else Airframe(profile_vehicle or "mc")
+    if in_fw and airframe is not Airframe.VTOL:
+        raise UsageError("--in-fw only applies to --vehicle vtol (a VTOL flying as a plane)")
+    return build_report(
+        start=start_from_offset(north, east, up),
+        facts=None,
+        airframe=airframe,
+        in_fixed_wing=in_fw,
+        vehicle_params=None,
+        profile_params=values,
+        rule_override=rule,
+    )
+
+
+async def online_report(
+    url: str, timeout_s: float, rule: Rule | None, profile: str | None
+) -> PlanReport:
+    from rtlctl.gather import facts_from_info, read_plan_params
+    from rtlctl.vehicle import connect
+
+    values = profile_values(profile)[0] if profile else None
+    async with connect(url, timeout_s) as vehicle:
+        info = await vehicle.info()
+        await vehicle.wait_for_telemetry(timeout_s=min(timeout_s, 3.0))
+        params = await read_plan_params(vehicle, info, timeout_s)
+        snap = vehicle.snapshot()
+        return report_from_snapshot(
+            snap, facts_from_info(info, snap), params, profile_params=values, rule_override=rule
+        )
+
+
+def show(report: PlanReport, as_json: bool, fallback: bool) -> None:
+    if as_json:
+        sys.stdout.write(json.dumps(report_to_dict(report), indent=2) + "\n")
+        sys.stdout.flush()
+    else:
+        echo_lines(render(report, fallback=fallback))
+
+
+@app.command("plan")
+def plan_command(
+    rule: Annotated[
+        str | None,
+        typer.Option(
+            "--rule",
+            help="seed, px4-1.11, px4-1.13, px4-1.15 or px4-1.16. Default: the vehicle's PX4 "
+            "release (online), else the seed page.",
+        ),
+    ] = None,
+    from_: Annotated[
+        str | None,
+        typer.Option(
+            "--from",
+            help="Plan offline from NORTH,EAST,UP metres relative to home (no vehicle needed).",
+        ),
+    ] = None,
+    profile: Annotated[
+        str | None,
+        typer.Option(
+            "--profile",
+            help="Parameter file (YAML, QGC .params, MAVProxy). Offline: the parameters; "
+            "online: for the names the vehicle lacks.",
+        ),
+    ] = None,
+    vehicle: Annotated[
+        str | None, typer.Option("--vehicle", help="Offline: mc, fw or vtol (default mc).")
+    ] = None,
+    in_fw: Annotated[
+        bool, typer.Option("--in-fw", help="Offline VTOL: flying as a plane when Return starts.")
+    ] = False,
+    fallback: Annotated[
+        bool, typer.Option("--fallback", help="Show what rtlctl's offboard fallback would fly.")
+    ] = False,
+    connect: ConnectOpt = DEFAULT_CONNECT,
+    timeout: TimeoutOpt = 10.0,
+    as_json: JsonOpt = False,
+) -> None:
+    """The return the vehicle would fly if Return started now: altitude and rule, phases, time.
+
+    Exit codes: 0 shown; 2 bad option or profile; 3 no vehicle; 4 no position or home yet.
+    """
+
+    async def body() -> int:
+        chosen = parse_rule(rule) if rule is not None else None
+        if from_ is None:
+            if vehicle is not None or in_fw:
+                raise UsageError(
+                    "--vehicle/--in-fw are for offline plans; add --from N,E,UP (online, the "
+                    "vehicle says what it is)"
+                )
+            report = await online_report(connect, timeout, chosen, profile)
+        else:
+            report = offline_report(from_, chosen, profile, vehicle, in_fw)
+        show(report, as_json, fallback)
+        return 0
+
+    run_command(body)

@@ -1,0 +1,147 @@
+"""Reading what `plan` and `check` need from a connected vehicle — and nothing more.
+
+This is the read-only side of the shell: identity (VehicleFacts), the parameters a plan reads,
+whether Return is available, and the profile comparison of `rtlctl diff`. The one write,
+`apply_profile`, goes through rtlctl.params' all-or-nothing upload and is only called for a
+checklist step that says `apply: true`.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from rtlctl.checklist.params_check import ParamRow
+from rtlctl.checklist.return_checks import ReturnSupport
+from rtlctl.errors import RefusedError
+from rtlctl.params.formats import read_profile
+from rtlctl.params.session import diff_rows, read_current, release_of
+from rtlctl.params.upload import execute, make_plan
+from rtlctl.params.validate import format_value, resolve_against_vehicle, validate_offline
+from rtlctl.planning import PLAN_PARAM_NAMES, VehicleFacts
+from rtlctl.returnlogic import Airframe
+from rtlctl.snapshot import Snapshot, VtolState
+from rtlctl.vehicle import Vehicle, VehicleInfo
+from rtlctl.vehicle.param_batch import BatchParams
+
+_AIRFRAMES = {"mc": Airframe.MC, "fw": Airframe.FW, "vtol": Airframe.VTOL}
+
+
+def facts_from_info(info: VehicleInfo, snap: Snapshot | None = None) -> VehicleFacts:
+    """`other` vehicle types are planned as multicopters (the most conservative descent)."""
+    airframe = _AIRFRAMES.get(info.vehicle_type, Airframe.MC)
+    in_fw = airframe is Airframe.VTOL and snap is not None and snap.vtol_state is VtolState.FW
+    return VehicleFacts(
+        autopilot=info.autopilot,
+        flight_sw_version=info.flight_sw_version or 0,
+        airframe=airframe,
+        in_fixed_wing=in_fw,
+    )
+
+
+async def read_plan_params(
+    vehicle: Vehicle, info: VehicleInfo, timeout_s: float
+) -> dict[str, float]:
+    """The plan's parameters as the vehicle holds them; names it lacks are simply absent."""
+    with BatchParams(vehicle, bytewise=info.autopilot == "PX4") as batch:
+        current, _missing = await read_current(batch, list(PLAN_PARAM_NAMES), timeout_s)
+    return {n: float(v.value) for n, v in current.items()}
+
+
+def return_support(facts: VehicleFacts, plan_params: dict[str, float]) -> ReturnSupport:
+    """Judged from identity and parameters only: nothing is sent that could change the vehicle.
+
+    - A PX4 of known release that has RTL_RETURN_ALT has Return (every PX4 release ships it).
+    - A PX4 without RTL_RETURN_ALT is a build without the navigator's Return.
+    - Anything else: not known.
+    Offboard: every PX4 release accepts Offboard setpoints (the fallback's transport).
+    """
+    has_rtl_param = "RTL_RETURN_ALT" in plan_params
+    if facts.autopilot == "PX4":
+        offboard: bool | None = True
+        offboard_basis = "PX4 accepts Offboard setpoints"
+        if not has_rtl_param:
+            return ReturnSupport(
+                False,
+                "the vehicle has no RTL_RETURN_ALT: a PX4 build without Return",
+                offboard,
+                offboard_basis,
+            )
+        if facts.release_text is not None:
+            return ReturnSupport(
+                True, f"PX4 {facts.release_text} with RTL_RETURN_ALT", offboard, offboard_basis
+            )
+        return ReturnSupport(None, "PX4 of unknown release", offboard, offboard_basis)
+    return ReturnSupport(
+        None,
+        f"{facts.autopilot} autopilot: rtlctl cannot tell without trying",
+        None,
+        f"{facts.autopilot} autopilot: not known",
+    )
+
+
+class VehicleProbe:
+    """`checklist.runner.Probe` over one connected vehicle; caches what does not change."""
+
+    def __init__(self, vehicle: Vehicle, info: VehicleInfo, timeout_s: float) -> None:
+        self._vehicle = vehicle
+        self._info = info
+        self._timeout_s = timeout_s
+        self._params: dict[str, float] | None = None
+
+    def snapshot(self) -> Snapshot:
+        return self._vehicle.snapshot()
+
+    async def facts(self) -> VehicleFacts:
+        return facts_from_info(self._info, self._vehicle.snapshot())
+
+    async def plan_params(self) -> dict[str, float]:
+        if self._params is None:
+            self._params = await read_plan_params(self._vehicle, self._info, self._timeout_s)
+        return self._params
+
+    async def return_support(self) -> ReturnSupport:
+        return return_support(await self.facts(), await self.plan_params())
+
+    async def compare_profile(self, profile: Path) -> list[ParamRow]:
+        """The `rtlctl diff` comparison, on this connection."""
+        prof = read_profile(str(profile))
+        settings = prof.settings()
+        targets = validate_offline(settings)
+        release = release_of(self._info)
+        with BatchParams(self._vehicle, bytewise=self._info.autopilot == "PX4") as batch:
+            current, _ = await read_current(batch, [t.name for t in targets], self._timeout_s)
+        by_name = {s.name: s for s in settings}
+        present, absent = resolve_against_vehicle(
+            targets, by_name, {n: v.type for n, v in current.items()}, release
+        )
+        rows = diff_rows(present + [t for t in targets if t.name in absent], current)
+        return [
+            ParamRow(
+                r.name,
+                format_value(r.type, r.profile),
+                None if r.vehicle is None else format_value(r.type, r.vehicle),
+                r.status == "same",
+            )
+            for r in rows
+        ]
+
+    async def apply_profile(self, profile: Path) -> str:
+        """set-params' all-or-nothing upload of the profile (no prompt: the checklist asked)."""
+        prof = read_profile(str(profile))
+        settings = prof.settings()
+        targets = validate_offline(settings)
+        release = release_of(self._info)
+        label = os.path.basename(profile)
+        with BatchParams(self._vehicle, bytewise=self._info.autopilot == "PX4") as batch:
+            current, _ = await read_current(batch, [t.name for t in targets], self._timeout_s)
+            by_name = {s.name: s for s in settings}
+            present, absent = resolve_against_vehicle(
+                targets, by_name, {n: v.type for n, v in current.items()}, release
+            )
+            plan = make_plan(present + [t for t in targets if t.name in absent], current)
+            report = await execute(plan, batch, patience_s=self._timeout_s)
+        self._params = None  # the plan's parameters may have changed
+        if not report.ok:
+            raise RefusedError(f"applying {label} failed: {report.message}")
+        return f"applied {label}: {report.message}"

@@ -1,0 +1,439 @@
+"""What `rtlctl plan` (and the checklist's return_altitude step) predicts, from plain inputs.
+
+returnlogic owns the rules; this module only decides *which* inputs feed them — which rule (the
+autopilot's release, `--rule`, or the seed page), which parameters (the vehicle's, a profile's,
+or defaults, and it records which), which speeds — so the user can see where every number came
+from. No I/O: the vehicle-facing gathering is in `rtlctl.gather`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+from rtlctl.errors import RefusedError, UsageError
+from rtlctl.returnlogic import (
+    Airframe,
+    Phase,
+    Plan,
+    ReturnParams,
+    Rule,
+    Speeds,
+    haversine_m,
+    ned_from,
+    plan_return,
+    release_from_version,
+    rule_for_version,
+)
+from rtlctl.snapshot import Snapshot, VtolState
+
+RULE_NAMES = tuple(r.value for r in Rule)
+
+# Parameters a plan reads: the return parameters, the loiter radii, and the speeds below.
+RETURN_PARAM_NAMES: tuple[str, ...] = (
+    *ReturnParams.PX4_NAMES,
+    "RTL_LOITER_RAD",
+    "NAV_LOITER_RAD",
+)
+
+# Speed parameter → Speeds field. Only the time estimate uses these, never an altitude.
+SPEED_PARAMS: dict[str, str] = {
+    "MPC_XY_CRUISE": "cruise_m_s",
+    "MPC_Z_V_AUTO_UP": "climb_m_s",
+    "MPC_Z_V_AUTO_DN": "descent_m_s",
+    "MPC_LAND_SPEED": "land_m_s",
+    "FW_AIRSPD_TRIM": "fw_cruise_m_s",
+    "FW_T_CLMB_MAX": "fw_climb_m_s",
+    "FW_T_SINK_MIN": "fw_sink_m_s",
+    "VT_B_TRANS_DUR": "transition_s",
+}
+
+PLAN_PARAM_NAMES: tuple[str, ...] = (*RETURN_PARAM_NAMES, *SPEED_PARAMS)
+
+
+def parse_rule(text: str) -> Rule:
+    """`--rule` text → Rule, or a one-line UsageError listing the accepted names."""
+    value = text.strip().lower()
+    aliases = {"1.11": "px4-1.11", "1.13": "px4-1.13", "1.15": "px4-1.15", "1.16": "px4-1.16"}
+    value = aliases.get(value, value)
+    try:
+        return Rule(value)
+    except ValueError:
+        raise UsageError(
+            f"--rule {text!r} is not a known rule; use one of {', '.join(RULE_NAMES)}"
+        ) from None
+
+
+def parse_airframe(text: str) -> Airframe:
+    try:
+        return Airframe(text.strip().lower())
+    except ValueError:
+        raise UsageError(f"--vehicle {text!r} is not a vehicle type; use mc, fw or vtol") from None
+
+
+def parse_from(text: str) -> tuple[float, float, float]:
+    """`--from N,E,UP` (metres from home) → floats, or a one-line UsageError."""
+    parts = [p.strip() for p in text.split(",")]
+    try:
+        if len(parts) != 3:
+            raise ValueError
+        north, east, up = (float(p) for p in parts)
+    except ValueError:
+        raise UsageError(
+            f"--from {text!r}: expected NORTH,EAST,UP in metres from home, e.g. --from 150,0,20"
+        ) from None
+    if not all(math.isfinite(v) for v in (north, east, up)):
+        raise UsageError(f"--from {text!r}: every value must be a finite number of metres")
+    if up < 0:
+        raise UsageError(f"--from {text!r}: UP is below home; give the altitude above home (≥ 0)")
+    return north, east, up
+
+
+@dataclass(frozen=True)
+class VehicleFacts:
+    """What the autopilot says it is (from HEARTBEAT and AUTOPILOT_VERSION)."""
+
+    autopilot: str = "PX4"  # "PX4", "ArduPilot", "other"
+    flight_sw_version: int = 0  # 0: unknown
+    airframe: Airframe = Airframe.MC
+    in_fixed_wing: bool = False  # VTOL currently flying as a plane
+
+    @property
+    def release(self) -> tuple[int, int, int] | None:
+        if self.autopilot != "PX4":
+            return None
+        return release_from_version(self.flight_sw_version)
+
+    @property
+    def release_text(self) -> str | None:
+        r = self.release
+        return None if r is None else f"{r[0]}.{r[1]}.{r[2]}"
+
+    @property
+    def known_rule(self) -> Rule | None:
+        """The rule this autopilot flies, when it is a PX4 of known release."""
+        if self.autopilot != "PX4":
+            return None
+        return rule_for_version(self.flight_sw_version)
+
+
+@dataclass(frozen=True)
+class RuleChoice:
+    rule: Rule
+    source: str  # why this rule, as a phrase: "chosen by --rule", "the vehicle runs PX4 1.16.0"
+
+
+def choose_rule(facts: VehicleFacts | None, override: Rule | None) -> RuleChoice:
+    """The autopilot's rule: `--rule` wins, then the PX4 release, else the seed page."""
+    if override is not None:
+        return RuleChoice(override, "chosen by --rule")
+    if facts is not None and facts.known_rule is not None:
+        return RuleChoice(facts.known_rule, f"the vehicle runs PX4 {facts.release_text}")
+    return RuleChoice(Rule.SEED, "release unknown, give --rule")
+
+
+def choose_fallback_rule(facts: VehicleFacts | None, override: Rule | None) -> RuleChoice:
+    """Issue 5: the fallback flies the seed page unless the PX4 release is known or --rule says."""
+    if override is not None:
+        return RuleChoice(override, "chosen by --rule")
+    if facts is not None and facts.known_rule is not None:
+        return RuleChoice(facts.known_rule, f"the vehicle runs PX4 {facts.release_text}")
+    return RuleChoice(Rule.SEED, "the fallback's default")
+
+
+@dataclass(frozen=True)
+class ParamSources:
+    """The values a plan used and where each came from (vehicle / profile / default)."""
+
+    values: dict[str, float]
+    source: dict[str, str]  # name → "vehicle", "profile", "default"
+
+
+def merge_param_values(
+    vehicle: Mapping[str, float] | None, profile: Mapping[str, float] | None
+) -> ParamSources:
+    """The vehicle's values win; names it lacks come from the profile (issue 5's order)."""
+    values: dict[str, float] = {}
+    source: dict[str, str] = {}
+    for name in PLAN_PARAM_NAMES:
+        if vehicle is not None and name in vehicle:
+            values[name], source[name] = float(vehicle[name]), "vehicle"
+        elif profile is not None and name in profile:
+            values[name], source[name] = float(profile[name]), "profile"
+    return ParamSources(values, source)
+
+
+def return_params_for(values: Mapping[str, float], rule: Rule, airframe: Airframe) -> ReturnParams:
+    """Defaults of the rule's release, overridden by the values given."""
+    return ReturnParams.from_px4(values, base=ReturnParams.px4_defaults(rule, airframe))
+
+
+def speeds_from_params(values: Mapping[str, float]) -> Speeds:
+    """Speeds for the time estimate; names missing or non-positive keep returnlogic's defaults."""
+    changes: dict[str, float] = {}
+    for name, attr in SPEED_PARAMS.items():
+        v = values.get(name)
+        if v is not None and math.isfinite(v) and v > 0:
+            changes[attr] = float(v)
+    return Speeds(**changes)
+
+
+@dataclass(frozen=True)
+class Start:
+    """Where the return would start: horizontal distance and altitude above home."""
+
+    distance_m: float
+    altitude_m: float
+    north_m: float | None = None
+    east_m: float | None = None
+
+
+@dataclass(frozen=True)
+class PlanReport:
+    """Everything `plan` shows: the autopilot's plan and the fallback's, with their sources."""
+
+    start: Start
+    facts: VehicleFacts | None  # None offline
+    rule_choice: RuleChoice
+    plan: Plan
+    fallback_rule_choice: RuleChoice
+    fallback_plan: Plan
+    params: ParamSources
+    speeds: Speeds
+    offline: bool
+    notes: tuple[str, ...] = field(default_factory=tuple)
+
+    @property
+    def fallback_same(self) -> bool:
+        return _plans_equal(self.plan, self.fallback_plan)
+
+
+def _plans_equal(a: Plan, b: Plan) -> bool:
+    return (
+        a.rule is b.rule
+        and math.isclose(a.return_alt_m, b.return_alt_m, abs_tol=1e-6)
+        and a.phases == b.phases
+        and a.ending is b.ending
+    )
+
+
+def build_report(
+    *,
+    start: Start,
+    facts: VehicleFacts | None,
+    airframe: Airframe,
+    in_fixed_wing: bool,
+    vehicle_params: Mapping[str, float] | None,
+    profile_params: Mapping[str, float] | None,
+    rule_override: Rule | None,
+) -> PlanReport:
+    """The autopilot's plan and the fallback's plan from the same start and parameters."""
+    sources = merge_param_values(vehicle_params, profile_params)
+    speeds = speeds_from_params(sources.values)
+    choice = choose_rule(facts, rule_override)
+    fb_choice = choose_fallback_rule(facts, rule_override)
+
+    def make(rule: Rule) -> Plan:
+        return plan_return(
+            distance_m=start.distance_m,
+            altitude_m=start.altitude_m,
+            params=return_params_for(sources.values, rule, airframe),
+            rule=rule,
+            airframe=airframe,
+            in_fixed_wing=in_fixed_wing,
+            speeds=speeds,
+        )
+
+    notes: list[str] = []
+    missing = [n for n in ReturnParams.PX4_NAMES if n not in sources.values]
+    if missing:
+        notes.append(f"not given, using {choice.rule.value} defaults: {', '.join(missing)}")
+    if facts is not None and facts.autopilot != "PX4":
+        notes.append(f"autopilot is {facts.autopilot}, not PX4: the prediction assumes PX4 rules")
+    return PlanReport(
+        start=start,
+        facts=facts,
+        rule_choice=choice,
+        plan=make(choice.rule),
+        fallback_rule_choice=fb_choice,
+        fallback_plan=make(fb_choice.rule),
+        params=sources,
+        speeds=speeds,
+        offline=facts is None,
+        notes=tuple(notes),
+    )
+
+
+def start_from_snapshot(snap: Snapshot) -> Start:
+    """Where a return started now would begin; RefusedError when position or home is unknown.
+
+    The altitude is measured against the destination (home) as PX4 does: AMSL minus home AMSL.
+    """
+    if snap.position is None or snap.home is None:
+        missing = " and ".join(
+            w for w, v in (("position", snap.position), ("home", snap.home)) if v is None
+        )
+        raise RefusedError(
+            f"cannot plan the return: the vehicle has sent no {missing} yet; wait for a GPS fix "
+            "and a home position (or plan offline with --from N,E,UP)"
+        )
+    pos, home = snap.position, snap.home
+    distance = haversine_m(home.lat_deg, home.lon_deg, pos.lat_deg, pos.lon_deg)
+    altitude = pos.alt_amsl_m - home.alt_amsl_m
+    if not math.isfinite(altitude):
+        altitude = snap.alt_rel_m if snap.alt_rel_m is not None else 0.0
+    north, east = ned_from(home.lat_deg, home.lon_deg, pos.lat_deg, pos.lon_deg)
+    return Start(distance, altitude, north, east)
+
+
+def report_from_snapshot(
+    snap: Snapshot,
+    facts: VehicleFacts,
+    vehicle_params: Mapping[str, float],
+    *,
+    profile_params: Mapping[str, float] | None = None,
+    rule_override: Rule | None = None,
+) -> PlanReport:
+    """The plan from the vehicle's state right now (what `rtlctl plan` shows online)."""
+    in_fw = facts.in_fixed_wing or (
+        facts.airframe is Airframe.VTOL and snap.vtol_state is VtolState.FW
+    )
+    return build_report(
+        start=start_from_snapshot(snap),
+        facts=facts,
+        airframe=facts.airframe,
+        in_fixed_wing=in_fw,
+        vehicle_params=vehicle_params,
+        profile_params=profile_params,
+        rule_override=rule_override,
+    )
+
+
+def start_from_offset(north_m: float, east_m: float, up_m: float) -> Start:
+    return Start(math.hypot(north_m, east_m), up_m, north_m, east_m)
+
+
+def report_from_offset(
+    offset: tuple[float, float, float],
+    facts: VehicleFacts,
+    vehicle_params: Mapping[str, float],
+    *,
+    rule_override: Rule | None = None,
+) -> PlanReport:
+    """The vehicle's rule and parameters, but a return started at `offset` (N, E, UP from home)."""
+    return build_report(
+        start=start_from_offset(*offset),
+        facts=facts,
+        airframe=facts.airframe,
+        in_fixed_wing=facts.in_fixed_wing,
+        vehicle_params=vehicle_params,
+        profile_params=None,
+        rule_override=rule_override,
+    )
+
+
+# --------------------------------------------------------------------------- profile geometry
+
+
+def profile_points(plan: Plan) -> list[tuple[float, float]]:
+    """(distance from home, altitude above home) corners of the planned flight path.
+
+    Walks the plan's steps: each step ends at its target altitude after its horizontal leg. A
+    fixed-wing circles at the loiter radius instead of reaching home.
+    """
+    d, alt = plan.distance_m, plan.start_alt_m
+    points = [(d, alt)]
+    for step in plan.steps:
+        if step.phase is Phase.LANDED:
+            continue
+        d = max(0.0, d - step.horizontal_m)
+        if step.phase is Phase.RETURN and plan.airframe is Airframe.FW:
+            d = plan.params.loiter_radius_m
+        alt = step.target_alt_m
+        if (d, alt) != points[-1]:
+            points.append((d, alt))
+    return points
+
+
+# --------------------------------------------------------------------------- JSON
+
+
+def _finite_or_none(x: float) -> float | None:
+    return round(x, 3) if math.isfinite(x) else None
+
+
+def plan_to_dict(plan: Plan, choice: RuleChoice) -> dict[str, Any]:
+    p = plan.params
+    return {
+        "rule": plan.rule.value,
+        "rule_label": plan.rule.label,
+        "rule_source": choice.source,
+        "airframe": plan.airframe.value,
+        "fixed_wing_return": plan.fixed_wing_return,
+        "return_altitude_m": round(plan.return_alt_m, 3),
+        "case": plan.return_altitude.case.name.lower(),
+        "explanation": plan.return_altitude.explanation,
+        "hold_altitude_m": round(plan.hold_alt_m, 3),
+        "ending": plan.ending.value,
+        "time_estimate_s": round(plan.time_estimate_s, 1),
+        "holds_forever": any(not math.isfinite(s.duration_s) for s in plan.steps),
+        "phases": [
+            {
+                "phase": s.phase.value,
+                "over": "home" if s.over_home else "start",
+                "target_altitude_m": round(s.target_alt_m, 3),
+                "horizontal_m": round(s.horizontal_m, 3),
+                "duration_s": _finite_or_none(s.duration_s),
+            }
+            for s in plan.steps
+        ],
+        "params": {
+            "RTL_RETURN_ALT": p.return_alt_m,
+            "RTL_DESCEND_ALT": p.descend_alt_m,
+            "RTL_LAND_DELAY": p.land_delay_s,
+            "RTL_MIN_DIST": p.min_dist_m,
+            "RTL_CONE_ANG": p.cone_angle_deg,
+            "NAV_ACC_RAD": p.acc_rad_m,
+            "loiter_radius_m": p.loiter_radius_m,
+        },
+    }
+
+
+def report_to_dict(report: PlanReport) -> dict[str, Any]:
+    facts = report.facts
+    return {
+        "offline": report.offline,
+        "vehicle": None
+        if facts is None
+        else {
+            "autopilot": facts.autopilot,
+            "release": facts.release_text,
+            "airframe": facts.airframe.value,
+            "in_fixed_wing": facts.in_fixed_wing,
+        },
+        "start": {
+            "distance_m": round(report.start.distance_m, 3),
+            "altitude_m": round(report.start.altitude_m, 3),
+            "north_m": None if report.start.north_m is None else round(report.start.north_m, 3),
+            "east_m": None if report.start.east_m is None else round(report.start.east_m, 3),
+        },
+        "plan": plan_to_dict(report.plan, report.rule_choice),
+        "fallback": {
+            **plan_to_dict(report.fallback_plan, report.fallback_rule_choice),
+            "same_as_plan": report.fallback_same,
+        },
+        "param_sources": dict(sorted(report.params.source.items())),
+        "speeds": {
+            "climb_m_s": report.speeds.climb_m_s,
+            "cruise_m_s": report.speeds.cruise_m_s,
+            "descent_m_s": report.speeds.descent_m_s,
+            "land_m_s": report.speeds.land_m_s,
+            "fw_cruise_m_s": report.speeds.fw_cruise_m_s,
+            "fw_climb_m_s": report.speeds.fw_climb_m_s,
+            "fw_sink_m_s": report.speeds.fw_sink_m_s,
+            "transition_s": report.speeds.transition_s,
+        },
+        "notes": list(report.notes),
+    }

@@ -1,0 +1,151 @@
+"""`rtlctl plan` as text: the return altitude and why, the phases, the time, the fallback."""
+
+from __future__ import annotations
+
+import math
+import textwrap
+
+from rtlctl.planning import PlanReport, RuleChoice
+from rtlctl.returnlogic import Airframe, Ending, Plan
+
+_AIRFRAME = {Airframe.MC: "multicopter", Airframe.FW: "fixed-wing", Airframe.VTOL: "VTOL"}
+
+
+def duration_text(seconds: float) -> str:
+    if not math.isfinite(seconds):
+        return "until you end it"
+    s = round(seconds)
+    return f"{s // 60} min {s % 60:02d} s" if s >= 60 else f"{s} s"
+
+
+def ending_text(plan: Plan) -> str:
+    if plan.ending is Ending.LAND:
+        return "lands at home"
+    if plan.ending is Ending.CIRCLE:
+        return (
+            f"circles home at {plan.hold_alt_m:.1f} m, radius {plan.params.loiter_radius_m:g} m, "
+            "until you end it (RTL_LAND_DELAY -1)"
+        )
+    return f"hovers over home at {plan.hold_alt_m:.1f} m until you end it (RTL_LAND_DELAY -1)"
+
+
+def _rule_text(plan: Plan, choice: RuleChoice) -> str:
+    return f"{plan.rule.value} — {plan.rule.label}; {choice.source}"
+
+
+def wrap(label: str, text: str, width: int = 80) -> list[str]:
+    """`label` padded to 17 columns, `text` wrapped under it (the view fits 80 columns)."""
+    return textwrap.wrap(
+        text, width, initial_indent=f"{label:<17}", subsequent_indent=" " * 17
+    ) or [label]
+
+
+def phase_table(plan: Plan) -> list[str]:
+    lines = [f"  {'phase':<11}{'over':<7}{'target alt':>11}{'horizontal':>12}  time"]
+    for s in plan.steps:
+        over = "home" if s.over_home else "start"
+        lines.append(
+            f"  {s.phase.value:<11}{over:<7}{s.target_alt_m:>9.1f} m{s.horizontal_m:>10.1f} m"
+            f"  {duration_text(s.duration_s)}"
+        )
+    return lines
+
+
+def render(report: PlanReport, *, fallback: bool = False) -> list[str]:
+    """The whole plan view; `fallback` shows the fallback's plan in full instead of one line."""
+    plan = report.fallback_plan if fallback else report.plan
+    choice = report.fallback_rule_choice if fallback else report.rule_choice
+    facts = report.facts
+    who = (
+        "offline"
+        if facts is None
+        else (f"{facts.autopilot} {facts.release_text or '(release unknown)'}")
+    )
+    mode = (
+        " in fixed-wing flight" if plan.fixed_wing_return and plan.airframe is Airframe.VTOL else ""
+    )
+    title = "Offboard fallback plan" if fallback else "Return plan"
+    start = report.start
+    where = f"{start.distance_m:.1f} m from home, {start.altitude_m:.1f} m above home"
+    if start.north_m is not None and start.east_m is not None:
+        where += f" (N {start.north_m:.1f} m, E {start.east_m:.1f} m)"
+    head = f"{plan.return_alt_m:.1f} m above home — {plan.return_altitude.case.value}"
+    lines = [
+        f"{title}: {who}, {_AIRFRAME[plan.airframe]}{mode}",
+        *wrap("From:", where),
+        *wrap("Return altitude:", head),
+        *wrap("Rule:", _rule_text(plan, choice)),
+        *wrap("Phases:", f"{' → '.join(p.value for p in plan.phases)}; {ending_text(plan)}"),
+        "",
+        *phase_table(plan),
+        "",
+    ]
+    holds = any(not math.isfinite(s.duration_s) for s in plan.steps)
+    cruise = report.speeds.fw_cruise_m_s if plan.fixed_wing_return else report.speeds.cruise_m_s
+    src = _speed_source(report, plan)
+    lines += wrap(
+        "Time estimate:",
+        f"{duration_text(plan.time_estimate_s)}"
+        + (" to home and the hold" if holds else "")
+        + f" (cruise {cruise:g} m/s{src})",
+    )
+    lines += wrap("Parameters:", _params_text(report, plan))
+    if fallback:
+        other = (
+            "its own Return flies the same plan"
+            if report.fallback_same
+            else f"its own Return would return at {report.plan.return_alt_m:.1f} m "
+            f"(rule {report.plan.rule.value})"
+        )
+        lines += wrap("Autopilot:", other)
+    else:
+        lines += wrap("Fallback:", fallback_line(report))
+    for note in report.notes:
+        lines += wrap("Note:", note)
+    return lines
+
+
+def fallback_line(report: PlanReport) -> str:
+    fb = report.fallback_plan
+    if report.fallback_same:
+        return (
+            f"if the autopilot lacks Return, rtlctl's offboard fallback flies the same plan "
+            f"(rule {fb.rule.value}: {report.fallback_rule_choice.source})"
+        )
+    return (
+        f"if the autopilot lacks Return, rtlctl's offboard fallback returns at "
+        f"{fb.return_alt_m:.1f} m ({fb.return_altitude.case.value}; rule {fb.rule.value}: "
+        f"{report.fallback_rule_choice.source}); see `rtlctl plan --fallback`"
+    )
+
+
+def _speed_source(report: PlanReport, plan: Plan) -> str:
+    name = "FW_AIRSPD_TRIM" if plan.fixed_wing_return else "MPC_XY_CRUISE"
+    source = report.params.source.get(name)
+    return (
+        f" from {name}"
+        if source == "vehicle"
+        else (f" from the profile's {name}" if source == "profile" else ", default")
+    )
+
+
+def _params_text(report: PlanReport, plan: Plan) -> str:
+    p = plan.params
+    values = [
+        ("RTL_RETURN_ALT", f"{p.return_alt_m:g}"),
+        ("RTL_DESCEND_ALT", f"{p.descend_alt_m:g}"),
+        ("RTL_LAND_DELAY", f"{p.land_delay_s:g}"),
+        ("RTL_MIN_DIST", f"{p.min_dist_m:g}"),
+        ("RTL_CONE_ANG", f"{p.cone_angle_deg}"),
+        ("NAV_ACC_RAD", f"{p.acc_rad_m:g}"),
+    ]
+    text = ", ".join(f"{n} {v}" for n, v in values)
+    sources = {report.params.source.get(n, "default") for n, _ in values}
+    if sources == {"vehicle"}:
+        return text + " (from the vehicle)"
+    if sources == {"profile"}:
+        return text + " (from the profile)"
+    if sources == {"default"}:
+        return text + f" ({plan.rule.value} defaults)"
+    detail = ", ".join(f"{n}: {report.params.source.get(n, 'default')}" for n, _ in values)
+    return text + f" (sources — {detail})"

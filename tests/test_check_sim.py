@@ -1,0 +1,234 @@
+"""`rtlctl check` against `rtlctl sim`: every step type passes, then fails on purpose."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+REPO = Path(__file__).resolve().parent.parent
+EXAMPLES = REPO / "examples"
+pytestmark = pytest.mark.flight
+
+# The sim's multicopter boot values (px4-reference.md §8), as a profile the vehicle matches.
+BOOT_PROFILE = """params:
+  RTL_RETURN_ALT: 30
+  RTL_DESCEND_ALT: 10
+  RTL_LAND_DELAY: 0
+  RTL_CONE_ANG: 45
+  NAV_ACC_RAD: 2
+"""
+
+PASSING = """name: Everything passes
+steps:
+  - wait: {until: {gps: {min_fix: 3d, min_satellites: 8}}, timeout_s: 20}
+  - gps: {min_fix: 3d, min_satellites: 8, max_hdop: 2}
+  - home: {set: true, max_distance_m: 5}
+  - battery: {min_percent: 50, min_voltage_v: 12}
+  - link: {max_heartbeat_age_s: 3, max_loss_percent: 50}
+  - params: boot.yaml
+  - return_altitude: {min_m: 29, max_m: 31, from: [150, 0, 20]}
+  - return_available
+  - return_available: {allow_fallback: false}
+  - mode: [HOLD, POSCTL]
+  - armed: false
+  - confirm: "Props clear?"
+  - wait: 0.2
+"""
+
+
+def rtlctl(*args: str, timeout: float = 90, cwd: Path | None = None,
+           env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "rtlctl", *args], capture_output=True,
+                          text=True, timeout=timeout, cwd=cwd, env=env, stdin=subprocess.DEVNULL)
+
+
+def check_json(path: Path, url: str, *extra: str) -> tuple[int, dict[str, Any]]:
+    proc = rtlctl("check", str(path), "--json", "--connect", url, "--timeout", "10", *extra)
+    assert proc.returncode in (0, 1), proc.stderr
+    return proc.returncode, json.loads(proc.stdout)
+
+
+def by_type(doc: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    return {f"{s['index']}:{s['type']}": s for s in doc["steps"]}
+
+
+def write(tmp_path: Path, name: str, text: str) -> Path:
+    (tmp_path / "boot.yaml").write_text(BOOT_PROFILE)
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def test_every_step_passes_then_fails(
+    sim_factory: Callable[..., Any], tmp_path: Path
+) -> None:
+    sim = sim_factory(vehicle="mc")
+    path = write(tmp_path, "pass.yaml", PASSING)
+    junit = tmp_path / "report.xml"
+    code, doc = check_json(path, sim.connect_url, "--yes", "--junit", str(junit))
+    assert code == 0, [s["message"] for s in doc["steps"] if s["status"] != "pass"]
+    assert doc["status"] == "pass" and doc["vehicle"]["release"] == "1.16.0"
+    types = {s["type"] for s in doc["steps"]}
+    assert types == {"wait", "gps", "home", "battery", "link", "params", "return_altitude",
+                     "return_available", "mode", "armed", "confirm"}
+    ra = next(s for s in doc["steps"] if s["type"] == "return_altitude")
+    assert ra["measured"]["return_altitude_m"] == pytest.approx(30.0)  # RTL_RETURN_ALT, beyond MIN
+    suite = ET.parse(junit).getroot()
+    assert suite.get("tests") == str(len(doc["steps"])) and suite.get("failures") == "0"
+
+    # Now break the vehicle on purpose: poor GPS, low battery, no home, parameters off.
+    assert sim.send("gps 2 4 5.0").startswith("ok")
+    assert sim.send("battery 20").startswith("ok")
+    assert sim.send("clear-home").startswith("ok")
+    assert sim.send("param RTL_RETURN_ALT 55").startswith(("ok", "param"))
+    failing = write(tmp_path, "fail.yaml", """name: Everything fails
+steps:
+  - gps: {min_fix: 3d, min_satellites: 8, max_hdop: 2}
+  - home: {set: true}
+  - battery: {min_percent: 50}
+  - params: boot.yaml
+  - return_altitude: {min_m: 60, from: [150, 0, 20]}
+  - return_available
+  - link: {max_heartbeat_age_s: 0.000001}
+  - mode: POSCTL
+  - armed: true
+  - confirm: "Props clear?"
+  - wait: {until: {battery: {min_percent: 90}}, timeout_s: 1, poll_s: 0.2}
+""")
+    junit2 = tmp_path / "fail.xml"
+    code, doc = check_json(failing, sim.connect_url, "--junit", str(junit2))  # no --yes, no tty
+    assert code == 1
+    steps = doc["steps"]
+    assert [s["status"] for s in steps] == ["fail"] * len(steps), [
+        (s["type"], s["status"], s["message"]) for s in steps]
+    msg = {s["type"]: s["message"] for s in steps}
+    assert "2D fix" in msg["gps"] and "4 satellites" in msg["gps"] and "HDOP 5.00" in msg["gps"]
+    assert "no home position" in msg["home"]
+    assert "battery 20 %" in msg["battery"]
+    assert "RTL_RETURN_ALT 55 (profile 30)" in msg["params"]
+    ra = next(s for s in steps if s["type"] == "return_altitude")
+    assert ra["measured"]["return_altitude_m"] == pytest.approx(55.0)  # the changed parameter
+    assert "Return needs GPS and a home position" in msg["return_available"]
+    assert "no terminal" in msg["confirm"]
+    assert "still not after 1 s" in msg["wait"]
+    suite = ET.parse(junit2).getroot()
+    assert suite.get("failures") == str(len(steps))
+    assert all(c.find("failure") is not None for c in suite.findall("testcase"))
+    # The checklist changed nothing: the parameter is still as we set it.
+    assert sim.param("RTL_RETURN_ALT") == pytest.approx(55.0)
+
+
+def test_stop_on_fail_and_text_output(sim_factory: Callable[..., Any], tmp_path: Path) -> None:
+    sim = sim_factory(vehicle="mc")
+    path = write(tmp_path, "stop.yaml", """name: Stops
+stop_on_fail: true
+steps:
+  - armed: true
+  - gps
+""")
+    proc = rtlctl("check", str(path), "--connect", sim.connect_url, "--timeout", "10")
+    assert proc.returncode == 1, proc.stderr
+    lines = proc.stdout.splitlines()
+    assert any(line.startswith("✘  1. armed") for line in lines)
+    assert any(line.startswith("!  2. gps") for line in lines)
+    assert lines[-1] == "FAIL: Stops: 1 failed, 1 skipped of 2 steps"
+
+
+def test_no_gps_sim(sim_factory: Callable[..., Any], tmp_path: Path) -> None:
+    sim = sim_factory(vehicle="mc", no_gps=True)
+    path = write(tmp_path, "gps.yaml", """steps:
+  - gps: {min_fix: 3d}
+  - return_available
+  - return_altitude: {max_m: 100}
+""")
+    code, doc = check_json(path, sim.connect_url)
+    assert code == 1
+    assert [s["status"] for s in doc["steps"]] == ["fail", "fail", "fail"]
+
+
+def test_no_rtl_sim_falls_back_to_offboard_judgement(
+    sim_factory: Callable[..., Any], tmp_path: Path
+) -> None:
+    """Documented limit: a PX4 whose Return is disabled but which still reports its release and
+    RTL parameters looks like any PX4 to a read-only probe; the step passes on the release."""
+    sim = sim_factory(vehicle="mc", no_rtl=True)
+    path = write(tmp_path, "rtl.yaml", "steps:\n  - return_available\n")
+    code, doc = check_json(path, sim.connect_url)
+    assert code == 0
+    assert "PX4 1.16.0" in doc["steps"][0]["measured"]["return_basis"]
+
+
+def test_params_apply_true_uploads(sim_factory: Callable[..., Any], tmp_path: Path) -> None:
+    sim = sim_factory(vehicle="mc")
+    path = write(tmp_path, "apply.yaml", f"""steps:
+  - params: {{profile: {EXAMPLES / 'profiles' / 'default.yaml'}, apply: true}}
+  - params: {EXAMPLES / 'profiles' / 'default.yaml'}
+""")
+    code, doc = check_json(path, sim.connect_url)
+    assert code == 0, doc
+    assert "applied default.yaml" in doc["steps"][0]["message"]
+    assert sim.param("RTL_RETURN_ALT") == pytest.approx(40.0)
+
+
+def test_no_vehicle_exit_3(tmp_path: Path) -> None:
+    path = write(tmp_path, "x.yaml", "steps:\n  - gps\n")
+    proc = rtlctl("check", str(path), "--connect", "udpin://127.0.0.1:9", "--timeout", "0.5")
+    assert proc.returncode == 3, proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("name", ["preflight.yaml", "post-config.yaml"])
+def test_example_checklists_as_written(
+    sim_factory: Callable[..., Any], name: str, tmp_path: Path
+) -> None:
+    sim = sim_factory(vehicle="mc")
+    checklist = EXAMPLES / "checklists" / name
+    before = rtlctl("check", str(checklist), "--yes", "--json", "--connect", sim.connect_url)
+    assert before.returncode == 1  # the sim boots with PX4's values, not the profile's
+    params = next(s for s in json.loads(before.stdout)["steps"] if s["type"] == "params")
+    assert params["status"] == "fail"
+    applied = rtlctl("set-params", str(EXAMPLES / "profiles" / "default.yaml"), "--yes",
+                     "--connect", sim.connect_url)
+    assert applied.returncode == 0, applied.stderr
+    after = rtlctl("check", str(checklist), "--yes", "--junit", str(tmp_path / "r.xml"),
+                   "--connect", sim.connect_url)
+    assert after.returncode == 0, after.stdout + after.stderr
+    assert after.stdout.splitlines()[-1].startswith("PASS: ")
+    assert ET.parse(tmp_path / "r.xml").getroot().get("failures") == "0"
+
+
+def test_field_check_script(sim_factory: Callable[..., Any], tmp_path: Path) -> None:
+    sim = sim_factory(vehicle="mc")
+    env = dict(os.environ)
+    env["RTLCTL_CONNECT"] = sim.connect_url
+    bindir = tmp_path / "bin"
+    bindir.mkdir()
+    shim = bindir / "rtlctl"
+    shim.write_text(f"#!/bin/sh\nexec {sys.executable} -m rtlctl \"$@\"\n")
+    shim.chmod(0o755)
+    env["PATH"] = f"{bindir}{os.pathsep}{env.get('PATH', '')}"
+    script = EXAMPLES / "field-check.sh"
+    proc = subprocess.run(["bash", str(script)], capture_output=True, text=True, timeout=180,
+                          cwd=tmp_path, env=env)
+    assert proc.returncode == 0, proc.stdout + proc.stderr + (tmp_path / "check.log").read_text()
+    assert proc.stdout.strip().splitlines() == [
+        "GO: profile applied and every preflight step passed"]
+    doc = json.loads((tmp_path / "preflight.json").read_text())
+    assert doc["status"] == "pass"
+    assert ET.parse(tmp_path / "preflight.xml").getroot().get("failures") == "0"
+    # Break it: the verdict line and exit code follow the checklist.
+    assert sim.send("battery 30").startswith("ok")
+    proc = subprocess.run(["bash", str(script)], capture_output=True, text=True, timeout=180,
+                          cwd=tmp_path, env=env)
+    assert proc.returncode == 1
+    assert proc.stdout.strip().startswith("NO-GO: a preflight step failed")
+    assert shutil.which("bash")

@@ -1,0 +1,137 @@
+"""`rtlctl plot`: a synthetic recording (written by rtlctl.record) drawn against its plan."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from rtlctl.plot import planned_from_recording, read_recording, return_start
+from rtlctl.record import COLUMNS, Recorder
+
+REPO = Path(__file__).resolve().parent.parent
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def synthetic_rows() -> list[dict[str, Any]]:
+    """Hover 150 m north at 20 m, then Return: climb to 40, fly home, descend to 15, land."""
+    rows: list[dict[str, Any]] = []
+    t = 0.0
+
+    def add(north: float, up: float, mode: str, phase: str, target: float | None) -> None:
+        nonlocal t
+        row: dict[str, Any] = dict.fromkeys(COLUMNS)
+        row.update(t_s=round(t, 2), north_m=north, east_m=0.3 * (north / 150.0),
+                   distance_m=abs(north), alt_rel_m=up, mode=mode, phase=phase,
+                   target_alt_m=target, planned_return_alt_m=40.0 if mode == "RETURN" else None,
+                   armed=1, fallback=0, ground_speed_m_s=5.0)
+        rows.append(row)
+        t += 0.2
+
+    for _ in range(10):
+        add(150.0, 20.0, "HOLD", "IDLE", None)
+    for k in range(20):
+        add(150.0, 20.0 + k, "RETURN", "CLIMB", 40.0)
+    for k in range(150):
+        add(150.0 - k, 40.0, "RETURN", "RETURN", 40.0)
+    for k in range(25):
+        add(0.0, 40.0 - k, "RETURN", "DESCEND", 15.0)
+    for _ in range(10):
+        add(0.0, 15.0, "RETURN", "HOLD", 15.0)
+    for k in range(16):
+        add(0.0, max(0.0, 15.0 - k), "RETURN", "LAND", 0.0)
+    return rows
+
+
+def write_recording(path: Path) -> Path:
+    with Recorder(path) as rec:
+        for row in synthetic_rows():
+            rec.write(row)
+    return path
+
+
+@pytest.mark.parametrize("suffix", [".csv", ".jsonl"])
+def test_reads_what_record_writes(tmp_path: Path, suffix: str) -> None:
+    rec = read_recording(write_recording(tmp_path / f"flight{suffix}"))
+    assert len(rec) == len(synthetic_rows())
+    start = return_start(rec)
+    assert start == 10
+    planned = planned_from_recording(rec, start)
+    assert planned == [(150.0, 20.0), (150.0, 40.0), (0.0, 40.0), (0.0, 15.0), (0.0, 0.0)]
+
+
+@pytest.mark.parametrize("suffix", [".csv", ".jsonl"])
+def test_cli_writes_a_png(tmp_path: Path, suffix: str) -> None:
+    src = write_recording(tmp_path / f"flight{suffix}")
+    out = tmp_path / "return.png"
+    proc = subprocess.run([sys.executable, "-m", "rtlctl", "plot", str(src), "-o", str(out)],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert f"wrote {out}" in proc.stdout
+    data = out.read_bytes()
+    assert data.startswith(PNG_MAGIC) and len(data) > 20_000  # two panels, lines, legends
+
+
+def test_fresh_plan_from_profile(tmp_path: Path) -> None:
+    src = write_recording(tmp_path / "flight.csv")
+    out = tmp_path / "fresh.png"
+    proc = subprocess.run(
+        [sys.executable, "-m", "rtlctl", "plot", str(src), "-o", str(out), "--rule", "px4-1.16",
+         "--profile", str(REPO / "examples/profiles/default.yaml")],
+        capture_output=True, text=True, timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert out.read_bytes().startswith(PNG_MAGIC)
+
+
+def test_px4_flight_files_plot(tmp_path: Path) -> None:
+    flight = Path("/work/shared/flights/px4-1.16-sih-quad.csv")
+    if not flight.exists():
+        pytest.skip("shared PX4 flights not available here")
+    rec = read_recording(flight)
+    assert return_start(rec) is not None
+
+
+@pytest.mark.parametrize(
+    ("content", "name", "words"),
+    [
+        ("t_s,foo\n1,2\n", "x.csv", "no sample with alt_rel_m"),
+        ('{"t_s": 1}\nnot json\n', "x.jsonl", "x.jsonl line 2: not JSON"),
+    ],
+)
+def test_bad_recordings_exit_2(tmp_path: Path, content: str, name: str, words: str) -> None:
+    path = tmp_path / name
+    path.write_text(content)
+    proc = subprocess.run([sys.executable, "-m", "rtlctl", "plot", str(path), "-o",
+                           str(tmp_path / "o.png")], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert words in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_missing_file_and_bad_output(tmp_path: Path) -> None:
+    proc = subprocess.run([sys.executable, "-m", "rtlctl", "plot", str(tmp_path / "none.csv")],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and "no such file" in proc.stderr
+    src = write_recording(tmp_path / "f.csv")
+    proc = subprocess.run([sys.executable, "-m", "rtlctl", "plot", str(src), "-o", "x.svg"],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and "PNG" in proc.stderr
+
+
+def test_missing_matplotlib_one_line_exit_2(tmp_path: Path) -> None:
+    src = write_recording(tmp_path / "f.csv")
+    code = (
+        "import sys; sys.modules['matplotlib'] = None\n"
+        "from rtlctl.cli import main\n"
+        f"sys.argv = ['rtlctl', 'plot', {str(src)!r}, '-o', {str(tmp_path / 'o.png')!r}]\n"
+        "main()\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "pip install 'rtlctl[plot]'" in lines[0]
+    assert not (tmp_path / "o.png").exists()
