@@ -1,0 +1,91 @@
+"""What a simulated vehicle is asked to be: the options of `rtlctl sim`, as plain data."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from rtlctl.returnlogic import Airframe, Rule, parse_release, rule_for_release, version_for_release
+
+VEHICLES = ("mc", "fw", "vtol")
+PX4_VERSIONS = ("1.11", "1.13", "1.15", "1.16")
+DEFAULT_HOME = (47.397742, 8.545594, 488.0)  # PX4 SITL's default home (Zurich)
+DEFAULT_GCS_PORT = 14540
+
+# Patch release reported in AUTOPILOT_VERSION for each emulated minor release.
+_PATCH = {"1.11": 3, "1.13": 3, "1.15": 4, "1.16": 0}
+
+
+@dataclass
+class SimConfig:
+    vehicle: str = "mc"
+    home: tuple[float, float, float] = DEFAULT_HOME  # lat, lon, alt AMSL
+    start: tuple[float, float, float] | None = None  # north, east, up from home (airborne)
+    no_rtl: bool = False
+    no_gps: bool = False
+    speedup: float = 1.0
+    loss: float = 0.0
+    seed: int = 1
+    latency_ms: float = 0.0
+    gcs_ports: tuple[int, ...] = (DEFAULT_GCS_PORT,)
+    sysid: int = 1
+    px4_version: str = "1.16"
+    params_file: Path | None = None
+    # Where log lines go (one line each, no newline); default prints to stdout.
+    log: Callable[[str], None] | None = field(default=None, repr=False)
+
+    def validate(self) -> None:
+        """Raise ValueError naming the bad option and what is accepted."""
+        if self.vehicle not in VEHICLES:
+            raise ValueError(f"--vehicle {self.vehicle!r}: expected one of {', '.join(VEHICLES)}")
+        if self.px4_version not in PX4_VERSIONS:
+            raise ValueError(
+                f"--px4-version {self.px4_version!r}: expected one of {', '.join(PX4_VERSIONS)}"
+            )
+        if not self.speedup > 0 or self.speedup > 1000:
+            raise ValueError(f"--speedup {self.speedup}: expected a number in (0, 1000]")
+        if not 0.0 <= self.loss < 1.0:
+            raise ValueError(f"--loss {self.loss}: expected a fraction in [0, 1)")
+        if self.latency_ms < 0 or self.latency_ms > 10_000:
+            raise ValueError(f"--latency {self.latency_ms}: expected milliseconds in [0, 10000]")
+        if not 1 <= self.sysid <= 255:
+            raise ValueError(f"--sysid {self.sysid}: expected 1..255")
+        if not self.gcs_ports:
+            raise ValueError("--gcs-port: at least one port is needed")
+        for port in self.gcs_ports:
+            if not 1 <= port <= 65535:
+                raise ValueError(f"--gcs-port {port}: expected 1..65535")
+        lat, lon, _alt = self.home
+        if not (-90 <= lat <= 90 and -180 <= lon <= 180):
+            raise ValueError(f"--home {self.home}: latitude/longitude out of range")
+
+    @property
+    def airframe(self) -> Airframe:
+        return Airframe(self.vehicle)
+
+    @property
+    def rule(self) -> Rule:
+        major, minor = parse_release(self.px4_version)
+        return rule_for_release(major, minor)
+
+    @property
+    def release(self) -> tuple[int, int, int]:
+        major, minor = parse_release(self.px4_version)
+        return major, minor, _PATCH.get(self.px4_version, 0)
+
+    @property
+    def flight_sw_version(self) -> int:
+        return version_for_release(*self.release)
+
+
+def parse_triple(text: str, what: str) -> tuple[float, float, float]:
+    """'47.39,8.54,488' → floats; ValueError naming the option and the expected form."""
+    parts = [p.strip() for p in text.split(",")]
+    if len(parts) != 3:
+        raise ValueError(f"{what} {text!r}: expected three comma-separated numbers")
+    try:
+        a, b, c = (float(p) for p in parts)
+    except ValueError:
+        raise ValueError(f"{what} {text!r}: expected three comma-separated numbers") from None
+    return a, b, c

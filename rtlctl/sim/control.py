@@ -1,0 +1,82 @@
+"""The fault hooks and test probes: one text line in, one text line out.
+
+The same lines work typed on a running `rtlctl sim`'s stdin and through
+`Simulator.control(line)`, so a test and a person poke the vehicle the same way. Replies start
+with `ok`, `error`, `param ` or `{` (JSON), never with a log-line prefix.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from rtlctl.sim.simulator import Simulator
+
+HELP = (
+    "commands: sticks | cut-link SECONDS | battery-critical | battery PERCENT | "
+    "gps FIX SATS HDOP | refuse-next-param [NAME] | clear-home | state | param NAME [VALUE] | "
+    "stats | help"
+)
+
+
+def _num(text: str) -> float:
+    value = float(text)
+    if not math.isfinite(value):
+        raise ValueError(text)
+    return value
+
+
+def run_control(sim: Simulator, line: str) -> str:
+    words = line.strip().split()
+    if not words:
+        return "error empty command; " + HELP
+    cmd, args = words[0].lower(), words[1:]
+    ap = sim.ap
+    try:
+        if cmd == "sticks":
+            outcome = ap.sticks()
+            sim.log(f"sticks -> {outcome}")
+            return f"ok sticks -> {outcome}"
+        if cmd == "cut-link":
+            seconds = _num(args[0]) if args else 5.0
+            sim.cut_link(seconds)
+            return f"ok cut-link {seconds:g}"
+        if cmd == "battery-critical":
+            outcome = ap.battery_critical()
+            sim.log(f"battery-critical -> {outcome}")
+            return f"ok battery-critical -> {outcome}"
+        if cmd == "battery":
+            pct = _num(args[0])
+            ap.set_battery(pct)
+            return f"ok battery {ap.battery_pct:g}"
+        if cmd == "gps":
+            fix, sats, hdop = int(args[0]), int(args[1]), _num(args[2])
+            if sim.cfg.no_gps:
+                return "error gps: started with --no-gps"
+            ap.gps.fix_type, ap.gps.satellites, ap.gps.hdop = fix, sats, hdop
+            return f"ok gps {fix} {sats} {hdop:g}"
+        if cmd == "refuse-next-param":
+            name = args[0] if args else None
+            sim.params.refuse_next(name)
+            return f"ok refuse-next-param {name or 'any'}"
+        if cmd == "clear-home":
+            ap.home.valid = False
+            return "ok clear-home"
+        if cmd == "state":
+            return json.dumps(ap.state_dict(), separators=(",", ":"))
+        if cmd == "stats":
+            return json.dumps(sim.stats(), separators=(",", ":"))
+        if cmd == "param":
+            name = args[0]
+            if name not in sim.params:
+                return f"error unknown parameter {name}"
+            if len(args) > 1:
+                sim.params.set(name, _num(args[1]))
+            return f"param {name} {sim.params.format(name)}"
+        if cmd == "help":
+            return "ok " + HELP
+    except (IndexError, ValueError):
+        return f"error bad arguments for {cmd!r}; {HELP}"
+    return f"error unknown command {cmd!r}; {HELP}"

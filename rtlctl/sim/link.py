@@ -1,0 +1,138 @@
+"""One MAVLink link to one ground station over UDP on 127.0.0.1, with radio-like faults.
+
+PX4 runs one MAVLink instance per ground-station link; the sim does the same, so each link has
+its own socket, sequence numbers, loss, latency and counters. Loss and latency are applied in
+both directions here, so the rest of the sim never has to think about them.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import random
+import socket
+from collections import Counter, deque
+from typing import Any
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from pymavlink.dialects.v20 import common as mavlink
+
+HOST = "127.0.0.1"
+
+
+class _Sink:
+    """File-like target for pymavlink's encoder: hands each packed message to the link."""
+
+    def __init__(self, link: GcsLink) -> None:
+        self._link = link
+
+    def write(self, buf: bytes) -> None:
+        self._link.transmit(bytes(buf))
+
+
+class GcsLink:
+    def __init__(
+        self,
+        gcs_port: int,
+        *,
+        sysid: int,
+        loss: float = 0.0,
+        latency_s: float = 0.0,
+        seed: int = 1,
+        index: int = 0,
+    ) -> None:
+        self.gcs_port = gcs_port
+        self.dest = (HOST, gcs_port)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind((HOST, 0))
+        self.sock.setblocking(False)
+        self.mav: Any = mavlink.MAVLink(_Sink(self), srcSystem=sysid, srcComponent=1)
+        self.mav.robust_parsing = True
+        self._parser: Any = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=1)
+        self._parser.robust_parsing = True
+        self.loss = loss
+        self.latency_s = latency_s
+        self._rng_out = random.Random(seed * 1000 + index * 2)
+        self._rng_in = random.Random(seed * 1000 + index * 2 + 1)
+        self._out: deque[tuple[float, bytes]] = deque()
+        self._in: deque[tuple[float, bytes]] = deque()
+        self.cut_until = 0.0
+        self.now = 0.0  # wall clock, set by the runner before each batch of work
+        self.sent: Counter[str] = Counter()
+        self.received: Counter[str] = Counter()
+        self.dropped_out = 0
+        self.dropped_in = 0
+        self._last_name = ""
+
+    # -- sending ---------------------------------------------------------------------------
+    def send(self, msg: Any) -> None:
+        """Encode and transmit one pymavlink message object."""
+        self._last_name = msg.get_type()
+        self.mav.send(msg)
+
+    def transmit(self, buf: bytes) -> None:
+        self.sent[self._last_name] += 1
+        if self.now < self.cut_until or (self.loss > 0 and self._rng_out.random() < self.loss):
+            self.dropped_out += 1
+            return
+        if self.latency_s > 0:
+            self._out.append((self.now + self.latency_s, buf))
+            return
+        self._sendto(buf)
+
+    def _sendto(self, buf: bytes) -> None:
+        # Nobody listening yet (ICMP unreachable) or buffer full: drop it, as a radio would.
+        with contextlib.suppress(OSError):
+            self.sock.sendto(buf, self.dest)
+
+    # -- receiving -------------------------------------------------------------------------
+    def read_socket(self) -> list[Any]:
+        """Drain the socket; returns messages whose delay has passed."""
+        while True:
+            try:
+                buf, _addr = self.sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:
+                break
+            if self.now < self.cut_until or (self.loss > 0 and self._rng_in.random() < self.loss):
+                self.dropped_in += 1
+                continue
+            self._in.append((self.now + self.latency_s, buf))
+        return self.due_incoming()
+
+    def due_incoming(self) -> list[Any]:
+        msgs: list[Any] = []
+        while self._in and self._in[0][0] <= self.now:
+            _due, buf = self._in.popleft()
+            try:
+                parsed = self._parser.parse_buffer(buf)
+            except Exception:  # a corrupt datagram is dropped, as a radio would
+                continue
+            for m in parsed or []:
+                if m.get_type() == "BAD_DATA":
+                    continue
+                self.received[m.get_type()] += 1
+                msgs.append(m)
+        return msgs
+
+    def flush_outgoing(self) -> None:
+        while self._out and self._out[0][0] <= self.now:
+            _due, buf = self._out.popleft()
+            if self.now < self.cut_until:
+                continue
+            self._sendto(buf)
+
+    def next_due(self) -> float | None:
+        """Wall time at which a delayed packet must move, or None."""
+        dues = [q[0][0] for q in (self._out, self._in) if q]
+        return min(dues) if dues else None
+
+    def cut(self, until_wall: float) -> None:
+        self.cut_until = until_wall
+        self._out.clear()
+        self._in.clear()
+
+    def close(self) -> None:
+        self.sock.close()

@@ -1,0 +1,253 @@
+"""The simulated PX4's parameter table and store.
+
+Boot values are what a PX4 1.16 SIH airframe of each vehicle type boots with (px4-reference.md
+§8), not the metadata defaults, because that is what a user's first `rtlctl params` will see on a
+real SITL. The store behaves as PX4 1.16 was measured to: ranges are not enforced, a write of the
+wrong type is ignored, and INT32 values travel bytewise in the float field.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import struct
+import tempfile
+from collections.abc import Mapping
+from dataclasses import dataclass
+from enum import StrEnum
+from pathlib import Path
+
+# MAV_PARAM_TYPE values used by PX4.
+MAV_PARAM_TYPE_INT32 = 6
+MAV_PARAM_TYPE_REAL32 = 9
+
+
+class ParamType(StrEnum):
+    INT32 = "INT32"
+    FLOAT = "FLOAT"
+
+    @property
+    def mav_type(self) -> int:
+        return MAV_PARAM_TYPE_INT32 if self is ParamType.INT32 else MAV_PARAM_TYPE_REAL32
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    name: str
+    ptype: ParamType
+    mc: float
+    fw: float
+    vtol: float
+
+    def boot_value(self, vehicle: str) -> float:
+        value = {"mc": self.mc, "fw": self.fw, "vtol": self.vtol}[vehicle]
+        return float(int(value)) if self.ptype is ParamType.INT32 else float(value)
+
+
+def _p(
+    name: str, ptype: ParamType, mc: float, fw: float | None = None, vtol: float | None = None
+) -> ParamSpec:
+    return ParamSpec(name, ptype, mc, mc if fw is None else fw, mc if vtol is None else vtol)
+
+
+F, INT = ParamType.FLOAT, ParamType.INT32
+
+# name, type, quad (10040), plane (10041), standard VTOL (10043)
+PARAM_SPECS: tuple[ParamSpec, ...] = (
+    # Return (px4-reference.md §3, boot values §8)
+    _p("RTL_RETURN_ALT", F, 30.0, 100.0, 60.0),
+    _p("RTL_DESCEND_ALT", F, 10.0, 100.0, 30.0),
+    _p("RTL_LAND_DELAY", F, 0.0, -1.0, 0.0),
+    _p("RTL_MIN_DIST", F, 10.0),
+    _p("RTL_CONE_ANG", INT, 45),
+    _p("RTL_LOITER_RAD", F, 80.0),
+    _p("RTL_TYPE", INT, 0, 1, 1),
+    _p("RTL_TIME_FACTOR", F, 1.5),
+    _p("RTL_TIME_MARGIN", F, 100.0),
+    _p("NAV_LOITER_RAD", F, 80.0),
+    _p("NAV_ACC_RAD", F, 2.0, 10.0, 10.0),
+    _p("NAV_MC_ALT_RAD", F, 0.8),
+    _p("NAV_FW_ALT_RAD", F, 10.0),
+    _p("NAV_DLL_ACT", INT, 0),
+    _p("NAV_RCL_ACT", INT, 2),
+    # Commander
+    _p("COM_RC_OVERRIDE", INT, 1),
+    _p("COM_OF_LOSS_T", F, 1.0),
+    _p("COM_OBL_RC_ACT", INT, 0),
+    _p("COM_DISARM_LAND", F, 2.0),
+    _p("COM_DISARM_PRFLT", F, 10.0),
+    _p("COM_DL_LOSS_T", F, 10.0),
+    _p("COM_LOW_BAT_ACT", INT, 0),
+    _p("COM_ARM_WO_GPS", INT, 1),
+    _p("BAT_LOW_THR", F, 0.15),
+    _p("BAT_CRIT_THR", F, 0.07),
+    _p("BAT_EMERGEN_THR", F, 0.05),
+    # Geofence (read by checks; the sim does not enforce it)
+    _p("GF_ACTION", INT, 2),
+    _p("GF_MAX_HOR_DIST", F, 0.0),
+    _p("GF_MAX_VER_DIST", F, 0.0),
+    # Mission / takeoff
+    _p("MIS_TAKEOFF_ALT", F, 2.5, 40.0, 2.5),
+    # Multicopter position control (flight model limits)
+    _p("MPC_XY_CRUISE", F, 5.0),
+    _p("MPC_XY_VEL_MAX", F, 12.0),
+    _p("MPC_ACC_HOR", F, 3.0),
+    _p("MPC_Z_VEL_MAX_UP", F, 3.0),
+    _p("MPC_Z_VEL_MAX_DN", F, 1.5),
+    _p("MPC_Z_V_AUTO_UP", F, 3.0),
+    _p("MPC_Z_V_AUTO_DN", F, 1.5),
+    _p("MPC_TKO_SPEED", F, 1.5),
+    _p("MPC_LAND_SPEED", F, 0.7),
+    _p("MPC_LAND_ALT1", F, 10.0),
+    _p("MPC_LAND_ALT2", F, 5.0),
+    # Fixed-wing (flight model limits)
+    _p("FW_AIRSPD_TRIM", F, 15.0, 14.0, 10.0),
+    _p("FW_AIRSPD_MIN", F, 10.0, 10.0, 7.0),
+    _p("FW_AIRSPD_MAX", F, 20.0),
+    _p("FW_T_CLMB_MAX", F, 5.0),
+    _p("FW_T_SINK_MAX", F, 5.0),
+    _p("FW_T_SINK_MIN", F, 2.0),
+    _p("FW_R_LIM", F, 50.0),
+    # VTOL
+    _p("VT_F_TRANS_DUR", F, 5.0),
+    _p("VT_B_TRANS_DUR", F, 4.0),
+    _p("VT_TYPE", INT, 2),
+    # System
+    _p("MAV_SYS_ID", INT, 1),
+    _p("MAV_TYPE", INT, 2, 1, 22),
+    _p("SYS_AUTOSTART", INT, 10040, 10041, 10043),
+    _p("SYS_HITL", INT, 0),
+)
+
+SPECS_BY_NAME: dict[str, ParamSpec] = {s.name: s for s in PARAM_SPECS}
+
+
+def encode_value(value: float, ptype: ParamType) -> float:
+    """PX4's bytewise encoding: an INT32's four bytes travel as the float's bytes."""
+    if ptype is ParamType.INT32:
+        return float(struct.unpack("<f", struct.pack("<i", int(value)))[0])
+    return float(value)
+
+
+def decode_value(raw: float, ptype: ParamType) -> float:
+    if ptype is ParamType.INT32:
+        return float(struct.unpack("<i", struct.pack("<f", raw))[0])
+    # Store what a float32 can hold, as PX4 does.
+    return float(struct.unpack("<f", struct.pack("<f", raw))[0]) if math.isfinite(raw) else raw
+
+
+class SetOutcome(StrEnum):
+    STORED = "stored"
+    IGNORED = "ignored"  # wrong type: PX4 keeps the value and echoes it
+    REFUSED = "refused"  # a fault hook told the store to drop this write
+    UNKNOWN = "unknown"  # no such parameter: PX4 does not answer
+
+
+class ParamStore:
+    """Values by name in PX4's order (sorted by name), optionally persisted to a JSON file."""
+
+    def __init__(
+        self, vehicle: str, sysid: int = 1, path: Path | None = None, px4_version: str = "1.16"
+    ) -> None:
+        names = sorted(SPECS_BY_NAME)
+        old = px4_version == "1.11"
+        if old:  # RTL_LOITER_RAD arrived in v1.12
+            names.remove("RTL_LOITER_RAD")
+        self._names = names
+        self._index = {n: i for i, n in enumerate(self._names)}
+        self._values: dict[str, float] = {n: SPECS_BY_NAME[n].boot_value(vehicle) for n in names}
+        self._values["MAV_SYS_ID"] = float(sysid)
+        if old:  # metadata defaults that changed after v1.11 (px4-reference.md §3)
+            self._values.update(RTL_CONE_ANG=0.0, RTL_MIN_DIST=5.0, NAV_LOITER_RAD=50.0)
+            self._values["RTL_LAND_DELAY"] = -1.0
+        self._path = path
+        self._refuse_next: str | None = None  # "" = any name
+        if path is not None and path.exists():
+            self._load(path)
+
+    # -- reading ---------------------------------------------------------------------------
+    @property
+    def names(self) -> list[str]:
+        return list(self._names)
+
+    def __len__(self) -> int:
+        return len(self._names)
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._values
+
+    def get(self, name: str) -> float:
+        return self._values[name]
+
+    def index_of(self, name: str) -> int:
+        return self._index[name]
+
+    def name_at(self, index: int) -> str | None:
+        return self._names[index] if 0 <= index < len(self._names) else None
+
+    def ptype(self, name: str) -> ParamType:
+        return SPECS_BY_NAME[name].ptype
+
+    def snapshot(self) -> dict[str, float]:
+        return dict(self._values)
+
+    def as_mapping(self) -> Mapping[str, float]:
+        return self._values
+
+    def format(self, name: str) -> str:
+        value = self._values[name]
+        if self.ptype(name) is ParamType.INT32:
+            return str(int(value))
+        return repr(float(value))
+
+    # -- writing ---------------------------------------------------------------------------
+    def refuse_next(self, name: str | None) -> None:
+        self._refuse_next = name or ""
+
+    def set_from_mavlink(self, name: str, raw: float, mav_type: int) -> tuple[SetOutcome, float]:
+        """Apply a PARAM_SET; returns the outcome and the value to echo (decoded)."""
+        if name not in self._values:
+            return SetOutcome.UNKNOWN, math.nan
+        ptype = self.ptype(name)
+        sent = decode_value(raw, ptype) if mav_type == ptype.mav_type else math.nan
+        if self._refuse_next is not None and self._refuse_next in ("", name):
+            self._refuse_next = None
+            return SetOutcome.REFUSED, self._values[name]
+        if mav_type != ptype.mav_type:
+            return SetOutcome.IGNORED, self._values[name]
+        self.set(name, sent)
+        return SetOutcome.STORED, self._values[name]
+
+    def set(self, name: str, value: float) -> None:
+        ptype = self.ptype(name)
+        self._values[name] = float(int(value)) if ptype is ParamType.INT32 else float(value)
+        if self._path is not None:
+            self._save(self._path)
+
+    # -- persistence -----------------------------------------------------------------------
+    def _load(self, path: Path) -> None:
+        try:
+            data = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            return
+        if not isinstance(data, dict):
+            return
+        for name, value in data.items():
+            if name in self._values and isinstance(value, int | float):
+                ptype = self.ptype(name)
+                self._values[name] = float(int(value)) if ptype is ParamType.INT32 else float(value)
+
+    def _save(self, path: Path) -> None:
+        data: dict[str, float | int | None] = {}
+        for name in self._names:
+            v = self._values[name]
+            if self.ptype(name) is ParamType.INT32:
+                data[name] = int(v)
+            else:
+                data[name] = v if math.isfinite(v) else None
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=str(path.parent), prefix=".params-", suffix=".json")
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            json.dump(data, fh, indent=1, sort_keys=True)
+        os.replace(tmp, path)

@@ -1,0 +1,387 @@
+"""The running simulated vehicle: one thread, one selector loop, links + autopilot + streams.
+
+One loop does everything (read packets, step physics in fixed simulated steps, send streams,
+release delayed packets) and sleeps until the next thing is due, so the sim costs little CPU
+at any speedup. The public API is `Simulator(cfg).start()/stop()/control(line)`.
+"""
+
+from __future__ import annotations
+
+import math
+import selectors
+import sys
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from rtlctl.sim.autopilot import Autopilot
+from rtlctl.sim.commands import (
+    Command,
+    CommandHandler,
+    from_command_int,
+    from_command_long,
+    result_name,
+)
+from rtlctl.sim.config import SimConfig
+from rtlctl.sim.link import GcsLink
+from rtlctl.sim.offboard import Setpoint, SetpointKind, wants_position, wants_velocity, yaw_of
+from rtlctl.sim.params import ParamStore, ParamType, SetOutcome, decode_value
+from rtlctl.sim.telemetry import MessageBuilder, StreamSchedule
+
+M = mavlink
+WALL_TICK_S = 0.02  # physics runs at least this often in wall time
+_print_lock = threading.Lock()
+
+
+def _print_line(line: str) -> None:
+    with _print_lock:
+        sys.stdout.write(line + "\n")
+        sys.stdout.flush()
+
+
+class Simulator:
+    def __init__(self, cfg: SimConfig) -> None:
+        cfg.validate()
+        self.cfg = cfg
+        self._out: Callable[[str], None] = cfg.log or _print_line
+        self.params = ParamStore(cfg.vehicle, cfg.sysid, cfg.params_file, cfg.px4_version)
+        self.ap = Autopilot(cfg, self.params, log=self.log, say=self._statustext)
+        self.builder = MessageBuilder(self.ap, self.params)
+        self.links: list[GcsLink] = []
+        self.schedules: list[StreamSchedule] = []
+        self._pending_texts: list[Any] = []
+        self._current: int | None = None  # index of the link whose message is being handled
+        self._lock = threading.RLock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._wall0 = time.monotonic()
+        self._sim_debt = 0.0
+        self._last_phys = self._wall0
+        self._link_cut = False
+        self.phys_dt = 0.02 if cfg.speedup <= 25 else 0.05
+        self.commands = CommandHandler(
+            self.ap, send_message=self._send_requested, set_interval=self._set_interval
+        )
+
+    # -- lifecycle -------------------------------------------------------------------------
+    @property
+    def connect_url(self) -> str:
+        return f"udpin://127.0.0.1:{self.cfg.gcs_ports[0]}"
+
+    def startup_line(self) -> str:
+        dests = ", ".join(f"127.0.0.1:{p}" for p in self.cfg.gcs_ports)
+        return (
+            f"rtlctl sim: PX4 {self.cfg.px4_version} {self.cfg.vehicle} sysid {self.cfg.sysid} "
+            f"sending to {dests} -- connect with --connect {self.connect_url}"
+        )
+
+    def start(self) -> Simulator:
+        if self._thread is not None:
+            return self
+        cfg = self.cfg
+        now = time.monotonic()
+        self._wall0 = self._last_phys = now
+        for i, port in enumerate(cfg.gcs_ports):
+            link = GcsLink(
+                port, sysid=cfg.sysid, loss=cfg.loss, latency_s=cfg.latency_ms / 1000.0,
+                seed=cfg.seed, index=i,
+            )
+            self.links.append(link)
+            self.schedules.append(StreamSchedule(now))
+        self.ap.wall = 0.0
+        self._thread = threading.Thread(target=self._run, name="rtlctl-sim", daemon=True)
+        self.log(self.startup_line())
+        self.log(f"mode {self.ap.mode.px4_name}")
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5)
+            self._thread = None
+        for link in self.links:
+            link.close()
+        self.links.clear()
+
+    def __enter__(self) -> Simulator:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def log(self, line: str) -> None:
+        self._out(line)
+
+    def wall_elapsed(self) -> float:
+        return time.monotonic() - self._wall0
+
+    # -- control channel -------------------------------------------------------------------
+    def control(self, line: str) -> str:
+        from rtlctl.sim.control import run_control
+
+        with self._lock:
+            self._sync_clock(time.monotonic())
+            return run_control(self, line)
+
+    def cut_link(self, seconds: float) -> None:
+        until = time.monotonic() + max(0.0, seconds)
+        for link in self.links:
+            link.cut(until)
+        if not self._link_cut:
+            self._link_cut = True
+            self.log("link cut")
+
+    # -- the loop --------------------------------------------------------------------------
+    def _run(self) -> None:
+        sel = selectors.DefaultSelector()
+        for i, link in enumerate(self.links):
+            sel.register(link.sock, selectors.EVENT_READ, i)
+        try:
+            while not self._stop.is_set():
+                timeout = self._next_wakeup() - time.monotonic()
+                events = sel.select(max(0.0, min(timeout, 0.05)))
+                with self._lock:
+                    now = time.monotonic()
+                    self._sync_clock(now)
+                    for key, _mask in events:
+                        idx = int(key.data)
+                        for msg in self.links[idx].read_socket():
+                            self._handle(idx, msg)
+                    for idx, link in enumerate(self.links):
+                        for msg in link.due_incoming():
+                            self._handle(idx, msg)
+                    self._physics(now)
+                    self._check_link(now)
+                    self._send_streams(now)
+                    self._flush_texts()
+                    for link in self.links:
+                        link.flush_outgoing()
+        except Exception as exc:  # keep one line, never a silent dead vehicle
+            self.log(f"error: simulator loop crashed: {exc!r}")
+            raise
+        finally:
+            sel.close()
+
+    def _sync_clock(self, now: float) -> None:
+        self.ap.wall = now - self._wall0
+        for link in self.links:
+            link.now = now
+
+    def _next_wakeup(self) -> float:
+        t = self._last_phys + WALL_TICK_S
+        for sched in self.schedules:
+            t = min(t, sched.next_time())
+        for link in self.links:
+            due = link.next_due()
+            if due is not None:
+                t = min(t, due)
+        return t
+
+    def _physics(self, now: float) -> None:
+        elapsed = now - self._last_phys
+        if elapsed < WALL_TICK_S * 0.5:
+            return
+        self._last_phys = now
+        self._sim_debt += min(elapsed, 0.5) * self.cfg.speedup
+        steps = 0
+        while self._sim_debt >= self.phys_dt and steps < 5000:
+            self.ap.step(self.phys_dt)
+            self._sim_debt -= self.phys_dt
+            steps += 1
+
+    def step_sim(self, seconds: float) -> None:
+        """Advance simulated time by `seconds` without waiting (in-process tests)."""
+        with self._lock:
+            self._sync_clock(time.monotonic())
+            n = int(seconds / self.phys_dt + 0.5)
+            for _ in range(n):
+                self.ap.step(self.phys_dt)
+
+    def _check_link(self, now: float) -> None:
+        if self._link_cut and all(now >= link.cut_until for link in self.links):
+            self._link_cut = False
+            self.log("link restored")
+
+    # -- sending ---------------------------------------------------------------------------
+    def _send_streams(self, now: float) -> None:
+        self.builder.new_tick()
+        if self.ap.rc_moved_wall is not None:
+            for sched in self.schedules:
+                sched.enable(M.MAVLINK_MSG_ID_RC_CHANNELS, 5.0, now)
+        for link, sched in zip(self.links, self.schedules, strict=True):
+            for msg_id in sched.due(now):
+                msg = self.builder.build(msg_id)
+                if msg is not None:
+                    link.send(msg)
+
+    def _statustext(self, text: str, severity: int) -> None:
+        self.log(f"statustext {text}")
+        self._pending_texts.append(self.builder.statustext(text, severity))
+
+    def _flush_texts(self) -> None:
+        texts, self._pending_texts = self._pending_texts, []
+        for msg in texts:
+            for link in self.links:
+                link.send(msg)
+
+    def _reply(self, idx: int, msg: Any) -> None:
+        self.links[idx].send(msg)
+
+    def _send_requested(self, msg_id: int) -> bool:
+        idx = self._current
+        if idx is None or not self.builder.known(msg_id):
+            return False
+        self.builder.new_tick()
+        msg = self.builder.build(msg_id)
+        if msg is None:
+            return False
+        self._reply(idx, msg)
+        return True
+
+    def _set_interval(self, msg_id: int, interval_us: float) -> bool:
+        idx = self._current
+        if idx is None:
+            return False
+        return self.schedules[idx].set_interval(msg_id, interval_us, time.monotonic())
+
+    # -- receiving -------------------------------------------------------------------------
+    def _for_us(self, msg: Any) -> bool:
+        target = getattr(msg, "target_system", 0)
+        return target in (0, self.cfg.sysid)
+
+    def _handle(self, idx: int, msg: Any) -> None:
+        kind = msg.get_type()
+        if not self._for_us(msg):
+            return  # MAVSDK with udpin sends to every endpoint it heard: filter on target
+        if kind in ("COMMAND_LONG", "COMMAND_INT"):
+            if msg.target_component not in (0, 1):
+                return
+            cmd = from_command_long(msg) if kind == "COMMAND_LONG" else from_command_int(msg)
+            self._command(idx, msg, cmd)
+        elif kind == "PARAM_REQUEST_LIST":
+            for name in self.params.names:
+                self._reply(idx, self.builder.param_value(name))
+        elif kind == "PARAM_REQUEST_READ":
+            self._param_read(idx, msg)
+        elif kind == "PARAM_SET":
+            self._param_set(msg)
+        elif kind in ("SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT"):
+            self._setpoint(kind, msg)
+        elif kind == "MISSION_REQUEST_LIST":
+            mission_type = getattr(msg, "mission_type", 0)
+            src = (msg.get_srcSystem(), msg.get_srcComponent())
+            self._reply(idx, M.MAVLink_mission_count_message(*src, 0, mission_type))
+
+    def _command(self, idx: int, msg: Any, cmd: Command) -> None:
+        self._current = idx
+        try:
+            result = self.commands.handle(cmd)
+        finally:
+            self._current = None
+        src_sys, src_comp = msg.get_srcSystem(), msg.get_srcComponent()
+        ack = M.MAVLink_command_ack_message(cmd.command, result, 0, 0, src_sys, src_comp)
+        self._reply(idx, ack)
+        self.log(f"cmd {cmd.name} from {src_sys}/{src_comp} -> {result_name(result)}")
+
+    def _param_read(self, idx: int, msg: Any) -> None:
+        name: str | None
+        if msg.param_index >= 0:
+            name = self.params.name_at(int(msg.param_index))
+        else:
+            name = str(msg.param_id)
+        if name is not None and name in self.params:
+            self._reply(idx, self.builder.param_value(name))
+
+    def _param_set(self, msg: Any) -> None:
+        name = str(msg.param_id)
+        outcome, value = self.params.set_from_mavlink(name, float(msg.param_value), msg.param_type)
+        if outcome is SetOutcome.UNKNOWN:
+            self.log(f"param_set {name} ? -> ignored (unknown)")
+            return
+        ptype = self.params.ptype(name)
+        raw = float(msg.param_value)
+        same_type = msg.param_type == ptype.mav_type
+        sent = decode_value(raw, ptype) if same_type else raw
+        as_int = same_type and ptype is ParamType.INT32 and math.isfinite(sent)
+        shown = str(int(sent)) if as_int else repr(sent)
+        self.log(f"param_set {name} {shown} -> {outcome.value}")
+        del value
+        param_msg = self.builder.param_value(name)
+        for link in self.links:
+            link.send(param_msg)
+
+    def _setpoint(self, kind: str, msg: Any) -> None:
+        ap = self.ap
+        mask = int(msg.type_mask)
+        yaw = yaw_of(msg)
+        if kind == "SET_POSITION_TARGET_LOCAL_NED":
+            frame = int(msg.coordinate_frame)
+            vn, ve, vd = float(msg.vx), float(msg.vy), float(msg.vz)
+            if frame in (M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED, M.MAV_FRAME_BODY_FRD):
+                c, s = math.cos(ap.model.state.yaw), math.sin(ap.model.state.yaw)
+                vn, ve = c * vn - s * ve, s * vn + c * ve
+            if wants_position(mask):
+                x, y, z = float(msg.x), float(msg.y), float(msg.z)
+                if frame in (M.MAV_FRAME_LOCAL_OFFSET_NED, M.MAV_FRAME_BODY_OFFSET_NED):
+                    st = ap.model.state
+                    x, y, z = st.n + x, st.e + y, -st.up + z
+                sp = Setpoint(SetpointKind.POSITION, x, y, -z, yaw_rad=yaw)
+            elif wants_velocity(mask):
+                sp = Setpoint(SetpointKind.VELOCITY, vn=vn, ve=ve, vu=-vd, yaw_rad=yaw)
+            else:
+                return
+        else:
+            frame = int(msg.coordinate_frame)
+            if wants_position(mask):
+                lat, lon = msg.lat_int * 1e-7, msg.lon_int * 1e-7
+                if frame in (M.MAV_FRAME_GLOBAL_INT, M.MAV_FRAME_GLOBAL):
+                    up = float(msg.alt) - ap.alt0
+                else:  # PX4 takes "relative" as relative to the estimator origin
+                    up = float(msg.alt)
+                n, e, _ = ap.to_local(lat, lon, ap.alt0)
+                sp = Setpoint(SetpointKind.POSITION, n, e, up, yaw_rad=yaw)
+            elif wants_velocity(mask):
+                sp = Setpoint(
+                    SetpointKind.VELOCITY, vn=float(msg.vx), ve=float(msg.vy), vu=-float(msg.vz),
+                    yaw_rad=yaw,
+                )
+            else:
+                return
+        ap.offboard.record(ap.wall, sp)
+
+    # -- reports ---------------------------------------------------------------------------
+    def stats(self) -> dict[str, object]:
+        sent: dict[str, int] = {}
+        received: dict[str, int] = {}
+        per_link = []
+        for link in self.links:
+            for k, v in link.sent.items():
+                sent[k] = sent.get(k, 0) + v
+            for k, v in link.received.items():
+                received[k] = received.get(k, 0) + v
+            per_link.append(
+                {
+                    "gcs_port": link.gcs_port,
+                    "sent": dict(link.sent),
+                    "received": dict(link.received),
+                    "dropped_out": link.dropped_out,
+                    "dropped_in": link.dropped_in,
+                }
+            )
+        off = self.ap.offboard.stats()
+        last = off.get("last_rx_wall_s")
+        off["last_setpoint_age_s"] = (
+            round(self.ap.wall - float(last), 3) if isinstance(last, float) else None
+        )
+        return {
+            "wall_s": round(self.ap.wall, 3),
+            "sim_time_s": round(self.ap.sim_time, 3),
+            "sent": sent,
+            "received": received,
+            "links": per_link,
+            "offboard": off,
+        }

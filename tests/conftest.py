@@ -1,0 +1,270 @@
+"""Shared test fixtures: free ports and `rtlctl sim` as a subprocess.
+
+Every process a test starts is stopped by its fixture. See /work/notes/sim-ready.md.
+
+    def test_x(sim_factory):
+        sim = sim_factory(vehicle="mc", start=(0, 0, 20), speedup=10)
+        sim.connect_url                     # "udpin://127.0.0.1:<port>" for MAVSDK
+        sim.send("state")                   # one reply line (JSON for state/stats)
+        sim.state()["mode"]                 # parsed `state`
+        sim.wait_for(r"^mode AUTO\\.RTL", 10)  # a log line (searched from `since`, default 0)
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import queue
+import re
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Callable, Iterator, Sequence
+from pathlib import Path
+from typing import Any, TypeVar
+
+import pytest
+
+T = TypeVar("T")
+
+_handed_out: set[int] = set()
+_port_lock = threading.Lock()
+
+REPO = Path(__file__).resolve().parent.parent
+_REPLY = re.compile(r"^(ok\b|error\b|param \S+ |\{)")
+
+
+def free_udp_port() -> int:
+    """A UDP port on 127.0.0.1 that is free now and not handed out before in this process."""
+    for _ in range(200):
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.bind(("127.0.0.1", 0))
+            port = int(s.getsockname()[1])
+        with _port_lock:
+            if port not in _handed_out:
+                _handed_out.add(port)
+                return port
+    raise RuntimeError("no free UDP port on 127.0.0.1")
+
+
+def wait_until(
+    predicate: Callable[[], T], timeout_s: float = 10.0, interval_s: float = 0.05, what: str = ""
+) -> T:
+    """Poll until `predicate()` is truthy; return its value. Raises AssertionError on timeout."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        value = predicate()
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout_s:g} s waiting for {what or predicate}")
+        time.sleep(interval_s)
+
+
+class SimProcess:
+    """`python -m rtlctl sim ...` with its stdin (control) and stdout (log) piped."""
+
+    STARTUP = re.compile(r"^rtlctl sim: .*--connect (\S+)")
+
+    def __init__(self, args: Sequence[str], gcs_ports: Sequence[int]) -> None:
+        self.args = list(args)
+        self.gcs_ports = list(gcs_ports)
+        self.gcs_port = self.gcs_ports[0]
+        self.connect_url = f"udpin://127.0.0.1:{self.gcs_port}"
+        self._lines: list[str] = []
+        self._cond = threading.Condition()
+        self._replies: queue.Queue[str] = queue.Queue()
+        self._send_lock = threading.Lock()
+        self._stderr = tempfile.TemporaryFile(mode="w+")  # noqa: SIM115 - lives as long as the process
+        env = dict(os.environ)
+        env["PYTHONUNBUFFERED"] = "1"
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "rtlctl", "sim", *self.args],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=self._stderr,
+            text=True,
+            bufsize=1,
+            cwd=str(REPO),
+            env=env,
+        )
+        self._reader = threading.Thread(target=self._read, daemon=True, name="sim-stdout")
+        self._reader.start()
+        self.returncode: int | None = None
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for raw in self.proc.stdout:
+            line = raw.rstrip("\n")
+            if _REPLY.match(line):
+                self._replies.put(line)
+            with self._cond:
+                self._lines.append(line)
+                self._cond.notify_all()
+        with self._cond:
+            self._cond.notify_all()
+
+    # -- log ------------------------------------------------------------------------------
+    def log_lines(self) -> list[str]:
+        with self._cond:
+            return list(self._lines)
+
+    def mark(self) -> int:
+        """Index to pass as `since` to wait only for lines logged from now on."""
+        with self._cond:
+            return len(self._lines)
+
+    def wait_for(self, regex: str, timeout_s: float = 10.0, since: int = 0) -> str:
+        """The first log line at index >= `since` matching `regex` (re.search)."""
+        pattern = re.compile(regex)
+        deadline = time.monotonic() + timeout_s
+        with self._cond:
+            i = since
+            while True:
+                while i < len(self._lines):
+                    if pattern.search(self._lines[i]):
+                        return self._lines[i]
+                    i += 1
+                left = deadline - time.monotonic()
+                if left <= 0 or (self.proc.poll() is not None and i >= len(self._lines)):
+                    tail = "\n".join(self._lines[-15:])
+                    raise AssertionError(
+                        f"sim log never matched {regex!r} within {timeout_s:g} s; last lines:\n"
+                        f"{tail}\nstderr:\n{self.stderr()}"
+                    )
+                self._cond.wait(min(left, 0.2))
+
+    def stderr(self) -> str:
+        try:
+            self._stderr.seek(0)
+            return self._stderr.read()[-4000:]
+        except (OSError, ValueError):
+            return ""
+
+    # -- control --------------------------------------------------------------------------
+    def send(self, line: str, timeout_s: float = 10.0) -> str:
+        """Send one control line on stdin; return its one-line reply."""
+        with self._send_lock:
+            while not self._replies.empty():
+                self._replies.get_nowait()
+            assert self.proc.stdin is not None
+            self.proc.stdin.write(line.rstrip("\n") + "\n")
+            self.proc.stdin.flush()
+            try:
+                return self._replies.get(timeout=timeout_s)
+            except queue.Empty:
+                raise AssertionError(
+                    f"sim gave no reply to {line!r} in {timeout_s:g} s; stderr:\n{self.stderr()}"
+                ) from None
+
+    def state(self) -> dict[str, Any]:
+        return dict(json.loads(self.send("state")))
+
+    def stats(self) -> dict[str, Any]:
+        return dict(json.loads(self.send("stats")))
+
+    def param(self, name: str) -> float:
+        reply = self.send(f"param {name}")
+        parts = reply.split()
+        assert parts[0] == "param", reply
+        return float(parts[2])
+
+    # -- lifecycle ------------------------------------------------------------------------
+    def wait_started(self, timeout_s: float = 15.0) -> None:
+        self.wait_for(self.STARTUP.pattern, timeout_s)
+
+    def stop(self) -> int | None:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout=5)
+        self.returncode = self.proc.returncode
+        for f in (self.proc.stdin,):
+            try:
+                if f is not None:
+                    f.close()
+            except OSError:
+                pass
+        self._reader.join(timeout=2)
+        if self.proc.stdout is not None:
+            self.proc.stdout.close()
+        self._stderr.close()
+        return self.returncode
+
+
+def sim_args(
+    *,
+    vehicle: str = "mc",
+    start: tuple[float, float, float] | None = None,
+    no_rtl: bool = False,
+    no_gps: bool = False,
+    speedup: float = 10.0,
+    loss: float = 0.0,
+    seed: int = 1,
+    latency_ms: float = 0,
+    px4_version: str = "1.16",
+    params_file: str | Path | None = None,
+    gcs_ports: Sequence[int] = (),
+    sysid: int = 1,
+    extra_args: Sequence[str] = (),
+) -> list[str]:
+    args = ["--vehicle", vehicle, "--speedup", f"{speedup:g}", "--px4-version", px4_version]
+    if start is not None:
+        args += ["--start", ",".join(f"{v:g}" for v in start)]
+    if no_rtl:
+        args.append("--no-rtl")
+    if no_gps:
+        args.append("--no-gps")
+    if loss:
+        args += ["--loss", f"{loss:g}", "--seed", str(seed)]
+    if latency_ms:
+        args += ["--latency", f"{latency_ms:g}"]
+    if params_file is not None:
+        args += ["--params-file", str(params_file)]
+    for port in gcs_ports:
+        args += ["--gcs-port", str(port)]
+    if sysid != 1:
+        args += ["--sysid", str(sysid)]
+    return args + list(extra_args)
+
+
+def start_sim(
+    *, gcs_ports: Sequence[int] | None = None, **kwargs: Any
+) -> SimProcess:
+    ports = list(gcs_ports) if gcs_ports else [free_udp_port()]
+    proc = SimProcess(sim_args(gcs_ports=ports, **kwargs), ports)
+    try:
+        proc.wait_started()
+    except BaseException:
+        proc.stop()
+        raise
+    return proc
+
+
+@pytest.fixture
+def sim_factory() -> Iterator[Callable[..., SimProcess]]:
+    """Start `rtlctl sim` subprocesses (kwargs as `sim_args`); all are stopped at teardown."""
+    started: list[SimProcess] = []
+
+    def factory(**kwargs: Any) -> SimProcess:
+        proc = start_sim(**kwargs)
+        started.append(proc)
+        return proc
+
+    yield factory
+    for proc in reversed(started):
+        proc.stop()
+
+
+@pytest.fixture
+def sim(sim_factory: Callable[..., SimProcess]) -> SimProcess:
+    """A default multicopter on the ground (speedup 10)."""
+    return sim_factory()
+

@@ -1,0 +1,107 @@
+"""A small real-MAVSDK client for the sim's tests (not the adapter: these pin the sim itself).
+
+    async with mavsdk_client(sim.connect_url) as c:
+        await c.action.arm()
+
+The loop gets a daemon-thread default executor (mavsdk4-notes.md pitfall 1) and MAVSDK's own log
+is swallowed. Plugins are released before `Mavsdk.destroy()`.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import concurrent.futures
+import contextlib
+import threading
+from collections.abc import AsyncIterator, Awaitable, Callable
+from dataclasses import dataclass
+from typing import Any, TypeVar
+
+from mavsdk.asyncio import ComponentType, Configuration, Mavsdk, System
+from mavsdk.asyncio.plugins.action import ActionAsync
+from mavsdk.asyncio.plugins.offboard import OffboardAsync
+from mavsdk.asyncio.plugins.param import ParamAsync
+from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+T = TypeVar("T")
+
+
+class _DaemonExecutor(concurrent.futures.ThreadPoolExecutor):
+    """One daemon thread per call: a MAVSDK call still blocked at exit never holds the process."""
+
+    def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> Any:
+        future: concurrent.futures.Future[Any] = concurrent.futures.Future()
+
+        def run() -> None:
+            if not future.set_running_or_notify_cancel():
+                return
+            try:
+                future.set_result(fn(*args, **kwargs))
+            except BaseException as exc:
+                future.set_exception(exc)
+
+        threading.Thread(target=run, name="test-mavsdk-call", daemon=True).start()
+        return future
+
+    def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
+        return None
+
+
+def _silence() -> None:
+    try:
+        from rtlctl.vehicle import logsink
+
+        logsink.install()
+    except Exception:  # adapter not importable: install our own swallow-all callback once
+        import mavsdk
+
+        if not getattr(_silence, "done", False):
+            mavsdk.log_subscribe(lambda *_a: True)
+            _silence.done = True  # type: ignore[attr-defined]
+
+
+@dataclass
+class Client:
+    mavsdk: Mavsdk
+    system: System
+    action: ActionAsync
+    param: ParamAsync
+    telemetry: TelemetryAsync
+    offboard: OffboardAsync
+
+    async def wait(
+        self, get: Callable[[], Awaitable[T]], ok: Callable[[T], bool], timeout_s: float = 20.0
+    ) -> T:
+        """Poll a cached getter until `ok(value)`; raise AssertionError on timeout."""
+        deadline = asyncio.get_running_loop().time() + timeout_s
+        last: Any = None
+        while True:
+            with contextlib.suppress(Exception):
+                last = await get()
+                if ok(last):
+                    return last  # type: ignore[no-any-return]
+            if asyncio.get_running_loop().time() > deadline:
+                raise AssertionError(f"timed out after {timeout_s} s; last value {last!r}")
+            await asyncio.sleep(0.05)
+
+
+@contextlib.asynccontextmanager
+async def mavsdk_client(url: str, timeout_s: float = 15.0) -> AsyncIterator[Client]:
+    _silence()
+    loop = asyncio.get_running_loop()
+    loop.set_default_executor(_DaemonExecutor())
+    m = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    plugins: list[Any] = []
+    try:
+        await m.add_any_connection(url)
+        system = await m.first_autopilot(timeout_s=timeout_s)
+        assert system is not None, f"no autopilot heard on {url}"
+        action, param = ActionAsync(system), ParamAsync(system)
+        telemetry, offboard = TelemetryAsync(system), OffboardAsync(system)
+        plugins = [offboard, telemetry, param, action]
+        yield Client(m, system, action, param, telemetry, offboard)
+    finally:
+        for p in plugins:
+            with contextlib.suppress(Exception):
+                p.destroy()
+        m.destroy()

@@ -1,0 +1,69 @@
+"""The sim as MAVSDK sees it: discovery, parameters, commands' acks, several ground stations."""
+
+from __future__ import annotations
+
+import pytest
+from mavsdk.asyncio.plugins.param import ParamError
+
+from rtlctl.sim.params import PARAM_SPECS, ParamType
+from tests.conftest import SimProcess
+from tests.mavsdk_client import mavsdk_client
+
+
+@pytest.mark.parametrize(("vehicle", "vtype"), [("mc", "MULTICOPTER"), ("fw", "FIXED_WING")])
+async def test_discovered_as_px4(sim_factory, vehicle: str, vtype: str) -> None:
+    sim = sim_factory(vehicle=vehicle)
+    async with mavsdk_client(sim.connect_url) as c:
+        assert (await c.system.autopilot_type()).name == "PX4"
+        assert (await c.system.vehicle_type()).name == vtype
+        mode = await c.wait(c.telemetry.flight_mode, lambda m: m.name == "HOLD")
+        assert mode.name == "HOLD"
+        home = await c.wait(c.telemetry.home, lambda h: abs(h.latitude_deg) > 1)
+        assert home.latitude_deg == pytest.approx(47.397742, abs=1e-6)
+        assert home.absolute_altitude_m == pytest.approx(488.0, abs=0.01)
+        assert not await c.telemetry.armed()
+    sim.wait_for(r"^cmd MAV_CMD_REQUEST_MESSAGE from 245/190 -> ACCEPTED")
+
+
+async def test_every_parameter_read_written_read_back(sim: SimProcess) -> None:
+    async with mavsdk_client(sim.connect_url) as c:
+        all_params = await c.param.get_all_params()
+        ints = {p.name: p.value for p in all_params.int_params}
+        floats = {p.name: p.value for p in all_params.float_params}
+        for spec in PARAM_SPECS:
+            boot = spec.boot_value("mc")
+            if spec.ptype is ParamType.INT32:
+                assert spec.name in ints, spec.name
+                assert ints[spec.name] == int(boot), spec.name
+            else:
+                assert spec.name in floats, spec.name
+                assert floats[spec.name] == pytest.approx(boot), spec.name
+        for spec in PARAM_SPECS:
+            if spec.ptype is ParamType.INT32:
+                new_int = int(spec.boot_value("mc")) + 1
+                await c.param.set_param_int(spec.name, new_int)
+                assert await c.param.get_param_int(spec.name) == new_int
+            else:
+                new_float = spec.boot_value("mc") + 0.5
+                await c.param.set_param_float(spec.name, new_float)
+                assert await c.param.get_param_float(spec.name) == pytest.approx(new_float)
+    assert sim.param("RTL_CONE_ANG") == 46
+    assert sim.param("RTL_RETURN_ALT") == 30.5
+
+
+async def test_out_of_range_stored_wrong_type_ignored_unknown_unanswered(sim: SimProcess) -> None:
+    async with mavsdk_client(sim.connect_url) as c:
+        await c.param.set_param_float("RTL_RETURN_ALT", -5.0)
+        await c.param.set_param_int("RTL_CONE_ANG", 200)
+        await c.param.set_param_float("RTL_LAND_DELAY", -3.0)
+        assert await c.param.get_param_float("RTL_RETURN_ALT") == -5.0
+        assert await c.param.get_param_int("RTL_CONE_ANG") == 200
+        assert await c.param.get_param_float("RTL_LAND_DELAY") == -3.0
+        with pytest.raises(ParamError) as wrong:
+            await c.param.set_param_float("RTL_CONE_ANG", 30.0)
+        assert wrong.value.result.name == "WRONG_TYPE"
+        assert await c.param.get_param_int("RTL_CONE_ANG") == 200
+        with pytest.raises(ParamError) as unknown:
+            await c.param.set_param_float("RTL_NO_SUCH", 1.0)
+        assert unknown.value.result.name in ("TIMEOUT", "PARAM_NAME_TOO_LONG", "UNKNOWN")
+    assert sim.param("RTL_CONE_ANG") == 200
