@@ -557,13 +557,15 @@ def next_phase(plan: Plan, phase: Phase, progress: Progress) -> Phase:
             return Phase.RETURN
         return phase
     if phase is Phase.RETURN:
-        if p.distance_m <= plan.arrival_radius_m or (
+        # PX4 calls the destination reached only when the altitude is reached too (a v1.11
+        # vehicle inside RTL_MIN_DIST may still be descending to RTL_DESCEND_ALT).
+        at_alt = abs(p.altitude_m - plan.return_alt_m) <= plan.alt_acceptance_m
+        near = p.distance_m <= plan.arrival_radius_m or (
             plan.fixed_wing_return
             and plan.airframe is Airframe.VTOL
             and p.distance_m <= plan.params.loiter_radius_m
-        ):
-            return _after(plan, Phase.RETURN)
-        return phase
+        )
+        return _after(plan, Phase.RETURN) if near and at_alt else phase
     if phase is Phase.DESCEND:
         if p.altitude_m <= plan.hold_alt_m + plan.alt_acceptance_m:
             return _after(plan, Phase.DESCEND)

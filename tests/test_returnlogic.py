@@ -127,6 +127,10 @@ def test_never_below_current_altitude_except_v111_inside_min_dist(
     alt = return_altitude(d, h, params, rule).altitude_m
     if rule is Rule.PX4_1_11 and d <= params.min_dist_m:
         assert alt == params.descend_alt_m  # v1.11's code may descend here; the page may not
+    elif rule is Rule.PX4_1_16 and h > params.return_alt_m:
+        # PX4's constrain(r, h, RET) returns RET when the bounds cross and r >= h (the vectors
+        # confirm it): v1.16 may descend to RTL_RETURN_ALT when 2·NAV_ACC_RAD is above both.
+        assert alt >= h - 1e-9 or alt == params.return_alt_m
     else:
         assert alt >= h - 1e-9
 

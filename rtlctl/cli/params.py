@@ -1,0 +1,345 @@
+"""`rtlctl set-params`, `get-params` and `diff`: parse, call rtlctl.params.session, render."""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from rtlctl.cli import app
+from rtlctl.cli.options import DEFAULT_CONNECT, ConnectOpt, JsonOpt, TimeoutOpt, YesOpt
+from rtlctl.cli.runner import run_command
+from rtlctl.errors import ExitCode, RtlctlError, UsageError
+from rtlctl.params.formats import FORMATS, ExportRow, Format, dump, write_atomically
+from rtlctl.params.session import (
+    Context,
+    DiffRow,
+    ParamRow,
+    SetRequest,
+    exit_code_for_diff,
+    run_diff,
+    run_get_params,
+    run_set_params,
+)
+from rtlctl.params.upload import Outcome, Plan, UploadReport
+from rtlctl.params.validate import format_value
+from rtlctl.vehicle import VehicleInfo
+
+SCHEMA_VERSION = 1
+
+
+def _fail(message: str, code: ExitCode) -> RtlctlError:
+    err = RtlctlError(message)
+    err.exit_code = code
+    return err
+
+
+def _vehicle_json(url: str, info: VehicleInfo | None) -> dict[str, Any] | None:
+    if info is None:
+        return None
+    return {"connect": url, "sysid": info.sysid, "type": info.vehicle_type,
+            "autopilot": info.autopilot, "release": info.release}
+
+
+def _print_json(doc: dict[str, Any]) -> None:
+    sys.stdout.write(json.dumps(doc, indent=2) + "\n")
+    sys.stdout.flush()
+
+
+def _warn(lines: list[str], console: Console) -> None:
+    for w in lines:
+        console.print(f"warning: {w}", highlight=False, markup=False)
+
+
+# ---------------------------------------------------------------- set-params
+
+
+def _plan_table(plan: Plan, title: str) -> Table:
+    table = Table(title=title, title_justify="left")
+    for col in ("parameter", "current", "", "new", "unit", "note"):
+        table.add_column(col, justify="right" if col in ("current", "new") else "left")
+    for r in plan.rows:
+        note = {"write": "change", "keep": "already set", "skip": "not on this autopilot"}[r.action]
+        table.add_row(r.name, format_value(r.type, r.old), "→", format_value(r.type, r.new),
+                      r.unit, note)
+    return table
+
+
+def _report_table(report: UploadReport) -> Table:
+    table = Table(title_justify="left")
+    for col in ("parameter", "old", "new", "now", "unit", "outcome"):
+        table.add_column(col, justify="right" if col in ("old", "new", "now") else "left")
+    for r in report.rows:
+        table.add_row(r.name, format_value(r.type, r.old), format_value(r.type, r.new),
+                      format_value(r.type, r.final), r.unit, r.outcome.value)
+    return table
+
+
+def _set_json(url: str, ctx: Context, report: UploadReport | None,
+              error: RtlctlError | None) -> dict[str, Any]:
+    if report is not None:
+        return {
+            "schema": SCHEMA_VERSION, "command": "set-params", "ok": report.ok,
+            "exit_code": int(report.exit_code), "result": report.result.value,
+            "message": report.message, "vehicle": _vehicle_json(url, ctx.info),
+            "warnings": report.warnings, "elapsed_s": round(report.elapsed_s, 4),
+            "params": [r.as_json() for r in report.rows],
+        }
+    assert error is not None
+    # Stopped before writing anything: every parameter is at its old value (or unknown old).
+    params: list[dict[str, Any]] = []
+    if ctx.plan is not None:
+        for p in ctx.plan.rows:
+            old = None if p.old is None else json.loads(format_value(p.type, p.old))
+            params.append({"name": p.name, "type": p.type.value, "unit": p.unit, "old": old,
+                           "new": json.loads(format_value(p.type, p.new)), "final": old,
+                           "outcome": Outcome.NOT_WRITTEN.value if p.old is not None
+                           else Outcome.SKIPPED.value, "detail": "nothing was written"})
+    else:
+        for s in ctx.settings:
+            params.append({"name": s.name, "type": None, "unit": "", "old": None,
+                           "new": s.raw if isinstance(s.raw, int | float | str) else None,
+                           "final": None, "outcome": Outcome.NOT_WRITTEN.value,
+                           "detail": "nothing was written"})
+    result = {ExitCode.USAGE: "invalid", ExitCode.NO_VEHICLE: "no-vehicle",
+              ExitCode.REFUSED: "refused", ExitCode.LINK_LOST: "link-lost"}.get(
+                  error.exit_code, "error")
+    return {
+        "schema": SCHEMA_VERSION, "command": "set-params", "ok": False,
+        "exit_code": int(error.exit_code), "result": result, "message": error.message,
+        "vehicle": _vehicle_json(url, ctx.info), "warnings": ctx.warnings, "elapsed_s": 0.0,
+        "params": params,
+    }
+
+
+@app.command("set-params")
+def set_params(
+    profile: Annotated[str | None, typer.Argument(
+        help="Profile file: rtlctl YAML (.yaml), QGroundControl .params, or MAVProxy/Mission "
+             "Planner (NAME VALUE / NAME,VALUE).")] = None,
+    return_alt: Annotated[str | None, typer.Option(
+        "--return-alt", help="RTL_RETURN_ALT, m.")] = None,
+    descend_alt: Annotated[str | None, typer.Option(
+        "--descend-alt", help="RTL_DESCEND_ALT, m.")] = None,
+    land_delay: Annotated[str | None, typer.Option(
+        "--land-delay", help="RTL_LAND_DELAY, s (-1: hover/circle forever).")] = None,
+    min_dist: Annotated[str | None, typer.Option(
+        "--min-dist", help="RTL_MIN_DIST, m.")] = None,
+    cone_angle: Annotated[str | None, typer.Option(
+        "--cone-angle", help="RTL_CONE_ANG, deg: 0, 25, 45, 65, 80 or 90.")] = None,
+    rc_override: Annotated[bool | None, typer.Option(
+        "--rc-override/--no-rc-override",
+        help="COM_RC_OVERRIDE bit 0: sticks take over Return (other bits kept).")] = None,
+    loiter_radius: Annotated[str | None, typer.Option(
+        "--loiter-radius", help="NAV_LOITER_RAD, m.")] = None,
+    set_: Annotated[list[str] | None, typer.Option(
+        "--set", help="NAME=VALUE for any parameter (repeatable).")] = None,
+    dry_run: Annotated[bool, typer.Option(
+        "--dry-run", help="Show the change and write nothing.")] = False,
+    yes: YesOpt = False,
+    strict: Annotated[bool, typer.Option(
+        "--strict", help="Fail (exit 4) instead of skipping parameters this autopilot lacks.")
+    ] = False,
+    json_out: JsonOpt = False,
+    connect: ConnectOpt = DEFAULT_CONNECT,
+    timeout: TimeoutOpt = 10.0,
+) -> None:
+    """Validate, upload and read back Return parameters, all or nothing.
+
+    Exit codes: 0 written and verified (or nothing to change), 2 bad input (nothing sent),
+    3 no vehicle, 4 refused/cancelled (every value as it was), 7 link lost (report says which
+    parameters are known written, known unchanged, unknown).
+    """
+    req = SetRequest(
+        profile_path=profile,
+        named={"--return-alt": return_alt, "--descend-alt": descend_alt,
+               "--land-delay": land_delay, "--min-dist": min_dist,
+               "--loiter-radius": loiter_radius, "--cone-angle": cone_angle},
+        rc_override=rc_override, sets=list(set_ or []), dry_run=dry_run, strict=strict,
+        connect_url=connect, timeout_s=timeout,
+    )
+    out = Console(stderr=json_out, highlight=False)
+    err = Console(stderr=True, highlight=False)
+    ctx = Context()
+    shown: list[bool] = []  # warnings already printed (with the confirmation table)
+
+    async def confirm(plan: Plan, c: Context) -> bool:
+        if yes:
+            return True
+        n = len(plan.writes)
+        return typer.confirm(f"Write {n} parameter(s) to the vehicle?", default=False, err=True)
+
+    async def body() -> int:
+        try:
+            if not (yes or dry_run or sys.stdin.isatty()):
+                raise UsageError(
+                    "stdin is not a terminal, so set-params cannot ask for confirmation; pass "
+                    "--yes to write without asking (or --dry-run to only show the change)"
+                )
+            report = await run_set_params(
+                req, ctx, _confirm_with_table(confirm, out, err, shown, quiet=json_out and yes))
+        except RtlctlError as exc:
+            if json_out:
+                _print_json(_set_json(connect, ctx, None, exc))
+            elif not shown:
+                _warn(ctx.warnings, err)
+            raise
+        if json_out:
+            _print_json(_set_json(connect, ctx, report, None))
+        else:
+            if not shown:
+                _warn(report.warnings, err)
+            if report.result.value == "dry-run":
+                if ctx.plan is not None:
+                    out.print(_plan_table(ctx.plan, "dry run — nothing written"))
+            else:
+                out.print(_report_table(report))
+            out.print(report.message, markup=False)
+        if not report.ok:
+            raise _fail(report.message, report.exit_code)
+        return 0
+
+    run_command(body)
+
+
+def _confirm_with_table(confirm: Any, out: Console, err: Console, shown: list[bool],
+                        quiet: bool) -> Any:
+    """Show the change (and the warnings) before asking; --json --yes shows nothing."""
+
+    async def inner(plan: Plan, ctx: Context) -> bool:
+        if not quiet:
+            _warn(ctx.warnings, err)
+            shown.append(True)
+            out.print(_plan_table(plan, "change"))
+        return bool(await confirm(plan, ctx))
+
+    return inner
+
+
+# ---------------------------------------------------------------- get-params
+
+
+def _format_for(path: str | None, fmt: str | None) -> Format:
+    if fmt is not None:
+        if fmt not in FORMATS:
+            raise UsageError(f"--format {fmt!r}: use one of {', '.join(FORMATS)}")
+        return fmt
+    suffix = Path(path or "").suffix.lower()
+    if suffix == ".params":
+        return "qgc"
+    if suffix in (".parm", ".param", ".txt"):
+        return "mavproxy"
+    return "yaml"
+
+
+@app.command("get-params")
+def get_params(
+    all_params: Annotated[bool, typer.Option(
+        "--all", help="Every parameter the vehicle has, not just the Return-related ones.")
+    ] = False,
+    json_out: JsonOpt = False,
+    output: Annotated[str | None, typer.Option(
+        "--output", "-o", help="Write a profile file (replaced atomically) instead of a table.")
+    ] = None,
+    fmt: Annotated[str | None, typer.Option(
+        "--format", help="File format: yaml (rtlctl profile), qgc (.params) or mavproxy. "
+                         "Default from the -o extension, else yaml.")] = None,
+    connect: ConnectOpt = DEFAULT_CONNECT,
+    timeout: TimeoutOpt = 10.0,
+) -> None:
+    """Read the Return parameters: name, value, unit, default, what it does. The exported file
+    round-trips through `rtlctl set-params`."""
+
+    async def body() -> int:
+        file_format = _format_for(output, fmt) if (output or fmt) else None
+        if output is not None:
+            directory = os.path.dirname(output) or "."
+            if not os.path.isdir(directory):
+                raise UsageError(f"-o {output}: directory {directory} does not exist")
+        info, rows, missing = await run_get_params(connect, timeout, all_params)
+        if file_format is not None:
+            text = dump(file_format, [ExportRow(r.name, r.type, r.value, r.unit, r.description)
+                                      for r in rows],
+                        header=f"exported by rtlctl get-params from {info.autopilot} "
+                               f"{info.release or ''} ({info.vehicle_type}), sysid {info.sysid}",
+                        vehicle=info.vehicle_type)
+            if output is not None:
+                write_atomically(output, text)
+                if not json_out:
+                    Console(stderr=True).print(f"wrote {len(rows)} parameters to {output}",
+                                               markup=False, highlight=False)
+            elif not json_out:
+                sys.stdout.write(text)
+        if json_out:
+            _print_json({"schema": SCHEMA_VERSION, "command": "get-params",
+                         "vehicle": _vehicle_json(connect, info),
+                         "params": [r.as_json() for r in rows], "missing": missing,
+                         "output": output})
+        elif file_format is None:
+            _render_params(rows, missing)
+        return 0
+
+    run_command(body)
+
+
+def _render_params(rows: list[ParamRow], missing: list[str]) -> None:
+    console = Console(highlight=False)
+    table = Table()
+    for col in ("name", "value", "unit", "default", "what it does"):
+        table.add_column(col, justify="right" if col in ("value", "default") else "left",
+                         overflow="fold")
+    for r in rows:
+        default = "—" if r.default is None else format_value(r.type, r.default)
+        table.add_row(r.name, format_value(r.type, r.value), r.unit, default, r.description)
+    console.print(table)
+    if missing:
+        console.print(f"not on this autopilot: {', '.join(missing)}", markup=False)
+
+
+# ---------------------------------------------------------------- diff
+
+
+@app.command("diff")
+def diff(
+    profile: Annotated[str, typer.Argument(help="Profile file (YAML, QGC .params, MAVProxy).")],
+    json_out: JsonOpt = False,
+    connect: ConnectOpt = DEFAULT_CONNECT,
+    timeout: TimeoutOpt = 10.0,
+) -> None:
+    """What differs between the vehicle and PROFILE. Exit 1 if anything differs, 0 if not
+    (a parameter the autopilot lacks is reported as missing with a warning, not a difference)."""
+
+    async def body() -> int:
+        info, rows, warnings = await run_diff(profile, connect, timeout)
+        code = exit_code_for_diff(rows)
+        if json_out:
+            _print_json({"schema": SCHEMA_VERSION, "command": "diff",
+                         "vehicle": _vehicle_json(connect, info), "profile": profile,
+                         "differs": code is ExitCode.DIFFERS, "warnings": warnings,
+                         "params": [r.as_json() for r in rows]})
+        else:
+            _warn(warnings, Console(stderr=True, highlight=False))
+            _render_diff(rows)
+        return int(code)
+
+    run_command(body)
+
+
+def _render_diff(rows: list[DiffRow]) -> None:
+    console = Console(highlight=False)
+    table = Table()
+    for col in ("parameter", "vehicle", "profile", "unit", ""):
+        table.add_column(col, justify="right" if col in ("vehicle", "profile") else "left")
+    for r in rows:
+        table.add_row(r.name, format_value(r.type, r.vehicle), format_value(r.type, r.profile),
+                      r.unit, r.status)
+    console.print(table)
+    n = sum(r.status == "differs" for r in rows)
+    console.print(f"{n} parameter(s) differ" if n else "the vehicle matches the profile",
+                  markup=False)

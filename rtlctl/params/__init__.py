@@ -1,0 +1,1 @@
+"""Return-mode parameters: PX4 metadata, file formats, validated all-or-nothing upload."""

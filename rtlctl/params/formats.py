@@ -1,0 +1,346 @@
+"""Parameter files: rtlctl's YAML profile, QGroundControl .params, MAVProxy / Mission Planner.
+
+Reading keeps every value as the text the user wrote, with its line, so validation can name the
+exact line and value that is wrong. Writing goes to a temporary file that replaces the target in
+one step: a crash or a full disk never leaves a half-written profile behind.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import yaml
+
+from rtlctl.errors import UsageError
+from rtlctl.params.catalogue import ParamType
+from rtlctl.params.validate import Setting, Value, format_value
+
+Format = Literal["yaml", "qgc", "mavproxy"]
+FORMATS: tuple[Format, ...] = ("yaml", "qgc", "mavproxy")
+PROFILE_TAG = "rtlctl-profile/1"
+VEHICLE_TYPES = ("mc", "fw", "vtol")
+
+# MAV_PARAM_TYPE numbers used in QGC files; PX4 only has these two.
+QGC_TYPES: dict[int, ParamType] = {6: ParamType.INT32, 9: ParamType.FLOAT}
+QGC_TYPE_OF: dict[ParamType, int] = {v: k for k, v in QGC_TYPES.items()}
+_YAML_KEYS = ("format", "vehicle", "description", "params")
+
+
+@dataclass(frozen=True)
+class ProfileEntry:
+    name: str
+    raw: object
+    line: int  # 1-based
+    declared_type: ParamType | None = None
+
+
+@dataclass(frozen=True)
+class Profile:
+    path: str
+    format: Format
+    entries: tuple[ProfileEntry, ...]
+    vehicle: str | None = None  # YAML profiles may say which airframe they are for
+    description: str | None = None
+    warnings: tuple[str, ...] = field(default_factory=tuple)
+
+    def settings(self) -> list[Setting]:
+        label = os.path.basename(self.path)
+        return [
+            Setting(e.name, e.raw, f"{label} line {e.line}", e.declared_type)
+            for e in self.entries
+        ]
+
+
+@dataclass(frozen=True)
+class ExportRow:
+    name: str
+    type: ParamType
+    value: Value
+    unit: str = ""
+    description: str = ""
+
+
+def detect_format(path: str, text: str) -> Format:
+    suffix = Path(path).suffix.lower()
+    if suffix in (".yaml", ".yml"):
+        return "yaml"
+    for line in text.splitlines():
+        stripped = line.strip()
+        if not stripped or stripped.startswith("#"):
+            continue
+        fields = stripped.split("\t") if "\t" in stripped else stripped.split()
+        if len(fields) >= 3 and fields[0].isdigit() and fields[1].isdigit():
+            return "qgc"  # sysid, compid first; a wrong field count is reported by the parser
+        if suffix == ".params" and "\t" in stripped:
+            return "qgc"
+        if stripped.split(":")[0].strip() in _YAML_KEYS and ":" in stripped:
+            return "yaml"
+        return "mavproxy"
+    return "qgc" if suffix == ".params" else "mavproxy"
+
+
+def read_profile(path: str) -> Profile:
+    """Read and parse a parameter file; every problem is a UsageError naming file and line."""
+    label = os.path.basename(path) or path
+    p = Path(path)
+    if not p.exists():
+        raise UsageError(f"profile {path}: no such file; check the path")
+    if p.is_dir():
+        raise UsageError(f"profile {path} is a directory; give a .yaml, .params or .parm file")
+    try:
+        data = p.read_bytes()
+    except OSError as exc:
+        raise UsageError(
+            f"profile {path}: cannot read it ({exc.strerror}); check permissions"
+        ) from None
+    try:
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        raise UsageError(
+            f"profile {path} is not UTF-8 text; give a .yaml, .params or .parm file"
+        ) from None
+    fmt = detect_format(path, text)
+    if fmt == "yaml":
+        profile = parse_yaml(text, path)
+    elif fmt == "qgc":
+        profile = parse_qgc(text, path)
+    else:
+        profile = parse_mavproxy(text, path)
+    if not profile.entries:
+        raise UsageError(f"{label}: no parameters in the file; add at least one")
+    return profile
+
+
+# ---------------------------------------------------------------- YAML
+
+
+def parse_yaml(text: str, path: str = "profile.yaml") -> Profile:
+    label = os.path.basename(path)
+    try:
+        root = yaml.compose(text, Loader=yaml.SafeLoader)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" line {mark.line + 1}" if mark is not None else ""
+        problem = getattr(exc, "problem", None) or "malformed YAML"
+        raise UsageError(f"{label}{where}: {problem}; fix the YAML syntax") from None
+    if root is None:
+        return Profile(path, "yaml", ())
+    if not isinstance(root, yaml.MappingNode):
+        raise UsageError(
+            f"{label}: expected a mapping with a 'params:' section (see examples/profiles/)"
+        )
+    vehicle: str | None = None
+    description: str | None = None
+    params_node: yaml.Node | None = None
+    seen: set[str] = set()
+    for key_node, value_node in root.value:
+        key = str(key_node.value)
+        line = key_node.start_mark.line + 1
+        if key in seen:
+            raise UsageError(f"{label} line {line}: '{key}' appears twice; give it once")
+        seen.add(key)
+        if key not in _YAML_KEYS:
+            raise UsageError(
+                f"{label} line {line}: unknown key '{key}'; allowed: {', '.join(_YAML_KEYS)} "
+                "(parameters go under 'params:')"
+            )
+        if key == "params":
+            params_node = value_node
+        elif key == "vehicle":
+            vehicle = str(value_node.value).strip().lower()
+            if vehicle not in VEHICLE_TYPES:
+                raise UsageError(
+                    f"{label} line {line}: vehicle '{value_node.value}' is not one of "
+                    f"{', '.join(VEHICLE_TYPES)}"
+                )
+        elif key == "description":
+            description = str(value_node.value)
+        elif key == "format" and str(value_node.value) != PROFILE_TAG:
+            raise UsageError(
+                f"{label} line {line}: format '{value_node.value}' is not {PROFILE_TAG}; "
+                "this rtlctl reads only that"
+            )
+    if params_node is None:
+        raise UsageError(f"{label}: no 'params:' section; put the parameters under 'params:'")
+    if isinstance(params_node, yaml.ScalarNode) and params_node.tag.endswith(":null"):
+        return Profile(path, "yaml", (), vehicle, description)
+    if not isinstance(params_node, yaml.MappingNode):
+        line = params_node.start_mark.line + 1
+        raise UsageError(
+            f"{label} line {line}: 'params:' must be a mapping of NAME: VALUE lines"
+        )
+    entries: list[ProfileEntry] = []
+    names: dict[str, int] = {}
+    for key_node, value_node in params_node.value:
+        line = key_node.start_mark.line + 1
+        if not isinstance(key_node, yaml.ScalarNode):
+            raise UsageError(f"{label} line {line}: a parameter name must be plain text")
+        name = str(key_node.value)
+        if name in names:
+            raise UsageError(
+                f"{label} line {line}: {name} is also set on line {names[name]}; give it once"
+            )
+        names[name] = line
+        if not isinstance(value_node, yaml.ScalarNode):
+            raise UsageError(f"{label} line {line}: {name} must be a single number")
+        raw: object
+        tag = value_node.tag
+        if tag.endswith(":null"):
+            raw = None
+        elif tag.endswith(":bool"):
+            raw = value_node.value.lower() in ("true", "yes", "on", "y")
+        else:
+            raw = value_node.value
+        entries.append(ProfileEntry(name, raw, line))
+    return Profile(path, "yaml", tuple(entries), vehicle, description)
+
+
+def dump_yaml(rows: Sequence[ExportRow], *, header: str, vehicle: str | None) -> str:
+    lines = [f"# {header}", f"format: {PROFILE_TAG}"]
+    if vehicle in VEHICLE_TYPES:
+        lines.append(f"vehicle: {vehicle}")
+    lines.append("params:")
+    width = max((len(r.name) for r in rows), default=0) + 1
+    for r in rows:
+        value = format_value(r.type, r.value)
+        note = "  ".join(x for x in (r.unit, _one_line(r.description)) if x)
+        comment = f"  # {note}" if note else ""
+        lines.append(f"  {(r.name + ':').ljust(width)} {value.ljust(8)}{comment}".rstrip())
+    return "\n".join(lines) + "\n"
+
+
+def _one_line(text: str) -> str:
+    return " ".join(text.split())
+
+
+# ---------------------------------------------------------------- QGroundControl
+
+
+def parse_qgc(text: str, path: str = "profile.params") -> Profile:
+    label = os.path.basename(path)
+    entries: list[ProfileEntry] = []
+    names: dict[str, int] = {}
+    warnings: list[str] = []
+    for number, line in enumerate(text.splitlines(), start=1):
+        stripped = line.strip()
+        if not stripped or stripped.startswith("#"):
+            continue
+        fields = stripped.split("\t") if "\t" in stripped else stripped.split()
+        fields = [f.strip() for f in fields]
+        if len(fields) != 5:
+            raise UsageError(
+                f"{label} line {number}: expected 5 tab-separated fields (sysid, compid, "
+                f"name, value, type), got {len(fields)}"
+            )
+        sysid, compid, name, value, type_text = fields
+        if not (sysid.isdigit() and compid.isdigit()):
+            raise UsageError(
+                f"{label} line {number}: sysid and compid must be numbers, got "
+                f"{sysid!r} and {compid!r}"
+            )
+        if not type_text.isdigit() or int(type_text) not in QGC_TYPES:
+            raise UsageError(
+                f"{label} line {number}: {name} type {type_text!r} is not a PX4 parameter "
+                "type; use 9 (FLOAT) or 6 (INT32)"
+            )
+        if int(compid) != 1:
+            warnings.append(
+                f"{label} line {number}: {name} is for component {compid}, not the autopilot "
+                "(1); skipped"
+            )
+            continue
+        if name in names:
+            raise UsageError(
+                f"{label} line {number}: {name} is also set on line {names[name]}; give it once"
+            )
+        names[name] = number
+        entries.append(ProfileEntry(name, value, number, QGC_TYPES[int(type_text)]))
+    return Profile(path, "qgc", tuple(entries), warnings=tuple(warnings))
+
+
+def dump_qgc(rows: Sequence[ExportRow], *, header: str, sysid: int = 1) -> str:
+    lines = [
+        f"# {header}",
+        "#",
+        "# Vehicle-Id Component-Id Name Value Type",
+    ]
+    for r in rows:
+        lines.append(
+            f"{sysid}\t1\t{r.name}\t{format_value(r.type, r.value)}\t{QGC_TYPE_OF[r.type]}"
+        )
+    return "\n".join(lines) + "\n"
+
+
+# ---------------------------------------------------------------- MAVProxy / Mission Planner
+
+
+def parse_mavproxy(text: str, path: str = "profile.parm") -> Profile:
+    label = os.path.basename(path)
+    entries: list[ProfileEntry] = []
+    names: dict[str, int] = {}
+    for number, line in enumerate(text.splitlines(), start=1):
+        content = line.split("#", 1)[0].strip()
+        if not content:
+            continue
+        fields = [f.strip() for f in content.split(",")] if "," in content else content.split()
+        if len(fields) != 2:
+            raise UsageError(
+                f"{label} line {number}: expected 'NAME VALUE' or 'NAME,VALUE', got "
+                f"{content!r}"
+            )
+        name, value = fields
+        if name in names:
+            raise UsageError(
+                f"{label} line {number}: {name} is also set on line {names[name]}; give it once"
+            )
+        names[name] = number
+        entries.append(ProfileEntry(name, value, number))
+    return Profile(path, "mavproxy", tuple(entries))
+
+
+def dump_mavproxy(rows: Sequence[ExportRow], *, header: str) -> str:
+    lines = [f"# {header}"]
+    width = max((len(r.name) for r in rows), default=0)
+    for r in rows:
+        lines.append(f"{r.name.ljust(width)} {format_value(r.type, r.value)}")
+    return "\n".join(lines) + "\n"
+
+
+def dump(fmt: Format, rows: Sequence[ExportRow], *, header: str, vehicle: str | None) -> str:
+    if fmt == "yaml":
+        return dump_yaml(rows, header=header, vehicle=vehicle)
+    if fmt == "qgc":
+        return dump_qgc(rows, header=header)
+    return dump_mavproxy(rows, header=header)
+
+
+def write_atomically(path: str, text: str) -> None:
+    """Write the whole file or nothing: temp file in the same directory, fsync, os.replace."""
+    target = Path(path)
+    directory = target.parent if str(target.parent) else Path(".")
+    if not directory.is_dir():
+        raise UsageError(f"cannot write {path}: directory {directory} does not exist")
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=directory)
+    except OSError as exc:
+        raise UsageError(f"cannot write {path}: {exc.strerror}; check the directory") from None
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, target)
+    except OSError as exc:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise UsageError(f"cannot write {path}: {exc.strerror}; nothing was written") from None
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
