@@ -12,7 +12,7 @@ import os
 from pathlib import Path
 
 from rtlctl.checklist.params_check import ParamRow
-from rtlctl.checklist.return_checks import ReturnSupport
+from rtlctl.checklist.return_checks import ModeListing, ReturnSupport, judge_return_support
 from rtlctl.errors import RefusedError
 from rtlctl.params.formats import read_profile
 from rtlctl.params.session import diff_rows, read_current, release_of
@@ -22,9 +22,11 @@ from rtlctl.planning import PLAN_PARAM_NAMES, VehicleFacts
 from rtlctl.returnlogic import Airframe
 from rtlctl.snapshot import Snapshot, VtolState
 from rtlctl.vehicle import Vehicle, VehicleInfo
+from rtlctl.vehicle.capabilities import AvailableMode, available_modes, is_offboard, is_return
 from rtlctl.vehicle.param_batch import BatchParams
 
 _AIRFRAMES = {"mc": Airframe.MC, "fw": Airframe.FW, "vtol": Airframe.VTOL}
+MODES_TIMEOUT_S = 3.0  # PX4 answers in one round trip; the rest is for lost answers
 
 
 def facts_from_info(info: VehicleInfo, snap: Snapshot | None = None) -> VehicleFacts:
@@ -80,6 +82,17 @@ def return_support(facts: VehicleFacts, plan_params: dict[str, float]) -> Return
     )
 
 
+def mode_listing(modes: list[AvailableMode] | None, px4: bool) -> ModeListing | None:
+    if modes is None:
+        return None
+    return ModeListing(
+        received=len(modes),
+        number_modes=modes[0].number_modes if modes else 0,
+        has_return=any(is_return(m, px4) for m in modes),
+        has_offboard=any(is_offboard(m, px4) for m in modes),
+    )
+
+
 class VehicleProbe:
     """`checklist.runner.Probe` over one connected vehicle; caches what does not change."""
 
@@ -101,7 +114,12 @@ class VehicleProbe:
         return self._params
 
     async def return_support(self) -> ReturnSupport:
-        return return_support(await self.facts(), await self.plan_params())
+        """The autopilot's mode list first (read-only: REQUEST_MESSAGE), then the heuristic."""
+        heuristic = return_support(await self.facts(), await self.plan_params())
+        modes = await available_modes(self._vehicle, min(self._timeout_s, MODES_TIMEOUT_S))
+        return judge_return_support(
+            mode_listing(modes, self._info.autopilot == "PX4"), heuristic
+        )
 
     async def compare_profile(self, profile: Path) -> list[ParamRow]:
         """The `rtlctl diff` comparison, on this connection."""

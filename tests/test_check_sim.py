@@ -155,16 +155,43 @@ def test_no_gps_sim(sim_factory: Callable[..., Any], tmp_path: Path) -> None:
     assert [s["status"] for s in doc["steps"]] == ["fail", "fail", "fail"]
 
 
-def test_no_rtl_sim_falls_back_to_offboard_judgement(
+def test_no_rtl_sim_is_detected_from_its_mode_list(
     sim_factory: Callable[..., Any], tmp_path: Path
 ) -> None:
-    """Documented limit: a PX4 whose Return is disabled but which still reports its release and
-    RTL parameters looks like any PX4 to a read-only probe; the step passes on the release."""
+    """A PX4 built without Return still reports its release and RTL parameters; only its
+    AVAILABLE_MODES list gives it away. Offboard is listed, so the fallback step warns."""
     sim = sim_factory(vehicle="mc", no_rtl=True)
-    path = write(tmp_path, "rtl.yaml", "steps:\n  - return_available\n")
+    path = write(tmp_path, "rtl.yaml", """steps:
+  - return_available
+  - return_available: {allow_fallback: false}
+""")
     code, doc = check_json(path, sim.connect_url)
-    assert code == 0
-    assert "PX4 1.16.0" in doc["steps"][0]["measured"]["return_basis"]
+    assert code == 1
+    fallback, strict = doc["steps"]
+    for step in (fallback, strict):
+        assert step["measured"]["has_return"] is False
+        assert step["measured"]["evidence"] == "available_modes"
+        assert "AVAILABLE_MODES does not list Return" in step["measured"]["return_basis"]
+    assert fallback["status"] == "warn" and fallback["measured"]["offboard"] is True
+    assert "offboard fallback can fly it" in fallback["message"]
+    assert strict["status"] == "fail" and "requires the autopilot's own" in strict["message"]
+    assert sim.state()["mode"] == "AUTO.LOITER"  # asking changed nothing
+
+
+@pytest.mark.parametrize(("release", "evidence", "basis"), [
+    ("1.16", "available_modes", "AVAILABLE_MODES lists Return"),
+    ("1.13", "identity_and_params", "no AVAILABLE_MODES (protocol not supported); PX4 1.13"),
+])
+def test_return_available_names_its_evidence(
+    sim_factory: Callable[..., Any], tmp_path: Path, release: str, evidence: str, basis: str
+) -> None:
+    sim = sim_factory(vehicle="mc", px4_version=release)
+    path = write(tmp_path, "rtl.yaml", "steps:\n  - return_available: {allow_fallback: false}\n")
+    code, doc = check_json(path, sim.connect_url)
+    (step,) = doc["steps"]
+    assert code == 0 and step["status"] == "pass", step
+    assert step["measured"]["evidence"] == evidence
+    assert basis in step["measured"]["return_basis"] and basis in step["message"]
 
 
 def test_params_apply_true_uploads(sim_factory: Callable[..., Any], tmp_path: Path) -> None:

@@ -2,7 +2,9 @@
 
 The altitude comes from `rtlctl.planning` (the code `rtlctl plan` runs), so a checklist and `plan`
 can never disagree. Whether Return is available is judged from what the vehicle says about itself,
-without sending it anything that could change it (see `ReturnSupport`).
+without sending it anything that could change it (see `ReturnSupport`): first its list of
+available modes (MAVLink standard modes, PX4 >= 1.15), the only evidence that tells a build
+without Return from a normal PX4; then, where that is not supported, identity and parameters.
 """
 
 from __future__ import annotations
@@ -14,6 +16,9 @@ from rtlctl.checklist.result import Outcome, outcome
 from rtlctl.planning import PlanReport
 from rtlctl.snapshot import Snapshot
 
+EVIDENCE_MODES = "available_modes"  # the autopilot's AVAILABLE_MODES list
+EVIDENCE_IDENTITY = "identity_and_params"  # release and RTL parameters (the older heuristic)
+
 
 @dataclass(frozen=True)
 class ReturnSupport:
@@ -23,6 +28,61 @@ class ReturnSupport:
     return_basis: str
     offboard: bool | None
     offboard_basis: str
+    evidence: str = EVIDENCE_IDENTITY
+
+
+@dataclass(frozen=True)
+class ModeListing:
+    """What the autopilot's AVAILABLE_MODES answer said (plain data from the adapter)."""
+
+    received: int  # messages received
+    number_modes: int  # what the autopilot said it has
+    has_return: bool
+    has_offboard: bool
+
+    @property
+    def complete(self) -> bool:
+        return self.received > 0 and self.received == self.number_modes
+
+
+def judge_return_support(listing: ModeListing | None, heuristic: ReturnSupport) -> ReturnSupport:
+    """The mode list decides when it can; otherwise the identity/parameter heuristic does.
+
+    - Return listed → has Return. A complete list without Return → no Return; Offboard is then
+      judged from the same list.
+    - No list (the protocol is unsupported, e.g. PX4 < 1.15), or an incomplete one without
+      Return (answers lost) → the heuristic, with the reason in its basis.
+    """
+    if listing is not None and (listing.has_return or listing.complete):
+        count = f"{listing.number_modes} modes"
+        if listing.has_return:
+            basis = f"AVAILABLE_MODES lists Return ({count})"
+        else:
+            basis = f"AVAILABLE_MODES does not list Return ({count})"
+        offboard_basis = (
+            "AVAILABLE_MODES lists Offboard"
+            if listing.has_offboard
+            else "AVAILABLE_MODES does not list Offboard"
+        )
+        return ReturnSupport(
+            listing.has_return, basis, listing.has_offboard, offboard_basis, EVIDENCE_MODES
+        )
+    if listing is None:
+        why = "no AVAILABLE_MODES (protocol not supported)"
+    elif listing.received == 0:
+        why = "AVAILABLE_MODES accepted but none arrived"
+    else:
+        why = (
+            f"AVAILABLE_MODES incomplete ({listing.received} of {listing.number_modes}, "
+            "no Return among them)"
+        )
+    return ReturnSupport(
+        heuristic.has_return,
+        f"{why}; {heuristic.return_basis}",
+        heuristic.offboard,
+        heuristic.offboard_basis,
+        EVIDENCE_IDENTITY,
+    )
 
 
 def check_return_altitude(
@@ -77,6 +137,7 @@ def check_return_available(
         "return_basis": support.return_basis,
         "offboard": support.offboard,
         "offboard_basis": support.offboard_basis,
+        "evidence": support.evidence,
     }
     measured["position"] = snap is not None and snap.position is not None
     measured["home"] = snap is not None and snap.home is not None
@@ -97,7 +158,7 @@ def check_return_available(
             expected,
             f"Return: {support.return_basis}",
             exp_txt,
-            ok_message="the autopilot has Return",
+            ok_message=f"the autopilot has Return ({support.return_basis})",
         )
     no_return = (
         f"no Return mode ({support.return_basis})"

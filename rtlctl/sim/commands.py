@@ -16,6 +16,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from rtlctl.sim.autopilot import Autopilot
 from rtlctl.sim.modes import Mode
+from rtlctl.sim.standard_modes import MSG_ID_AVAILABLE_MODES
 
 ACCEPTED: int = mavlink.MAV_RESULT_ACCEPTED
 TEMPORARILY_REJECTED: int = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
@@ -62,7 +63,8 @@ def _finite(x: float) -> bool:
 
 
 class CommandHandler:
-    """Executes commands on the autopilot. `send_message(msg_id)` answers REQUEST_MESSAGE."""
+    """Executes commands on the autopilot. `send_message(msg_id)` answers REQUEST_MESSAGE;
+    `send_modes(mode_index)` answers REQUEST_MESSAGE(AVAILABLE_MODES, mode_index)."""
 
     def __init__(
         self,
@@ -70,10 +72,12 @@ class CommandHandler:
         *,
         send_message: Callable[[int], bool],
         set_interval: Callable[[int, float], bool],
+        send_modes: Callable[[int], bool] | None = None,
     ) -> None:
         self.ap = ap
         self._send_message = send_message
         self._set_interval = set_interval
+        self._send_modes = send_modes
         self._handlers: dict[int, Callable[[Command], int]] = {
             mavlink.MAV_CMD_COMPONENT_ARM_DISARM: self._arm_disarm,
             mavlink.MAV_CMD_NAV_TAKEOFF: self._takeoff,
@@ -253,6 +257,9 @@ class CommandHandler:
     # -- messages --------------------------------------------------------------------------
     def _request_message(self, cmd: Command) -> int:
         msg_id = int(cmd.p(1)) if _finite(cmd.p(1)) else -1
+        if msg_id == MSG_ID_AVAILABLE_MODES and self._send_modes is not None:
+            index = round(cmd.p(2)) if _finite(cmd.p(2)) else 0
+            return ACCEPTED if self._send_modes(index) else DENIED
         return ACCEPTED if self._send_message(msg_id) else DENIED
 
     def _request_version(self, cmd: Command) -> int:

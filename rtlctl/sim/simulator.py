@@ -29,6 +29,7 @@ from rtlctl.sim.config import SimConfig
 from rtlctl.sim.link import GcsLink
 from rtlctl.sim.offboard import Setpoint, SetpointKind, wants_position, wants_velocity, yaw_of
 from rtlctl.sim.params import ParamStore, ParamType, SetOutcome, decode_value
+from rtlctl.sim.standard_modes import available_modes
 from rtlctl.sim.telemetry import MessageBuilder, StreamSchedule
 
 M = mavlink
@@ -63,7 +64,10 @@ class Simulator:
         self._link_cut = False
         self.phys_dt = 0.02 if cfg.speedup <= 25 else 0.05
         self.commands = CommandHandler(
-            self.ap, send_message=self._send_requested, set_interval=self._set_interval
+            self.ap,
+            send_message=self._send_requested,
+            set_interval=self._set_interval,
+            send_modes=self._send_available_modes,
         )
 
     # -- lifecycle -------------------------------------------------------------------------
@@ -240,6 +244,15 @@ class Simulator:
         if msg is None:
             return False
         self._reply(idx, msg)
+        return True
+
+    def _send_available_modes(self, mode_index: int) -> bool:
+        idx = self._current
+        msgs = available_modes(self.cfg, mode_index) if idx is not None else None
+        if idx is None or msgs is None:
+            return False
+        for msg in msgs:
+            self._reply(idx, msg)
         return True
 
     def _set_interval(self, msg_id: int, interval_us: float) -> bool:
