@@ -1,0 +1,142 @@
+"""`rtlctl return` and `rtlctl watch`: parse, connect, hand over to rtlctl.returning."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from rtlctl.cli import app
+from rtlctl.cli.options import DEFAULT_CONNECT, ConnectOpt, JsonOpt, YesOpt
+from rtlctl.cli.runner import run_command
+from rtlctl.errors import RtlctlError
+from rtlctl.planning import RULE_NAMES, parse_rule
+from rtlctl.returning import ReturnRequest, check_request, parse_fallback, run_return, run_watch
+
+WatchTimeoutOpt = Annotated[
+    float,
+    typer.Option(
+        "--timeout",
+        "-t",
+        min=0.1,
+        help="Seconds to wait for the vehicle to be heard, and how long a lost link may stay "
+        "lost while watching before rtlctl gives up (exit 7).",
+    ),
+]
+RecordOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--record",
+        help="Record every telemetry sample to FILE: *.csv for CSV, *.jsonl for JSON lines "
+        "(flushed per line).",
+    ),
+]
+RuleOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--rule",
+        help=f"Return-altitude rule for the plan: {', '.join(RULE_NAMES)} (default: the PX4 "
+        "release's own; for the fallback the seed page unless the release is known).",
+    ),
+]
+
+
+def _json_error(as_json: bool, exc: RtlctlError) -> None:
+    if as_json:
+        record = {"event": "error", "exit_code": int(exc.exit_code), "message": exc.message}
+        sys.stdout.write(json.dumps(record) + "\n")
+        sys.stdout.flush()
+
+
+@app.command("return")
+def return_cmd(
+    watch: Annotated[
+        bool, typer.Option("--watch", "-w", help="Watch the return live until it ends.")
+    ] = False,
+    fallback: Annotated[
+        str,
+        typer.Option(
+            "--fallback",
+            help="auto: rtlctl flies the return offboard when the autopilot lacks Return or it "
+            "never engages; never: refuse instead (exit 4); force: skip the autopilot's Return.",
+        ),
+    ] = "auto",
+    rule: RuleOpt = None,
+    timeout: WatchTimeoutOpt = 10.0,
+    record: RecordOpt = None,
+    json_out: JsonOpt = False,
+    yes: YesOpt = False,
+    connect: ConnectOpt = DEFAULT_CONNECT,
+) -> None:
+    """Trigger Return (after checking the vehicle can fly it) and optionally watch it live.
+
+    Refuses, sending nothing, when the vehicle is on the ground, disarmed, or lacks a 3D GPS fix
+    or home. Ctrl-C stops watching, never the vehicle.
+
+    Exit codes: 0 landed at home (or holding/circling home when RTL_LAND_DELAY is -1; without
+    --watch: Return engaged), 2 bad input, 3 no vehicle, 4 refused (nothing sent), 5 the pilot
+    took over, 6 another mode change or failsafe, 7 link lost longer than --timeout, 8 the
+    return did not end in time, 130 Ctrl-C (the vehicle continues).
+    """
+    from rtlctl.vehicle import connect as connect_vehicle
+
+    async def body() -> int:
+        try:
+            req = ReturnRequest(
+                connect_url=connect,
+                timeout_s=timeout,
+                watch=watch,
+                fallback=parse_fallback(fallback),
+                rule=parse_rule(rule) if rule is not None else None,
+                record=record,
+                as_json=json_out,
+                yes=yes,
+            )
+            check_request(req, sys.stdin.isatty())
+            async with connect_vehicle(connect, timeout) as vehicle:
+                return await run_return(req, vehicle)
+        except RtlctlError as exc:
+            _json_error(json_out, exc)
+            raise
+
+    run_command(body)
+
+
+@app.command("watch")
+def watch_cmd(
+    rule: RuleOpt = None,
+    timeout: WatchTimeoutOpt = 10.0,
+    record: RecordOpt = None,
+    json_out: JsonOpt = False,
+    connect: ConnectOpt = DEFAULT_CONNECT,
+) -> None:
+    """Attach to a flight: follow a return under way, or wait for one to start, to its end.
+
+    Sends nothing to the vehicle. Exit codes as for `return --watch`.
+    """
+    from rtlctl.vehicle import connect as connect_vehicle
+
+    async def body() -> int:
+        try:
+            req = ReturnRequest(
+                connect_url=connect,
+                timeout_s=timeout,
+                watch=True,
+                rule=parse_rule(rule) if rule is not None else None,
+                record=record,
+                as_json=json_out,
+                yes=True,
+            )
+            check_request(req, True)
+            async with connect_vehicle(connect, timeout) as vehicle:
+                return await run_watch(req, vehicle)
+        except RtlctlError as exc:
+            _json_error(json_out, exc)
+            raise
+
+    run_command(
+        body, interrupted_message="stopped watching (Ctrl-C); nothing was sent to the vehicle."
+    )

@@ -1,0 +1,439 @@
+"""`rtlctl return` and `rtlctl watch` end to end: check, plan, confirm, trigger, confirm the mode,
+hand over to the fallback when the autopilot cannot, watch.
+
+The order is the safety argument. Everything that can refuse happens before the first command:
+the vehicle must be connected, armed and in the air (PX4 accepts Return on the ground and then
+does nothing, px4-reference.md §8) and have a 3D fix and home. An ACCEPTED ack does not mean the
+vehicle is returning, so the mode is confirmed from HEARTBEAT before anything claims it is.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import importlib
+import json
+import math
+import sys
+import time
+from collections.abc import Awaitable, Callable, Sequence
+from dataclasses import dataclass
+from enum import StrEnum
+from pathlib import Path
+from typing import Any
+
+from rtlctl import dashboard
+from rtlctl.errors import ExitCode, LinkLostError, RefusedError, RtlctlError, UsageError
+from rtlctl.gather import facts_from_info
+from rtlctl.monitor import (
+    LINK_LOST_AFTER_S,
+    Monitor,
+    MonitorConfig,
+    Summary,
+    deadline_for,
+    distance_to,
+)
+from rtlctl.planning import PlanReport, Start, VehicleFacts, build_report
+from rtlctl.record import Recorder, check_path
+from rtlctl.returnlogic import Ending, Plan, ReturnParams, Rule, ned_from
+from rtlctl.snapshot import FlightMode, GeoPoint, LandedState, Snapshot
+from rtlctl.watch import (
+    ENGAGE_WAIT_S,
+    FlyingReturn,
+    Output,
+    choose_output,
+    interrupt_event,
+    wait_for_mode,
+    watch,
+)
+
+TELEMETRY_WAIT_S = 3.0  # MAVSDK asks for HOME_POSITION every 2 s until one arrives
+_AIRFRAME_LABEL = {"mc": "multicopter", "fw": "fixed-wing", "vtol": "VTOL"}
+
+
+class FallbackChoice(StrEnum):
+    AUTO = "auto"  # only when Return is refused as unsupported or never engages
+    NEVER = "never"
+    FORCE = "force"  # skip the autopilot's Return
+
+
+def parse_fallback(text: str) -> FallbackChoice:
+    try:
+        return FallbackChoice(text.strip().lower())
+    except ValueError:
+        raise UsageError(f"--fallback {text!r}: use auto, never or force") from None
+
+
+@dataclass(frozen=True)
+class ReturnRequest:
+    connect_url: str
+    timeout_s: float = 10.0
+    watch: bool = False
+    fallback: FallbackChoice = FallbackChoice.AUTO
+    rule: Rule | None = None
+    record: Path | None = None
+    as_json: bool = False
+    yes: bool = False
+
+
+# --------------------------------------------------------------------------- pure checks
+
+
+def return_refusal(snap: Snapshot) -> str | None:
+    """Why Return must not be sent now, or None. Nothing is sent when this says no (exit 4)."""
+    if not snap.connected:
+        return "the vehicle is not connected; check the link and retry"
+    on_ground = snap.landed_state is LandedState.ON_GROUND or (
+        snap.landed_state is not LandedState.UNKNOWN and not snap.in_air
+    )
+    if not snap.armed or on_ground:
+        state = "disarmed" if not snap.armed else "on the ground"
+        return (
+            f"the vehicle is {state}: PX4 accepts Return there and does nothing, so rtlctl does "
+            "not send it; take off first"
+        )
+    missing = []
+    if snap.position is None or snap.gps_fix_type < 3:
+        missing.append(f"a 3D GPS fix (it has {dashboard.gps_text(snap)})")
+    if snap.home is None:
+        missing.append("a home position")
+    if missing:
+        return (
+            "Return needs GPS and a home position: the vehicle lacks "
+            + " and ".join(missing)
+            + "; wait for the fix and for home to be set"
+        )
+    return None
+
+
+def start_of(snap: Snapshot) -> Start:
+    assert snap.position is not None and snap.home is not None
+    north, east = ned_from(
+        snap.home.lat_deg, snap.home.lon_deg, snap.position.lat_deg, snap.position.lon_deg
+    )
+    return Start(
+        distance_m=distance_to(snap.home, snap.position),
+        altitude_m=snap.alt_rel_m if snap.alt_rel_m is not None else 0.0,
+        north_m=north,
+        east_m=east,
+    )
+
+
+def vehicle_label(facts: VehicleFacts, sysid: int | None = None) -> str:
+    parts = [_AIRFRAME_LABEL.get(facts.airframe.value, facts.airframe.value)]
+    release = facts.release_text
+    parts.append(f"{facts.autopilot} {release}" if release else facts.autopilot)
+    if sysid is not None:
+        parts.append(f"system {sysid}")
+    return " · ".join(parts)
+
+
+# --------------------------------------------------------------------------- the fallback seam
+
+
+def params_source(values: dict[str, float], rule: Rule) -> str:
+    """Where the fallback's return parameters came from, for the dashboard (issue 5)."""
+    missing = [n for n in ReturnParams.PX4_NAMES if n not in values]
+    if not missing:
+        return "vehicle parameters"
+    if len(missing) == len(ReturnParams.PX4_NAMES):
+        return f"{rule.label} defaults (the vehicle has no Return parameters)"
+    return f"vehicle parameters, {rule.label} defaults for {', '.join(missing)}"
+
+
+def make_fallback(
+    vehicle: Any,
+    plan: Plan,
+    snap: Snapshot,
+    values: dict[str, float],
+    link_timeout_s: float,
+) -> FlyingReturn:
+    """rtlctl.fallback's OffboardReturn, looked up when needed so the native path never depends
+    on it; a missing fallback is a refusal naming what to do."""
+    try:
+        module = importlib.import_module("rtlctl.fallback")
+        cls = module.OffboardReturn
+    except (ImportError, AttributeError):
+        raise RefusedError(
+            "the autopilot's Return is unavailable and this rtlctl has no offboard fallback; "
+            "take control and fly home"
+        ) from None
+    fallback: FlyingReturn = cls(
+        vehicle,
+        plan,
+        home=snap.home,
+        start=snap.position,
+        params_source=params_source(values, plan.rule),
+        vehicle_params=values,
+        link_timeout_s=link_timeout_s,
+    )
+    return fallback
+
+
+async def fallback_warnings(vehicle: Any) -> list[str]:
+    """What the vehicle does if rtlctl's setpoints stop; said before the first one (issue 5)."""
+    try:
+        module = importlib.import_module("rtlctl.fallback")
+        warnings: list[str] = await module.pre_flight_warnings(vehicle)
+    except (ImportError, AttributeError, RtlctlError):
+        return []
+    return warnings
+
+
+# --------------------------------------------------------------------------- shell
+
+
+class Printer:
+    """Where the pre-watch messages go: lines on stderr for people, JSON records on stdout."""
+
+    def __init__(self, as_json: bool) -> None:
+        self.as_json = as_json
+
+    def note(self, text: str) -> None:
+        if not self.as_json:
+            sys.stderr.write(text + "\n")
+            sys.stderr.flush()
+
+    def record(self, record: dict[str, Any]) -> None:
+        if self.as_json:
+            sys.stdout.write(json.dumps(record, allow_nan=False) + "\n")
+            sys.stdout.flush()
+
+
+async def read_values(vehicle: Any) -> dict[str, float]:
+    """Every parameter as a number: the plan's and the fallback's (COM_RC_OVERRIDE,
+    COM_OBL_RC_ACT, BAT_CRIT_THR...) in one list request; empty when the vehicle lists none."""
+    try:
+        params = await vehicle.get_all_params()
+    except RtlctlError:
+        return {}
+    return {name: float(p.value) for name, p in params.items()}
+
+
+def _report(
+    snap: Snapshot, facts: VehicleFacts, values: dict[str, float], rule: Rule | None
+) -> PlanReport:
+    return build_report(
+        start=start_of(snap),
+        facts=facts,
+        airframe=facts.airframe,
+        in_fixed_wing=facts.in_fixed_wing,
+        vehicle_params=values,
+        profile_params=None,
+        rule_override=rule,
+    )
+
+
+Confirm = Callable[[str], Awaitable[bool]]
+
+
+async def ask(question: str) -> bool:
+    import typer
+
+    return bool(await asyncio.to_thread(typer.confirm, question, default=False, err=True))
+
+
+async def run_return(
+    req: ReturnRequest,
+    vehicle: Any,
+    *,
+    output: Output | None = None,
+    confirm: Confirm = ask,
+) -> int:
+    """Everything after connecting. Returns the exit code; raises RtlctlError for refusals."""
+    printer = Printer(req.as_json)
+    info = await vehicle.info()
+    await vehicle.wait_for_telemetry(min(req.timeout_s, TELEMETRY_WAIT_S))
+    snap: Snapshot = vehicle.snapshot()
+    why = return_refusal(snap)
+    if why is not None:
+        raise RefusedError(f"Return not sent: {why}")
+    assert snap.home is not None
+    facts = facts_from_info(info, snap)
+    values = await read_values(vehicle)
+    report = _report(snap, facts, values, req.rule)
+    sysid = getattr(info, "sysid", None)
+    label = vehicle_label(facts, sysid)
+    native = dashboard.Context(report.plan, label, report.rule_choice.source)
+
+    if not req.yes:
+        for line in dashboard.plan_lines(native)[1:]:
+            printer.note(line)
+        question = (
+            f"Fly the return from rtlctl (offboard) on {label} now?"
+            if req.fallback is FallbackChoice.FORCE
+            else f"Send Return to {label} now?"
+        )
+        if not await confirm(question):
+            raise RefusedError("Return not confirmed: nothing was sent to the vehicle")
+
+    with interrupt_event() as stop:
+        sent_s = time.monotonic()
+        use_fallback = req.fallback is FallbackChoice.FORCE
+        reason = "--fallback force"
+        if not use_fallback:
+            reason = await _trigger(vehicle, req)
+            use_fallback = reason != ""
+        if use_fallback:
+            plan = report.fallback_plan
+            ctx = dashboard.Context(
+                plan,
+                label,
+                report.fallback_rule_choice.source,
+                fallback=True,
+                fallback_reason=reason,
+            )
+            printer.note(f"offboard fallback: {reason}")
+            warnings = await fallback_warnings(vehicle)
+            for warning in warnings:
+                printer.note(warning)
+            fallback = make_fallback(vehicle, plan, vehicle.snapshot(), values, req.timeout_s)
+            return await _watch_and_report(
+                req,
+                vehicle,
+                ctx,
+                snap.home,
+                texts=warnings,
+                fallback=fallback,
+                output=output,
+                stop=stop,
+                start_s=sent_s,
+            )
+        if not req.watch:
+            engaged = dashboard.plan_record(native) | {"event": "engaged"}
+            printer.record(engaged)
+            for line in dashboard.plan_lines(native):
+                printer.note(line)
+            printer.note("not watching: `rtlctl watch` follows the return")
+            return 0
+        return await _watch_and_report(
+            req, vehicle, native, snap.home, output=output, stop=stop, start_s=sent_s
+        )
+
+
+async def _trigger(vehicle: Any, req: ReturnRequest) -> str:
+    """Send Return and confirm the mode. '' when engaged; else why the fallback should fly."""
+    try:
+        await vehicle.return_to_launch()
+    except RefusedError as exc:
+        result = getattr(exc, "result", "")
+        if result == "UNSUPPORTED" and req.fallback is FallbackChoice.AUTO:
+            return "the autopilot has no Return (UNSUPPORTED)"
+        if req.fallback is FallbackChoice.NEVER and result == "UNSUPPORTED":
+            raise RefusedError(
+                f"{exc.message} The autopilot lacks Return; --fallback auto lets rtlctl fly it"
+            ) from None
+        raise
+    snap = await wait_for_mode(vehicle, frozenset({FlightMode.RETURN}), ENGAGE_WAIT_S)
+    if snap is not None:
+        return ""
+    mode = vehicle.snapshot().flight_mode.value
+    if req.fallback is FallbackChoice.AUTO:
+        return f"Return was accepted but the mode stayed {mode} for {ENGAGE_WAIT_S:g} s"
+    raise RefusedError(
+        f"Return was accepted but the vehicle stayed in {mode} for {ENGAGE_WAIT_S:g} s (it did "
+        "not engage); check its messages, or allow the offboard fallback with --fallback auto"
+    )
+
+
+async def _watch_and_report(
+    req: ReturnRequest,
+    vehicle: Any,
+    ctx: dashboard.Context,
+    home: GeoPoint,
+    *,
+    fallback: FlyingReturn | None = None,
+    output: Output | None = None,
+    stop: asyncio.Event | None = None,
+    start_s: float | None = None,
+    texts: Sequence[str] = (),
+) -> int:
+    """`start_s`: when Return was sent (durations count from there), else now."""
+    if start_s is None:
+        start_s = time.monotonic()
+    endless = ctx.plan.ending is not Ending.LAND
+    config = MonitorConfig(
+        plan=ctx.plan,
+        home=home,
+        link_timeout_s=req.timeout_s,
+        # rtlctl flying a hold that never ends stays in control until Ctrl-C (issue 5)
+        deadline_s=None if fallback is not None and endless else deadline_for(ctx.plan),
+        fallback=fallback is not None,
+        attached=ctx.attached,
+    )
+    monitor = Monitor(config, start_s)
+    for text in texts:
+        monitor.add_text(text, start_s)
+    out = output or choose_output(req.as_json)
+    recorder = Recorder(req.record) if req.record is not None else None
+    try:
+        summary = await watch(
+            vehicle, monitor, ctx, out, recorder=recorder, fallback=fallback, stop=stop
+        )
+    finally:
+        if recorder is not None:
+            recorder.close()
+    return _finish(summary)
+
+
+def _finish(summary: Summary) -> int:
+    code = summary.outcome.code
+    if code is not ExitCode.OK:
+        sys.stderr.write(f"rtlctl: {summary.outcome.reason}\n")
+        sys.stderr.flush()
+    return int(code)
+
+
+async def run_watch(req: ReturnRequest, vehicle: Any, *, output: Output | None = None) -> int:
+    """Attach to a flight: follow a return under way, or wait for one to start."""
+    printer = Printer(req.as_json)
+    info = await vehicle.info()
+    await vehicle.wait_for_telemetry(min(req.timeout_s, TELEMETRY_WAIT_S))
+    with interrupt_event() as stop:
+        snap = vehicle.snapshot()
+        attached = snap.flight_mode is FlightMode.RETURN
+        if not attached:
+            printer.note(
+                f"waiting for the vehicle to enter Return (mode {snap.flight_mode.value}); "
+                "Ctrl-C stops waiting"
+            )
+            snap = await _wait_return(vehicle, req.timeout_s, stop)
+            if snap is None:
+                printer.note("stopped waiting (Ctrl-C); nothing was sent")
+                return int(ExitCode.INTERRUPTED)
+        if snap.position is None or snap.home is None:
+            raise RefusedError(
+                "cannot follow the return: the vehicle reports no position or home; wait for "
+                "GPS and home, then run `rtlctl watch` again"
+            )
+        facts = facts_from_info(info, snap)
+        report = _report(snap, facts, await read_values(vehicle), req.rule)
+        label = vehicle_label(facts, getattr(info, "sysid", None))
+        ctx = dashboard.Context(report.plan, label, report.rule_choice.source, attached=attached)
+        return await _watch_and_report(req, vehicle, ctx, snap.home, output=output, stop=stop)
+
+
+async def _wait_return(vehicle: Any, link_timeout_s: float, stop: asyncio.Event) -> Snapshot | None:
+    while not stop.is_set():
+        snap: Snapshot = vehicle.snapshot()
+        if snap.flight_mode is FlightMode.RETURN and snap.position is not None:
+            return snap
+        age = snap.heartbeat_age_s
+        if age is not None and age > max(link_timeout_s, LINK_LOST_AFTER_S):
+            raise LinkLostError(
+                f"link lost for {age:.0f} s while waiting for Return; check the link and retry"
+            )
+        await asyncio.sleep(0.1)
+    return None
+
+
+def check_request(req: ReturnRequest, stdin_is_tty: bool) -> None:
+    """Usage checks that need no vehicle (exit 2, nothing sent)."""
+    if req.record is not None:
+        check_path(req.record)
+    if not (req.yes or stdin_is_tty):
+        raise UsageError(
+            "stdin is not a terminal, so return cannot ask for confirmation; pass --yes to "
+            "send Return without asking"
+        )
+    if not math.isfinite(req.timeout_s) or req.timeout_s <= 0:
+        raise UsageError(f"--timeout {req.timeout_s}: give a positive number of seconds")
