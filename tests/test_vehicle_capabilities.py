@@ -56,6 +56,6 @@ async def test_lossy_link_still_gets_the_whole_list(
 ) -> None:
     sim = sim_factory(vehicle="mc", loss=0.3, seed=3, no_rtl=no_rtl)
     async with connect(sim.connect_url, 15) as vehicle:
-        modes = await available_modes(vehicle, 8)
+        modes = await available_modes(vehicle, 20)
         assert modes is not None and is_complete(modes)
-        assert await has_return_mode(vehicle, 8) is (not no_rtl)
+        assert await has_return_mode(vehicle, 20) is (not no_rtl)

@@ -160,13 +160,13 @@ async def available_modes(vehicle: Vehicle, timeout_s: float = 3.0) -> list[Avai
                 with contextlib.suppress(TimeoutError):
                     await asyncio.wait_for(collector.changed.wait(), left)
                 continue
-            for index in missing:  # lost on the way: ask for those alone
-                if time.monotonic() >= deadline:
-                    break
-                with contextlib.suppress(TimeoutError):
-                    await asyncio.wait_for(
-                        _request(direct, vehicle.sysid, index), deadline - time.monotonic()
-                    )
+            # Lost on the way: ask for each missing one alone, all at once (one round trip,
+            # not one per mode — on a lossy radio that is the difference between 1 s and 10 s).
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(
+                    asyncio.gather(*(_request(direct, vehicle.sysid, i) for i in missing)),
+                    deadline - time.monotonic(),
+                )
         return [collector.modes[i] for i in sorted(collector.modes)]
     except TimeoutError:
         return [collector.modes[i] for i in sorted(collector.modes)] or None
