@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import os
 import signal
+import socket
 import subprocess
 import sys
 import textwrap
@@ -59,6 +60,23 @@ def test_no_vehicle_is_exit_3_naming_the_url_and_what_to_check() -> None:
     line = _one_line(result.stderr)
     assert url in line and "powered" in line and "--connect" in line
     assert result.stdout == ""
+
+
+def test_port_held_by_another_program_is_exit_3_with_one_line() -> None:
+    port = free_udp_port()
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as holder:
+        holder.bind(("127.0.0.1", port))
+        result = _rtlctl("status", "--connect", f"udpin://127.0.0.1:{port}", "--timeout", "1")
+    assert result.returncode == 3
+    line = _one_line(result.stderr)
+    assert "BIND_ERROR" in line and "already listens" in line and "--connect" in line
+
+
+def test_missing_serial_device_is_exit_3_with_one_line() -> None:
+    result = _rtlctl("status", "--connect", "serial:///dev/rtlctl-no-such-tty:57600", "-t", "1")
+    assert result.returncode == 3
+    line = _one_line(result.stderr)
+    assert "serial:///dev/rtlctl-no-such-tty:57600" in line and "device exists" in line
 
 
 def test_connect_url_from_environment() -> None:

@@ -43,3 +43,16 @@ def test_every_subcommand_help(path: list[str]) -> None:
     result = CliRunner().invoke(app, [*path, "--help"])
     assert result.exit_code == 0, result.output
     assert "Usage" in result.output
+
+
+
+_EXIT_CODES_NOT_YET_DOCUMENTED = {"get-params"}  # params area: reported to its owner
+
+
+@pytest.mark.parametrize("path", _command_paths(), ids=lambda p: " ".join(p))
+def test_every_subcommand_help_documents_its_exit_codes(path: list[str]) -> None:
+    if " ".join(path) in _EXIT_CODES_NOT_YET_DOCUMENTED:
+        pytest.xfail("help does not list exit codes yet")
+    result = CliRunner().invoke(app, [*path, "--help"])
+    assert result.exit_code == 0, result.output
+    assert "Exit" in result.output, f"`rtlctl {' '.join(path)} --help` names no exit codes"

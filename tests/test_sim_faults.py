@@ -13,6 +13,7 @@ from pathlib import Path
 
 os.environ.setdefault("MAVLINK20", "1")
 
+import pytest
 from pymavlink import mavutil
 
 from tests.conftest import REPO, SimProcess, wait_until
@@ -80,11 +81,44 @@ def test_params_file_persists_across_restarts(sim_factory, tmp_path: Path) -> No
     first = sim_factory(params_file=path)
     assert first.send("param RTL_RETURN_ALT 42") == "param RTL_RETURN_ALT 42.0"
     assert first.send("param RTL_CONE_ANG 25") == "param RTL_CONE_ANG 25"
+    conn = _gcs(first)  # and a write over MAVLink, as a ground station makes it
+    try:
+        conn.mav.param_set_send(1, 1, b"RTL_DESCEND_ALT", 12.5, REAL32)
+        assert _param_value(conn).param_value == 12.5
+    finally:
+        conn.close()
     first.stop()
     second = sim_factory(params_file=path)
     assert second.param("RTL_RETURN_ALT") == 42.0
     assert second.param("RTL_CONE_ANG") == 25
+    assert second.param("RTL_DESCEND_ALT") == 12.5
     assert json.loads(path.read_text())["RTL_CONE_ANG"] == 25
+
+
+def test_unusable_params_file_is_exit_2_with_one_line(tmp_path: Path) -> None:
+    from rtlctl.sim.params import ParamStore
+
+    corrupt = tmp_path / "corrupt.json"
+    corrupt.write_text("{not json")
+    for bad, says in ((corrupt, "not valid JSON"), (tmp_path, "cannot read it")):
+        with pytest.raises(ValueError, match=says):
+            ParamStore("mc", 1, bad)
+    assert corrupt.read_text() == "{not json"  # never overwritten with the defaults
+    result = subprocess.run(
+        [sys.executable, "-m", "rtlctl", "sim", "--params-file", str(corrupt)],
+        capture_output=True, text=True, cwd=str(REPO), timeout=30, stdin=subprocess.DEVNULL,
+    )
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert result.returncode == 2 and len(lines) == 1, result.stderr
+    assert str(corrupt) in lines[0] and "delete it" in lines[0]
+
+
+def test_sysid_option_wins_over_a_stored_mav_sys_id(tmp_path: Path) -> None:
+    from rtlctl.sim.params import ParamStore
+
+    path = tmp_path / "params.json"
+    ParamStore("mc", 1, path)
+    assert ParamStore("mc", 7, path).get("MAV_SYS_ID") == 7
 
 
 async def test_sticks_take_over_return_but_not_offboard_nor_battery_failsafe(sim_factory) -> None:
@@ -151,6 +185,31 @@ def test_cli_ctrl_c_exits_0_and_bad_option_exits_2() -> None:
     assert "--vehicle 'boat'" in bad.stderr and "mc, fw, vtol" in bad.stderr
 
 
+def test_one_sigint_stops_a_background_sim_that_inherited_sigint_ignored() -> None:
+    """`rtlctl sim &` in a shell script starts with SIGINT ignored; one SIGINT still stops it."""
+    from tests.conftest import free_udp_port
+
+    def ignore_sigint() -> None:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "rtlctl", "sim", "--gcs-port", str(free_udp_port())],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True,
+        cwd=str(REPO), preexec_fn=ignore_sigint,
+    )
+    try:
+        assert proc.stdout is not None
+        assert "connect with" in proc.stdout.readline()
+        proc.send_signal(signal.SIGINT)
+        _out, err = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, err
+    assert "Traceback" not in err
+
+
 def test_sticks_in_offboard_need_com_rc_override_bit1() -> None:
     from rtlctl.sim.autopilot import Autopilot
     from rtlctl.sim.config import SimConfig
@@ -167,3 +226,82 @@ def test_sticks_in_offboard_need_com_rc_override_bit1() -> None:
     assert ap.mode is Mode.POSCTL
     ap.set_mode(Mode.HOLD)
     assert ap.sticks() == "ignored (COM_RC_OVERRIDE bit0 not set)"
+
+
+@pytest.mark.parametrize(
+    ("changes", "names"),
+    [
+        ({"vehicle": "boat"}, "--vehicle 'boat': expected one of mc, fw, vtol"),
+        ({"px4_version": "1.14"}, "--px4-version '1.14': expected one of 1.11"),
+        ({"speedup": 0.0}, "--speedup 0.0: expected"),
+        ({"loss": 1.0}, "--loss 1.0: expected a fraction in [0, 1)"),
+        ({"latency_ms": -5.0}, "--latency -5.0: expected milliseconds"),
+        ({"sysid": 300}, "--sysid 300: expected 1..255"),
+        ({"gcs_ports": (0,)}, "--gcs-port 0: expected 1..65535"),
+        ({"home": (95.0, 8.0, 488.0)}, "--home"),
+    ],
+)
+def test_every_bad_sim_option_is_named_with_what_is_accepted(
+    changes: dict[str, object], names: str
+) -> None:
+    """The CLI prints this one line and exits 2 (shown end to end for --vehicle above)."""
+    from rtlctl.sim.config import SimConfig
+
+    with pytest.raises(ValueError) as err:
+        SimConfig(**changes).validate()  # type: ignore[arg-type]
+    assert str(err.value).startswith(names)
+
+
+def test_bad_triples_name_the_option_and_the_form() -> None:
+    from rtlctl.sim.config import parse_triple
+
+    assert parse_triple("1, 2,3.5", "--start") == (1.0, 2.0, 3.5)
+    for text in ("1,2", "x,1,2", ""):
+        with pytest.raises(ValueError, match=r"--start .*expected three comma-separated numbers"):
+            parse_triple(text, "--start")
+
+
+def _ack(conn: mavutil.mavfile, command: int):
+    while True:
+        ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=10)
+        assert ack is not None, f"no COMMAND_ACK for {command}"
+        if ack.command == command:
+            return ack
+
+
+def test_autopilot_version_acks_and_message_interval_on_the_wire(sim: SimProcess) -> None:
+    from pymavlink.dialects.v20 import common as mav
+
+    conn = _gcs(sim)
+    try:
+        conn.mav.command_long_send(1, 1, mav.MAV_CMD_REQUEST_MESSAGE, 0, 148, 0, 0, 0, 0, 0, 0)
+        version = conn.recv_match(type="AUTOPILOT_VERSION", blocking=True, timeout=10)
+        assert _ack(conn, mav.MAV_CMD_REQUEST_MESSAGE).result == mav.MAV_RESULT_ACCEPTED
+        for cap in (
+            mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2,
+            mav.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE,
+            mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED,
+            mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT,
+            mav.MAV_PROTOCOL_CAPABILITY_MISSION_INT,
+            mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT,
+        ):
+            assert version.capabilities & cap, cap
+        assert version.flight_sw_version >> 8 == (1 << 16) | (16 << 8) | 0  # 1.16.0
+        assert version.flight_sw_version & 0xFF == 255  # FIRMWARE_VERSION_TYPE_OFFICIAL
+        # a command PX4 does not know: UNSUPPORTED, still acknowledged
+        conn.mav.command_long_send(1, 1, 31999, 0, 0, 0, 0, 0, 0, 0, 0)
+        assert _ack(conn, 31999).result == mav.MAV_RESULT_UNSUPPORTED
+        # SET_MESSAGE_INTERVAL -1 stops a stream (counted against another stream, not a clock)
+        conn.mav.command_long_send(
+            1, 1, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0, mav.MAVLINK_MSG_ID_GPS_RAW_INT, -1,
+            0, 0, 0, 0, 0,
+        )
+        assert _ack(conn, mav.MAV_CMD_SET_MESSAGE_INTERVAL).result == mav.MAV_RESULT_ACCEPTED
+        seen = {"GLOBAL_POSITION_INT": 0, "GPS_RAW_INT": 0}
+        while seen["GLOBAL_POSITION_INT"] < 20:  # 2 s of a 10 Hz stream; GPS would send 4
+            msg = conn.recv_match(type=list(seen), blocking=True, timeout=10)
+            assert msg is not None
+            seen[msg.get_type()] += 1
+        assert seen["GPS_RAW_INT"] == 0
+    finally:
+        conn.close()

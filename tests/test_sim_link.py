@@ -67,3 +67,76 @@ async def test_out_of_range_stored_wrong_type_ignored_unknown_unanswered(sim: Si
             await c.param.set_param_float("RTL_NO_SUCH", 1.0)
         assert unknown.value.result.name in ("TIMEOUT", "PARAM_NAME_TOO_LONG", "UNKNOWN")
     assert sim.param("RTL_CONE_ANG") == 200
+
+
+def _heartbeat() -> object:
+    from rtlctl.sim.link import mavlink
+
+    return mavlink.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3)
+
+
+def test_latency_holds_each_packet_back_by_the_one_way_delay() -> None:
+    """Driven by the link's own clock (`now`), so no wall-time assertion."""
+    import socket
+
+    from rtlctl.sim.link import GcsLink
+    from tests.conftest import free_udp_port
+
+    port = free_udp_port()
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as gcs:
+        gcs.bind(("127.0.0.1", port))
+        gcs.settimeout(5)
+        link = GcsLink(port, sysid=1, latency_s=0.3)
+        try:
+            link.now = 100.0
+            link.send(_heartbeat())
+            link.flush_outgoing()
+            assert link.next_due() == pytest.approx(100.3)  # queued, not on the wire
+            link.now = 100.29
+            link.flush_outgoing()
+            assert link.next_due() == pytest.approx(100.3)
+            link.now = 100.3
+            link.flush_outgoing()
+            assert link.next_due() is None
+            assert gcs.recv(512)[0] == 0xFD  # MAVLink 2 frame arrived
+            # the way in is delayed the same
+            gcs.sendto(gcs_bytes(), link.sock.getsockname())
+            assert _drain_until_readable(link) == []
+            link.now = 100.6 + 1e-6
+            assert [m.get_type() for m in link.due_incoming()] == ["HEARTBEAT"]
+        finally:
+            link.close()
+
+
+def gcs_bytes() -> bytes:
+    from rtlctl.sim.link import mavlink
+
+    mav = mavlink.MAVLink(None, srcSystem=245, srcComponent=190)
+    return bytes(_heartbeat().pack(mav))  # type: ignore[attr-defined]
+
+
+def _drain_until_readable(link: object) -> list[object]:
+    import select
+
+    sock = link.sock  # type: ignore[attr-defined]
+    select.select([sock], [], [], 5)
+    link.now = 100.3  # type: ignore[attr-defined]
+    return link.read_socket()  # type: ignore[attr-defined,no-any-return]
+
+
+def test_loss_drops_the_given_fraction_each_way_reproducibly_by_seed() -> None:
+    from rtlctl.sim.link import GcsLink
+    from tests.conftest import free_udp_port
+
+    def dropped(seed: int) -> int:
+        link = GcsLink(free_udp_port(), sysid=1, loss=0.3, seed=seed)
+        try:
+            for _ in range(2000):
+                link.send(_heartbeat())
+            return link.dropped_out
+        finally:
+            link.close()
+
+    first = dropped(5)
+    assert 0.25 * 2000 < first < 0.35 * 2000
+    assert dropped(5) == first  # --seed makes a run repeatable

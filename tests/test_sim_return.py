@@ -145,3 +145,61 @@ async def test_mavsdk_flight_flies_the_return_altitude(
             await asyncio.sleep(0.05)
         wait_until(lambda: not sim.state()["armed"], 60)
     assert max(alts) == pytest.approx(expected_m, abs=MC_ALT_ACCEPTANCE_M)
+
+
+def _offboard_vehicle(**params: float):
+    from rtlctl.sim.offboard import Setpoint, SetpointKind
+
+    ap, handler, _store, _texts = _vehicle("mc", "1.16", (0.0, 0.0, 10.0), **params)
+    hover = Setpoint(SetpointKind.POSITION, 0.0, 0.0, 10.0)
+
+    def stream(from_s: float, to_s: float, rate_hz: float) -> None:
+        """Setpoints on the sim's wall clock (set by hand: no real time passes)."""
+        t = from_s
+        while t <= to_s + 1e-9:
+            ap.wall = t
+            ap.offboard.record(t, hover)
+            ap.step(0.02)
+            t += 1.0 / rate_hz
+
+    set_offboard = Command(MAV_CMD_DO_SET_MODE, (1, 6, 0, NAN, NAN, NAN, NAN))
+    return ap, handler, stream, set_offboard
+
+
+def test_offboard_needs_a_second_of_setpoints_faster_than_2_hz() -> None:
+    from rtlctl.sim.modes import Mode
+
+    ap, handler, stream, set_offboard = _offboard_vehicle()
+    ap.wall = 10.0
+    assert handler.handle(set_offboard) == 1  # no setpoints: TEMPORARILY_REJECTED
+    stream(10.0, 13.0, rate_hz=1.5)  # too slow: never counts as a stream
+    ap.wall = 13.7
+    assert handler.handle(set_offboard) == 1 and ap.mode is not Mode.OFFBOARD
+    stream(20.0, 20.5, rate_hz=10)  # half a second at 10 Hz: accepted, not yet entered
+    assert handler.handle(set_offboard) == 0
+    assert ap.mode is not Mode.OFFBOARD
+    stream(20.6, 21.1, rate_hz=10)  # a second of stream: PX4 switches now
+    assert ap.mode is Mode.OFFBOARD
+
+
+@pytest.mark.parametrize(("action", "mode_name"), [(3, "RETURN"), (4, "LAND"), (5, "HOLD")])
+def test_setpoint_loss_applies_com_obl_rc_act_after_com_of_loss_t(
+    action: int, mode_name: str
+) -> None:
+    from rtlctl.sim.modes import Mode
+
+    ap, handler, stream, set_offboard = _offboard_vehicle(
+        COM_OBL_RC_ACT=action, COM_OF_LOSS_T=2.0
+    )
+    stream(0.0, 0.5, rate_hz=10)
+    assert handler.handle(set_offboard) == 0
+    stream(0.6, 1.5, rate_hz=10)
+    assert ap.mode is Mode.OFFBOARD
+    last = ap.offboard.last_rx_wall
+    assert last is not None
+    ap.wall = last + 1.9  # inside COM_OF_LOSS_T: still offboard
+    ap.step(0.02)
+    assert ap.mode is Mode.OFFBOARD
+    ap.wall = last + 2.1
+    ap.step(0.02)
+    assert ap.mode is Mode[mode_name]

@@ -78,15 +78,7 @@ def test_status_table_against_a_px4_stand_in() -> None:
         assert needle in out
 
 
-def _sim(request: pytest.FixtureRequest) -> Any:
-    try:
-        return request.getfixturevalue("sim")
-    except pytest.FixtureLookupError:
-        pytest.skip("rtlctl sim fixture not available yet")
-
-
-def test_status_json_against_rtlctl_sim(request: pytest.FixtureRequest) -> None:
-    sim = _sim(request)
+def test_status_json_against_rtlctl_sim(sim: Any) -> None:
     result = _status(sim.connect_url, "--json")
     assert result.returncode == 0, result.stderr
     doc = json.loads(result.stdout)
@@ -97,8 +89,28 @@ def test_status_json_against_rtlctl_sim(request: pytest.FixtureRequest) -> None:
     assert doc["home"] is not None and doc["position"] is not None
 
 
-def test_status_table_against_rtlctl_sim(request: pytest.FixtureRequest) -> None:
-    sim = _sim(request)
+def test_status_table_against_rtlctl_sim(sim: Any) -> None:
     result = _status(sim.connect_url)
     assert result.returncode == 0, result.stderr
     assert "PX4 1.16.0" in result.stdout and "RTL_CONE_ANG" in result.stdout
+
+
+def test_status_sysid_7_on_the_second_gcs_port_over_a_slow_radio(sim_factory: Any) -> None:
+    """MAVSDK targets whatever sysid it discovers; the second ground-station port is served too."""
+    ports = [free_udp_port(), free_udp_port()]
+    sim_factory(sysid=7, gcs_ports=ports, latency_ms=120)
+    result = _status(f"udpin://127.0.0.1:{ports[1]}", "--json")
+    assert result.returncode == 0, result.stderr
+    doc = json.loads(result.stdout)
+    _check_document(doc)
+    assert doc["vehicle"]["sysid"] == 7
+    assert doc["rtl_params_missing"] == []  # PARAM_REQUEST_READ addressed to 7 is answered
+
+
+def test_status_without_gps_shows_no_position_and_unknown_hdop(sim_factory: Any) -> None:
+    sim = sim_factory(no_gps=True)
+    result = _status(sim.connect_url, "--json")
+    assert result.returncode == 0, result.stderr
+    doc = json.loads(result.stdout)
+    assert doc["position"] is None and doc["home"] is None and doc["distance_to_home_m"] is None
+    assert doc["gps"] == {"fix_type": 0, "fix": "no GPS", "satellites": 0, "hdop": None}

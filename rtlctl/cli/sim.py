@@ -29,44 +29,96 @@ def _stdin_loop(sim: object, done: threading.Event) -> None:
 @app.command("sim")
 def sim_command(
     vehicle: Annotated[
-        str, typer.Option("--vehicle", help="mc (quad), fw (plane) or vtol (standard VTOL).")
+        str,
+        typer.Option("--vehicle", metavar="mc|fw|vtol", help="Quad, plane or standard VTOL."),
     ] = "mc",
     home: Annotated[
-        str | None, typer.Option("--home", help="Home as LAT,LON,ALT_AMSL (default PX4 SITL's).")
+        str | None,
+        typer.Option(
+            "--home", metavar="LAT,LON,ALT_AMSL",
+            help="Home position. [default: PX4 SITL's, 47.397742,8.545594,488]",
+        ),
     ] = None,
     start: Annotated[
         str | None,
-        typer.Option("--start", help="Spawn airborne, armed, holding at N,E,UP metres from home."),
+        typer.Option(
+            "--start", metavar="N,E,UP",
+            help="Spawn airborne, armed and holding this many metres north, east and up from "
+            "home (default: on the ground at home, disarmed).",
+        ),
     ] = None,
     no_rtl: Annotated[
-        bool, typer.Option("--no-rtl", help="An autopilot without Return: Return → UNSUPPORTED.")
+        bool,
+        typer.Option(
+            "--no-rtl", help="An autopilot without Return: Return requests get UNSUPPORTED."
+        ),
     ] = False,
-    no_gps: Annotated[bool, typer.Option("--no-gps", help="No GPS: no position, no home.")] = False,
-    speedup: Annotated[float, typer.Option("--speedup", help="Physics N× real time.")] = 1.0,
+    no_gps: Annotated[
+        bool, typer.Option("--no-gps", help="No GPS fix: no position, no home.")
+    ] = False,
+    speedup: Annotated[
+        float,
+        typer.Option(
+            "--speedup", metavar="N",
+            help="Physics N× real time (telemetry rates stay in wall time), 0 < N ≤ 1000.",
+        ),
+    ] = 1.0,
     loss: Annotated[
-        float, typer.Option("--loss", help="Drop this fraction of packets in each direction.")
+        float,
+        typer.Option(
+            "--loss", metavar="P", help="Drop this fraction of packets in each direction, [0, 1)."
+        ),
     ] = 0.0,
-    seed: Annotated[int, typer.Option("--seed", help="Seed of the packet-loss draw.")] = 1,
+    seed: Annotated[
+        int, typer.Option("--seed", metavar="S", help="Seed of the --loss draw (repeatable runs).")
+    ] = 1,
     latency: Annotated[
-        float, typer.Option("--latency", help="One-way delay on every packet, milliseconds.")
+        float,
+        typer.Option(
+            "--latency", metavar="MS", help="One-way delay on every packet, milliseconds."
+        ),
     ] = 0.0,
     gcs_port: Annotated[
         list[int] | None,
-        typer.Option("--gcs-port", help="Ground-station UDP port on 127.0.0.1 (repeatable)."),
+        typer.Option(
+            "--gcs-port", metavar="PORT",
+            help="Send to ground station 127.0.0.1:PORT and obey it; repeat for several at "
+            "once. [default: 14540]",
+        ),
     ] = None,
-    sysid: Annotated[int, typer.Option("--sysid", help="MAVLink system id.")] = 1,
+    sysid: Annotated[
+        int, typer.Option("--sysid", metavar="ID", help="MAVLink system id, 1-255.")
+    ] = 1,
     px4_version: Annotated[
-        str, typer.Option("--px4-version", help="PX4 release to emulate: 1.11, 1.13, 1.15, 1.16.")
+        str,
+        typer.Option(
+            "--px4-version", metavar="1.11|1.13|1.15|1.16",
+            help="PX4 release to emulate (its Return rule, parameters and version).",
+        ),
     ] = "1.16",
     params_file: Annotated[
         Path | None,
-        typer.Option("--params-file", help="JSON file: parameters persist across restarts."),
+        typer.Option(
+            "--params-file", metavar="FILE",
+            help="JSON file the parameters are loaded from and saved to, so they persist "
+            "across restarts (default: every start boots with the airframe's defaults).",
+        ),
     ] = None,
 ) -> None:
     """Run a simulated PX4 vehicle on 127.0.0.1 until Ctrl-C.
 
-    Type on stdin: sticks, cut-link SECONDS, battery-critical, battery PERCENT,
-    gps FIX SATS HDOP, refuse-next-param [NAME], clear-home, state, param NAME, stats.
+    It prints how to connect, then a line per mode, phase, command and parameter write.
+    Type fault hooks on its stdin (one reply line each): sticks, cut-link SECONDS,
+    battery-critical, battery PERCENT, gps FIX SATS HDOP, refuse-next-param [NAME],
+    clear-home, state, param NAME [VALUE], stats.
+
+    Example, in two terminals:
+
+      rtlctl sim --vehicle fw --start 300,0,40 --speedup 5
+
+      rtlctl status
+
+    Exit codes: 0 stopped by Ctrl-C (or SIGTERM); 2 bad option, --params-file or port.
     """
     from rtlctl.sim import SimConfig, Simulator
     from rtlctl.sim.config import DEFAULT_GCS_PORT, DEFAULT_HOME, parse_triple
@@ -97,6 +149,10 @@ def sim_command(
         raise typer.Exit(int(ExitCode.USAGE)) from None
 
     stop = threading.Event()
+    # Set both handlers explicitly: a shell script's background job (`rtlctl sim &`) inherits
+    # SIGINT *ignored*, and Python then never raises KeyboardInterrupt, so one `kill -INT` (or
+    # Ctrl-C after `fg`) left the sim running.
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     sim.start()
     stdin_done = threading.Event()

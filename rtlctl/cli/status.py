@@ -169,7 +169,13 @@ def status(
     json_out: JsonOpt = False,
 ) -> None:
     """Show the vehicle: type, autopilot and version, mode, armed, position, home, battery, GPS,
-    and the RTL parameters it will return with."""
+    and the RTL parameters it will return with. Reads only; changes nothing on the vehicle.
+
+    Example: rtlctl status --connect udpin://0.0.0.0:14550 --json
+
+    Exit codes: 0 shown; 2 bad option or --connect URL; 3 no vehicle heard within --timeout
+    (or the port/device cannot be opened); 130 Ctrl-C.
+    """
 
     async def body() -> int:
         report = await _status(connect, timeout)

@@ -163,8 +163,18 @@ class ParamStore:
             self._values["RTL_LAND_DELAY"] = -1.0
         self._path = path
         self._refuse_next: str | None = None  # "" = any name
-        if path is not None and path.exists():
-            self._load(path)
+        self.save_error: str | None = None  # the last failed write of the params file
+        if path is not None:
+            if path.exists():
+                self._load(path)
+            self._values["MAV_SYS_ID"] = float(sysid)  # --sysid wins over a stored value
+            try:  # fail at startup (exit 2), not on the first PARAM_SET in flight
+                self._save(path)
+            except OSError as exc:
+                raise ValueError(
+                    f"--params-file {path}: cannot write it ({exc.strerror or exc}): "
+                    "pass a writable file path"
+                ) from None
 
     # -- reading ---------------------------------------------------------------------------
     @property
@@ -223,16 +233,27 @@ class ParamStore:
         ptype = self.ptype(name)
         self._values[name] = float(int(value)) if ptype is ParamType.INT32 else float(value)
         if self._path is not None:
-            self._save(self._path)
+            try:
+                self._save(self._path)
+                self.save_error = None
+            except OSError as exc:  # keep flying; the simulator logs it
+                self.save_error = f"cannot save --params-file {self._path}: {exc}"
 
     # -- persistence -----------------------------------------------------------------------
     def _load(self, path: Path) -> None:
+        """A file that is not ours is an error, never silently replaced by the defaults."""
+        fix = "fix it, or delete it to start from the airframe's defaults"
         try:
             data = json.loads(path.read_text(encoding="utf-8"))
-        except (OSError, ValueError):
-            return
+        except OSError as exc:
+            raise ValueError(
+                f"--params-file {path}: cannot read it ({exc.strerror or exc}): "
+                "pass a JSON file path"
+            ) from None
+        except ValueError as exc:
+            raise ValueError(f"--params-file {path}: not valid JSON ({exc}): {fix}") from None
         if not isinstance(data, dict):
-            return
+            raise ValueError(f"--params-file {path}: expected a JSON object NAME: value; {fix}")
         for name, value in data.items():
             if name in self._values and isinstance(value, int | float):
                 ptype = self.ptype(name)
@@ -248,6 +269,10 @@ class ParamStore:
                 data[name] = v if math.isfinite(v) else None
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=str(path.parent), prefix=".params-", suffix=".json")
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            json.dump(data, fh, indent=1, sort_keys=True)
-        os.replace(tmp, path)
+        try:
+            with os.fdopen(fd, "w", encoding="utf-8") as fh:
+                json.dump(data, fh, indent=1, sort_keys=True)
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise

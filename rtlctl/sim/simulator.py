@@ -322,6 +322,8 @@ class Simulator:
         as_int = same_type and ptype is ParamType.INT32 and math.isfinite(sent)
         shown = str(int(sent)) if as_int else repr(sent)
         self.log(f"param_set {name} {shown} -> {outcome.value}")
+        if self.params.save_error is not None:
+            self.log(f"error: {self.params.save_error}")
         del value
         param_msg = self.builder.param_value(name)
         for link in self.links:

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk, System
+from mavsdk.exceptions import ConnectionError as MavsdkConnectionError
 from mavsdk.plugins.action import Action
 from mavsdk.plugins.info import Info, InfoError
 from mavsdk.plugins.param import Param
@@ -245,6 +246,34 @@ def _no_vehicle(url: str, timeout_s: float) -> NoVehicleError:
     )
 
 
+def _cannot_open(url: str, reason: str) -> UsageError | NoVehicleError:
+    """MAVSDK could not open the link: a malformed URL is exit 2; a port another program holds,
+    an address not on this machine or a missing device means no vehicle can be heard (exit 3)."""
+    if reason == "CONNECTION_URL_INVALID":
+        return UsageError(
+            f"MAVSDK rejected --connect URL {url!r} (CONNECTION_URL_INVALID). Accepted "
+            "forms: udpin://HOST:PORT, udpout://HOST:PORT, tcpin://HOST:PORT, "
+            "tcpout://HOST:PORT, serial:///dev/PATH[:BAUD]"
+        )
+    if reason == "BIND_ERROR":
+        hint = (
+            "another program (QGroundControl, MAVProxy, another rtlctl) already listens on that "
+            "port, or the address is not one of this machine's: close it, or pass another "
+            "--connect URL (udpin://127.0.0.1:PORT or udpin://0.0.0.0:PORT)"
+        )
+    elif url.startswith("serial://"):
+        hint = (
+            "check that the device exists (ls /dev/tty*), the cable is plugged in and you may "
+            "open it (group dialout), or pass another --connect URL"
+        )
+    else:
+        hint = (
+            "check that the port or device exists and no other program holds it, or pass "
+            "another --connect URL"
+        )
+    return NoVehicleError(f"cannot open {url} ({reason}): {hint}")
+
+
 @asynccontextmanager
 async def connect(url: str, timeout_s: float = 10.0) -> AsyncIterator[Vehicle]:
     """Connect to the first autopilot heard on `url`; always shuts MAVSDK down on the way out.
@@ -264,18 +293,10 @@ async def connect(url: str, timeout_s: float = 10.0) -> AsyncIterator[Vehicle]:
                 url,
                 _forwarding_off(),
             )
-        except ConnectionError as exc:
-            reason = str(exc).rsplit(":", 1)[-1].strip()
-            if reason == "CONNECTION_URL_INVALID":
-                raise UsageError(
-                    f"MAVSDK rejected --connect URL {url!r} (CONNECTION_URL_INVALID). Accepted "
-                    "forms: udpin://HOST:PORT, udpout://HOST:PORT, tcpin://HOST:PORT, "
-                    "tcpout://HOST:PORT, serial:///dev/PATH[:BAUD]"
-                ) from None
-            raise NoVehicleError(
-                f"cannot open {url} ({reason}): check that the port or device exists and no "
-                "other program holds it, or pass another --connect URL"
-            ) from None
+        except (MavsdkConnectionError, ConnectionError) as exc:
+            # MAVSDK 4.1 raises its own ConnectionError (not the builtin) with the result name
+            # last: "Connection failed: BIND_ERROR".
+            raise _cannot_open(url, str(exc).rsplit(":", 1)[-1].strip()) from None
         system = await mavsdk.first_autopilot(timeout_s=timeout_s)
         if system is None:
             raise _no_vehicle(url, timeout_s)

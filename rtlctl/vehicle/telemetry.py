@@ -50,6 +50,15 @@ def _finite(value: float) -> float | None:
     return value if value is not None and math.isfinite(value) else None
 
 
+HDOP_UNKNOWN = 655.35  # GPS_RAW_INT.eph UINT16_MAX (= unknown), as MAVSDK scales it by 1/100
+
+
+def _hdop(value: float) -> float | None:
+    """MAVSDK passes eph=UINT16_MAX through as HDOP 655.35; that means 'not known'."""
+    hdop = _finite(value)
+    return None if hdop is None or hdop >= HDOP_UNKNOWN - 1e-3 else hdop
+
+
 class Heartbeat:
     """The last HEARTBEAT fields we care about, plus arrival times for the loss estimate."""
 
@@ -218,7 +227,7 @@ class TelemetryCache:
             battery_voltage_v=_finite(battery.voltage_v) if battery is not None else None,
             gps_fix_type=int(gps.fix_type) if gps is not None else 0,
             satellites=int(gps.num_satellites) if gps is not None else 0,
-            hdop=_finite(raw_gps.hdop) if raw_gps is not None else None,
+            hdop=_hdop(raw_gps.hdop) if raw_gps is not None else None,
             heartbeat_age_s=self.heartbeat_age_s(now),
             link_loss_percent=self.link_loss_percent(now),
         )
