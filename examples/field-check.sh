@@ -1,37 +1,53 @@
 #!/usr/bin/env bash
 # Field check: apply the Return profile, run the preflight checklist, print one verdict line.
-# Relies only on rtlctl's exit codes (0 ok, 1 check failed, 2 bad input, 3 no vehicle, 4 refused).
+# The verdict comes only from rtlctl's exit codes (0 ok, 1 check failed, 2 bad input,
+# 3 no vehicle, 4 refused); this script's exit code is rtlctl's, so it can be chained.
 #
 #   examples/field-check.sh [PROFILE] [CHECKLIST]
 #   RTLCTL_CONNECT=udpin://0.0.0.0:14550 examples/field-check.sh
 #
-# Reports are written next to the working directory: preflight.json and preflight.xml (JUnit).
+# Reports go to one folder per run (default field-reports/<UTC time>/ under the current
+# directory; set RTLCTL_REPORTS=DIR to choose it): set-params.log, preflight.txt (the ✔/✘
+# lines), preflight.xml (JUnit, for CI dashboards) and check.log (errors, if any).
 set -u
 here="$(cd "$(dirname "$0")" && pwd)"
 profile="${1:-$here/profiles/default.yaml}"
 checklist="${2:-$here/checklists/preflight.yaml}"
 rtlctl="${RTLCTL:-rtlctl}"
+reports="${RTLCTL_REPORTS:-field-reports/$(date -u +%Y%m%dT%H%M%SZ)}"
 
-"$rtlctl" set-params "$profile" --yes >set-params.log 2>&1
+if ! mkdir -p "$reports" 2>/dev/null; then
+  echo "NO-GO: cannot create the report folder $reports; set RTLCTL_REPORTS to a writable folder"
+  exit 2
+fi
+
+"$rtlctl" set-params "$profile" --yes >"$reports/set-params.log" 2>&1
 rc=$?
 if [ "$rc" -ne 0 ]; then
   case "$rc" in
-    2) why="bad profile or option (see set-params.log)" ;;
-    3) why="no vehicle on the link" ;;
+    2) why="bad profile or option" ;;
+    3) why="no vehicle on the link (check the radio, or set RTLCTL_CONNECT)" ;;
     4) why="the vehicle refused the parameters; nothing changed" ;;
-    *) why="set-params exited $rc (see set-params.log)" ;;
+    7) why="link lost while writing; run again to see what the vehicle holds" ;;
+    *) why="set-params exited $rc" ;;
   esac
-  echo "NO-GO: profile not applied: $why"
+  echo "NO-GO: profile not applied: $why (see $reports/set-params.log)"
   exit "$rc"
 fi
 
-"$rtlctl" check "$checklist" --yes --json --junit preflight.xml >preflight.json 2>check.log
+"$rtlctl" check "$checklist" --yes --junit "$reports/preflight.xml" \
+  >"$reports/preflight.txt" 2>"$reports/check.log"
 rc=$?
 case "$rc" in
-  0) echo "GO: profile applied and every preflight step passed" ;;
-  1) echo "NO-GO: a preflight step failed (see preflight.json / preflight.xml)" ;;
-  2) echo "NO-GO: bad checklist (see check.log)" ;;
-  3) echo "NO-GO: no vehicle on the link" ;;
-  *) echo "NO-GO: rtlctl check exited $rc (see check.log)" ;;
+  0) echo "GO: profile applied and every preflight step passed (reports in $reports)" ;;
+  1)
+    # The names of the failed steps, from the ✘ lines, so the crew knows what to fix.
+    failed="$(sed -n 's/^✘ *[0-9]*\. //p' "$reports/preflight.txt" | sed 's/  .*//' \
+      | paste -sd, - | sed 's/,/, /g')"
+    echo "NO-GO: preflight failed: ${failed:-see the report} (see $reports/preflight.txt)"
+    ;;
+  2) echo "NO-GO: bad checklist or option: $(head -n 1 "$reports/check.log")" ;;
+  3) echo "NO-GO: no vehicle on the link (check the radio, or set RTLCTL_CONNECT)" ;;
+  *) echo "NO-GO: rtlctl check exited $rc (see $reports/check.log)" ;;
 esac
 exit "$rc"

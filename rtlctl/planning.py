@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 from rtlctl.errors import RefusedError, UsageError
@@ -27,7 +27,7 @@ from rtlctl.returnlogic import (
     release_from_version,
     rule_for_version,
 )
-from rtlctl.snapshot import Snapshot, VtolState
+from rtlctl.snapshot import LandedState, Snapshot, VtolState
 
 RULE_NAMES = tuple(r.value for r in Rule)
 
@@ -300,7 +300,7 @@ def report_from_snapshot(
     in_fw = facts.in_fixed_wing or (
         facts.airframe is Airframe.VTOL and snap.vtol_state is VtolState.FW
     )
-    return build_report(
+    report = build_report(
         start=start_from_snapshot(snap),
         facts=facts,
         airframe=facts.airframe,
@@ -309,6 +309,16 @@ def report_from_snapshot(
         profile_params=profile_params,
         rule_override=rule_override,
     )
+    if snap.landed_state is LandedState.ON_GROUND or not (snap.in_air or snap.armed):
+        # px4-reference.md §2/§8: on the ground PX4 accepts Return and does nothing.
+        report = replace(report, notes=(ON_GROUND_NOTE, *report.notes))
+    return report
+
+
+ON_GROUND_NOTE = (
+    "the vehicle is on the ground: PX4 does not start a return while landed; to see the return "
+    "from out there, plan it offline with --from N,E,UP"
+)
 
 
 def start_from_offset(north_m: float, east_m: float, up_m: float) -> Start:

@@ -163,15 +163,21 @@ def _atomic_save(fig: Any, out: Path) -> None:
     folder = out.parent if str(out.parent) else Path(".")
     if not folder.is_dir():
         raise UsageError(f"-o {out}: folder {folder} does not exist; create it first")
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.stem}.", suffix=out.suffix or ".png", dir=folder)
-    os.close(fd)
+    tmp: str | None = None
     try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{out.stem}.", suffix=out.suffix or ".png", dir=folder)
+        mask = os.umask(0)
+        os.umask(mask)
+        os.fchmod(fd, 0o666 & ~mask)  # as open() would: mkstemp's 0600 hides it from the crew
+        os.close(fd)
         fig.savefig(tmp, dpi=110)
         os.replace(tmp, out)
     except (OSError, ValueError) as exc:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise UsageError(f"-o {out}: cannot write the image ({exc}); check the path") from None
+        if tmp is not None:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+        why = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+        raise UsageError(f"-o {out}: cannot write the image ({why}); check the path") from None
 
 
 def load_matplotlib() -> Any:
@@ -238,7 +244,7 @@ def draw(
                     "--",
                     color="tab:orange",
                     lw=2,
-                    label=f"{plan_label}: straight line home",
+                    label=f"{plan_label}: straight line home" if planned else "straight line home",
                 )
                 ax_track.plot(
                     [east[i0]], [north[i0]], "o", color="tab:green", label="Return started"
@@ -268,7 +274,8 @@ def draw(
         ax_track.set_title("ground track")
         ax_track.set_aspect("equal", adjustable="datalim")
         ax_track.grid(True, alpha=0.3)
-        ax_track.legend(loc="best")
+        # Below the panel: inside, it hides the track where the return starts (PX4 flights).
+        ax_track.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=3, fontsize="small")
         fig.suptitle(title or rec.path.name)
         fig.tight_layout()
         _atomic_save(fig, out_path)

@@ -145,6 +145,8 @@ steps:
         # YAML syntax error
         ("name: x\nsteps:\n  - gps: {min_fix: 3d\n  - home\n", ["line ", "YAML syntax error"]),
         ("steps:\n- gps:\n   min_fix: 3d\n  - home: {}\n", ["line 4", "YAML syntax error"]),
+        ("steps:\n\t- gps\n", ["line 2", "YAML syntax error", "spaces, not tabs"]),
+        ("steps:\n  - confirm: Props: clear?\n", ["line 2", "YAML syntax error", "quoting"]),
         # missing profile
         ("steps:\n  - params: {profile: nowhere.yaml}\n",
          ["line 2", "step 1 (params)", "field 'profile'", "no such file"]),
@@ -173,7 +175,7 @@ def test_profile_paths_are_relative_to_the_checklist(tmp_path: Path) -> None:
     (tmp_path / "p.yaml").write_text(PROFILE.read_text())
     (sub / "c.yaml").write_text("steps:\n  - params: ../p.yaml\n")
     cl = load_checklist(sub / "c.yaml")
-    assert cl.profiles == (sub / "../p.yaml",)
+    assert cl.profiles == (tmp_path / "p.yaml",)  # normalised: messages show a clean path
 
 
 def test_missing_and_empty_files(tmp_path: Path) -> None:

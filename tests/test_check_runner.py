@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import xml.etree.ElementTree as ET
 from dataclasses import replace
 from pathlib import Path
@@ -160,7 +161,9 @@ async def test_each_step_passes_and_fails(
     assert result.status is Status.FAIL
     for w in words:
         assert w in result.message, result.message
-    assert "✘" in step_line(result)
+    line = step_line(result)
+    assert line.startswith("✘") and result.measured_text in line  # measured value ...
+    assert f"[{result.expected_text}]" in line  # ... against the threshold
 
 
 async def test_fallback_counts_as_available_with_a_warning(tmp_path: Path) -> None:
@@ -169,6 +172,16 @@ async def test_fallback_counts_as_available_with_a_warning(tmp_path: Path) -> No
     (r,) = report.results  # type: ignore[attr-defined]
     assert r.status is Status.WARN and report.passed  # type: ignore[attr-defined]
     assert "offboard fallback can fly it" in r.message
+    assert step_line(r).startswith("! ") and r.message in step_line(r)
+
+
+async def test_step_line_ends_every_name_with_two_spaces(tmp_path: Path) -> None:
+    """examples/field-check.sh cuts a failed step's name at the first two spaces."""
+    steps = "  - name: Battery before the long flight\n    battery: {min_percent: 99}\n"
+    report = await run(tmp_path, steps + "  - armed: true\n", FakeProbe())
+    lines = [step_line(r) for r in report.results]  # type: ignore[attr-defined]
+    assert lines[0].startswith("✘  1. Battery before the long flight  95 %")
+    assert lines[1].startswith("✘  2. armed               ")
 
 
 async def test_return_altitude_is_plans_value(tmp_path: Path) -> None:
@@ -264,3 +277,6 @@ async def test_json_and_junit_documents(tmp_path: Path) -> None:
     assert "95 %" in (cases[1].find("failure").text or "")  # type: ignore[union-attr]
     assert junit_xml(report).startswith('<?xml')  # type: ignore[arg-type]
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".r.xml")] == []
+    mask = os.umask(0)
+    os.umask(mask)
+    assert out.stat().st_mode & 0o777 == 0o666 & ~mask  # not mkstemp's 0600: others file it

@@ -105,6 +105,7 @@ steps:
   - wait: {until: {battery: {min_percent: 90}}, timeout_s: 1, poll_s: 0.2}
 """)
     junit2 = tmp_path / "fail.xml"
+    mark = sim.mark()
     code, doc = check_json(failing, sim.connect_url, "--junit", str(junit2))  # no --yes, no tty
     assert code == 1
     steps = doc["steps"]
@@ -123,8 +124,13 @@ steps:
     suite = ET.parse(junit2).getroot()
     assert suite.get("failures") == str(len(steps))
     assert all(c.find("failure") is not None for c in suite.findall("testcase"))
-    # The checklist changed nothing: the parameter is still as we set it.
+    # The checklist changed nothing: the parameter is still as we set it, and the sim's log shows
+    # no parameter write and no command but requests for messages (reads).
     assert sim.param("RTL_RETURN_ALT") == pytest.approx(55.0)
+    sent = sim.log_lines()[mark:]
+    assert not [line for line in sent if line.startswith("param_set")], sent
+    commands = {line.split()[1] for line in sent if line.startswith("cmd ")}
+    assert commands <= {"MAV_CMD_REQUEST_MESSAGE", "MAV_CMD_SET_MESSAGE_INTERVAL"}, commands
 
 
 def test_stop_on_fail_and_text_output(sim_factory: Callable[..., Any], tmp_path: Path) -> None:
@@ -206,6 +212,37 @@ def test_params_apply_true_uploads(sim_factory: Callable[..., Any], tmp_path: Pa
     assert sim.param("RTL_RETURN_ALT") == pytest.approx(40.0)
 
 
+def test_params_apply_refused_changes_nothing(
+    sim_factory: Callable[..., Any], tmp_path: Path
+) -> None:
+    """`apply: true` goes through set-params' all-or-nothing path: one refusal, nothing kept."""
+    sim = sim_factory(vehicle="mc")
+    before = {n: sim.param(n) for n in ("RTL_RETURN_ALT", "RTL_DESCEND_ALT", "RTL_LAND_DELAY")}
+    path = write(tmp_path, "apply.yaml", f"""steps:
+  - params: {{profile: {EXAMPLES / 'profiles' / 'default.yaml'}, apply: true}}
+""")
+    assert sim.send("refuse-next-param RTL_LAND_DELAY").startswith("ok")
+    code, doc = check_json(path, sim.connect_url)
+    (step,) = doc["steps"]
+    assert code == 1 and step["status"] == "fail", step
+    assert "applying default.yaml failed" in step["message"], step["message"]
+    assert {n: sim.param(n) for n in before} == before
+
+
+def test_junit_unwritable_exit_2_before_connecting(tmp_path: Path) -> None:
+    path = write(tmp_path, "x.yaml", "steps:\n  - gps\n")
+    cases = [(Path("/proc/r.xml"), "not writable")] if Path("/proc/self").exists() else []
+    for target, words in [*cases,  # /proc: not writable even for root
+                          (tmp_path / "none" / "r.xml", "does not exist"),
+                          (tmp_path, "is a folder")]:
+        # No vehicle on port 9: exit 2 (not 3) shows the path was checked before connecting.
+        proc = rtlctl("check", str(path), "--junit", str(target), "--connect",
+                      "udpin://127.0.0.1:9", "--timeout", "0.5")
+        assert proc.returncode == 2, proc.stderr
+        lines = proc.stderr.strip().splitlines()
+        assert len(lines) == 1 and words in lines[0] and "Traceback" not in proc.stderr
+
+
 def test_no_vehicle_exit_3(tmp_path: Path) -> None:
     path = write(tmp_path, "x.yaml", "steps:\n  - gps\n")
     proc = rtlctl("check", str(path), "--connect", "udpin://127.0.0.1:9", "--timeout", "0.5")
@@ -244,18 +281,32 @@ def test_field_check_script(sim_factory: Callable[..., Any], tmp_path: Path) -> 
     shim.chmod(0o755)
     env["PATH"] = f"{bindir}{os.pathsep}{env.get('PATH', '')}"
     script = EXAMPLES / "field-check.sh"
+    assert shutil.which("bash")
     proc = subprocess.run(["bash", str(script)], capture_output=True, text=True, timeout=180,
                           cwd=tmp_path, env=env)
-    assert proc.returncode == 0, proc.stdout + proc.stderr + (tmp_path / "check.log").read_text()
+    (reports,) = (tmp_path / "field-reports").iterdir()  # one folder per run, by default
+    assert proc.returncode == 0, proc.stdout + proc.stderr + (reports / "check.log").read_text()
     assert proc.stdout.strip().splitlines() == [
-        "GO: profile applied and every preflight step passed"]
-    doc = json.loads((tmp_path / "preflight.json").read_text())
-    assert doc["status"] == "pass"
-    assert ET.parse(tmp_path / "preflight.xml").getroot().get("failures") == "0"
-    # Break it: the verdict line and exit code follow the checklist.
+        f"GO: profile applied and every preflight step passed (reports in field-reports/"
+        f"{reports.name})"]
+    assert proc.stderr == ""
+    assert (reports / "preflight.txt").read_text().splitlines()[-1].startswith("PASS: ")
+    assert ET.parse(reports / "preflight.xml").getroot().get("failures") == "0"
+    assert (reports / "preflight.xml").stat().st_mode & 0o044  # readable by whoever files it
+    # Break it: the verdict line and exit code follow the checklist and name the failed steps.
     assert sim.send("battery 30").startswith("ok")
+    env["RTLCTL_REPORTS"] = str(tmp_path / "second")
     proc = subprocess.run(["bash", str(script)], capture_output=True, text=True, timeout=180,
                           cwd=tmp_path, env=env)
     assert proc.returncode == 1
-    assert proc.stdout.strip().startswith("NO-GO: a preflight step failed")
-    assert shutil.which("bash")
+    assert proc.stdout.strip().splitlines() == [
+        f"NO-GO: preflight failed: battery (see {tmp_path / 'second'}/preflight.txt)"]
+    suite = ET.parse(tmp_path / "second" / "preflight.xml").getroot()
+    assert suite.get("failures") == "1"
+    # No vehicle: exit 3 from set-params, one line naming the fix.
+    env["RTLCTL_CONNECT"] = "udpin://127.0.0.1:9"
+    proc = subprocess.run(["bash", str(script)], capture_output=True, text=True, timeout=180,
+                          cwd=tmp_path, env=env)
+    assert proc.returncode == 3
+    (line,) = proc.stdout.strip().splitlines()
+    assert line.startswith("NO-GO: profile not applied: no vehicle") and "RTLCTL_CONNECT" in line

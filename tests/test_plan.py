@@ -126,6 +126,10 @@ def test_text_view_fits_and_names_the_rule() -> None:
         (["--from", "1,2,3", "--profile", "/nonexistent.yaml"], "no such file"),
         (["--from", "1,2,3", "--in-fw"], "--in-fw only applies"),
         (["--vehicle", "fw"], "offline plans"),
+        (["--from", "1,2,inf"], "finite"),
+        (["--from", "1,2,3", "--profile", str(REPO / "examples")], "is a directory"),
+        (["--from", "1,2,3", "--profile", str(REPO / "examples/checklists/preflight.yaml")],
+         "unknown key 'name'"),
     ],
 )
 def test_bad_input_exit_2_one_line(args: list[str], words: str, tmp_path: Path) -> None:
@@ -237,3 +241,49 @@ def test_online_without_gps_exit_4(sim_factory: Callable[..., Any]) -> None:
 def test_no_vehicle_exit_3() -> None:
     proc = rtlctl("plan", "--connect", "udpin://127.0.0.1:9", "--timeout", "0.5")
     assert proc.returncode == 3, proc.stderr
+
+
+@pytest.mark.parametrize("command", ["check", "plan", "plot"])
+def test_check_plan_plot_help_teaches(command: str) -> None:
+    """Examples, defaults and exit codes in --help: a crew at the field has no README."""
+    proc = subprocess.run([sys.executable, "-m", "rtlctl", command, "--help"],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert "Examples:" in proc.stdout and f"rtlctl {command} " in proc.stdout
+    assert "Exit codes" in proc.stdout and "2 bad" in proc.stdout
+    assert "default" in proc.stdout.lower()
+
+
+def _snapshot(**changes: object) -> Any:
+    from dataclasses import replace
+
+    from rtlctl.returnlogic import offset_deg
+    from rtlctl.snapshot import FlightMode, GeoPoint, LandedState, Snapshot, VtolState
+
+    home = GeoPoint(47.397742, 8.545594, 488.0)
+    lat, lon = offset_deg(home.lat_deg, home.lon_deg, 150.0, 0.0)
+    base = Snapshot(
+        time_s=0.0, connected=True, position=GeoPoint(lat, lon, 508.0), alt_rel_m=20.0,
+        home=home, velocity_ned_m_s=(0.0, 0.0, 0.0), flight_mode=FlightMode.HOLD, armed=True,
+        in_air=True, landed_state=LandedState.IN_AIR, vtol_state=VtolState.UNDEFINED,
+        battery_percent=95.0, battery_voltage_v=16.4, gps_fix_type=3, satellites=12, hdop=0.8,
+        heartbeat_age_s=0.3, link_loss_percent=0.0,
+    )
+    return replace(base, **changes)
+
+
+def test_online_plan_on_the_ground_says_return_would_do_nothing() -> None:
+    """px4-reference.md §2/§8: landed, PX4 accepts Return and does nothing; plan says so."""
+    from rtlctl.planning import ON_GROUND_NOTE, report_from_snapshot
+    from rtlctl.snapshot import LandedState
+
+    facts = VehicleFacts("PX4", version_for_release(1, 16, 0), Airframe.MC)
+    flying = report_from_snapshot(_snapshot(), facts, {})
+    assert ON_GROUND_NOTE not in flying.notes
+    assert flying.plan.return_alt_m == pytest.approx(60.0)  # px4-1.16 default RTL_RETURN_ALT
+    landed = report_from_snapshot(
+        _snapshot(armed=False, in_air=False, landed_state=LandedState.ON_GROUND), facts, {}
+    )
+    assert landed.notes[0] == ON_GROUND_NOTE
+    assert any("--from N,E,UP" in line for line in render(landed))
+    assert report_to_dict(landed)["notes"][0] == ON_GROUND_NOTE

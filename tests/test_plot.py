@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -135,3 +136,29 @@ def test_missing_matplotlib_one_line_exit_2(tmp_path: Path) -> None:
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "pip install 'rtlctl[plot]'" in lines[0]
     assert not (tmp_path / "o.png").exists()
+
+
+def test_unwritable_output_one_line_exit_2(tmp_path: Path) -> None:
+    src = write_recording(tmp_path / "f.csv")
+    targets = [(tmp_path / "none" / "o.png", "does not exist")]
+    if Path("/proc/self").exists():
+        targets.append((Path("/proc/o.png"), "cannot write the image"))  # even for root
+    for target, words in targets:
+        proc = subprocess.run([sys.executable, "-m", "rtlctl", "plot", str(src), "-o",
+                               str(target)], capture_output=True, text=True, timeout=120)
+        assert proc.returncode == 2, proc.stderr
+        lines = proc.stderr.strip().splitlines()
+        assert len(lines) == 1 and words in lines[0] and "Traceback" not in proc.stderr
+
+
+def test_png_is_readable_like_any_new_file(tmp_path: Path) -> None:
+    """mkstemp makes 0600 files; the image must get the mode open() would give (umask)."""
+    src = write_recording(tmp_path / "f.csv")
+    out = tmp_path / "o.png"
+    proc = subprocess.run([sys.executable, "-m", "rtlctl", "plot", str(src), "-o", str(out)],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    mask = os.umask(0)
+    os.umask(mask)
+    assert out.stat().st_mode & 0o777 == 0o666 & ~mask
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".o.")] == []

@@ -55,21 +55,50 @@ def junit_xml(report: CheckReport) -> str:
     return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(suite, "unicode") + "\n"
 
 
-def write_junit(path: str | Path, report: CheckReport) -> None:
+def _umask_mode() -> int:
+    """The mode `open()` would give a new file: mkstemp's 0600 would hide the report from the CI
+    agent or the crew member who files it."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
+def check_writable(path: str | Path) -> None:
+    """Before connecting: a report that cannot be written must not cost the crew a whole run."""
     target = Path(path)
     folder = target.parent if str(target.parent) else Path(".")
     if not folder.is_dir():
         raise UsageError(f"--junit {path}: folder {folder} does not exist; create it first")
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=folder)
+    if target.is_dir():
+        raise UsageError(f"--junit {path} is a folder; give a file name such as report.xml")
+    try:  # really try: permissions alone do not tell (root, read-only mounts, /proc)
+        fd, probe = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=folder)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise UsageError(
+            f"--junit {path}: folder {folder} is not writable ({exc.strerror or exc}); "
+            "give another path"
+        ) from None
+
+
+def write_junit(path: str | Path, report: CheckReport) -> None:
+    target = Path(path)
+    check_writable(target)
+    folder = target.parent if str(target.parent) else Path(".")
+    tmp: str | None = None
     try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=folder)
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
             fh.write(junit_xml(report))
             fh.flush()
+            os.fchmod(fh.fileno(), _umask_mode())
             os.fsync(fh.fileno())
         os.replace(tmp, target)
     except OSError as exc:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
+        if tmp is not None:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
         raise UsageError(
-            f"--junit {path}: cannot write it ({exc.strerror}); check the path"
+            f"--junit {path}: cannot write it ({exc.strerror or exc}); check the path"
         ) from None

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import difflib
 import math
+import os
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -471,6 +472,7 @@ def _profile_path(text: str, base_dir: Path, where: _Where) -> Path:
     path = Path(text).expanduser()
     if not path.is_absolute():
         path = base_dir / path
+    path = Path(os.path.normpath(path))  # messages: profiles/x, not checklists/../profiles/x
     fw = _Where(where.label, where.line, where.step, "profile")
     if not path.exists():
         raise fw.fail(f"no such file {path}; check the path (relative to the checklist's folder)")
@@ -503,9 +505,12 @@ def _syntax_error(label: str, exc: yaml.YAMLError) -> ChecklistError:
         and (problem_mark.line != context_mark.line)
     ):
         detail += f" (at line {problem_mark.line + 1}, column {problem_mark.column + 1})"
-    return ChecklistError(
-        f"{where}: YAML syntax error: {detail}; fix the indentation or quoting there"
+    fix = (
+        "indent with spaces, not tabs"
+        if "'\\t'" in str(problem)
+        else "fix the indentation or quoting there"
     )
+    return ChecklistError(f"{where}: YAML syntax error: {detail}; {fix}")
 
 
 def parse_checklist(text: str, path: Path) -> Checklist:

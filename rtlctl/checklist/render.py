@@ -6,7 +6,8 @@ from rtlctl.checklist.result import CheckReport, Status, StepResult
 
 
 def step_line(r: StepResult) -> str:
-    head = f"{r.status.symbol} {r.index:>2}. {r.name:<18} {r.measured_text}"
+    # Two spaces after the name, always: scripts cut the name there (examples/field-check.sh).
+    head = f"{r.status.symbol} {r.index:>2}. {r.name:<18}  {r.measured_text}"
     if r.expected_text and r.expected_text != "—":
         head += f"  [{r.expected_text}]"
     if r.status in (Status.FAIL, Status.WARN, Status.SKIPPED):

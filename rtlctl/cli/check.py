@@ -5,18 +5,16 @@ from __future__ import annotations
 import asyncio
 import json
 import sys
-from pathlib import Path
 from typing import Annotated
 
 import typer
 
 from rtlctl.checklist import CheckReport, RunOptions, StepResult, load_checklist, run_checklist
-from rtlctl.checklist.junit import write_junit
+from rtlctl.checklist.junit import check_writable, write_junit
 from rtlctl.checklist.render import step_line, verdict_line
 from rtlctl.cli import app
 from rtlctl.cli.options import DEFAULT_CONNECT, ConnectOpt, JsonOpt, TimeoutOpt, YesOpt
 from rtlctl.cli.runner import echo_lines, run_command
-from rtlctl.errors import UsageError
 
 TELEMETRY_WARMUP_S = 3.0  # position, home, battery and GPS arrive within a second or two
 
@@ -27,14 +25,6 @@ async def ask_on_terminal(question: str) -> bool:
     return bool(
         await loop.run_in_executor(None, lambda: typer.confirm(question, default=False, err=True))
     )
-
-
-def _check_junit_path(path: str) -> None:
-    folder = Path(path).parent if str(Path(path).parent) else Path(".")
-    if not folder.is_dir():
-        raise UsageError(f"--junit {path}: folder {folder} does not exist; create it first")
-    if Path(path).is_dir():
-        raise UsageError(f"--junit {path} is a folder; give a file name such as report.xml")
 
 
 @app.command("check")
@@ -50,14 +40,30 @@ def check_command(
 ) -> None:
     """Run every step of a checklist; ✔ pass, ✘ fail, ! warning or skipped.
 
-    The vehicle is never changed, except by a `params` step with `apply: true`.
-    Exit codes: 0 all steps passed; 1 a step failed; 2 bad checklist or option; 3 no vehicle.
+    Every step runs (unless the checklist sets stop_on_fail) and shows what it measured
+    against its threshold. The file is checked before connecting: a typo names its line and
+    field. The vehicle is never changed, except by a `params` step with `apply: true`.
+    A `confirm` step asks on the terminal; without one it fails unless --yes.
+
+    \b
+    Examples:
+      rtlctl check examples/checklists/preflight.yaml
+      rtlctl check preflight.yaml --yes --json > preflight.json
+      rtlctl check preflight.yaml --yes --junit reports/preflight.xml
+
+    \b
+    Step types: gps, home, battery, params, return_altitude, return_available,
+    link, mode, armed, confirm, wait (see examples/checklists/ and the README).
+
+    \b
+    Exit codes: 0 all steps passed (warnings allowed); 1 a step failed;
+    2 bad checklist or option (nothing sent); 3 no vehicle; 130 Ctrl-C.
     """
 
     async def body() -> int:
         cl = load_checklist(checklist)  # a bad file stops here, before connecting (exit 2)
         if junit is not None:
-            _check_junit_path(junit)
+            check_writable(junit)
         from rtlctl.gather import VehicleProbe
         from rtlctl.vehicle import connect as connect_vehicle
 

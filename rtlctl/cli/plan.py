@@ -124,7 +124,20 @@ def plan_command(
 ) -> None:
     """The return the vehicle would fly if Return started now: altitude and rule, phases, time.
 
-    Exit codes: 0 shown; 2 bad option or profile; 3 no vehicle; 4 no position or home yet.
+    Online it reads the vehicle's position, home, release and parameters (nothing is written).
+    Offline (--from) it needs no vehicle: parameters come from --profile, the rest from the
+    rule's PX4 defaults (the plan lists which).
+
+    \b
+    Examples:
+      rtlctl plan
+      rtlctl plan --json
+      rtlctl plan --from 150,0,20 --profile examples/profiles/default.yaml --rule px4-1.16
+      rtlctl plan --from 400,0,60 --vehicle vtol --in-fw --rule px4-1.15
+
+    \b
+    Exit codes: 0 shown; 2 bad option or profile; 3 no vehicle;
+    4 no position or home yet (wait for GPS, or plan offline with --from).
     """
 
     async def body() -> int:

@@ -37,8 +37,19 @@ def plot_command(
 ) -> None:
     """Altitude against distance from home and the ground track, with the plan drawn over.
 
-    Needs the optional matplotlib extra: pip install 'rtlctl[plot]'. Exit codes: 0 written,
-    2 bad file or option, or matplotlib missing.
+    The plan drawn is the one the recording holds (`rtlctl return --record`); give --rule,
+    --profile or --vehicle to plan afresh from where the return started (needed for
+    recordings without a plan, such as PX4 logs). Default rule for a fresh plan: seed;
+    default vehicle: the profile's, else mc.
+
+    \b
+    Examples:
+      rtlctl plot return.csv -o return.png
+      rtlctl plot flight.csv --rule px4-1.16 --profile examples/profiles/default.yaml
+
+    \b
+    Needs the optional matplotlib extra: pip install 'rtlctl[plot]'.
+    Exit codes: 0 written; 2 bad file or option, or matplotlib missing.
     """
 
     async def body() -> int:
