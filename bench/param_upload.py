@@ -1,14 +1,19 @@
 """Upload + verify the seven Return parameters: rtlctl's pipelined path vs a serial loop.
 
-Both run in the same process against the same `rtlctl sim` (two GCS ports), one after the
-other, for each link: 0 ms and 100 ms one-way latency, 0 % and 20 % loss per direction.
+Both run in the same process against the same `rtlctl sim` (two GCS ports) for each link:
+0 ms and 100 ms one-way latency, 0 % and 20 % loss per direction. The two take turns in blocks
+(rtlctl, serial, rtlctl, serial, ...), so both see the same machine load (2 shared cores: the
+load drifts within seconds). The serial loop runs in a process of its own, as MAVProxy would,
+and only while rtlctl is disconnected: a connected MAVSDK instance alone, idle, makes it up to
+twice as slow (its threads take every PARAM_VALUE the sim sends to all links).
 
 What is timed is the connected-vehicle part only; process start and discovery are excluded from
-both (each side connects once, then uploads N times, alternating two profiles so that every run
-really changes all seven values):
-- rtlctl: read current values (pipelined PARAM_REQUEST_READ), write all seven (pipelined
-  PARAM_SET, echoes collected), read every value back (pipelined) and compare —
-  rtlctl.params.upload.execute through rtlctl.vehicle.param_batch, the code `set-params` runs.
+both, and the first upload of each rtlctl block warms up and is not counted. The uploads write
+two profiles in turn, so every upload really changes all seven values:
+- rtlctl: write all seven and verify them — each PARAM_SET with its PARAM_REQUEST_READ right
+  behind it, all in one burst, and each parameter verified by a read's answer
+  (rtlctl.params.upload.execute through rtlctl.vehicle.param_batch, the code `set-params` runs);
+  "rtlctl+old" adds the read of the old values that comes first (session.read_current).
 - serial: pymavlink PARAM_SET → wait for the PARAM_VALUE echo of that name → next, resending
   after 0.5 s without an echo (what MAVProxy/DroneKit do). The echo is its only verification;
   it does not read the old values first.
@@ -20,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import os
 import socket
 import statistics
@@ -34,6 +40,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
 
 from rtlctl.params.catalogue import SEED_SEVEN, ParamType, spec_for
+from rtlctl.params.session import read_current
 from rtlctl.params.upload import execute, make_plan
 from rtlctl.params.validate import Target
 from rtlctl.vehicle import connect
@@ -65,27 +72,6 @@ def targets(profile: dict[str, float]) -> list[Target]:
     return out
 
 
-async def bench_rtlctl(url: str, runs: int, patience_s: float) -> tuple[list[float], list[float]]:
-    """(upload+verify times, times including the read of the old values)"""
-    times, totals = [], []
-    async with connect(url, 15.0) as vehicle:
-        with BatchParams(vehicle) as batch:
-            for i in range(runs + 1):
-                ts = targets(PROFILES[i % 2])
-                t0 = time.perf_counter()
-                current = await batch.read([t.name for t in ts], patience_s=patience_s)
-                plan = make_plan(ts, current)
-                t1 = time.perf_counter()
-                report = await execute(plan, batch, patience_s=patience_s)
-                t2 = time.perf_counter()
-                if not report.ok or (i > 0 and len(plan.writes) != 7):
-                    raise SystemExit(f"rtlctl run {i} failed: {report.message}")
-                if i > 0:  # the first run warms up the round-trip estimate and caches
-                    times.append(t2 - t1)
-                    totals.append(t2 - t0)
-    return times, totals
-
-
 def _encode(name: str, value: float) -> tuple[float, int]:
     spec = spec_for(name)
     assert spec is not None
@@ -94,38 +80,128 @@ def _encode(name: str, value: float) -> tuple[float, int]:
     return float(value), 9
 
 
-def bench_serial(port: int, runs: int) -> list[float]:
-    m: Any = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=246,
-                                        source_component=190)
-    try:
-        hb = m.wait_heartbeat(timeout=15)
-        if hb is None:
+class SerialLoop:
+    """The MAVProxy/DroneKit way, with pymavlink on its own GCS port."""
+
+    def __init__(self, port: int) -> None:
+        self.m: Any = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=246,
+                                                 source_component=190)
+        if self.m.wait_heartbeat(timeout=15) is None:
             raise SystemExit("serial: no heartbeat")
-        sysid = m.target_system
-        times = []
-        for i in range(runs + 1):
-            profile = PROFILES[i % 2]
-            t0 = time.perf_counter()
-            for name in SEED_SEVEN:
-                raw, mtype = _encode(name, profile[name])
-                while True:
-                    m.mav.param_set_send(sysid, 1, name.encode(), raw, mtype)
-                    deadline = time.monotonic() + SERIAL_RESEND_S
-                    got = None
-                    while time.monotonic() < deadline:
-                        msg = m.recv_match(type="PARAM_VALUE", blocking=True,
-                                           timeout=max(0.0, deadline - time.monotonic()))
-                        if msg is not None and msg.param_id == name:
-                            got = msg
-                            break
-                    if got is not None:
+        self.sysid = self.m.target_system
+
+    def upload(self, profile: dict[str, float]) -> float:
+        m = self.m
+        while m.recv_match(blocking=False) is not None:
+            pass  # echoes of rtlctl's writes (the sim tells every link): not ours to count
+        t0 = time.perf_counter()
+        for name in SEED_SEVEN:
+            raw, mtype = _encode(name, profile[name])
+            while True:
+                m.mav.param_set_send(self.sysid, 1, name.encode(), raw, mtype)
+                deadline = time.monotonic() + SERIAL_RESEND_S
+                got = None
+                while time.monotonic() < deadline:
+                    msg = m.recv_match(type="PARAM_VALUE", blocking=True,
+                                       timeout=max(0.0, deadline - time.monotonic()))
+                    if msg is not None and msg.param_id == name:
+                        got = msg
                         break
-            dt = time.perf_counter() - t0
-            if i > 0:
-                times.append(dt)
-        return times
+                if got is not None:
+                    break
+        return time.perf_counter() - t0
+
+    def close(self) -> None:
+        self.m.close()
+
+
+def serial_worker(port: int) -> None:
+    """`--serial-worker PORT`: one serial upload per "go N" line on stdin (N: the profile),
+    its time on stdout."""
+    serial = SerialLoop(port)
+    print("ready", flush=True)
+    for line in sys.stdin:
+        word, _, profile = line.partition(" ")
+        if word != "go":
+            break
+        print(f"{serial.upload(PROFILES[int(profile)]):.9f}", flush=True)
+    serial.close()
+
+
+class SerialProcess:
+    def __init__(self, port: int) -> None:
+        self.proc = subprocess.Popen(
+            [sys.executable, os.path.abspath(__file__), "--serial-worker", str(port)],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        if self._line() != "ready":
+            raise SystemExit("serial worker did not start")
+
+    def _line(self) -> str:
+        assert self.proc.stdout is not None
+        return self.proc.stdout.readline().strip()
+
+    def upload(self, profile: int) -> float:
+        assert self.proc.stdin is not None
+        self.proc.stdin.write(f"go {profile}\n")
+        self.proc.stdin.flush()
+        return float(self._line())
+
+    def close(self) -> None:
+        with contextlib.suppress(OSError):
+            assert self.proc.stdin is not None
+            self.proc.stdin.close()
+        try:
+            self.proc.wait(10)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+
+
+async def rtlctl_block(url: str, runs: int, patience_s: float, turn: int
+                       ) -> tuple[list[float], list[float], int]:
+    """One connection, a warm-up upload and `runs` counted ones: (upload+verify times, the same
+    with the read of the old values, the next turn)."""
+    times, totals = [], []
+    async with connect(url, 15.0) as vehicle:
+        with BatchParams(vehicle) as batch:
+            names = list(SEED_SEVEN)
+            for i in range(runs + 1):
+                ts = targets(PROFILES[turn % 2])
+                turn += 1
+                t0 = time.perf_counter()
+                current, _missing = await read_current(batch, names, patience_s)
+                plan = make_plan(ts, current)
+                t1 = time.perf_counter()
+                report = await execute(plan, batch, patience_s=patience_s)
+                t2 = time.perf_counter()
+                if not report.ok or (len(plan.writes) != 7 and turn > 1):
+                    raise SystemExit(f"rtlctl upload failed: {report.message}")
+                if i > 0:  # the first upload warms up the round-trip estimate and caches
+                    times.append(t2 - t1)
+                    totals.append(t2 - t0)
+    return times, totals, turn
+
+
+def bench_cell(url: str, serial_port: int, runs: int, blocks: int, patience_s: float
+               ) -> tuple[list[float], list[float], list[float]]:
+    """(rtlctl upload+verify times, the same including the read of the old values, serial)"""
+    times: list[float] = []
+    totals: list[float] = []
+    serial_times: list[float] = []
+    serial = SerialProcess(serial_port)
+    turn = 0
+    try:
+        for b in range(blocks):
+            n = runs // blocks + (1 if b < runs % blocks else 0)
+            t, tt, turn = asyncio.run(rtlctl_block(url, n, patience_s, turn))
+            times += t
+            totals += tt
+            time.sleep(0.2)  # the last answers of rtlctl's block arrive at the disconnected port
+            for _ in range(n):
+                serial_times.append(serial.upload(turn % 2))
+                turn += 1
     finally:
-        m.close()
+        serial.close()
+    return times, totals, serial_times
 
 
 def start_sim(ports: list[int], latency_ms: float, loss: float) -> subprocess.Popen[bytes]:
@@ -141,18 +217,27 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--runs", type=int, default=0, help="uploads per cell (default 20 / 10)")
     ap.add_argument("--quick", action="store_true", help="5 runs per cell")
+    ap.add_argument("--latency", type=float, action="append",
+                    help="one-way latency in ms (repeatable; default 0 and 100)")
+    ap.add_argument("--loss", type=float, action="append",
+                    help="loss per direction, 0..1 (repeatable; default 0 and 0.2)")
+    ap.add_argument("--blocks", type=int, default=4,
+                    help="turns each side takes per cell (default 4)")
+    ap.add_argument("--serial-worker", type=int, help=argparse.SUPPRESS)
     opts = ap.parse_args()
+    if opts.serial_worker is not None:
+        serial_worker(opts.serial_worker)
+        return
     rows = []
-    for latency in (0.0, 100.0):
-        for loss in (0.0, 0.2):
+    for latency in opts.latency or (0.0, 100.0):
+        for loss in opts.loss or (0.0, 0.2):
             runs = opts.runs or (5 if opts.quick else (20 if latency == 0 else 10))
             p_rtl, p_serial = free_port(), free_port()
             sim = start_sim([p_rtl, p_serial], latency, loss)
             try:
                 time.sleep(1.0)
-                rtl, rtl_total = asyncio.run(
-                    bench_rtlctl(f"udpin://127.0.0.1:{p_rtl}", runs, 10.0))
-                serial = bench_serial(p_serial, runs)
+                rtl, rtl_total, serial = bench_cell(
+                    f"udpin://127.0.0.1:{p_rtl}", p_serial, runs, opts.blocks, 10.0)
             finally:
                 sim.terminate()
                 try:
@@ -173,8 +258,8 @@ def main() -> None:
         print(f"{latency:>13.0f} ms {loss:>5.0%} {runs:>5} {r * 1000:>9.1f} {s * 1000:>9.1f} "
               f"{r / s:>6.2f} {rt * 1000:>11.1f} {rt / s:>6.2f}")
     print()
-    print("rtlctl     = upload + verify (rtlctl.params.upload.execute): every PARAM_SET at once,")
-    print("             each parameter read back with its own PARAM_REQUEST_READ after its echo;")
+    print("rtlctl     = upload + verify (rtlctl.params.upload.execute): each PARAM_SET with its")
+    print("             PARAM_REQUEST_READ right behind it, in one burst; verified by the read;")
     print("rtlctl+old = the same plus the pipelined read of the old values that set-params does")
     print("             first (for the change table and the rollback);")
     print(f"serial     = PARAM_SET -> echo, one parameter at a time, resend after "

@@ -33,8 +33,14 @@ class WireValue:
 
 @dataclass(frozen=True)
 class WriteResult:
-    """What a batch write learnt: the PARAM_SET echoes, and the answers to the
-    PARAM_REQUEST_READ sent for each parameter after its echo (the verification)."""
+    """What a batch write learnt about each parameter.
+
+    `readback`: the value the vehicle is known to hold after every PARAM_SET sent for it was
+    handled — backed by a read's answer when it is the new value (the verification), by an echo
+    when the vehicle kept another value (a refusal). `echoes`: for a parameter without that,
+    the last value the vehicle reported, if any: another value it is known to hold (nothing
+    sent since can change it), or the new value without a read's answer behind it (which
+    counts as unknown)."""
 
     echoes: dict[str, WireValue]
     readback: dict[str, WireValue]
@@ -49,9 +55,9 @@ class ParamTransport(Protocol):
         ...
 
     async def write(self, values: Sequence[WireValue], *, patience_s: float) -> WriteResult:
-        """Send every value and read each back once it is echoed (PX4 echoes a PARAM_SET with
-        the value it now holds — the old one if it ignored the write). A name missing from
-        `readback` was not read back."""
+        """Send every value and read each back (PX4 echoes a PARAM_SET with the value it now
+        holds — the old one if it ignored the write — and answers a read issued after the set
+        with the value after it). A name missing from `readback` was not verified."""
         ...
 
 
@@ -293,6 +299,10 @@ def classify_after_write(
                     else Outcome.NOT_WRITTEN,
                     echo.value, "the vehicle answered the write with "
                     f"{format_value(r.type, echo.value)}; no read-back")
+            elif echo is not None:
+                out[r.name] = RowState(Outcome.UNKNOWN, None,
+                                       "the vehicle echoed the new value, but no read-back "
+                                       "confirmed it: value not known")
             else:
                 out[r.name] = RowState(Outcome.UNKNOWN, None,
                                        "no read-back from the vehicle: value not known")
