@@ -1,9 +1,9 @@
 """`rtlctl demo`: the whole story on a simulated quad in under a minute, nothing to install.
 
 It runs exactly what a crew runs — the parameter upload of `set-params` and the `return --watch`
-workflow — against the bundled simulator started in-process and sped up. The simulator sends to
-two ground-station ports because the upload opens its own MAVSDK connection, and two MAVSDK
-instances on one UDP port silently steal each other's packets (mavsdk4-notes.md pitfall 8).
+workflow — against the bundled simulator started in-process and sped up, over one MAVSDK
+connection (two on one UDP port would silently steal each other's packets, mavsdk4-notes.md
+pitfall 8).
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from rtlctl.errors import RefusedError, TimeoutError_, UsageError
 from rtlctl.monitor import distance_to
@@ -24,6 +24,9 @@ from rtlctl.returning import ReturnRequest, run_return
 from rtlctl.returnlogic import offset_deg
 from rtlctl.snapshot import GeoPoint
 from rtlctl.watch import Output
+
+if TYPE_CHECKING:
+    from rtlctl.vehicle import Vehicle
 
 DEFAULT_PROFILE = Path(__file__).resolve().parent.parent / "examples" / "profiles" / "default.yaml"
 DEFAULT_SPEEDUP = 4.0
@@ -74,14 +77,14 @@ async def _until(
             raise TimeoutError_(f"demo: the simulated vehicle did not {what}; try again")
 
 
-async def _apply_profile(req: DemoRequest, url: str) -> None:
+async def _apply_profile(req: DemoRequest, vehicle: Vehicle) -> None:
     from rtlctl.params.session import Context, SetRequest, run_set_params
 
     async def yes(*_args: Any) -> bool:
         return True
 
     report = await run_set_params(
-        SetRequest(profile_path=str(req.profile), connect_url=url, timeout_s=10.0), Context(), yes
+        SetRequest(profile_path=str(req.profile), timeout_s=10.0), Context(), yes, vehicle
     )
     if not report.ok:
         raise RefusedError(f"demo: applying {req.profile.name} failed: {report.message}")
@@ -93,12 +96,12 @@ async def run_demo(req: DemoRequest, *, output: Output | None = None) -> int:
     from rtlctl.vehicle import connect
 
     check_demo(req)
-    flight_port, params_port = free_port(), free_port()
+    flight_port = free_port()
     sim = Simulator(
         SimConfig(
             vehicle="mc",
             speedup=req.speedup,
-            gcs_ports=(flight_port, params_port),
+            gcs_ports=(flight_port,),
             log=lambda _line: None,
         )
     ).start()
@@ -131,7 +134,7 @@ async def run_demo(req: DemoRequest, *, output: Output | None = None) -> int:
                 "reach the fly-out point",
             )
             _say(req, f"applying {req.profile.name} (set-params: validate, write, read back)")
-            await _apply_profile(req, f"udpin://127.0.0.1:{params_port}")
+            await _apply_profile(req, vehicle)
             _say(req, "triggering Return and watching it to touchdown")
             ret = ReturnRequest(
                 connect_url=f"udpin://127.0.0.1:{flight_port}",

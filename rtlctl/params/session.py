@@ -40,7 +40,7 @@ from rtlctl.params.validate import (
     validate_offline,
     values_match,
 )
-from rtlctl.vehicle import VehicleInfo, connect
+from rtlctl.vehicle import Vehicle, VehicleInfo, connect
 from rtlctl.vehicle.param_batch import BatchParams
 
 # Named options → PX4 names (the seed page's seven).
@@ -156,9 +156,14 @@ async def run_set_params(
     req: SetRequest,
     ctx: Context,
     confirm: Callable[[Plan, Context], Awaitable[bool]],
+    vehicle: Vehicle | None = None,
 ) -> UploadReport:
     """Validate → connect → read → resolve → plan → confirm → upload. Raises RtlctlError for
-    anything that stops before writing (nothing sent); returns the report otherwise."""
+    anything that stops before writing (nothing sent); returns the report otherwise.
+
+    `vehicle`: an already connected vehicle to use (the demo, a checklist) — a second MAVSDK
+    connection on the same port would silently take its packets (mavsdk4-notes.md pitfall 8).
+    """
     profile = read_profile(req.profile_path) if req.profile_path else None
     if profile is not None:
         ctx.warnings.extend(profile.warnings)
@@ -170,52 +175,65 @@ async def run_set_params(
         )
     targets = validate_offline(ctx.settings)
 
-    async with connect(req.connect_url, req.timeout_s) as vehicle:
-        ctx.info = info = await vehicle.info()
-        release = release_of(info)
-        if profile is not None and profile.vehicle and info.vehicle_type != profile.vehicle:
-            ctx.warnings.append(
-                f"{os.path.basename(profile.path)} is for vehicle '{profile.vehicle}', this "
-                f"vehicle is '{info.vehicle_type}'"
-            )
-        with BatchParams(vehicle, bytewise=info.autopilot == "PX4") as batch:
-            names = [t.name for t in targets]
-            if req.rc_override is not None and RC_OVERRIDE not in names:
-                names.append(RC_OVERRIDE)
-            extra = [n for n in ("RTL_RETURN_ALT", "RTL_DESCEND_ALT", "RTL_LAND_DELAY")
-                     if n not in names]  # for the consistency warnings
-            current, missing = await read_current(batch, [*names, *extra], req.timeout_s)
-            missing = [m for m in missing if m in names]
-            targets, rc_setting = _apply_rc_override(req, targets, current)
-            by_name = {s.name: s for s in ctx.settings}
-            if rc_setting is not None:
-                by_name[RC_OVERRIDE] = rc_setting
-            vehicle_types = {n: v.type for n, v in current.items()}
-            present, absent = resolve_against_vehicle(targets, by_name, vehicle_types, release)
-            rel_text = release_text(release) if release else "unknown release"
-            for name in absent:
-                origin = by_name[name].origin
-                if req.strict:
-                    raise RefusedError(
-                        f"{origin}: this autopilot (PX4 {rel_text}) has no {name}; nothing was "
-                        "written — remove it from the profile, or drop --strict to skip it"
-                    )
-                ctx.warnings.append(
-                    f"{origin}: this autopilot (PX4 {rel_text}) has no {name}; skipped "
-                    "(--strict makes this an error)"
+    if vehicle is not None:
+        return await _set_params_on(vehicle, req, ctx, confirm, profile, targets)
+    async with connect(req.connect_url, req.timeout_s) as connected:
+        return await _set_params_on(connected, req, ctx, confirm, profile, targets)
+
+
+async def _set_params_on(
+    vehicle: Vehicle,
+    req: SetRequest,
+    ctx: Context,
+    confirm: Callable[[Plan, Context], Awaitable[bool]],
+    profile: Profile | None,
+    targets: list[Target],
+) -> UploadReport:
+    ctx.info = info = await vehicle.info()
+    release = release_of(info)
+    if profile is not None and profile.vehicle and info.vehicle_type != profile.vehicle:
+        ctx.warnings.append(
+            f"{os.path.basename(profile.path)} is for vehicle '{profile.vehicle}', this "
+            f"vehicle is '{info.vehicle_type}'"
+        )
+    with BatchParams(vehicle, bytewise=info.autopilot == "PX4") as batch:
+        names = [t.name for t in targets]
+        if req.rc_override is not None and RC_OVERRIDE not in names:
+            names.append(RC_OVERRIDE)
+        extra = [n for n in ("RTL_RETURN_ALT", "RTL_DESCEND_ALT", "RTL_LAND_DELAY")
+                 if n not in names]  # for the consistency warnings
+        current, missing = await read_current(batch, [*names, *extra], req.timeout_s)
+        missing = [m for m in missing if m in names]
+        targets, rc_setting = _apply_rc_override(req, targets, current)
+        by_name = {s.name: s for s in ctx.settings}
+        if rc_setting is not None:
+            by_name[RC_OVERRIDE] = rc_setting
+        vehicle_types = {n: v.type for n, v in current.items()}
+        present, absent = resolve_against_vehicle(targets, by_name, vehicle_types, release)
+        rel_text = release_text(release) if release else "unknown release"
+        for name in absent:
+            origin = by_name[name].origin
+            if req.strict:
+                raise RefusedError(
+                    f"{origin}: this autopilot (PX4 {rel_text}) has no {name}; nothing was "
+                    "written — remove it from the profile, or drop --strict to skip it"
                 )
-            plan = make_plan(present + [_absent_target(n, targets) for n in absent], current)
-            ctx.plan = plan
-            final = {n: v.value for n, v in current.items()}
-            final.update({t.name: t.value for t in present})
-            vtype = info.vehicle_type if info.vehicle_type != "other" else (
-                profile.vehicle if profile is not None else None)
-            ctx.warnings.extend(consistency_warnings(final, vtype, release))
-            if req.dry_run:
-                return dry_run_report(plan, ctx.warnings)
-            if plan.writes and not await confirm(plan, ctx):
-                raise RefusedError("cancelled at the confirmation; nothing was written")
-            return await execute(plan, batch, patience_s=req.timeout_s, warnings=ctx.warnings)
+            ctx.warnings.append(
+                f"{origin}: this autopilot (PX4 {rel_text}) has no {name}; skipped "
+                "(--strict makes this an error)"
+            )
+        plan = make_plan(present + [_absent_target(n, targets) for n in absent], current)
+        ctx.plan = plan
+        final = {n: v.value for n, v in current.items()}
+        final.update({t.name: t.value for t in present})
+        vtype = info.vehicle_type if info.vehicle_type != "other" else (
+            profile.vehicle if profile is not None else None)
+        ctx.warnings.extend(consistency_warnings(final, vtype, release))
+        if req.dry_run:
+            return dry_run_report(plan, ctx.warnings)
+        if plan.writes and not await confirm(plan, ctx):
+            raise RefusedError("cancelled at the confirmation; nothing was written")
+        return await execute(plan, batch, patience_s=req.timeout_s, warnings=ctx.warnings)
 
 
 def _absent_target(name: str, targets: Sequence[Target]) -> Target:
