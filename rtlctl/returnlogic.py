@@ -461,25 +461,42 @@ def plan_return(
     sink = sp.fw_sink_m_s if fw_return else sp.descent_m_s
     descend_s = max(0.0, ret - hold_alt) / sink
     if airframe is Airframe.FW:
-        steps.append(PlanStep(Phase.DESCEND, True, hold_alt, 0.0, descend_s))
-        circle_s = math.inf if params.land_delay_s < 0 else params.land_delay_s
-        steps.append(PlanStep(Phase.CIRCLING, True, hold_alt, 0.0, circle_s))
-        if params.land_delay_s >= 0:
-            steps.append(PlanStep(Phase.LAND, True, 0.0, 0.0, hold_alt / sp.fw_sink_m_s))
-            steps.append(PlanStep(Phase.LANDED, True, 0.0, 0.0, 0.0))
-        return Plan(
-            rule,
-            airframe,
-            fw_return,
-            params,
-            distance_m,
-            altitude_m,
-            decision,
-            hold_alt,
-            ending,
-            tuple(steps),
-        )
+        steps += _fixed_wing_arrival(params, hold_alt, descend_s, sp)
+    else:
+        steps += _multicopter_arrival(params, rule, fw_return, ret, hold_alt, descend_s, sp)
+    return Plan(
+        rule, airframe, fw_return, params, distance_m, altitude_m, decision, hold_alt, ending,
+        tuple(steps),
+    )
 
+
+def _fixed_wing_arrival(
+    params: ReturnParams, hold_alt: float, descend_s: float, sp: Speeds
+) -> list[PlanStep]:
+    """A plane descends circling home, circles there, and lands only if RTL_LAND_DELAY ≥ 0."""
+    circle_s = math.inf if params.land_delay_s < 0 else params.land_delay_s
+    steps = [
+        PlanStep(Phase.DESCEND, True, hold_alt, 0.0, descend_s),
+        PlanStep(Phase.CIRCLING, True, hold_alt, 0.0, circle_s),
+    ]
+    if params.land_delay_s >= 0:
+        steps.append(PlanStep(Phase.LAND, True, 0.0, 0.0, hold_alt / sp.fw_sink_m_s))
+        steps.append(PlanStep(Phase.LANDED, True, 0.0, 0.0, 0.0))
+    return steps
+
+
+def _multicopter_arrival(
+    params: ReturnParams,
+    rule: Rule,
+    fw_return: bool,
+    ret: float,
+    hold_alt: float,
+    descend_s: float,
+    sp: Speeds,
+) -> list[PlanStep]:
+    """Over home a multicopter (or a VTOL that flew home as a plane, after its back-transition)
+    descends, holds RTL_LAND_DELAY and lands — or, by release, lands straight away."""
+    steps: list[PlanStep] = []
     if fw_return:  # VTOL flying as a plane: descends on approach, then back-transitions.
         steps.append(PlanStep(Phase.DESCEND, True, hold_alt, 0.0, descend_s))
         steps.append(PlanStep(Phase.TRANSITION, True, hold_alt, 0.0, sp.transition_s))
@@ -496,18 +513,7 @@ def plan_return(
     if params.land_delay_s >= 0:
         steps.append(PlanStep(Phase.LAND, True, 0.0, 0.0, land_from / sp.land_m_s))
         steps.append(PlanStep(Phase.LANDED, True, 0.0, 0.0, 0.0))
-    return Plan(
-        rule,
-        airframe,
-        fw_return,
-        params,
-        distance_m,
-        altitude_m,
-        decision,
-        hold_alt,
-        ending,
-        tuple(steps),
-    )
+    return steps
 
 
 # --------------------------------------------------------------------------- phase machine
