@@ -9,7 +9,8 @@ flight after connecting:
 - baseline: MAVSDK 4 alone — `Telemetry.subscribe_position` at 10 Hz and nothing else, the least
   a ground station can do to follow a vehicle;
 - watch: rtlctl's adapter (all its telemetry callbacks and the raw HEARTBEAT), the monitor, the
-  Live dashboard rendered at 10 Hz into an 80×24 terminal (to /dev/null), and the CSV recorder
+  Live dashboard (samples at 10 Hz, redrawn at 5 Hz and on events) into an 80×24 terminal
+  (to a StringIO), and the CSV recorder
   — the code `rtlctl return --watch --record` runs.
 
 The children alternate (baseline, watch, baseline, watch, ...) so that drift in machine load
@@ -196,7 +197,7 @@ def main() -> None:
     ours = statistics.median(per_min["watch"])
     print()
     print(f"bare MAVSDK position subscription at 10 Hz: {base:.2f} CPU s / min of flight")
-    print(f"rtlctl watch loop (adapter, monitor, Live dashboard at 10 Hz, recorder): "
+    print(f"rtlctl watch loop (adapter, monitor at 10 Hz, Live dashboard at 5 Hz, recorder): "
           f"{ours:.2f} CPU s / min of flight")
     print(f"ratio watch / baseline: {ours / base:.2f}×  "
           f"({ours / 60 * 100:.1f} % of one core vs {base / 60 * 100:.1f} %)")

@@ -10,6 +10,7 @@ flicker or scrolling on an 80×24 terminal.
 
 from __future__ import annotations
 
+import functools
 import itertools
 import json
 import math
@@ -18,7 +19,6 @@ from typing import Any
 
 from rich.console import Group, RenderableType
 from rich.panel import Panel
-from rich.table import Table
 from rich.text import Text
 
 from rtlctl.monitor import MonitorState, Summary, Warn
@@ -110,37 +110,51 @@ def profile_chart(
 
     '·' the planned path, '•' the path flown so far, '◆' where the vehicle is now.
     """
-    planned = profile_points(plan)
-    x_max = max([plan.distance_m, *(d for d, _ in flown), 1.0]) * 1.05
-    y_max = max([plan.return_alt_m, *(a for _, a in planned), *(a for _, a in flown), 1.0]) * 1.1
+    x_max = max(plan.distance_m, max((d for d, _ in flown), default=0.0), 1.0) * 1.05
+    y_max = max(_plan_top(plan), max((a for _, a in flown), default=0.0)) * 1.1
+    grid = [list(row) for row in _planned_grid(plan, width, rows, x_max, y_max)]
+    sx = (width - 1) / x_max
+    sy = (rows - 1) / y_max
+    for d, a in flown:
+        grid[_row(a, sy, rows)][_col(d, sx, width)] = "•"
+    if flown:
+        d, a = flown[-1]
+        grid[_row(a, sy, rows)][_col(d, sx, width)] = "◆"
+    return _frame(grid, x_max, y_max, width)
+
+
+def _col(d: float, sx: float, width: int) -> int:
+    return min(width - 1, max(0, round(d * sx)))
+
+
+def _row(a: float, sy: float, rows: int) -> int:
+    return min(rows - 1, max(0, round((rows - 1) - a * sy)))
+
+
+@functools.lru_cache(maxsize=8)
+def _plan_top(plan: Plan) -> float:
+    return max([plan.return_alt_m, *(a for _, a in profile_points(plan)), 1.0])
+
+
+@functools.lru_cache(maxsize=8)
+def _planned_grid(plan: Plan, width: int, rows: int, x_max: float, y_max: float) -> tuple[str, ...]:
+    """The planned path drawn once per plan and scale: it never changes while watching."""
     grid = [[" "] * width for _ in range(rows)]
-
-    def cell(d: float, a: float) -> tuple[int, int]:
-        col = min(width - 1, max(0, round(d / x_max * (width - 1))))
-        row = min(rows - 1, max(0, round((1.0 - a / y_max) * (rows - 1))))
-        return row, col
-
-    for (d0, a0), (d1, a1) in itertools.pairwise(planned):
-        steps = max(2, 2 * width)
+    sx, sy = (width - 1) / x_max, (rows - 1) / y_max
+    steps = max(2, 2 * width)
+    for (d0, a0), (d1, a1) in itertools.pairwise(profile_points(plan)):
         for i in range(steps + 1):
             f = i / steps
-            r, c = cell(d0 + (d1 - d0) * f, a0 + (a1 - a0) * f)
-            grid[r][c] = "·"
-    for d, a in flown:
-        r, c = cell(d, a)
-        grid[r][c] = "•"
-    if flown:
-        r, c = cell(*flown[-1])
-        grid[r][c] = "◆"
+            grid[_row(a0 + (a1 - a0) * f, sy, rows)][_col(d0 + (d1 - d0) * f, sx, width)] = "·"
+    return tuple("".join(row) for row in grid)
+
+
+def _frame(grid: list[list[str]], x_max: float, y_max: float, width: int) -> list[str]:
+    rows = len(grid)
     label_w = 6
     lines = []
     for i, row in enumerate(grid):
-        if i == 0:
-            label = f"{y_max:.0f} m"
-        elif i == rows - 1:
-            label = "0"
-        else:
-            label = ""
+        label = f"{y_max:.0f} m" if i == 0 else "0" if i == rows - 1 else ""
         lines.append(f"{label:>{label_w}}│{''.join(row)}")
     axis = f"{'':>{label_w}}└home" + "─" * max(0, width - 4 - len(f" {x_max:.0f} m"))
     lines.append(f"{axis} {x_max:.0f} m"[: label_w + 1 + width + 4])
@@ -149,83 +163,145 @@ def profile_chart(
 
 # --------------------------------------------------------------------------- Live view
 
+_LABEL_W, _VALUE_W, _LABEL2_W, _VALUE2_W = 9, 30, 9, 24
+
+
+def _cell(text: str, width: int) -> str:
+    """Exactly `width` columns: a long value is cut with an ellipsis, never wrapped (a wrap would
+    change the panel's height and make the Live view jump)."""
+    if len(text) > width:
+        return text[: width - 1] + "…"
+    return text.ljust(width)
+
+
+def _row_text(label: str, value: str | Text, label2: str, value2: str | Text) -> Text:
+    """One line of the fixed grid: `label value label2 value2` in fixed columns."""
+    row = Text(no_wrap=True, overflow="ellipsis")
+    row.append(_cell(label, _LABEL_W), style="bold")
+    row.append(" ")
+    _append_cell(row, value, _VALUE_W)
+    row.append(" ")
+    row.append(_cell(label2, _LABEL2_W), style="bold")
+    row.append(" ")
+    _append_cell(row, value2, _VALUE2_W)
+    return row
+
+
+def _append_cell(row: Text, value: str | Text, width: int) -> None:
+    if isinstance(value, Text):
+        row.append(_cell(value.plain, width), style=value.style)
+    else:
+        row.append(_cell(value, width))
+
+
+class LiveView:
+    """The Live dashboard for one watch: the parts fixed by the plan are built once, and a frame
+    is rebuilt only when something visible changed (`frame` returns None otherwise), so the
+    renderer does no work for a vehicle that shows the same numbers."""
+
+    def __init__(self, ctx: Context) -> None:
+        self.ctx = ctx
+        self._title = f"rtlctl {'watch' if ctx.attached else 'return'} · {ctx.vehicle}"
+        if ctx.fallback:
+            self._subtitle = Text(FALLBACK_BANNER, style="bold white on red")
+        else:
+            self._subtitle = Text("native PX4 Return", style="dim")
+        self._plan_line = Text(f"Plan  {plan_text(ctx)}", overflow="ellipsis", no_wrap=True)
+        self._chain: dict[Phase, Text] = {}
+        self._chart_key: tuple[object, ...] | None = None
+        self._chart = Text()
+        self._key: tuple[object, ...] | None = None
+
+    def frame(self, state: MonitorState) -> RenderableType | None:
+        """The panel for `state`, or None when it would look exactly like the last one."""
+        lines = self._lines(state)
+        key = (tuple(line.plain for line in lines), state.link_lost, state.phase)
+        if key == self._key:
+            return None
+        self._key = key
+        return self._panel(lines, state)
+
+    def render(self, state: MonitorState) -> RenderableType:
+        return self._panel(self._lines(state), state)
+
+    def _lines(self, state: MonitorState) -> list[Text]:
+        snap = state.snapshot
+        phase_style = "bold green" if state.phase is Phase.LANDED else "bold cyan"
+        link_style = "bold red" if state.link_lost else ""
+        rows = [
+            _row_text(
+                "Mode",
+                Text(snap.flight_mode.value, style="bold"),
+                "Phase",
+                Text(state.phase.value, style=phase_style),
+            ),
+            _row_text(
+                "Altitude",
+                f"{_num(state.altitude_m, '.1f', ' m')}  target "
+                f"{_num(state.target_alt_m, '.1f', ' m')}",
+                "Home",
+                f"{_num(state.distance_m, '.0f', ' m')}  ETA {_duration(state.eta_home_s)}",
+            ),
+            _row_text(
+                "Speed",
+                f"{_num(state.ground_speed_m_s, '.1f', ' m/s')} ground  "
+                f"{_num(state.climb_m_s, '+.1f', ' m/s')} vert",
+                "Progress",
+                f"{_bar(state.progress, 12)} {state.progress * 100:.0f} %",
+            ),
+            _row_text("Battery", battery_text(snap), "GPS", gps_text(snap)),
+            _row_text(
+                "Link",
+                Text(link_text(state), style=link_style),
+                "Elapsed",
+                f"{_duration(state.elapsed_s)} in {state.phase.value} "
+                f"{_duration(state.phase_elapsed_s)}",
+            ),
+        ]
+        chain = self._chain.get(state.phase)
+        if chain is None:
+            chain = Text(phase_chain(self.ctx.plan, state.phase), overflow="ellipsis", no_wrap=True)
+            self._chain[state.phase] = chain
+
+        if state.link_lost:
+            alert = Text(f"⚠ {link_text(state)} — waiting for heartbeats", style="bold red")
+        elif state.warnings:
+            alert = Text("⚠ " + " · ".join(t for _, t in state.warnings), style="bold yellow")
+        else:
+            alert = Text("✓ conforms to the plan", style="green")
+        alert.overflow = "ellipsis"
+        alert.no_wrap = True
+
+        texts = [f"{_duration(t):>6}  {msg}" for t, msg in state.texts[-TEXT_ROWS:]]
+        texts += [""] * (TEXT_ROWS - len(texts))
+        messages = Text("\n".join(texts), style="dim", no_wrap=True, overflow="ellipsis")
+        return [*rows, chain, self._plan_line, self._chart_for(state), alert, messages]
+
+    def _chart_for(self, state: MonitorState) -> Text:
+        """The profile chart, redrawn only when the flown track gained a point."""
+        profile = state.profile
+        key = (len(profile), profile[-1] if profile else None)
+        if key != self._chart_key:
+            self._chart_key = key
+            self._chart = Text("\n".join(profile_chart(self.ctx.plan, profile)), no_wrap=True)
+        return self._chart
+
+    def _panel(self, lines: list[Text], state: MonitorState) -> RenderableType:
+        return Panel(
+            Group(*lines),
+            title=self._title,
+            title_align="left",
+            subtitle=self._subtitle,
+            subtitle_align="right",
+            width=WIDTH,
+            height=22,
+            border_style="red" if self.ctx.fallback or state.link_lost else "blue",
+        )
+
 
 def render(ctx: Context, state: MonitorState) -> RenderableType:
     """The Live dashboard: a fixed-height panel that fits 80×24."""
-    snap = state.snapshot
-    grid = Table.grid(padding=(0, 1))
-    grid.add_column(style="bold", width=9)
-    grid.add_column(width=30)
-    grid.add_column(style="bold", width=9)
-    grid.add_column(width=24)
-
-    phase_style = "bold green" if state.phase is Phase.LANDED else "bold cyan"
-    grid.add_row(
-        "Mode",
-        Text(snap.flight_mode.value, style="bold"),
-        "Phase",
-        Text(state.phase.value, style=phase_style),
-    )
-    grid.add_row(
-        "Altitude",
-        f"{_num(state.altitude_m, '.1f', ' m')}  target {_num(state.target_alt_m, '.1f', ' m')}",
-        "Home",
-        f"{_num(state.distance_m, '.0f', ' m')}  ETA {_duration(state.eta_home_s)}",
-    )
-    grid.add_row(
-        "Speed",
-        f"{_num(state.ground_speed_m_s, '.1f', ' m/s')} ground  "
-        f"{_num(state.climb_m_s, '+.1f', ' m/s')} vert",
-        "Progress",
-        f"{_bar(state.progress, 12)} {state.progress * 100:.0f} %",
-    )
-    link_style = "bold red" if state.link_lost else ""
-    grid.add_row(
-        "Battery",
-        battery_text(snap),
-        "GPS",
-        gps_text(snap),
-    )
-    grid.add_row(
-        "Link",
-        Text(link_text(state), style=link_style),
-        "Elapsed",
-        f"{_duration(state.elapsed_s)} in {state.phase.value} {_duration(state.phase_elapsed_s)}",
-    )
-
-    chain = Text(phase_chain(ctx.plan, state.phase), overflow="ellipsis", no_wrap=True)
-    plan_line = Text(f"Plan  {plan_text(ctx)}", overflow="ellipsis", no_wrap=True)
-    chart = Text("\n".join(profile_chart(ctx.plan, state.profile)), style="", no_wrap=True)
-
-    if state.link_lost:
-        alert = Text(f"⚠ {link_text(state)} — waiting for heartbeats", style="bold red")
-    elif state.warnings:
-        alert = Text("⚠ " + " · ".join(t for _, t in state.warnings), style="bold yellow")
-    else:
-        alert = Text("✓ conforms to the plan", style="green")
-    alert.overflow = "ellipsis"
-    alert.no_wrap = True
-
-    texts = [f"{_duration(t):>6}  {msg}" for t, msg in state.texts[-TEXT_ROWS:]]
-    texts += [""] * (TEXT_ROWS - len(texts))
-    messages = Text("\n".join(texts), style="dim", no_wrap=True, overflow="ellipsis")
-
-    title = f"rtlctl {'watch' if ctx.attached else 'return'} · {ctx.vehicle}"
-    if ctx.fallback:
-        subtitle = Text(FALLBACK_BANNER, style="bold white on red")
-    else:
-        subtitle = Text("native PX4 Return", style="dim")
-    body = Group(grid, chain, plan_line, chart, alert, messages)
-    return Panel(
-        body,
-        title=title,
-        title_align="left",
-        subtitle=subtitle,
-        subtitle_align="right",
-        width=WIDTH,
-        height=22,
-        border_style="red" if ctx.fallback or state.link_lost else "blue",
-    )
+    return LiveView(ctx).render(state)
 
 
 def _bar(fraction: float, width: int) -> str:

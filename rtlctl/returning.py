@@ -40,6 +40,7 @@ from rtlctl.watch import (
     ENGAGE_WAIT_S,
     FlyingReturn,
     Output,
+    TextFeed,
     choose_output,
     interrupt_event,
     wait_for_mode,
@@ -267,47 +268,60 @@ async def run_return(
             raise RefusedError("Return not confirmed: nothing was sent to the vehicle")
 
     with interrupt_event() as stop:
-        sent_s = time.monotonic()
-        use_fallback = req.fallback is FallbackChoice.FORCE
-        reason = "--fallback force"
-        if not use_fallback:
-            reason = await _trigger(vehicle, req)
-            use_fallback = reason != ""
-        if use_fallback:
-            plan = report.fallback_plan
-            ctx = dashboard.Context(
-                plan,
-                label,
-                report.fallback_rule_choice.source,
-                fallback=True,
-                fallback_reason=reason,
-            )
-            printer.note(f"offboard fallback: {reason}")
-            warnings = await fallback_warnings(vehicle)
-            for warning in warnings:
-                printer.note(warning)
-            fallback = make_fallback(vehicle, plan, vehicle.snapshot(), values, req.timeout_s)
+        # Subscribed before Return is sent, so PX4's first RTL message is shown too.
+        feed = await TextFeed.open(vehicle)
+        try:
+            sent_s = time.monotonic()
+            use_fallback = req.fallback is FallbackChoice.FORCE
+            reason = "--fallback force"
+            if not use_fallback:
+                reason = await _trigger(vehicle, req)
+                use_fallback = reason != ""
+            if use_fallback:
+                plan = report.fallback_plan
+                ctx = dashboard.Context(
+                    plan,
+                    label,
+                    report.fallback_rule_choice.source,
+                    fallback=True,
+                    fallback_reason=reason,
+                )
+                printer.note(f"offboard fallback: {reason}")
+                warnings = await fallback_warnings(vehicle)
+                for warning in warnings:
+                    printer.note(warning)
+                fallback = make_fallback(vehicle, plan, vehicle.snapshot(), values, req.timeout_s)
+                return await _watch_and_report(
+                    req,
+                    vehicle,
+                    ctx,
+                    snap.home,
+                    texts=warnings,
+                    fallback=fallback,
+                    output=output,
+                    stop=stop,
+                    start_s=sent_s,
+                    feed=feed,
+                )
+            if not req.watch:
+                engaged = dashboard.plan_record(native) | {"event": "engaged"}
+                printer.record(engaged)
+                for line in dashboard.plan_lines(native):
+                    printer.note(line)
+                printer.note("not watching: `rtlctl watch` follows the return")
+                return 0
             return await _watch_and_report(
                 req,
                 vehicle,
-                ctx,
+                native,
                 snap.home,
-                texts=warnings,
-                fallback=fallback,
                 output=output,
                 stop=stop,
                 start_s=sent_s,
+                feed=feed,
             )
-        if not req.watch:
-            engaged = dashboard.plan_record(native) | {"event": "engaged"}
-            printer.record(engaged)
-            for line in dashboard.plan_lines(native):
-                printer.note(line)
-            printer.note("not watching: `rtlctl watch` follows the return")
-            return 0
-        return await _watch_and_report(
-            req, vehicle, native, snap.home, output=output, stop=stop, start_s=sent_s
-        )
+        finally:
+            await feed.aclose()
 
 
 async def _trigger(vehicle: Any, req: ReturnRequest) -> str:
@@ -346,6 +360,7 @@ async def _watch_and_report(
     stop: asyncio.Event | None = None,
     start_s: float | None = None,
     texts: Sequence[str] = (),
+    feed: TextFeed | None = None,
 ) -> int:
     """`start_s`: when Return was sent (durations count from there), else now."""
     if start_s is None:
@@ -367,7 +382,14 @@ async def _watch_and_report(
     recorder = Recorder(req.record) if req.record is not None else None
     try:
         summary = await watch(
-            vehicle, monitor, ctx, out, recorder=recorder, fallback=fallback, stop=stop
+            vehicle,
+            monitor,
+            ctx,
+            out,
+            recorder=recorder,
+            fallback=fallback,
+            stop=stop,
+            feed=feed,
         )
     finally:
         if recorder is not None:
@@ -384,32 +406,51 @@ def _finish(summary: Summary) -> int:
 
 
 async def run_watch(req: ReturnRequest, vehicle: Any, *, output: Output | None = None) -> int:
-    """Attach to a flight: follow a return under way, or wait for one to start."""
+    """Attach to a flight: follow a return under way, or wait for one to start (the texts are
+    subscribed first, so the autopilot's first RTL message is not missed)."""
     printer = Printer(req.as_json)
     info = await vehicle.info()
     await vehicle.wait_for_telemetry(min(req.timeout_s, TELEMETRY_WAIT_S))
     with interrupt_event() as stop:
-        snap = vehicle.snapshot()
-        attached = snap.flight_mode is FlightMode.RETURN
-        if not attached:
-            printer.note(
-                f"waiting for the vehicle to enter Return (mode {snap.flight_mode.value}); "
-                "Ctrl-C stops waiting"
-            )
-            snap = await _wait_return(vehicle, req.timeout_s, stop)
-            if snap is None:
-                printer.note("stopped waiting (Ctrl-C); nothing was sent")
-                return int(ExitCode.INTERRUPTED)
-        if snap.position is None or snap.home is None:
-            raise RefusedError(
-                "cannot follow the return: the vehicle reports no position or home; wait for "
-                "GPS and home, then run `rtlctl watch` again"
-            )
-        facts = facts_from_info(info, snap)
-        report = _report(snap, facts, await read_values(vehicle), req.rule)
-        label = vehicle_label(facts, getattr(info, "sysid", None))
-        ctx = dashboard.Context(report.plan, label, report.rule_choice.source, attached=attached)
-        return await _watch_and_report(req, vehicle, ctx, snap.home, output=output, stop=stop)
+        feed = await TextFeed.open(vehicle)
+        try:
+            return await _attach(req, vehicle, info, stop, feed, printer, output)
+        finally:
+            await feed.aclose()
+
+
+async def _attach(
+    req: ReturnRequest,
+    vehicle: Any,
+    info: Any,
+    stop: asyncio.Event,
+    feed: TextFeed,
+    printer: Printer,
+    output: Output | None,
+) -> int:
+    snap = vehicle.snapshot()
+    attached = snap.flight_mode is FlightMode.RETURN
+    if not attached:
+        printer.note(
+            f"waiting for the vehicle to enter Return (mode {snap.flight_mode.value}); "
+            "Ctrl-C stops waiting"
+        )
+        snap = await _wait_return(vehicle, req.timeout_s, stop)
+        if snap is None:
+            printer.note("stopped waiting (Ctrl-C); nothing was sent")
+            return int(ExitCode.INTERRUPTED)
+    if snap.position is None or snap.home is None:
+        raise RefusedError(
+            "cannot follow the return: the vehicle reports no position or home; wait for "
+            "GPS and home, then run `rtlctl watch` again"
+        )
+    facts = facts_from_info(info, snap)
+    report = _report(snap, facts, await read_values(vehicle), req.rule)
+    label = vehicle_label(facts, getattr(info, "sysid", None))
+    ctx = dashboard.Context(report.plan, label, report.rule_choice.source, attached=attached)
+    return await _watch_and_report(
+        req, vehicle, ctx, snap.home, output=output, stop=stop, feed=feed
+    )
 
 
 async def _wait_return(vehicle: Any, link_timeout_s: float, stop: asyncio.Event) -> Snapshot | None:

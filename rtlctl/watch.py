@@ -27,7 +27,11 @@ from rtlctl.record import Recorder, sample
 from rtlctl.returnlogic import Phase
 from rtlctl.snapshot import FlightMode, Snapshot
 
-RATE_HZ = 10.0  # sampling and Live refresh rate (the issue asks for ≥ 5 Hz)
+RATE_HZ = 10.0  # sampling rate: every sample is monitored and recorded
+# Live redraws no more often than this, except on an event (phase, link, warning, message,
+# ending): every second sample at RATE_HZ, i.e. 5 Hz (the issue's minimum), with room for a
+# late sample so that the rate does not drop to every third one.
+RENDER_MIN_INTERVAL_S = 0.15
 ENGAGE_WAIT_S = 4.0  # PX4 sends HEARTBEAT at 1 Hz: a mode change shows within about a second
 
 
@@ -62,15 +66,33 @@ class Output(Protocol):
 
 
 class LiveOutput:
-    """The rich Live dashboard, redrawn in place at every sample (RATE_HZ)."""
+    """The rich Live dashboard, redrawn in place at RENDER_HZ and at once on every event.
 
-    def __init__(self, console: Console | None = None) -> None:
+    Samples arrive at RATE_HZ (for the recorder and the monitor); redrawing each one would spend
+    most of the watch loop's CPU in rich for no visible gain, so a frame is drawn when a phase,
+    the link, a warning, a message or the ending changed, else at most every `min_interval_s`,
+    and never when it would look the same as the last one.
+    """
+
+    def __init__(
+        self,
+        console: Console | None = None,
+        *,
+        min_interval_s: float = RENDER_MIN_INTERVAL_S,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
         self.console = console or Console()
+        self.min_interval_s = min_interval_s
+        self.clock = clock
+        self.frames = 0  # frames drawn (the bench and the tests count them)
         self._live: Live | None = None
-        self._ctx: dashboard.Context | None = None
+        self._view: dashboard.LiveView | None = None
+        self._drawn_s: float | None = None
+        self._events: tuple[object, ...] | None = None
+        self._pending: MonitorState | None = None
 
     def start(self, ctx: dashboard.Context) -> None:
-        self._ctx = ctx
+        self._view = dashboard.LiveView(ctx)
         # Refreshed by update(), not by rich's own thread: one renderer, in step with the data.
         self._live = Live(
             console=self.console,
@@ -83,11 +105,36 @@ class LiveOutput:
         self._live.start()
 
     def update(self, state: MonitorState) -> None:
-        if self._live is not None and self._ctx is not None:
-            self._live.update(dashboard.render(self._ctx, state), refresh=True)
+        if self._live is None or self._view is None:
+            return
+        events = (
+            state.phase,
+            state.link_lost,
+            state.texts_total,
+            tuple(kind for kind, _ in state.warnings),
+            state.outcome,
+        )
+        now = self.clock()
+        due = self._drawn_s is None or now - self._drawn_s >= self.min_interval_s
+        if events == self._events and not due:
+            self._pending = state
+            return
+        self._events = events
+        self._draw(state, now)
+
+    def _draw(self, state: MonitorState, now: float) -> None:
+        assert self._live is not None and self._view is not None
+        self._pending = None
+        self._drawn_s = now
+        frame = self._view.frame(state)
+        if frame is not None:
+            self._live.update(frame, refresh=True)
+            self.frames += 1
 
     def finish(self, summary: Summary) -> None:
         if self._live is not None:
+            if self._pending is not None:
+                self._draw(self._pending, self.clock())  # the last state, not one 0.1 s older
             self._live.stop()
             self._live = None
         self.console.print(dashboard.summary_renderable(summary))
@@ -164,11 +211,46 @@ INTERRUPTED_FALLBACK = (
 # --------------------------------------------------------------------------- the loop
 
 
-async def _pump_texts(
-    vehicle: WatchedVehicle, monitor: Monitor, clock: Callable[[], float]
-) -> None:
-    async for text in vehicle.status_texts():
-        monitor.add_text(text, clock())
+class TextFeed:
+    """PX4's STATUSTEXT from the moment the feed is opened, kept until a monitor takes them.
+
+    Opened before Return is sent: PX4 says "RTL: start return at ..." as the mode engages, before
+    the watch loop starts — the line the crew most wants to see, and lost otherwise.
+    """
+
+    def __init__(
+        self, vehicle: WatchedVehicle, clock: Callable[[], float] = time.monotonic
+    ) -> None:
+        self._clock = clock
+        self._kept: list[tuple[float, str]] = []
+        self._monitor: Monitor | None = None
+        self._task = asyncio.create_task(self._pump(vehicle))
+
+    @classmethod
+    async def open(cls, vehicle: WatchedVehicle) -> TextFeed:
+        feed = cls(vehicle)
+        await asyncio.sleep(0)  # the subscription is in place before anything is sent
+        return feed
+
+    async def _pump(self, vehicle: WatchedVehicle) -> None:
+        async for text in vehicle.status_texts():
+            now = self._clock()
+            if self._monitor is not None:
+                self._monitor.add_text(text, now)
+            else:
+                self._kept.append((now, text))
+
+    def attach(self, monitor: Monitor) -> None:
+        for time_s, text in self._kept:
+            monitor.add_text(text, max(time_s, monitor.start_s))
+        self._kept.clear()
+        self._monitor = monitor
+
+    async def aclose(self) -> None:
+        if not self._task.done():
+            self._task.cancel()
+        with contextlib.suppress(asyncio.CancelledError, Exception):
+            await self._task
 
 
 def _fallback_outcome(task: asyncio.Task[object], phase: Phase) -> Outcome:
@@ -180,6 +262,23 @@ def _fallback_outcome(task: asyncio.Task[object], phase: Phase) -> Outcome:
         return Outcome(ExitCode.MODE_CHANGED, f"the offboard fallback failed: {exc!r}")
     message = getattr(task.result(), "message", "")
     return Outcome(ExitCode.OK, message or f"the fallback completed the return ({phase.value})")
+
+
+def _interrupted_reason(fallback: Any, seen: int) -> str:
+    """What Ctrl-C left the vehicle doing, from the events the fallback logged while stopping:
+    the final line must not claim Hold when the vehicle refused it."""
+    events = [str(e) for e in getattr(fallback, "events", ())][seen:]
+    if any("Hold refused" in e for e in events):
+        return (
+            "stopped (Ctrl-C): rtlctl no longer flies the return and the vehicle REFUSED Hold — "
+            "take control now"
+        )
+    if any("before Offboard engaged" in e for e in events):
+        return (
+            "stopped (Ctrl-C) before Offboard engaged: the vehicle is as it was — take control "
+            "or trigger Return"
+        )
+    return INTERRUPTED_FALLBACK
 
 
 def _drain_events(fallback: Any, seen: int, monitor: Monitor, now_s: float) -> int:
@@ -203,9 +302,15 @@ async def watch(
     fallback: FlyingReturn | None = None,
     rate_hz: float = RATE_HZ,
     stop: asyncio.Event | None = None,
+    feed: TextFeed | None = None,
 ) -> Summary:
-    """Watch until an ending; returns the summary (its outcome carries the exit code)."""
-    texts = asyncio.create_task(_pump_texts(vehicle, monitor, time.monotonic))
+    """Watch until an ending; returns the summary (its outcome carries the exit code).
+
+    `feed`: STATUSTEXT subscribed earlier (before Return was sent); watch closes it.
+    """
+    if feed is None:
+        feed = TextFeed(vehicle)
+    feed.attach(monitor)
     flying: asyncio.Task[object] | None = None
     if fallback is not None:
         flying = asyncio.create_task(fallback.run())
@@ -235,14 +340,15 @@ async def watch(
         if aclose is not None:
             with contextlib.suppress(Exception):
                 await aclose()
-        texts.cancel()
         if flying is not None and not flying.done():
             flying.cancel()
             with contextlib.suppress(asyncio.CancelledError, Exception):
                 await flying
-        with contextlib.suppress(asyncio.CancelledError):
-            await texts
-    summary = monitor.summary()
+        await feed.aclose()
+    final = monitor.outcome
+    if fallback is not None and final is not None and final.code is ExitCode.INTERRUPTED:
+        final = Outcome(ExitCode.INTERRUPTED, _interrupted_reason(fallback, events_seen))
+    summary = monitor.summary(final)
     output.finish(summary)
     return summary
 

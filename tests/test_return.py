@@ -349,3 +349,67 @@ def test_bad_record_extension_is_a_usage_error() -> None:
         cwd=REPO, capture_output=True, text=True, stdin=subprocess.DEVNULL, timeout=60,
     )
     assert result.returncode == 2 and "*.csv" in result.stderr
+
+
+@pytest.mark.parametrize(
+    ("args", "words"),
+    [
+        (("return", "--yes", "--fallback", "bogus"), ("--fallback", "auto, never or force")),
+        (("return", "--yes", "--rule", "bogus"), ("--rule", "px4-1.16")),
+        (("return", "--yes", "--record", "/nonexistent-dir/x.csv"), ("does not exist", "create")),
+        (("watch", "--rule", "px4-9"), ("--rule", "seed")),
+        (("watch", "--record", "x.txt"), ("*.csv", "*.jsonl")),
+        (("demo", "--speedup", "100"), ("--speedup", "from 1 to 50")),
+    ],
+    ids=["fallback", "rule", "record-folder", "watch-rule", "watch-record", "demo-speedup"],
+)
+def test_usage_errors_are_one_line_exit_2_and_send_nothing(
+    args: tuple[str, ...], words: tuple[str, ...]
+) -> None:
+    result = subprocess.run(
+        [sys.executable, "-m", "rtlctl", *args, "--connect", "udpin://127.0.0.1:9"]
+        if args[0] != "demo" else [sys.executable, "-m", "rtlctl", *args],
+        cwd=REPO, capture_output=True, text=True, stdin=subprocess.DEVNULL, timeout=60,
+    )
+    assert result.returncode == 2, result.stderr
+    assert result.stderr.count("\n") == 1 and "Traceback" not in result.stderr
+    assert all(w in result.stderr for w in words), result.stderr
+
+
+class _NeverEngages:
+    """Acknowledges Return and stays in Hold (a broken or stripped Return)."""
+
+    def __init__(self) -> None:
+        from replay_support import snap as make_snap
+
+        from rtlctl.snapshot import FlightMode
+
+        self._snap = make_snap(0.0, 50, 0, 20, mode=FlightMode.HOLD)
+        self.sent = 0
+
+    async def return_to_launch(self) -> None:
+        self.sent += 1
+
+    def snapshot(self) -> Any:
+        return self._snap
+
+
+@pytest.mark.parametrize("choice", ["auto", "never"])
+async def test_return_accepted_but_never_engaged(choice: str, monkeypatch: Any) -> None:
+    """auto: the mode never engaging hands over to the fallback; never: exit 4 naming why."""
+    from rtlctl import returning
+    from rtlctl.errors import RefusedError
+
+    monkeypatch.setattr(returning, "ENGAGE_WAIT_S", 0.0)
+    vehicle = _NeverEngages()
+    req = ReturnRequest(
+        connect_url="udpin://127.0.0.1:9", fallback=returning.parse_fallback(choice)
+    )
+    if choice == "auto":
+        reason = await returning._trigger(vehicle, req)
+        assert "mode stayed HOLD" in reason
+    else:
+        with pytest.raises(RefusedError) as err:
+            await returning._trigger(vehicle, req)
+        assert int(err.value.exit_code) == 4 and "--fallback auto" in err.value.message
+    assert vehicle.sent == 1

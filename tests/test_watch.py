@@ -138,10 +138,11 @@ async def test_live_dashboard_captured_during_a_real_return(sim_factory: SimFact
     for field in ("Mode", "RETURN", "Phase", "CLIMB › ", "[RETURN]", "[LAND]", "Altitude",
                   "target 30.0 m", "Home", "ETA", "ground", "vert", "Battery", "GPS", "3D fix",
                   "sats", "Link", "HB ", "loss", "Plan  30.0 m", "PX4 ≥ v1.16", "└home", "◆",
-                  "RTL: land at destination", "native PX4 Return", "summary", "landed"):
+                  "RTL: land at destination", "native PX4 Return", "summary", "landed",
+                  "RTL: start return at"):  # said as Return engages, before the watch starts
         assert field in text, field
     frames = ["╭─ rtlctl" + f for f in text.split("╭─ rtlctl")[1:]]
-    assert len(frames) > 20  # redrawn at every sample
+    assert len(frames) > 20  # redrawn at 5 Hz and on every event
     for frame in frames[:-1]:  # the last is followed by the summary panel
         lines = frame.rstrip("\n").split("\n")
         assert len(lines) == 22 and all(len(line) <= 80 for line in lines[1:-1])
@@ -185,3 +186,133 @@ def test_watch_waits_for_a_return_to_start(sim_factory: SimFactory) -> None:
     assert proc.returncode == 0, err
     assert "phase LAND → LANDED" in out and "result: landed" in out
     assert not [ln for ln in sim.log_lines() if "DO_SET_MODE" in ln]
+
+
+# --------------------------------------------------------------------------- redraw economy
+
+
+class FakeClock:
+    def __init__(self) -> None:
+        self.now = 0.0
+
+    def __call__(self) -> float:
+        return self.now
+
+
+def _frames(console: Console) -> list[str]:
+    return ["╭─ rtlctl" + f for f in console.export_text().split("╭─ rtlctl")[1:]]
+
+
+def test_live_redraws_at_5_hz_and_at_once_on_a_phase_change() -> None:
+    """Samples at 10 Hz: every second one is drawn; a phase change is drawn without waiting."""
+    plan = _plan()
+    clock = FakeClock()
+    console = Console(record=True, width=80, height=24, force_terminal=True, file=io.StringIO())
+    out = LiveOutput(console, clock=clock)
+    monitor = Monitor(MonitorConfig(plan, HOME), 0.0)
+    out.start(Context(plan, "quad", "t"))
+    drawn = []
+    phase_changes = 0
+    snaps = list(synthetic_mc_return(plan, north0=100, up0=10))[:200]
+    for i, s in enumerate(snaps):
+        clock.now = i * 0.1
+        state = monitor.update(s)
+        before = out.frames
+        out.update(state)
+        drawn.append(out.frames > before)
+        if state.phase_changed:
+            phase_changes += 1
+            assert drawn[-1], f"phase change at sample {i} not drawn at once"
+    assert phase_changes >= 1
+    # at most every second sample, except the phase changes (drawn at once)
+    assert sum(drawn) <= len(snaps) // 2 + phase_changes + 1
+    assert sum(drawn) >= len(snaps) // 2 - 1  # and at least 5 Hz while the numbers move
+
+
+def test_live_skips_a_frame_identical_to_the_last_and_draws_the_last_state() -> None:
+    plan = _plan()
+    clock = FakeClock()
+    console = Console(record=True, width=80, height=24, force_terminal=True, file=io.StringIO())
+    out = LiveOutput(console, clock=clock)
+    monitor = Monitor(MonitorConfig(plan, HOME), 0.0)
+    out.start(Context(plan, "quad", "t"))
+    hover = snap(1.0, 50, 0, 30)
+    for i in range(10):  # the same sample again and again: one frame
+        clock.now = i * 1.0
+        out.update(monitor.update(hover))
+    assert out.frames == 1
+    moved = snap(1.0, 40, 0, 30)
+    out.update(monitor.update(moved))  # not due yet (same clock): kept, then drawn on finish
+    assert out.frames == 1
+    out.finish(monitor.summary())
+    assert out.frames == 2
+    assert "40 m" in _frames(console)[-1]
+
+
+async def test_texts_sent_before_watching_starts_are_shown() -> None:
+    """PX4 says "RTL: start return ..." as Return engages, before the watch loop starts."""
+    plan = _plan()
+    vehicle = QueueVehicle(list(synthetic_mc_return(plan, north0=100, up0=10)))
+    from rtlctl.watch import TextFeed
+
+    feed = await TextFeed.open(vehicle)
+    vehicle.say("RTL: start return at 518 m (30 m above destination)")  # before watch()
+    await asyncio.sleep(0)
+    out = io.StringIO()
+    await watch(vehicle, Monitor(MonitorConfig(plan, HOME), 0.0), Context(plan, "quad", "t"),
+                LineOutput(as_json=True, stream=out), feed=feed)
+    texts = [json.loads(x).get("text") for x in out.getvalue().splitlines()]
+    assert "RTL: start return at 518 m (30 m above destination)" in texts
+
+
+class QueueVehicle(FakeVehicle):
+    """STATUSTEXT as PX4 sends it: only to subscribers listening at the time."""
+
+    def __init__(self, snaps: list[Snapshot]) -> None:
+        super().__init__(snaps)
+        self.queues: list[asyncio.Queue[str]] = []
+
+    def say(self, text: str) -> None:
+        for q in self.queues:
+            q.put_nowait(text)
+
+    async def status_texts(self, *, backlog: bool = False) -> AsyncIterator[str]:
+        q: asyncio.Queue[str] = asyncio.Queue()
+        self.queues.append(q)
+        while True:
+            yield await q.get()
+
+
+class RefusingHoldFallback(FakeFallback):
+    """Ctrl-C while flying, and the vehicle refuses the Hold the fallback hands it to."""
+
+    stop = asyncio.Event()
+
+    async def run(self) -> None:
+        self.stop.set()  # Ctrl-C once the fallback is flying
+        try:
+            await asyncio.Event().wait()
+        except asyncio.CancelledError:
+            self.events.append("FALLBACK: Hold refused (DENIED); stopping anyway")
+            raise
+
+
+@pytest.mark.parametrize(("fallback", "words"), [
+    (FakeFallback(), ("Hold",)),
+    (RefusingHoldFallback(), ("REFUSED Hold", "take control now")),
+], ids=["hold", "hold-refused"])
+async def test_ctrl_c_during_the_fallback_says_what_the_vehicle_does(
+    fallback: FakeFallback, words: tuple[str, ...]
+) -> None:
+    plan = _plan()
+    stop = fallback.stop if isinstance(fallback, RefusingHoldFallback) else asyncio.Event()
+    if not isinstance(fallback, RefusingHoldFallback):
+        stop.set()
+    snaps = [snap(i * 0.01, 100, 0, 10 + i, mode=FlightMode.OFFBOARD) for i in range(50)]
+    monitor = Monitor(MonitorConfig(plan, HOME, fallback=True), 0.0)
+    summary = await watch(FakeVehicle(snaps), monitor,
+                          Context(plan, "quad", "t", fallback=True),
+                          LineOutput(as_json=True, stream=io.StringIO()), fallback=fallback,
+                          stop=stop)
+    assert summary.outcome.code is ExitCode.INTERRUPTED
+    assert all(w in summary.outcome.reason for w in words), summary.outcome.reason
