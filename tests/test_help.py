@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from typing import Any
 
 import pytest
@@ -46,7 +48,7 @@ def test_every_subcommand_help(path: list[str]) -> None:
 
 
 
-_EXIT_CODES_NOT_YET_DOCUMENTED = {"get-params"}  # params area: reported to its owner
+_EXIT_CODES_NOT_YET_DOCUMENTED: set[str] = set()
 
 
 @pytest.mark.parametrize("path", _command_paths(), ids=lambda p: " ".join(p))
@@ -56,3 +58,17 @@ def test_every_subcommand_help_documents_its_exit_codes(path: list[str]) -> None
     result = CliRunner().invoke(app, [*path, "--help"])
     assert result.exit_code == 0, result.output
     assert "Exit" in result.output, f"`rtlctl {' '.join(path)} --help` names no exit codes"
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [["status", "--timeout", "0"], ["bogus"], ["status", "--bogus"], ["sim", "--speedup", "x"]],
+)
+def test_click_usage_errors_are_one_line_exit_2(argv: list[str]) -> None:
+    result = subprocess.run(
+        [sys.executable, "-m", "rtlctl", *argv], capture_output=True, text=True, timeout=60
+    )
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("rtlctl: ") and "--help" in lines[0]
+    assert "Traceback" not in result.stderr

@@ -50,6 +50,30 @@ from rtlctl.cli import (  # noqa: E402, F401
     status,
 )
 
+# Click's usage-error class, wherever this typer takes click from (vendored in newer releases).
+_UsageError: type[Exception] = next(
+    c for c in typer.BadParameter.__mro__ if c.__name__ == "UsageError"
+)
+
 
 def main() -> None:
-    app()
+    """Entry point: click's usage errors become one line too, like every other rtlctl error."""
+    import sys
+
+    try:
+        code = app(standalone_mode=False)
+    except _UsageError as exc:
+        ctx = getattr(exc, "ctx", None)
+        if type(exc).__name__ == "NoArgsIsHelpError" and ctx is not None:
+            typer.echo(ctx.get_help())
+            sys.exit(2)
+        where = ctx.command_path if ctx is not None else "rtlctl"
+        message = exc.format_message()  # type: ignore[attr-defined]
+        typer.echo(f"rtlctl: {message} (see '{where} --help')", err=True)
+        sys.exit(2)
+    except typer.Exit as exc:
+        sys.exit(exc.exit_code)
+    except (typer.Abort, KeyboardInterrupt):
+        typer.echo("rtlctl: interrupted (Ctrl-C).", err=True)
+        sys.exit(130)
+    sys.exit(code if isinstance(code, int) else 0)

@@ -254,7 +254,13 @@ def get_params(
     timeout: TimeoutOpt = 10.0,
 ) -> None:
     """Read the Return parameters: name, value, unit, default, what it does. The exported file
-    round-trips through `rtlctl set-params`."""
+    round-trips through `rtlctl set-params`.
+
+    Example: rtlctl get-params -o field.params   (QGC format, from the extension)
+
+    Exit codes: 0 read (and written to -o FILE), 2 bad option or output path, 3 no vehicle,
+    7 link lost.
+    """
 
     async def body() -> int:
         file_format = _format_for(output, fmt) if (output or fmt) else None
