@@ -56,7 +56,7 @@ def fail(message: str, code: ExitCode) -> NoReturn:
 def run_command(
     coro_factory: Callable[[], Awaitable[int | None]],
     *,
-    interrupted_message: str = "interrupted (Ctrl-C): rtlctl stopped and sent the vehicle nothing more.",
+    interrupted_message: str = "interrupted (Ctrl-C): rtlctl stopped; it sent nothing more.",
 ) -> NoReturn:
     """Run a command body; map errors to one line on stderr and the documented exit code."""
     try:
