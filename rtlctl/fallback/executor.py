@@ -6,6 +6,12 @@ sticks), advance the phase with `returnlogic.next_phase`, send the phase's setpo
 that wait for an acknowledgement (start Offboard, Land, transition) run as tasks beside the loop,
 so the stream never pauses while the vehicle thinks.
 
+The tick is a small state machine in PX4 navigator's style: `_fly` calls one method per step
+(`_check_halt`, `_collect_pending`, `_advance_stage`, `_check_link`, `_check_battery`,
+`_advance_phase`, `_send_setpoint`), each stage/phase has its own small method, and every
+transition is one assignment to `_stage` or one `_enter(phase)`. What a step needs from earlier
+ticks lives in one `_Flight`.
+
 What the loop never does: read a parameter, decide a return altitude, or send anything after the
 vehicle left Offboard on its own. The plan is the pure module's; the fallback only follows it.
 """
@@ -16,7 +22,7 @@ import asyncio
 import contextlib
 import math
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Awaitable, Callable, Mapping
 from dataclasses import dataclass
 from enum import Enum
 from typing import TYPE_CHECKING
@@ -77,6 +83,10 @@ class Stage(Enum):
     DONE = "done"
 
 
+# once here, the autopilot flies (or flew) the vehicle: a halt is expected, not news
+_AUTOPILOT_FLIES = (Stage.AUTOPILOT_LANDING, Stage.DONE)
+
+
 @dataclass(frozen=True)
 class FallbackResult:
     ending: str  # "landed", "holding", "circling"
@@ -88,6 +98,33 @@ class FallbackResult:
     setpoints_sent: int
     critical_battery: bool
     message: str
+
+
+@dataclass(slots=True)
+class _Flight:
+    """What one flight carries from tick to tick, so each step is a method of one argument."""
+
+    # fixed for the flight
+    track: Track
+    link: OffboardLink
+    loss: LinkLossAction
+    crit_fraction: float | None
+    home_amsl_m: float
+    started_wall_s: float
+    # this tick's sample (position/alt_m keep the last known when the snapshot has none)
+    snap: Snapshot
+    position: GeoPoint
+    alt_m: float
+    now: float = 0.0
+    landed: bool = False
+    # carried across ticks
+    peak_m: float = 0.0
+    path_m: float = 0.0
+    last_ne: tuple[float, float] = (0.0, 0.0)
+    phase_t0: float = 0.0  # vehicle clock at the current phase's start
+    pending: asyncio.Task[None] | None = None  # the command running beside the loop
+    start_deadline_s: float = 0.0
+    link_lost_since: float | None = None
 
 
 def _phase_event(plan: Plan, phase: Phase, track: Track) -> str:
@@ -214,205 +251,59 @@ class OffboardReturn:
     async def _fly(
         self, track: Track, values: Mapping[str, float], first: Snapshot
     ) -> FallbackResult:
+        """One tick: sample, then each step in a fixed order, then the setpoint, then sleep.
+
+        Only a halt, a finished command and the end of the flight await anything; the steps in
+        between are plain calls, so the stream's timing is the loop's alone.
+        """
         plan, link, vehicle = self.plan, self._link, self.vehicle
         assert link is not None and first.position is not None
-        loss = loss_action_from(values)
         override = values.get("COM_RC_OVERRIDE")
         override_bits = None if override is None else round(override)
-        crit_fraction = values.get("BAT_CRIT_THR")
         home_amsl = self.home.alt_amsl_m
         wake = asyncio.Event()
         link.on_halt(wake.set)
 
-        started_wall = time.monotonic()
         alt0 = first.position.alt_amsl_m - home_amsl
+        f = _Flight(
+            track=track,
+            link=link,
+            loss=loss_action_from(values),
+            crit_fraction=values.get("BAT_CRIT_THR"),
+            home_amsl_m=home_amsl,
+            started_wall_s=time.monotonic(),
+            snap=first,
+            position=first.position,
+            alt_m=alt0,
+            peak_m=alt0,
+            last_ne=track.local(first.position.lat_deg, first.position.lon_deg),
+        )
         self._event(
             f"FALLBACK — rtlctl is flying: {plan.rule.label}, params from "
             f"{self.params_source}; return altitude {plan.return_alt_m:.1f} m"
         )
         self._enter(first_phase(plan, alt0, landed=False), track)
-        phase_t0 = self._vclock(link)
+        f.phase_t0 = self._vclock(link)
         link.guard_modes(frozenset({first.flight_mode, FlightMode.OFFBOARD}))
         link.guard_sticks(sticks_take_over(override_bits, critical_battery=False))
 
-        pending: asyncio.Task[None] | None = None
-        start_deadline = 0.0
-        link_lost_since: float | None = None
-        peak = alt0
-        path = 0.0
-        last_ne = track.local(first.position.lat_deg, first.position.lon_deg)
-        position = first.position
         next_tick = time.monotonic()
         try:
             while True:
-                now = time.monotonic()
-                snap = vehicle.snapshot()
-                if snap.position is not None:
-                    position = snap.position
-                    alt = position.alt_amsl_m - home_amsl
-                    peak = max(peak, alt)
-                    ne = track.local(position.lat_deg, position.lon_deg)
-                    path += math.hypot(ne[0] - last_ne[0], ne[1] - last_ne[1])
-                    last_ne = ne
-                else:
-                    alt = position.alt_amsl_m - home_amsl
-                landed = snap.landed_state is LandedState.ON_GROUND or (
-                    not snap.in_air and snap.landed_state is LandedState.UNKNOWN
-                )
-
-                # 1. a halt: the link already stopped sending; decide what it means.
-                if link.halted and self._stage not in (Stage.AUTOPILOT_LANDING, Stage.DONE):
-                    await self._on_halted(link, snap, loss, link_lost_since)
-                    self._enter(Phase.LAND, track, quiet=True)  # only returns when landing
-
-                # 2. commands running beside the loop
-                if pending is not None and pending.done():
-                    task, pending = pending, None
-                    error = task.exception()
-                    if self._stage is Stage.STARTING and error is not None:
-                        link.halt("Offboard refused")
-                        raise error
-                    if self._stage is Stage.LANDING_REQUESTED and error is not None:
-                        self._event(
-                            "FALLBACK: the autopilot has no Land here "
-                            f"({getattr(error, 'message', error)}); rtlctl descends to touchdown"
-                        )
-                        link.guard_modes(frozenset({FlightMode.OFFBOARD}))
-                        self._stage = Stage.OFFBOARD_DESCENT
-                    elif self._phase is Phase.TRANSITION and error is not None:
-                        await self._hold_and_halt(link, "transition refused")
-                        raise RefusedError(
-                            f"the vehicle refused the transition to multicopter "
-                            f"({getattr(error, 'message', error)}); rtlctl switched it to Hold"
-                        )
-
-                # 3. the stages
-                if self._stage is Stage.PRIMING and now - started_wall >= PRIME_S:
-                    pending = asyncio.create_task(link.start())
-                    self._stage = Stage.STARTING
-                    start_deadline = now + START_CONFIRM_S
-                elif self._stage is Stage.STARTING:
-                    if link.mode is FlightMode.OFFBOARD:
-                        self._stage = Stage.FLYING
-                        link.guard_modes(frozenset({FlightMode.OFFBOARD}))
-                        self._event("FALLBACK: in Offboard")
-                        phase_t0 = self._vclock(link)
-                    elif now > start_deadline:
-                        link.halt("Offboard never engaged")
-                        raise RefusedError(
-                            "the vehicle did not switch to Offboard within "
-                            f"{START_CONFIRM_S:g} s of the request: it may not support it; "
-                            "check its messages"
-                        )
-                elif self._stage is Stage.AUTOPILOT_LANDING:
-                    result = self._watch_autopilot_landing(
-                        snap, landed, track, position, started_wall, peak, path
-                    )
-                    if result is not None:
-                        return result
-
-                # 4. link health (streaming continues while the vehicle is quiet: harmless)
-                hb_age = link.heartbeat_age_s
-                if hb_age is not None and hb_age > LINK_QUIET_S and not link.halted:
-                    if link_lost_since is None:
-                        link_lost_since = now - hb_age
-                        self._event(
-                            f"FALLBACK: LINK LOST (no heartbeat for {hb_age:.1f} s) — "
-                            f"still sending; {loss.summary}"
-                        )
-                    elif now - link_lost_since > self._link_timeout_s:
-                        link.halt("link lost")
-                        raise LinkLostError(
-                            f"link lost for {now - link_lost_since:.0f} s and not back: the "
-                            f"vehicle {loss.does}; rtlctl stopped sending; check the link"
-                        )
-                elif link_lost_since is not None and hb_age is not None and hb_age < LINK_BACK_S:
-                    self._event(
-                        f"FALLBACK: link back after {now - link_lost_since:.1f} s; "
-                        f"vehicle still in {link.mode.value}"
-                    )
-                    link_lost_since = None
-
-                # 5. critical battery → straight to landing (PX4 ignores the sticks then)
-                if (
-                    not self.critical_battery
-                    and self._stage in (Stage.FLYING, Stage.ALIGNING)
-                    and battery_critical(snap.battery_percent, crit_fraction)
-                ):
-                    self.critical_battery = True
-                    link.guard_sticks(False)
-                    self._event("FALLBACK: critical battery — landing now, as PX4 does")
-                    self._enter(Phase.LAND, track, quiet=True)
-                    self._align_alt_m = alt
-                    pending = self._request_land(link)
-
-                # 6. the phase machine (only while the vehicle follows rtlctl and is heard)
-                if (
-                    self._stage in (Stage.FLYING, Stage.OFFBOARD_DESCENT)
-                    and link_lost_since is None
-                ):
-                    t_in = self._vclock(link) - phase_t0
-                    progress = Progress(
-                        distance_m=track.distance_to_home_m(position),
-                        altitude_m=alt,
-                        time_in_phase_s=t_in,
-                        landed=landed,
-                        in_fixed_wing=snap.vtol_state is VtolState.FW,
-                        transitioning=snap.vtol_state
-                        in (VtolState.TRANSITION_TO_FW, VtolState.TRANSITION_TO_MC),
-                    )
-                    nxt = next_phase(plan, self._phase, progress)
-                    if nxt is not self._phase:
-                        self._enter(nxt, track)
-                        phase_t0 = self._vclock(link)
-                        if nxt is Phase.TRANSITION:
-                            pending = asyncio.create_task(vehicle.transition_to_multicopter())
-                        elif nxt is Phase.LAND:
-                            if plan.fixed_wing_return and plan.airframe is Airframe.FW:
-                                pending = self._request_land(link)
-                            else:
-                                self._stage = Stage.ALIGNING
-                                self._align_alt_m = alt
-                    if self._stage is Stage.OFFBOARD_DESCENT and landed:
-                        link.halt("touchdown")
-                        self._enter(Phase.LANDED, track)
-                        with contextlib.suppress(RtlctlError):
-                            await asyncio.wait_for(vehicle.disarm(), ACTION_TIMEOUT_S)
-                        return self._result("landed", position, track, started_wall, peak, path)
-                    endless = (
-                        plan.ending in (Ending.HOLD, Ending.CIRCLE)
-                        and self._phase in (Phase.HOLD, Phase.CIRCLING)
-                        and plan.params.land_delay_s < 0
-                    )
-                    if (
-                        endless
-                        and self._stop_when_holding_s is not None
-                        and t_in >= self._stop_when_holding_s
-                    ):
-                        await self._hold_and_halt(link, "holding time over")
-                        self._event("FALLBACK: holding time over; the vehicle is in Hold")
-                        return self._result(
-                            "circling" if self._phase is Phase.CIRCLING else "holding",
-                            position,
-                            track,
-                            started_wall,
-                            peak,
-                            path,
-                        )
-                elif self._stage is Stage.ALIGNING:
-                    d = track.distance_to_home_m(position)
-                    v = snap.velocity_ned_m_s
-                    speed = math.hypot(v[0], v[1]) if v is not None else 0.0
-                    if d <= LAND_ALIGN_M and speed <= LAND_ALIGN_SPEED_M_S:
-                        pending = self._request_land(link)
-
-                # 7. the setpoint
-                if not link.halted:
-                    if self._stage is Stage.ALIGNING or self._stage is Stage.LANDING_REQUESTED:
-                        sp = track.over_home(self._align_alt_m)
-                    else:
-                        sp = track.setpoint(self._phase, position)
-                    link.send(sp)
+                self._sample(f, time.monotonic(), vehicle.snapshot())
+                if link.halted and self._stage not in _AUTOPILOT_FLIES:
+                    await self._check_halt(f)  # 1. only returns when the autopilot lands
+                if f.pending is not None and f.pending.done():
+                    await self._collect_pending(f)  # 2.
+                result = self._advance_stage(f)  # 3.
+                if result is not None:
+                    return result
+                self._check_link(f)  # 4.
+                self._check_battery(f)  # 5.
+                finish = self._advance_phase(f)  # 6.
+                if finish is not None:
+                    return await finish(f)
+                self._send_setpoint(f)  # 7.
 
                 next_tick += self._period_s
                 delay = next_tick - time.monotonic()
@@ -424,29 +315,220 @@ class OffboardReturn:
                     with contextlib.suppress(TimeoutError):
                         await asyncio.wait_for(wake.wait(), delay)
         except asyncio.CancelledError:
-            endless = self._phase in (Phase.HOLD, Phase.CIRCLING) and plan.params.land_delay_s < 0
-            if (
-                self._stage in (Stage.PRIMING, Stage.STARTING)
-                and link.mode is not FlightMode.OFFBOARD
-            ):
-                link.halt("Ctrl-C")
-                self._event("FALLBACK: stopped before Offboard engaged; the vehicle is as it was")
-            elif not link.halted:
-                await self._hold_and_halt(link, "Ctrl-C")
-                self._event("FALLBACK: Ctrl-C — rtlctl switched the vehicle to Hold and stopped")
-            if endless:
-                return self._result(
-                    "circling" if self._phase is Phase.CIRCLING else "holding",
-                    position,
-                    track,
-                    started_wall,
-                    peak,
-                    path,
-                )
+            result = await self._stop_on_ctrl_c(f)
+            if result is not None:
+                return result
             raise
         finally:
-            if pending is not None and not pending.done():
-                pending.cancel()
+            if f.pending is not None and not f.pending.done():
+                f.pending.cancel()
+
+    # -- the steps of a tick, in order ---------------------------------------------------------
+    def _sample(self, f: _Flight, now: float, snap: Snapshot) -> None:
+        f.now = now
+        f.snap = snap
+        if snap.position is not None:
+            f.position = position = snap.position
+            f.alt_m = alt = position.alt_amsl_m - f.home_amsl_m
+            f.peak_m = max(f.peak_m, alt)
+            ne = f.track.local(position.lat_deg, position.lon_deg)
+            f.path_m += math.hypot(ne[0] - f.last_ne[0], ne[1] - f.last_ne[1])
+            f.last_ne = ne
+        else:
+            f.alt_m = f.position.alt_amsl_m - f.home_amsl_m
+        f.landed = snap.landed_state is LandedState.ON_GROUND or (
+            not snap.in_air and snap.landed_state is LandedState.UNKNOWN
+        )
+
+    async def _check_halt(self, f: _Flight) -> None:
+        """1. The link already stopped sending; decide what it means (raises unless landing)."""
+        await self._on_halted(f.link, f.snap, f.loss, f.link_lost_since)
+        self._enter(Phase.LAND, f.track, quiet=True)
+
+    async def _collect_pending(self, f: _Flight) -> None:
+        """2. A command that ran beside the loop finished: act on its failure."""
+        assert f.pending is not None
+        task, f.pending = f.pending, None
+        error = task.exception()
+        if self._stage is Stage.STARTING and error is not None:
+            f.link.halt("Offboard refused")
+            raise error
+        if self._stage is Stage.LANDING_REQUESTED and error is not None:
+            self._event(
+                "FALLBACK: the autopilot has no Land here "
+                f"({getattr(error, 'message', error)}); rtlctl descends to touchdown"
+            )
+            f.link.guard_modes(frozenset({FlightMode.OFFBOARD}))
+            self._stage = Stage.OFFBOARD_DESCENT
+        elif self._phase is Phase.TRANSITION and error is not None:
+            await self._hold_and_halt(f.link, "transition refused")
+            raise RefusedError(
+                f"the vehicle refused the transition to multicopter "
+                f"({getattr(error, 'message', error)}); rtlctl switched it to Hold"
+            )
+
+    def _advance_stage(self, f: _Flight) -> FallbackResult | None:
+        """3. The stages that move on their own (not by the plan): into Offboard, out by Land."""
+        stage = self._stage
+        if stage is Stage.PRIMING:
+            self._stage_priming(f)
+        elif stage is Stage.STARTING:
+            self._stage_starting(f)
+        elif stage is Stage.AUTOPILOT_LANDING:
+            return self._watch_autopilot_landing(f)
+        return None
+
+    def _stage_priming(self, f: _Flight) -> None:
+        if f.now - f.started_wall_s >= PRIME_S:
+            f.pending = asyncio.create_task(f.link.start())
+            self._stage = Stage.STARTING
+            f.start_deadline_s = f.now + START_CONFIRM_S
+
+    def _stage_starting(self, f: _Flight) -> None:
+        if f.link.mode is FlightMode.OFFBOARD:
+            self._stage = Stage.FLYING
+            f.link.guard_modes(frozenset({FlightMode.OFFBOARD}))
+            self._event("FALLBACK: in Offboard")
+            f.phase_t0 = self._vclock(f.link)
+        elif f.now > f.start_deadline_s:
+            f.link.halt("Offboard never engaged")
+            raise RefusedError(
+                "the vehicle did not switch to Offboard within "
+                f"{START_CONFIRM_S:g} s of the request: it may not support it; "
+                "check its messages"
+            )
+
+    def _check_link(self, f: _Flight) -> None:
+        """4. Link health (streaming continues while the vehicle is quiet: harmless)."""
+        link, now = f.link, f.now
+        hb_age = link.heartbeat_age_s
+        if hb_age is not None and hb_age > LINK_QUIET_S and not link.halted:
+            if f.link_lost_since is None:
+                f.link_lost_since = now - hb_age
+                self._event(
+                    f"FALLBACK: LINK LOST (no heartbeat for {hb_age:.1f} s) — "
+                    f"still sending; {f.loss.summary}"
+                )
+            elif now - f.link_lost_since > self._link_timeout_s:
+                link.halt("link lost")
+                raise LinkLostError(
+                    f"link lost for {now - f.link_lost_since:.0f} s and not back: the "
+                    f"vehicle {f.loss.does}; rtlctl stopped sending; check the link"
+                )
+        elif f.link_lost_since is not None and hb_age is not None and hb_age < LINK_BACK_S:
+            self._event(
+                f"FALLBACK: link back after {now - f.link_lost_since:.1f} s; "
+                f"vehicle still in {link.mode.value}"
+            )
+            f.link_lost_since = None
+
+    def _check_battery(self, f: _Flight) -> None:
+        """5. Critical battery → straight to landing (PX4 ignores the sticks then)."""
+        if (
+            not self.critical_battery
+            and self._stage in (Stage.FLYING, Stage.ALIGNING)
+            and battery_critical(f.snap.battery_percent, f.crit_fraction)
+        ):
+            self.critical_battery = True
+            f.link.guard_sticks(False)
+            self._event("FALLBACK: critical battery — landing now, as PX4 does")
+            self._enter(Phase.LAND, f.track, quiet=True)
+            self._align_alt_m = f.alt_m
+            f.pending = self._request_land(f.link)
+
+    def _advance_phase(self, f: _Flight) -> Callable[[_Flight], Awaitable[FallbackResult]] | None:
+        """6. The phase machine, only while the vehicle follows rtlctl and is heard.
+
+        Returns how the flight ends when it does (awaited by the loop), else None.
+        """
+        if self._stage in (Stage.FLYING, Stage.OFFBOARD_DESCENT) and f.link_lost_since is None:
+            return self._follow_plan(f)
+        if self._stage is Stage.ALIGNING:
+            self._stage_aligning(f)
+        return None
+
+    def _follow_plan(self, f: _Flight) -> Callable[[_Flight], Awaitable[FallbackResult]] | None:
+        plan, snap = self.plan, f.snap
+        t_in = self._vclock(f.link) - f.phase_t0
+        progress = Progress(
+            distance_m=f.track.distance_to_home_m(f.position),
+            altitude_m=f.alt_m,
+            time_in_phase_s=t_in,
+            landed=f.landed,
+            in_fixed_wing=snap.vtol_state is VtolState.FW,
+            transitioning=snap.vtol_state
+            in (VtolState.TRANSITION_TO_FW, VtolState.TRANSITION_TO_MC),
+        )
+        nxt = next_phase(plan, self._phase, progress)
+        if nxt is not self._phase:
+            self._transition(f, nxt)
+        if self._stage is Stage.OFFBOARD_DESCENT and f.landed:
+            return self._touch_down
+        endless = (
+            plan.ending in (Ending.HOLD, Ending.CIRCLE)
+            and self._phase in (Phase.HOLD, Phase.CIRCLING)
+            and plan.params.land_delay_s < 0
+        )
+        if endless and self._stop_when_holding_s is not None and t_in >= self._stop_when_holding_s:
+            return self._stop_holding
+        return None
+
+    def _transition(self, f: _Flight, nxt: Phase) -> None:
+        """Enter the plan's next phase and start what it needs from the autopilot."""
+        self._enter(nxt, f.track)
+        f.phase_t0 = self._vclock(f.link)
+        if nxt is Phase.TRANSITION:
+            f.pending = asyncio.create_task(self.vehicle.transition_to_multicopter())
+        elif nxt is Phase.LAND:
+            if self.plan.fixed_wing_return and self.plan.airframe is Airframe.FW:
+                f.pending = self._request_land(f.link)
+            else:
+                self._stage = Stage.ALIGNING
+                self._align_alt_m = f.alt_m
+
+    def _stage_aligning(self, f: _Flight) -> None:
+        d = f.track.distance_to_home_m(f.position)
+        v = f.snap.velocity_ned_m_s
+        speed = math.hypot(v[0], v[1]) if v is not None else 0.0
+        if d <= LAND_ALIGN_M and speed <= LAND_ALIGN_SPEED_M_S:
+            f.pending = self._request_land(f.link)
+
+    def _send_setpoint(self, f: _Flight) -> None:
+        """7. The setpoint (never once the link halted)."""
+        link = f.link
+        if not link.halted:
+            if self._stage is Stage.ALIGNING or self._stage is Stage.LANDING_REQUESTED:
+                sp = f.track.over_home(self._align_alt_m)
+            else:
+                sp = f.track.setpoint(self._phase, f.position)
+            link.send(sp)
+
+    # -- how a flight ends ---------------------------------------------------------------------
+    async def _touch_down(self, f: _Flight) -> FallbackResult:
+        f.link.halt("touchdown")
+        self._enter(Phase.LANDED, f.track)
+        with contextlib.suppress(RtlctlError):
+            await asyncio.wait_for(self.vehicle.disarm(), ACTION_TIMEOUT_S)
+        return self._result("landed", f)
+
+    async def _stop_holding(self, f: _Flight) -> FallbackResult:
+        await self._hold_and_halt(f.link, "holding time over")
+        self._event("FALLBACK: holding time over; the vehicle is in Hold")
+        return self._result("circling" if self._phase is Phase.CIRCLING else "holding", f)
+
+    async def _stop_on_ctrl_c(self, f: _Flight) -> FallbackResult | None:
+        """Ctrl-C: leave the vehicle as it was, or in Hold; a result only if holding was the end."""
+        link = f.link
+        endless = self._phase in (Phase.HOLD, Phase.CIRCLING) and self.plan.params.land_delay_s < 0
+        if self._stage in (Stage.PRIMING, Stage.STARTING) and link.mode is not FlightMode.OFFBOARD:
+            link.halt("Ctrl-C")
+            self._event("FALLBACK: stopped before Offboard engaged; the vehicle is as it was")
+        elif not link.halted:
+            await self._hold_and_halt(link, "Ctrl-C")
+            self._event("FALLBACK: Ctrl-C — rtlctl switched the vehicle to Hold and stopped")
+        if endless:
+            return self._result("circling" if self._phase is Phase.CIRCLING else "holding", f)
+        return None
 
     # -- pieces of the loop --------------------------------------------------------------------
     def _enter(self, phase: Phase, track: Track, *, quiet: bool = False) -> None:
@@ -549,20 +631,12 @@ class OffboardReturn:
     def _battery_text(link: OffboardLink) -> bool:
         return any("battery" in t.lower() for t in link.texts)
 
-    def _watch_autopilot_landing(
-        self,
-        snap: Snapshot,
-        landed: bool,
-        track: Track,
-        position: GeoPoint,
-        started_wall: float,
-        peak: float,
-        path: float,
-    ) -> FallbackResult | None:
-        if landed or not snap.armed:
+    def _watch_autopilot_landing(self, f: _Flight) -> FallbackResult | None:
+        snap = f.snap
+        if f.landed or not snap.armed:
             self._stage = Stage.DONE
-            self._enter(Phase.LANDED, track)
-            return self._result("landed", position, track, started_wall, peak, path)
+            self._enter(Phase.LANDED, f.track)
+            return self._result("landed", f)
         mode = snap.flight_mode
         if mode in PILOT_MODES:
             raise PilotTookOverError(
@@ -576,18 +650,11 @@ class OffboardReturn:
             )
         return None
 
-    def _result(
-        self,
-        ending: str,
-        position: GeoPoint,
-        track: Track,
-        started_wall: float,
-        peak: float,
-        path: float,
-    ) -> FallbackResult:
+    def _result(self, ending: str, f: _Flight) -> FallbackResult:
+        position, peak = f.position, f.peak_m
         n, e = ned_from(self.home.lat_deg, self.home.lon_deg, position.lat_deg, position.lon_deg)
         distance = math.hypot(n, e)
-        duration = time.monotonic() - started_wall
+        duration = time.monotonic() - f.started_wall_s
         where = {
             "landed": f"landed {distance:.1f} m from home",
             "holding": f"held over home ({distance:.1f} m off), now in Hold",
@@ -600,7 +667,7 @@ class OffboardReturn:
             phase=self._phase,
             duration_s=duration,
             peak_alt_m=peak,
-            path_length_m=path,
+            path_length_m=f.path_m,
             distance_from_home_m=distance,
             setpoints_sent=self.setpoints_sent,
             critical_battery=self.critical_battery,
