@@ -224,7 +224,7 @@ class Simulator:
 
     def _statustext(self, text: str, severity: int) -> None:
         self.log(f"statustext {text}")
-        self._pending_texts.append(self.builder.statustext(text, severity))
+        self._pending_texts.extend(self.builder.statustext(text, severity))
 
     def _flush_texts(self) -> None:
         texts, self._pending_texts = self._pending_texts, []

@@ -118,6 +118,7 @@ class MessageBuilder:
     def __init__(self, ap: Autopilot, params: ParamStore) -> None:
         self.ap = ap
         self.params = params
+        self._text_id = 0  # STATUSTEXT.id of the last chunked text
         self._builders: dict[int, Callable[[], Any | None]] = {
             M.MAVLINK_MSG_ID_HEARTBEAT: self.heartbeat,
             M.MAVLINK_MSG_ID_SYS_STATUS: self.sys_status,
@@ -322,8 +323,21 @@ class MessageBuilder:
             chans[1] = 1150  # pitch deflected
         return M.MAVLink_rc_channels_message(self._boot_ms(), 16, *chans, 200)
 
-    def statustext(self, text: str, severity: int) -> Any:
-        return M.MAVLink_statustext_message(severity, text.encode()[:50], 0, 0)
+    def statustext(self, text: str, severity: int) -> list[Any]:
+        """One STATUSTEXT, or several chunks (same id, chunk_seq 0, 1, …) for a text longer
+        than the 50-byte field, as PX4 sends its long RTL messages; the last chunk is shorter
+        than 50 bytes (empty if need be) so the receiver knows the text is complete."""
+        data = text.encode()
+        if len(data) <= 50:
+            return [M.MAVLink_statustext_message(severity, data, 0, 0)]
+        self._text_id = self._text_id % 65535 + 1
+        pieces = [data[i : i + 50] for i in range(0, len(data), 50)]
+        if len(pieces[-1]) == 50:
+            pieces.append(b"")
+        return [
+            M.MAVLink_statustext_message(severity, piece, self._text_id, seq)
+            for seq, piece in enumerate(pieces)
+        ]
 
     def param_value(self, name: str) -> Any:
         p = self.params
