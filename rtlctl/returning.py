@@ -10,12 +10,11 @@ vehicle is returning, so the mode is confirmed from HEARTBEAT before anything cl
 from __future__ import annotations
 
 import asyncio
-import importlib
 import json
 import math
 import sys
 import time
-from collections.abc import Awaitable, Callable, Sequence
+from collections.abc import Awaitable, Callable, Mapping, Sequence
 from dataclasses import dataclass
 from enum import StrEnum
 from pathlib import Path
@@ -23,6 +22,9 @@ from typing import Any
 
 from rtlctl import dashboard
 from rtlctl.errors import ExitCode, LinkLostError, RefusedError, RtlctlError, UsageError
+from rtlctl.fallback import OffboardReturn
+from rtlctl.fallback.safety import link_loss_warnings
+from rtlctl.fallback.setup import loss_action_from
 from rtlctl.gather import facts_from_info
 from rtlctl.monitor import (
     LINK_LOST_AFTER_S,
@@ -148,17 +150,8 @@ def make_fallback(
     values: dict[str, float],
     link_timeout_s: float,
 ) -> FlyingReturn:
-    """rtlctl.fallback's OffboardReturn, looked up when needed so the native path never depends
-    on it; a missing fallback is a refusal naming what to do."""
-    try:
-        module = importlib.import_module("rtlctl.fallback")
-        cls = module.OffboardReturn
-    except (ImportError, AttributeError):
-        raise RefusedError(
-            "the autopilot's Return is unavailable and this rtlctl has no offboard fallback; "
-            "take control and fly home"
-        ) from None
-    fallback: FlyingReturn = cls(
+    """rtlctl's OffboardReturn for this plan, fed the parameters already read."""
+    return OffboardReturn(
         vehicle,
         plan,
         home=snap.home,
@@ -167,17 +160,15 @@ def make_fallback(
         vehicle_params=values,
         link_timeout_s=link_timeout_s,
     )
-    return fallback
 
 
-async def fallback_warnings(vehicle: Any) -> list[str]:
-    """What the vehicle does if rtlctl's setpoints stop; said before the first one (issue 5)."""
-    try:
-        module = importlib.import_module("rtlctl.fallback")
-        warnings: list[str] = await module.pre_flight_warnings(vehicle)
-    except (ImportError, AttributeError, RtlctlError):
-        return []
-    return warnings
+def fallback_warnings(values: Mapping[str, float]) -> list[str]:
+    """What the vehicle does if rtlctl's setpoints stop; said before the first one (issue 5).
+    From the parameters already read: no second download before the fallback flies."""
+    override = values.get("COM_RC_OVERRIDE")
+    return link_loss_warnings(
+        loss_action_from(values), None if override is None else round(override)
+    )
 
 
 # --------------------------------------------------------------------------- shell
@@ -250,13 +241,20 @@ async def run_return(
         raise RefusedError(f"Return not sent: {why}")
     assert snap.home is not None
     facts = facts_from_info(info, snap)
-    values = await read_values(vehicle)
-    report = _report(snap, facts, values, req.rule)
     sysid = getattr(info, "sysid", None)
     label = vehicle_label(facts, sysid)
-    native = dashboard.Context(report.plan, label, report.rule_choice.source)
+    # The parameter read (a whole list over a slow radio can take seconds) runs beside the
+    # trigger with --yes: nothing the plan adds is worth delaying Return. The plan still starts
+    # from `snap`, the state in which Return was decided.
+    values_task = asyncio.create_task(read_values(vehicle))
+
+    async def planned() -> tuple[dict[str, float], PlanReport, dashboard.Context]:
+        values = await values_task
+        report = _report(snap, facts, values, req.rule)
+        return values, report, dashboard.Context(report.plan, label, report.rule_choice.source)
 
     if not req.yes:
+        values, report, native = await planned()
         for line in dashboard.plan_lines(native)[1:]:
             printer.note(line)
         question = (
@@ -277,6 +275,7 @@ async def run_return(
             if not use_fallback:
                 reason = await _trigger(vehicle, req)
                 use_fallback = reason != ""
+            values, report, native = await planned()
             if use_fallback:
                 plan = report.fallback_plan
                 ctx = dashboard.Context(
@@ -287,7 +286,7 @@ async def run_return(
                     fallback_reason=reason,
                 )
                 printer.note(f"offboard fallback: {reason}")
-                warnings = await fallback_warnings(vehicle)
+                warnings = fallback_warnings(values)
                 for warning in warnings:
                     printer.note(warning)
                 fallback = make_fallback(vehicle, plan, vehicle.snapshot(), values, req.timeout_s)
@@ -321,6 +320,8 @@ async def run_return(
                 feed=feed,
             )
         finally:
+            if not values_task.done():
+                values_task.cancel()
             await feed.aclose()
 
 
