@@ -10,9 +10,7 @@ is swallowed. Plugins are released before `Mavsdk.destroy()`.
 from __future__ import annotations
 
 import asyncio
-import concurrent.futures
 import contextlib
-import threading
 from collections.abc import AsyncIterator, Awaitable, Callable
 from dataclasses import dataclass
 from typing import Any, TypeVar
@@ -23,28 +21,9 @@ from mavsdk.asyncio.plugins.offboard import OffboardAsync
 from mavsdk.asyncio.plugins.param import ParamAsync
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
+from rtlctl.vehicle._threads import install_default_executor
+
 T = TypeVar("T")
-
-
-class _DaemonExecutor(concurrent.futures.ThreadPoolExecutor):
-    """One daemon thread per call: a MAVSDK call still blocked at exit never holds the process."""
-
-    def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> Any:
-        future: concurrent.futures.Future[Any] = concurrent.futures.Future()
-
-        def run() -> None:
-            if not future.set_running_or_notify_cancel():
-                return
-            try:
-                future.set_result(fn(*args, **kwargs))
-            except BaseException as exc:
-                future.set_exception(exc)
-
-        threading.Thread(target=run, name="test-mavsdk-call", daemon=True).start()
-        return future
-
-    def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
-        return None
 
 
 def _silence() -> None:
@@ -89,7 +68,7 @@ class Client:
 async def mavsdk_client(url: str, timeout_s: float = 15.0) -> AsyncIterator[Client]:
     _silence()
     loop = asyncio.get_running_loop()
-    loop.set_default_executor(_DaemonExecutor())
+    install_default_executor(loop)  # rtlctl's daemon executor: no shutdown hang
     m = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
     plugins: list[Any] = []
     try:
