@@ -130,7 +130,7 @@ def distance_to(home: GeoPoint, pos: GeoPoint) -> float:
 
 def is_landed(snap: Snapshot) -> bool:
     """On the ground by any sign PX4 gives: landed state, in-air flag, or disarmed."""
-    if snap.landed_state is LandedState.ON_GROUND:
+    if snap.on_ground:
         return True
     if not snap.armed and snap.flight_mode is not FlightMode.UNKNOWN:
         return True

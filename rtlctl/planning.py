@@ -27,7 +27,7 @@ from rtlctl.returnlogic import (
     release_from_version,
     rule_for_version,
 )
-from rtlctl.snapshot import LandedState, Snapshot, VtolState
+from rtlctl.snapshot import Snapshot, VtolState
 
 RULE_NAMES = tuple(r.value for r in Rule)
 
@@ -309,7 +309,7 @@ def report_from_snapshot(
         profile_params=profile_params,
         rule_override=rule_override,
     )
-    if snap.landed_state is LandedState.ON_GROUND or not (snap.in_air or snap.armed):
+    if snap.on_ground or not (snap.in_air or snap.armed):
         # px4-reference.md §2/§8: on the ground PX4 accepts Return and does nothing.
         report = replace(report, notes=(ON_GROUND_NOTE, *report.notes))
     return report

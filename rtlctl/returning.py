@@ -37,7 +37,7 @@ from rtlctl.monitor import (
 from rtlctl.planning import PlanReport, Start, VehicleFacts, build_report
 from rtlctl.record import Recorder, check_path
 from rtlctl.returnlogic import Ending, Plan, ReturnParams, Rule, ned_from
-from rtlctl.snapshot import FlightMode, GeoPoint, LandedState, Snapshot
+from rtlctl.snapshot import FlightMode, GeoPoint, Snapshot
 from rtlctl.watch import (
     ENGAGE_WAIT_S,
     FlyingReturn,
@@ -85,10 +85,7 @@ def return_refusal(snap: Snapshot) -> str | None:
     """Why Return must not be sent now, or None. Nothing is sent when this says no (exit 4)."""
     if not snap.connected:
         return "the vehicle is not connected; check the link and retry"
-    on_ground = snap.landed_state is LandedState.ON_GROUND or (
-        snap.landed_state is not LandedState.UNKNOWN and not snap.in_air
-    )
-    if not snap.armed or on_ground:
+    if not snap.armed or snap.on_ground:
         state = "disarmed" if not snap.armed else "on the ground"
         return (
             f"the vehicle is {state}: PX4 accepts Return there and does nothing, so rtlctl does "

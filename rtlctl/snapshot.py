@@ -74,3 +74,11 @@ class Snapshot:
     hdop: float | None
     heartbeat_age_s: float | None  # None: no heartbeat yet
     link_loss_percent: float | None
+
+    @property
+    def on_ground(self) -> bool:
+        """On the ground by PX4's landed state (EXTENDED_SYS_STATE); while that is unknown, by
+        the in-air flag. One definition, so the pre-checks, the fallback and the monitor agree."""
+        if self.landed_state is LandedState.UNKNOWN:
+            return not self.in_air
+        return self.landed_state is LandedState.ON_GROUND

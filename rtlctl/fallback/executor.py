@@ -336,9 +336,7 @@ class OffboardReturn:
             f.last_ne = ne
         else:
             f.alt_m = f.position.alt_amsl_m - f.home_amsl_m
-        f.landed = snap.landed_state is LandedState.ON_GROUND or (
-            not snap.in_air and snap.landed_state is LandedState.UNKNOWN
-        )
+        f.landed = snap.on_ground
 
     async def _check_halt(self, f: _Flight) -> None:
         """1. The link already stopped sending; decide what it means (raises unless landing)."""

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from enum import StrEnum
 
 from rtlctl.errors import ModeChangedError, PilotTookOverError, RefusedError, RtlctlError
-from rtlctl.snapshot import FlightMode, LandedState, Snapshot
+from rtlctl.snapshot import FlightMode, Snapshot
 
 PILOT_MODES = frozenset({FlightMode.POSCTL, FlightMode.ALTCTL, FlightMode.MANUAL})
 STICK_OVERRIDE_FRACTION = 0.3  # PX4's COM_RC_STICK_OV default: 30 % of full deflection
@@ -66,8 +66,7 @@ def refusal(snapshot: Snapshot) -> RefusedError | None:
         return RefusedError(
             "the vehicle is not connected: the fallback needs a live link; check the link"
         )
-    on_ground = snapshot.landed_state is LandedState.ON_GROUND or not snapshot.in_air
-    if not snapshot.armed or on_ground:
+    if not snapshot.armed or snapshot.on_ground:
         return RefusedError(
             "the vehicle is on the ground: a return only starts in the air (PX4 does nothing "
             "either); take off first"
