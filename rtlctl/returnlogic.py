@@ -17,7 +17,10 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from enum import StrEnum
-from typing import ClassVar
+from typing import TYPE_CHECKING, ClassVar
+
+if TYPE_CHECKING:  # pure data; destination.py imports this module at run time
+    from rtlctl.destination import Destination
 
 EARTH_RADIUS_M = 6_371_000.0
 
@@ -348,8 +351,8 @@ class PlanStep:
     """One phase of the planned return: where, to what altitude, how far, how long."""
 
     phase: Phase
-    over_home: bool  # False: over the position where Return started (CLIMB)
-    target_alt_m: float  # above home
+    over_home: bool  # over the destination; False: over where Return started (CLIMB, hover)
+    target_alt_m: float  # above the destination (home unless Plan.destination says otherwise)
     horizontal_m: float
     duration_s: float  # math.inf for a hold that never ends
 
@@ -368,10 +371,16 @@ class Plan:
     hold_alt_m: float  # where it descends to over home: min(RTL_DESCEND_ALT, return altitude)
     ending: Ending
     steps: tuple[PlanStep, ...] = field(default_factory=tuple)
+    destination: Destination | None = None  # None: home (every return before rally points)
 
     @property
     def return_alt_m(self) -> float:
         return self.return_altitude.altitude_m
+
+    @property
+    def destination_up_m(self) -> float:
+        """The destination's altitude above home: add it to a target to get metres above home."""
+        return 0.0 if self.destination is None else self.destination.up_m
 
     @property
     def phases(self) -> tuple[Phase, ...]:
@@ -392,7 +401,8 @@ class Plan:
         A fixed-wing return ends where the loiter circle begins (NAV_ACC_RAD + loiter radius);
         a multicopter's at NAV_ACC_RAD.
         """
-        if self.fixed_wing_return and self.airframe is Airframe.FW:
+        lands_on_mission = self.destination is not None and self.destination.path != "direct"
+        if self.fixed_wing_return and self.airframe is Airframe.FW and not lands_on_mission:
             return self.params.acc_rad_m + self.params.loiter_radius_m
         return self.params.acc_rad_m
 
@@ -432,10 +442,14 @@ def plan_return(
     airframe: Airframe = Airframe.MC,
     in_fixed_wing: bool | None = None,
     speeds: Speeds | None = None,
+    destination: Destination | None = None,
 ) -> Plan:
-    """The phases, targets and time of a return started `distance_m` from home at `altitude_m`.
+    """The phases, targets and time of a return started `distance_m` from its destination at
+    `altitude_m` above it (the destination is home unless `destination` names another).
 
     `in_fixed_wing` says whether a VTOL is flying as a plane (default: planes yes, others no).
+    A destination PX4 cannot use gives a hover in place; a mission landing ends in the mission's
+    landing sequence (one LAND step), not in the descent over home.
     """
     sp = speeds or Speeds()
     fw_return = airframe is Airframe.FW or (airframe is Airframe.VTOL and bool(in_fixed_wing))
@@ -446,6 +460,14 @@ def plan_return(
     steps: list[PlanStep] = []
     accept = FW_ALT_ACCEPTANCE_M if fw_return else MC_ALT_ACCEPTANCE_M
     cruise = sp.fw_cruise_m_s if fw_return else sp.cruise_m_s
+    path = "direct" if destination is None else str(destination.path)
+    if path == "hover":  # PX4 1.16 hovered in place (px4-reference.md §9)
+        hover = (PlanStep(Phase.HOLD, False, altitude_m, 0.0, math.inf),)
+        return Plan(
+            rule, airframe, fw_return, params, distance_m, altitude_m,
+            AltitudeDecision(altitude_m, AltitudeCase.CURRENT_ALTITUDE, rule), altitude_m,
+            Ending.HOLD, hover, destination,
+        )
 
     if altitude_m < ret - accept:
         climb_rate = sp.fw_climb_m_s if fw_return else sp.climb_m_s
@@ -457,6 +479,14 @@ def plan_return(
     else:
         remaining = distance_m
     steps.append(PlanStep(Phase.RETURN, True, ret, remaining, remaining / cruise))
+    if path != "direct":  # the mission's landing sequence (or the mission path) ends it
+        land_s = max(ret, 0.0) / (sp.fw_sink_m_s if fw_return else sp.land_m_s)
+        steps.append(PlanStep(Phase.LAND, True, 0.0, 0.0, land_s))
+        steps.append(PlanStep(Phase.LANDED, True, 0.0, 0.0, 0.0))
+        return Plan(
+            rule, airframe, fw_return, params, distance_m, altitude_m, decision, hold_alt,
+            Ending.LAND, tuple(steps), destination,
+        )
 
     sink = sp.fw_sink_m_s if fw_return else sp.descent_m_s
     descend_s = max(0.0, ret - hold_alt) / sink
@@ -466,7 +496,7 @@ def plan_return(
         steps += _multicopter_arrival(params, rule, fw_return, ret, hold_alt, descend_s, sp)
     return Plan(
         rule, airframe, fw_return, params, distance_m, altitude_m, decision, hold_alt, ending,
-        tuple(steps),
+        tuple(steps), destination,
     )
 
 
@@ -523,8 +553,8 @@ def _multicopter_arrival(
 class Progress:
     """What the phase machine needs to know about the vehicle right now."""
 
-    distance_m: float  # horizontal, to home
-    altitude_m: float  # above home
+    distance_m: float  # horizontal, to the destination (home unless the plan names another)
+    altitude_m: float  # above the destination
     time_in_phase_s: float
     landed: bool
     in_fixed_wing: bool = False  # VTOL currently flying as a plane
