@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 from rtlctl.returnlogic import Phase, haversine_m, ned_from, offset_deg
 from rtlctl.sim.config import SimConfig
+from rtlctl.sim.missions import MissionStore
 from rtlctl.sim.model import FlightModel, Target, TargetKind, VtolState
 from rtlctl.sim.modes import Mode
 from rtlctl.sim.offboard import OffboardStream, SetpointKind
@@ -88,6 +89,7 @@ class Autopilot:
         self.armed = False
         self.battery_pct = 100.0
         self.offboard = OffboardStream()
+        self.missions = MissionStore()  # rally points and mission, stored as the protocol sent
         self.offboard_pending_wall: float | None = None
         self.ret = ReturnDriver(self)
         self.failsafe: str | None = None

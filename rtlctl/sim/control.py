@@ -11,13 +11,17 @@ import json
 import math
 from typing import TYPE_CHECKING
 
+from rtlctl.sim.missions import CONTROL_COMMANDS as MISSION_COMMANDS
+from rtlctl.sim.missions import CONTROL_HELP as MISSION_HELP
+from rtlctl.sim.missions import run_control as run_mission_control
+
 if TYPE_CHECKING:
     from rtlctl.sim.simulator import Simulator
 
 HELP = (
     "commands: sticks | cut-link SECONDS | battery-critical | battery PERCENT | "
     "gps FIX SATS HDOP | refuse-next-param [NAME] | clear-home | state | param NAME [VALUE] | "
-    "stats | help"
+    "stats | help | " + MISSION_HELP
 )
 
 
@@ -75,6 +79,8 @@ def run_control(sim: Simulator, line: str) -> str:
             if len(args) > 1:
                 sim.params.set(name, _num(args[1]))
             return f"param {name} {sim.params.format(name)}"
+        if cmd in MISSION_COMMANDS:
+            return run_mission_control(sim.missions, cmd, args)
         if cmd == "help":
             return "ok " + HELP
     except (IndexError, ValueError):

@@ -27,6 +27,7 @@ from rtlctl.sim.commands import (
 )
 from rtlctl.sim.config import SimConfig
 from rtlctl.sim.link import GcsLink
+from rtlctl.sim.missions import MissionServer
 from rtlctl.sim.offboard import Setpoint, SetpointKind, wants_position, wants_velocity, yaw_of
 from rtlctl.sim.params import ParamStore, ParamType, SetOutcome, decode_value
 from rtlctl.sim.standard_modes import available_modes
@@ -68,6 +69,10 @@ class Simulator:
             send_message=self._send_requested,
             set_interval=self._set_interval,
             send_modes=self._send_available_modes,
+        )
+        self.missions = MissionServer(
+            self.ap.missions, sysid=cfg.sysid, reply=self._reply, log=self.log,
+            say=self._statustext,
         )
 
     # -- lifecycle -------------------------------------------------------------------------
@@ -159,6 +164,7 @@ class Simulator:
                         for msg in link.due_incoming():
                             self._handle(idx, msg)
                     self._physics(now)
+                    self.missions.tick(now)
                     self._check_link(now)
                     self._send_streams(now)
                     self._flush_texts()
@@ -172,6 +178,7 @@ class Simulator:
 
     def _sync_clock(self, now: float) -> None:
         self.ap.wall = now - self._wall0
+        self.missions.now = now
         for link in self.links:
             link.now = now
 
@@ -284,10 +291,8 @@ class Simulator:
             self._param_set(msg)
         elif kind in ("SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT"):
             self._setpoint(kind, msg)
-        elif kind == "MISSION_REQUEST_LIST":
-            mission_type = getattr(msg, "mission_type", 0)
-            src = (msg.get_srcSystem(), msg.get_srcComponent())
-            self._reply(idx, M.MAVLink_mission_count_message(*src, 0, mission_type))
+        elif kind.startswith("MISSION_"):
+            self.missions.handle(idx, msg)
 
     def _command(self, idx: int, msg: Any, cmd: Command) -> None:
         self._current = idx
