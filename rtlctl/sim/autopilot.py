@@ -467,6 +467,7 @@ class Autopilot:
             "failsafe": self.failsafe,
             "return_altitude": round(plan.return_alt_m, 3) if plan is not None else None,
             "return_case": plan.return_altitude.case.name if plan is not None else None,
+            "destination": self.ret.destination_dict(),
             "rule": self.cfg.rule.value,
             "params": {
                 name: (
