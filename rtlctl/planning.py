@@ -13,6 +13,13 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from typing import Any
 
+from rtlctl.destination import (
+    Destination,
+    GeoPoint,
+    ReturnPath,
+    choose_destination,
+    plan_to_destination,
+)
 from rtlctl.errors import RefusedError, UsageError
 from rtlctl.returnlogic import (
     Airframe,
@@ -28,6 +35,7 @@ from rtlctl.returnlogic import (
     rule_for_version,
 )
 from rtlctl.snapshot import Snapshot, VtolState
+from rtlctl.waypoints import Mission, RallyPoint
 
 RULE_NAMES = tuple(r.value for r in Rule)
 
@@ -36,6 +44,7 @@ RETURN_PARAM_NAMES: tuple[str, ...] = (
     *ReturnParams.PX4_NAMES,
     "RTL_LOITER_RAD",
     "NAV_LOITER_RAD",
+    "RTL_TYPE",  # which destinations Return considers (px4-reference.md §9)
 )
 
 # Speed parameter → Speeds field. Only the time estimate uses these, never an altitude.
@@ -206,6 +215,10 @@ class PlanReport:
     notes: tuple[str, ...] = field(default_factory=tuple)
 
     @property
+    def destination(self) -> Destination | None:
+        return self.plan.destination
+
+    @property
     def fallback_same(self) -> bool:
         return _plans_equal(self.plan, self.fallback_plan)
 
@@ -219,6 +232,44 @@ def _plans_equal(a: Plan, b: Plan) -> bool:
     )
 
 
+@dataclass(frozen=True)
+class Places:
+    """What the destination step needs besides the rule: where home and the vehicle are, and
+    the rally points and mission the vehicle holds (or the files given offline)."""
+
+    home: GeoPoint
+    vehicle: GeoPoint
+    rally_points: tuple[RallyPoint, ...] = ()
+    mission: Mission | None = None
+    current_seq: int = 0
+
+
+def rtl_type_of(values: Mapping[str, float]) -> int:
+    """RTL_TYPE as PX4 holds it; 0 (home and rally points) when the vehicle lacks it."""
+    v = values.get("RTL_TYPE")
+    return round(v) if v is not None and math.isfinite(v) else 0
+
+
+def needs_rally_points(rtl_type: int) -> bool:
+    """RTL_TYPE 2 and 4 follow the mission and never look at rally points."""
+    return rtl_type not in (2, 4)
+
+
+def needs_mission(rtl_type: int) -> bool:
+    """RTL_TYPE 0 ignores the mission landing; every other type reads the mission."""
+    return rtl_type != 0
+
+
+def fallback_destination(dest: Destination) -> Destination:
+    """The fallback flies straight to PX4's destination (it flies no mission path) and reads
+    every rally frame it can (the hazard is PX4's, not the fallback's)."""
+    if dest.path is ReturnPath.DIRECT:
+        return dest
+    from dataclasses import replace as _replace
+
+    return _replace(dest, path=ReturnPath.DIRECT, hazard=None, mission_items=(), landing_items=())
+
+
 def build_report(
     *,
     start: Start,
@@ -228,18 +279,41 @@ def build_report(
     vehicle_params: Mapping[str, float] | None,
     profile_params: Mapping[str, float] | None,
     rule_override: Rule | None,
+    places: Places | None = None,
 ) -> PlanReport:
-    """The autopilot's plan and the fallback's plan from the same start and parameters."""
+    """The autopilot's plan and the fallback's plan from the same start and parameters.
+
+    With `places` the plan goes to the destination PX4's rule picks (home, a rally point, the
+    mission landing) and its altitude is measured against it; without, to home.
+    """
     sources = merge_param_values(vehicle_params, profile_params)
     speeds = speeds_from_params(sources.values)
     choice = choose_rule(facts, rule_override)
     fb_choice = choose_fallback_rule(facts, rule_override)
+    dest: Destination | None = None
+    if places is not None:
+        dest = choose_destination(
+            rule=choice.rule,
+            rtl_type=rtl_type_of(sources.values),
+            vehicle=places.vehicle,
+            home=places.home,
+            rally_points=places.rally_points,
+            mission=places.mission,
+            vtol_in_hover=airframe is Airframe.VTOL and not in_fixed_wing,
+            current_seq=places.current_seq,
+        )
 
-    def make(rule: Rule) -> Plan:
+    def make(rule: Rule, to: Destination | None = None) -> Plan:
+        params = return_params_for(sources.values, rule, airframe)
+        if to is not None and places is not None:
+            return plan_to_destination(
+                to, places.vehicle.alt_amsl_m, params=params, rule=rule, airframe=airframe,
+                in_fixed_wing=in_fixed_wing, speeds=speeds,
+            )
         return plan_return(
             distance_m=start.distance_m,
             altitude_m=start.altitude_m,
-            params=return_params_for(sources.values, rule, airframe),
+            params=params,
             rule=rule,
             airframe=airframe,
             in_fixed_wing=in_fixed_wing,
@@ -252,13 +326,15 @@ def build_report(
         notes.append(f"not given, using {choice.rule.value} defaults: {', '.join(missing)}")
     if facts is not None and facts.autopilot != "PX4":
         notes.append(f"autopilot is {facts.autopilot}, not PX4: the prediction assumes PX4 rules")
+    if dest is not None:
+        notes += dest.notes
     return PlanReport(
         start=start,
         facts=facts,
         rule_choice=choice,
-        plan=make(choice.rule),
+        plan=make(choice.rule, dest),
         fallback_rule_choice=fb_choice,
-        fallback_plan=make(fb_choice.rule),
+        fallback_plan=make(fb_choice.rule, None if dest is None else fallback_destination(dest)),
         params=sources,
         speeds=speeds,
         offline=facts is None,
@@ -295,8 +371,11 @@ def report_from_snapshot(
     *,
     profile_params: Mapping[str, float] | None = None,
     rule_override: Rule | None = None,
+    rally_points: tuple[RallyPoint, ...] = (),
+    mission: Mission | None = None,
 ) -> PlanReport:
-    """The plan from the vehicle's state right now (what `rtlctl plan` shows online)."""
+    """The plan from the vehicle's state right now (what `rtlctl plan` shows online), to the
+    destination PX4 picks among home and the rally points and mission given."""
     in_fw = facts.in_fixed_wing or (
         facts.airframe is Airframe.VTOL and snap.vtol_state is VtolState.FW
     )
@@ -308,11 +387,29 @@ def report_from_snapshot(
         vehicle_params=vehicle_params,
         profile_params=profile_params,
         rule_override=rule_override,
+        places=places_from_snapshot(snap, rally_points, mission),
     )
     if snap.on_ground or not (snap.in_air or snap.armed):
         # px4-reference.md §2/§8: on the ground PX4 accepts Return and does nothing.
         report = replace(report, notes=(ON_GROUND_NOTE, *report.notes))
     return report
+
+
+def places_from_snapshot(
+    snap: Snapshot, rally_points: tuple[RallyPoint, ...], mission: Mission | None
+) -> Places | None:
+    if snap.position is None or snap.home is None:
+        return None
+    pos, home = snap.position, snap.home
+    alt = pos.alt_amsl_m
+    if not math.isfinite(alt):
+        alt = home.alt_amsl_m + (snap.alt_rel_m or 0.0)
+    return Places(
+        home=GeoPoint(home.lat_deg, home.lon_deg, home.alt_amsl_m),
+        vehicle=GeoPoint(pos.lat_deg, pos.lon_deg, alt),
+        rally_points=rally_points,
+        mission=mission,
+    )
 
 
 ON_GROUND_NOTE = (
@@ -374,6 +471,13 @@ def _finite_or_none(x: float) -> float | None:
     return round(x, 3) if math.isfinite(x) else None
 
 
+def _over(plan: Plan, over_home: bool) -> str:
+    """Where a step happens: "home", "destination" (a rally point, the mission landing), "start"."""
+    if not over_home:
+        return "start"
+    return "home" if plan.destination is None or plan.destination.is_home else "destination"
+
+
 def plan_to_dict(plan: Plan, choice: RuleChoice) -> dict[str, Any]:
     p = plan.params
     return {
@@ -382,7 +486,8 @@ def plan_to_dict(plan: Plan, choice: RuleChoice) -> dict[str, Any]:
         "rule_source": choice.source,
         "airframe": plan.airframe.value,
         "fixed_wing_return": plan.fixed_wing_return,
-        "return_altitude_m": round(plan.return_alt_m, 3),
+        "return_altitude_m": round(plan.return_alt_m, 3),  # above the destination
+        "return_altitude_above_home_m": round(plan.return_alt_m + plan.destination_up_m, 3),
         "case": plan.return_altitude.case.name.lower(),
         "explanation": plan.return_altitude.explanation,
         "hold_altitude_m": round(plan.hold_alt_m, 3),
@@ -392,7 +497,7 @@ def plan_to_dict(plan: Plan, choice: RuleChoice) -> dict[str, Any]:
         "phases": [
             {
                 "phase": s.phase.value,
-                "over": "home" if s.over_home else "start",
+                "over": _over(plan, s.over_home),
                 "target_altitude_m": round(s.target_alt_m, 3),
                 "horizontal_m": round(s.horizontal_m, 3),
                 "duration_s": _finite_or_none(s.duration_s),
@@ -408,6 +513,31 @@ def plan_to_dict(plan: Plan, choice: RuleChoice) -> dict[str, Any]:
             "NAV_ACC_RAD": p.acc_rad_m,
             "loiter_radius_m": p.loiter_radius_m,
         },
+    }
+
+
+def destination_to_dict(dest: Destination | None) -> dict[str, Any] | None:
+    """`plan.destination` of `plan --json` (README: JSON shapes)."""
+    if dest is None:
+        return None
+    return {
+        "kind": dest.kind.value,
+        "index": dest.index,
+        "label": dest.label,
+        "lat_deg": round(dest.point.lat_deg, 8),
+        "lon_deg": round(dest.point.lon_deg, 8),
+        "alt_amsl_m": round(dest.point.alt_amsl_m, 3),
+        "north_m": round(dest.north_m, 3),
+        "east_m": round(dest.east_m, 3),
+        "up_m": round(dest.up_m, 3),
+        "distance_m": round(dest.distance_m, 3),
+        "home_distance_m": round(dest.home_distance_m, 3),
+        "reason": dest.reason,
+        "rtl_type": dest.rtl_type,
+        "path": dest.path.value,
+        "mission_items": list(dest.mission_items),
+        "landing_items": list(dest.landing_items),
+        "hazard": dest.hazard,
     }
 
 
@@ -429,9 +559,13 @@ def report_to_dict(report: PlanReport) -> dict[str, Any]:
             "north_m": None if report.start.north_m is None else round(report.start.north_m, 3),
             "east_m": None if report.start.east_m is None else round(report.start.east_m, 3),
         },
-        "plan": plan_to_dict(report.plan, report.rule_choice),
+        "plan": {
+            **plan_to_dict(report.plan, report.rule_choice),
+            "destination": destination_to_dict(report.plan.destination),
+        },
         "fallback": {
             **plan_to_dict(report.fallback_plan, report.fallback_rule_choice),
+            "destination": destination_to_dict(report.fallback_plan.destination),
             "same_as_plan": report.fallback_same,
         },
         "param_sources": dict(sorted(report.params.source.items())),

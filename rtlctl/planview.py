@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import textwrap
 
+from rtlctl.destination import ReturnPath
 from rtlctl.planning import PlanReport, RuleChoice
 from rtlctl.returnlogic import Airframe, Ending, Plan
 
@@ -18,15 +19,56 @@ def duration_text(seconds: float) -> str:
     return f"{s // 60} min {s % 60:02d} s" if s >= 60 else f"{s} s"
 
 
+def _where(plan: Plan) -> str:
+    dest = plan.destination
+    return "home" if dest is None else dest.label
+
+
 def ending_text(plan: Plan) -> str:
+    dest = plan.destination
+    if dest is not None and dest.hovers:
+        return f"hovers where Return started, at {plan.start_alt_m:.1f} m, until you end it"
+    if dest is not None and dest.follows_mission:
+        end = "home" if dest.is_home else "the mission's landing"
+        return f"lands at {end} (the path follows the mission)"
+    if dest is not None and dest.path is ReturnPath.MISSION_LANDING:
+        return "flies the mission's landing sequence and lands"
+    where = _where(plan)
     if plan.ending is Ending.LAND:
-        return "lands at home"
+        return f"lands at {where}"
     if plan.ending is Ending.CIRCLE:
         return (
-            f"circles home at {plan.hold_alt_m:.1f} m, radius {plan.params.loiter_radius_m:g} m, "
-            "until you end it (RTL_LAND_DELAY -1)"
+            f"circles {where} at {plan.hold_alt_m:.1f} m, radius {plan.params.loiter_radius_m:g} "
+            "m, until you end it (RTL_LAND_DELAY -1)"
         )
-    return f"hovers over home at {plan.hold_alt_m:.1f} m until you end it (RTL_LAND_DELAY -1)"
+    return f"hovers over {where} at {plan.hold_alt_m:.1f} m until you end it (RTL_LAND_DELAY -1)"
+
+
+def destination_lines(plan: Plan) -> list[str]:
+    """"Destination: rally point 2 — …, 62 m away, closer than home at 151 m" and its hazard."""
+    dest = plan.destination
+    if dest is None:
+        return []
+    where = f"N {dest.north_m:.1f} m, E {dest.east_m:.1f} m"
+    if abs(dest.up_m) >= 0.05:
+        where += f", {dest.up_m:+.1f} m above home"
+    text = dest.reason if dest.is_home else f"{dest.reason} ({where} from home)"
+    lines = wrap("Destination:", text)
+    if dest.follows_mission:
+        items = ", ".join(str(i) for i in dest.mission_items)
+        lines += wrap(
+            "Path:",
+            f"follows the mission through items {items}"
+            + (" then home" if dest.is_home else "")
+            + "; rtlctl predicts the waypoints and where it ends, not the altitudes or the time "
+            "along them (the phase table below is only the altitude rule's view)",
+        )
+    elif dest.path is ReturnPath.MISSION_LANDING:
+        items = ", ".join(str(i) for i in dest.landing_items)
+        lines += wrap("Path:", f"straight to the landing, then the mission's items {items}")
+    if dest.hazard is not None:
+        lines += wrap("WARNING:", dest.hazard)
+    return lines
 
 
 def _rule_text(plan: Plan, choice: RuleChoice) -> str:
@@ -42,8 +84,10 @@ def wrap(label: str, text: str, width: int = 80) -> list[str]:
 
 def phase_table(plan: Plan) -> list[str]:
     lines = [f"  {'phase':<11}{'over':<7}{'target alt':>11}{'horizontal':>12}  time"]
+    dest = plan.destination
+    there = "home" if dest is None or dest.is_home else "dest"
     for s in plan.steps:
-        over = "home" if s.over_home else "start"
+        over = there if s.over_home else "start"
         lines.append(
             f"  {s.phase.value:<11}{over:<7}{s.target_alt_m:>9.1f} m{s.horizontal_m:>10.1f} m"
             f"  {duration_text(s.duration_s)}"
@@ -70,9 +114,19 @@ def render(report: PlanReport, *, fallback: bool = False) -> list[str]:
     if start.north_m is not None and start.east_m is not None:
         where += f" (N {start.north_m:.1f} m, E {start.east_m:.1f} m)"
     head = f"{plan.return_alt_m:.1f} m above home — {plan.return_altitude.case.value}"
+    dest = plan.destination
+    if dest is not None and not dest.is_home:
+        above_home = plan.return_alt_m + plan.destination_up_m
+        head = (
+            f"{plan.return_alt_m:.1f} m above {dest.label} ({above_home:.1f} m above home) — "
+            f"{plan.return_altitude.case.value}"
+        )
+    if dest is not None and dest.hovers:
+        head = "none: PX4 cannot use its destination (see WARNING)"
     lines = [
         f"{title}: {who}, {_AIRFRAME[plan.airframe]}{mode}",
         *wrap("From:", where),
+        *destination_lines(plan),
         *wrap("Return altitude:", head),
         *wrap("Rule:", _rule_text(plan, choice)),
         *wrap("Phases:", f"{' → '.join(p.value for p in plan.phases)}; {ending_text(plan)}"),
