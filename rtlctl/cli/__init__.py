@@ -45,6 +45,7 @@ from rtlctl.cli import (  # noqa: E402, F401
     params,
     plan,
     plot,
+    rally,
     ret,
     sim,
     status,

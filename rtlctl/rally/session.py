@@ -1,0 +1,174 @@
+"""The `rally set` / `rally get` / `rally clear` workflows against a connected vehicle.
+
+As with set-params, the order is the point: the file is read and every value checked before
+connecting; what needs the vehicle (its home, for points given from home) is checked before the
+first MISSION_COUNT; the crew sees the change and agrees; only then the all-or-nothing upload
+runs. The CLI only parses options and renders what comes back.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Awaitable, Callable, Sequence
+from dataclasses import dataclass, field
+
+from rtlctl.errors import LinkLostError, RefusedError, UsageError
+from rtlctl.params.session import release_of
+from rtlctl.rally.files import Home, RallyFile, read_rally_file
+from rtlctl.rally.upload import RallyReport, Result, execute
+from rtlctl.rally.validate import (
+    RALLY_CAPACITY,
+    mismatch,
+    point_warnings,
+    resolve_points,
+    unsafe_frame_warnings,
+)
+from rtlctl.vehicle import Vehicle, VehicleInfo, connect
+from rtlctl.vehicle import mission as vmission
+from rtlctl.waypoints import RallyPoint
+
+HOME_WAIT_S = 2.0
+_PROBE_HOME: Home = (0.0, 0.0, 0.0)  # only to range-check points given from home, offline
+
+
+class VehicleRallyIO:
+    """`RallyIO` over MAVSDK's MissionRaw, every transfer bounded by `timeout_s`."""
+
+    def __init__(self, vehicle: Vehicle, timeout_s: float) -> None:
+        self.vehicle = vehicle
+        self.timeout_s = timeout_s
+
+    async def download(self) -> tuple[RallyPoint, ...]:
+        points: tuple[RallyPoint, ...] = await vmission.with_deadline(
+            vmission.download_rally_points(self.vehicle), self.timeout_s,
+            "reading the rally points")
+        return points
+
+    async def upload(self, points: Sequence[RallyPoint]) -> None:
+        if points:
+            await vmission.with_deadline(
+                vmission.upload_rally_points(self.vehicle, points), self.timeout_s,
+                "writing the rally points")
+        else:
+            await vmission.clear_rally_points(self.vehicle, self.timeout_s)
+
+
+@dataclass
+class RallyContext:
+    """What the workflow learnt, for rendering also when it fails."""
+
+    file: RallyFile | None = None
+    info: VehicleInfo | None = None
+    home: Home | None = None
+    previous: tuple[RallyPoint, ...] | None = None
+    requested: tuple[RallyPoint, ...] = ()
+    origins: tuple[str, ...] = ()
+    warnings: list[str] = field(default_factory=list)
+
+
+Confirm = Callable[[RallyContext], Awaitable[bool]]
+
+
+def read_and_check(path: str, ctx: RallyContext) -> None:
+    """Everything that can be checked without the vehicle (exit 2 before connecting)."""
+    ctx.file = read_rally_file(path)
+    resolved = resolve_points(ctx.file.specs, _PROBE_HOME)
+    ctx.requested, ctx.origins = resolved.points, resolved.origins
+
+
+async def vehicle_home(vehicle: Vehicle) -> Home | None:
+    await vehicle.wait_for_telemetry(HOME_WAIT_S)
+    home = vehicle.snapshot().home
+    return None if home is None else (home.lat_deg, home.lon_deg, home.alt_amsl_m)
+
+
+async def run_rally_set(
+    path: str, connect_url: str, timeout_s: float, dry_run: bool, ctx: RallyContext,
+    confirm: Confirm,
+) -> RallyReport:
+    read_and_check(path, ctx)
+    assert ctx.file is not None
+    async with connect(connect_url, timeout_s) as vehicle:
+        ctx.info = await vehicle.info()
+        ctx.home = await vehicle_home(vehicle)
+        resolved = resolve_points(ctx.file.specs, ctx.home)
+        ctx.requested, ctx.origins = resolved.points, resolved.origins
+        ctx.warnings.extend(resolved.notes)
+        ctx.warnings.extend(point_warnings(resolved.points, ctx.home, release_of(ctx.info),
+                                           resolved.origins))
+        io = VehicleRallyIO(vehicle, timeout_s)
+        try:
+            ctx.previous = await io.download()
+        except LinkLostError as exc:
+            raise LinkLostError(f"{exc.message}; nothing was written") from None
+        if mismatch(ctx.requested, ctx.previous) is None:
+            return RallyReport(Result.NO_CHANGE, f"the vehicle already has these "
+                               f"{len(ctx.requested)} rally point(s); nothing written",
+                               ctx.requested, ctx.previous, ctx.previous, ctx.warnings)
+        if dry_run:
+            return RallyReport(Result.DRY_RUN, f"dry run: would replace "
+                               f"{len(ctx.previous)} rally point(s) with {len(ctx.requested)}; "
+                               "nothing written", ctx.requested, ctx.previous, ctx.previous,
+                               ctx.warnings)
+        if not await confirm(ctx):
+            raise RefusedError("cancelled at the confirmation; nothing was written")
+        return await execute(io, ctx.requested, ctx.previous, ctx.warnings)
+
+
+async def run_rally_get(
+    connect_url: str, timeout_s: float, ctx: RallyContext
+) -> tuple[RallyPoint, ...]:
+    async with connect(connect_url, timeout_s) as vehicle:
+        ctx.info = await vehicle.info()
+        ctx.home = await vehicle_home(vehicle)
+        points = await VehicleRallyIO(vehicle, timeout_s).download()
+    ctx.previous = points
+    ctx.warnings.extend(unsafe_frame_warnings(points))
+    ctx.warnings.extend(point_warnings(points, ctx.home, release_of(ctx.info)))
+    return points
+
+
+async def run_rally_clear(
+    connect_url: str, timeout_s: float, ctx: RallyContext, confirm: Confirm
+) -> RallyReport:
+    async with connect(connect_url, timeout_s) as vehicle:
+        ctx.info = await vehicle.info()
+        ctx.home = await vehicle_home(vehicle)
+        io = VehicleRallyIO(vehicle, timeout_s)
+        ctx.previous = previous = await io.download()
+        if not previous:
+            return RallyReport(Result.NO_CHANGE, "the vehicle has no rally points; nothing to "
+                               "clear", (), previous, previous)
+        if not await confirm(ctx):
+            raise RefusedError("cancelled at the confirmation; nothing was cleared")
+        try:
+            await io.upload(())
+        except LinkLostError as exc:
+            return RallyReport(Result.LINK_LOST, f"{exc.message}; the vehicle has either its "
+                               f"{len(previous)} rally point(s) or none: run `rtlctl rally "
+                               "get` once the link is back", (), previous, None)
+        except RefusedError as exc:
+            return RallyReport(Result.REFUSED, f"{exc.message}; the vehicle keeps its "
+                               f"{len(previous)} rally point(s)", (), previous, previous)
+        try:
+            after = await io.download()
+        except LinkLostError as exc:
+            return RallyReport(Result.LINK_LOST, f"the vehicle acknowledged the clear but "
+                               f"reading back failed ({exc.message}); run `rtlctl rally get`",
+                               (), previous, None)
+        if after:
+            return RallyReport(Result.REFUSED, f"the vehicle acknowledged the clear but still "
+                               f"holds {len(after)} rally point(s)", (), previous, after)
+        return RallyReport(Result.CLEARED, f"cleared {len(previous)} rally point(s) (verified)",
+                           (), previous, after)
+
+
+__all__ = [
+    "RALLY_CAPACITY",
+    "RallyContext",
+    "UsageError",
+    "VehicleRallyIO",
+    "read_and_check",
+    "run_rally_clear",
+    "run_rally_get",
+    "run_rally_set",
+]
