@@ -9,6 +9,7 @@ checklist step that says `apply: true`.
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
 from pathlib import Path
 
 from rtlctl.checklist.params_check import ParamRow
@@ -24,6 +25,7 @@ from rtlctl.snapshot import Snapshot, VtolState
 from rtlctl.vehicle import Vehicle, VehicleInfo
 from rtlctl.vehicle.capabilities import AvailableMode, available_modes, is_offboard, is_return
 from rtlctl.vehicle.param_batch import BatchParams
+from rtlctl.waypoints import Mission, RallyPoint
 
 _AIRFRAMES = {"mc": Airframe.MC, "fw": Airframe.FW, "vtol": Airframe.VTOL}
 MODES_TIMEOUT_S = 3.0  # PX4 answers in one round trip; the rest is for lost answers
@@ -163,3 +165,41 @@ class VehicleProbe:
         if not report.ok:
             raise RefusedError(f"applying {label} failed: {report.message}")
         return f"applied {label}: {report.message}"
+
+
+@dataclass(frozen=True)
+class StoredPlaces:
+    """The rally points and mission a vehicle holds, as far as the destination step needs them."""
+
+    rally_points: tuple[RallyPoint, ...] = ()
+    mission: Mission | None = None
+    notes: tuple[str, ...] = ()
+
+
+async def read_stored_places(vehicle: Vehicle, rtl_type: int, timeout_s: float) -> StoredPlaces:
+    """Download only what this RTL_TYPE reads (rally points unless 2/4, the mission unless 0).
+
+    A vehicle that cannot answer (no mission protocol, link trouble) gets a note, not a failure:
+    the plan then says it assumed none.
+    """
+    from rtlctl.errors import LinkLostError
+    from rtlctl.planning import needs_mission, needs_rally_points
+    from rtlctl.vehicle.mission import download_mission, download_rally_points, with_deadline
+
+    rally: tuple[RallyPoint, ...] = ()
+    mission: Mission | None = None
+    notes: list[str] = []
+    limit = min(timeout_s, 10.0)
+    if needs_rally_points(rtl_type):
+        try:
+            rally = await with_deadline(
+                download_rally_points(vehicle), limit, "reading the rally points"
+            )
+        except (RefusedError, LinkLostError) as exc:
+            notes.append(f"could not read the rally points ({exc}); the plan assumes none")
+    if needs_mission(rtl_type):
+        try:
+            mission = await with_deadline(download_mission(vehicle), limit, "reading the mission")
+        except (RefusedError, LinkLostError) as exc:
+            notes.append(f"could not read the mission ({exc}); the plan assumes none")
+    return StoredPlaces(rally, mission, tuple(notes))

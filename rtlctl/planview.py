@@ -49,10 +49,10 @@ def destination_lines(plan: Plan) -> list[str]:
     dest = plan.destination
     if dest is None:
         return []
-    where = f"N {dest.north_m:.1f} m, E {dest.east_m:.1f} m"
+    where = f"N {dest.north_m:.1f} m, E {dest.east_m:.1f} m from home"
     if abs(dest.up_m) >= 0.05:
-        where += f", {dest.up_m:+.1f} m above home"
-    text = dest.reason if dest.is_home else f"{dest.reason} ({where} from home)"
+        where += f", {dest.up_m:.1f} m above it"
+    text = dest.reason if dest.is_home else f"{dest.reason} ({where})"
     lines = wrap("Destination:", text)
     if dest.follows_mission:
         items = ", ".join(str(i) for i in dest.mission_items)

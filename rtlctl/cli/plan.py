@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import json
+import math
 import sys
+from dataclasses import replace
 from typing import Annotated
 
 import typer
@@ -11,8 +13,10 @@ import typer
 from rtlctl.cli import app
 from rtlctl.cli.options import DEFAULT_CONNECT, ConnectOpt, JsonOpt, TimeoutOpt
 from rtlctl.cli.runner import echo_lines, run_command
+from rtlctl.destination import GeoPoint
 from rtlctl.errors import UsageError
 from rtlctl.planning import (
+    Places,
     PlanReport,
     build_report,
     parse_airframe,
@@ -23,7 +27,8 @@ from rtlctl.planning import (
     start_from_offset,
 )
 from rtlctl.planview import render
-from rtlctl.returnlogic import Airframe, Rule
+from rtlctl.returnlogic import Airframe, Rule, offset_deg
+from rtlctl.waypoints import RallyPoint
 
 
 def profile_values(path: str) -> tuple[dict[str, float], str | None]:
@@ -36,12 +41,97 @@ def profile_values(path: str) -> tuple[dict[str, float], str | None]:
     return {t.name: float(t.value) for t in targets}, profile.vehicle
 
 
+# Offline, when neither --home nor a .plan's plannedHomePosition says where home is and the
+# files give points only from home, any home gives the same plan; PX4 SITL's is as good as any.
+NOMINAL_HOME = (47.397742, 8.545594, 488.0)
+
+
+def parse_home(text: str) -> tuple[float, float, float]:
+    """`--home LAT,LON,ALT_AMSL` → floats, or a one-line UsageError."""
+    try:
+        lat, lon, alt = (float(p) for p in text.split(","))
+    except ValueError:
+        raise UsageError(
+            f"--home {text!r}: expected LAT,LON,ALT_AMSL, e.g. --home 47.3977,8.5456,488"
+        ) from None
+    if not (abs(lat) <= 90 and abs(lon) <= 180 and math.isfinite(alt)):
+        raise UsageError(f"--home {text!r}: latitude within ±90, longitude ±180, finite altitude")
+    return lat, lon, alt
+
+
+def offline_places(
+    start: tuple[float, float, float],
+    rally: str | None,
+    mission: str | None,
+    home_text: str | None,
+) -> Places | None:
+    """Home, the vehicle and the files' rally points and mission, for an offline plan."""
+    if rally is None and mission is None:
+        return None
+    from rtlctl.rally.files import load_mission, load_rally_points, read_rally_file
+
+    home = parse_home(home_text) if home_text else None
+    if home is None:
+        for path in (p for p in (rally, mission) if p is not None and p.endswith(".plan")):
+            planned = read_rally_file_home(path)
+            if planned is not None:
+                home = planned
+                break
+    points: tuple[RallyPoint, ...] = ()
+    if rally is not None:
+        spec = read_rally_file(rally)
+        absolute = any(not s.needs_home for s in spec.specs)
+        if home is None and absolute:
+            raise UsageError(
+                f"--rally {rally} gives rally points by latitude/longitude: say where home is "
+                "with --home LAT,LON,ALT_AMSL (or use a .plan with a planned home position)"
+            )
+        points = load_rally_points(rally, home or NOMINAL_HOME)
+    loaded = load_mission(mission) if mission is not None else None
+    if home is None and loaded is not None and any(
+        i.lat_deg or i.lon_deg for i in loaded.items
+    ):
+        raise UsageError(
+            f"--mission {mission}: say where home is with --home LAT,LON,ALT_AMSL (the .plan "
+            "has no planned home position)"
+        )
+    h = home or NOMINAL_HOME
+    lat, lon = offset_deg(h[0], h[1], start[0], start[1])
+    return Places(
+        home=GeoPoint(*h),
+        vehicle=GeoPoint(lat, lon, h[2] + start[2]),
+        rally_points=points,
+        mission=loaded,
+    )
+
+
+def read_rally_file_home(path: str) -> tuple[float, float, float] | None:
+    """A QGC .plan's mission.plannedHomePosition, if it has one."""
+    import json as _json
+    from pathlib import Path
+
+    try:
+        data = _json.loads(Path(path).read_text(encoding="utf-8-sig"))
+    except (OSError, ValueError):
+        return None  # the loaders report what is wrong with the file
+    mission = data.get("mission") if isinstance(data, dict) else None
+    raw = mission.get("plannedHomePosition") if isinstance(mission, dict) else None
+    if isinstance(raw, list) and len(raw) == 3 and all(
+        isinstance(v, int | float) and not isinstance(v, bool) for v in raw
+    ):
+        return float(raw[0]), float(raw[1]), float(raw[2])
+    return None
+
+
 def offline_report(
     from_text: str,
     rule: Rule | None,
     profile: str | None,
     vehicle: str | None,
     in_fw: bool,
+    rally: str | None = None,
+    mission: str | None = None,
+    home: str | None = None,
 ) -> PlanReport:
     north, east, up = parse_from(from_text)
     values, profile_vehicle = profile_values(profile) if profile else ({}, None)
@@ -56,13 +146,15 @@ def offline_report(
         vehicle_params=None,
         profile_params=values,
         rule_override=rule,
+        places=offline_places((north, east, up), rally, mission, home),
     )
 
 
 async def online_report(
     url: str, timeout_s: float, rule: Rule | None, profile: str | None
 ) -> PlanReport:
-    from rtlctl.gather import facts_from_info, read_plan_params
+    from rtlctl.gather import facts_from_info, read_plan_params, read_stored_places
+    from rtlctl.planning import rtl_type_of
     from rtlctl.vehicle import connect
 
     values = profile_values(profile)[0] if profile else None
@@ -70,10 +162,13 @@ async def online_report(
         info = await vehicle.info()
         await vehicle.wait_for_telemetry(timeout_s=min(timeout_s, 3.0))
         params = await read_plan_params(vehicle, info, timeout_s)
+        stored = await read_stored_places(vehicle, rtl_type_of(params), timeout_s)
         snap = vehicle.snapshot()
-        return report_from_snapshot(
-            snap, facts_from_info(info, snap), params, profile_params=values, rule_override=rule
+        report = report_from_snapshot(
+            snap, facts_from_info(info, snap), params, profile_params=values, rule_override=rule,
+            rally_points=stored.rally_points, mission=stored.mission,
         )
+        return replace(report, notes=(*report.notes, *stored.notes))
 
 
 def show(report: PlanReport, as_json: bool, fallback: bool) -> None:
@@ -118,15 +213,40 @@ def plan_command(
     fallback: Annotated[
         bool, typer.Option("--fallback", help="Show what rtlctl's offboard fallback would fly.")
     ] = False,
+    rally: Annotated[
+        str | None,
+        typer.Option(
+            "--rally",
+            help="Offline: rally points from FILE (rtlctl YAML or QGC .plan) for the "
+            "destination PX4 would pick.",
+        ),
+    ] = None,
+    mission: Annotated[
+        str | None,
+        typer.Option(
+            "--mission", help="Offline: the mission (QGC .plan) whose landing Return may use."
+        ),
+    ] = None,
+    home: Annotated[
+        str | None,
+        typer.Option(
+            "--home",
+            help="Offline: LAT,LON,ALT_AMSL of home, for files that give lat/lon (default: the "
+            ".plan's planned home).",
+        ),
+    ] = None,
     connect: ConnectOpt = DEFAULT_CONNECT,
     timeout: TimeoutOpt = 10.0,
     as_json: JsonOpt = False,
 ) -> None:
     """The return the vehicle would fly if Return started now: altitude and rule, phases, time.
 
-    Online it reads the vehicle's position, home, release and parameters (nothing is written).
-    Offline (--from) it needs no vehicle: parameters come from --profile, the rest from the
-    rule's PX4 defaults (the plan lists which).
+    Online it reads the vehicle's position, home, release and parameters, and the rally points
+    and mission when RTL_TYPE reads them (nothing is written); it names the destination PX4
+    will pick (home, a rally point, the mission landing) and why, and warns about destinations
+    PX4 cannot use. Offline (--from) it needs no vehicle: parameters come from --profile, the rest
+    from the rule's PX4 defaults (the plan lists which); --rally/--mission add the files'
+    destinations (RTL_TYPE from the profile, default 0).
 
     \b
     Examples:
@@ -134,6 +254,7 @@ def plan_command(
       rtlctl plan --json
       rtlctl plan --from 150,0,20 --profile examples/profiles/default.yaml --rule px4-1.16
       rtlctl plan --from 400,0,60 --vehicle vtol --in-fw --rule px4-1.15
+      rtlctl plan --from 150,0,20 --rally rally.plan --rule px4-1.16
 
     \b
     Exit codes: 0 shown; 2 bad option or profile; 3 no vehicle;
@@ -148,9 +269,14 @@ def plan_command(
                     "--vehicle/--in-fw are for offline plans; add --from N,E,UP (online, the "
                     "vehicle says what it is)"
                 )
+            if rally is not None or mission is not None or home is not None:
+                raise UsageError(
+                    "--rally/--mission/--home are for offline plans; add --from N,E,UP (online, "
+                    "rtlctl reads the vehicle's own rally points and mission)"
+                )
             report = await online_report(connect, timeout, chosen, profile)
         else:
-            report = offline_report(from_, chosen, profile, vehicle, in_fw)
+            report = offline_report(from_, chosen, profile, vehicle, in_fw, rally, mission, home)
         show(report, as_json, fallback)
         return 0
 
