@@ -38,6 +38,8 @@ from rtlctl.returnlogic import (
     ned_from,
     plan_return,
 )
+# One definition of a position (lat, lon, AMSL), re-exported for the destination's callers.
+from rtlctl.snapshot import GeoPoint as GeoPoint
 from rtlctl.waypoints import Frame, Mission, MissionItem, RallyPoint
 
 # v1.14+: a candidate replaces the best only when it is this much closer (MIN_DIST_THRESHOLD).
@@ -66,13 +68,6 @@ class ReturnPath(StrEnum):
     MISSION_FORWARD = "mission_forward"  # RTL_TYPE 2/4: the rest of the mission to its landing
     MISSION_REVERSE = "mission_reverse"  # RTL_TYPE 2/4: the mission backwards, then home
     HOVER = "hover"  # PX4 cannot use the destination: hovers in place (measured on 1.16)
-
-
-@dataclass(frozen=True)
-class GeoPoint:
-    lat_deg: float
-    lon_deg: float
-    alt_amsl_m: float
 
 
 @dataclass(frozen=True)

@@ -50,10 +50,13 @@ def test_simulator_never_imports_the_cli_or_mavsdk() -> None:
 
 def test_return_logic_is_pure() -> None:
     allowed = {"__future__", "math", "collections.abc", "dataclasses", "enum", "typing"}
-    pure_siblings = {"rtlctl.returnlogic", "rtlctl.waypoints", "rtlctl.destination"}
+    pure_siblings = {
+        "rtlctl.returnlogic", "rtlctl.waypoints", "rtlctl.destination", "rtlctl.snapshot"
+    }
     assert _imports(PKG / "returnlogic.py") <= allowed | {"rtlctl.destination"}
     assert _imports(PKG / "waypoints.py") <= allowed
     assert _imports(PKG / "destination.py") <= allowed | pure_siblings
+    assert _imports(PKG / "snapshot.py") <= allowed
 
 
 @pytest.mark.skipif(shutil.which("ruff") is None, reason="ruff not installed")
