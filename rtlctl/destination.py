@@ -38,6 +38,7 @@ from rtlctl.returnlogic import (
     ned_from,
     plan_return,
 )
+
 # One definition of a position (lat, lon, AMSL), re-exported for the destination's callers.
 from rtlctl.snapshot import GeoPoint as GeoPoint
 from rtlctl.waypoints import Frame, Mission, MissionItem, RallyPoint
