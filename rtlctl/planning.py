@@ -15,6 +15,7 @@ from typing import Any
 
 from rtlctl.errors import RefusedError, UsageError
 from rtlctl.returnlogic import (
+    RETURN_PARAM_NAMES,
     Airframe,
     Phase,
     Plan,
@@ -31,13 +32,6 @@ from rtlctl.snapshot import Snapshot, VtolState
 
 RULE_NAMES = tuple(r.value for r in Rule)
 
-# Parameters a plan reads: the return parameters, the loiter radii, and the speeds below.
-RETURN_PARAM_NAMES: tuple[str, ...] = (
-    *ReturnParams.PX4_NAMES,
-    "RTL_LOITER_RAD",
-    "NAV_LOITER_RAD",
-)
-
 # Speed parameter → Speeds field. Only the time estimate uses these, never an altitude.
 SPEED_PARAMS: dict[str, str] = {
     "MPC_XY_CRUISE": "cruise_m_s",
@@ -50,6 +44,7 @@ SPEED_PARAMS: dict[str, str] = {
     "VT_B_TRANS_DUR": "transition_s",
 }
 
+# Parameters a plan reads: Return's own and the speeds above.
 PLAN_PARAM_NAMES: tuple[str, ...] = (*RETURN_PARAM_NAMES, *SPEED_PARAMS)
 
 
@@ -125,22 +120,22 @@ class RuleChoice:
     source: str  # why this rule, as a phrase: "chosen by --rule", "the vehicle runs PX4 1.16.0"
 
 
-def choose_rule(facts: VehicleFacts | None, override: Rule | None) -> RuleChoice:
-    """The autopilot's rule: `--rule` wins, then the PX4 release, else the seed page."""
+SEED_FOR_PLAN = "release unknown, give --rule"
+SEED_FOR_FALLBACK = "the fallback's default"  # issue 5: the fallback flies the seed page
+
+
+def choose_rule(
+    facts: VehicleFacts | None, override: Rule | None, seed_source: str = SEED_FOR_PLAN
+) -> RuleChoice:
+    """The one place a rule is chosen: `--rule` wins, then the PX4 release, else the seed page.
+
+    `plan` and the fallback differ only in how they explain the seed page (`seed_source`).
+    """
     if override is not None:
         return RuleChoice(override, "chosen by --rule")
     if facts is not None and facts.known_rule is not None:
         return RuleChoice(facts.known_rule, f"the vehicle runs PX4 {facts.release_text}")
-    return RuleChoice(Rule.SEED, "release unknown, give --rule")
-
-
-def choose_fallback_rule(facts: VehicleFacts | None, override: Rule | None) -> RuleChoice:
-    """Issue 5: the fallback flies the seed page unless the PX4 release is known or --rule says."""
-    if override is not None:
-        return RuleChoice(override, "chosen by --rule")
-    if facts is not None and facts.known_rule is not None:
-        return RuleChoice(facts.known_rule, f"the vehicle runs PX4 {facts.release_text}")
-    return RuleChoice(Rule.SEED, "the fallback's default")
+    return RuleChoice(Rule.SEED, seed_source)
 
 
 @dataclass(frozen=True)
@@ -233,7 +228,7 @@ def build_report(
     sources = merge_param_values(vehicle_params, profile_params)
     speeds = speeds_from_params(sources.values)
     choice = choose_rule(facts, rule_override)
-    fb_choice = choose_fallback_rule(facts, rule_override)
+    fb_choice = choose_rule(facts, rule_override, SEED_FOR_FALLBACK)
 
     def make(rule: Rule) -> Plan:
         return plan_return(

@@ -14,7 +14,7 @@ import json
 import math
 import sys
 import time
-from collections.abc import Awaitable, Callable, Mapping, Sequence
+from collections.abc import Awaitable, Callable, Sequence
 from dataclasses import dataclass
 from enum import StrEnum
 from pathlib import Path
@@ -23,8 +23,7 @@ from typing import Any
 from rtlctl import dashboard
 from rtlctl.errors import ExitCode, LinkLostError, RefusedError, RtlctlError, UsageError
 from rtlctl.fallback import OffboardReturn
-from rtlctl.fallback.safety import link_loss_warnings
-from rtlctl.fallback.setup import loss_action_from
+from rtlctl.fallback.setup import fallback_warnings, params_source
 from rtlctl.gather import facts_from_info
 from rtlctl.monitor import (
     LINK_LOST_AFTER_S,
@@ -36,7 +35,7 @@ from rtlctl.monitor import (
 )
 from rtlctl.planning import PlanReport, Start, VehicleFacts, build_report
 from rtlctl.record import Recorder, check_path
-from rtlctl.returnlogic import Ending, Plan, ReturnParams, Rule, ned_from
+from rtlctl.returnlogic import Ending, Plan, Rule, ned_from
 from rtlctl.snapshot import FlightMode, GeoPoint, Snapshot
 from rtlctl.watch import (
     ENGAGE_WAIT_S,
@@ -130,16 +129,6 @@ def vehicle_label(facts: VehicleFacts, sysid: int | None = None) -> str:
 # --------------------------------------------------------------------------- the fallback seam
 
 
-def params_source(values: dict[str, float], rule: Rule) -> str:
-    """Where the fallback's return parameters came from, for the dashboard (issue 5)."""
-    missing = [n for n in ReturnParams.PX4_NAMES if n not in values]
-    if not missing:
-        return "vehicle parameters"
-    if len(missing) == len(ReturnParams.PX4_NAMES):
-        return f"{rule.label} defaults (the vehicle has no Return parameters)"
-    return f"vehicle parameters, {rule.label} defaults for {', '.join(missing)}"
-
-
 def make_fallback(
     vehicle: Any,
     plan: Plan,
@@ -156,15 +145,6 @@ def make_fallback(
         params_source=params_source(values, plan.rule),
         vehicle_params=values,
         link_timeout_s=link_timeout_s,
-    )
-
-
-def fallback_warnings(values: Mapping[str, float]) -> list[str]:
-    """What the vehicle does if rtlctl's setpoints stop; said before the first one (issue 5).
-    From the parameters already read: no second download before the fallback flies."""
-    override = values.get("COM_RC_OVERRIDE")
-    return link_loss_warnings(
-        loss_action_from(values), None if override is None else round(override)
     )
 
 
@@ -198,7 +178,7 @@ async def read_values(vehicle: Any) -> dict[str, float]:
     return {name: float(p.value) for name, p in params.items()}
 
 
-def _report(
+def plan_report(
     snap: Snapshot, facts: VehicleFacts, values: dict[str, float], rule: Rule | None
 ) -> PlanReport:
     return build_report(
@@ -247,7 +227,7 @@ async def run_return(
 
     async def planned() -> tuple[dict[str, float], PlanReport, dashboard.Context]:
         values = await values_task
-        report = _report(snap, facts, values, req.rule)
+        report = plan_report(snap, facts, values, req.rule)
         return values, report, dashboard.Context(report.plan, label, report.rule_choice.source)
 
     if not req.yes:
@@ -443,7 +423,7 @@ async def _attach(
             "GPS and home, then run `rtlctl watch` again"
         )
     facts = facts_from_info(info, snap)
-    report = _report(snap, facts, await read_values(vehicle), req.rule)
+    report = plan_report(snap, facts, await read_values(vehicle), req.rule)
     label = vehicle_label(facts, getattr(info, "sysid", None))
     ctx = dashboard.Context(report.plan, label, report.rule_choice.source, attached=attached)
     return await _watch_and_report(

@@ -157,6 +157,11 @@ class ReturnParams:
         )
 
 
+# Every parameter Return reads, by PX4 name: the one list `plan`, `status`, the fallback and the
+# simulator share (the loiter radii feed `loiter_radius_m`, RTL_LOITER_RAD first).
+RETURN_PARAM_NAMES: tuple[str, ...] = (*ReturnParams.PX4_NAMES, "RTL_LOITER_RAD", "NAV_LOITER_RAD")
+
+
 @dataclass(frozen=True)
 class AltitudeDecision:
     """A return altitude (metres above the destination) and the branch that chose it."""

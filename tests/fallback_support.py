@@ -12,10 +12,11 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from rtlctl.fallback import OffboardReturn, load_return_params
+from rtlctl.fallback import OffboardReturn, params_source
 from rtlctl.fallback.executor import FallbackResult
-from rtlctl.returnlogic import Airframe, Plan, Rule, haversine_m, plan_return
-from rtlctl.snapshot import VtolState
+from rtlctl.gather import facts_from_info
+from rtlctl.returning import plan_report, read_values
+from rtlctl.returnlogic import Plan, Rule
 from rtlctl.vehicle import ParamType, Vehicle, connect
 
 
@@ -90,24 +91,38 @@ async def set_params(vehicle: Vehicle, params: Mapping[str, tuple[float, ParamTy
         await vehicle.set_param(name, value, ptype)
 
 
-async def plan_here(vehicle: Vehicle, rule: Rule) -> tuple[Plan, str]:
+@dataclass(frozen=True)
+class FallbackSetup:
+    """What `rtlctl return` hands the fallback: its plan, the parameters read, their source."""
+
+    plan: Plan
+    values: dict[str, float]
+    source: str
+
+    def fly(self, vehicle: Vehicle, **kwargs: Any) -> OffboardReturn:
+        snap = vehicle.snapshot()
+        assert snap.position is not None and snap.home is not None
+        return OffboardReturn(
+            vehicle,
+            self.plan,
+            vehicle_params=self.values,
+            home=snap.home,
+            start=snap.position,
+            params_source=self.source,
+            **kwargs,
+        )
+
+
+async def plan_here(vehicle: Vehicle, rule: Rule | None) -> FallbackSetup:
+    """The fallback's plan through the product's own path (`returning.plan_report`, i.e.
+    `planning.build_report`) from the vehicle's state and parameters right now."""
     snap = vehicle.snapshot()
     assert snap.position is not None and snap.home is not None
     info = await vehicle.info()
-    params, source = await load_return_params(vehicle, None)
-    airframe = Airframe(info.vehicle_type)
-    d = haversine_m(
-        snap.position.lat_deg, snap.position.lon_deg, snap.home.lat_deg, snap.home.lon_deg
-    )
-    plan = plan_return(
-        distance_m=d,
-        altitude_m=snap.position.alt_amsl_m - snap.home.alt_amsl_m,
-        params=params,
-        rule=rule,
-        airframe=airframe,
-        in_fixed_wing=snap.vtol_state is VtolState.FW or airframe is Airframe.FW,
-    )
-    return plan, source
+    values = await read_values(vehicle)
+    report = plan_report(snap, facts_from_info(info, snap), values, rule)
+    plan = report.fallback_plan
+    return FallbackSetup(plan, values, params_source(values, plan.rule))
 
 
 async def ready(vehicle: Vehicle, timeout_s: float = 10.0) -> None:
@@ -134,18 +149,12 @@ async def fly_fallback(
         await ready(vehicle)
         if params:
             await set_params(vehicle, params)
-        plan, source = await plan_here(vehicle, rule)
-        snap = vehicle.snapshot()
-        assert snap.position is not None and snap.home is not None
-        fb = OffboardReturn(
+        setup = await plan_here(vehicle, rule)
+        fb = setup.fly(
             vehicle,
-            plan,
-            home=snap.home,
-            start=snap.position,
-            params_source=source,
             on_event=on_event or (events.append if events is not None else None),
             stop_when_holding_s=stop_when_holding_s,
             **kwargs,
         )
         result = await fb.run()
-        return result, plan, fb
+        return result, setup.plan, fb

@@ -15,7 +15,8 @@ from typing import Any
 import pytest
 
 from rtlctl.errors import LinkLostError, PilotTookOverError, RefusedError
-from rtlctl.fallback import OffboardReturn, pre_flight_warnings
+from rtlctl.fallback import fallback_warnings
+from rtlctl.returning import read_values
 from rtlctl.returnlogic import Phase, Rule
 from rtlctl.snapshot import VtolState
 from rtlctl.vehicle import connect
@@ -117,13 +118,10 @@ def test_vtol_in_fw_returns_transitions_and_lands(sim_factory: Callable[..., Sim
             while vehicle.snapshot().vtol_state is not VtolState.FW:
                 assert time.monotonic() < deadline, "never reached FW"
                 await asyncio.sleep(0.05)
-            plan, source = await plan_here(vehicle, Rule.SEED)
+            setup = await plan_here(vehicle, Rule.SEED)
+            plan = setup.plan
             assert plan.fixed_wing_return and Phase.TRANSITION in plan.phases
-            snap = vehicle.snapshot()
-            assert snap.home is not None and snap.position is not None
-            fb = OffboardReturn(vehicle, plan, home=snap.home, start=snap.position,
-                                params_source=source, on_event=events.append)
-            return await fb.run(), plan
+            return await setup.fly(vehicle, on_event=events.append).run(), plan
 
     result, plan = asyncio.run(go())
     final = sim.state()
@@ -236,11 +234,8 @@ def test_refuses_on_the_ground_and_sends_nothing(sim_factory: Callable[..., SimP
     async def go() -> None:
         async with connect(sim.connect_url, timeout_s=10) as vehicle:
             await vehicle.wait_for_telemetry(5)
-            snap = vehicle.snapshot()
-            assert snap.home is not None and snap.position is not None
-            plan, source = await plan_here(vehicle, Rule.SEED)
-            await OffboardReturn(vehicle, plan, home=snap.home, start=snap.position,
-                                 params_source=source).run()
+            setup = await plan_here(vehicle, Rule.SEED)
+            await setup.fly(vehicle).run()
 
     with pytest.raises(RefusedError) as info:
         asyncio.run(go())
@@ -256,11 +251,7 @@ def test_hold_forever_until_ctrl_c_then_hold(sim_factory: Callable[..., SimProce
     async def go() -> Any:
         async with connect(sim.connect_url, timeout_s=10) as vehicle:
             await ready(vehicle)
-            plan, source = await plan_here(vehicle, Rule.SEED)
-            snap = vehicle.snapshot()
-            assert snap.home is not None and snap.position is not None
-            fb = OffboardReturn(vehicle, plan, home=snap.home, start=snap.position,
-                                params_source=source, on_event=events.append)
+            fb = (await plan_here(vehicle, Rule.SEED)).fly(vehicle, on_event=events.append)
             task = asyncio.create_task(fb.run())
             while fb.phase is not Phase.HOLD:
                 assert not task.done(), task
@@ -292,13 +283,15 @@ def test_critical_battery_goes_straight_to_landing(sim_factory: Callable[..., Si
     assert sim.state()["landed"]
 
 
-def test_pre_flight_warnings_read_the_vehicle(sim_factory: Callable[..., SimProcess]) -> None:
+def test_fallback_warnings_from_the_values_return_reads(
+    sim_factory: Callable[..., SimProcess],
+) -> None:
     sim = sim_factory(vehicle="mc", start=(10, 0, 10), no_rtl=True, speedup=SPEEDUP)
     set_sim_params(sim, COM_OBL_RC_ACT=7, COM_OF_LOSS_T=2)
 
     async def go() -> list[str]:
         async with connect(sim.connect_url, timeout_s=10) as vehicle:
-            return await pre_flight_warnings(vehicle)
+            return fallback_warnings(await read_values(vehicle))
 
     lines = asyncio.run(go())
     assert lines[0].startswith("DANGER") and "DISARMS" in lines[0] and "2 s" in lines[0]

@@ -23,7 +23,8 @@ from rtlctl.fallback.safety import (
     sticks_take_over,
 )
 from rtlctl.fallback.setpoints import Track
-from rtlctl.fallback.setup import choose_rule, return_params_from
+from rtlctl.fallback.setup import params_source
+from rtlctl.planning import SEED_FOR_FALLBACK, Start, VehicleFacts, build_report, choose_rule
 from rtlctl.returnlogic import (
     CONE_ANGLES_DEG,
     Airframe,
@@ -37,7 +38,6 @@ from rtlctl.returnlogic import (
     version_for_release,
 )
 from rtlctl.snapshot import FlightMode, GeoPoint, LandedState, Snapshot, VtolState
-from rtlctl.vehicle import VehicleInfo
 
 HOME = GeoPoint(47.397742, 8.545594, 488.0)
 PARAMS = ReturnParams(
@@ -219,27 +219,43 @@ def test_link_loss_warnings(action: int, loud: bool) -> None:
 # -- setup ----------------------------------------------------------------------------------
 
 
-def info(autopilot: str = "PX4", version: int | None = None) -> VehicleInfo:
-    return VehicleInfo("mc", autopilot, version, None, 1, 2)  # type: ignore[arg-type]
+def facts(autopilot: str = "PX4", version: int = 0) -> VehicleFacts:
+    return VehicleFacts(autopilot, version, Airframe.MC)
 
 
-def test_choose_rule() -> None:
-    assert choose_rule(None, None) is Rule.SEED
-    assert choose_rule(info(version=None), None) is Rule.SEED
-    assert choose_rule(info(version=version_for_release(1, 16)), None) is Rule.PX4_1_16
-    assert choose_rule(info(version=version_for_release(1, 14)), None) is Rule.PX4_1_15
-    assert choose_rule(info(version=version_for_release(1, 16)), Rule.SEED) is Rule.SEED
-    assert choose_rule(info("ArduPilot", version_for_release(4, 5)), None) is Rule.SEED
+def fallback_rule(f: VehicleFacts | None, override: Rule | None) -> Rule:
+    """The rule the fallback flies, as `return` gets it: build_report's fallback plan."""
+    report = build_report(
+        start=Start(100.0, 20.0), facts=f, airframe=Airframe.MC, in_fixed_wing=False,
+        vehicle_params={}, profile_params=None, rule_override=override,
+    )
+    assert report.fallback_rule_choice.rule is report.fallback_plan.rule
+    return report.fallback_plan.rule
 
 
-def test_return_params_source() -> None:
-    p, src = return_params_from({"RTL_RETURN_ALT": 45.0, "RTL_DESCEND_ALT": 12.0,
-                                 "RTL_LAND_DELAY": 1.0, "RTL_MIN_DIST": 5.0, "RTL_CONE_ANG": 25,
-                                 "NAV_ACC_RAD": 2.0}, None, "")
-    assert (p.return_alt_m, p.cone_angle_deg, src) == (45.0, 25, "vehicle parameters")
-    p, src = return_params_from({"RTL_RETURN_ALT": 45.0}, None, "")
-    assert p.return_alt_m == 45.0 and "seed-page defaults" in src and "RTL_DESCEND_ALT" in src
-    p, src = return_params_from({}, {"RTL_RETURN_ALT": 70.0}, "profile x.yaml")
-    assert p.return_alt_m == 70.0 and src.startswith("profile x.yaml")
-    p, src = return_params_from({"MPC_XY_CRUISE": 5.0}, None, "")
-    assert p == ReturnParams() and src.startswith("seed-page defaults")
+def test_the_fallback_flies_the_release_rule_else_the_seed_page() -> None:
+    assert fallback_rule(None, None) is Rule.SEED
+    assert fallback_rule(facts(version=0), None) is Rule.SEED
+    assert fallback_rule(facts(version=version_for_release(1, 16)), None) is Rule.PX4_1_16
+    assert fallback_rule(facts(version=version_for_release(1, 14)), None) is Rule.PX4_1_15
+    assert fallback_rule(facts(version=version_for_release(1, 16)), Rule.SEED) is Rule.SEED
+    assert fallback_rule(facts("ArduPilot", version_for_release(4, 5)), None) is Rule.SEED
+
+
+def test_plan_and_fallback_choose_the_rule_in_one_place() -> None:
+    """Only the words for the seed page differ between `plan` and the fallback."""
+    for f in (None, facts(version=version_for_release(1, 13)), facts("ArduPilot", 1)):
+        for override in (None, Rule.PX4_1_11):
+            a, b = choose_rule(f, override), choose_rule(f, override, SEED_FOR_FALLBACK)
+            assert a.rule is b.rule
+    assert choose_rule(None, None, SEED_FOR_FALLBACK).source == SEED_FOR_FALLBACK
+
+
+def test_params_source_says_where_the_numbers_came_from() -> None:
+    full = {"RTL_RETURN_ALT": 45.0, "RTL_DESCEND_ALT": 12.0, "RTL_LAND_DELAY": 1.0,
+            "RTL_MIN_DIST": 5.0, "RTL_CONE_ANG": 25, "NAV_ACC_RAD": 2.0}
+    assert params_source(full, Rule.SEED) == "vehicle parameters"
+    src = params_source({"RTL_RETURN_ALT": 45.0}, Rule.PX4_1_16)
+    assert src.startswith("vehicle parameters") and "RTL_DESCEND_ALT" in src
+    src = params_source({"MPC_XY_CRUISE": 5.0}, Rule.SEED)
+    assert "defaults" in src and "no Return parameters" in src

@@ -478,11 +478,10 @@ def _profile_path(text: str, base_dir: Path, where: _Where) -> Path:
         raise fw.fail(f"no such file {path}; check the path (relative to the checklist's folder)")
     if path.is_dir():
         raise fw.fail(f"{path} is a folder; give a .yaml, .params or .parm profile")
-    from rtlctl.params.formats import read_profile
-    from rtlctl.params.validate import validate_offline
+    from rtlctl.params.formats import profile_values
 
     try:
-        validate_offline(read_profile(str(path)).settings())
+        profile_values(str(path))
     except UsageError as exc:
         raise fw.fail(f"the profile is not valid: {exc.message}") from None
     return path

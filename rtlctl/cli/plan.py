@@ -26,16 +26,6 @@ from rtlctl.planview import render
 from rtlctl.returnlogic import Airframe, Rule
 
 
-def profile_values(path: str) -> tuple[dict[str, float], str | None]:
-    """A profile's values (validated like set-params does) and the vehicle type it names."""
-    from rtlctl.params.formats import read_profile
-    from rtlctl.params.validate import validate_offline
-
-    profile = read_profile(path)
-    targets = validate_offline(profile.settings())
-    return {t.name: float(t.value) for t in targets}, profile.vehicle
-
-
 def offline_report(
     from_text: str,
     rule: Rule | None,
@@ -43,6 +33,8 @@ def offline_report(
     vehicle: str | None,
     in_fw: bool,
 ) -> PlanReport:
+    from rtlctl.params.formats import profile_values
+
     north, east, up = parse_from(from_text)
     values, profile_vehicle = profile_values(profile) if profile else ({}, None)
     airframe = parse_airframe(vehicle) if vehicle else Airframe(profile_vehicle or "mc")
@@ -63,6 +55,7 @@ async def online_report(
     url: str, timeout_s: float, rule: Rule | None, profile: str | None
 ) -> PlanReport:
     from rtlctl.gather import facts_from_info, read_plan_params
+    from rtlctl.params.formats import profile_values
     from rtlctl.vehicle import connect
 
     values = profile_values(profile)[0] if profile else None

@@ -8,7 +8,6 @@ from typing import Annotated
 import typer
 
 from rtlctl.cli import app
-from rtlctl.cli.plan import profile_values
 from rtlctl.cli.runner import run_command
 from rtlctl.errors import UsageError
 from rtlctl.planning import parse_airframe, parse_rule, profile_points, return_params_for
@@ -91,6 +90,8 @@ def fresh_plan(
             f"{rec.path.name}: no Return in the recording (no RETURN/RTL mode or return "
             "phase), so there is no start to plan from"
         )
+    from rtlctl.params.formats import profile_values
+
     chosen = parse_rule(rule) if rule is not None else Rule.SEED
     values, profile_vehicle = profile_values(profile) if profile else ({}, None)
     airframe = parse_airframe(vehicle) if vehicle else Airframe(profile_vehicle or "mc")

@@ -18,21 +18,11 @@ from rich.table import Table
 from rtlctl.cli import app
 from rtlctl.cli.options import DEFAULT_CONNECT, ConnectOpt, JsonOpt, TimeoutOpt
 from rtlctl.cli.runner import run_command
-from rtlctl.returnlogic import haversine_m
+from rtlctl.returnlogic import RETURN_PARAM_NAMES, haversine_m
 from rtlctl.snapshot import GeoPoint, Snapshot
 
 TELEMETRY_WAIT_S = 2.0
-STATUS_PARAMS: tuple[str, ...] = (
-    "RTL_RETURN_ALT",
-    "RTL_DESCEND_ALT",
-    "RTL_LAND_DELAY",
-    "RTL_MIN_DIST",
-    "RTL_CONE_ANG",
-    "RTL_LOITER_RAD",
-    "NAV_LOITER_RAD",
-    "NAV_ACC_RAD",
-    "COM_RC_OVERRIDE",
-)
+STATUS_PARAMS: tuple[str, ...] = (*RETURN_PARAM_NAMES, "COM_RC_OVERRIDE")
 SCHEMA_VERSION = 1
 
 _FIX_NAMES = {0: "no GPS", 1: "no fix", 2: "2D", 3: "3D", 4: "DGPS", 5: "RTK float", 6: "RTK fixed"}

@@ -1,7 +1,8 @@
 """The offboard fallback: rtlctl flies the return itself when the autopilot lacks Return.
 
 `setpoints` (pure: plan + phase + position → setpoint), `safety` (pure: may it start, must it
-stop, what a lost link does), `setup` (rule and parameters, read once), `executor` (the loop).
+stop, what a lost link does), `setup` (pure: where the parameters came from, the link-loss
+warnings), `executor` (the loop).
 """
 
 from __future__ import annotations
@@ -9,13 +10,7 @@ from __future__ import annotations
 from rtlctl.fallback.executor import FallbackResult, OffboardReturn
 from rtlctl.fallback.safety import LinkLossAction, link_loss_warnings
 from rtlctl.fallback.setpoints import Setpoint, Track
-from rtlctl.fallback.setup import (
-    choose_rule,
-    load_return_params,
-    pre_flight_warnings,
-    read_fallback_params,
-    return_params_from,
-)
+from rtlctl.fallback.setup import fallback_warnings, loss_action_from, params_source
 
 __all__ = [
     "FallbackResult",
@@ -23,10 +18,8 @@ __all__ = [
     "OffboardReturn",
     "Setpoint",
     "Track",
-    "choose_rule",
+    "fallback_warnings",
     "link_loss_warnings",
-    "load_return_params",
-    "pre_flight_warnings",
-    "read_fallback_params",
-    "return_params_from",
+    "loss_action_from",
+    "params_source",
 ]

@@ -44,7 +44,7 @@ from rtlctl.fallback.safety import (
     sticks_take_over,
 )
 from rtlctl.fallback.setpoints import DEFAULT_LEAD_S, Track
-from rtlctl.fallback.setup import loss_action_from, read_fallback_params
+from rtlctl.fallback.setup import loss_action_from
 from rtlctl.returnlogic import (
     Airframe,
     Ending,
@@ -156,11 +156,11 @@ class OffboardReturn:
         vehicle: Vehicle,
         plan: Plan,
         *,
+        vehicle_params: Mapping[str, float],
         home: GeoPoint | None = None,
         start: GeoPoint | None = None,
         params_source: str = "vehicle parameters",
         on_event: Callable[[str], None] | None = None,
-        vehicle_params: Mapping[str, float] | None = None,
         rate_hz: float = DEFAULT_RATE_HZ,
         link_timeout_s: float = DEFAULT_LINK_TIMEOUT_S,
         stop_when_holding_s: float | None = None,
@@ -221,11 +221,7 @@ class OffboardReturn:
         assert snap.home is not None and snap.position is not None  # refusal() checked
         self.home = self._home_arg or snap.home
         self.start = self._start_arg or snap.position
-        values = (
-            dict(self._vehicle_params)
-            if self._vehicle_params is not None
-            else await read_fallback_params(self.vehicle)
-        )
+        values = dict(self._vehicle_params)
         fw = self.plan.fixed_wing_return
         cruise = values.get("FW_AIRSPD_TRIM" if fw else "MPC_XY_CRUISE", 15.0 if fw else 5.0)
         track = Track.build(

@@ -19,7 +19,7 @@ import yaml
 
 from rtlctl.errors import UsageError
 from rtlctl.params.catalogue import ParamType
-from rtlctl.params.validate import Setting, Value, format_value
+from rtlctl.params.validate import Setting, Value, format_value, validate_offline
 
 Format = Literal["yaml", "qgc", "mavproxy"]
 FORMATS: tuple[Format, ...] = ("yaml", "qgc", "mavproxy")
@@ -118,6 +118,14 @@ def read_profile(path: str) -> Profile:
 
 
 # ---------------------------------------------------------------- YAML
+
+
+def profile_values(path: str) -> tuple[dict[str, float], str | None]:
+    """A profile file's values by PX4 name, validated as set-params validates them, and the
+    vehicle type it names: what `plan`, `plot` and the checklist read from a profile."""
+    profile = read_profile(path)
+    targets = validate_offline(profile.settings())
+    return {t.name: float(t.value) for t in targets}, profile.vehicle
 
 
 def parse_yaml(text: str, path: str = "profile.yaml") -> Profile:

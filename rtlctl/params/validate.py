@@ -327,3 +327,4 @@ def consistency_warnings(
             "RTL_CONE_ANG 90: a multicopter returns at its current altitude however low it is"
         )
     return warnings
+

@@ -11,7 +11,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from rtlctl.returnlogic import Phase, haversine_m, ned_from, offset_deg
+from rtlctl.returnlogic import RETURN_PARAM_NAMES, Phase, haversine_m, ned_from, offset_deg
 from rtlctl.sim.config import SimConfig
 from rtlctl.sim.model import FlightModel, Target, TargetKind, VtolState
 from rtlctl.sim.modes import Mode
@@ -473,9 +473,7 @@ class Autopilot:
                     else self.params.get(name)
                 )
                 for name in (
-                    "RTL_RETURN_ALT", "RTL_DESCEND_ALT", "RTL_LAND_DELAY", "RTL_MIN_DIST",
-                    "RTL_CONE_ANG", "RTL_LOITER_RAD", "NAV_LOITER_RAD", "NAV_ACC_RAD",
-                    "COM_RC_OVERRIDE", "COM_OF_LOSS_T", "COM_OBL_RC_ACT",
+                    *RETURN_PARAM_NAMES, "COM_RC_OVERRIDE", "COM_OF_LOSS_T", "COM_OBL_RC_ACT",
                 )
                 if name in self.params
             },
