@@ -39,7 +39,8 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink import mavutil
 
-from rtlctl.params.catalogue import SEED_SEVEN, ParamType, spec_for
+from rtlctl.paramcodec import ParamType
+from rtlctl.params.catalogue import SEED_SEVEN, spec_for
 from rtlctl.params.session import read_current
 from rtlctl.params.upload import execute, make_plan
 from rtlctl.params.validate import Target

@@ -24,16 +24,13 @@ from rich.text import Text
 from rtlctl.monitor import MonitorState, Summary, Warn
 from rtlctl.planning import profile_points
 from rtlctl.returnlogic import Phase, Plan
-from rtlctl.snapshot import Snapshot
+from rtlctl.snapshot import Snapshot, fix_name
 
 WIDTH = 80
 CHART_ROWS = 7
 TEXT_ROWS = 4
 STATUS_EVERY_S = 5.0
 FALLBACK_BANNER = "FALLBACK — rtlctl is flying"
-
-_GPS_FIX = {0: "no GPS", 1: "no fix", 2: "2D fix", 3: "3D fix", 4: "DGPS", 5: "RTK float", 6: "RTK"}
-
 
 @dataclass(frozen=True)
 class Context:
@@ -67,7 +64,7 @@ def _duration(seconds: float | None) -> str:
 
 
 def gps_text(snap: Snapshot) -> str:
-    return f"{_GPS_FIX.get(snap.gps_fix_type, f'fix {snap.gps_fix_type}')} · {snap.satellites} sats"
+    return f"{fix_name(snap.gps_fix_type)} · {snap.satellites} sats"
 
 
 def link_text(state: MonitorState) -> str:

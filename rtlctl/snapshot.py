@@ -43,6 +43,22 @@ class VtolState(StrEnum):
     FW = "FW"
 
 
+_GPS_FIX_NAMES = {
+    0: "no GPS",
+    1: "no fix",
+    2: "2D fix",
+    3: "3D fix",
+    4: "DGPS",
+    5: "RTK float",
+    6: "RTK fixed",
+}
+
+
+def fix_name(fix_type: int) -> str:
+    """MAVLink GPS_FIX_TYPE → the words a crew reads: the same in status, dashboard, checklist."""
+    return _GPS_FIX_NAMES.get(fix_type, f"fix type {fix_type}")
+
+
 @dataclass(frozen=True)
 class GeoPoint:
     lat_deg: float

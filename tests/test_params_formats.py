@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from rtlctl.errors import UsageError
-from rtlctl.params.catalogue import ParamType
+from rtlctl.paramcodec import ParamType
 from rtlctl.params.formats import (
     ExportRow,
     detect_format,

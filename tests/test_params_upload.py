@@ -16,7 +16,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from rtlctl.errors import ExitCode
-from rtlctl.params.catalogue import ParamType, spec_for
+from rtlctl.paramcodec import ParamType
+from rtlctl.params.catalogue import spec_for
 from rtlctl.params.upload import (
     Outcome,
     Result,

@@ -9,7 +9,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from rtlctl.errors import UsageError
-from rtlctl.params.catalogue import SEED_SEVEN, ParamType, boot_value, spec_for
+from rtlctl.paramcodec import ParamType
+from rtlctl.params.catalogue import SEED_SEVEN, boot_value, spec_for
 from rtlctl.params.validate import (
     Setting,
     consistency_warnings,

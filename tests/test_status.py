@@ -63,7 +63,7 @@ def test_status_json_against_a_px4_stand_in() -> None:
     assert doc["rtl_params"]["RTL_RETURN_ALT"] == {"value": 30.0, "type": "FLOAT"}
     assert doc["rtl_params_missing"] == ["NAV_LOITER_RAD"]
     assert doc["state"]["mode"] == "HOLD"
-    assert doc["gps"] == {"fix_type": 3, "fix": "3D", "satellites": 12, "hdop": 0.8}
+    assert doc["gps"] == {"fix_type": 3, "fix": "3D fix", "satellites": 12, "hdop": 0.8}
     assert doc["battery"]["percent"] == 87
     assert doc["distance_to_home_m"] == pytest.approx(75.3, abs=0.5)
 

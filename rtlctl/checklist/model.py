@@ -26,19 +26,6 @@ class GpsFix(StrEnum):
         return {GpsFix.FIX_2D: 2, GpsFix.FIX_3D: 3, GpsFix.RTK: 5}[self]
 
 
-def fix_name(fix_type: int) -> str:
-    """MAVLink GPS_FIX_TYPE → the words a crew reads."""
-    return {
-        0: "no GPS",
-        1: "no fix",
-        2: "2D fix",
-        3: "3D fix",
-        4: "DGPS",
-        5: "RTK float",
-        6: "RTK fixed",
-    }.get(fix_type, f"fix type {fix_type}")
-
-
 @dataclass(frozen=True, kw_only=True)
 class Step:
     """Common to every step: where it was written and what to call it in reports."""

@@ -15,11 +15,10 @@ from rtlctl.checklist.model import (
     HomeStep,
     LinkStep,
     ModeStep,
-    fix_name,
 )
 from rtlctl.checklist.result import Outcome, outcome
 from rtlctl.returnlogic import haversine_m
-from rtlctl.snapshot import Snapshot
+from rtlctl.snapshot import Snapshot, fix_name
 
 
 def _g(x: float) -> str:

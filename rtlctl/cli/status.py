@@ -19,14 +19,11 @@ from rtlctl.cli import app
 from rtlctl.cli.options import DEFAULT_CONNECT, ConnectOpt, JsonOpt, TimeoutOpt
 from rtlctl.cli.runner import run_command
 from rtlctl.returnlogic import RETURN_PARAM_NAMES, haversine_m
-from rtlctl.snapshot import GeoPoint, Snapshot
+from rtlctl.snapshot import GeoPoint, Snapshot, fix_name
 
 TELEMETRY_WAIT_S = 2.0
 STATUS_PARAMS: tuple[str, ...] = (*RETURN_PARAM_NAMES, "COM_RC_OVERRIDE")
 SCHEMA_VERSION = 1
-
-_FIX_NAMES = {0: "no GPS", 1: "no fix", 2: "2D", 3: "3D", 4: "DGPS", 5: "RTK float", 6: "RTK fixed"}
-
 
 def _point(p: GeoPoint | None) -> dict[str, float] | None:
     if p is None:
@@ -81,7 +78,7 @@ def build_report(
         },
         "gps": {
             "fix_type": snap.gps_fix_type,
-            "fix": _FIX_NAMES.get(snap.gps_fix_type, str(snap.gps_fix_type)),
+            "fix": fix_name(snap.gps_fix_type),
             "satellites": snap.satellites,
             "hdop": _round(snap.hdop, 2),
         },

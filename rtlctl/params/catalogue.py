@@ -11,7 +11,8 @@ given autopilot has, `None` when that release does not have the parameter at all
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from enum import StrEnum
+
+from rtlctl.paramcodec import ParamType
 
 Release = tuple[int, int]
 
@@ -19,13 +20,6 @@ Release = tuple[int, int]
 KNOWN_RELEASES: tuple[Release, ...] = ((1, 11), (1, 12), (1, 13), (1, 14), (1, 15), (1, 16))
 NEWEST: Release = KNOWN_RELEASES[-1]
 OLDEST: Release = KNOWN_RELEASES[0]
-
-
-class ParamType(StrEnum):
-    """The two PX4 parameter types; they travel differently (INT32 bytewise in the float)."""
-
-    FLOAT = "FLOAT"
-    INT32 = "INT32"
 
 
 @dataclass(frozen=True)

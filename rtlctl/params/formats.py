@@ -18,7 +18,7 @@ from typing import Literal
 import yaml
 
 from rtlctl.errors import UsageError
-from rtlctl.params.catalogue import ParamType
+from rtlctl.paramcodec import ParamType
 from rtlctl.params.validate import Setting, Value, format_value, validate_offline
 
 Format = Literal["yaml", "qgc", "mavproxy"]

@@ -14,8 +14,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from rtlctl.errors import ExitCode, LinkLostError, RefusedError, RtlctlError, UsageError
+from rtlctl.paramcodec import ParamType
 from rtlctl.params.catalogue import (
-    ParamType,
     Release,
     known_names,
     release_text,

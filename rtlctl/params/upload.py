@@ -18,7 +18,7 @@ from enum import StrEnum
 from typing import Protocol
 
 from rtlctl.errors import ExitCode
-from rtlctl.params.catalogue import ParamType
+from rtlctl.paramcodec import ParamType
 from rtlctl.params.validate import Target, Value, format_value, values_match
 
 

@@ -10,14 +10,13 @@ from __future__ import annotations
 import difflib
 import math
 import re
-import struct
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
 from rtlctl.errors import UsageError
+from rtlctl.paramcodec import ParamType, float32_text, to_float32
 from rtlctl.params.catalogue import (
     ParamSpec,
-    ParamType,
     Release,
     clamp_release,
     is_known,
@@ -59,11 +58,6 @@ class Target:
     spec: ParamSpec | None
 
 
-def to_float32(x: float) -> float:
-    """The value PX4 will store: parameters are float32 on the vehicle."""
-    return float(struct.unpack("<f", struct.pack("<f", x))[0])
-
-
 def values_match(ptype: ParamType, a: Value, b: Value) -> bool:
     """Read-back comparison: exact for INT32, relative 1e-5 for FLOAT (float32 on the wire)."""
     if ptype is ParamType.INT32:
@@ -82,21 +76,6 @@ def format_value(ptype: ParamType | None, value: Value | None) -> str:
         return str(int(value))
     return float32_text(float(value))
 
-
-def float32_text(x: float) -> str:
-    if not math.isfinite(x):
-        return repr(x)
-    f = to_float32(x)
-    text = repr(f)
-    for digits in range(1, 10):
-        candidate = repr(float(f"{f:.{digits}g}"))  # "30.0", not "3e+01"
-        try:
-            if to_float32(float(candidate)) == f:
-                text = candidate[:-2] if candidate.endswith(".0") else candidate
-                break
-        except OverflowError:  # rounds past the float32 maximum at this precision
-            continue
-    return text  # integers print without a trailing .0 ("40"), which every format reads
 
 
 def closest_name(name: str, candidates: Iterable[str]) -> str | None:

@@ -11,12 +11,13 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from rtlctl.paramcodec import ParamType
 from rtlctl.returnlogic import RETURN_PARAM_NAMES, Phase, haversine_m, ned_from, offset_deg
 from rtlctl.sim.config import SimConfig
 from rtlctl.sim.model import FlightModel, Target, TargetKind, VtolState
 from rtlctl.sim.modes import Mode
 from rtlctl.sim.offboard import OffboardStream, SetpointKind
-from rtlctl.sim.params import ParamStore, ParamType
+from rtlctl.sim.params import ParamStore
 from rtlctl.sim.returnmode import ReturnDriver
 
 # MAV_LANDED_STATE

@@ -11,25 +11,13 @@ from __future__ import annotations
 import json
 import math
 import os
-import struct
 import tempfile
 from collections.abc import Mapping
 from dataclasses import dataclass
 from enum import StrEnum
 from pathlib import Path
 
-# MAV_PARAM_TYPE values used by PX4.
-MAV_PARAM_TYPE_INT32 = 6
-MAV_PARAM_TYPE_REAL32 = 9
-
-
-class ParamType(StrEnum):
-    INT32 = "INT32"
-    FLOAT = "FLOAT"
-
-    @property
-    def mav_type(self) -> int:
-        return MAV_PARAM_TYPE_INT32 if self is ParamType.INT32 else MAV_PARAM_TYPE_REAL32
+from rtlctl.paramcodec import PX4_BYTEWISE, ParamType
 
 
 @dataclass(frozen=True)
@@ -123,20 +111,6 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
 SPECS_BY_NAME: dict[str, ParamSpec] = {s.name: s for s in PARAM_SPECS}
 
 
-def encode_value(value: float, ptype: ParamType) -> float:
-    """PX4's bytewise encoding: an INT32's four bytes travel as the float's bytes."""
-    if ptype is ParamType.INT32:
-        return float(struct.unpack("<f", struct.pack("<i", int(value)))[0])
-    return float(value)
-
-
-def decode_value(raw: float, ptype: ParamType) -> float:
-    if ptype is ParamType.INT32:
-        return float(struct.unpack("<i", struct.pack("<f", raw))[0])
-    # Store what a float32 can hold, as PX4 does.
-    return float(struct.unpack("<f", struct.pack("<f", raw))[0]) if math.isfinite(raw) else raw
-
-
 class SetOutcome(StrEnum):
     STORED = "stored"
     IGNORED = "ignored"  # wrong type: PX4 keeps the value and echoes it
@@ -220,7 +194,7 @@ class ParamStore:
         if name not in self._values:
             return SetOutcome.UNKNOWN, math.nan
         ptype = self.ptype(name)
-        sent = decode_value(raw, ptype) if mav_type == ptype.mav_type else math.nan
+        sent = PX4_BYTEWISE.decode(raw, ptype) if mav_type == ptype.mav_type else math.nan
         if self._refuse_next is not None and self._refuse_next in ("", name):
             self._refuse_next = None
             return SetOutcome.REFUSED, self._values[name]

@@ -17,6 +17,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from rtlctl.paramcodec import PX4_BYTEWISE, ParamType
 from rtlctl.sim.autopilot import Autopilot
 from rtlctl.sim.commands import (
     Command,
@@ -28,7 +29,7 @@ from rtlctl.sim.commands import (
 from rtlctl.sim.config import SimConfig
 from rtlctl.sim.link import GcsLink
 from rtlctl.sim.offboard import Setpoint, SetpointKind, wants_position, wants_velocity, yaw_of
-from rtlctl.sim.params import ParamStore, ParamType, SetOutcome, decode_value
+from rtlctl.sim.params import ParamStore, SetOutcome
 from rtlctl.sim.standard_modes import available_modes
 from rtlctl.sim.telemetry import MessageBuilder, StreamSchedule
 
@@ -318,7 +319,7 @@ class Simulator:
         ptype = self.params.ptype(name)
         raw = float(msg.param_value)
         same_type = msg.param_type == ptype.mav_type
-        sent = decode_value(raw, ptype) if same_type else raw
+        sent = PX4_BYTEWISE.decode(raw, ptype) if same_type else raw
         as_int = same_type and ptype is ParamType.INT32 and math.isfinite(sent)
         shown = str(int(sent)) if as_int else repr(sent)
         self.log(f"param_set {name} {shown} -> {outcome.value}")

@@ -12,9 +12,10 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from rtlctl.paramcodec import PX4_BYTEWISE
 from rtlctl.sim.autopilot import Autopilot
 from rtlctl.sim.modes import Mode
-from rtlctl.sim.params import ParamStore, encode_value
+from rtlctl.sim.params import ParamStore
 
 M = mavlink
 
@@ -343,6 +344,6 @@ class MessageBuilder:
         p = self.params
         ptype = p.ptype(name)
         return M.MAVLink_param_value_message(
-            name.encode(), encode_value(p.get(name), ptype), ptype.mav_type, len(p),
+            name.encode(), PX4_BYTEWISE.encode(p.get(name), ptype), ptype.mav_type, len(p),
             p.index_of(name),
         )

@@ -6,8 +6,9 @@ Use `async with connect(url, timeout_s) as vehicle:`; everything it returns is p
 
 from __future__ import annotations
 
+from rtlctl.paramcodec import ParamType
 from rtlctl.vehicle.connection import Vehicle, VehicleInfo, connect
-from rtlctl.vehicle.params import ParamType, ParamValue, UnknownParamError
+from rtlctl.vehicle.params import ParamValue, UnknownParamError
 from rtlctl.vehicle.urls import ACCEPTED_FORMS, validate_connection_url
 
 __all__ = [

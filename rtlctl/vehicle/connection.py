@@ -23,6 +23,7 @@ from mavsdk.plugins.info import Info, InfoError
 from mavsdk.plugins.param import Param
 
 from rtlctl.errors import NoVehicleError, RefusedError, UsageError
+from rtlctl.paramcodec import ParamType
 from rtlctl.snapshot import FlightMode, Snapshot
 from rtlctl.vehicle import actions, logsink
 from rtlctl.vehicle import params as params_mod
@@ -35,7 +36,7 @@ from rtlctl.vehicle.decode import (
     release_string,
     vehicle_type_from_mav_type,
 )
-from rtlctl.vehicle.params import ParamType, ParamValue
+from rtlctl.vehicle.params import ParamValue
 from rtlctl.vehicle.telemetry import TelemetryCache
 from rtlctl.vehicle.urls import validate_connection_url
 

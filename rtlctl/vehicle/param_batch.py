@@ -36,7 +36,7 @@ from typing import Any
 from mavsdk.plugins.mavlink_direct import MavlinkDirect, MavlinkDirectError, MavlinkMessage
 
 from rtlctl.errors import RtlctlError
-from rtlctl.params.catalogue import ParamType
+from rtlctl.paramcodec import ParamType
 from rtlctl.params.upload import WireValue, WriteResult
 from rtlctl.vehicle.connection import Vehicle
 from rtlctl.vehicle.params import ParamValue
@@ -652,8 +652,7 @@ class BatchParams:
     async def _typed_write(self, value: WireValue) -> WireValue | None:
         self._ledger.sent(value.name, _TYPED_ALLOWANCE)
         try:
-            await self._vehicle.set_param(value.name, value.value,
-                                          "INT32" if value.type is ParamType.INT32 else "FLOAT")
+            await self._vehicle.set_param(value.name, value.value, value.type)
         except RtlctlError:
             return await self._typed_read(value.name)
         return value  # MAVSDK checked the echo's value and type

@@ -11,18 +11,17 @@ from __future__ import annotations
 
 import asyncio
 import json
-import struct
 import time
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any
 
 from mavsdk.plugins.mavlink_direct import MavlinkMessage
 from mavsdk.plugins.param import Param, ParamError
 
 from rtlctl.errors import LinkLostError, RefusedError, RtlctlError, TimeoutError_, UsageError
+from rtlctl.paramcodec import ParamType, shortest_float32
 from rtlctl.vehicle._threads import call_blocking
 
-ParamType = Literal["INT32", "FLOAT"]
 MAX_NAME_LEN = 16
 
 
@@ -46,21 +45,11 @@ class UnknownParamError(UsageError):
 
 class ParamWrongTypeError(UsageError):
     def __init__(self, name: str, sent: ParamType) -> None:
-        other = "FLOAT" if sent == "INT32" else "INT32"
+        other = ParamType.FLOAT if sent == ParamType.INT32 else ParamType.INT32
         super().__init__(
             f"{name} is not {sent} on the vehicle (it is {other}); write it as {other}"
         )
         self.name = name
-
-
-def float32(value: float) -> float:
-    """The shortest decimal that rounds to the same float32 as `value`."""
-    packed = struct.pack("<f", value)
-    for digits in range(6, 10):
-        candidate = float(f"{value:.{digits}g}")
-        if struct.pack("<f", candidate) == packed:
-            return candidate
-    return float(struct.unpack("<f", packed)[0])
 
 
 def _check_name(name: str) -> None:
@@ -100,15 +89,15 @@ def _error(exc: ParamError, name: str, action: str, type_: ParamType | None) -> 
 async def get_param(plugin: Param, name: str, type_: ParamType | None = None) -> ParamValue:
     """Read one parameter; with no `type_` it tries FLOAT, then INT32 on WRONG_TYPE."""
     _check_name(name)
-    order: tuple[ParamType, ...] = (type_,) if type_ else ("FLOAT", "INT32")
+    order: tuple[ParamType, ...] = (type_,) if type_ else (ParamType.FLOAT, ParamType.INT32)
     last: ParamError | None = None
     for candidate in order:
         try:
-            if candidate == "INT32":
+            if candidate == ParamType.INT32:
                 value: float | int = int(await call_blocking(plugin.get_param_int, name))
             else:
-                value = float32(float(await call_blocking(plugin.get_param_float, name)))
-            return ParamValue(name, value, candidate)
+                value = shortest_float32(float(await call_blocking(plugin.get_param_float, name)))
+            return ParamValue(name, value, ParamType(candidate))
         except ParamError as exc:
             last = exc
             if exc.result.name not in ("WRONG_TYPE", "TYPE_MISMATCH") or type_ is not None:
@@ -121,7 +110,7 @@ async def set_param(plugin: Param, name: str, value: float | int, type_: ParamTy
     """Write with the typed call; returns once the vehicle echoed this value and type."""
     _check_name(name)
     try:
-        if type_ == "INT32":
+        if type_ == ParamType.INT32:
             if isinstance(value, float) and not value.is_integer():
                 raise UsageError(f"{name} is INT32: {value} is not a whole number")
             await call_blocking(plugin.set_param_int, name, int(value))
@@ -136,9 +125,9 @@ async def get_all_params(plugin: Param) -> dict[str, ParamValue]:
     everything = await call_blocking(plugin.get_all_params)
     params: dict[str, ParamValue] = {}
     for p in everything.int_params:
-        params[p.name] = ParamValue(p.name, int(p.value), "INT32")
+        params[p.name] = ParamValue(p.name, int(p.value), ParamType.INT32)
     for p in everything.float_params:
-        params[p.name] = ParamValue(p.name, float32(float(p.value)), "FLOAT")
+        params[p.name] = ParamValue(p.name, shortest_float32(float(p.value)), ParamType.FLOAT)
     if not params:
         raise TimeoutError_(
             "the vehicle sent no parameter list: check the link, then retry (a radio link may "
@@ -176,8 +165,10 @@ async def probe_params(
             fields = json.loads(msg.fields_json)
             name = str(fields.get("param_id", "")).rstrip("\x00")
             if name in wanted:
-                ptype: ParamType = (
-                    "INT32" if int(fields.get("param_type", 0)) in _INT_PARAM_TYPES else "FLOAT"
+                ptype = (
+                    ParamType.INT32
+                    if int(fields.get("param_type", 0)) in _INT_PARAM_TYPES
+                    else ParamType.FLOAT
                 )
                 loop.call_soon_threadsafe(found.setdefault, name, ptype)
         except Exception:
