@@ -22,6 +22,7 @@ from rtlctl.destination import (
 )
 from rtlctl.errors import RefusedError, UsageError
 from rtlctl.returnlogic import (
+    RETURN_PARAM_NAMES,
     Airframe,
     Phase,
     Plan,
@@ -39,14 +40,6 @@ from rtlctl.waypoints import Mission, RallyPoint
 
 RULE_NAMES = tuple(r.value for r in Rule)
 
-# Parameters a plan reads: the return parameters, the loiter radii, and the speeds below.
-RETURN_PARAM_NAMES: tuple[str, ...] = (
-    *ReturnParams.PX4_NAMES,
-    "RTL_LOITER_RAD",
-    "NAV_LOITER_RAD",
-    "RTL_TYPE",  # which destinations Return considers (px4-reference.md §9)
-)
-
 # Speed parameter → Speeds field. Only the time estimate uses these, never an altitude.
 SPEED_PARAMS: dict[str, str] = {
     "MPC_XY_CRUISE": "cruise_m_s",
@@ -59,7 +52,9 @@ SPEED_PARAMS: dict[str, str] = {
     "VT_B_TRANS_DUR": "transition_s",
 }
 
-PLAN_PARAM_NAMES: tuple[str, ...] = (*RETURN_PARAM_NAMES, *SPEED_PARAMS)
+# Parameters a plan reads: Return's own and the speeds above.
+# RTL_TYPE: which destinations Return considers (px4-reference.md §9).
+PLAN_PARAM_NAMES: tuple[str, ...] = (*RETURN_PARAM_NAMES, "RTL_TYPE", *SPEED_PARAMS)
 
 
 def parse_rule(text: str) -> Rule:
@@ -134,22 +129,22 @@ class RuleChoice:
     source: str  # why this rule, as a phrase: "chosen by --rule", "the vehicle runs PX4 1.16.0"
 
 
-def choose_rule(facts: VehicleFacts | None, override: Rule | None) -> RuleChoice:
-    """The autopilot's rule: `--rule` wins, then the PX4 release, else the seed page."""
+SEED_FOR_PLAN = "release unknown, give --rule"
+SEED_FOR_FALLBACK = "the fallback's default"  # issue 5: the fallback flies the seed page
+
+
+def choose_rule(
+    facts: VehicleFacts | None, override: Rule | None, seed_source: str = SEED_FOR_PLAN
+) -> RuleChoice:
+    """The one place a rule is chosen: `--rule` wins, then the PX4 release, else the seed page.
+
+    `plan` and the fallback differ only in how they explain the seed page (`seed_source`).
+    """
     if override is not None:
         return RuleChoice(override, "chosen by --rule")
     if facts is not None and facts.known_rule is not None:
         return RuleChoice(facts.known_rule, f"the vehicle runs PX4 {facts.release_text}")
-    return RuleChoice(Rule.SEED, "release unknown, give --rule")
-
-
-def choose_fallback_rule(facts: VehicleFacts | None, override: Rule | None) -> RuleChoice:
-    """Issue 5: the fallback flies the seed page unless the PX4 release is known or --rule says."""
-    if override is not None:
-        return RuleChoice(override, "chosen by --rule")
-    if facts is not None and facts.known_rule is not None:
-        return RuleChoice(facts.known_rule, f"the vehicle runs PX4 {facts.release_text}")
-    return RuleChoice(Rule.SEED, "the fallback's default")
+    return RuleChoice(Rule.SEED, seed_source)
 
 
 @dataclass(frozen=True)
@@ -289,7 +284,7 @@ def build_report(
     sources = merge_param_values(vehicle_params, profile_params)
     speeds = speeds_from_params(sources.values)
     choice = choose_rule(facts, rule_override)
-    fb_choice = choose_fallback_rule(facts, rule_override)
+    fb_choice = choose_rule(facts, rule_override, SEED_FOR_FALLBACK)
     dest: Destination | None = None
     if places is not None:
         dest = choose_destination(

@@ -30,17 +30,6 @@ from rtlctl.planview import render
 from rtlctl.returnlogic import Airframe, Rule, offset_deg
 from rtlctl.waypoints import RallyPoint
 
-
-def profile_values(path: str) -> tuple[dict[str, float], str | None]:
-    """A profile's values (validated like set-params does) and the vehicle type it names."""
-    from rtlctl.params.formats import read_profile
-    from rtlctl.params.validate import validate_offline
-
-    profile = read_profile(path)
-    targets = validate_offline(profile.settings())
-    return {t.name: float(t.value) for t in targets}, profile.vehicle
-
-
 # Offline, when neither --home nor a .plan's plannedHomePosition says where home is and the
 # files give points only from home, any home gives the same plan; PX4 SITL's is as good as any.
 NOMINAL_HOME = (47.397742, 8.545594, 488.0)
@@ -133,6 +122,8 @@ def offline_report(
     mission: str | None = None,
     home: str | None = None,
 ) -> PlanReport:
+    from rtlctl.params.formats import profile_values
+
     north, east, up = parse_from(from_text)
     values, profile_vehicle = profile_values(profile) if profile else ({}, None)
     airframe = parse_airframe(vehicle) if vehicle else Airframe(profile_vehicle or "mc")
@@ -154,6 +145,7 @@ async def online_report(
     url: str, timeout_s: float, rule: Rule | None, profile: str | None
 ) -> PlanReport:
     from rtlctl.gather import facts_from_info, read_plan_params, read_stored_places
+    from rtlctl.params.formats import profile_values
     from rtlctl.planning import rtl_type_of
     from rtlctl.vehicle import connect
 

@@ -11,13 +11,14 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from rtlctl.returnlogic import Phase, haversine_m, ned_from, offset_deg
+from rtlctl.paramcodec import ParamType
+from rtlctl.returnlogic import RETURN_PARAM_NAMES, Phase, haversine_m, ned_from, offset_deg
 from rtlctl.sim.config import SimConfig
 from rtlctl.sim.missions import MissionStore
 from rtlctl.sim.model import FlightModel, Target, TargetKind, VtolState
 from rtlctl.sim.modes import Mode
 from rtlctl.sim.offboard import OffboardStream, SetpointKind
-from rtlctl.sim.params import ParamStore, ParamType
+from rtlctl.sim.params import ParamStore
 from rtlctl.sim.returnmode import ReturnDriver
 
 # MAV_LANDED_STATE
@@ -476,9 +477,7 @@ class Autopilot:
                     else self.params.get(name)
                 )
                 for name in (
-                    "RTL_RETURN_ALT", "RTL_DESCEND_ALT", "RTL_LAND_DELAY", "RTL_MIN_DIST",
-                    "RTL_CONE_ANG", "RTL_LOITER_RAD", "NAV_LOITER_RAD", "NAV_ACC_RAD",
-                    "COM_RC_OVERRIDE", "COM_OF_LOSS_T", "COM_OBL_RC_ACT",
+                    *RETURN_PARAM_NAMES, "COM_RC_OVERRIDE", "COM_OF_LOSS_T", "COM_OBL_RC_ACT",
                 )
                 if name in self.params
             },
