@@ -88,6 +88,17 @@ def phase_chain(plan: Plan, current: Phase) -> str:
     return " › ".join(f"[{p.value}]" if p is current else p.value for p in phases)
 
 
+def target_label(plan: Plan) -> str:
+    """Where the return goes, as the dashboard shows it: "Home" or "→ rally 2"."""
+    dest = plan.destination
+    return "Home" if dest is None or dest.is_home else f"→ {dest.short_label}"
+
+
+def _dest_word(plan: Plan) -> str:
+    dest = plan.destination
+    return "home" if dest is None or dest.is_home else dest.label
+
+
 def plan_text(ctx: Context) -> str:
     plan = ctx.plan
     decision = plan.return_altitude
@@ -236,7 +247,7 @@ class LiveView:
                 "Altitude",
                 f"{_num(state.altitude_m, '.1f', ' m')}  target "
                 f"{_num(state.target_alt_m, '.1f', ' m')}",
-                "Home",
+                target_label(self.ctx.plan),
                 f"{_num(state.distance_m, '.0f', ' m')}  ETA {_duration(state.eta_home_s)}",
             ),
             _row_text(
@@ -340,15 +351,19 @@ def _round(value: float | None, digits: int) -> float | None:
     return round(value, digits) + 0.0  # + 0.0: no -0.0 in the output
 
 
-def status_line(state: MonitorState, *, phase: str | None = None) -> str:
-    """One human line for non-terminal output; `phase` replaces the phase column."""
+def status_line(
+    state: MonitorState, *, phase: str | None = None, plan: Plan | None = None
+) -> str:
+    """One human line for non-terminal output; `phase` replaces the phase column; `plan` names
+    the destination when it is not home ("→ rally 2 62 m")."""
     snap = state.snapshot
+    where = "home" if plan is None else target_label(plan).lower()
     parts = [
         f"[{state.elapsed_s:7.1f} s]",
         f"{phase or state.phase.value:<10}",
         f"mode {snap.flight_mode.value}",
         f"alt {_num(state.altitude_m)}/{_num(state.target_alt_m)} m",
-        f"home {_num(state.distance_m, '.0f')} m",
+        f"{where} {_num(state.distance_m, '.0f')} m",
         f"gs {_num(state.ground_speed_m_s)} m/s",
         f"vs {_num(state.climb_m_s, '+.1f')} m/s",
         f"eta {_duration(state.eta_home_s)}",
@@ -380,6 +395,25 @@ def plan_record(ctx: Context) -> dict[str, Any]:
         "phases": [p.value for p in plan.phases],
         "ending": plan.ending.value,
         "time_estimate_s": round(plan.time_estimate_s, 1),
+        "destination": _destination_record(plan),
+    }
+
+
+def _destination_record(plan: Plan) -> dict[str, Any] | None:
+    dest = plan.destination
+    if dest is None:
+        return None
+    return {
+        "kind": dest.kind.value,
+        "index": dest.index,
+        "label": dest.label,
+        "north_m": round(dest.north_m, 2),
+        "east_m": round(dest.east_m, 2),
+        "up_m": round(dest.up_m, 2),
+        "distance_m": round(dest.distance_m, 1),
+        "reason": dest.reason,
+        "path": dest.path.value,
+        "hazard": dest.hazard,
     }
 
 
@@ -392,7 +426,8 @@ def plan_lines(ctx: Context) -> list[str]:
     return [
         head,
         f"plan: return at {plan_text(ctx)} [{ctx.rule_source}]",
-        f"phases: {' › '.join(p.value for p in plan.phases)}; {plan.distance_m:.0f} m from home, "
+        f"phases: {' › '.join(p.value for p in plan.phases)}; {plan.distance_m:.0f} m from "
+        f"{_dest_word(plan)}, "
         f"about {_duration(plan.time_estimate_s)}",
     ]
 
@@ -404,6 +439,7 @@ class LineEmitter:
     def __init__(self, *, as_json: bool, every_s: float = STATUS_EVERY_S) -> None:
         self.as_json = as_json
         self.every_s = every_s
+        self.plan: Plan | None = None  # set at start: names the destination in status lines
         self._last_status_s: float | None = None
         self._texts_seen = 0
         self._warnings: set[Warn] = set()
@@ -465,8 +501,8 @@ class LineEmitter:
         if event == "phase":
             prev = item["previous_phase"]
             arrow = f"{prev} → {state.phase.value}" if prev else state.phase.value
-            return status_line(state, phase=f"phase {arrow}")
-        return status_line(state)
+            return status_line(state, phase=f"phase {arrow}", plan=self.plan)
+        return status_line(state, plan=self.plan)
 
 
 def _json(record: dict[str, Any]) -> str:
@@ -490,6 +526,8 @@ def summary_record(summary: Summary) -> dict[str, Any]:
         "planned_return_alt_m": round(summary.planned_return_alt_m, 2),
         "cruise_error_m": cruise_err,
         "landing_distance_m": _round(summary.landing_distance_m, 2),
+        "destination": summary.destination,
+        "landing_home_distance_m": _round(summary.landing_home_distance_m, 2),
         "path_length_m": round(summary.path_length_m, 1),
         "final_phase": summary.final_phase.value,
         "exit_code": int(summary.outcome.code),
@@ -510,8 +548,14 @@ def summary_lines(summary: Summary) -> list[str]:
         f"duration {_duration(summary.duration_s)}  ·  peak altitude "
         f"{_num(summary.peak_alt_m, '.1f', ' m')}  ·  path {summary.path_length_m:.0f} m",
         f"cruise altitude {cruise}",
-        f"landing distance from home {_num(summary.landing_distance_m, '.1f', ' m')}"
-        f"  ·  final phase {summary.final_phase.value}",
+        f"landing distance from {summary.destination} "
+        f"{_num(summary.landing_distance_m, '.1f', ' m')}"
+        + (
+            ""
+            if summary.landing_home_distance_m is None
+            else f", from home {summary.landing_home_distance_m:.1f} m"
+        )
+        + f"  ·  final phase {summary.final_phase.value}",
     ]
     if summary.warnings_seen:
         lines.append("warnings: " + "; ".join(summary.warnings_seen))

@@ -54,6 +54,10 @@ class Warn(StrEnum):
     OFF_ALTITUDE = "off-altitude"
     DESCENDING_EARLY = "descending-before-home"
     HEADING_AWAY = "heading-away"
+    HEADING_HOME = "heading-home-not-destination"  # PX4 1.16 sometimes ignores its rally point
+
+# Velocity within this of the bearing to home (and off the destination's) is "heading home".
+HEADING_HOME_CONE_DEG = 25.0
 
 
 @dataclass(frozen=True)
@@ -67,7 +71,8 @@ class Outcome:
 @dataclass(frozen=True)
 class MonitorConfig:
     plan: Plan
-    home: GeoPoint  # the destination Return flies to
+    home: GeoPoint  # the destination Return flies to (home, a rally point, the mission landing)
+    real_home: GeoPoint | None = None  # home, when the destination is somewhere else
     link_timeout_s: float = 10.0  # link lost longer than this → exit 7
     deadline_s: float | None = None  # ground seconds from the start; past it → exit 8
     fallback: bool = False  # rtlctl flies (phase from the fallback, no mode judgement)
@@ -80,6 +85,18 @@ class MonitorConfig:
     @property
     def landing_radius_m(self) -> float:
         return self.plan.params.acc_rad_m + LANDING_MARGIN_M
+
+    @property
+    def elsewhere(self) -> bool:
+        """The destination is not home (a rally point or the mission landing)."""
+        return self.real_home is not None and not (
+            self.plan.destination is None or self.plan.destination.is_home
+        )
+
+    @property
+    def where(self) -> str:
+        """What the messages call the destination: "home", "rally point 2"."""
+        return self.plan.destination.label if self.elsewhere and self.plan.destination else "home"
 
 
 @dataclass(frozen=True)
@@ -116,12 +133,14 @@ class Summary:
     peak_alt_m: float | None
     cruise_alt_m: float | None  # median altitude during RETURN
     planned_return_alt_m: float
-    landing_distance_m: float | None  # horizontal distance from home at touchdown
+    landing_distance_m: float | None  # horizontal distance from the destination at touchdown
     path_length_m: float
     final_phase: Phase
     outcome: Outcome
     warnings_seen: tuple[str, ...]
     fallback: bool
+    destination: str = "home"  # "rally point 2", "the mission landing"
+    landing_home_distance_m: float | None = None  # from home, when the destination is elsewhere
 
 
 def distance_to(home: GeoPoint, pos: GeoPoint) -> float:
@@ -137,13 +156,18 @@ def is_landed(snap: Snapshot) -> bool:
     return snap.landed_state is not LandedState.UNKNOWN and not snap.in_air
 
 
-def progress_of(snap: Snapshot, home: GeoPoint, time_in_phase_s: float) -> Progress | None:
-    """The phase machine's inputs from a snapshot; None until position and altitude are known."""
+def progress_of(
+    snap: Snapshot, home: GeoPoint, time_in_phase_s: float, dest_up_m: float = 0.0
+) -> Progress | None:
+    """The phase machine's inputs from a snapshot; None until position and altitude are known.
+
+    `home` is the destination; `dest_up_m` its height above home (the plan's altitudes are above
+    the destination, the vehicle reports its altitude above home)."""
     if snap.position is None or snap.alt_rel_m is None:
         return None
     return Progress(
         distance_m=distance_to(home, snap.position),
-        altitude_m=snap.alt_rel_m,
+        altitude_m=snap.alt_rel_m - dest_up_m,
         time_in_phase_s=time_in_phase_s,
         landed=is_landed(snap),
         in_fixed_wing=snap.vtol_state is VtolState.FW,
@@ -208,6 +232,7 @@ class Monitor:
         self._last_pos: GeoPoint | None = None
         self._last_distance: float | None = None
         self._landing_distance: float | None = None
+        self._landing_home_distance: float | None = None
         self._warn_timers = {w: _Timer() for w in Warn}
         self._warnings: dict[Warn, str] = {}
         self._seen: dict[Warn, str] = {}
@@ -238,7 +263,7 @@ class Monitor:
         link_lost = (not snap.connected) or (link_age is not None and link_age > LINK_LOST_AFTER_S)
         previous_phase = self.phase
 
-        prog = progress_of(snap, cfg.home, now - self.phase_since_s)
+        prog = progress_of(snap, cfg.home, now - self.phase_since_s, self.plan.destination_up_m)
         if self._outcome is None:
             if link_lost:
                 age = link_age if link_age is not None else now - self.start_s
@@ -374,7 +399,7 @@ class Monitor:
             outbound and far and sink > limit,
             now,
             WARN_AFTER_MC_S,
-            lambda: f"descending at {sink:.1f} m/s {prog.distance_m:.0f} m before home",
+            lambda: f"descending at {sink:.1f} m/s {prog.distance_m:.0f} m before {cfg.where}",
         )
         away = False
         if vel is not None and snap.position is not None and outbound and far:
@@ -383,13 +408,40 @@ class Monitor:
             )
             radial = (vel[0] * north + vel[1] * east) / max(math.hypot(north, east), 1e-6)
             away = radial > 0.5 and (fw or self.phase is Phase.RETURN)
+        homeward = outbound and far and self._heading_home(snap)
         self._flag(
-            Warn.HEADING_AWAY,
-            away,
+            Warn.HEADING_HOME,
+            homeward,
             now,
             grace,
-            lambda: f"heading away from home ({prog.distance_m:.0f} m out)",
+            lambda: (
+                f"PX4 is heading home, not to {cfg.where} (PX4 1.16 does not always use its "
+                "rally points); it should still land safely at home"
+            ),
         )
+        self._flag(
+            Warn.HEADING_AWAY,
+            away and not homeward,
+            now,
+            grace,
+            lambda: f"heading away from {cfg.where} ({prog.distance_m:.0f} m out)",
+        )
+
+    def _heading_home(self, snap: Snapshot) -> bool:
+        """The track points at home and not at the destination (when they differ)."""
+        cfg, vel, pos = self.config, snap.velocity_ned_m_s, snap.position
+        if not cfg.elsewhere or cfg.real_home is None or vel is None or pos is None:
+            return False
+        if math.hypot(vel[0], vel[1]) < 1.0:
+            return False
+        track = math.atan2(vel[1], vel[0])
+
+        def off(target: GeoPoint) -> float:
+            n, e = ned_from(pos.lat_deg, pos.lon_deg, target.lat_deg, target.lon_deg)
+            return abs((math.atan2(e, n) - track + math.pi) % (2 * math.pi) - math.pi)
+
+        cone = math.radians(HEADING_HOME_CONE_DEG)
+        return off(cfg.real_home) < cone and off(cfg.home) > 2 * cone
 
     def _flag(self, kind: Warn, condition: bool, now_s: float, hold_s: float, text: object) -> None:
         held = self._warn_timers[kind].held_for(condition, now_s)
@@ -408,12 +460,14 @@ class Monitor:
             # handling the link) — stopping the watch early would stop it mid-flight.
             if prog.landed and self.phase in (Phase.LAND, Phase.LANDED):
                 self._landing_distance = prog.distance_m
+                if cfg.elsewhere and cfg.real_home is not None and snap.position is not None:
+                    self._landing_home_distance = distance_to(cfg.real_home, snap.position)
             return
         if prog.landed and self.phase is not Phase.IDLE:
-            self._landed(prog)
+            self._landed(prog, snap)
             return
         if self.phase is Phase.LANDED:
-            self._landed(prog)
+            self._landed(prog, snap)
             return
         mode = snap.flight_mode
         if mode in PILOT_MODES:
@@ -437,26 +491,50 @@ class Monitor:
                 ExitCode.MODE_CHANGED, "the vehicle disarmed in the air; check it at once"
             )
             return
+        dest = plan.destination
+        if dest is not None and dest.hovers and self.phase is Phase.HOLD:
+            self._outcome = Outcome(
+                ExitCode.MODE_CHANGED,
+                f"Return is hovering in place at {prog.altitude_m:.0f} m instead of returning: "
+                f"{dest.hazard}; take control",
+            )
+            return
         forever = plan.ending in (Ending.HOLD, Ending.CIRCLE)
         if forever and self.phase in (Phase.HOLD, Phase.CIRCLING):
-            what = "circling home" if self.phase is Phase.CIRCLING else "holding over home"
+            where = cfg.where
+            what = f"circling {where}" if self.phase is Phase.CIRCLING else f"holding over {where}"
             self._outcome = Outcome(
                 ExitCode.OK,
                 f"{what} at {prog.altitude_m:.0f} m (RTL_LAND_DELAY -1: the configured end); "
                 "the vehicle stays there until the pilot takes it",
             )
 
-    def _landed(self, prog: Progress) -> None:
+    def _landed(self, prog: Progress, snap: Snapshot | None = None) -> None:
         if self.phase is not Phase.LANDED:
             self._enter(Phase.LANDED, self._now_s)
         self._landing_distance = prog.distance_m
-        if prog.distance_m <= self.config.landing_radius_m:
-            self._outcome = Outcome(ExitCode.OK, f"landed {prog.distance_m:.1f} m from home")
+        cfg = self.config
+        from_home = None
+        if cfg.elsewhere and cfg.real_home is not None and snap is not None and snap.position:
+            from_home = distance_to(cfg.real_home, snap.position)
+            self._landing_home_distance = from_home
+        if prog.distance_m <= cfg.landing_radius_m:
+            also = "" if from_home is None else f" ({from_home:.0f} m from home)"
+            self._outcome = Outcome(
+                ExitCode.OK, f"landed {prog.distance_m:.1f} m from {cfg.where}{also}"
+            )
+        elif from_home is not None and from_home <= cfg.landing_radius_m:
+            self._outcome = Outcome(
+                ExitCode.OK,
+                f"landed {from_home:.1f} m from home, not at {cfg.where} "
+                f"({prog.distance_m:.0f} m away): PX4 chose home (PX4 1.16 does not always use "
+                "its rally points)",
+            )
         else:
             self._outcome = Outcome(
                 ExitCode.MODE_CHANGED,
-                f"landed {prog.distance_m:.0f} m from home, not at home (more than NAV_ACC_RAD "
-                f"+ {LANDING_MARGIN_M:g} m); go and get it",
+                f"landed {prog.distance_m:.0f} m from {cfg.where}, not at {cfg.where} (more than "
+                f"NAV_ACC_RAD + {LANDING_MARGIN_M:g} m); go and get it",
             )
 
     # -- outputs ------------------------------------------------------------------------------
@@ -554,6 +632,8 @@ class Monitor:
             outcome=final,
             warnings_seen=tuple(self._seen.values()),
             fallback=self.config.fallback,
+            destination=self.config.where,
+            landing_home_distance_m=self._landing_home_distance,
         )
 
 

@@ -154,6 +154,7 @@ class LineOutput:
             self.stream.flush()
 
     def start(self, ctx: dashboard.Context) -> None:
+        self._emitter.plan = ctx.plan
         if self.as_json:
             self._write([dashboard._json(dashboard.plan_record(ctx))])
         else:
