@@ -24,7 +24,7 @@ from rtlctl import dashboard
 from rtlctl.errors import ExitCode, LinkLostError, RefusedError, RtlctlError, UsageError
 from rtlctl.fallback import OffboardReturn
 from rtlctl.fallback.setup import fallback_warnings, params_source
-from rtlctl.gather import facts_from_info
+from rtlctl.gather import StoredPlaces, facts_from_info, read_stored_places
 from rtlctl.monitor import (
     LINK_LOST_AFTER_S,
     Monitor,
@@ -33,7 +33,7 @@ from rtlctl.monitor import (
     deadline_for,
     distance_to,
 )
-from rtlctl.planning import PlanReport, Start, VehicleFacts, build_report
+from rtlctl.planning import PlanReport, Start, VehicleFacts, build_report, places_from_snapshot
 from rtlctl.record import Recorder, check_path
 from rtlctl.returnlogic import Ending, Plan, Rule, ned_from
 from rtlctl.snapshot import FlightMode, GeoPoint, Snapshot
@@ -75,6 +75,8 @@ class ReturnRequest:
     record: Path | None = None
     as_json: bool = False
     yes: bool = False
+    accept_unsafe_destination: bool = False  # send Return even to a destination PX4 cannot use
+    rally_file: str | None = None  # rally points for an autopilot that cannot store them
 
 
 # --------------------------------------------------------------------------- pure checks
@@ -135,12 +137,14 @@ def make_fallback(
     snap: Snapshot,
     values: dict[str, float],
     link_timeout_s: float,
+    home: GeoPoint | None = None,
 ) -> FlyingReturn:
-    """rtlctl's OffboardReturn for this plan, fed the parameters already read."""
+    """rtlctl's OffboardReturn for this plan, fed the parameters already read. `home`: where it
+    flies to and lands (the destination PX4 would pick; default the vehicle's home)."""
     return OffboardReturn(
         vehicle,
         plan,
-        home=snap.home,
+        home=home or snap.home,
         start=snap.position,
         params_source=params_source(values, plan.rule),
         vehicle_params=values,
@@ -179,8 +183,16 @@ async def read_values(vehicle: Any) -> dict[str, float]:
 
 
 def plan_report(
-    snap: Snapshot, facts: VehicleFacts, values: dict[str, float], rule: Rule | None
+    snap: Snapshot,
+    facts: VehicleFacts,
+    values: dict[str, float],
+    rule: Rule | None,
+    stored: StoredPlaces | None = None,
 ) -> PlanReport:
+    """The plan from `snap`, to the destination PX4 picks among home and `stored`."""
+    places = None
+    if stored is not None:
+        places = places_from_snapshot(snap, stored.rally_points, stored.mission)
     return build_report(
         start=start_of(snap),
         facts=facts,
@@ -189,7 +201,59 @@ def plan_report(
         vehicle_params=values,
         profile_params=None,
         rule_override=rule,
+        places=places,
     )
+
+
+async def read_destinations(
+    vehicle: Any, facts: VehicleFacts, snap: Snapshot, req: ReturnRequest
+) -> tuple[StoredPlaces, int | None]:
+    """RTL_TYPE and what it reads (rally points, mission), before anything is sent: the unsafe
+    destinations of issue 10 item 7 must be found first. `--rally FILE` replaces the vehicle's
+    rally points (an autopilot that cannot store them)."""
+    rtl_type: int | None = None
+    stored = StoredPlaces()
+    if facts.autopilot == "PX4":
+        try:
+            rtl_type = round(float((await vehicle.get_param("RTL_TYPE")).value))
+        except RtlctlError:
+            rtl_type = None
+        stored = await read_stored_places(vehicle, rtl_type or 0, req.timeout_s)
+    if req.rally_file is not None:
+        from dataclasses import replace
+
+        from rtlctl.rally.files import load_rally_points
+
+        home = snap.home
+        assert home is not None
+        points = load_rally_points(req.rally_file, (home.lat_deg, home.lon_deg, home.alt_amsl_m))
+        stored = replace(stored, rally_points=points)
+    return stored, rtl_type
+
+
+def destination_hazard(
+    snap: Snapshot,
+    facts: VehicleFacts,
+    rule: Rule | None,
+    stored: StoredPlaces,
+    rtl_type: int | None,
+) -> str | None:
+    """One line naming the destination PX4 cannot use (a rally point in frame 6, RTL_TYPE 2
+    with no mission), or None."""
+    if rtl_type is None:
+        return None
+    report = plan_report(snap, facts, {"RTL_TYPE": float(rtl_type)}, rule, stored)
+    dest = report.destination
+    return None if dest is None else dest.hazard
+
+
+def destination_target(report: PlanReport, plan: Plan, snap: Snapshot) -> GeoPoint:
+    """Where the watch measures to: the plan's destination (home when none)."""
+    assert snap.home is not None
+    dest = plan.destination
+    if dest is None or dest.is_home or dest.hovers:
+        return snap.home
+    return dest.point
 
 
 Confirm = Callable[[str], Awaitable[bool]]
@@ -220,6 +284,18 @@ async def run_return(
     facts = facts_from_info(info, snap)
     sysid = getattr(info, "sysid", None)
     label = vehicle_label(facts, sysid)
+    stored, rtl_type = await read_destinations(vehicle, facts, snap, req)
+    hazard = destination_hazard(snap, facts, req.rule, stored, rtl_type)
+    if hazard is not None:
+        if req.fallback is FallbackChoice.FORCE:
+            printer.note(f"warning: {hazard}; rtlctl's fallback flies instead (--fallback force)")
+        elif req.accept_unsafe_destination:
+            printer.note(f"warning: {hazard}; sending Return anyway (--accept-unsafe-destination)")
+        else:
+            raise RefusedError(
+                f"Return not sent: {hazard}; to send it anyway add --accept-unsafe-destination, "
+                "or let rtlctl fly the return with --fallback force"
+            )
     # The parameter read (a whole list over a slow radio can take seconds) runs beside the
     # trigger with --yes: nothing the plan adds is worth delaying Return. The plan still starts
     # from `snap`, the state in which Return was decided.
@@ -227,7 +303,7 @@ async def run_return(
 
     async def planned() -> tuple[dict[str, float], PlanReport, dashboard.Context]:
         values = await values_task
-        report = plan_report(snap, facts, values, req.rule)
+        report = plan_report(snap, facts, values, req.rule, stored)
         return values, report, dashboard.Context(report.plan, label, report.rule_choice.source)
 
     if not req.yes:
@@ -263,15 +339,24 @@ async def run_return(
                     fallback_reason=reason,
                 )
                 printer.note(f"offboard fallback: {reason}")
+                target = destination_target(report, plan, snap)
+                if plan.destination is not None and not plan.destination.is_home:
+                    printer.note(
+                        f"the fallback flies to {plan.destination.label}, where PX4's Return "
+                        f"would go: {plan.destination.reason}"
+                    )
                 warnings = fallback_warnings(values)
                 for warning in warnings:
                     printer.note(warning)
-                fallback = make_fallback(vehicle, plan, vehicle.snapshot(), values, req.timeout_s)
+                fallback = make_fallback(
+                    vehicle, plan, vehicle.snapshot(), values, req.timeout_s, home=target
+                )
                 return await _watch_and_report(
                     req,
                     vehicle,
                     ctx,
-                    snap.home,
+                    target,
+                    real_home=snap.home,
                     texts=warnings,
                     fallback=fallback,
                     output=output,
@@ -290,7 +375,8 @@ async def run_return(
                 req,
                 vehicle,
                 native,
-                snap.home,
+                destination_target(report, native.plan, snap),
+                real_home=snap.home,
                 output=output,
                 stop=stop,
                 start_s=sent_s,
@@ -333,6 +419,7 @@ async def _watch_and_report(
     ctx: dashboard.Context,
     home: GeoPoint,
     *,
+    real_home: GeoPoint | None = None,
     fallback: FlyingReturn | None = None,
     output: Output | None = None,
     stop: asyncio.Event | None = None,
@@ -347,6 +434,7 @@ async def _watch_and_report(
     config = MonitorConfig(
         plan=ctx.plan,
         home=home,
+        real_home=real_home,
         link_timeout_s=req.timeout_s,
         # rtlctl flying a hold that never ends stays in control until Ctrl-C (issue 5)
         deadline_s=None if fallback is not None and endless else deadline_for(ctx.plan),
@@ -423,11 +511,13 @@ async def _attach(
             "GPS and home, then run `rtlctl watch` again"
         )
     facts = facts_from_info(info, snap)
-    report = plan_report(snap, facts, await read_values(vehicle), req.rule)
+    stored, _rtl_type = await read_destinations(vehicle, facts, snap, req)
+    report = plan_report(snap, facts, await read_values(vehicle), req.rule, stored)
     label = vehicle_label(facts, getattr(info, "sysid", None))
     ctx = dashboard.Context(report.plan, label, report.rule_choice.source, attached=attached)
+    target = destination_target(report, report.plan, snap)
     return await _watch_and_report(
-        req, vehicle, ctx, snap.home, output=output, stop=stop, feed=feed
+        req, vehicle, ctx, target, real_home=snap.home, output=output, stop=stop, feed=feed
     )
 
 

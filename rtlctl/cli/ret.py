@@ -69,17 +69,37 @@ def return_cmd(
     record: RecordOpt = None,
     json_out: JsonOpt = False,
     yes: YesOpt = False,
+    accept_unsafe_destination: Annotated[
+        bool,
+        typer.Option(
+            "--accept-unsafe-destination",
+            help="Send Return even when its destination is one PX4 cannot use (a rally point in "
+            "frame 6, RTL_TYPE 2 with no mission): PX4 1.16 hovers or flies off.",
+        ),
+    ] = False,
+    rally: Annotated[
+        str | None,
+        typer.Option(
+            "--rally",
+            help="Rally points from FILE (YAML or QGC .plan) instead of the vehicle's, for an "
+            "autopilot that cannot store them; the fallback flies to the closest.",
+        ),
+    ] = None,
     connect: ConnectOpt = DEFAULT_CONNECT,
 ) -> None:
     """Trigger Return (after checking the vehicle can fly it) and optionally watch it live.
 
     Refuses, sending nothing, when the vehicle is on the ground, disarmed, or lacks a 3D GPS fix
-    or home. Ctrl-C stops watching, never the vehicle.
+    or home, or when Return's destination is one PX4 cannot use (a rally point stored in a frame
+    other than 0/3, RTL_TYPE 2 with no mission) unless --accept-unsafe-destination or
+    --fallback force. The watch measures against the destination PX4 picks (home, a rally
+    point, the mission landing). Ctrl-C stops watching, never the vehicle.
 
-    Exit codes: 0 landed at home (or holding/circling home when RTL_LAND_DELAY is -1; without
-    --watch: Return engaged), 2 bad input, 3 no vehicle, 4 refused (nothing sent), 5 the pilot
-    took over, 6 another mode change or failsafe, 7 link lost longer than --timeout, 8 the
-    return did not end in time, 130 Ctrl-C (the vehicle continues).
+    Exit codes: 0 landed at its destination or at home (or holding/circling there when
+    RTL_LAND_DELAY is -1; without --watch: Return engaged), 2 bad input, 3 no vehicle, 4 refused
+    (nothing sent; also an unsafe destination), 5 the pilot took over, 6 another mode change or
+    failsafe (or Return hovering in place), 7 link lost longer than --timeout, 8 the return did
+    not end in time, 130 Ctrl-C (the vehicle continues).
     """
     from rtlctl.vehicle import connect as connect_vehicle
 
@@ -94,6 +114,8 @@ def return_cmd(
                 record=record,
                 as_json=json_out,
                 yes=yes,
+                accept_unsafe_destination=accept_unsafe_destination,
+                rally_file=rally,
             )
             check_request(req, sys.stdin.isatty())
             async with connect_vehicle(connect, timeout) as vehicle:
