@@ -14,6 +14,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 from rtlctl.errors import RefusedError, UsageError
+from rtlctl.inputs import MAX_DISTANCE_M, decimal
 from rtlctl.returnlogic import (
     Airframe,
     Phase,
@@ -75,17 +76,16 @@ def parse_airframe(text: str) -> Airframe:
 
 def parse_from(text: str) -> tuple[float, float, float]:
     """`--from N,E,UP` (metres from home) → floats, or a one-line UsageError."""
-    parts = [p.strip() for p in text.split(",")]
-    try:
-        if len(parts) != 3:
-            raise ValueError
-        north, east, up = (float(p) for p in parts)
-    except ValueError:
+    parts = [decimal(p) for p in text.split(",")]
+    if len(parts) != 3 or any(p is None for p in parts):
         raise UsageError(
             f"--from {text!r}: expected NORTH,EAST,UP in metres from home, e.g. --from 150,0,20"
-        ) from None
-    if not all(math.isfinite(v) for v in (north, east, up)):
-        raise UsageError(f"--from {text!r}: every value must be a finite number of metres")
+        )
+    north, east, up = (float(p) for p in parts if p is not None)
+    if not all(math.isfinite(v) and abs(v) <= MAX_DISTANCE_M for v in (north, east, up)):
+        raise UsageError(
+            f"--from {text!r}: every value must be a number of metres within ±{MAX_DISTANCE_M:g}"
+        )
     if up < 0:
         raise UsageError(f"--from {text!r}: UP is below home; give the altitude above home (≥ 0)")
     return north, east, up

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import io
 import json
 import math
 import os
@@ -21,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from rtlctl.errors import UsageError
+from rtlctl.inputs import as_number, loads_json, read_text_file
 
 RETURN_MODES = {"RETURN", "RTL", "AUTO.RTL"}
 ACTIVE_PHASES = {"CLIMB", "RETURN", "TRANSITION", "DESCEND", "HOLD", "LAND", "CIRCLING"}
@@ -50,49 +52,46 @@ class Recording:
 
 
 def _num(value: Any) -> float | None:
-    if value is None or value == "":
-        return None
-    try:
-        x = float(value)
-    except (TypeError, ValueError):
-        return None
-    return x if math.isfinite(x) else None
+    """A plottable number or None: text, huge ints (10**400) and 1e300 never reach matplotlib."""
+    x = as_number(value.strip() if isinstance(value, str) else value)
+    return x if x is not None and abs(x) <= _MAX_ABS else None
 
 
-def _rows(path: Path) -> Iterable[tuple[int, Mapping[str, Any]]]:
+_MAX_ABS = 1e9  # metres or seconds; anything beyond is a corrupt row, not a flight
+
+
+def _rows(path: Path, text: str) -> Iterable[tuple[int, Mapping[str, Any]]]:
     text_suffix = path.suffix.lower()
-    with path.open(encoding="utf-8", newline="") as fh:
-        first = fh.readline()
-        fh.seek(0)
-        if text_suffix in (".jsonl", ".ndjson", ".json") or first.lstrip().startswith("{"):
-            for n, line in enumerate(fh, start=1):
-                if not line.strip():
-                    continue
-                try:
-                    row = json.loads(line)
-                except json.JSONDecodeError as exc:
-                    raise UsageError(
-                        f"{path.name} line {n}: not JSON ({exc.msg}); give a recording "
-                        "written by `rtlctl return --record`"
-                    ) from None
-                if isinstance(row, dict):
-                    yield n, row
-        else:
-            for n, row in enumerate(csv.DictReader(fh), start=2):
+    if text_suffix in (".jsonl", ".ndjson", ".json") or text.lstrip().startswith("{"):
+        for n, line in enumerate(text.splitlines(), start=1):
+            if not line.strip():
+                continue
+            try:
+                row = loads_json(line)
+            except ValueError as exc:
+                problem = exc.msg if isinstance(exc, json.JSONDecodeError) else str(exc)
+                raise UsageError(
+                    f"{path.name} line {n}: not JSON ({problem}); give a recording "
+                    "written by `rtlctl return --record`"
+                ) from None
+            if isinstance(row, dict):
                 yield n, row
+    else:
+        for n, row in enumerate(csv.DictReader(io.StringIO(text, newline="")), start=2):
+            # A line with more fields than the header puts them under the key None.
+            yield n, {k: v for k, v in row.items() if isinstance(k, str)}
 
 
 def read_recording(path: str | Path) -> Recording:
     """Samples with a position and an altitude; others (before GPS) are left out."""
     p = Path(path)
-    if not p.exists():
-        raise UsageError(f"recording {p}: no such file; check the path")
-    if p.is_dir():
-        raise UsageError(f"recording {p} is a folder; give a .csv or .jsonl recording")
+    text = read_text_file(
+        p, "recording", "give a .csv or .jsonl recording written by `rtlctl return --record`"
+    )
     rec = Recording(p)
     seen_columns: set[str] = set()
     try:
-        for _n, row in _rows(p):
+        for _n, row in _rows(p, text):
             seen_columns.update(row)
             alt = _num(row.get("alt_rel_m"))
             north, east = _num(row.get("north_m")), _num(row.get("east_m"))

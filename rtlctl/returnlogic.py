@@ -259,7 +259,7 @@ def parse_release(release: str) -> tuple[int, int]:
     """'1.16', 'v1.16.0', '1.15.4' → (major, minor). Raises ValueError on anything else."""
     text = release.strip().lstrip("vV")
     parts = text.split(".")
-    if len(parts) < 2 or not all(p.isdigit() for p in parts[:2]):
+    if len(parts) < 2 or not all(p.isascii() and p.isdigit() for p in parts[:2]):
         raise ValueError(f"not a PX4 release: {release!r} (expected e.g. 1.16)")
     return int(parts[0]), int(parts[1])
 

@@ -34,6 +34,14 @@ from rtlctl.checklist.model import (
     Step,
 )
 from rtlctl.errors import UsageError
+from rtlctl.inputs import (
+    MAX_DISTANCE_M,
+    MAX_DURATION_S,
+    as_number,
+    compose_yaml,
+    read_text_file,
+    user_path,
+)
 from rtlctl.returnlogic import Rule
 from rtlctl.snapshot import FlightMode
 
@@ -92,6 +100,8 @@ def _scalar(node: yaml.Node) -> Any:
     if tag == "bool":
         return text.lower() in ("true", "yes", "on", "y")
     if tag == "int":
+        if len(text) > 400:  # int() of thousands of digits is slow; as_number() says too large
+            return text
         try:
             return int(text.replace("_", ""), 0)
         except ValueError:
@@ -114,7 +124,8 @@ def _kind(node: yaml.Node) -> str:
         return "empty"
     if isinstance(value, bool):
         return f"{value!r} (a boolean)"
-    return repr(value)
+    shown = repr(value)
+    return shown if len(shown) <= 40 else shown[:37] + "…"
 
 
 # ------------------------------------------------------------------ field parsers
@@ -125,11 +136,11 @@ def _number(
 ) -> Callable[[yaml.Node, _Where], float]:
     def parse(node: yaml.Node, where: _Where) -> float:
         value = _scalar(node)
-        if isinstance(value, bool) or not isinstance(value, int | float):
+        x = as_number(value) if isinstance(node, yaml.ScalarNode) else None
+        if x is None:
             raise where.fail(f"expected a number, got {_kind(node)}")
-        x = float(value)
         if not math.isfinite(x):
-            raise where.fail(f"expected a finite number, got {value!r}")
+            raise where.fail(f"expected a finite number, got {_kind(node)}")
         if low is not None and (x < low or (low_open and x == low)):
             raise where.fail(f"{x:g} is too small; it must be {'>' if low_open else '≥'} {low:g}")
         if high is not None and x > high:
@@ -139,13 +150,15 @@ def _number(
     return parse
 
 
-def _whole(low: int = 0) -> Callable[[yaml.Node, _Where], int]:
+def _whole(low: int = 0, high: int = 1000) -> Callable[[yaml.Node, _Where], int]:
     def parse(node: yaml.Node, where: _Where) -> int:
         value = _scalar(node)
         if isinstance(value, bool) or not isinstance(value, int):
             raise where.fail(f"expected a whole number, got {_kind(node)}")
         if value < low:
             raise where.fail(f"{value} is too small; it must be ≥ {low}")
+        if value > high:
+            raise where.fail(f"{_kind(node)} is too large; it must be ≤ {high}")
         return value
 
     return parse
@@ -212,16 +225,17 @@ def _offset(node: yaml.Node, where: _Where) -> tuple[float, float, float]:
         items = [p.strip() for p in str(node.value).split(",")]
     else:
         items = []
-    try:
-        if len(items) != 3 or any(isinstance(v, bool) for v in items):
-            raise ValueError
-        north, east, up = (float(v) for v in items)
-    except (TypeError, ValueError):
+    numbers = [as_number(v) for v in items]
+    if len(numbers) != 3 or any(v is None for v in numbers):
         raise where.fail(
             f"expected [NORTH, EAST, UP] in metres from home, e.g. [150, 0, 20]; got {_kind(node)}"
-        ) from None
-    if not all(math.isfinite(v) for v in (north, east, up)) or up < 0:
-        raise where.fail("NORTH and EAST must be finite and UP ≥ 0 (metres above home)")
+        )
+    north, east, up = (float(v) for v in numbers if v is not None)
+    limit = MAX_DISTANCE_M
+    if not all(math.isfinite(v) and abs(v) <= limit for v in (north, east, up)) or up < 0:
+        raise where.fail(
+            f"NORTH and EAST must be within ±{limit:g} m and UP in [0, {limit:g}] m above home"
+        )
     return north, east, up
 
 
@@ -233,17 +247,21 @@ class _Field:
 
 
 _PERCENT = _number(low=0, high=100)
-_METRES = _number(low=0)
-_SECONDS_POS = _number(low=0, low_open=True)
+_METRES = _number(low=0, high=MAX_DISTANCE_M)
+_SECONDS = _number(low=0, high=MAX_DURATION_S)
+_SECONDS_POS = _number(low=0, low_open=True, high=MAX_DURATION_S)
 
 FIELDS: dict[str, dict[str, _Field]] = {
     "gps": {
         "min_fix": _Field(_fix),
-        "min_satellites": _Field(_whole(0)),
-        "max_hdop": _Field(_number(low=0, low_open=True)),
+        "min_satellites": _Field(_whole(0, 100)),
+        "max_hdop": _Field(_number(low=0, low_open=True, high=100)),
     },
     "home": {"set": _Field(_bool), "max_distance_m": _Field(_METRES)},
-    "battery": {"min_percent": _Field(_PERCENT), "min_voltage_v": _Field(_number(low=0))},
+    "battery": {
+        "min_percent": _Field(_PERCENT),
+        "min_voltage_v": _Field(_number(low=0, high=1000)),
+    },
     "params": {"profile": _Field(_text, required=True), "apply": _Field(_bool)},
     "return_altitude": {
         "min_m": _Field(_METRES),
@@ -257,7 +275,7 @@ FIELDS: dict[str, dict[str, _Field]] = {
     "armed": {"expected": _Field(_bool, required=True)},
     "confirm": {"question": _Field(_text, required=True)},
     "wait": {
-        "seconds": _Field(_number(low=0)),
+        "seconds": _Field(_SECONDS),
         "until": _Field(lambda n, w: n),  # parsed by _wait
         "timeout_s": _Field(_SECONDS_POS),
         "poll_s": _Field(_SECONDS_POS),
@@ -469,20 +487,23 @@ def _finish(
 
 def _profile_path(text: str, base_dir: Path, where: _Where) -> Path:
     """Relative profile paths are relative to the checklist's folder (so examples run anywhere)."""
-    path = Path(text).expanduser()
+    fw = _Where(where.label, where.line, where.step, "profile")
+    try:
+        path = user_path(text, "profile")
+    except UsageError as exc:
+        raise fw.fail(exc.message) from None
     if not path.is_absolute():
         path = base_dir / path
     path = Path(os.path.normpath(path))  # messages: profiles/x, not checklists/../profiles/x
-    fw = _Where(where.label, where.line, where.step, "profile")
-    if not path.exists():
-        raise fw.fail(f"no such file {path}; check the path (relative to the checklist's folder)")
-    if path.is_dir():
-        raise fw.fail(f"{path} is a folder; give a .yaml, .params or .parm profile")
     from rtlctl.params.formats import read_profile
     from rtlctl.params.validate import validate_offline
 
     try:
-        validate_offline(read_profile(str(path)).settings())
+        profile = read_profile(str(path))
+    except UsageError as exc:
+        raise fw.fail(f"{exc.message} (a relative path is from the checklist's folder)") from None
+    try:
+        validate_offline(profile.settings())
     except UsageError as exc:
         raise fw.fail(f"the profile is not valid: {exc.message}") from None
     return path
@@ -516,7 +537,7 @@ def _syntax_error(label: str, exc: yaml.YAMLError) -> ChecklistError:
 def parse_checklist(text: str, path: Path) -> Checklist:
     label = path.name
     try:
-        root = yaml.compose(text, Loader=yaml.SafeLoader)
+        root = compose_yaml(text)
     except yaml.YAMLError as exc:
         raise _syntax_error(label, exc) from None
     if root is None:
@@ -556,16 +577,10 @@ def parse_checklist(text: str, path: Path) -> Checklist:
 
 def load_checklist(path: str | Path) -> Checklist:
     p = Path(path)
-    if not p.exists():
-        raise ChecklistError(f"checklist {p}: no such file; check the path")
-    if p.is_dir():
-        raise ChecklistError(f"checklist {p} is a folder; give a .yaml file")
     try:
-        text = p.read_text(encoding="utf-8-sig")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ChecklistError(
-            f"checklist {p}: cannot read it ({exc}); give a UTF-8 YAML file"
-        ) from None
+        text = read_text_file(p, "checklist", "give a UTF-8 YAML checklist file")
+    except UsageError as exc:
+        raise ChecklistError(exc.message) from None
     return parse_checklist(text, p)
 
 

@@ -6,6 +6,8 @@ from typing import Annotated
 
 import typer
 
+from rtlctl.inputs import MAX_DURATION_S, number_option
+
 DEFAULT_CONNECT = "udpin://127.0.0.1:14540"
 
 ConnectOpt = Annotated[
@@ -24,7 +26,12 @@ ConnectOpt = Annotated[
 ]
 TimeoutOpt = Annotated[
     float,
-    typer.Option("--timeout", "-t", min=0.1, help="Seconds to wait for the vehicle to be heard."),
+    typer.Option(
+        "--timeout",
+        "-t",
+        callback=number_option("--timeout", 0.1, MAX_DURATION_S, "s"),
+        help=f"Seconds to wait for the vehicle to be heard, 0.1-{MAX_DURATION_S:g}.",
+    ),
 ]
 JsonOpt = Annotated[
     bool, typer.Option("--json", help="Machine-readable JSON on stdout instead of tables.")

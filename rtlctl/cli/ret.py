@@ -13,6 +13,7 @@ from rtlctl.cli import app
 from rtlctl.cli.options import DEFAULT_CONNECT, ConnectOpt, JsonOpt, YesOpt
 from rtlctl.cli.runner import run_command
 from rtlctl.errors import RtlctlError
+from rtlctl.inputs import MAX_DURATION_S, number_option
 from rtlctl.planning import RULE_NAMES, parse_rule
 from rtlctl.returning import ReturnRequest, check_request, parse_fallback, run_return, run_watch
 
@@ -21,9 +22,9 @@ WatchTimeoutOpt = Annotated[
     typer.Option(
         "--timeout",
         "-t",
-        min=0.1,
+        callback=number_option("--timeout", 0.1, MAX_DURATION_S, "s"),
         help="Seconds to wait for the vehicle to be heard, and how long a lost link may stay "
-        "lost while watching before rtlctl gives up (exit 7).",
+        f"lost while watching before rtlctl gives up (exit 7); 0.1-{MAX_DURATION_S:g}.",
     ),
 ]
 RecordOpt = Annotated[

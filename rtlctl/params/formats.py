@@ -18,6 +18,7 @@ from typing import Literal
 import yaml
 
 from rtlctl.errors import UsageError
+from rtlctl.inputs import ascii_int, compose_yaml, read_text_file
 from rtlctl.params.catalogue import ParamType
 from rtlctl.params.validate import Setting, Value, format_value
 
@@ -75,7 +76,7 @@ def detect_format(path: str, text: str) -> Format:
         if not stripped or stripped.startswith("#"):
             continue
         fields = stripped.split("\t") if "\t" in stripped else stripped.split()
-        if len(fields) >= 3 and fields[0].isdigit() and fields[1].isdigit():
+        if len(fields) >= 3 and None not in (ascii_int(fields[0]), ascii_int(fields[1])):
             return "qgc"  # sysid, compid first; a wrong field count is reported by the parser
         if suffix == ".params" and "\t" in stripped:
             return "qgc"
@@ -88,23 +89,7 @@ def detect_format(path: str, text: str) -> Format:
 def read_profile(path: str) -> Profile:
     """Read and parse a parameter file; every problem is a UsageError naming file and line."""
     label = os.path.basename(path) or path
-    p = Path(path)
-    if not p.exists():
-        raise UsageError(f"profile {path}: no such file; check the path")
-    if p.is_dir():
-        raise UsageError(f"profile {path} is a directory; give a .yaml, .params or .parm file")
-    try:
-        data = p.read_bytes()
-    except OSError as exc:
-        raise UsageError(
-            f"profile {path}: cannot read it ({exc.strerror}); check permissions"
-        ) from None
-    try:
-        text = data.decode("utf-8-sig")
-    except UnicodeDecodeError:
-        raise UsageError(
-            f"profile {path} is not UTF-8 text; give a .yaml, .params or .parm file"
-        ) from None
+    text = read_text_file(path, "profile", "give a .yaml, .params or .parm file")
     fmt = detect_format(path, text)
     if fmt == "yaml":
         profile = parse_yaml(text, path)
@@ -123,7 +108,7 @@ def read_profile(path: str) -> Profile:
 def parse_yaml(text: str, path: str = "profile.yaml") -> Profile:
     label = os.path.basename(path)
     try:
-        root = yaml.compose(text, Loader=yaml.SafeLoader)
+        root = compose_yaml(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" line {mark.line + 1}" if mark is not None else ""
@@ -239,17 +224,18 @@ def parse_qgc(text: str, path: str = "profile.params") -> Profile:
                 f"name, value, type), got {len(fields)}"
             )
         sysid, compid, name, value, type_text = fields
-        if not (sysid.isdigit() and compid.isdigit()):
+        compid_n, type_n = ascii_int(compid), ascii_int(type_text)
+        if ascii_int(sysid) is None or compid_n is None:
             raise UsageError(
                 f"{label} line {number}: sysid and compid must be numbers, got "
                 f"{sysid!r} and {compid!r}"
             )
-        if not type_text.isdigit() or int(type_text) not in QGC_TYPES:
+        if type_n is None or type_n not in QGC_TYPES:
             raise UsageError(
                 f"{label} line {number}: {name} type {type_text!r} is not a PX4 parameter "
                 "type; use 9 (FLOAT) or 6 (INT32)"
             )
-        if int(compid) != 1:
+        if compid_n != 1:
             warnings.append(
                 f"{label} line {number}: {name} is for component {compid}, not the autopilot "
                 "(1); skipped"
@@ -260,7 +246,7 @@ def parse_qgc(text: str, path: str = "profile.params") -> Profile:
                 f"{label} line {number}: {name} is also set on line {names[name]}; give it once"
             )
         names[name] = number
-        entries.append(ProfileEntry(name, value, number, QGC_TYPES[int(type_text)]))
+        entries.append(ProfileEntry(name, value, number, QGC_TYPES[type_n]))
     return Profile(path, "qgc", tuple(entries), warnings=tuple(warnings))
 
 

@@ -32,7 +32,9 @@ INT32_MIN = -(2**31)
 INT32_MAX = 2**31 - 1
 FLOAT_REL_TOL = 1e-5
 _FLOAT32_MAX = 3.4028234663852886e38
-_NUMBER = re.compile(r"^[+-]?(\d+(\.\d*)?|\.\d+)([eE][+-]?\d+)?$")
+_NUMBER = re.compile(r"^[+-]?([0-9]+(\.[0-9]*)?|\.[0-9]+)([eE][+-]?[0-9]+)?$", re.ASCII)
+_NOT_FINITE = re.compile(r"^[+-]?\.?(nan|inf|infinity)$", re.IGNORECASE)
+_WITH_UNIT = re.compile(r"^[+-]?[0-9.]*[0-9][0-9.]*\s*[A-Za-z/%°]+$", re.ASCII)
 _NAME = re.compile(r"^[A-Za-z0-9_]+$")
 
 Value = int | float
@@ -120,18 +122,20 @@ def parse_number(s: Setting) -> float:
     if raw is None:
         raise UsageError(f"{_where(s)} is empty; give a number")
     if isinstance(raw, int):
-        value = float(raw)
         if abs(raw) > 2**63:
-            raise UsageError(f"{_where(s)} = {raw} is too large")
+            raise UsageError(f"{_where(s)} is too large a number; write one that fits INT32")
+        value = float(raw)
     elif isinstance(raw, float):
         value = raw
     elif isinstance(raw, str):
         text = raw.strip()
         if not text:
             raise UsageError(f"{_where(s)} is empty; give a number")
+        if _NOT_FINITE.match(text):
+            raise UsageError(f"{_where(s)} = {raw!r} is not a finite number; write a number")
         if not _NUMBER.match(text):
             hint = ""
-            if re.match(r"^[+-]?[\d.]+\s*[A-Za-z/%]+$", text):
+            if _WITH_UNIT.match(text):
                 hint = " (leave out the unit)"
             raise UsageError(
                 f"{_where(s)} = {raw!r} is not a number{hint}; write e.g. 40 or 12.5"

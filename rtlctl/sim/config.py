@@ -2,16 +2,20 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from rtlctl.inputs import decimal
 from rtlctl.returnlogic import Airframe, Rule, parse_release, rule_for_release, version_for_release
 
 VEHICLES = ("mc", "fw", "vtol")
 PX4_VERSIONS = ("1.11", "1.13", "1.15", "1.16")
 DEFAULT_HOME = (47.397742, 8.545594, 488.0)  # PX4 SITL's default home (Zurich)
 DEFAULT_GCS_PORT = 14540
+MAX_START_M = 100_000.0  # 100 km from home
+MAX_START_UP_M = 10_000.0
 
 # Patch release reported in AUTOPILOT_VERSION for each emulated minor release.
 _PATCH = {"1.11": 3, "1.13": 3, "1.15": 4, "1.16": 0}
@@ -47,7 +51,7 @@ class SimConfig:
             raise ValueError(f"--speedup {self.speedup}: expected a number in (0, 1000]")
         if not 0.0 <= self.loss < 1.0:
             raise ValueError(f"--loss {self.loss}: expected a fraction in [0, 1)")
-        if self.latency_ms < 0 or self.latency_ms > 10_000:
+        if not 0 <= self.latency_ms <= 10_000:  # `not` form: NaN fails too
             raise ValueError(f"--latency {self.latency_ms}: expected milliseconds in [0, 10000]")
         if not 1 <= self.sysid <= 255:
             raise ValueError(f"--sysid {self.sysid}: expected 1..255")
@@ -56,9 +60,20 @@ class SimConfig:
         for port in self.gcs_ports:
             if not 1 <= port <= 65535:
                 raise ValueError(f"--gcs-port {port}: expected 1..65535")
-        lat, lon, _alt = self.home
+        lat, lon, alt = self.home
         if not (-90 <= lat <= 90 and -180 <= lon <= 180):
             raise ValueError(f"--home {self.home}: latitude/longitude out of range")
+        if not -500 <= alt <= 9000:
+            raise ValueError(f"--home altitude {alt:g}: expected metres AMSL in [-500, 9000]")
+        if self.start is not None:
+            north, east, up = self.start
+            if not (abs(north) <= MAX_START_M and abs(east) <= MAX_START_M):
+                raise ValueError(
+                    f"--start {north:g},{east:g}: north and east must be within "
+                    f"±{MAX_START_M:g} m of home"
+                )
+            if not 0 <= up <= MAX_START_UP_M:
+                raise ValueError(f"--start up {up:g}: expected metres in [0, {MAX_START_UP_M:g}]")
 
     @property
     def airframe(self) -> Airframe:
@@ -80,12 +95,9 @@ class SimConfig:
 
 
 def parse_triple(text: str, what: str) -> tuple[float, float, float]:
-    """'47.39,8.54,488' → floats; ValueError naming the option and the expected form."""
-    parts = [p.strip() for p in text.split(",")]
-    if len(parts) != 3:
-        raise ValueError(f"{what} {text!r}: expected three comma-separated numbers")
-    try:
-        a, b, c = (float(p) for p in parts)
-    except ValueError:
-        raise ValueError(f"{what} {text!r}: expected three comma-separated numbers") from None
+    """'47.39,8.54,488' → finite floats; ValueError naming the option and the expected form."""
+    parts = [decimal(p) for p in text.split(",")]
+    if len(parts) != 3 or any(p is None or not math.isfinite(p) for p in parts):
+        raise ValueError(f"{what} {text!r}: expected three comma-separated finite numbers")
+    a, b, c = (float(p) for p in parts if p is not None)
     return a, b, c

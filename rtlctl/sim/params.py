@@ -18,6 +18,9 @@ from dataclasses import dataclass
 from enum import StrEnum
 from pathlib import Path
 
+from rtlctl.errors import UsageError
+from rtlctl.inputs import loads_json, read_text_file
+
 # MAV_PARAM_TYPE values used by PX4.
 MAV_PARAM_TYPE_INT32 = 6
 MAV_PARAM_TYPE_REAL32 = 9
@@ -165,7 +168,7 @@ class ParamStore:
         self._refuse_next: str | None = None  # "" = any name
         self.save_error: str | None = None  # the last failed write of the params file
         if path is not None:
-            if path.exists():
+            if os.path.lexists(path):  # False, never OSError, for a name too long
                 self._load(path)
             self._values["MAV_SYS_ID"] = float(sysid)  # --sysid wins over a stored value
             try:  # fail at startup (exit 2), not on the first PARAM_SET in flight
@@ -244,18 +247,17 @@ class ParamStore:
         """A file that is not ours is an error, never silently replaced by the defaults."""
         fix = "fix it, or delete it to start from the airframe's defaults"
         try:
-            data = json.loads(path.read_text(encoding="utf-8"))
-        except OSError as exc:
-            raise ValueError(
-                f"--params-file {path}: cannot read it ({exc.strerror or exc}): "
-                "pass a JSON file path"
-            ) from None
+            data = loads_json(read_text_file(path, "--params-file", "pass a JSON file path"))
+        except UsageError as exc:
+            raise ValueError(exc.message) from None
         except ValueError as exc:
             raise ValueError(f"--params-file {path}: not valid JSON ({exc}): {fix}") from None
         if not isinstance(data, dict):
             raise ValueError(f"--params-file {path}: expected a JSON object NAME: value; {fix}")
         for name, value in data.items():
-            if name in self._values and isinstance(value, int | float):
+            if name in self._values and isinstance(value, int | float) and not isinstance(
+                value, bool
+            ) and abs(value) < 1e38:  # finite and a float32; NaN fails the comparison too
                 ptype = self.ptype(name)
                 self._values[name] = float(int(value)) if ptype is ParamType.INT32 else float(value)
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 import re
 
 from rtlctl.errors import UsageError
+from rtlctl.inputs import ascii_int
 
 ACCEPTED_FORMS = (
     "udpin://HOST:PORT, udpout://HOST:PORT, tcpin://HOST:PORT, tcpout://HOST:PORT, "
@@ -16,8 +17,10 @@ ACCEPTED_FORMS = (
 )
 
 _NET_RE = re.compile(r"^(udpin|udpout|tcpin|tcpout)://(?P<host>[^:/]*)(?::(?P<port>[^:/]*))?$")
+_IPV6_RE = re.compile(r"^(udpin|udpout|tcpin|tcpout)://\[[^\]]*\](?::(?P<port>[^:/]*))?$")
+_IPV4_RE = re.compile(r"^[0-9]{1,3}(\.[0-9]{1,3}){3}$", re.ASCII)
 _SERIAL_RE = re.compile(
-    r"^(serial|serial_flowcontrol)://(?P<path>/[^:]+|COM\d+)(?::(?P<baud>[^:]*))?$"
+    r"^(serial|serial_flowcontrol)://(?P<path>/[^:]+|COM[0-9]+)(?::(?P<baud>[^:]*))?$"
 )
 
 
@@ -29,7 +32,12 @@ def _bad(url: str, problem: str, fix: str | None = None) -> UsageError:
 
 
 def _port_ok(port: str | None) -> bool:
-    return port is not None and port.isdigit() and 1 <= int(port) <= 65535
+    number = ascii_int(port) if port is not None else None
+    return number is not None and 1 <= number <= 65535
+
+
+def _ipv4_ok(host: str) -> bool:
+    return bool(_IPV4_RE.match(host)) and all(int(p) <= 255 for p in host.split("."))
 
 
 def validate_connection_url(url: str) -> str:
@@ -37,8 +45,13 @@ def validate_connection_url(url: str) -> str:
     url = url.strip()
     if not url:
         raise _bad(url, "it is empty", "udpin://127.0.0.1:14540")
-    if url.isdigit():
+    if ascii_int(url) is not None:
         raise _bad(url, "a bare port is not a URL", f"udpin://127.0.0.1:{url}")
+    ipv6 = _IPV6_RE.match(url)
+    if ipv6:
+        scheme = url.split("://", 1)[0]
+        port = ipv6.group("port") if _port_ok(ipv6.group("port")) else "14540"
+        raise _bad(url, "MAVSDK 4.1 takes IPv4 addresses only", f"{scheme}://127.0.0.1:{port}")
     legacy = re.match(r"^(udp|tcp)://([^:/]*):(\d+)$", url)
     if legacy:
         scheme, host, port = legacy.groups()
@@ -61,16 +74,30 @@ def validate_connection_url(url: str) -> str:
             raise _bad(url, "MAVSDK 4.1 needs a host before the port", fix)
         if not _port_ok(port):
             raise _bad(url, "the port must be a number 1-65535", f"{scheme}://{host}:14540")
+        if (scheme in ("udpin", "tcpin") or host.lower() == "localhost") and not _ipv4_ok(host):
+            what = "of this machine " if scheme in ("udpin", "tcpin") else ""
+            raise _bad(
+                url,
+                f"MAVSDK 4.1 needs a numeric IPv4 address {what}(a.b.c.d), not {host!r}",
+                f"{scheme}://127.0.0.1:{port}",
+            )
         return url
     serial = _SERIAL_RE.match(url)
     if serial:
         baud = serial.group("baud")
-        if baud is not None and not (baud.isdigit() and int(baud) > 0):
+        baud_n = ascii_int(baud) if baud is not None else None
+        if baud is not None and not (baud_n is not None and 0 < baud_n <= 10_000_000):
             fix = f"serial://{serial.group('path')}:57600"
             raise _bad(url, "the baud rate must be a number", fix)
         return url
     if url.startswith("serial://") and not url.startswith("serial:///"):
         raise _bad(url, "a serial device path starts with '/'", "serial:///dev/ttyUSB0:57600")
+    if re.match(r"^serial(_flowcontrol)?:", url):
+        device = url.split(":", 1)[1].lstrip("/").split(":")[0] or "dev/ttyUSB0"
+        fix = f"serial://{device}:57600" if re.match(r"^COM[0-9]+$", device) else (
+            f"serial:///{device}:57600"
+        )
+        raise _bad(url, "a serial URL is serial:// followed by the device path", fix)
     if "://" not in url:
         raise _bad(url, "it has no scheme", f"udpin://{url}" if ":" in url else None)
     scheme = url.split("://", 1)[0]
