@@ -20,6 +20,15 @@ if ! mkdir -p "$reports" 2>/dev/null; then
   echo "NO-GO: cannot create the report folder $reports; set RTLCTL_REPORTS to a writable folder"
   exit 2
 fi
+# Prove every report file writable before anything goes to the vehicle (exit 2 = nothing sent):
+# a probe file created and removed in the folder, and each existing report a writable file.
+probe="$(mktemp "$reports/.rtlctl-probe-XXXXXX" 2>/dev/null)" && rm -f "$probe" || probe=""
+for f in set-params.log preflight.txt preflight.xml check.log; do
+  if [ -z "$probe" ] || [ -d "$reports/$f" ] || { [ -e "$reports/$f" ] && [ ! -w "$reports/$f" ]; }; then
+    echo "NO-GO: cannot write $reports/$f; set RTLCTL_REPORTS to a writable folder"
+    exit 2
+  fi
+done
 
 "$rtlctl" set-params "$profile" --yes >"$reports/set-params.log" 2>&1
 rc=$?

@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any
 
 from rtlctl.errors import RefusedError, TimeoutError_, UsageError
 from rtlctl.monitor import distance_to
+from rtlctl.record import check_path
 from rtlctl.returning import ReturnRequest, run_return
 from rtlctl.returnlogic import offset_deg
 from rtlctl.snapshot import GeoPoint
@@ -58,6 +59,8 @@ def check_demo(req: DemoRequest) -> None:
         )
     if not 1.0 <= req.speedup <= 50.0:
         raise UsageError(f"--speedup {req.speedup:g}: give a value from 1 to 50")
+    if req.record is not None:
+        check_path(req.record)  # before the simulator starts: exit 2 means nothing flew
 
 
 def _say(req: DemoRequest, text: str) -> None:

@@ -17,6 +17,7 @@ from typing import Any, TextIO
 
 from rtlctl.errors import UsageError
 from rtlctl.monitor import MonitorState
+from rtlctl.outpaths import ensure_writable
 from rtlctl.returnlogic import ned_from
 from rtlctl.snapshot import GeoPoint
 
@@ -101,9 +102,7 @@ def check_path(path: Path) -> None:
             f"--record {path}: unknown format {suffix or '(no extension)'!r}; name the file "
             "*.csv for CSV or *.jsonl for JSON lines"
         )
-    parent = path.parent if str(path.parent) else Path(".")
-    if not parent.is_dir():
-        raise UsageError(f"--record {path}: folder {parent} does not exist; create it first")
+    ensure_writable(path, "--record", "flight.csv")
 
 
 class Recorder:

@@ -14,6 +14,7 @@ from pathlib import Path
 
 from rtlctl.checklist.result import CheckReport, Status
 from rtlctl.errors import UsageError
+from rtlctl.outpaths import ensure_writable
 
 
 def junit_xml(report: CheckReport) -> str:
@@ -65,21 +66,7 @@ def _umask_mode() -> int:
 
 def check_writable(path: str | Path) -> None:
     """Before connecting: a report that cannot be written must not cost the crew a whole run."""
-    target = Path(path)
-    folder = target.parent if str(target.parent) else Path(".")
-    if not folder.is_dir():
-        raise UsageError(f"--junit {path}: folder {folder} does not exist; create it first")
-    if target.is_dir():
-        raise UsageError(f"--junit {path} is a folder; give a file name such as report.xml")
-    try:  # really try: permissions alone do not tell (root, read-only mounts, /proc)
-        fd, probe = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=folder)
-        os.close(fd)
-        os.unlink(probe)
-    except OSError as exc:
-        raise UsageError(
-            f"--junit {path}: folder {folder} is not writable ({exc.strerror or exc}); "
-            "give another path"
-        ) from None
+    ensure_writable(path, "--junit", "report.xml")
 
 
 def write_junit(path: str | Path, report: CheckReport) -> None:

@@ -139,7 +139,10 @@ def _number(
         x = as_number(value) if isinstance(node, yaml.ScalarNode) else None
         if x is None:
             raise where.fail(f"expected a number, got {_kind(node)}")
-        if not math.isfinite(x):
+        if math.isinf(x):
+            limit = f"≤ {high:g}" if high is not None else "a finite number"
+            raise where.fail(f"{_kind(node)} is too large; it must be {limit}")
+        if math.isnan(x):
             raise where.fail(f"expected a finite number, got {_kind(node)}")
         if low is not None and (x < low or (low_open and x == low)):
             raise where.fail(f"{x:g} is too small; it must be {'>' if low_open else '≥'} {low:g}")

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import functools
+from typing import Any
+
 import typer
 
 app = typer.Typer(
@@ -56,12 +59,24 @@ _UsageError: type[Exception] = next(
 )
 
 
-def main() -> None:
-    """Entry point: click's usage errors become one line too, like every other rtlctl error."""
+@functools.cache
+def _click_command() -> Any:
+    """What `app()` builds on every call (all commands' signatures); built once per process."""
+    return typer.main.get_command(app)
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Entry point: click's usage errors become one line too, like every other rtlctl error.
+
+    `argv` (default: sys.argv) lets tests run the very path a shell runs, in-process.
+    """
     import sys
 
     try:
-        code = app(standalone_mode=False)
+        if argv is None:
+            code = _click_command().main(standalone_mode=False)
+        else:
+            code = _click_command().main(args=argv, prog_name="rtlctl", standalone_mode=False)
     except _UsageError as exc:
         ctx = getattr(exc, "ctx", None)
         if type(exc).__name__ == "NoArgsIsHelpError" and ctx is not None:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import sys
 from pathlib import Path
 from typing import Annotated, Any
@@ -265,9 +264,9 @@ def get_params(
     async def body() -> int:
         file_format = _format_for(output, fmt) if (output or fmt) else None
         if output is not None:
-            directory = os.path.dirname(output) or "."
-            if not os.path.isdir(directory):
-                raise UsageError(f"-o {output}: directory {directory} does not exist")
+            from rtlctl.outpaths import ensure_writable
+
+            ensure_writable(output, "-o", "field.params")
         info, rows, missing = await run_get_params(connect, timeout, all_params)
         if file_format is not None:
             text = dump(file_format, [ExportRow(r.name, r.type, r.value, r.unit, r.description)

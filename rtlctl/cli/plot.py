@@ -11,6 +11,7 @@ from rtlctl.cli import app
 from rtlctl.cli.plan import profile_values
 from rtlctl.cli.runner import run_command
 from rtlctl.errors import UsageError
+from rtlctl.outpaths import ensure_writable
 from rtlctl.planning import parse_airframe, parse_rule, profile_points, return_params_for
 from rtlctl.plot import Recording
 from rtlctl.returnlogic import Airframe, Plan, Rule, plan_return
@@ -58,6 +59,7 @@ def plot_command(
         out = Path(output) if output else Path(recording).with_suffix(".png")
         if out.suffix.lower() != ".png":
             raise UsageError(f"-o {out}: rtlctl plot writes PNG; name the file *.png")
+        ensure_writable(out, "-o", "return.png")
         plotting.load_matplotlib()  # fail early (exit 2) before reading a large file
         rec = plotting.read_recording(recording)
         start = plotting.return_start(rec)
