@@ -21,11 +21,20 @@ HELP = (
 )
 
 
-def _num(text: str) -> float:
+def _num(text: str, low: float = -3.4e38, high: float = 3.4e38) -> float:
+    """A finite number within [low, high] (default: what a float32 parameter holds)."""
     value = float(text)
-    if not math.isfinite(value):
+    if not (math.isfinite(value) and low <= value <= high):
         raise ValueError(text)
     return value
+
+
+def _int(text: str, low: int, high: int) -> int:
+    """ASCII digits within [low, high]: the value goes into a packed MAVLink field."""
+    t = text.strip().lstrip("+")
+    if not (t.isascii() and t.lstrip("-").isdigit() and len(t) <= 12 and low <= int(t) <= high):
+        raise ValueError(text)
+    return int(t)
 
 
 def run_control(sim: Simulator, line: str) -> str:
@@ -52,7 +61,7 @@ def run_control(sim: Simulator, line: str) -> str:
             ap.set_battery(pct)
             return f"ok battery {ap.battery_pct:g}"
         if cmd == "gps":
-            fix, sats, hdop = int(args[0]), int(args[1]), _num(args[2])
+            fix, sats, hdop = _int(args[0], 0, 8), _int(args[1], 0, 255), _num(args[2], 0, 100)
             if sim.cfg.no_gps:
                 return "error gps: started with --no-gps"
             ap.gps.fix_type, ap.gps.satellites, ap.gps.hdop = fix, sats, hdop
@@ -73,7 +82,8 @@ def run_control(sim: Simulator, line: str) -> str:
             if name not in sim.params:
                 return f"error unknown parameter {name}"
             if len(args) > 1:
-                sim.params.set(name, _num(args[1]))
+                int32 = sim.params.ptype(name).value == "INT32"
+                sim.params.set(name, _num(args[1], -(2**31), 2**31 - 1) if int32 else _num(args[1]))
             return f"param {name} {sim.params.format(name)}"
         if cmd == "help":
             return "ok " + HELP
