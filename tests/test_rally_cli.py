@@ -16,6 +16,7 @@ from typing import Any
 
 import pytest
 
+from tests.cli_inproc import run_inproc
 from tests.conftest import REPO, SimProcess, free_udp_port
 from tests.mission_raw_gcs import RawGcs, rally_item
 
@@ -159,10 +160,10 @@ def test_bad_files_exit_2_and_upload_nothing(sim_factory: SimFactory, tmp_path: 
     sim = sim_factory()
     sim.send("rally 47.3990,8.5460,35,3")
     cases = _bad_files(tmp_path)
-    for name, (path, expect) in cases.items():
-        proc = rtlctl("rally", "set", str(path), "--yes", "-c", sim.connect_url, "-t", "5")
-        assert proc.returncode == 2, (name, proc.stderr)
-        assert expect in one_line_error(proc), (name, proc.stderr)
+    for name, (path, expect) in cases.items():  # in-process: these stop before connecting
+        run = run_inproc(["rally", "set", str(path), "--yes", "-c", sim.connect_url, "-t", "5"])
+        assert run.code == 2 and run.is_one_line_error(), (name, run.stderr, run.traceback)
+        assert expect in run.stderr, (name, run.stderr)
     # a point from home needs the vehicle's home: exit 2 after connecting, still nothing sent
     rel = tmp_path / "rel.yaml"
     rel.write_text("points:\n  - {north_m: 100, east_m: 0, up_m: 30}\n")
