@@ -8,8 +8,11 @@ runs. The CLI only parses options and renders what comes back.
 
 from __future__ import annotations
 
+import asyncio
+import time
 from collections.abc import Awaitable, Callable, Sequence
 from dataclasses import dataclass, field
+from typing import TypeVar
 
 from rtlctl.errors import LinkLostError, RefusedError, UsageError
 from rtlctl.params.session import release_of
@@ -26,30 +29,49 @@ from rtlctl.vehicle import Vehicle, VehicleInfo, connect
 from rtlctl.vehicle import mission as vmission
 from rtlctl.waypoints import RallyPoint
 
+T = TypeVar("T")
 HOME_WAIT_S = 2.0
+RETRY_MIN_LEFT_S = 0.5  # not worth starting a transfer again with less time than this
 _PROBE_HOME: Home = (0.0, 0.0, 0.0)  # only to range-check points given from home, offline
 
 
 class VehicleRallyIO:
-    """`RallyIO` over MAVSDK's MissionRaw, every transfer bounded by `timeout_s`."""
+    """`RallyIO` over MAVSDK's MissionRaw. Each operation keeps trying for `timeout_s`: MAVSDK
+    gives a transfer up after a few lost messages (measured: often at 20 % loss and 100 ms),
+    and both a download and a re-upload of the same list are safe to repeat."""
 
     def __init__(self, vehicle: Vehicle, timeout_s: float) -> None:
         self.vehicle = vehicle
         self.timeout_s = timeout_s
+        self.retries = 0  # transfers started again after a timeout (for the bench)
+
+    async def _retrying(self, what: str, make: Callable[[], Awaitable[T]]) -> T:
+        deadline = time.monotonic() + self.timeout_s
+        while True:
+            left = deadline - time.monotonic()
+            try:
+                result: T = await vmission.with_deadline(make(), max(left, 0.1), what)
+                return result
+            except vmission.MissionLinkLostError:
+                if deadline - time.monotonic() < RETRY_MIN_LEFT_S:
+                    raise
+            except vmission.MissionRefusedError as exc:
+                if exc.result != "BUSY" or deadline - time.monotonic() < RETRY_MIN_LEFT_S:
+                    raise
+                await asyncio.sleep(0.5)  # MAVSDK still finishing an abandoned transfer
+            self.retries += 1
 
     async def download(self) -> tuple[RallyPoint, ...]:
-        points: tuple[RallyPoint, ...] = await vmission.with_deadline(
-            vmission.download_rally_points(self.vehicle), self.timeout_s,
-            "reading the rally points")
-        return points
+        return await self._retrying(
+            "reading the rally points", lambda: vmission.download_rally_points(self.vehicle))
 
     async def upload(self, points: Sequence[RallyPoint]) -> None:
-        if points:
-            await vmission.with_deadline(
-                vmission.upload_rally_points(self.vehicle, points), self.timeout_s,
-                "writing the rally points")
-        else:
+        if not points:
             await vmission.clear_rally_points(self.vehicle, self.timeout_s)
+            return
+        await self._retrying(
+            "writing the rally points",
+            lambda: vmission.upload_rally_points(self.vehicle, points))
 
 
 @dataclass
