@@ -103,6 +103,7 @@ class VehicleProbe:
         self._info = info
         self._timeout_s = timeout_s
         self._params: dict[str, float] | None = None
+        self._stored: StoredPlaces | None = None
 
     def snapshot(self) -> Snapshot:
         return self._vehicle.snapshot()
@@ -114,6 +115,18 @@ class VehicleProbe:
         if self._params is None:
             self._params = await read_plan_params(self._vehicle, self._info, self._timeout_s)
         return self._params
+
+    async def stored_places(self) -> tuple[tuple[RallyPoint, ...], Mission | None]:
+        """The rally points and mission RTL_TYPE reads, downloaded once (read-only)."""
+        if self._stored is None:
+            from rtlctl.planning import rtl_type_of
+
+            if self._info.autopilot != "PX4":
+                self._stored = StoredPlaces()
+            else:
+                rtl_type = rtl_type_of(await self.plan_params())
+                self._stored = await read_stored_places(self._vehicle, rtl_type, self._timeout_s)
+        return self._stored.rally_points, self._stored.mission
 
     async def return_support(self) -> ReturnSupport:
         """The autopilot's mode list first (read-only: REQUEST_MESSAGE), then the heuristic."""

@@ -32,6 +32,7 @@ from rtlctl.returnlogic import (
     Speeds,
     haversine_m,
     ned_from,
+    offset_deg,
     plan_return,
     release_from_version,
     rule_for_version,
@@ -423,8 +424,18 @@ def report_from_offset(
     vehicle_params: Mapping[str, float],
     *,
     rule_override: Rule | None = None,
+    home: GeoPoint | None = None,
+    rally_points: tuple[RallyPoint, ...] = (),
+    mission: Mission | None = None,
 ) -> PlanReport:
-    """The vehicle's rule and parameters, but a return started at `offset` (N, E, UP from home)."""
+    """The vehicle's rule and parameters, but a return started at `offset` (N, E, UP from home);
+    with `home`, to the destination PX4 would pick from there among the rally points and
+    mission given."""
+    places = None
+    if home is not None:
+        lat, lon = offset_deg(home.lat_deg, home.lon_deg, offset[0], offset[1])
+        vehicle = GeoPoint(lat, lon, home.alt_amsl_m + offset[2])
+        places = Places(home, vehicle, rally_points, mission)
     return build_report(
         start=start_from_offset(*offset),
         facts=facts,
@@ -433,6 +444,7 @@ def report_from_offset(
         vehicle_params=vehicle_params,
         profile_params=None,
         rule_override=rule_override,
+        places=places,
     )
 
 

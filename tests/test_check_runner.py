@@ -47,6 +47,8 @@ class FakeProbe:
                                                                    True)]))  # type: ignore[call-overload]
         self.applied: list[Path] = []
         self.refuse_apply = bool(kw.get("refuse_apply", False))
+        self.rally = tuple(kw.get("rally", ()))  # type: ignore[call-overload]
+        self.mission = kw.get("mission")
         self.facts_ = VehicleFacts("PX4", version_for_release(1, 16, 0), Airframe.MC)
 
     def snapshot(self) -> Snapshot:
@@ -64,6 +66,9 @@ class FakeProbe:
 
     async def compare_profile(self, profile: Path) -> list[ParamRow]:
         return self.rows
+
+    async def stored_places(self):  # type: ignore[no-untyped-def]
+        return self.rally, self.mission
 
     async def apply_profile(self, profile: Path) -> str:
         if self.refuse_apply:

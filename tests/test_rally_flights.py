@@ -10,6 +10,7 @@ import json
 import math
 import subprocess
 import sys
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -138,7 +139,9 @@ def test_mission_landing_rtl_type_1_flies_it_as_planned(sim_factory) -> None:
     )
 
 
-def test_frame_6_rally_point_named_refused_and_hovers_when_accepted(sim_factory) -> None:
+def test_frame_6_rally_point_named_refused_and_hovers_when_accepted(
+    sim_factory, tmp_path: Path
+) -> None:
     sim = sim_factory(start=(150, 0, 20), speedup=10)
     lat, lon = ll(90, 0)
     with RawGcs(sim.gcs_port) as gcs:
@@ -146,6 +149,12 @@ def test_frame_6_rally_point_named_refused_and_hovers_when_accepted(sim_factory)
     proc = rtlctl("plan", "--connect", sim.connect_url)
     assert proc.returncode == 0, proc.stderr
     assert "WARNING:         rally point 1 is stored in frame 6" in proc.stdout
+
+    checks = tmp_path / "pre.yaml"
+    checks.write_text("name: pre\nsteps:\n  - return_available\n  - destination\n")
+    proc = rtlctl("check", str(checks), "--yes", "--connect", sim.connect_url)
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    assert proc.stdout.count("rally point 1 is stored in frame 6") >= 2
 
     mark = sim.mark()
     proc = rtlctl("return", "--yes", "--connect", sim.connect_url)

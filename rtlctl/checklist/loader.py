@@ -33,6 +33,7 @@ from rtlctl.checklist.model import (
     ReturnAvailableStep,
     Step,
 )
+from rtlctl.destination import DestinationKind
 from rtlctl.errors import UsageError
 from rtlctl.inputs import (
     MAX_DISTANCE_M,
@@ -219,6 +220,15 @@ def _rule(node: yaml.Node, where: _Where) -> Rule:
         raise where.fail(f"{_kind(node)} is not a rule; use one of {names}") from None
 
 
+def _destination_kind(node: yaml.Node, where: _Where) -> DestinationKind:
+    text = str(_scalar(node)).strip().lower() if isinstance(node, yaml.ScalarNode) else ""
+    try:
+        return DestinationKind(text)
+    except ValueError:
+        names = ", ".join(k.value for k in DestinationKind)
+        raise where.fail(f"{_kind(node)} is not a destination; use one of {names}") from None
+
+
 def _offset(node: yaml.Node, where: _Where) -> tuple[float, float, float]:
     """`[150, 0, 20]` or "150,0,20": north, east, up in metres from home."""
     items: list[Any]
@@ -273,6 +283,11 @@ FIELDS: dict[str, dict[str, _Field]] = {
         "from": _Field(_offset, attr="start_offset"),
     },
     "return_available": {"allow_fallback": _Field(_bool)},
+    "destination": {
+        "expect": _Field(_destination_kind),
+        "rule": _Field(_rule),
+        "from": _Field(_offset, attr="start_offset"),
+    },
     "link": {"max_heartbeat_age_s": _Field(_SECONDS_POS), "max_loss_percent": _Field(_PERCENT)},
     "mode": {"expected": _Field(_modes, required=True)},
     "armed": {"expected": _Field(_bool, required=True)},
@@ -295,6 +310,7 @@ SHORTHAND: dict[str, str] = {
     "confirm": "question",
     "wait": "seconds",
     "return_available": "allow_fallback",
+    "destination": "expect",
 }
 
 # At least one of these must be given (a step that checks nothing would always pass).

@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 from pathlib import Path
 
+from rtlctl.destination import DestinationKind
 from rtlctl.returnlogic import Rule
 from rtlctl.snapshot import FlightMode
 
@@ -78,6 +79,16 @@ class ReturnAltitudeStep(Step):
 
 
 @dataclass(frozen=True, kw_only=True)
+class DestinationStep(Step):
+    """Where Return goes (issue 10 item 8): home, a rally point or the mission landing, from
+    where the vehicle is or from `from: [N, E, UP]`; fails on a destination PX4 cannot use."""
+
+    expect: DestinationKind | None = None  # None: only that the destination is usable
+    rule: Rule | None = None
+    start_offset: tuple[float, float, float] | None = None
+
+
+@dataclass(frozen=True, kw_only=True)
 class ReturnAvailableStep(Step):
     allow_fallback: bool = True  # false: the autopilot's own Return is required
 
@@ -131,6 +142,7 @@ STEP_TYPES: dict[str, type[Step]] = {
     "params": ParamsStep,
     "return_altitude": ReturnAltitudeStep,
     "return_available": ReturnAvailableStep,
+    "destination": DestinationStep,
     "link": LinkStep,
     "mode": ModeStep,
     "armed": ArmedStep,

@@ -11,9 +11,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from rtlctl.checklist.model import ReturnAltitudeStep, ReturnAvailableStep
+from rtlctl.checklist.model import DestinationStep, ReturnAltitudeStep, ReturnAvailableStep
 from rtlctl.checklist.result import Outcome, outcome
-from rtlctl.planning import PlanReport
+from rtlctl.planning import PlanReport, destination_to_dict
 from rtlctl.snapshot import Snapshot
 
 EVIDENCE_MODES = "available_modes"  # the autopilot's AVAILABLE_MODES list
@@ -124,11 +124,49 @@ def check_return_altitude(
     return outcome(fails, measured, exp, m_txt, ", ".join(exp_txt))
 
 
+def check_destination(
+    step: DestinationStep, report: PlanReport | None, why_not: str = ""
+) -> Outcome:
+    """Where Return would go from the step's start, against `expect`; a destination PX4 cannot
+    use (a rally point in frame 6, RTL_TYPE 2 with no mission) fails whatever is expected."""
+    exp: dict[str, object] = {}
+    exp_txt = "a destination PX4 can use"
+    if step.expect is not None:
+        exp["expect"] = step.expect.value
+        exp_txt = f"{step.expect.value}, usable by PX4"
+    if step.start_offset is not None:
+        exp["from"] = list(step.start_offset)
+    dest = report.destination if report is not None else None
+    if report is None or dest is None:
+        return outcome(
+            [why_not or "cannot tell where Return would go (no position or home)"],
+            {"destination": None}, exp, "—", exp_txt,
+        )
+    fails: list[str] = []
+    if dest.hazard is not None:
+        fails.append(dest.hazard)
+    if step.expect is not None and dest.kind is not step.expect:
+        fails.append(f"Return would go to {dest.label}, not {step.expect.value}: {dest.reason}")
+    origin = "from here"
+    if step.start_offset is not None:
+        n, e, up = step.start_offset
+        origin = f"from N {n:g} m, E {e:g} m, {up:g} m up"
+    m_txt = f"{dest.label} {origin} ({dest.reason})"
+    return outcome(
+        fails, {"destination": destination_to_dict(dest)}, exp, m_txt, exp_txt,
+        ok_message=f"Return goes to {dest.label} {origin}: {dest.reason}",
+    )
+
+
 def check_return_available(
-    step: ReturnAvailableStep, support: ReturnSupport, snap: Snapshot | None = None
+    step: ReturnAvailableStep,
+    support: ReturnSupport,
+    snap: Snapshot | None = None,
+    hazard: str | None = None,
 ) -> Outcome:
     """Available = someone can fly it now: PX4 rejects Return (and the fallback refuses) without a
-    global position and a home, so those are part of the verdict."""
+    global position and a home, so those are part of the verdict; so is a destination PX4
+    cannot use (`hazard`: a rally point in frame 6, RTL_TYPE 2 with no mission)."""
     missing = []
     if snap is not None:
         missing = [w for w, v in (("position", snap.position), ("home", snap.home)) if v is None]
@@ -149,6 +187,15 @@ def check_return_available(
             measured,
             expected,
             f"no {' and no '.join(missing)}",
+            exp_txt,
+        )
+    measured["destination_hazard"] = hazard
+    if support.has_return and hazard is not None:
+        return outcome(
+            [f"Return would not come back: {hazard}"],
+            measured,
+            expected,
+            f"Return: {support.return_basis}; its destination is unusable",
             exp_txt,
         )
     if support.has_return:

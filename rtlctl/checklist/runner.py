@@ -20,6 +20,7 @@ from rtlctl.checklist.model import (
     BatteryStep,
     Checklist,
     ConfirmStep,
+    DestinationStep,
     GpsStep,
     HomeStep,
     LinkStep,
@@ -34,6 +35,7 @@ from rtlctl.checklist.params_check import ParamRow, check_params
 from rtlctl.checklist.result import CheckReport, Outcome, Status, StepResult, outcome
 from rtlctl.checklist.return_checks import (
     ReturnSupport,
+    check_destination,
     check_return_altitude,
     check_return_available,
 )
@@ -46,8 +48,10 @@ from rtlctl.checklist.state_checks import (
     check_mode,
 )
 from rtlctl.errors import RtlctlError
-from rtlctl.planning import VehicleFacts, report_from_offset, report_from_snapshot
+from rtlctl.planning import PlanReport, VehicleFacts, report_from_offset, report_from_snapshot
+from rtlctl.returnlogic import Rule
 from rtlctl.snapshot import Snapshot
+from rtlctl.waypoints import Mission, RallyPoint
 
 
 class Probe(Protocol):
@@ -64,6 +68,10 @@ class Probe(Protocol):
         ...
 
     async def compare_profile(self, profile: Path) -> list[ParamRow]: ...
+
+    async def stored_places(self) -> tuple[tuple[RallyPoint, ...], Mission | None]:
+        """The rally points and mission RTL_TYPE reads (read-only downloads)."""
+        ...
 
     async def apply_profile(self, profile: Path) -> str:
         """All-or-nothing upload; returns a one-line summary, raises RtlctlError if refused."""
@@ -97,7 +105,22 @@ async def evaluate(step: Step, probe: Probe) -> Outcome:
     if isinstance(step, ArmedStep):
         return check_armed(step, probe.snapshot())
     if isinstance(step, ReturnAvailableStep):
-        return check_return_available(step, await probe.return_support(), probe.snapshot())
+        snap = probe.snapshot()
+        hazard = None
+        try:
+            report = await _destination_report(probe, None, None)
+            hazard = None if report is None or report.destination is None else (
+                report.destination.hazard
+            )
+        except RtlctlError:
+            hazard = None  # no position or home: the step says so itself
+        return check_return_available(step, await probe.return_support(), snap, hazard)
+    if isinstance(step, DestinationStep):
+        try:
+            report = await _destination_report(probe, step.start_offset, step.rule)
+        except RtlctlError as exc:
+            return check_destination(step, None, exc.message)
+        return check_destination(step, report)
     if isinstance(step, ReturnAltitudeStep):
         snap = probe.snapshot()
         facts = await probe.facts()
@@ -113,6 +136,26 @@ async def evaluate(step: Step, probe: Probe) -> Outcome:
             return check_return_altitude(step, None, exc.message)
         return check_return_altitude(step, report)
     raise TypeError(f"not a measurable step: {step!r}")  # the loader never builds one
+
+
+async def _destination_report(
+    probe: Probe, start_offset: tuple[float, float, float] | None, rule: Rule | None
+) -> PlanReport | None:
+    """The plan to the destination PX4 picks, from here or from `start_offset`."""
+    snap = probe.snapshot()
+    facts = await probe.facts()
+    params = await probe.plan_params()
+    rally, mission = await probe.stored_places()
+    if start_offset is not None:
+        if snap.home is None:
+            return None
+        return report_from_offset(
+            start_offset, facts, params, rule_override=rule, home=snap.home,
+            rally_points=rally, mission=mission,
+        )
+    return report_from_snapshot(
+        snap, facts, params, rule_override=rule, rally_points=rally, mission=mission
+    )
 
 
 async def _params(step: ParamsStep, probe: Probe) -> Outcome:

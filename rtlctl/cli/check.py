@@ -53,7 +53,7 @@ def check_command(
 
     \b
     Step types: gps, home, battery, params, return_altitude, return_available,
-    link, mode, armed, confirm, wait (see examples/checklists/ and the README).
+    destination, link, mode, armed, confirm, wait (examples/checklists/, README).
 
     \b
     Exit codes: 0 all steps passed (warnings allowed); 1 a step failed;
