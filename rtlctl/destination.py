@@ -297,6 +297,21 @@ NO_MISSION_HAZARD = (
 )
 
 
+def stored_hazard(
+    rule: Rule, rtl_type: int, rally_points: Sequence[RallyPoint], mission: Mission | None
+) -> str | None:
+    """What makes Return unusable whatever the position: a rally point in a frame PX4's Return
+    cannot read (when RTL_TYPE reads rally points), or RTL_TYPE 2/4 (v1.14+) with no mission."""
+    if _rally_uses(rule, rtl_type):
+        hazard = unsafe_rally_hazard(rally_points)
+        if hazard is not None:
+            return hazard
+    mission_path = rtl_type in (2, 4) and rule not in (Rule.PX4_1_11, Rule.PX4_1_13)
+    if mission_path and (mission is None or not mission.items):
+        return NO_MISSION_HAZARD.format(t=rtl_type)
+    return None
+
+
 def _rally_uses(rule: Rule, rtl_type: int) -> bool:
     """Whether this RTL_TYPE looks at rally points at all."""
     if rule in (Rule.PX4_1_11, Rule.PX4_1_13):

@@ -150,6 +150,14 @@ def test_frame_6_rally_point_named_refused_and_hovers_when_accepted(
     assert proc.returncode == 0, proc.stderr
     assert "WARNING:         rally point 1 is stored in frame 6" in proc.stdout
 
+    proc = rtlctl("status", "--json", "--connect", sim.connect_url)
+    assert proc.returncode == 0, proc.stderr
+    status = json.loads(proc.stdout)["destination"]
+    assert status["unsafe_rally_points"] == [1]
+    assert status["hazard"].startswith("rally point 1 is stored in frame 6")
+    proc = rtlctl("status", "--connect", sim.connect_url)
+    assert "WARNING: rally point 1 is stored in frame 6" in proc.stderr
+
     checks = tmp_path / "pre.yaml"
     checks.write_text("name: pre\nsteps:\n  - return_available\n  - destination\n")
     proc = rtlctl("check", str(checks), "--yes", "--connect", sim.connect_url)

@@ -131,12 +131,53 @@ def render_table(report: dict[str, Any], console: Console) -> None:
     for name in report["rtl_params_missing"]:
         ptable.add_row(name, "—", "not on this autopilot")
     console.print(ptable)
+    dest = report.get("destination")
+    if dest is not None:
+        rally = dest["rally_points"]
+        items = dest["mission_items"]
+        console.print(
+            f"Return destinations: RTL_TYPE {dest['rtl_type']}; "
+            f"rally points {'not read (unused)' if rally is None else rally}; "
+            f"mission {'not read (unused)' if items is None else f'{items} items'}"
+            + (", with a landing" if dest["mission_landing"] else "")
+        )
 
 
 async def _read_params(vehicle: Any) -> tuple[dict[str, dict[str, Any]], list[str]]:
     values, missing = await vehicle.read_params(STATUS_PARAMS)
     params = {n: {"value": p.value, "type": p.type} for n, p in values.items()}
     return params, missing
+
+
+async def _destination(vehicle: Any, info: Any, timeout_s: float) -> dict[str, Any] | None:
+    """RTL_TYPE, what it reads on the vehicle and whether PX4 can use it (issue 10 item 7)."""
+    if info.autopilot != "PX4":
+        return None
+    from rtlctl.destination import stored_hazard
+    from rtlctl.gather import read_stored_places
+    from rtlctl.planning import needs_mission, needs_rally_points
+    from rtlctl.returnlogic import Rule, rule_for_version
+
+    values, _missing = await vehicle.read_params(("RTL_TYPE",))
+    if "RTL_TYPE" not in values:
+        return None
+    rtl_type = round(float(values["RTL_TYPE"].value))
+    stored = await read_stored_places(vehicle, rtl_type, timeout_s)
+    rule = rule_for_version(info.flight_sw_version or 0) or Rule.PX4_1_16
+    mission = stored.mission
+    return {
+        "rtl_type": rtl_type,
+        "rally_points": len(stored.rally_points) if needs_rally_points(rtl_type) else None,
+        "unsafe_rally_points": [
+            i + 1 for i, p in enumerate(stored.rally_points) if not p.return_safe
+        ],
+        "mission_items": (
+            None if not needs_mission(rtl_type) else (0 if mission is None else len(mission.items))
+        ),
+        "mission_landing": None if mission is None else mission.has_landing,
+        "hazard": stored_hazard(rule, rtl_type, stored.rally_points, mission),
+        "notes": list(stored.notes),
+    }
 
 
 async def _status(url: str, timeout_s: float) -> dict[str, Any]:
@@ -146,7 +187,9 @@ async def _status(url: str, timeout_s: float) -> dict[str, Any]:
         info, (params, missing), _ = await asyncio.gather(
             vehicle.info(), _read_params(vehicle), vehicle.wait_for_telemetry(TELEMETRY_WAIT_S)
         )
-        return build_report(vehicle.url, info, vehicle.snapshot(), params, missing)
+        report = build_report(vehicle.url, info, vehicle.snapshot(), params, missing)
+        report["destination"] = await _destination(vehicle, info, timeout_s)
+        return report
 
 
 @app.command()
@@ -170,6 +213,9 @@ def status(
             typer.echo(json.dumps(report, indent=2))
         else:
             render_table(report, Console())
+            hazard = (report.get("destination") or {}).get("hazard")
+            if hazard:
+                typer.echo(f"WARNING: {hazard}", err=True)
         return 0
 
     run_command(body)
