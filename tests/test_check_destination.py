@@ -37,7 +37,7 @@ def results(report: object) -> list[object]:
 
 
 async def test_destination_from_where_the_survey_ends(tmp_path: Path) -> None:
-    """"From where the survey ends, this plane will return to the mission landing"."""
+    """ "From where the survey ends, this plane will return to the mission landing"."""
     probe = FakeProbe(mission=landing(0, 900))
     probe.params["RTL_TYPE"] = 1
     steps = "  - destination: {expect: mission_land, from: [600, 600, 60]}\n"
