@@ -24,7 +24,10 @@ from rtlctl.rally.validate import mismatch
 from rtlctl.waypoints import RallyPoint
 
 BUSY_RETRY_S = 6.0  # PX4 stays busy up to 5 s after a transfer whose last ack was lost
-BUSY_RESULTS = frozenset({"ERROR", "BUSY"})
+# Answers that mean "a transfer got in the way", not "no": PX4 acks a repeated MISSION_COUNT
+# during an upload with ERROR and stays in that upload until its 5 s timeout (MAVSDK reports
+# PROTOCOL_ERROR or ERROR); seen at 20 % loss. Refusals proper (DENIED, NO_SPACE) are final.
+BUSY_RESULTS = frozenset({"ERROR", "BUSY", "PROTOCOL_ERROR", "INVALID_SEQUENCE"})
 
 
 class RallyIO(Protocol):
@@ -82,8 +85,8 @@ class RallyReport:
 
 async def upload_retrying_busy(io: RallyIO, points: Sequence[RallyPoint],
                                budget_s: float = BUSY_RETRY_S) -> None:
-    """Upload; an ERROR/BUSY answer (PX4 still busy with an earlier transfer) is retried once a
-    second for `budget_s`. DENIED, NO_SPACE and the rest are final."""
+    """Upload; a BUSY_RESULTS answer (PX4 still busy with an earlier transfer) is retried once
+    a second for `budget_s`. DENIED, NO_SPACE and the rest are final."""
     deadline = time.monotonic() + budget_s
     while True:
         try:
