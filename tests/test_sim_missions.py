@@ -88,7 +88,7 @@ def test_partial_upload_is_re_requested_then_abandoned(
         gcs.send(M.MAVLink_mission_item_int_message(
             gcs.target, 1, 0, it.frame, it.command, 0, 1, 0, 0, 0, 0, it.x, it.y, it.z, RALLY))
         seen = 0
-        while seen < 2:  # PX4 re-requests the awaited item every 250 ms of silence
+        while seen < 2:  # PX4 re-requests the awaited item every 500 ms of silence
             req = gcs.recv(["MISSION_REQUEST_INT"], 5.0)
             assert req is not None, "the sim never re-requested item 1"
             if req.seq == 1:

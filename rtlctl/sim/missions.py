@@ -2,7 +2,7 @@
 
 Modelled on PX4's `MavlinkMissionManager` (src/modules/mavlink/mavlink_mission.cpp) because the
 point of the sim is that MAVSDK's MissionRaw and a plain pymavlink client cannot tell it from
-PX4: an upload is MISSION_COUNT → MISSION_REQUEST_INT per item (re-sent every 250 ms of
+PX4: an upload is MISSION_COUNT → MISSION_REQUEST_INT per item (re-sent every 500 ms of
 silence) → MISSION_ITEM_INT → MISSION_ACK; a transfer quiet for 5 s is abandoned with "Operation
 timeout" and the previous list kept (PX4 writes into the inactive storage and switches only on
 success); MISSION_COUNT 0 and MISSION_CLEAR_ALL clear; too many items is NO_SPACE. Items are
@@ -31,7 +31,7 @@ from rtlctl.waypoints import (
 )
 
 M = mavlink
-RETRY_S = 0.25  # MAVLINK_MISSION_RETRY_TIMEOUT_DEFAULT: re-request the awaited item
+RETRY_S = 0.5  # MAVLINK_MISSION_RETRY_TIMEOUT_DEFAULT (500 ms): re-request the awaited item
 PROTOCOL_TIMEOUT_S = 5.0  # MAVLINK_MISSION_PROTOCOL_TIMEOUT_DEFAULT: give the transfer up
 # PX4's storage per list (dataman DM_KEY_*_MAX on a non-constrained build, v1.14+).
 MAX_COUNT = {MissionType.MISSION: 2000, MissionType.FENCE: 64, MissionType.RALLY: 32}
