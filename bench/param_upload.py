@@ -40,12 +40,12 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
 
 from rtlctl.paramcodec import ParamType
+from rtlctl.params.batch import BatchParams
 from rtlctl.params.catalogue import SEED_SEVEN, spec_for
 from rtlctl.params.session import read_current
 from rtlctl.params.upload import execute, make_plan
 from rtlctl.params.validate import Target
 from rtlctl.vehicle import connect
-from rtlctl.vehicle.param_batch import BatchParams
 
 PROFILES: tuple[dict[str, float], dict[str, float]] = (
     {"RTL_RETURN_ALT": 40, "RTL_DESCEND_ALT": 15, "RTL_LAND_DELAY": 2, "RTL_MIN_DIST": 10,

@@ -14,6 +14,8 @@ from pathlib import Path
 from rtlctl.checklist.params_check import ParamRow
 from rtlctl.checklist.return_checks import ModeListing, ReturnSupport, judge_return_support
 from rtlctl.errors import RefusedError
+from rtlctl.paramcodec import encoding_for
+from rtlctl.params.batch import BatchParams
 from rtlctl.params.formats import read_profile
 from rtlctl.params.session import diff_rows, read_current, release_of
 from rtlctl.params.upload import execute, make_plan
@@ -23,7 +25,6 @@ from rtlctl.returnlogic import Airframe
 from rtlctl.snapshot import Snapshot, VtolState
 from rtlctl.vehicle import Vehicle, VehicleInfo
 from rtlctl.vehicle.capabilities import AvailableMode, available_modes, is_offboard, is_return
-from rtlctl.vehicle.param_batch import BatchParams
 
 _AIRFRAMES = {"mc": Airframe.MC, "fw": Airframe.FW, "vtol": Airframe.VTOL}
 MODES_TIMEOUT_S = 3.0  # PX4 answers in one round trip; the rest is for lost answers
@@ -45,7 +46,7 @@ async def read_plan_params(
     vehicle: Vehicle, info: VehicleInfo, timeout_s: float
 ) -> dict[str, float]:
     """The plan's parameters as the vehicle holds them; names it lacks are simply absent."""
-    with BatchParams(vehicle, bytewise=info.autopilot == "PX4") as batch:
+    with BatchParams(vehicle, encoding=encoding_for(info.autopilot)) as batch:
         current, _missing = await read_current(batch, list(PLAN_PARAM_NAMES), timeout_s)
     return {n: float(v.value) for n, v in current.items()}
 
@@ -127,7 +128,7 @@ class VehicleProbe:
         settings = prof.settings()
         targets = validate_offline(settings)
         release = release_of(self._info)
-        with BatchParams(self._vehicle, bytewise=self._info.autopilot == "PX4") as batch:
+        with BatchParams(self._vehicle, encoding=encoding_for(self._info.autopilot)) as batch:
             current, _ = await read_current(batch, [t.name for t in targets], self._timeout_s)
         by_name = {s.name: s for s in settings}
         present, absent = resolve_against_vehicle(
@@ -151,7 +152,7 @@ class VehicleProbe:
         targets = validate_offline(settings)
         release = release_of(self._info)
         label = os.path.basename(profile)
-        with BatchParams(self._vehicle, bytewise=self._info.autopilot == "PX4") as batch:
+        with BatchParams(self._vehicle, encoding=encoding_for(self._info.autopilot)) as batch:
             current, _ = await read_current(batch, [t.name for t in targets], self._timeout_s)
             by_name = {s.name: s for s in settings}
             present, absent = resolve_against_vehicle(

@@ -3,12 +3,9 @@
 from __future__ import annotations
 
 import ast
-import shutil
 import subprocess
 import sys
 from pathlib import Path
-
-import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PKG = ROOT / "rtlctl"
@@ -48,21 +45,51 @@ def test_simulator_never_imports_the_cli_or_mavsdk() -> None:
     assert offenders == []
 
 
+# The plain-data modules below the adapter: what rtlctl/vehicle may import from the rest of rtlctl.
+_VEHICLE_MAY_IMPORT = ("rtlctl.snapshot", "rtlctl.errors", "rtlctl.waypoints", "rtlctl.paramcodec")
+
+
+def test_the_adapter_imports_nothing_above_it() -> None:
+    """rtlctl/vehicle is the bottom layer: params/, fallback/, the monitor... build on it, never
+    the other way round (TYPE_CHECKING imports included: a type is a dependency too)."""
+    offenders = {
+        str(p.relative_to(ROOT)): sorted(bad)
+        for p in (PKG / "vehicle").rglob("*.py")
+        if (bad := {
+            n for n in _imports(p)
+            if n.startswith("rtlctl")
+            and not n.startswith("rtlctl.vehicle")
+            and n not in _VEHICLE_MAY_IMPORT
+        })
+    }
+    assert offenders == {}
+
+
+def test_plain_data_modules_stay_plain() -> None:
+    """What the adapter and the simulator share must not pull anything in behind them."""
+    allowed = {"__future__", "math", "struct", "collections.abc", "dataclasses", "enum",
+               "typing", *_VEHICLE_MAY_IMPORT}
+    for name in _VEHICLE_MAY_IMPORT:
+        path = PKG / f"{name.split('.')[-1]}.py"
+        assert _imports(path) <= allowed, (name, _imports(path) - allowed)
+
+
 def test_return_logic_is_pure() -> None:
     allowed = {"__future__", "math", "collections.abc", "dataclasses", "enum", "typing"}
     assert _imports(PKG / "returnlogic.py") <= allowed
 
 
-@pytest.mark.skipif(shutil.which("ruff") is None, reason="ruff not installed")
 def test_ruff_clean() -> None:
     result = subprocess.run(
-        ["ruff", "check", "rtlctl", "tests", "bench"], cwd=ROOT, capture_output=True, text=True
+        [sys.executable, "-m", "ruff", "check", "rtlctl", "tests", "bench"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
     )
     assert result.returncode == 0, result.stdout + result.stderr
 
 
 def test_mypy_strict_clean() -> None:
-    pytest.importorskip("mypy")
     result = subprocess.run(
         [sys.executable, "-m", "mypy", "--no-error-summary"],
         cwd=ROOT,

@@ -15,11 +15,11 @@ from dataclasses import dataclass
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rtlctl.vehicle.param_batch import (
+from rtlctl.params.batch import (
     MAX_CONTRADICTIONS,
+    Job,
+    Ledger,
     Verdict,
-    _Job,
-    _Ledger,
     judge_write,
     proves_refusal,
     settled,
@@ -113,7 +113,7 @@ def test_the_common_cases() -> None:
 
 
 def test_late_answers_of_an_earlier_batch_are_not_counted() -> None:
-    ledger = _Ledger()
+    ledger = Ledger()
     for _ in range(3):  # batch 1: three reads of A; only the first answer arrives in time
         ledger.sent("A")
     ledger.begin(frozenset({"A"}))
@@ -132,7 +132,7 @@ def test_late_answers_of_an_earlier_batch_are_not_counted() -> None:
 
 
 def test_lower_bound_uses_what_the_vehicle_has_handled() -> None:
-    job = _Job("A", slots=[True, False, False, False], seqs=[10, 11, 20, 30])
+    job = Job("A", slots=[True, False, False, False], seqs=[10, 11, 20, 30])
     job.lbs.append(job.lower_bound(10, 10))
     assert job.lbs == [0]
     # The next answer of A resolves request 11, but the vehicle is known to be past 25: it

@@ -14,7 +14,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from rtlctl.errors import ExitCode, LinkLostError, RefusedError, RtlctlError, UsageError
-from rtlctl.paramcodec import ParamType
+from rtlctl.paramcodec import ParamType, encoding_for
+from rtlctl.params.batch import BatchParams
 from rtlctl.params.catalogue import (
     Release,
     known_names,
@@ -41,7 +42,6 @@ from rtlctl.params.validate import (
     values_match,
 )
 from rtlctl.vehicle import Vehicle, VehicleInfo, connect
-from rtlctl.vehicle.param_batch import BatchParams
 
 # Named options → PX4 names (the seed page's seven).
 NAMED_OPTIONS: dict[str, str] = {
@@ -196,7 +196,7 @@ async def _set_params_on(
             f"{os.path.basename(profile.path)} is for vehicle '{profile.vehicle}', this "
             f"vehicle is '{info.vehicle_type}'"
         )
-    with BatchParams(vehicle, bytewise=info.autopilot == "PX4") as batch:
+    with BatchParams(vehicle, encoding=encoding_for(info.autopilot)) as batch:
         names = [t.name for t in targets]
         if req.rc_override is not None and RC_OVERRIDE not in names:
             names.append(RC_OVERRIDE)
@@ -287,7 +287,7 @@ async def run_get_params(
     async with connect(connect_url, timeout_s) as vehicle:
         info = await vehicle.info()
         release = release_of(info)
-        with BatchParams(vehicle, bytewise=info.autopilot == "PX4") as batch:
+        with BatchParams(vehicle, encoding=encoding_for(info.autopilot)) as batch:
             if all_params:
                 values = await batch.list_all()
                 names = sorted(values)
@@ -354,7 +354,7 @@ async def run_diff(
     async with connect(connect_url, timeout_s) as vehicle:
         info = await vehicle.info()
         release = release_of(info)
-        with BatchParams(vehicle, bytewise=info.autopilot == "PX4") as batch:
+        with BatchParams(vehicle, encoding=encoding_for(info.autopilot)) as batch:
             current, _ = await read_current(batch, [t.name for t in targets], timeout_s)
     by_name = {s.name: s for s in settings}
     present, absent = resolve_against_vehicle(

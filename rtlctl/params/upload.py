@@ -5,7 +5,7 @@ value read back as requested, or with every changed value restored and read back
 when the link makes both impossible, the report says exactly what is known, never more: a value
 counts as written only when the vehicle reported it.
 
-The vehicle is reached through `ParamTransport` (implemented in rtlctl/vehicle/param_batch.py),
+The vehicle is reached through `ParamTransport` (implemented in rtlctl/params/batch.py),
 so every decision here is tested against in-memory vehicles without a network.
 """
 

@@ -24,7 +24,7 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 from mavsdk.plugins.mavlink_direct import MavlinkDirect
 from mavsdk.plugins.offboard import Offboard, OffboardError, PositionGlobalYaw
@@ -35,8 +35,24 @@ from rtlctl.vehicle._threads import call_blocking
 from rtlctl.vehicle.decode import MAV_AUTOPILOT_PX4, px4_flight_mode
 
 if TYPE_CHECKING:
-    from rtlctl.fallback.setpoints import Setpoint
     from rtlctl.vehicle.connection import Vehicle
+
+
+class Setpoint(Protocol):
+    """What is streamed: a global position with an AMSL altitude, and a yaw (the fallback's
+    `rtlctl.fallback.setpoints.Setpoint`; declared here so the adapter imports nothing above)."""
+
+    @property
+    def lat_deg(self) -> float: ...
+
+    @property
+    def lon_deg(self) -> float: ...
+
+    @property
+    def alt_amsl_m(self) -> float: ...
+
+    @property
+    def yaw_deg(self) -> float: ...
 
 _AMSL = PositionGlobalYaw.AltitudeType.AMSL
 _TAKEOVER_TEXTS = ("pilot took over", "took over using sticks")
