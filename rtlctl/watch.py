@@ -155,7 +155,7 @@ class LineOutput:
 
     def start(self, ctx: dashboard.Context) -> None:
         if self.as_json:
-            self._write([dashboard._json(dashboard.plan_record(ctx))])
+            self._write([dashboard.json_line(dashboard.plan_record(ctx))])
         else:
             self._write(dashboard.plan_lines(ctx))
 
@@ -164,7 +164,7 @@ class LineOutput:
 
     def finish(self, summary: Summary) -> None:
         if self.as_json:
-            self._write([dashboard._json(dashboard.summary_record(summary))])
+            self._write([dashboard.json_line(dashboard.summary_record(summary))])
         else:
             self._write(dashboard.summary_lines(summary))
 

@@ -1,0 +1,77 @@
+"""The altitude-against-distance profile as text rows: the plan dotted, the flight over it.
+
+The planned path is drawn once per plan and scale (it never changes while watching); only the
+flown points are laid over it per frame.
+"""
+
+from __future__ import annotations
+
+import functools
+import itertools
+
+from rtlctl.dashboard.context import WIDTH
+from rtlctl.planning import profile_points
+from rtlctl.returnlogic import Plan
+
+CHART_ROWS = 7
+
+
+def profile_chart(
+    plan: Plan,
+    flown: tuple[tuple[float, float], ...],
+    width: int = WIDTH - 12,
+    rows: int = CHART_ROWS,
+) -> list[str]:
+    """Altitude (up) against distance from home (home at the left) as text rows.
+
+    '·' the planned path, '•' the path flown so far, '◆' where the vehicle is now.
+    """
+    x_max = max(plan.distance_m, max((d for d, _ in flown), default=0.0), 1.0) * 1.05
+    y_max = max(_plan_top(plan), max((a for _, a in flown), default=0.0)) * 1.1
+    grid = [list(row) for row in _planned_grid(plan, width, rows, x_max, y_max)]
+    sx = (width - 1) / x_max
+    sy = (rows - 1) / y_max
+    for d, a in flown:
+        grid[_row(a, sy, rows)][_col(d, sx, width)] = "•"
+    if flown:
+        d, a = flown[-1]
+        grid[_row(a, sy, rows)][_col(d, sx, width)] = "◆"
+    return _frame(grid, x_max, y_max, width)
+
+
+def _col(d: float, sx: float, width: int) -> int:
+    return min(width - 1, max(0, round(d * sx)))
+
+
+def _row(a: float, sy: float, rows: int) -> int:
+    return min(rows - 1, max(0, round((rows - 1) - a * sy)))
+
+
+@functools.lru_cache(maxsize=8)
+def _plan_top(plan: Plan) -> float:
+    return max([plan.return_alt_m, *(a for _, a in profile_points(plan)), 1.0])
+
+
+@functools.lru_cache(maxsize=8)
+def _planned_grid(plan: Plan, width: int, rows: int, x_max: float, y_max: float) -> tuple[str, ...]:
+    """The planned path drawn once per plan and scale: it never changes while watching."""
+    grid = [[" "] * width for _ in range(rows)]
+    sx, sy = (width - 1) / x_max, (rows - 1) / y_max
+    steps = max(2, 2 * width)
+    for (d0, a0), (d1, a1) in itertools.pairwise(profile_points(plan)):
+        for i in range(steps + 1):
+            f = i / steps
+            grid[_row(a0 + (a1 - a0) * f, sy, rows)][_col(d0 + (d1 - d0) * f, sx, width)] = "·"
+    return tuple("".join(row) for row in grid)
+
+
+def _frame(grid: list[list[str]], x_max: float, y_max: float, width: int) -> list[str]:
+    rows = len(grid)
+    label_w = 6
+    lines = []
+    for i, row in enumerate(grid):
+        label = f"{y_max:.0f} m" if i == 0 else "0" if i == rows - 1 else ""
+        lines.append(f"{label:>{label_w}}│{''.join(row)}")
+    axis = f"{'':>{label_w}}└home" + "─" * max(0, width - 4 - len(f" {x_max:.0f} m"))
+    lines.append(f"{axis} {x_max:.0f} m"[: label_w + 1 + width + 4])
+    return lines
