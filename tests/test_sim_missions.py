@@ -167,3 +167,24 @@ def test_mavsdk_mission_raw_against_the_sim(sim_factory: Callable[..., SimProces
 
     asyncio.run(body())
     assert [p["frame"] for p in _sim_rally(sim)] == [3, 0]
+
+
+def test_stale_upload_refuses_counts_until_cancelled(
+    sim_factory: Callable[..., SimProcess],
+) -> None:
+    """PX4 answers a new MISSION_COUNT during a half-done upload with ERROR (and keeps waiting);
+    MISSION_ACK OPERATION_CANCELLED from the same partner ends it at once."""
+    sim = sim_factory()
+    items = [rally_item(47.2, 8.2, 40.0, 3), rally_item(47.3, 8.3, 40.0, 3)]
+    with RawGcs(sim.gcs_port) as gcs:
+        gcs.send(M.MAVLink_mission_count_message(gcs.target, 1, 2, RALLY))
+        assert gcs.recv(["MISSION_REQUEST_INT"], 5.0) is not None
+        it = items[0]
+        gcs.send(M.MAVLink_mission_item_int_message(
+            gcs.target, 1, 0, it.frame, it.command, 0, 1, 0, 0, 0, 0, it.x, it.y, it.z, RALLY))
+        assert gcs.upload(items, RALLY, timeout_s=3.0) == M.MAV_MISSION_ERROR  # busy
+        gcs.send(M.MAVLink_mission_ack_message(gcs.target, 1,
+                                               M.MAV_MISSION_OPERATION_CANCELLED, RALLY))
+        sim.wait_for(r"^mission_upload rally cancelled by the GCS", 10)
+        assert gcs.upload(items, RALLY) == M.MAV_MISSION_ACCEPTED
+    assert len(_sim_rally(sim)) == 2

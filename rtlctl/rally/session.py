@@ -17,7 +17,7 @@ from typing import TypeVar
 from rtlctl.errors import LinkLostError, RefusedError, UsageError
 from rtlctl.params.session import release_of
 from rtlctl.rally.files import Home, RallyFile, read_rally_file
-from rtlctl.rally.upload import RallyReport, Result, execute
+from rtlctl.rally.upload import BUSY_RESULTS, RallyReport, Result, execute
 from rtlctl.rally.validate import (
     RALLY_CAPACITY,
     mismatch,
@@ -27,7 +27,7 @@ from rtlctl.rally.validate import (
 )
 from rtlctl.vehicle import Vehicle, VehicleInfo, connect
 from rtlctl.vehicle import mission as vmission
-from rtlctl.waypoints import RallyPoint
+from rtlctl.waypoints import MissionType, RallyPoint
 
 T = TypeVar("T")
 HOME_WAIT_S = 2.0
@@ -69,9 +69,15 @@ class VehicleRallyIO:
         if not points:
             await vmission.clear_rally_points(self.vehicle, self.timeout_s)
             return
-        await self._retrying(
-            "writing the rally points",
-            lambda: vmission.upload_rally_points(self.vehicle, points))
+        try:
+            await self._retrying(
+                "writing the rally points",
+                lambda: vmission.upload_rally_points(self.vehicle, points))
+        except vmission.MissionRefusedError as exc:
+            if exc.result in BUSY_RESULTS:  # a stale transfer on the vehicle: end it, so the
+                # caller's retry (upload_retrying_busy) finds PX4 idle
+                await vmission.cancel_vehicle_transfer(self.vehicle, int(MissionType.RALLY))
+            raise
 
 
 @dataclass

@@ -238,10 +238,11 @@ class MissionServer:
         mtype, count = int(getattr(msg, "mission_type", 0)), int(msg.count)
         t = self._t
         if t is not None:
-            if t.direction == "upload" and t.partner == src and t.seq == 0:
-                t.last_recv = self.now  # our first request was lost: ask again
-                self._request_item(t)
-                return
+            if t.direction == "upload":
+                t.last_recv = self.now  # PX4 refreshes its timeout on any MISSION_COUNT here
+                if t.partner == src and t.seq == 0:
+                    self._request_item(t)  # our first request was lost: ask again
+                    return
             self._log(f"mission_count {type_name(mtype)} {count} from {src[0]}/{src[1]} "
                       "-> ERROR (busy)")
             self._send_ack(idx, src, M.MAV_MISSION_ERROR, mtype)

@@ -49,6 +49,7 @@ _REASONS = {
     "TRANSFER_CANCELLED": "the transfer was cancelled",
     "INT_MESSAGES_NOT_SUPPORTED": "the vehicle does not speak MISSION_ITEM_INT",
 }
+_MAV_MISSION_OPERATION_CANCELLED = 15
 _MAV_MISSION_RESULT = {1: "ERROR", 4: "NO_SPACE", 14: "DENIED", 15: "OPERATION_CANCELLED"}
 _abandoned: list[MissionRaw] = []  # plugins whose call was abandoned: never destroyed under it
 
@@ -199,6 +200,20 @@ async def clear_rally_points(vehicle: Vehicle, timeout_s: float = 10.0) -> None:
     if result != 0:
         name = _MAV_MISSION_RESULT.get(result, str(result))
         raise MissionRefusedError(f"clearing the rally points: refused ({name})", name)
+
+
+async def cancel_vehicle_transfer(vehicle: Vehicle, mission_type: int) -> None:
+    """MISSION_ACK(OPERATION_CANCELLED) to the vehicle: PX4 drops a transfer it still thinks is
+    running with us (one MAVSDK gave up on), instead of answering every new MISSION_COUNT with
+    ERROR — and refreshing its own 5 s timeout each time (mavlink_mission.cpp)."""
+    direct = MavlinkDirect(vehicle.system._system)
+    fields = json.dumps({"target_system": vehicle.sysid, "target_component": 1,
+                         "type": _MAV_MISSION_OPERATION_CANCELLED, "mission_type": mission_type})
+    try:
+        with contextlib.suppress(MavlinkDirectError):
+            direct.send_message(MavlinkMessage("MISSION_ACK", 0, 0, vehicle.sysid, 1, fields))
+    finally:
+        direct.destroy()
 
 
 async def upload_mission(vehicle: Vehicle, mission: Mission) -> None:
