@@ -182,7 +182,11 @@ def test_stale_upload_refuses_counts_until_cancelled(
         it = items[0]
         gcs.send(M.MAVLink_mission_item_int_message(
             gcs.target, 1, 0, it.frame, it.command, 0, 1, 0, 0, 0, 0, it.x, it.y, it.z, RALLY))
-        assert gcs.upload(items, RALLY, timeout_s=3.0) == M.MAV_MISSION_ERROR  # busy
+        req = gcs.recv(["MISSION_REQUEST_INT"], 5.0)
+        assert req is not None and req.seq == 1  # the sim now waits for item 1, never sent
+        gcs.send(M.MAVLink_mission_count_message(gcs.target, 1, 2, RALLY))
+        ack = gcs.recv(["MISSION_ACK"], 5.0)
+        assert ack is not None and ack.type == M.MAV_MISSION_ERROR  # busy: a new upload refused
         gcs.send(M.MAVLink_mission_ack_message(gcs.target, 1,
                                                M.MAV_MISSION_OPERATION_CANCELLED, RALLY))
         sim.wait_for(r"^mission_upload rally cancelled by the GCS", 10)
