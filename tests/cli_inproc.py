@@ -45,8 +45,10 @@ class Run:
 _runner = CliRunner()
 
 
-def run_inproc(args: list[str], stdin: str | None = None) -> Run:
-    with _runner.isolation(input=stdin) as (out, err, _):
+def run_inproc(
+    args: list[str], stdin: str | None = None, env: dict[str, str] | None = None
+) -> Run:
+    with _runner.isolation(input=stdin, env=env) as (out, err, _):
         code: int = 0
         escaped: str | None = None
         try:

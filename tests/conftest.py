@@ -268,3 +268,32 @@ def sim(sim_factory: Callable[..., SimProcess]) -> SimProcess:
     """A default multicopter on the ground (speedup 10)."""
     return sim_factory()
 
+
+
+# ---------------------------------------------------------------- fuzz counts (test_fuzz_inputs)
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """Where each (xdist worker) process leaves its fuzz counts; set before workers start."""
+    if not hasattr(config, "workerinput") and "RTLCTL_FUZZ_COUNTS_DIR" not in os.environ:
+        os.environ["RTLCTL_FUZZ_COUNTS_DIR"] = tempfile.mkdtemp(prefix="rtlctl-fuzz-")
+
+
+def pytest_terminal_summary(terminalreporter: Any) -> None:
+    folder = os.environ.get("RTLCTL_FUZZ_COUNTS_DIR")
+    if not folder or hasattr(terminalreporter.config, "workerinput"):
+        return
+    total: dict[str, int] = {}
+    for f in sorted(Path(folder).glob("*.json")):
+        for key, n in json.loads(f.read_text()).items():
+            total[key] = total.get(key, 0) + int(n)
+        f.unlink()
+    if not total:
+        return
+    kinds = ", ".join(f"{k[6:]} {n}" for k, n in sorted(total.items()) if k.startswith("cases."))
+    terminalreporter.write_line(
+        f"fuzz inputs: {total.get('cases', 0)} cases ({kinds}); "
+        f"{total.get('tracebacks', 0)} tracebacks; "
+        f"{total.get('writes_on_invalid', 0)} writes on invalid input; "
+        f"{total.get('urls_accepted', 0)} generated URLs accepted (not connected to)"
+    )

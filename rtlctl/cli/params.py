@@ -53,7 +53,7 @@ def _print_json(doc: dict[str, Any]) -> None:
 
 def _warn(lines: list[str], console: Console) -> None:
     for w in lines:
-        console.print(f"warning: {w}", highlight=False, markup=False)
+        console.print(f"warning: {w}", highlight=False, markup=False, soft_wrap=True)
 
 
 # ---------------------------------------------------------------- set-params
@@ -186,8 +186,8 @@ def set_params(
         except RtlctlError as exc:
             if json_out:
                 _print_json(_set_json(connect, ctx, None, exc))
-            elif not shown:
-                _warn(ctx.warnings, err)
+            elif not shown and exc.exit_code is not ExitCode.USAGE:
+                _warn(ctx.warnings, err)  # bad input: its one line is all stderr says
             raise
         if json_out:
             _print_json(_set_json(connect, ctx, report, None))
