@@ -173,7 +173,7 @@ def read_text_file(path: str | Path, what: str, fix: str) -> str:
     except ValueError:
         raise UsageError(f"{what} {name!r}: not a file name; {fix}") from None
     if stat.S_ISDIR(st.st_mode):
-        raise UsageError(f"{what} {name} is a folder (a directory); {fix}")
+        raise UsageError(f"{what} {name} is a directory (a folder); {fix}")
     if not stat.S_ISREG(st.st_mode):
         raise UsageError(f"{what} {name} is not a regular file (a device or pipe); {fix}")
     if st.st_size > MAX_FILE_BYTES:

@@ -79,7 +79,8 @@ def parse_from(text: str) -> tuple[float, float, float]:
     parts = [decimal(p) for p in text.split(",")]
     if len(parts) != 3 or any(p is None for p in parts):
         raise UsageError(
-            f"--from {text!r}: expected NORTH,EAST,UP in metres from home, e.g. --from 150,0,20"
+            f"--from {text!r}: expected NORTH,EAST,UP as finite numbers of metres from home, "
+            "e.g. --from 150,0,20"
         )
     north, east, up = (float(p) for p in parts if p is not None)
     if not all(math.isfinite(v) and abs(v) <= MAX_DISTANCE_M for v in (north, east, up)):

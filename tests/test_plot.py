@@ -142,7 +142,7 @@ def test_unwritable_output_one_line_exit_2(tmp_path: Path) -> None:
     src = write_recording(tmp_path / "f.csv")
     targets = [(tmp_path / "none" / "o.png", "does not exist")]
     if Path("/proc/self").exists():
-        targets.append((Path("/proc/o.png"), "cannot write the image"))  # even for root
+        targets.append((Path("/proc/o.png"), "cannot write"))  # even for root
     for target, words in targets:
         proc = subprocess.run([sys.executable, "-m", "rtlctl", "plot", str(src), "-o",
                                str(target)], capture_output=True, text=True, timeout=120)

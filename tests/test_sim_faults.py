@@ -100,7 +100,7 @@ def test_unusable_params_file_is_exit_2_with_one_line(tmp_path: Path) -> None:
 
     corrupt = tmp_path / "corrupt.json"
     corrupt.write_text("{not json")
-    for bad, says in ((corrupt, "not valid JSON"), (tmp_path, "cannot read it")):
+    for bad, says in ((corrupt, "not valid JSON"), (tmp_path, "is a directory")):
         with pytest.raises(ValueError, match=says):
             ParamStore("mc", 1, bad)
     assert corrupt.read_text() == "{not json"  # never overwritten with the defaults

@@ -98,6 +98,6 @@ def parse_triple(text: str, what: str) -> tuple[float, float, float]:
     """'47.39,8.54,488' → finite floats; ValueError naming the option and the expected form."""
     parts = [decimal(p) for p in text.split(",")]
     if len(parts) != 3 or any(p is None or not math.isfinite(p) for p in parts):
-        raise ValueError(f"{what} {text!r}: expected three comma-separated finite numbers")
+        raise ValueError(f"{what} {text!r}: expected three comma-separated numbers, each finite")
     a, b, c = (float(p) for p in parts if p is not None)
     return a, b, c
