@@ -8,9 +8,7 @@ pitfall 8).
 
 from __future__ import annotations
 
-import asyncio
 import math
-import socket
 import sys
 import time
 from collections.abc import Callable
@@ -19,15 +17,12 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from rtlctl.errors import RefusedError, TimeoutError_, UsageError
-from rtlctl.monitor import distance_to
-from rtlctl.record import check_path
-from rtlctl.returning import ReturnRequest, run_return
 from rtlctl.returnlogic import offset_deg
 from rtlctl.snapshot import GeoPoint
-from rtlctl.watch import Output
 
 if TYPE_CHECKING:
     from rtlctl.vehicle import Vehicle
+    from rtlctl.watch import Output
 
 DEFAULT_PROFILE = Path(__file__).resolve().parent.parent / "examples" / "profiles" / "default.yaml"
 DEFAULT_SPEEDUP = 4.0
@@ -46,6 +41,8 @@ class DemoRequest:
 
 
 def free_port() -> int:
+    import socket
+
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
@@ -60,6 +57,8 @@ def check_demo(req: DemoRequest) -> None:
     if not 1.0 <= req.speedup <= 50.0:
         raise UsageError(f"--speedup {req.speedup:g}: give a value from 1 to 50")
     if req.record is not None:
+        from rtlctl.record import check_path
+
         check_path(req.record)  # before the simulator starts: exit 2 means nothing flew
 
 
@@ -95,6 +94,8 @@ async def _apply_profile(req: DemoRequest, vehicle: Vehicle) -> None:
 
 
 async def run_demo(req: DemoRequest, *, output: Output | None = None) -> int:
+    from rtlctl.monitor import distance_to
+    from rtlctl.returning import ReturnRequest, run_return
     from rtlctl.sim import SimConfig, Simulator
     from rtlctl.vehicle import connect
 
@@ -149,4 +150,6 @@ async def run_demo(req: DemoRequest, *, output: Output | None = None) -> int:
             )
             return await run_return(ret, vehicle, output=output)
     finally:
+        import asyncio
+
         await asyncio.to_thread(sim.stop)

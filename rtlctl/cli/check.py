@@ -2,25 +2,26 @@
 
 from __future__ import annotations
 
-import asyncio
 import json
 import sys
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from rtlctl.checklist import CheckReport, RunOptions, StepResult, load_checklist, run_checklist
-from rtlctl.checklist.junit import check_writable, write_junit
-from rtlctl.checklist.render import step_line, verdict_line
 from rtlctl.cli import app
 from rtlctl.cli.options import DEFAULT_CONNECT, ConnectOpt, JsonOpt, TimeoutOpt, YesOpt
 from rtlctl.cli.runner import echo_lines, run_command
+
+if TYPE_CHECKING:  # the checklist machinery loads when `check` runs, not for `--help`
+    from rtlctl.checklist import CheckReport
 
 TELEMETRY_WARMUP_S = 3.0  # position, home, battery and GPS arrive within a second or two
 
 
 async def ask_on_terminal(question: str) -> bool:
     """typer.confirm on stderr (stdout may carry --json), off the event loop."""
+    import asyncio
+
     loop = asyncio.get_running_loop()
     return bool(
         await loop.run_in_executor(None, lambda: typer.confirm(question, default=False, err=True))
@@ -60,6 +61,10 @@ def check_command(
     2 bad checklist or option (nothing sent); 3 no vehicle; 130 Ctrl-C.
     """
 
+    from rtlctl.checklist import RunOptions, StepResult, load_checklist, run_checklist
+    from rtlctl.checklist.junit import check_writable
+    from rtlctl.checklist.render import step_line
+
     async def body() -> int:
         cl = load_checklist(checklist)  # a bad file stops here, before connecting (exit 2)
         if junit is not None:
@@ -89,6 +94,9 @@ def check_command(
 
 
 def finish(report: CheckReport, as_json: bool, junit: str | None) -> None:
+    from rtlctl.checklist.junit import write_junit
+    from rtlctl.checklist.render import verdict_line
+
     if junit is not None:
         write_junit(junit, report)
     if as_json:

@@ -5,30 +5,24 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
-from rich.console import Console
-from rich.table import Table
 
 from rtlctl.cli import app
 from rtlctl.cli.options import DEFAULT_CONNECT, ConnectOpt, JsonOpt, TimeoutOpt, YesOpt
 from rtlctl.cli.runner import run_command
 from rtlctl.errors import ExitCode, RtlctlError, UsageError
-from rtlctl.params.formats import FORMATS, ExportRow, Format, dump, write_atomically
-from rtlctl.params.session import (
-    Context,
-    DiffRow,
-    ParamRow,
-    SetRequest,
-    exit_code_for_diff,
-    run_diff,
-    run_get_params,
-    run_set_params,
-)
-from rtlctl.params.upload import Outcome, Plan, UploadReport
-from rtlctl.params.validate import format_value
-from rtlctl.vehicle import VehicleInfo
+
+# The workflows (MAVSDK, YAML, rich) load when a command runs, not for `rtlctl --help`.
+if TYPE_CHECKING:
+    from rich.console import Console
+    from rich.table import Table
+
+    from rtlctl.params.formats import Format
+    from rtlctl.params.session import Context, DiffRow, ParamRow
+    from rtlctl.params.upload import Plan, UploadReport
+    from rtlctl.vehicle import VehicleInfo
 
 SCHEMA_VERSION = 1
 
@@ -60,6 +54,10 @@ def _warn(lines: list[str], console: Console) -> None:
 
 
 def _plan_table(plan: Plan, title: str) -> Table:
+    from rich.table import Table
+
+    from rtlctl.params.validate import format_value
+
     table = Table(title=title, title_justify="left")
     for col in ("parameter", "current", "", "new", "unit", "note"):
         table.add_column(col, justify="right" if col in ("current", "new") else "left")
@@ -71,6 +69,10 @@ def _plan_table(plan: Plan, title: str) -> Table:
 
 
 def _report_table(report: UploadReport) -> Table:
+    from rich.table import Table
+
+    from rtlctl.params.validate import format_value
+
     table = Table(title_justify="left")
     for col in ("parameter", "old", "new", "now", "unit", "outcome"):
         table.add_column(col, justify="right" if col in ("old", "new", "now") else "left")
@@ -82,6 +84,9 @@ def _report_table(report: UploadReport) -> Table:
 
 def _set_json(url: str, ctx: Context, report: UploadReport | None,
               error: RtlctlError | None) -> dict[str, Any]:
+    from rtlctl.params.upload import Outcome
+    from rtlctl.params.validate import format_value
+
     if report is not None:
         return {
             "schema": SCHEMA_VERSION, "command": "set-params", "ok": report.ok,
@@ -155,6 +160,10 @@ def set_params(
     3 no vehicle, 4 refused/cancelled (every value as it was), 7 link lost (report says which
     parameters are known written, known unchanged, unknown).
     """
+    from rich.console import Console
+
+    from rtlctl.params.session import Context, SetRequest, run_set_params
+
     req = SetRequest(
         profile_path=profile,
         named={"--return-alt": return_alt, "--descend-alt": descend_alt,
@@ -225,6 +234,8 @@ def _confirm_with_table(confirm: Any, out: Console, err: Console, shown: list[bo
 
 
 def _format_for(path: str | None, fmt: str | None) -> Format:
+    from rtlctl.params.formats import FORMATS
+
     if fmt is not None:
         if fmt not in FORMATS:
             raise UsageError(f"--format {fmt!r}: use one of {', '.join(FORMATS)}")
@@ -261,6 +272,11 @@ def get_params(
     7 link lost.
     """
 
+    from rich.console import Console
+
+    from rtlctl.params.formats import ExportRow, dump, write_atomically
+    from rtlctl.params.session import run_get_params
+
     async def body() -> int:
         file_format = _format_for(output, fmt) if (output or fmt) else None
         if output is not None:
@@ -294,6 +310,11 @@ def get_params(
 
 
 def _render_params(rows: list[ParamRow], missing: list[str]) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    from rtlctl.params.validate import format_value
+
     console = Console(highlight=False)
     table = Table()
     for col in ("name", "value", "unit", "default", "what it does"):
@@ -320,6 +341,10 @@ def diff(
     """What differs between the vehicle and PROFILE. Exit 1 if anything differs, 0 if not
     (a parameter the autopilot lacks is reported as missing with a warning, not a difference)."""
 
+    from rich.console import Console
+
+    from rtlctl.params.session import exit_code_for_diff, run_diff
+
     async def body() -> int:
         info, rows, warnings = await run_diff(profile, connect, timeout)
         code = exit_code_for_diff(rows)
@@ -337,6 +362,11 @@ def diff(
 
 
 def _render_diff(rows: list[DiffRow]) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    from rtlctl.params.validate import format_value
+
     console = Console(highlight=False)
     table = Table()
     for col in ("parameter", "vehicle", "profile", "unit", ""):

@@ -15,7 +15,6 @@ from rtlctl.cli.runner import run_command
 from rtlctl.errors import RtlctlError
 from rtlctl.inputs import MAX_DURATION_S, number_option
 from rtlctl.planning import RULE_NAMES, parse_rule
-from rtlctl.returning import ReturnRequest, check_request, parse_fallback, run_return, run_watch
 
 WatchTimeoutOpt = Annotated[
     float,
@@ -82,6 +81,7 @@ def return_cmd(
     took over, 6 another mode change or failsafe, 7 link lost longer than --timeout, 8 the
     return did not end in time, 130 Ctrl-C (the vehicle continues).
     """
+    from rtlctl.returning import ReturnRequest, check_request, parse_fallback, run_return
     from rtlctl.vehicle import connect as connect_vehicle
 
     async def body() -> int:
@@ -118,6 +118,7 @@ def watch_cmd(
 
     Sends nothing to the vehicle. Exit codes as for `return --watch`.
     """
+    from rtlctl.returning import ReturnRequest, check_request, run_watch
     from rtlctl.vehicle import connect as connect_vehicle
 
     async def body() -> int:

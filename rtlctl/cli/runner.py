@@ -7,20 +7,25 @@ there, and a call still waiting when the process ends must not keep the interpre
 
 from __future__ import annotations
 
-import asyncio
 import sys
 from collections.abc import Awaitable, Callable, Iterable
-from typing import NoReturn, TypeVar
+from typing import TYPE_CHECKING, NoReturn, TypeVar
 
 import typer
 
 from rtlctl.errors import ExitCode, RtlctlError
-from rtlctl.vehicle._threads import install_default_executor
+
+if TYPE_CHECKING:
+    import asyncio
 
 T = TypeVar("T")
 
 
 def new_loop() -> asyncio.AbstractEventLoop:
+    import asyncio  # here, not at import: `rtlctl --help` needs no event loop
+
+    from rtlctl.vehicle._threads import install_default_executor
+
     loop = asyncio.new_event_loop()
     install_default_executor(loop)
     return loop
@@ -41,6 +46,8 @@ async def _as_coroutine(coro_factory: Callable[[], Awaitable[T]]) -> T:
 
 
 def _cancel_all(loop: asyncio.AbstractEventLoop) -> None:
+    import asyncio
+
     pending = [t for t in asyncio.all_tasks(loop) if not t.done()]
     for task in pending:
         task.cancel()

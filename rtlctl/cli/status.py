@@ -6,20 +6,20 @@ TELEMETRY_WAIT_S for the first position/battery/GPS so the values are not empty.
 
 from __future__ import annotations
 
-import asyncio
 import json
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import typer
-from rich.console import Console
-from rich.table import Table
 
 from rtlctl.cli import app
 from rtlctl.cli.options import DEFAULT_CONNECT, ConnectOpt, JsonOpt, TimeoutOpt
 from rtlctl.cli.runner import run_command
 from rtlctl.returnlogic import haversine_m
 from rtlctl.snapshot import GeoPoint, Snapshot
+
+if TYPE_CHECKING:  # rich loads when a table is drawn, not for `rtlctl --help`
+    from rich.console import Console
 
 TELEMETRY_WAIT_S = 2.0
 STATUS_PARAMS: tuple[str, ...] = (
@@ -115,6 +115,8 @@ def _fmt_point(p: dict[str, float] | None) -> str:
 
 
 def render_table(report: dict[str, Any], console: Console) -> None:
+    from rich.table import Table
+
     v, s = report["vehicle"], report["state"]
     table = Table(title=f"rtlctl status — {report['connect']}", show_header=False)
     table.add_column("what", style="bold")
@@ -153,6 +155,8 @@ async def _read_params(vehicle: Any) -> tuple[dict[str, dict[str, Any]], list[st
 
 
 async def _status(url: str, timeout_s: float) -> dict[str, Any]:
+    import asyncio
+
     from rtlctl.vehicle import connect
 
     async with connect(url, timeout_s) as vehicle:
@@ -182,6 +186,8 @@ def status(
         if json_out:
             typer.echo(json.dumps(report, indent=2))
         else:
+            from rich.console import Console
+
             render_table(report, Console())
         return 0
 

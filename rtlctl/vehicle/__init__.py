@@ -2,13 +2,31 @@
 
 Use `async with connect(url, timeout_s) as vehicle:`; everything it returns is plain rtlctl data
 (Snapshot, VehicleInfo, ParamValue) and every failure an rtlctl.errors class.
+
+The names are loaded on first use (PEP 562): importing a light submodule (`urls`, `_threads`)
+must not load MAVSDK, or `rtlctl --help` pays for it.
 """
 
 from __future__ import annotations
 
-from rtlctl.vehicle.connection import Vehicle, VehicleInfo, connect
-from rtlctl.vehicle.params import ParamType, ParamValue, UnknownParamError
-from rtlctl.vehicle.urls import ACCEPTED_FORMS, validate_connection_url
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from rtlctl.vehicle.connection import Vehicle, VehicleInfo, connect
+    from rtlctl.vehicle.params import ParamType, ParamValue, UnknownParamError
+    from rtlctl.vehicle.urls import ACCEPTED_FORMS, validate_connection_url
+
+_WHERE = {
+    "Vehicle": "connection",
+    "VehicleInfo": "connection",
+    "connect": "connection",
+    "ParamType": "params",
+    "ParamValue": "params",
+    "UnknownParamError": "params",
+    "ACCEPTED_FORMS": "urls",
+    "validate_connection_url": "urls",
+}
 
 __all__ = [
     "ACCEPTED_FORMS",
@@ -20,3 +38,12 @@ __all__ = [
     "connect",
     "validate_connection_url",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    module = _WHERE.get(name)
+    if module is None:
+        raise AttributeError(f"module 'rtlctl.vehicle' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"rtlctl.vehicle.{module}"), name)
+    globals()[name] = value
+    return value
