@@ -46,9 +46,7 @@ def test_simulator_never_imports_the_cli_or_mavsdk() -> None:
 
 
 # The plain-data modules below the adapter: what rtlctl/vehicle may import from the rest of rtlctl.
-_VEHICLE_MAY_IMPORT = (
-    "rtlctl.snapshot", "rtlctl.errors", "rtlctl.waypoints", "rtlctl.paramcodec", "rtlctl.inputs",
-)
+_VEHICLE_MAY_IMPORT = ("rtlctl.snapshot", "rtlctl.errors", "rtlctl.waypoints", "rtlctl.paramcodec")
 
 
 def test_the_adapter_imports_nothing_above_it() -> None:
