@@ -46,7 +46,9 @@ def test_simulator_never_imports_the_cli_or_mavsdk() -> None:
 
 
 # The plain-data modules below the adapter: what rtlctl/vehicle may import from the rest of rtlctl.
-_VEHICLE_MAY_IMPORT = ("rtlctl.snapshot", "rtlctl.errors", "rtlctl.waypoints", "rtlctl.paramcodec")
+_PLAIN_DATA = ("rtlctl.snapshot", "rtlctl.errors", "rtlctl.waypoints", "rtlctl.paramcodec")
+# inputs: bounded parsing of what a user typed (URL ports, bauds); it imports only rtlctl.errors.
+_VEHICLE_MAY_IMPORT = (*_PLAIN_DATA, "rtlctl.inputs")
 
 
 def test_the_adapter_imports_nothing_above_it() -> None:
@@ -68,10 +70,15 @@ def test_the_adapter_imports_nothing_above_it() -> None:
 def test_plain_data_modules_stay_plain() -> None:
     """What the adapter and the simulator share must not pull anything in behind them."""
     allowed = {"__future__", "math", "struct", "collections.abc", "dataclasses", "enum",
-               "typing", *_VEHICLE_MAY_IMPORT}
-    for name in _VEHICLE_MAY_IMPORT:
+               "typing", *_PLAIN_DATA}
+    for name in _PLAIN_DATA:
         path = PKG / f"{name.split('.')[-1]}.py"
         assert _imports(path) <= allowed, (name, _imports(path) - allowed)
+
+
+def test_inputs_is_a_leaf() -> None:
+    rtlctl_imports = {n for n in _imports(PKG / "inputs.py") if n.startswith("rtlctl")}
+    assert rtlctl_imports <= {"rtlctl.errors"}
 
 
 def test_return_logic_is_pure() -> None:
