@@ -13,15 +13,16 @@ import importlib
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
+    from rtlctl.paramcodec import ParamType
     from rtlctl.vehicle.connection import Vehicle, VehicleInfo, connect
-    from rtlctl.vehicle.params import ParamType, ParamValue, UnknownParamError
+    from rtlctl.vehicle.params import ParamValue, UnknownParamError
     from rtlctl.vehicle.urls import ACCEPTED_FORMS, validate_connection_url
 
 _WHERE = {
     "Vehicle": "connection",
     "VehicleInfo": "connection",
     "connect": "connection",
-    "ParamType": "params",
+    "ParamType": "rtlctl.paramcodec",
     "ParamValue": "params",
     "UnknownParamError": "params",
     "ACCEPTED_FORMS": "urls",
@@ -44,6 +45,7 @@ def __getattr__(name: str) -> Any:
     module = _WHERE.get(name)
     if module is None:
         raise AttributeError(f"module 'rtlctl.vehicle' has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"rtlctl.vehicle.{module}"), name)
+    full = module if module.startswith("rtlctl.") else f"rtlctl.vehicle.{module}"
+    value = getattr(importlib.import_module(full), name)
     globals()[name] = value
     return value
