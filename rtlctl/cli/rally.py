@@ -3,31 +3,28 @@
 from __future__ import annotations
 
 import json
-import os
 import sys
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
-from rich.console import Console
-from rich.table import Table
 
 from rtlctl.cli import app
 from rtlctl.cli.options import DEFAULT_CONNECT, ConnectOpt, JsonOpt, TimeoutOpt, YesOpt
 from rtlctl.cli.runner import run_command
 from rtlctl.errors import RtlctlError, UsageError
-from rtlctl.rally.files import FileKind, Home, local_of, plan_json, rally_yaml, write_rally_file
-from rtlctl.rally.session import (
-    RALLY_CAPACITY,
-    RallyContext,
-    run_rally_clear,
-    run_rally_get,
-    run_rally_set,
-)
-from rtlctl.rally.upload import RallyReport, result_for_exit
 from rtlctl.returnlogic import haversine_m
-from rtlctl.vehicle import VehicleInfo
 from rtlctl.waypoints import Frame, RallyPoint
+
+# The rally workflows (MAVSDK, YAML, rich) load when a command runs, not for `rtlctl --help`.
+if TYPE_CHECKING:
+    from rich.console import Console
+    from rich.table import Table
+
+    from rtlctl.rally.files import FileKind, Home
+    from rtlctl.rally.session import RallyContext
+    from rtlctl.rally.upload import RallyReport
+    from rtlctl.vehicle import VehicleInfo
 
 SCHEMA_VERSION = 1
 EXIT_CODES = ("Exit codes: 0 done (or nothing to change), 2 bad file/option (nothing sent), "
@@ -71,6 +68,8 @@ def point_json(i: int, p: RallyPoint, home: Home | None) -> dict[str, Any]:
         "distance_m": None,
     }
     if home is not None:
+        from rtlctl.rally.files import local_of
+
         n, e = local_of(p, home)
         doc.update(alt_amsl_m=round(p.alt_amsl_m(home[2]), 2), north_m=round(n, 1),
                    east_m=round(e, 1),
@@ -101,6 +100,8 @@ def _print_json(doc: dict[str, Any]) -> None:
 
 
 def _table(title: str, points: tuple[RallyPoint, ...], home: Home | None) -> Table:
+    from rich.table import Table
+
     table = Table(title=title, title_justify="left")
     for col in ("#", "lat", "lon", "alt m", "frame", "alt AMSL", "N m", "E m", "from home"):
         table.add_column(col, justify="left" if col in ("frame",) else "right")
@@ -128,6 +129,9 @@ def _warn(lines: list[str], console: Console) -> None:
 
 def _set_json(url: str, path: str, ctx: RallyContext, report: RallyReport | None,
               error: RtlctlError | None) -> dict[str, Any]:
+    from rtlctl.rally.session import RALLY_CAPACITY
+    from rtlctl.rally.upload import result_for_exit
+
     if report is not None:
         result, code, message, ok = (report.result.value, int(report.exit_code),
                                      report.message, report.ok)
@@ -177,6 +181,10 @@ def rally_set(
     Example: rtlctl rally set field.plan --dry-run
 
     """
+    from rich.console import Console
+
+    from rtlctl.rally.session import RallyContext, run_rally_set
+
     out = Console(stderr=json_out, highlight=False)
     err = Console(stderr=True, highlight=False)
     ctx = RallyContext()
@@ -260,13 +268,17 @@ def rally_get(
     Exit codes: 0 read (and written), 2 bad option or output path, 3 no vehicle, 7 link lost.
     """
 
+    from rich.console import Console
+
+    from rtlctl.rally.files import plan_json, rally_yaml, write_rally_file
+    from rtlctl.rally.session import RALLY_CAPACITY, RallyContext, run_rally_get
+
     async def body() -> int:
         kind = _kind_for(output, fmt) if (output or fmt) else None
         if output is not None:
-            directory = os.path.dirname(output) or "."
-            if not os.path.isdir(directory):
-                raise UsageError(f"-o {output}: directory {directory} does not exist; create "
-                                 "it or pick another path")
+            from rtlctl.outpaths import ensure_writable
+
+            ensure_writable(output, "-o", "field.plan")
         ctx = RallyContext()
         points = await run_rally_get(connect, timeout, ctx)
         err = Console(stderr=True, highlight=False)
@@ -307,6 +319,10 @@ def rally_clear(
     landing with RTL_TYPE 1/3), and check that none is left.
 
     """
+    from rich.console import Console
+
+    from rtlctl.rally.session import RallyContext, run_rally_clear
+
     err = Console(stderr=True, highlight=False)
     ctx = RallyContext()
 
@@ -343,6 +359,8 @@ rally_clear.__doc__ = (rally_clear.__doc__ or "") + EXIT_CODES
 
 def _clear_json(url: str, ctx: RallyContext, report: RallyReport | None,
                 error: RtlctlError | None) -> dict[str, Any]:
+    from rtlctl.rally.upload import result_for_exit
+
     if report is not None:
         result, code, message = report.result.value, int(report.exit_code), report.message
         final = report.final
