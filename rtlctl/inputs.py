@@ -237,9 +237,18 @@ def _depth_limited_loader() -> type:
     return _LOADER
 
 
+def load_yaml(text: str) -> Any:
+    """yaml.safe_load with the same nesting limit as compose_yaml (a MarkedYAMLError past it)."""
+    import yaml
+
+    return yaml.load(text, Loader=_depth_limited_loader())  # a SafeLoader subclass
+
+
 def loads_json(text: str) -> Any:
-    """json.loads whose nesting-too-deep failure is a ValueError like every other JSON error."""
+    """json.loads whose nesting-too-deep failure is a JSONDecodeError like every other one."""
     try:
         return json.loads(text)
     except RecursionError:
-        raise ValueError(f"nested too deep (keep it under {MAX_NESTING} levels)") from None
+        raise json.JSONDecodeError(
+            f"nested too deep (keep it under {MAX_NESTING} levels)", text, 0
+        ) from None

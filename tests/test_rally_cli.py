@@ -136,8 +136,8 @@ def _bad_files(tmp: Path) -> dict[str, tuple[Path, str]]:
     (tmp / "adir.yaml").mkdir()
     return {
         "missing": (tmp / "nope.yaml", "no such file"),
-        "not a file": (tmp / "adir.yaml", "not a regular file"),
-        "too big": (big, "bytes"),
+        "not a file": (tmp / "adir.yaml", "is a directory"),
+        "too big": (big, "larger than 1 MiB"),
         "bad yaml": (w("bad.yaml", "points: [\n  - {lat_deg: 47\n"), "YAML"),
         "bad json": (w("bad.plan", '{"fileType": "Plan", "rallyPoints": {'), "JSON"),
         "no points": (w("empty.yaml", "points: []\n"), "no rally points"),

@@ -32,11 +32,11 @@ from typing import Any, Literal
 import yaml
 
 from rtlctl.errors import UsageError
+from rtlctl.inputs import as_number, compose_yaml, load_yaml, loads_json, read_text_file
 from rtlctl.params.formats import write_atomically
 from rtlctl.returnlogic import haversine_m, ned_from
 from rtlctl.waypoints import Frame, MavCmd, Mission, MissionItem, RallyPoint
 
-MAX_FILE_BYTES = 1_000_000  # a rally file is a few hundred bytes; a .plan rarely 100 kB
 FORMAT_TAG = "rtlctl-rally/1"
 FileKind = Literal["yaml", "plan"]
 
@@ -87,26 +87,7 @@ class RallyFile:
 
 
 def _read_text(path: str, what: str) -> str:
-    p = Path(path)
-    if not p.exists():
-        raise UsageError(f"{what} {path}: no such file; check the path")
-    if not p.is_file():
-        raise UsageError(f"{what} {path} is not a regular file; give a .yaml or .plan file")
-    try:
-        size = p.stat().st_size
-        if size > MAX_FILE_BYTES:
-            raise UsageError(
-                f"{what} {path} is {size} bytes, more than the {MAX_FILE_BYTES} a rally or plan "
-                "file can be; check that this is the right file")
-        data = p.read_bytes()
-    except OSError as exc:
-        raise UsageError(f"{what} {path}: cannot read it ({exc.strerror}); check permissions"
-                         ) from None
-    try:
-        return data.decode("utf-8-sig")
-    except UnicodeDecodeError:
-        raise UsageError(f"{what} {path} is not UTF-8 text; give a .yaml or .plan file"
-                         ) from None
+    return read_text_file(path, what, "give a .yaml or .plan file")
 
 
 def detect_kind(path: str, text: str) -> FileKind:
@@ -138,8 +119,8 @@ def _label(path: str) -> str:
 def _yaml_root(text: str, path: str) -> tuple[Any, Any]:
     label = _label(path)
     try:
-        node = yaml.compose(text, Loader=yaml.SafeLoader)
-        data = yaml.safe_load(text)
+        node = compose_yaml(text)
+        data = load_yaml(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" line {mark.line + 1}" if mark is not None else ""
@@ -162,7 +143,9 @@ def _number(value: Any, origin: str, key: str) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise UsageError(f"{origin}: {key} {value!r} is not a number; give it in plain "
                          "numbers (degrees, metres), e.g. 47.3977")
-    return float(value)
+    x = as_number(value)  # a 400-digit int is inf here, not an OverflowError
+    assert x is not None
+    return x
 
 
 def _frame(value: Any, origin: str) -> tuple[Frame, str | None]:
@@ -243,7 +226,7 @@ def _yaml_point(item: Any, origin: str) -> PointSpec:
 def _plan_root(text: str, path: str) -> dict[str, Any]:
     label = _label(path)
     try:
-        data = json.loads(text)
+        data = loads_json(text)
     except json.JSONDecodeError as exc:
         raise UsageError(f"{label} line {exc.lineno}: not valid JSON ({exc.msg}); a .plan file "
                          "is the JSON QGroundControl saves") from None
@@ -260,7 +243,10 @@ def _planned_home(data: dict[str, Any]) -> Home | None:
     raw = mission.get("plannedHomePosition") if isinstance(mission, dict) else None
     if isinstance(raw, list) and len(raw) == 3 and all(
             isinstance(v, int | float) and not isinstance(v, bool) for v in raw):
-        return float(raw[0]), float(raw[1]), float(raw[2])
+        lat, lon, alt = (as_number(v) for v in raw)
+        if lat is not None and lon is not None and alt is not None and all(
+                math.isfinite(v) for v in (lat, lon, alt)):
+            return lat, lon, alt
     return None
 
 
