@@ -215,3 +215,36 @@ def connect_url(draw: st.DrawFn) -> str:
     )), short_text))
     colon = draw(st.sampled_from((":", ":", "", "::")))
     return f"{scheme}{sep}{host}{colon}{port}"
+
+
+# ---------------------------------------------------------------- rally files
+
+
+@st.composite
+def rally_yaml(draw: st.DrawFn, poison: bool) -> str:
+    lines = ["points:"] if draw(st.integers(0, 9)) else [draw(short_text)]
+    for _ in range(draw(st.integers(0, 5))):
+        keys = draw(st.lists(st.sampled_from(("lat_deg", "lon_deg", "alt_m", "frame", "bogus")),
+                             max_size=5, unique=True))
+        values = st.one_of(numbers(), st.sampled_from(("amsl", "home", "3", "6", "terrain")))
+        lines.append("  - {" + ", ".join(f"{k}: {draw(values)}" for k in keys) + "}")
+    if poison:
+        lines.append(f"  - {{lat_deg: {draw(_poison_value())}, lon_deg: 8.5, alt_m: 30}}")
+    return "\n".join(lines) + "\n"
+
+
+_JSON_NUMBERS = ("47.39", "8.54", "30", "1e400", "-1e400", "1" + "0" * 400, "NaN", "Infinity",
+                 "91", "181", "-0", "1e-400", '"47"', "null", "true", "[]", "{}")
+
+
+@st.composite
+def rally_plan(draw: st.DrawFn, poison: bool) -> str:
+    num = st.one_of(st.sampled_from(_JSON_NUMBERS), st.integers(-(10**30), 10**30).map(str))
+    points = [f"[{draw(num)}, {draw(num)}, {draw(num)}]" for _ in range(draw(st.integers(0, 4)))]
+    if poison:
+        bad_lat = draw(st.sampled_from(("91", "1e400", "NaN", '"x"')))
+        points.append(f"[{bad_lat}, 8.5, 30]")
+    home = f"[{draw(num)}, {draw(num)}, {draw(num)}]"
+    version = draw(st.sampled_from(("2", "1", '"2"', "null")))
+    return ('{"fileType": "Plan", "mission": {"plannedHomePosition": ' + home + '}, '
+            '"rallyPoints": {"version": ' + version + ', "points": [' + ", ".join(points) + "]}}")

@@ -31,6 +31,8 @@ from fuzz_strategies import (
     connect_url,
     numbers,
     profile,
+    rally_plan,
+    rally_yaml,
 )
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -173,6 +175,24 @@ def test_poisoned_checklists_send_nothing(hover: SimProcess, work: Path) -> None
     def case(text: str) -> None:
         path.write_text(text, encoding="utf-8")
         _against(hover, "check", ["check", str(path), "--yes"])
+
+    case()
+
+
+# ---------------------------------------------------------------- rally files
+
+
+@pytest.mark.parametrize("kind", ["yaml", "plan"])
+def test_poisoned_rally_files_send_nothing(kind: str, hover: SimProcess, work: Path) -> None:
+    path = work / f"r.{kind}"
+    strategy = rally_yaml(poison=True) if kind == "yaml" else rally_plan(poison=True)
+
+    @fuzz(150)
+    @given(text=strategy, dry=st.booleans())
+    def case(text: str, dry: bool) -> None:
+        path.write_text(text, encoding="utf-8")
+        _against(hover, f"rally.{kind}", ["rally", "set", str(path), "--yes",
+                                          *(["--dry-run"] if dry else [])])
 
     case()
 
