@@ -15,6 +15,7 @@ from typing import Any
 
 from rtlctl.errors import RefusedError, UsageError
 from rtlctl.returnlogic import (
+    PX4_RULES,
     Airframe,
     Phase,
     Plan,
@@ -29,7 +30,7 @@ from rtlctl.returnlogic import (
 )
 from rtlctl.snapshot import Snapshot, VtolState
 
-RULE_NAMES = tuple(r.value for r in Rule)
+RULE_NAMES = tuple(r.value for r in PX4_RULES)
 
 # Parameters a plan reads: the return parameters, the loiter radii, and the speeds below.
 RETURN_PARAM_NAMES: tuple[str, ...] = (
@@ -59,6 +60,8 @@ def parse_rule(text: str) -> Rule:
     aliases = {"1.11": "px4-1.11", "1.13": "px4-1.13", "1.15": "px4-1.15", "1.16": "px4-1.16"}
     value = aliases.get(value, value)
     try:
+        if value not in RULE_NAMES:
+            raise ValueError(value)
         return Rule(value)
     except ValueError:
         raise UsageError(

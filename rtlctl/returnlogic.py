@@ -36,6 +36,7 @@ class Rule(StrEnum):
     PX4_1_13 = "px4-1.13"  # v1.12 – v1.13
     PX4_1_15 = "px4-1.15"  # v1.14 – v1.15
     PX4_1_16 = "px4-1.16"  # v1.16 and newer
+    ARDUCOPTER_4_6 = "arducopter-4.6"  # ArduCopter 4.6 (rtlctl.arducopter_rtl computes it)
 
     @property
     def label(self) -> str:
@@ -45,7 +46,16 @@ class Rule(StrEnum):
             Rule.PX4_1_13: "PX4 v1.12–v1.13",
             Rule.PX4_1_15: "PX4 v1.14–v1.15",
             Rule.PX4_1_16: "PX4 ≥ v1.16",
+            Rule.ARDUCOPTER_4_6: "ArduCopter 4.6",
         }[self]
+
+    @property
+    def is_px4(self) -> bool:
+        return self is not Rule.ARDUCOPTER_4_6
+
+
+# The rules `return_altitude`/`plan_return` below compute; ArduCopter's is in arducopter_rtl.
+PX4_RULES: tuple[Rule, ...] = tuple(r for r in Rule if r.is_px4)
 
 
 class Airframe(StrEnum):
@@ -95,6 +105,13 @@ class AltitudeCase(StrEnum):
     ACC_RAD_FLOOR = "raised to twice NAV_ACC_RAD"
     CURRENT_ALTITUDE = "already higher: returns at the current altitude"
     CAPPED_AT_RETURN_ALT = "capped at RTL_RETURN_ALT"
+    # ArduCopter (rtlctl.arducopter_rtl)
+    AP_RTL_ALT = "RTL_ALT: climbs to the return altitude"
+    AP_CLIMB_MIN = "RTL_CLIMB_MIN: climbs at least RTL_CLIMB_MIN above the current altitude"
+    AP_CONE = "cone: RTL_CONE_SLOPE × the distance from the stopping point to home"
+    AP_DESTINATION_ALT = "the rally point's altitude, above RTL_ALT"
+    AP_ALT_MIN = "RTL_ALT_MIN: never below 0.3 m"
+    AP_FENCE = "capped below the altitude fence (FENCE_ALT_MAX − FENCE_MARGIN)"
 
 
 @dataclass(frozen=True)
@@ -192,6 +209,8 @@ def return_altitude(
     `distance_m` is horizontal distance to the destination, `altitude_m` the vehicle's altitude
     above it. `fixed_wing` is true for planes and for a VTOL flying in fixed-wing mode.
     """
+    if not rule.is_px4:
+        raise ValueError(f"{rule.value} is not a PX4 rule: use rtlctl.arducopter_rtl")
     ret, des = params.return_alt_m, params.descend_alt_m
     h, d = altitude_m, distance_m
     cone = params.cone_angle_deg

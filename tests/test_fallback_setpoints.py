@@ -26,6 +26,7 @@ from rtlctl.fallback.setpoints import Track
 from rtlctl.fallback.setup import choose_rule, return_params_from
 from rtlctl.returnlogic import (
     CONE_ANGLES_DEG,
+    PX4_RULES,
     Airframe,
     Phase,
     ReturnParams,
@@ -69,7 +70,7 @@ def local(sp_lat: float, sp_lon: float) -> tuple[float, float]:
 
 @pytest.mark.parametrize("cone", CONE_ANGLES_DEG)
 @pytest.mark.parametrize("start", [(6, 4, 3), (60, 40, 15), (120, -80, 45), (-30, 200, 20)])
-@pytest.mark.parametrize("rule", list(Rule))
+@pytest.mark.parametrize("rule", PX4_RULES)
 def test_every_phase_flies_the_plans_altitude(cone: int, start: tuple[float, float, float],
                                               rule: Rule) -> None:
     """The matrix: cone angles × inside/outside RTL_MIN_DIST × above/below RTL_RETURN_ALT."""

@@ -11,7 +11,15 @@ from replay_support import HOME, replay, snap, synthetic_mc_return
 
 from rtlctl.errors import ExitCode
 from rtlctl.monitor import Monitor, MonitorConfig, MonitorState, Warn
-from rtlctl.returnlogic import Airframe, Phase, Plan, ReturnParams, Rule, plan_return
+from rtlctl.returnlogic import (
+    PX4_RULES,
+    Airframe,
+    Phase,
+    Plan,
+    ReturnParams,
+    Rule,
+    plan_return,
+)
 from rtlctl.snapshot import FlightMode, LandedState, Snapshot
 
 
@@ -244,7 +252,7 @@ def test_ideal_flight_has_no_warnings_and_counts_status_texts() -> None:
     up=st.floats(min_value=2, max_value=90),
     ret=st.floats(min_value=5, max_value=80),
     cone=st.sampled_from([0, 25, 45, 65, 80, 90]),
-    rule=st.sampled_from(list(Rule)),
+    rule=st.sampled_from(PX4_RULES),
 )
 def test_ideal_multicopter_flight_passes_the_planned_phases_in_order(
     north: float, up: float, ret: float, cone: int, rule: Rule

@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 
 from rtlctl.returnlogic import (
     CONE_ANGLES_DEG,
+    PX4_RULES,
     Airframe,
     Ending,
     Phase,
@@ -120,7 +121,7 @@ params_st = st.builds(
 )
 
 
-@given(d=positive, h=positive, params=params_st, rule=st.sampled_from(list(Rule)))
+@given(d=positive, h=positive, params=params_st, rule=st.sampled_from(PX4_RULES))
 def test_never_below_current_altitude_except_v111_inside_min_dist(
     d: float, h: float, params: ReturnParams, rule: Rule
 ) -> None:
@@ -150,7 +151,7 @@ def test_v116_never_above_max_of_current_and_return_alt(
     assert alt <= max(h, params.return_alt_m) + 1e-9
 
 
-@given(d=positive, h=positive, params=params_st, rule=st.sampled_from(list(Rule)))
+@given(d=positive, h=positive, params=params_st, rule=st.sampled_from(PX4_RULES))
 def test_fixed_wing_is_max_of_current_and_return_alt(
     d: float, h: float, params: ReturnParams, rule: Rule
 ) -> None:
@@ -304,7 +305,7 @@ def _fly(plan_kwargs: dict[str, object]) -> list[Phase]:
     return seen
 
 
-@pytest.mark.parametrize("rule", list(Rule))
+@pytest.mark.parametrize("rule", PX4_RULES)
 @pytest.mark.parametrize("airframe", list(Airframe))
 @pytest.mark.parametrize("land_delay_s", [-1.0, 0.0, 3.0])
 def test_phase_machine_walks_the_plan(rule: Rule, airframe: Airframe, land_delay_s: float) -> None:

@@ -34,7 +34,7 @@ from rtlctl.checklist.model import (
     Step,
 )
 from rtlctl.errors import UsageError
-from rtlctl.returnlogic import Rule
+from rtlctl.returnlogic import PX4_RULES, Rule
 from rtlctl.snapshot import FlightMode
 
 TOP_KEYS = ("name", "description", "stop_on_fail", "steps")
@@ -197,9 +197,12 @@ def _modes(node: yaml.Node, where: _Where) -> tuple[FlightMode, ...]:
 def _rule(node: yaml.Node, where: _Where) -> Rule:
     text = str(_scalar(node)).strip().lower() if isinstance(node, yaml.ScalarNode) else ""
     try:
-        return Rule(text)
+        rule = Rule(text)
+        if rule not in PX4_RULES:
+            raise ValueError(text)
+        return rule
     except ValueError:
-        names = ", ".join(r.value for r in Rule)
+        names = ", ".join(r.value for r in PX4_RULES)
         raise where.fail(f"{_kind(node)} is not a rule; use one of {names}") from None
 
 
