@@ -213,9 +213,12 @@ def sim_args(
     params_file: str | Path | None = None,
     gcs_ports: Sequence[int] = (),
     sysid: int = 1,
+    autopilot: str = "px4",
     extra_args: Sequence[str] = (),
 ) -> list[str]:
     args = ["--vehicle", vehicle, "--speedup", f"{speedup:g}", "--px4-version", px4_version]
+    if autopilot != "px4":
+        args += ["--autopilot", autopilot]
     if start is not None:
         args += ["--start", ",".join(f"{v:g}" for v in start)]
     if no_rtl:

@@ -96,6 +96,14 @@ def sim_command(
             help="PX4 release to emulate (its Return rule, parameters and version).",
         ),
     ] = "1.16",
+    autopilot: Annotated[
+        str,
+        typer.Option(
+            "--autopilot", metavar="px4|ardupilot",
+            help="Which autopilot to emulate: PX4 (--px4-version) or ArduCopter 4.6.3 (its "
+            "modes, parameters with C-cast encoding, RTL rule; quad only).",
+        ),
+    ] = "px4",
     params_file: Annotated[
         Path | None,
         typer.Option(
@@ -105,7 +113,8 @@ def sim_command(
         ),
     ] = None,
 ) -> None:
-    """Run a simulated PX4 vehicle on 127.0.0.1 until Ctrl-C.
+    """Run a simulated PX4 (or, with --autopilot ardupilot, ArduCopter) on 127.0.0.1 until
+    Ctrl-C.
 
     It prints how to connect, then a line per mode, phase, command and parameter write.
     Type fault hooks on its stdin (one reply line each): sticks, cut-link SECONDS,
@@ -117,6 +126,10 @@ def sim_command(
       rtlctl sim --vehicle fw --start 300,0,40 --speedup 5
 
       rtlctl status
+
+    ArduCopter: rtlctl sim --autopilot ardupilot --start 150,0,20 (hooks as above, plus
+    lie-next-param [NAME] [STORED]: the next write echoes the value asked for while the
+    vehicle keeps STORED or its old value).
 
     Exit codes: 0 stopped by Ctrl-C (or SIGTERM); 2 bad option, --params-file or port.
     """
@@ -138,6 +151,7 @@ def sim_command(
             sysid=sysid,
             px4_version=px4_version,
             params_file=params_file,
+            autopilot=autopilot.strip().lower(),
         )
         cfg.validate()
         sim = Simulator(cfg)

@@ -98,6 +98,7 @@ class Autopilot:
         self.takeoff_point = (0.0, 0.0, 0.0)
         self.speed_override: float | None = None
         self.rc_moved_wall: float | None = None
+        self.mode_changes = 0  # counts mode changes (ArduPilot heartbeats each one at once)
         self._low_battery_warned = False
         if cfg.start is not None:
             n, e, up = cfg.start
@@ -191,6 +192,16 @@ class Autopilot:
         return int(self.model.state.vtol_state)
 
     # -- modes -----------------------------------------------------------------------------
+    @property
+    def mode_name(self) -> str:
+        """The mode as the sim's log prints it (the autopilot's own name)."""
+        return self.mode.px4_name
+
+    def relative_alt_up(self, alt_m: float) -> float:
+        """A setpoint's "relative" altitude as local up: PX4 takes it relative to the
+        estimator origin (ArduPilot: to home)."""
+        return alt_m
+
     def set_mode(self, mode: Mode, *, by_failsafe: bool = False) -> None:
         """Switch mode (already validated) and set up what the new mode flies."""
         if not by_failsafe:
@@ -202,6 +213,7 @@ class Autopilot:
         self.mode = mode
         self.speed_override = None
         if mode is not previous:
+            self.mode_changes += 1
             self.log(f"mode {mode.px4_name}")
         n, e, up = self.stop_point()
         if mode in (Mode.HOLD, Mode.POSCTL, Mode.ALTCTL, Mode.MANUAL, Mode.MISSION):

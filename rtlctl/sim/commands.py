@@ -96,6 +96,9 @@ class CommandHandler:
             mavlink.MAV_CMD_SET_MESSAGE_INTERVAL: self._message_interval,
         }
 
+    def set_mode_message(self, base_mode: int, custom_mode: int) -> None:
+        """A SET_MODE message (not a command, never acked): the PX4 sim ignores it."""
+
     def handle(self, cmd: Command) -> int:
         handler = self._handlers.get(cmd.command)
         if handler is None:

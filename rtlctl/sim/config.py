@@ -9,6 +9,8 @@ from pathlib import Path
 from rtlctl.returnlogic import Airframe, Rule, parse_release, rule_for_release, version_for_release
 
 VEHICLES = ("mc", "fw", "vtol")
+AUTOPILOTS = ("px4", "ardupilot")
+ARDUCOPTER_RELEASE = (4, 6, 3)
 PX4_VERSIONS = ("1.11", "1.13", "1.15", "1.16")
 DEFAULT_HOME = (47.397742, 8.545594, 488.0)  # PX4 SITL's default home (Zurich)
 DEFAULT_GCS_PORT = 14540
@@ -30,8 +32,9 @@ class SimConfig:
     latency_ms: float = 0.0
     gcs_ports: tuple[int, ...] = (DEFAULT_GCS_PORT,)
     sysid: int = 1
-    px4_version: str = "1.16"
+    px4_version: str = "1.16"  # PX4 only
     params_file: Path | None = None
+    autopilot: str = "px4"  # "ardupilot": ArduCopter 4.6.3 (multicopter only)
     # Where log lines go (one line each, no newline); default prints to stdout.
     log: Callable[[str], None] | None = field(default=None, repr=False)
 
@@ -39,6 +42,16 @@ class SimConfig:
         """Raise ValueError naming the bad option and what is accepted."""
         if self.vehicle not in VEHICLES:
             raise ValueError(f"--vehicle {self.vehicle!r}: expected one of {', '.join(VEHICLES)}")
+        if self.autopilot not in AUTOPILOTS:
+            raise ValueError(
+                f"--autopilot {self.autopilot!r}: expected one of {', '.join(AUTOPILOTS)}"
+            )
+        if self.autopilot == "ardupilot" and self.vehicle != "mc":
+            raise ValueError(
+                f"--autopilot ardupilot emulates ArduCopter: use --vehicle mc, not {self.vehicle}"
+            )
+        if self.autopilot == "ardupilot" and self.params_file is not None:
+            raise ValueError("--params-file works with --autopilot px4 only; drop it")
         if self.px4_version not in PX4_VERSIONS:
             raise ValueError(
                 f"--px4-version {self.px4_version!r}: expected one of {', '.join(PX4_VERSIONS)}"
@@ -66,11 +79,15 @@ class SimConfig:
 
     @property
     def rule(self) -> Rule:
+        if self.autopilot == "ardupilot":
+            return Rule.ARDUCOPTER_4_6
         major, minor = parse_release(self.px4_version)
         return rule_for_release(major, minor)
 
     @property
     def release(self) -> tuple[int, int, int]:
+        if self.autopilot == "ardupilot":
+            return ARDUCOPTER_RELEASE
         major, minor = parse_release(self.px4_version)
         return major, minor, _PATCH.get(self.px4_version, 0)
 

@@ -16,8 +16,8 @@ if TYPE_CHECKING:
 
 HELP = (
     "commands: sticks | cut-link SECONDS | battery-critical | battery PERCENT | "
-    "gps FIX SATS HDOP | refuse-next-param [NAME] | clear-home | state | param NAME [VALUE] | "
-    "stats | help"
+    "gps FIX SATS HDOP | refuse-next-param [NAME] | lie-next-param [NAME] [STORED] | "
+    "clear-home | state | param NAME [VALUE] | stats | help"
 )
 
 
@@ -61,11 +61,22 @@ def run_control(sim: Simulator, line: str) -> str:
             name = args[0] if args else None
             sim.params.refuse_next(name)
             return f"ok refuse-next-param {name or 'any'}"
+        if cmd == "lie-next-param":
+            lie = getattr(sim.params, "lie_next", None)
+            if lie is None:
+                return "error lie-next-param: only with --autopilot ardupilot"
+            name = args[0] if args and args[0] not in ("*", "any") else None
+            stored = _num(args[1]) if len(args) > 1 else None
+            lie(name, stored)
+            kept = "its old value" if stored is None else f"{stored:g}"
+            return f"ok lie-next-param {name or 'any'} (keeps {kept})"
         if cmd == "clear-home":
             ap.home.valid = False
             return "ok clear-home"
         if cmd == "state":
-            return json.dumps(ap.state_dict(), separators=(",", ":"))
+            state = ap.state_dict()
+            state["crashed"] = sim.crashed
+            return json.dumps(state, separators=(",", ":"))
         if cmd == "stats":
             return json.dumps(sim.stats(), separators=(",", ":"))
         if cmd == "param":

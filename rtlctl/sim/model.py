@@ -47,6 +47,7 @@ class Target:
     speed_m_s: float | None = None  # horizontal speed cap (None: the mode's default)
     loiter_radius_m: float = 80.0  # fixed-wing circle radius; sign = direction (+ clockwise)
     yaw_rad: float | None = None
+    land_fast_m_s: float | None = None  # LAND above the slow-down altitude (None: MPC_Z_V_AUTO_DN)
 
 
 @dataclass
@@ -204,7 +205,7 @@ class FlightModel:
     def _copter_vertical(self, up: float, t: Target) -> float:
         p = self.params
         if t.kind is TargetKind.LAND:
-            fast = float(p["MPC_Z_V_AUTO_DN"])
+            fast = float(p["MPC_Z_V_AUTO_DN"]) if t.land_fast_m_s is None else t.land_fast_m_s
             slow = float(p["MPC_LAND_SPEED"])
             alt1, alt2 = float(p["MPC_LAND_ALT1"]), float(p["MPC_LAND_ALT2"])
             if up >= alt1:

@@ -142,6 +142,9 @@ class SetOutcome(StrEnum):
     IGNORED = "ignored"  # wrong type: PX4 keeps the value and echoes it
     REFUSED = "refused"  # a fault hook told the store to drop this write
     UNKNOWN = "unknown"  # no such parameter: PX4 does not answer
+    DROPPED = "dropped"  # NaN/inf: ArduPilot does not answer
+    CRASHED = "crashed"  # ArduPilot SITL died on this write (INT32 ≥ 2^31)
+    LIED = "lied"  # fault hook: echoes the value asked for while storing another
 
 
 class ParamStore:
@@ -210,6 +213,19 @@ class ParamStore:
         if self.ptype(name) is ParamType.INT32:
             return str(int(value))
         return repr(float(value))
+
+    def wire_value(self, name: str, value: float | None = None) -> tuple[float, int]:
+        """PARAM_VALUE's float field and type for `value` (default: the stored one)."""
+        ptype = self.ptype(name)
+        return encode_value(self._values[name] if value is None else value, ptype), ptype.mav_type
+
+    def shown(self, name: str, raw: float, mav_type: int) -> str:
+        """A PARAM_SET's value as the log line shows it."""
+        ptype = self.ptype(name)
+        same_type = mav_type == ptype.mav_type
+        sent = decode_value(raw, ptype) if same_type else raw
+        as_int = same_type and ptype is ParamType.INT32 and math.isfinite(sent)
+        return str(int(sent)) if as_int else repr(sent)
 
     # -- writing ---------------------------------------------------------------------------
     def refuse_next(self, name: str | None) -> None:

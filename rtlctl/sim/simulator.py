@@ -17,10 +17,8 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from rtlctl.sim.autopilot import Autopilot
 from rtlctl.sim.commands import (
     Command,
-    CommandHandler,
     from_command_int,
     from_command_long,
     result_name,
@@ -28,9 +26,10 @@ from rtlctl.sim.commands import (
 from rtlctl.sim.config import SimConfig
 from rtlctl.sim.link import GcsLink
 from rtlctl.sim.offboard import Setpoint, SetpointKind, wants_position, wants_velocity, yaw_of
-from rtlctl.sim.params import ParamStore, ParamType, SetOutcome, decode_value
+from rtlctl.sim.params import SetOutcome
+from rtlctl.sim.personality import personality_for
 from rtlctl.sim.standard_modes import available_modes
-from rtlctl.sim.telemetry import MessageBuilder, StreamSchedule
+from rtlctl.sim.telemetry import StreamSchedule
 
 M = mavlink
 WALL_TICK_S = 0.02  # physics runs at least this often in wall time
@@ -48,9 +47,12 @@ class Simulator:
         cfg.validate()
         self.cfg = cfg
         self._out: Callable[[str], None] = cfg.log or _print_line
-        self.params = ParamStore(cfg.vehicle, cfg.sysid, cfg.params_file, cfg.px4_version)
-        self.ap = Autopilot(cfg, self.params, log=self.log, say=self._statustext)
-        self.builder = MessageBuilder(self.ap, self.params)
+        self.persona = personality_for(cfg)
+        self.params = self.persona.make_params(cfg)
+        self.ap = self.persona.make_autopilot(cfg, self.params, self.log, self._statustext)
+        self.builder = self.persona.make_builder(self.ap, self.params)
+        self.crashed: str | None = None  # why the emulated autopilot died (it stops answering)
+        self._heartbeat_mode_changes = 0
         self.links: list[GcsLink] = []
         self.schedules: list[StreamSchedule] = []
         self._pending_texts: list[Any] = []
@@ -63,7 +65,7 @@ class Simulator:
         self._last_phys = self._wall0
         self._link_cut = False
         self.phys_dt = 0.02 if cfg.speedup <= 25 else 0.05
-        self.commands = CommandHandler(
+        self.commands = self.persona.make_commands(
             self.ap,
             send_message=self._send_requested,
             set_interval=self._set_interval,
@@ -78,7 +80,7 @@ class Simulator:
     def startup_line(self) -> str:
         dests = ", ".join(f"127.0.0.1:{p}" for p in self.cfg.gcs_ports)
         return (
-            f"rtlctl sim: PX4 {self.cfg.px4_version} {self.cfg.vehicle} sysid {self.cfg.sysid} "
+            f"rtlctl sim: {self.persona.label} {self.cfg.vehicle} sysid {self.cfg.sysid} "
             f"sending to {dests} -- connect with --connect {self.connect_url}"
         )
 
@@ -94,11 +96,12 @@ class Simulator:
                 seed=cfg.seed, index=i,
             )
             self.links.append(link)
-            self.schedules.append(StreamSchedule(now))
+            self.schedules.append(self.persona.make_schedule(now))
         self.ap.wall = 0.0
+        self._heartbeat_mode_changes = self.ap.mode_changes
         self._thread = threading.Thread(target=self._run, name="rtlctl-sim", daemon=True)
         self.log(self.startup_line())
-        self.log(f"mode {self.ap.mode.px4_name}")
+        self.log(f"mode {self.ap.mode_name}")
         self._thread.start()
         return self
 
@@ -151,6 +154,9 @@ class Simulator:
                 with self._lock:
                     now = time.monotonic()
                     self._sync_clock(now)
+                    if self.crashed is not None:
+                        self._drain_dead(events)
+                        continue
                     for key, _mask in events:
                         idx = int(key.data)
                         for msg in self.links[idx].read_socket():
@@ -169,6 +175,16 @@ class Simulator:
             raise
         finally:
             sel.close()
+
+    def crash(self, reason: str) -> None:
+        """Die as ArduPilot's SITL did: from now on nothing is answered or sent."""
+        if self.crashed is None:
+            self.crashed = reason
+            self.log(f"crashed: {reason}; the autopilot stops answering (as its SITL did)")
+
+    def _drain_dead(self, events: list[Any]) -> None:
+        for key, _mask in events:
+            self.links[int(key.data)].read_socket()
 
     def _sync_clock(self, now: float) -> None:
         self.ap.wall = now - self._wall0
@@ -213,6 +229,12 @@ class Simulator:
     # -- sending ---------------------------------------------------------------------------
     def _send_streams(self, now: float) -> None:
         self.builder.new_tick()
+        if self.persona.heartbeat_on_mode_change and (
+            self.ap.mode_changes != self._heartbeat_mode_changes
+        ):
+            self._heartbeat_mode_changes = self.ap.mode_changes
+            for link in self.links:  # the new mode is visible at once, not at the next second
+                link.send(self.builder.build(M.MAVLINK_MSG_ID_HEARTBEAT))
         if self.ap.rc_moved_wall is not None:
             for sched in self.schedules:
                 sched.enable(M.MAVLINK_MSG_ID_RC_CHANNELS, 5.0, now)
@@ -284,6 +306,13 @@ class Simulator:
             self._param_set(msg)
         elif kind in ("SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT"):
             self._setpoint(kind, msg)
+        elif kind == "REQUEST_DATA_STREAM":
+            self.schedules[idx].request_data_stream(
+                int(msg.req_stream_id), float(msg.req_message_rate), bool(msg.start_stop),
+                time.monotonic(),
+            )
+        elif kind == "SET_MODE":
+            self.commands.set_mode_message(int(msg.base_mode), int(msg.custom_mode))
         elif kind == "MISSION_REQUEST_LIST":
             mission_type = getattr(msg, "mission_type", 0)
             src = (msg.get_srcSystem(), msg.get_srcComponent())
@@ -311,21 +340,26 @@ class Simulator:
 
     def _param_set(self, msg: Any) -> None:
         name = str(msg.param_id)
-        outcome, value = self.params.set_from_mavlink(name, float(msg.param_value), msg.param_type)
+        raw = float(msg.param_value)
+        outcome, value = self.params.set_from_mavlink(name, raw, msg.param_type)
         if outcome is SetOutcome.UNKNOWN:
             self.log(f"param_set {name} ? -> ignored (unknown)")
             return
-        ptype = self.params.ptype(name)
-        raw = float(msg.param_value)
-        same_type = msg.param_type == ptype.mav_type
-        sent = decode_value(raw, ptype) if same_type else raw
-        as_int = same_type and ptype is ParamType.INT32 and math.isfinite(sent)
-        shown = str(int(sent)) if as_int else repr(sent)
-        self.log(f"param_set {name} {shown} -> {outcome.value}")
+        if outcome is SetOutcome.DROPPED:
+            self.log(f"param_set {name} {raw!r} -> ignored (not a number)")
+            return
+        if outcome is SetOutcome.CRASHED:
+            self.log(f"param_set {name} {raw:.0f} -> crashed")
+            self.crash(getattr(self.params, "crash_reason", None) or f"PARAM_SET {name}")
+            return
+        shown = self.params.shown(name, raw, msg.param_type)
+        if outcome is SetOutcome.LIED:
+            self.log(f"param_set {name} {shown} -> lied (kept {self.params.format(name)})")
+        else:
+            self.log(f"param_set {name} {shown} -> {outcome.value}")
         if self.params.save_error is not None:
             self.log(f"error: {self.params.save_error}")
-        del value
-        param_msg = self.builder.param_value(name)
+        param_msg = self.builder.param_value(name, value if outcome is SetOutcome.LIED else None)
         for link in self.links:
             link.send(param_msg)
 
@@ -355,8 +389,8 @@ class Simulator:
                 lat, lon = msg.lat_int * 1e-7, msg.lon_int * 1e-7
                 if frame in (M.MAV_FRAME_GLOBAL_INT, M.MAV_FRAME_GLOBAL):
                     up = float(msg.alt) - ap.alt0
-                else:  # PX4 takes "relative" as relative to the estimator origin
-                    up = float(msg.alt)
+                else:  # PX4: relative to the estimator origin; ArduPilot: to home
+                    up = ap.relative_alt_up(float(msg.alt))
                 n, e, _ = ap.to_local(lat, lon, ap.alt0)
                 sp = Setpoint(SetpointKind.POSITION, n, e, up, yaw_rad=yaw)
             elif wants_velocity(mask):

@@ -14,7 +14,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from rtlctl.sim.autopilot import Autopilot
 from rtlctl.sim.modes import Mode
-from rtlctl.sim.params import ParamStore, encode_value
+from rtlctl.sim.params import ParamStore
 
 M = mavlink
 
@@ -73,17 +73,22 @@ def _i16(x: float) -> int:
 class StreamSchedule:
     """Per-link stream intervals (SET_MESSAGE_INTERVAL applies to the link that asked)."""
 
+    defaults: dict[int, float] = DEFAULT_RATES_HZ  # the autopilot's boot rates
+
     def __init__(self, now: float) -> None:
-        self.rates = dict(DEFAULT_RATES_HZ)
+        self.rates = dict(self.defaults)
         self.next_due: dict[int, float] = {mid: now for mid in self.rates}
 
+    def request_data_stream(self, stream_id: int, rate_hz: float, start: bool, now: float) -> None:
+        """REQUEST_DATA_STREAM: PX4 ignores it (ArduPilot's schedule overrides this)."""
+
     def set_interval(self, msg_id: int, interval_us: float, now: float) -> bool:
-        if msg_id not in DEFAULT_RATES_HZ or msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
+        if msg_id not in self.defaults or msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
             return bool(msg_id == M.MAVLINK_MSG_ID_HEARTBEAT)
         if interval_us < 0:
             self.rates[msg_id] = 0.0
         elif interval_us == 0:
-            self.rates[msg_id] = DEFAULT_RATES_HZ[msg_id]
+            self.rates[msg_id] = self.defaults[msg_id]
         else:
             self.rates[msg_id] = min(1e6 / interval_us, 100.0)
         self.next_due[msg_id] = now
@@ -339,10 +344,10 @@ class MessageBuilder:
             for seq, piece in enumerate(pieces)
         ]
 
-    def param_value(self, name: str) -> Any:
+    def param_value(self, name: str, value: float | None = None) -> Any:
+        """PARAM_VALUE for `name`, echoing `value` instead of the stored one if given."""
         p = self.params
-        ptype = p.ptype(name)
+        wire, mav_type = p.wire_value(name, value)
         return M.MAVLink_param_value_message(
-            name.encode(), encode_value(p.get(name), ptype), ptype.mav_type, len(p),
-            p.index_of(name),
+            name.encode(), wire, mav_type, len(p), p.index_of(name)
         )
