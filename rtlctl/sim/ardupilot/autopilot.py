@@ -276,7 +276,7 @@ class ArduCopterAutopilot(Autopilot):
         sp = self.offboard.latest
         n, e, up = self.hold_point
         fresh = self.offboard.last_rx_wall is not None and (
-            self.offboard.last_rx_wall >= self.guided_since_wall
+            self.offboard.last_rx_wall > self.guided_since_wall
         )
         if sp is None or not fresh:
             return Target(TargetKind.POSITION, n, e, up, speed_m_s=self.speed_override)
@@ -289,7 +289,7 @@ class ArduCopterAutopilot(Autopilot):
         if self.offboard.age_s(self.wall) > timeout:
             s = self.model.state
             self.hold_point = (s.n, s.e, s.up)
-            self.guided_since_wall = math.inf  # wait for a new target
+            self.guided_since_wall = self.wall  # hold here until a new target arrives
             return Target(TargetKind.POSITION, s.n, s.e, s.up)
         return Target(TargetKind.VELOCITY, vn=sp.vn, ve=sp.ve, vu=sp.vu, yaw_rad=sp.yaw_rad)
 
@@ -300,7 +300,7 @@ class ArduCopterAutopilot(Autopilot):
             self.takeoff_active = False
             n, e, _up = self.takeoff_point
             self.hold_point = (n, e, target_up)
-            self.guided_since_wall = math.inf  # hold the takeoff point until a new target
+            self.guided_since_wall = self.wall  # hold the takeoff point until a new target
 
     def _detect_landing(self) -> None:
         """Landed in LAND or RTL: disarmed after the land detector's second; elsewhere after
