@@ -11,25 +11,15 @@ from __future__ import annotations
 import json
 import math
 import os
-import struct
 import tempfile
 from collections.abc import Mapping
 from dataclasses import dataclass
 from enum import StrEnum
 from pathlib import Path
 
-# MAV_PARAM_TYPE values used by PX4.
-MAV_PARAM_TYPE_INT32 = 6
-MAV_PARAM_TYPE_REAL32 = 9
-
-
-class ParamType(StrEnum):
-    INT32 = "INT32"
-    FLOAT = "FLOAT"
-
-    @property
-    def mav_type(self) -> int:
-        return MAV_PARAM_TYPE_INT32 if self is ParamType.INT32 else MAV_PARAM_TYPE_REAL32
+from rtlctl.errors import UsageError
+from rtlctl.inputs import loads_json, read_text_file
+from rtlctl.paramcodec import PX4_BYTEWISE, ParamType
 
 
 @dataclass(frozen=True)
@@ -123,20 +113,6 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
 SPECS_BY_NAME: dict[str, ParamSpec] = {s.name: s for s in PARAM_SPECS}
 
 
-def encode_value(value: float, ptype: ParamType) -> float:
-    """PX4's bytewise encoding: an INT32's four bytes travel as the float's bytes."""
-    if ptype is ParamType.INT32:
-        return float(struct.unpack("<f", struct.pack("<i", int(value)))[0])
-    return float(value)
-
-
-def decode_value(raw: float, ptype: ParamType) -> float:
-    if ptype is ParamType.INT32:
-        return float(struct.unpack("<i", struct.pack("<f", raw))[0])
-    # Store what a float32 can hold, as PX4 does.
-    return float(struct.unpack("<f", struct.pack("<f", raw))[0]) if math.isfinite(raw) else raw
-
-
 class SetOutcome(StrEnum):
     STORED = "stored"
     IGNORED = "ignored"  # wrong type: PX4 keeps the value and echoes it
@@ -168,7 +144,7 @@ class ParamStore:
         self._refuse_next: str | None = None  # "" = any name
         self.save_error: str | None = None  # the last failed write of the params file
         if path is not None:
-            if path.exists():
+            if os.path.lexists(path):  # False, never OSError, for a name too long
                 self._load(path)
             self._values["MAV_SYS_ID"] = float(sysid)  # --sysid wins over a stored value
             try:  # fail at startup (exit 2), not on the first PARAM_SET in flight
@@ -217,13 +193,14 @@ class ParamStore:
     def wire_value(self, name: str, value: float | None = None) -> tuple[float, int]:
         """PARAM_VALUE's float field and type for `value` (default: the stored one)."""
         ptype = self.ptype(name)
-        return encode_value(self._values[name] if value is None else value, ptype), ptype.mav_type
+        v = self._values[name] if value is None else value
+        return PX4_BYTEWISE.encode(v, ptype), ptype.mav_type
 
     def shown(self, name: str, raw: float, mav_type: int) -> str:
         """A PARAM_SET's value as the log line shows it."""
         ptype = self.ptype(name)
         same_type = mav_type == ptype.mav_type
-        sent = decode_value(raw, ptype) if same_type else raw
+        sent = PX4_BYTEWISE.decode(raw, ptype) if same_type else raw
         as_int = same_type and ptype is ParamType.INT32 and math.isfinite(sent)
         return str(int(sent)) if as_int else repr(sent)
 
@@ -236,7 +213,7 @@ class ParamStore:
         if name not in self._values:
             return SetOutcome.UNKNOWN, math.nan
         ptype = self.ptype(name)
-        sent = decode_value(raw, ptype) if mav_type == ptype.mav_type else math.nan
+        sent = PX4_BYTEWISE.decode(raw, ptype) if mav_type == ptype.mav_type else math.nan
         if self._refuse_next is not None and self._refuse_next in ("", name):
             self._refuse_next = None
             return SetOutcome.REFUSED, self._values[name]
@@ -260,18 +237,17 @@ class ParamStore:
         """A file that is not ours is an error, never silently replaced by the defaults."""
         fix = "fix it, or delete it to start from the airframe's defaults"
         try:
-            data = json.loads(path.read_text(encoding="utf-8"))
-        except OSError as exc:
-            raise ValueError(
-                f"--params-file {path}: cannot read it ({exc.strerror or exc}): "
-                "pass a JSON file path"
-            ) from None
+            data = loads_json(read_text_file(path, "--params-file", "pass a JSON file path"))
+        except UsageError as exc:
+            raise ValueError(exc.message) from None
         except ValueError as exc:
             raise ValueError(f"--params-file {path}: not valid JSON ({exc}): {fix}") from None
         if not isinstance(data, dict):
             raise ValueError(f"--params-file {path}: expected a JSON object NAME: value; {fix}")
         for name, value in data.items():
-            if name in self._values and isinstance(value, int | float):
+            if name in self._values and isinstance(value, int | float) and not isinstance(
+                value, bool
+            ) and abs(value) < 1e38:  # finite and a float32; NaN fails the comparison too
                 ptype = self.ptype(name)
                 self._values[name] = float(int(value)) if ptype is ParamType.INT32 else float(value)
 

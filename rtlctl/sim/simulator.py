@@ -25,6 +25,7 @@ from rtlctl.sim.commands import (
 )
 from rtlctl.sim.config import SimConfig
 from rtlctl.sim.link import GcsLink
+from rtlctl.sim.missions import MissionServer
 from rtlctl.sim.offboard import Setpoint, SetpointKind, wants_position, wants_velocity, yaw_of
 from rtlctl.sim.params import SetOutcome
 from rtlctl.sim.personality import personality_for
@@ -70,6 +71,10 @@ class Simulator:
             send_message=self._send_requested,
             set_interval=self._set_interval,
             send_modes=self._send_available_modes,
+        )
+        self.missions = MissionServer(
+            self.ap.missions, sysid=cfg.sysid, reply=self._reply, log=self.log,
+            say=self._statustext,
         )
 
     # -- lifecycle -------------------------------------------------------------------------
@@ -150,6 +155,8 @@ class Simulator:
         try:
             while not self._stop.is_set():
                 timeout = self._next_wakeup() - time.monotonic()
+                if self.crashed is not None:
+                    timeout = 0.2  # dead: only drain the sockets
                 events = sel.select(max(0.0, min(timeout, 0.05)))
                 with self._lock:
                     now = time.monotonic()
@@ -165,6 +172,7 @@ class Simulator:
                         for msg in link.due_incoming():
                             self._handle(idx, msg)
                     self._physics(now)
+                    self.missions.tick(now)
                     self._check_link(now)
                     self._send_streams(now)
                     self._flush_texts()
@@ -188,6 +196,7 @@ class Simulator:
 
     def _sync_clock(self, now: float) -> None:
         self.ap.wall = now - self._wall0
+        self.missions.now = now
         for link in self.links:
             link.now = now
 
@@ -313,10 +322,8 @@ class Simulator:
             )
         elif kind == "SET_MODE":
             self.commands.set_mode_message(int(msg.base_mode), int(msg.custom_mode))
-        elif kind == "MISSION_REQUEST_LIST":
-            mission_type = getattr(msg, "mission_type", 0)
-            src = (msg.get_srcSystem(), msg.get_srcComponent())
-            self._reply(idx, M.MAVLink_mission_count_message(*src, 0, mission_type))
+        elif kind.startswith("MISSION_"):
+            self.missions.handle(idx, msg)
 
     def _command(self, idx: int, msg: Any, cmd: Command) -> None:
         self._current = idx

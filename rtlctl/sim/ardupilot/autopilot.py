@@ -19,6 +19,7 @@ from rtlctl.arducopter_rtl import (
     stopping_point,
     submode_name,
 )
+from rtlctl.paramcodec import ParamType
 from rtlctl.returnlogic import Phase, Progress
 from rtlctl.sim.ardupilot.modes import CopterMode
 from rtlctl.sim.autopilot import (
@@ -32,7 +33,7 @@ from rtlctl.sim.autopilot import (
 from rtlctl.sim.config import SimConfig
 from rtlctl.sim.model import Target, TargetKind
 from rtlctl.sim.offboard import SetpointKind
-from rtlctl.sim.params import ParamStore, ParamType
+from rtlctl.sim.params import ParamStore
 from rtlctl.sim.returnmode import ReturnDriver
 
 

@@ -15,12 +15,12 @@ speeds drive the same model. Those aliases are never visible on the link.
 from __future__ import annotations
 
 import math
-import struct
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from enum import IntEnum
 
-from rtlctl.sim.params import ParamStore, ParamType, SetOutcome
+from rtlctl.paramcodec import ParamType, to_float32
+from rtlctl.sim.params import ParamStore, SetOutcome
 
 
 class ApType(IntEnum):
@@ -130,7 +130,7 @@ AP_BY_NAME: dict[str, ApParam] = {p.name: p for p in AP_PARAMS}
 def _f32(x: float) -> float:
     """The value as the float32 the MAVLink field (and ArduPilot's float maths) holds."""
     try:
-        return float(struct.unpack("<f", struct.pack("<f", x))[0])
+        return to_float32(x)
     except OverflowError:
         return math.copysign(math.inf, x)
 
