@@ -26,7 +26,7 @@ No I/O, no clocks, no MAVSDK: every input is an argument.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import ClassVar
 
@@ -43,8 +43,10 @@ from rtlctl.returnlogic import (
     ReturnParams,
     Rule,
     first_phase,
+    haversine_m,
     next_phase,
 )
+from rtlctl.waypoints import RallyPoint
 
 RULE = Rule.ARDUCOPTER_4_6
 RTL_ALT_MIN_M = 0.30  # config.h RTL_ALT_MIN (cm 30): the lowest return altitude
@@ -238,6 +240,55 @@ def stopping_point(
         return north_m, east_m
     dist = v * v / (2.0 * accel_m_s2)
     return north_m + vn_m_s / v * dist, east_m + ve_m_s / v * dist
+
+
+# --------------------------------------------------------------------------- destination
+
+
+@dataclass(frozen=True)
+class Destination:
+    """Where ArduCopter's RTL goes (AP_Rally::calc_best_rally_or_home_location) and why."""
+
+    lat_deg: float
+    lon_deg: float
+    alt_m: float  # above home: a rally point's altitude (home: 0)
+    rally_index: int | None  # None: home
+    reason: str
+
+
+def choose_destination(
+    lat_deg: float,
+    lon_deg: float,
+    home: tuple[float, float, float],
+    rally_points: Sequence[RallyPoint] = (),
+    *,
+    limit_km: float = 0.3,
+    include_home: bool = True,
+) -> Destination:
+    """AP_Rally 4.6: the nearest rally point, unless none is closer than RALLY_LIMIT_KM (when
+    that is > 0) or, with RALLY_INCL_HOME, home is closer than it. `home` is (lat, lon, alt
+    AMSL); distances are horizontal, from the vehicle's current position."""
+    hlat, hlon, halt = home
+    home_dest = Destination(hlat, hlon, 0.0, None, "home (no rally point)")
+    best: tuple[float, int] | None = None
+    for i, point in enumerate(rally_points):
+        d = haversine_m(lat_deg, lon_deg, point.lat_deg, point.lon_deg)
+        if best is None or d < best[0]:
+            best = (d, i)
+    if best is None:
+        return home_dest
+    dist, index = best
+    if limit_km > 0 and dist > limit_km * 1000.0:
+        return replace(home_dest, reason=f"home (every rally point beyond RALLY_LIMIT_KM "
+                                         f"{limit_km:g} km)")
+    home_dist = haversine_m(lat_deg, lon_deg, hlat, hlon)
+    if include_home and home_dist <= dist:
+        return replace(home_dest, reason="home (closer than the nearest rally point)")
+    point = rally_points[index]
+    return Destination(
+        point.lat_deg, point.lon_deg, point.alt_amsl_m(halt) - halt, index,
+        f"rally point {index + 1} ({dist:.0f} m away)",
+    )
 
 
 # --------------------------------------------------------------------------- the plan

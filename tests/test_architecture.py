@@ -51,7 +51,8 @@ def test_simulator_never_imports_the_cli_or_mavsdk() -> None:
 def test_return_logic_is_pure() -> None:
     allowed = {"__future__", "math", "collections.abc", "dataclasses", "enum", "typing"}
     assert _imports(PKG / "returnlogic.py") <= allowed
-    assert _imports(PKG / "arducopter_rtl.py") <= allowed | {"rtlctl.returnlogic"}
+    pure_data = {"rtlctl.returnlogic", "rtlctl.waypoints"}
+    assert _imports(PKG / "arducopter_rtl.py") <= allowed | pure_data
 
 
 @pytest.mark.skipif(shutil.which("ruff") is None, reason="ruff not installed")

@@ -15,6 +15,7 @@ from hypothesis import strategies as st
 from rtlctl.arducopter_rtl import (
     RTL_ALT_MIN_M,
     ArduCopterParams,
+    choose_destination,
     holding_at_end,
     landing_s,
     next_phase_of,
@@ -33,8 +34,10 @@ from rtlctl.returnlogic import (
     ReturnParams,
     Rule,
     first_phase,
+    offset_deg,
     return_altitude,
 )
+from rtlctl.waypoints import Frame, RallyPoint
 
 DEFAULTS = ArduCopterParams()
 
@@ -172,6 +175,52 @@ def test_px4_functions_refuse_the_arducopter_rule() -> None:
     assert Rule.ARDUCOPTER_4_6 not in PX4_RULES and not Rule.ARDUCOPTER_4_6.is_px4
     with pytest.raises(ValueError, match="arducopter_rtl"):
         return_altitude(10, 10, ReturnParams(), Rule.ARDUCOPTER_4_6)
+
+
+# -- the destination (AP_Rally) ---------------------------------------------------------------
+
+HOME = (47.397742, 8.545594, 488.0)
+
+
+def _at(north_m: float, east_m: float = 0.0) -> tuple[float, float]:
+    return offset_deg(HOME[0], HOME[1], north_m, east_m)
+
+
+def _rally(north_m: float, alt_m: float = 20.0, frame: int = Frame.GLOBAL_RELATIVE_ALT
+           ) -> RallyPoint:
+    lat, lon = _at(north_m)
+    return RallyPoint(lat, lon, alt_m, frame)
+
+
+def test_destination_is_home_without_rally_points() -> None:
+    dest = choose_destination(*_at(100), HOME)
+    assert dest.rally_index is None and dest.alt_m == 0.0 and "no rally point" in dest.reason
+
+
+def test_nearest_rally_point_within_the_limit() -> None:
+    points = [_rally(400), _rally(150, 25)]
+    dest = choose_destination(*_at(200), HOME, points)
+    assert dest.rally_index == 1 and dest.alt_m == pytest.approx(25)
+    assert "rally point 2" in dest.reason
+
+
+def test_rally_points_beyond_the_limit_or_farther_than_home() -> None:
+    far = choose_destination(*_at(1000), HOME, [_rally(1400)], limit_km=0.3)
+    assert far.rally_index is None and "RALLY_LIMIT_KM" in far.reason
+    unlimited = choose_destination(*_at(1000), HOME, [_rally(1400)], limit_km=0)
+    assert unlimited.rally_index == 0
+    closer_home = choose_destination(*_at(100), HOME, [_rally(250)])
+    assert closer_home.rally_index is None and "closer" in closer_home.reason
+    no_home = choose_destination(*_at(100), HOME, [_rally(250)], include_home=False)
+    assert no_home.rally_index == 0
+
+
+def test_amsl_rally_point_altitude_is_taken_above_home() -> None:
+    dest = choose_destination(*_at(200), HOME, [_rally(180, 520.0, Frame.GLOBAL)])
+    assert dest.alt_m == pytest.approx(32.0)
+    plan = plan_return(distance_m=20, altitude_m=10, params=DEFAULTS, destination_alt_m=dest.alt_m)
+    assert plan.return_altitude.case is AltitudeCase.AP_DESTINATION_ALT
+    assert plan.return_alt_m == pytest.approx(32.0)
 
 
 # -- the phase machine ------------------------------------------------------------------------

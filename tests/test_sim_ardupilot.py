@@ -200,6 +200,21 @@ def test_rtl_flies_the_pure_rules_altitude_and_lands(
     assert ap.planar_distance_to_home_m() < 1.0
 
 
+def test_rtl_goes_to_the_nearest_rally_point_and_lands_there() -> None:
+    from rtlctl.returnlogic import offset_deg
+    from rtlctl.waypoints import RallyPoint
+
+    ap, handler, _ = _vehicle((200, 0, 20))
+    lat, lon = offset_deg(ap.lat0, ap.lon0, 150.0, 40.0)
+    ap.missions.set_rally((RallyPoint(lat, lon, 30.0),))
+    _peak, arrival, phases = _fly_rtl(ap, handler)
+    assert ap.ret.destination is not None and ap.ret.destination.rally_index == 0
+    assert arrival == pytest.approx(30.0, abs=1.0)  # the rally point's altitude, above RTL_ALT
+    assert phases[-1] is Phase.LANDED
+    s = ap.model.state
+    assert math.hypot(s.n - 150.0, s.e - 40.0) < 1.0
+
+
 def test_rtl_alt_final_hovers_there_for_ever() -> None:
     ap, handler, _ = _vehicle((80, 0, 20), RTL_ALT_FINAL=500)
     _peak, arrival, phases = _fly_rtl(ap, handler)

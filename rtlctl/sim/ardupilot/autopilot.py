@@ -14,13 +14,15 @@ from collections.abc import Callable
 
 from rtlctl.arducopter_rtl import (
     ArduCopterParams,
+    Destination,
+    choose_destination,
     next_phase_of,
     plan_return,
     stopping_point,
     submode_name,
 )
 from rtlctl.paramcodec import ParamType
-from rtlctl.returnlogic import Phase, Progress
+from rtlctl.returnlogic import Phase, Progress, haversine_m
 from rtlctl.sim.ardupilot.modes import CopterMode
 from rtlctl.sim.autopilot import (
     LANDED_IN_AIR,
@@ -44,22 +46,37 @@ class ArduReturnDriver(ReturnDriver):
     def __init__(self, ap: Autopilot) -> None:
         super().__init__(ap)
         self.ardu = ArduCopterParams()
+        self.dest = (0.0, 0.0)  # local north, east of the destination (home or a rally point)
+        self.destination: Destination | None = None
 
     def activate(self) -> None:
         ap = self.ap
         params = ArduCopterParams.from_ardupilot(ap.params.snapshot())
+        lat, lon, _alt = ap.global_position()
+        dest = choose_destination(
+            lat, lon, ap.home_global(), ap.missions.rally,
+            limit_km=float(ap.params.get("RALLY_LIMIT_KM")),
+            include_home=round(float(ap.params.get("RALLY_INCL_HOME"))) != 0,
+        )
+        dn, de, _ = ap.to_local(dest.lat_deg, dest.lon_deg, ap.alt0)
         s = ap.model.state
         sn, se = stopping_point(s.n, s.e, s.vn, s.ve, params.accel_m_s2)
-        hn, he, _hup = ap.home_local()
         self.plan = plan_return(
-            distance_m=ap.distance_to_home_m(),
+            distance_m=haversine_m(lat, lon, dest.lat_deg, dest.lon_deg),
             altitude_m=ap.alt_above_home_m(),
             params=params,
-            origin_distance_m=math.hypot(sn - hn, se - he),
+            origin_distance_m=math.hypot(sn - dn, se - de),
+            destination_alt_m=dest.alt_m,
         )
-        self.ardu = params
+        self.ardu, self.dest, self.destination = params, (dn, de), dest
         self.climb_point = (sn, se)
+        if dest.rally_index is not None:
+            ap.log(f"rtl destination {dest.reason}")
         self._enter(self._first(ap.landed))
+
+    def distance_to_destination_m(self) -> float:
+        s = self.ap.model.state
+        return math.hypot(s.n - self.dest[0], s.e - self.dest[1])
 
     def _first(self, landed: bool) -> Phase:
         plan = self.plan
@@ -74,7 +91,7 @@ class ArduReturnDriver(ReturnDriver):
         ap = self.ap
         for _ in range(6):
             progress = Progress(
-                distance_m=ap.planar_distance_to_home_m(),
+                distance_m=self.distance_to_destination_m(),
                 altitude_m=ap.alt_above_home_m(),
                 time_in_phase_s=ap.sim_time - self.phase_started_s,
                 landed=ap.landed,
@@ -97,7 +114,8 @@ class ArduReturnDriver(ReturnDriver):
         if plan is None or self.phase in (Phase.IDLE, Phase.LANDED):
             return Target(TargetKind.IDLE)
         params: ArduCopterParams = self.ardu
-        hn, he, hup = ap.home_local()
+        hn, he = self.dest
+        hup = ap.home.up
         ret_up = hup + plan.return_alt_m
         phase = self.phase
         if phase is Phase.CLIMB:
