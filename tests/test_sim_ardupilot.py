@@ -121,9 +121,10 @@ def test_c_cast_is_an_integer_in_range_or_a_crash(raw: float, ptype: ApType) -> 
 # -- modes and RTL in simulated time ----------------------------------------------------------
 
 
-def _vehicle(start: tuple[float, float, float] | None, *, no_gps: bool = False, **params: float
+def _vehicle(start: tuple[float, float, float] | None, *, no_gps: bool = False,
+             no_rtl: bool = False, **params: float
              ) -> tuple[ArduCopterAutopilot, ArduCommandHandler, list[str]]:
-    cfg = SimConfig(autopilot="ardupilot", start=start, no_gps=no_gps)
+    cfg = SimConfig(autopilot="ardupilot", start=start, no_gps=no_gps, no_rtl=no_rtl)
     store = ArduParamStore()
     for name, value in params.items():
         store.set(name, value)
@@ -244,3 +245,27 @@ def test_rtl_without_position_is_refused() -> None:
     assert _mode(handler, 6) == FAILED
     assert texts[-1] == "Mode change to RTL failed: requires position"
     assert _mode(handler, 9) == ACCEPTED  # LAND needs no position
+
+
+def test_built_without_rtl() -> None:
+    ap, handler, texts = _vehicle((50, 0, 20), no_rtl=True)
+    assert _mode(handler, 6) == FAILED and texts[-1] == "No such mode 6"
+    assert ap.copter_mode is CopterMode.LOITER
+
+
+@pytest.mark.parametrize(
+    ("args", "says"),
+    [
+        (["--autopilot", "apm"], "--autopilot 'apm': expected one of px4, ardupilot"),
+        (["--autopilot", "ardupilot", "--vehicle", "fw"], "use --vehicle mc, not fw"),
+    ],
+)
+def test_bad_autopilot_options_are_exit_2_with_one_line(args: list[str], says: str) -> None:
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-m", "rtlctl", "sim", *args], capture_output=True,
+                          text=True, timeout=60, stdin=subprocess.DEVNULL)
+    assert done.returncode == 2
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and says in lines[0], done.stderr

@@ -166,6 +166,8 @@ class ArduCopterAutopilot(Autopilot):
         """Why ArduCopter would refuse to enter `want` now (its STATUSTEXT), else None."""
         if want is self.copter_mode:
             return None
+        if want is CopterMode.RTL and self.cfg.no_rtl:
+            return f"No such mode {int(want)}"  # built without MODE_RTL_ENABLED
         if want.requires_position and not self.position_valid:
             return f"Mode change to {want.name} failed: requires position"
         if want is CopterMode.RTL and not self.home.valid:
