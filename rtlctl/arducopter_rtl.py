@@ -42,6 +42,7 @@ from rtlctl.returnlogic import (
     Progress,
     ReturnParams,
     Rule,
+    Speeds,
     first_phase,
     haversine_m,
     next_phase,
@@ -159,6 +160,16 @@ class ArduCopterParams:
     @property
     def cone_on(self) -> bool:
         return self.cone_slope >= MIN_CONE_SLOPE
+
+    def speeds(self) -> Speeds:
+        """The same speeds as returnlogic's `Speeds`, for readers that show them or time a
+        leg (the plan's step durations already use them)."""
+        return Speeds(
+            climb_m_s=self.climb_speed_m_s,
+            cruise_m_s=self.return_speed_m_s,
+            descent_m_s=self.descent_speed_m_s,
+            land_m_s=self.land_speed_m_s,
+        )
 
     def as_return_params(self) -> ReturnParams:
         """The PX4-shaped view `Plan.params` carries, for readers that only need the basics

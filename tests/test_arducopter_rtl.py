@@ -156,6 +156,8 @@ def test_from_ardupilot_units_and_4_7_names() -> None:
     both = ArduCopterParams.from_ardupilot({"RTL_ALT": 1500, "RTL_ALT_M": 42.0})
     assert both.return_alt_m == 42.0
     assert ArduCopterParams.from_ardupilot({}, base=_p(return_alt_m=7)).return_alt_m == 7
+    sp = p.speeds()
+    assert (sp.climb_m_s, sp.cruise_m_s, sp.descent_m_s, sp.land_m_s) == (3.0, 8.0, 1.5, 0.4)
 
 
 def test_landing_and_travel_times() -> None:
