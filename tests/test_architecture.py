@@ -84,6 +84,8 @@ def test_inputs_is_a_leaf() -> None:
 def test_return_logic_is_pure() -> None:
     allowed = {"__future__", "math", "collections.abc", "dataclasses", "enum", "typing"}
     assert _imports(PKG / "returnlogic.py") <= allowed
+    pure_data = {"rtlctl.returnlogic", "rtlctl.waypoints"}
+    assert _imports(PKG / "arducopter_rtl.py") <= allowed | pure_data
 
 
 def test_ruff_clean() -> None:
