@@ -12,7 +12,7 @@ both, and the first upload of each rtlctl block warms up and is not counted. The
 two profiles in turn, so every upload really changes all seven values:
 - rtlctl: write all seven and verify them — each PARAM_SET with its PARAM_REQUEST_READ right
   behind it, all in one burst, and each parameter verified by a read's answer
-  (rtlctl.params.upload.execute through rtlctl.vehicle.param_batch, the code `set-params` runs);
+  (rtlctl.params.upload.execute through rtlctl.params.batch, the code `set-params` runs);
   "rtlctl+old" adds the read of the old values that comes first (session.read_current).
 - serial: pymavlink PARAM_SET → wait for the PARAM_VALUE echo of that name → next, resending
   after 0.5 s without an echo (what MAVProxy/DroneKit do). The echo is its only verification;
