@@ -85,7 +85,7 @@ def test_mc_lands_at_the_closer_rally_point_at_the_planned_altitude(release: str
     )
     ap.missions.set_rally((rally_at(ap, 0, 300), rally_at(ap, 90, 40, up_m=20.0)))
     track = fly(ap, handler, landed)
-    dest, plan = ap.ret.destination, ap.ret.plan
+    dest, plan = ap.ret.px4_destination, ap.ret.plan
     assert dest is not None and plan is not None
     assert (dest.kind, dest.index) == (DestinationKind.RALLY, 1)
     acc = float(ap.params.get("NAV_ACC_RAD"))
@@ -106,7 +106,7 @@ def test_fw_loiters_over_the_closer_rally_point() -> None:
         return a.ret.phase is Phase.CIRCLING and a.sim_time - a.ret.phase_started_s > 120
 
     track = fly(ap, handler, circled, max_s=900)
-    dest = ap.ret.destination
+    dest = ap.ret.px4_destination
     assert dest is not None and (dest.kind, dest.index) == (DestinationKind.RALLY, 0)
     # The centre of the last full circle: the mean of a minute of track (one lap ≈ 36 s).
     lap = [(n, e) for t, n, e, _u, ph in track if ph is Phase.CIRCLING][-int(72 / 0.05) :]
@@ -121,7 +121,7 @@ def test_vtol_returns_to_the_closer_rally_point_and_lands() -> None:
     ap, handler, _ = _vehicle("vtol", "1.16", (200.0, 0.0, 30.0), RTL_LAND_DELAY=0.0)
     ap.missions.set_rally((rally_at(ap, 120, 60), rally_at(ap, -300, 0)))
     track = fly(ap, handler, landed)
-    dest = ap.ret.destination
+    dest = ap.ret.px4_destination
     assert dest is not None and dest.index == 0
     _, n, e, _, _ = track[-1]
     assert math.hypot(n - 120, e - 60) <= float(ap.params.get("NAV_ACC_RAD")) + 1.0
@@ -132,7 +132,7 @@ def test_rally_point_within_10_m_of_home(release: str, expected: str) -> None:
     ap, handler, _ = _vehicle("mc", release, (150.0, 0.0, 20.0), RTL_LAND_DELAY=0.0)
     ap.missions.set_rally((rally_at(ap, 6, 0),))
     track = fly(ap, handler, landed)
-    assert ap.ret.destination is not None and ap.ret.destination.kind.value == expected
+    assert ap.ret.px4_destination is not None and ap.ret.px4_destination.kind.value == expected
     _, n, _e, _, _ = track[-1]
     assert n == pytest.approx(6.0 if expected == "rally" else 0.0, abs=3.0)
 
@@ -144,7 +144,7 @@ def test_degree_metric_picks_differently(release: str, index: int) -> None:
     ap, handler, _ = _vehicle("mc", release, (600.0, 600.0, 20.0), RTL_LAND_DELAY=0.0)
     ap.missions.set_rally((rally_at(ap, 700, 600), rally_at(ap, 600, 680)))
     track = fly(ap, handler, landed)
-    assert ap.ret.destination is not None and ap.ret.destination.index == index
+    assert ap.ret.px4_destination is not None and ap.ret.px4_destination.index == index
     _, n, e, _, _ = track[-1]
     assert (n, e) == pytest.approx((700, 600) if index == 0 else (600, 680), abs=3.0)
 
@@ -166,7 +166,7 @@ def test_rtl_types_0_1_3_with_a_mission_landing(
     ap, handler, _ = _vehicle("mc", "1.16", (*start, 30.0), RTL_TYPE=rtl_type, RTL_LAND_DELAY=0.0)
     ap.missions.set_mission(landing_items(ap, 0, 500))
     track = fly(ap, handler, landed, max_s=900)
-    dest = ap.ret.destination
+    dest = ap.ret.px4_destination
     assert dest is not None and dest.kind is kind
     if kind is DestinationKind.MISSION_LAND:
         assert dest.path is ReturnPath.MISSION_LANDING
@@ -184,7 +184,7 @@ def test_frame_6_rally_point_hovers_in_place() -> None:
         return a.sim_time > 30
 
     track = fly(ap, handler, a_while)
-    assert ap.ret.destination is not None and ap.ret.destination.hovers
+    assert ap.ret.px4_destination is not None and ap.ret.px4_destination.hovers
     assert "RTL: unsupported MAV_FRAME" in texts
     tail = track[len(track) // 2 :]
     assert all(abs(n - 150) < 3 and abs(up - 20) < MC_ALT_ACCEPTANCE_M for _, n, _e, up, _ in tail)
@@ -194,7 +194,7 @@ def test_frame_6_rally_point_hovers_in_place() -> None:
 def test_rtl_type_2_without_mission_hovers_in_place() -> None:
     ap, handler, _ = _vehicle("mc", "1.16", (150.0, 0.0, 20.0), RTL_TYPE=2)
     track = fly(ap, handler, lambda a: a.sim_time > 20)
-    assert ap.ret.destination is not None and ap.ret.destination.path is ReturnPath.HOVER
+    assert ap.ret.px4_destination is not None and ap.ret.px4_destination.path is ReturnPath.HOVER
     _, n, _e, up, _ = track[-1]
     assert abs(n - 150) < 3 and abs(up - 20) < 1
 
@@ -203,7 +203,7 @@ def test_rtl_type_2_flies_the_rest_of_the_mission_and_lands_on_its_landing() -> 
     ap, handler, _ = _vehicle("mc", "1.16", (150.0, 0.0, 30.0), RTL_TYPE=2)
     ap.missions.set_mission(landing_items(ap, 0, 400))
     track = fly(ap, handler, landed, max_s=900)
-    dest = ap.ret.destination
+    dest = ap.ret.px4_destination
     assert dest is not None and dest.path is ReturnPath.MISSION_FORWARD
     assert min(math.hypot(n - 200, e - 200) for _, n, e, _, _ in track) < 5.0  # item 1
     _, n, e, _, _ = track[-1]

@@ -44,7 +44,7 @@ class ReturnDriver:
         self.plan: Plan | None = None
         self.phase_started_s = 0.0
         self.climb_point = (0.0, 0.0)
-        self.destination: Destination | None = None
+        self.px4_destination: Destination | None = None
         self.dest_local = (0.0, 0.0, 0.0)  # the destination in the sim's local frame (n, e, up)
         # Waypoints still to fly (local n, e, up): the mission path in RETURN, the landing
         # sequence in LAND; the last one is where it lands.
@@ -62,7 +62,7 @@ class ReturnDriver:
         in_fw = model.flies_as_plane or model.state.vtol_state is VtolState.TRANSITION_TO_FW
         lat, lon, alt = ap.global_position()
         dest = self._choose(GeoPoint(lat, lon, alt), in_fw)
-        self.destination = dest
+        self.px4_destination = dest
         self.dest_local = ap.to_local(dest.point.lat_deg, dest.point.lon_deg, dest.point.alt_amsl_m)
         self.plan = plan_to_destination(
             dest,
@@ -120,7 +120,7 @@ class ReturnDriver:
 
     def destination_dict(self) -> dict[str, object] | None:
         """Where this Return is going, for the control port's `state` (tests read it)."""
-        dest = self.destination
+        dest = self.px4_destination
         if dest is None:
             return None
         return {
@@ -165,7 +165,7 @@ class ReturnDriver:
 
     def _return_point(self) -> tuple[float, float]:
         """Where the RETURN leg heads: the destination, or a mission landing's first waypoint."""
-        dest = self.destination
+        dest = self.px4_destination
         if dest is not None and dest.path is ReturnPath.MISSION_LANDING and self.route:
             n, e, _ = self.route[0]
             return n, e
@@ -179,7 +179,7 @@ class ReturnDriver:
     def _follow_route(self) -> bool:
         """Mission-path returns (RTL_TYPE 2/4): fly the waypoints, land at the last. True while
         the route, not the phase machine, decides."""
-        dest, ap = self.destination, self.ap
+        dest, ap = self.px4_destination, self.ap
         if dest is None or not dest.follows_mission:
             landing = dest is not None and dest.path is ReturnPath.MISSION_LANDING
             if landing and self.phase is Phase.LAND:
@@ -248,7 +248,7 @@ class ReturnDriver:
         hup = self._ref_up()
         radius = math.copysign(max(plan.params.loiter_radius_m, 5.0), ap.loiter_direction())
         phase = self.phase
-        if self.destination is not None and self.destination.hovers:
+        if self.px4_destination is not None and self.px4_destination.hovers:
             cn, ce = self.climb_point
             return Target(
                 TargetKind.POSITION, cn, ce, hup + plan.return_alt_m, loiter_radius_m=radius
@@ -283,7 +283,7 @@ class ReturnDriver:
 
     def _route_target(self, radius: float) -> Target | None:
         """The waypoint a mission path or a mission landing flies to now (None: not routed)."""
-        dest, plan, ap = self.destination, self.plan, self.ap
+        dest, plan, ap = self.px4_destination, self.plan, self.ap
         if dest is None or plan is None or not self.route:
             return None
         routed = dest.follows_mission and self.phase in (Phase.RETURN, Phase.LAND)
