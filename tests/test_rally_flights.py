@@ -1,7 +1,8 @@
 """Must-show flights of issue 10: `plan`, `return` and the fallback against `rtlctl sim` over UDP,
 with rally points and missions put on the sim by its control port or by plain pymavlink.
 
-Few and fast (high speedup); the rule matrix flies in-process in test_sim_destination.py.
+Few and fast (high speedup); the rule matrix (the 10 m rule per release among it) flies
+in-process in test_sim_destination.py.
 """
 
 from __future__ import annotations
@@ -42,6 +43,11 @@ def plan_json(sim: SimProcess) -> dict[str, Any]:
     proc = rtlctl("plan", "--connect", sim.connect_url, "--json")
     assert proc.returncode == 0, proc.stderr
     return dict(json.loads(proc.stdout))
+
+
+def _mode_change(line: str) -> bool:
+    """A log line of the sim saying a mode was asked for or entered (Return was sent)."""
+    return "DO_SET_MODE" in line or line.startswith("mode ") or "RETURN_TO_LAUNCH" in line
 
 
 def summary_of(stdout: str) -> dict[str, Any]:
@@ -95,17 +101,6 @@ def test_two_rally_points_returns_to_the_closer_one(sim_factory, vehicle: str) -
         st = sim.state()
         assert math.hypot(st["n"] - near[0], st["e"] - near[1]) <= acc + 1.0
         assert "from home" in summary["result"] and summary["landing_home_distance_m"] > 50
-
-
-@pytest.mark.parametrize(("release", "kind"), [("1.11", "rally"), ("1.16", "home")])
-def test_rally_point_within_10_m_of_home_per_release(sim_factory, release: str, kind: str) -> None:
-    """`plan` against the sim; the flights themselves run in-process (test_sim_destination)."""
-    sim = sim_factory(start=(150, 0, 20), speedup=10, px4_version=release)
-    seed_rally(sim, (6, 0, 0, 3))
-    report = plan_json(sim)
-    assert report["plan"]["destination"]["kind"] == kind
-    if kind == "home":
-        assert any("within 10 m of home" in n for n in report["notes"])
 
 
 @pytest.mark.parametrize(("release", "index"), [("1.11", 0), ("1.16", 1)])
@@ -171,7 +166,7 @@ def test_frame_6_rally_point_named_refused_and_hovers_when_accepted(
     assert len(err) == 1 and "rally point 1 is stored in frame 6" in err[0]
     assert "--accept-unsafe-destination" in err[0]
     assert "Traceback" not in proc.stderr
-    assert not any("mode" in ln.lower() or "command" in ln.lower() for ln in sim.log_lines()[mark:])
+    assert not any(_mode_change(ln) for ln in sim.log_lines()[mark:])
     assert sim.state()["mode"] != "AUTO.RTL"
 
     proc = rtlctl("return", "--yes", "--accept-unsafe-destination", "--connect", sim.connect_url)
@@ -184,13 +179,39 @@ def test_frame_6_rally_point_named_refused_and_hovers_when_accepted(
     assert math.hypot(after["n"] - 150, after["e"]) < 3 and abs(after["up"] - 20) < 1
 
 
-def test_fallback_on_no_rtl_lands_at_the_closer_rally_point(sim_factory) -> None:
+@pytest.mark.parametrize("source", ["vehicle", "file"])
+def test_fallback_on_no_rtl_lands_at_the_closer_rally_point(
+    sim_factory, tmp_path: Path, source: str
+) -> None:
+    """Rally points read from the vehicle, or given with --rally FILE (an autopilot that cannot
+    store them): the fallback says where it goes before it starts, and lands there."""
     sim = sim_factory(start=(150, 0, 15), speedup=20, no_rtl=True)
     sim.send("param RTL_LAND_DELAY 0")
-    seed_rally(sim, (-400, 0, 0, 3), (90, 40, 0, 3))
-    proc = rtlctl("return", "--yes", "--watch", "--connect", sim.connect_url, timeout=300)
+    args = ["return", "--yes", "--watch", "--connect", sim.connect_url]
+    if source == "vehicle":
+        seed_rally(sim, (-400, 0, 0, 3), (90, 40, 0, 3))
+    else:
+        path = tmp_path / "rally.yaml"
+        path.write_text(
+            "points:\n  - {north_m: -400, east_m: 0, up_m: 0}\n"
+            "  - {north_m: 90, east_m: 40, up_m: 0}\n"
+        )
+        args += ["--rally", str(path)]
+    proc = rtlctl(*args, timeout=300)
     assert proc.returncode == 0, proc.stderr
-    assert "the fallback flies to rally point 2" in proc.stderr
+    said = proc.stderr.index("the fallback flies to rally point 2")
+    assert said < proc.stderr.index("offboard") + 400  # before it flies, with the fallback notes
     wait_until(lambda: not sim.state()["armed"], 60)
     st = sim.state()
     assert math.hypot(st["n"] - 90, st["e"] - 40) <= sim.param("NAV_ACC_RAD") + 1
+
+
+def test_rtl_type_2_without_mission_is_refused(sim_factory) -> None:
+    sim = sim_factory(start=(150, 0, 15), speedup=10)
+    sim.send("param RTL_TYPE 2")
+    mark = sim.mark()
+    proc = rtlctl("return", "--yes", "--connect", sim.connect_url)
+    assert proc.returncode == 4
+    assert "RTL_TYPE 2 but no mission on the vehicle" in proc.stderr
+    assert sim.state()["mode"] != "AUTO.RTL"
+    assert not any(_mode_change(ln) for ln in sim.log_lines()[mark:])
