@@ -190,7 +190,9 @@ class StoredPlaces:
     notes: tuple[str, ...] = ()
 
 
-async def read_stored_places(vehicle: Vehicle, rtl_type: int, timeout_s: float) -> StoredPlaces:
+async def read_stored_places(
+    vehicle: Vehicle, rtl_type: int, timeout_s: float, *, limit_s: float = 10.0
+) -> StoredPlaces:
     """Download only what this RTL_TYPE reads (rally points unless 2/4, the mission unless 0).
 
     A vehicle that cannot answer (no mission protocol, link trouble) gets a note, not a failure:
@@ -203,7 +205,7 @@ async def read_stored_places(vehicle: Vehicle, rtl_type: int, timeout_s: float) 
     rally: tuple[RallyPoint, ...] = ()
     mission: Mission | None = None
     notes: list[str] = []
-    limit = min(timeout_s, 10.0)
+    limit = min(timeout_s, limit_s)
     if needs_rally_points(rtl_type):
         try:
             rally = await with_deadline(

@@ -49,6 +49,9 @@ from rtlctl.watch import (
 )
 
 TELEMETRY_WAIT_S = 3.0  # MAVSDK asks for HOME_POSITION every 2 s until one arrives
+# At most this long per download (rally points, mission) before Return is sent: enough for a
+# healthy link (one round trip per item), short enough that a bad one does not delay Return.
+PRESEND_READ_S = 3.0
 _AIRFRAME_LABEL = {"mc": "multicopter", "fw": "fixed-wing", "vtol": "VTOL"}
 
 
@@ -218,7 +221,10 @@ async def read_destinations(
             rtl_type = round(float((await vehicle.get_param("RTL_TYPE")).value))
         except RtlctlError:
             rtl_type = None
-        stored = await read_stored_places(vehicle, rtl_type or 0, req.timeout_s)
+        # Bounded: Return is never held up long for this (a lost read is a note, not a refusal).
+        stored = await read_stored_places(
+            vehicle, rtl_type or 0, req.timeout_s, limit_s=PRESEND_READ_S
+        )
     if req.rally_file is not None:
         from dataclasses import replace
 
@@ -285,6 +291,8 @@ async def run_return(
     sysid = getattr(info, "sysid", None)
     label = vehicle_label(facts, sysid)
     stored, rtl_type = await read_destinations(vehicle, facts, snap, req)
+    for note in stored.notes:  # the destination could not be checked: say so, do not hold up
+        printer.note(f"warning: {note}")
     hazard = destination_hazard(snap, facts, req.rule, stored, rtl_type)
     if hazard is not None:
         if req.fallback is FallbackChoice.FORCE:
