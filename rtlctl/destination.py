@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import StrEnum
 
 from rtlctl.returnlogic import (
@@ -343,14 +343,8 @@ def choose_destination(
     else:
         dest = _from_1_14(rule, rtl_type, vehicle, home, rally_points, mission, vtol_in_hover)
     if hazard is not None:
-        return _with(dest, hazard=hazard, path=ReturnPath.HOVER)
+        return replace(dest, hazard=hazard, path=ReturnPath.HOVER)
     return dest
-
-
-def _with(dest: Destination, **changes: object) -> Destination:
-    from dataclasses import replace
-
-    return replace(dest, **changes)  # type: ignore[arg-type]
 
 
 def _before_1_14(

@@ -261,13 +261,12 @@ def needs_mission(rtl_type: int) -> bool:
 
 
 def fallback_destination(dest: Destination) -> Destination:
-    """The fallback flies straight to PX4's destination (it flies no mission path) and reads
-    every rally frame it can (the hazard is PX4's, not the fallback's)."""
+    """The fallback flies straight to PX4's destination (it flies no mission path); where PX4
+    would hover (a frame-6 rally point, RTL_TYPE 2 without mission) it flies to what PX4's rule
+    picks among the usable points instead — the hazard is PX4's, not the fallback's."""
     if dest.path is ReturnPath.DIRECT:
         return dest
-    from dataclasses import replace as _replace
-
-    return _replace(dest, path=ReturnPath.DIRECT, hazard=None, mission_items=(), landing_items=())
+    return replace(dest, path=ReturnPath.DIRECT, hazard=None, mission_items=(), landing_items=())
 
 
 def build_report(

@@ -62,7 +62,7 @@ def offline_places(
     home = parse_home(home_text) if home_text else None
     if home is None:
         for path in (p for p in (rally, mission) if p is not None and p.endswith(".plan")):
-            planned = read_rally_file_home(path)
+            planned = planned_home_of(path)
             if planned is not None:
                 home = planned
                 break
@@ -94,7 +94,7 @@ def offline_places(
     )
 
 
-def read_rally_file_home(path: str) -> tuple[float, float, float] | None:
+def planned_home_of(path: str) -> tuple[float, float, float] | None:
     """A QGC .plan's mission.plannedHomePosition, if it has one."""
     import json as _json
     from pathlib import Path
