@@ -22,7 +22,8 @@ def profile_chart(
     width: int = WIDTH - 12,
     rows: int = CHART_ROWS,
 ) -> list[str]:
-    """Altitude (up) against distance from home (home at the left) as text rows.
+    """Altitude (up) against distance from the destination (at the left: home, or "dest" for a
+    rally point or the mission landing, altitudes then above it) as text rows.
 
     '·' the planned path, '•' the path flown so far, '◆' where the vehicle is now.
     """
@@ -36,7 +37,8 @@ def profile_chart(
     if flown:
         d, a = flown[-1]
         grid[_row(a, sy, rows)][_col(d, sx, width)] = "◆"
-    return _frame(grid, x_max, y_max, width)
+    origin = "home" if plan.destination is None or plan.destination.is_home else "dest"
+    return _frame(grid, x_max, y_max, width, origin)
 
 
 def _col(d: float, sx: float, width: int) -> int:
@@ -65,13 +67,15 @@ def _planned_grid(plan: Plan, width: int, rows: int, x_max: float, y_max: float)
     return tuple("".join(row) for row in grid)
 
 
-def _frame(grid: list[list[str]], x_max: float, y_max: float, width: int) -> list[str]:
+def _frame(
+    grid: list[list[str]], x_max: float, y_max: float, width: int, origin: str = "home"
+) -> list[str]:
     rows = len(grid)
     label_w = 6
     lines = []
     for i, row in enumerate(grid):
         label = f"{y_max:.0f} m" if i == 0 else "0" if i == rows - 1 else ""
         lines.append(f"{label:>{label_w}}│{''.join(row)}")
-    axis = f"{'':>{label_w}}└home" + "─" * max(0, width - 4 - len(f" {x_max:.0f} m"))
+    axis = f"{'':>{label_w}}└{origin}" + "─" * max(0, width - 4 - len(f" {x_max:.0f} m"))
     lines.append(f"{axis} {x_max:.0f} m"[: label_w + 1 + width + 4])
     return lines
