@@ -58,13 +58,25 @@ def _r(value: float | None, digits: int) -> float | None:
     return round(value, digits)
 
 
-def sample(state: MonitorState, home: GeoPoint, planned_return_alt_m: float) -> dict[str, Any]:
-    """One recorded row from a monitor state (pure)."""
+def sample(
+    state: MonitorState,
+    home: GeoPoint,
+    planned_return_alt_m: float,
+    dest_up_m: float = 0.0,
+    *,
+    elsewhere: bool = False,
+) -> dict[str, Any]:
+    """One recorded row from a monitor state (pure). Every column is relative to `home`, as in
+    shared/flights, also when the return goes `elsewhere` (a rally point `dest_up_m` above home:
+    the monitor measures against that destination, the recording does not)."""
     snap = state.snapshot
     pos = snap.position
     north = east = None
+    distance = state.distance_m
     if pos is not None:
         north, east = ned_from(home.lat_deg, home.lon_deg, pos.lat_deg, pos.lon_deg)
+        if elsewhere or distance is None:
+            distance = math.hypot(north, east)
     vel = snap.velocity_ned_m_s
     return {
         "t_s": round(state.elapsed_s, 3),
@@ -74,7 +86,7 @@ def sample(state: MonitorState, home: GeoPoint, planned_return_alt_m: float) -> 
         "alt_rel_m": _r(snap.alt_rel_m, 2),
         "north_m": _r(north, 2),
         "east_m": _r(east, 2),
-        "distance_m": _r(state.distance_m, 2),
+        "distance_m": _r(distance, 2),
         "ground_speed_m_s": _r(state.ground_speed_m_s, 2),
         "vz_down_m_s": None if vel is None else _r(vel[2], 2),
         "mode": snap.flight_mode.value,
@@ -82,7 +94,7 @@ def sample(state: MonitorState, home: GeoPoint, planned_return_alt_m: float) -> 
         "armed": int(snap.armed),
         "landed_state": snap.landed_state.value,
         "vtol_state": snap.vtol_state.value,
-        "target_alt_m": _r(state.target_alt_m, 2),
+        "target_alt_m": _r(state.target_alt_m + dest_up_m, 2),
         "planned_return_alt_m": _r(planned_return_alt_m, 2),
         "battery_percent": _r(snap.battery_percent, 1),
         "gps_fix_type": snap.gps_fix_type,

@@ -315,8 +315,10 @@ async def watch(
     flying: asyncio.Task[object] | None = None
     if fallback is not None:
         flying = asyncio.create_task(fallback.run())
-    home = monitor.config.home
-    planned = monitor.plan.return_alt_m
+    # The recording stays relative to home (as shared/flights) whatever the destination.
+    home = monitor.config.real_home or monitor.config.home
+    dest_up = monitor.plan.destination_up_m
+    planned = monitor.plan.return_alt_m + dest_up
     events_seen = 0
     output.start(ctx)
     stream = vehicle.snapshots(rate_hz)
@@ -327,7 +329,9 @@ async def watch(
                 events_seen = _drain_events(fallback, events_seen, monitor, snap.time_s)
             state = monitor.update(snap, external_phase=external)
             if recorder is not None:
-                recorder.write(sample(state, home, planned))
+                recorder.write(
+                    sample(state, home, planned, dest_up, elsewhere=monitor.config.elsewhere)
+                )
             output.update(state)
             if flying is not None and flying.done():
                 monitor.end(_fallback_outcome(flying, fallback.phase if fallback else state.phase))
