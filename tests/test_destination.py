@@ -343,3 +343,29 @@ def test_type3_is_never_farther_than_type0_in_its_metric_on_new_releases(
 
 def _ll(p: GeoPoint) -> tuple[float, float]:
     return p.lat_deg, p.lon_deg
+
+
+@settings(max_examples=100, deadline=None)
+@given(
+    pts=st.lists(
+        st.tuples(offsets, offsets, st.floats(0, 60), st.sampled_from([0, 2, 3, 5, 6, 10, 11])),
+        min_size=1,
+        max_size=5,
+    ),
+    rule=st.sampled_from(list(Rule)),
+    rtl_type=st.sampled_from([0, 1, 3]),
+)
+def test_an_unreadable_frame_is_always_a_hazard_naming_the_first_one(
+    pts: list[tuple[float, float, float, int]], rule: Rule, rtl_type: int
+) -> None:
+    rp = [rally(n, e, u, f) for n, e, u, f in pts]
+    d = choose(rule, rtl_type, at(300, 300, 30), rally_points=rp)
+    bad = [i for i, p in enumerate(rp) if p.frame not in (0, 3)]
+    if bad:
+        assert d.hazard is not None and d.path is ReturnPath.HOVER
+        assert d.hazard.startswith(f"rally point {bad[0] + 1} ")
+    else:
+        assert d.hazard is None and d.path is not ReturnPath.HOVER
+    # the choice itself never lands on an unreadable point
+    if d.kind is DestinationKind.RALLY:
+        assert d.index is not None and d.index not in bad
