@@ -62,6 +62,17 @@ def check_demo(req: DemoRequest) -> None:
         check_path(req.record)  # before the simulator starts: exit 2 means nothing flew
 
 
+def clock_note(speedup: float) -> str:
+    """The plan's "about N s" and each line's eta are flight time — what a real vehicle would
+    take — while the [t s] stamps are the wall clock, which the simulator outruns `speedup`×."""
+    if speedup == 1.0:
+        return "times: the [t s] stamps, eta and the plan's estimate are all real seconds"
+    return (
+        f"times: [t s] stamps are wall-clock seconds; eta and the plan's 'about N s' are flight "
+        f"seconds, which pass {speedup:g}× faster here (physics {speedup:g}× real time)"
+    )
+
+
 def _say(req: DemoRequest, text: str) -> None:
     stream = sys.stderr if req.as_json else sys.stdout
     stream.write(f"demo: {text}\n")
@@ -140,6 +151,7 @@ async def run_demo(req: DemoRequest, *, output: Output | None = None) -> int:
             _say(req, f"applying {req.profile.name} (set-params: validate, write, read back)")
             await _apply_profile(req, vehicle)
             _say(req, "triggering Return and watching it to touchdown")
+            _say(req, clock_note(req.speedup))
             ret = ReturnRequest(
                 connect_url=f"udpin://127.0.0.1:{flight_port}",
                 watch=True,
