@@ -1,0 +1,124 @@
+"""Whole-process wall time: `rtlctl set-params` (7 Return parameters) and `rtlctl status` against a
+minimal pymavlink script (heartbeat, then PARAM_SET → PARAM_VALUE echo per parameter), all
+against `rtlctl sim` at speedup 1 (PX4's 1 Hz HEARTBEAT), alternating runs, medians.
+
+    python bench/whole_process.py [--runs 10]
+
+set-params alternates between two profiles so every run really writes all seven values; the
+script sends the same seven PARAM_SETs each run (PX4 echoes a set even when nothing changes).
+The first heartbeat costs up to 1 s for every client alike, which is why the ratio is the
+figure to compare (target ≤ 1.2).
+"""
+
+from __future__ import annotations
+
+import argparse
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+VALUES_A = {"RTL_RETURN_ALT": 45.0, "RTL_DESCEND_ALT": 25.0, "RTL_LAND_DELAY": 2.0,
+            "RTL_MIN_DIST": 12.0, "RTL_CONE_ANG": 45, "COM_RC_OVERRIDE": 1,
+            "NAV_LOITER_RAD": 70.0}
+VALUES_B = {"RTL_RETURN_ALT": 55.0, "RTL_DESCEND_ALT": 20.0, "RTL_LAND_DELAY": 3.0,
+            "RTL_MIN_DIST": 15.0, "RTL_CONE_ANG": 25, "COM_RC_OVERRIDE": 0,
+            "NAV_LOITER_RAD": 60.0}
+INT32 = {"RTL_CONE_ANG", "COM_RC_OVERRIDE"}
+
+MINIMAL_SCRIPT = r'''
+import struct, sys
+from pymavlink import mavutil
+
+port, values = sys.argv[1], dict(a.split("=") for a in sys.argv[2:])
+int32 = {"RTL_CONE_ANG", "COM_RC_OVERRIDE"}
+m = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=245,
+                               source_component=190)
+m.wait_heartbeat(timeout=10)
+for name, text in values.items():
+    if name in int32:  # PX4 takes INT32 bytewise in the float field
+        wire = struct.unpack("<f", struct.pack("<i", int(text)))[0]
+        ptype = mavutil.mavlink.MAV_PARAM_TYPE_INT32
+    else:
+        wire, ptype = float(text), mavutil.mavlink.MAV_PARAM_TYPE_REAL32
+    for _attempt in range(5):
+        m.mav.param_set_send(m.target_system, 1, name.encode(), wire, ptype)
+        msg = m.recv_match(type="PARAM_VALUE", blocking=True, timeout=1.0)
+        while msg is not None and msg.param_id != name:
+            msg = m.recv_match(type="PARAM_VALUE", blocking=True, timeout=1.0)
+        if msg is not None:
+            break
+    else:
+        sys.exit(f"no echo for {name}")
+'''
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _profile(path: Path, values: dict[str, float]) -> None:
+    lines = ["params:"] + [f"  {k}: {v:g}" for k, v in values.items()]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def _run(argv: list[str]) -> float:
+    t0 = time.perf_counter()
+    proc = subprocess.run([sys.executable, *argv], cwd=ROOT, capture_output=True, text=True,
+                          stdin=subprocess.DEVNULL, timeout=60)
+    elapsed = time.perf_counter() - t0
+    if proc.returncode != 0:
+        raise SystemExit(f"{' '.join(argv)} failed ({proc.returncode}): {proc.stderr[-500:]}")
+    return elapsed
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=10)
+    args = ap.parse_args()
+    port = _free_port()
+    sim = subprocess.Popen([sys.executable, "-m", "rtlctl", "sim", "--gcs-port", str(port)],
+                           cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
+                           stderr=subprocess.DEVNULL)
+    url = f"udpin://127.0.0.1:{port}"
+    try:
+        time.sleep(1.5)
+        with tempfile.TemporaryDirectory() as tmp:
+            script = Path(tmp) / "minimal_param_set.py"
+            script.write_text(MINIMAL_SCRIPT)
+            profiles = [Path(tmp) / "a.yaml", Path(tmp) / "b.yaml"]
+            _profile(profiles[0], VALUES_A)
+            _profile(profiles[1], VALUES_B)
+            samples: dict[str, list[float]] = {"minimal pymavlink": [], "rtlctl set-params": [],
+                                               "rtlctl status": []}
+            for i in range(args.runs + 1):  # the first round warms caches and is dropped
+                values = VALUES_A if i % 2 else VALUES_B
+                times = {
+                    "minimal pymavlink": _run([str(script), str(port),
+                                               *(f"{k}={v:g}" for k, v in values.items())]),
+                    "rtlctl set-params": _run(["-m", "rtlctl", "set-params",
+                                               str(profiles[i % 2]), "--yes", "-c", url]),
+                    "rtlctl status": _run(["-m", "rtlctl", "status", "--json", "-c", url]),
+                }
+                if i:
+                    for name, t in times.items():
+                        samples[name].append(t)
+    finally:
+        sim.terminate()
+        sim.wait(timeout=10)
+    base = statistics.median(samples["minimal pymavlink"])
+    for name, values_s in samples.items():
+        med = statistics.median(values_s)
+        print(f"{name:20s} median {med:5.2f} s  (min {min(values_s):.2f})  ratio {med / base:4.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
