@@ -60,10 +60,42 @@ _UsageError: type[Exception] = next(
 )
 
 
+def _command_name(args: list[str]) -> str | None:
+    """The subcommand a command line runs (its first word that is not an option), if any."""
+    for arg in args:
+        if not arg.startswith("-"):
+            return arg
+        if arg == "--":
+            return None
+    return None
+
+
+def _registered_name(info: Any) -> str:
+    return str(info.name or info.callback.__name__.lower().replace("_", "-"))
+
+
 @functools.cache
-def _click_command() -> Any:
-    """What `app()` builds on every call (all commands' signatures); built once per process."""
-    return typer.main.get_command(app)
+def _click_command(name: str | None = None) -> Any:
+    """What `app()` builds on every call, built once per process — and for a known subcommand
+    only that one: typer turns every parameter of every command into a pydantic adapter,
+    about 0.3 s for all of them, which `rtlctl status` would otherwise pay before it connects.
+    """
+    commands = [c for c in app.registered_commands if _registered_name(c) == name]
+    groups = [g for g in app.registered_groups if name is not None and g.name == name]
+    if not (commands or groups):
+        return typer.main.get_command(app)  # --help, --version, or an unknown name
+    only = typer.Typer(
+        name=app.info.name,
+        help=app.info.help,
+        no_args_is_help=True,
+        add_completion=False,
+        pretty_exceptions_enable=False,
+        rich_markup_mode=None,
+    )
+    only.registered_callback = app.registered_callback
+    only.registered_commands = commands
+    only.registered_groups = groups
+    return typer.main.get_command(only)
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -75,9 +107,11 @@ def main(argv: list[str] | None = None) -> None:
 
     try:
         if argv is None:
-            code = _click_command().main(standalone_mode=False)
+            command = _click_command(_command_name(sys.argv[1:]))
+            code = command.main(standalone_mode=False)
         else:
-            code = _click_command().main(args=argv, prog_name="rtlctl", standalone_mode=False)
+            command = _click_command(_command_name(argv))
+            code = command.main(args=argv, prog_name="rtlctl", standalone_mode=False)
     except _UsageError as exc:
         ctx = getattr(exc, "ctx", None)
         if type(exc).__name__ == "NoArgsIsHelpError" and ctx is not None:

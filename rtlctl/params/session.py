@@ -189,7 +189,7 @@ async def _set_params_on(
     profile: Profile | None,
     targets: list[Target],
 ) -> UploadReport:
-    ctx.info = info = await vehicle.info()
+    ctx.info = info = await vehicle.info(exact_type=False)  # no 1 s heartbeat wait
     release = release_of(info)
     if profile is not None and profile.vehicle and info.vehicle_type != profile.vehicle:
         ctx.warnings.append(
@@ -285,7 +285,7 @@ async def run_get_params(
     connect_url: str, timeout_s: float, all_params: bool
 ) -> tuple[VehicleInfo, list[ParamRow], list[str]]:
     async with connect(connect_url, timeout_s) as vehicle:
-        info = await vehicle.info()
+        info = await vehicle.info(exact_type=False)
         release = release_of(info)
         with BatchParams(vehicle, encoding=encoding_for(info.autopilot)) as batch:
             if all_params:
@@ -352,7 +352,7 @@ async def run_diff(
     targets = validate_offline(settings)
     warnings = list(profile.warnings)
     async with connect(connect_url, timeout_s) as vehicle:
-        info = await vehicle.info()
+        info = await vehicle.info(exact_type=False)
         release = release_of(info)
         with BatchParams(vehicle, encoding=encoding_for(info.autopilot)) as batch:
             current, _ = await read_current(batch, [t.name for t in targets], timeout_s)
