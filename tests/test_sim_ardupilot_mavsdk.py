@@ -232,23 +232,27 @@ async def test_rtl_without_gps_is_refused(sim_factory: SimFactory) -> None:
 
 
 async def _fly_rtl(c: Client, sim: SimProcess) -> tuple[float, float]:
-    """return_to_launch(); MAVSDK's altitude on arrival over home and its peak before."""
+    """return_to_launch(); MAVSDK's peak altitude before the landing, and its altitude while
+    loitering over home (LOITER_AT_HOME, at the return altitude)."""
     await c.telemetry.set_rate_position(20)
     await c.wait(c.telemetry.position, lambda p: p.relative_altitude_m > 0.5)
     mark = sim.mark()
     await c.action.return_to_launch()
-    peak = -math.inf
+    peak, loiter = -math.inf, []
 
-    def arrived() -> bool:
-        return any(ln.startswith("phase HOLD") for ln in sim.log_lines()[mark:])
+    def seen(prefix: str) -> bool:
+        return any(ln.startswith(prefix) for ln in sim.log_lines()[mark:])
 
     deadline = time.monotonic() + 60
-    while not arrived():
-        assert time.monotonic() < deadline, "never arrived over home"
-        peak = max(peak, (await c.telemetry.position()).relative_altitude_m)
+    while not (seen("phase LAND") or seen("phase DESCEND")):
+        assert time.monotonic() < deadline, "never left the loiter over home"
+        alt = (await c.telemetry.position()).relative_altitude_m
+        peak = max(peak, alt)
+        if seen("phase HOLD"):
+            loiter.append(alt)
         await asyncio.sleep(0.02)
-    arrival = (await c.telemetry.position()).relative_altitude_m
-    return peak, arrival
+    assert loiter, "no sample while loitering over home"
+    return peak, sorted(loiter)[len(loiter) // 2]
 
 
 FLIGHTS = [
@@ -262,7 +266,7 @@ FLIGHTS = [
 async def test_rtl_flies_the_pure_rules_altitude_and_lands(
     sim_factory: SimFactory, start: tuple[float, float, float], params: dict[str, int], case: str
 ) -> None:
-    sim, _ = ardu_sim(sim_factory, start=start, speedup=40)
+    sim, _ = ardu_sim(sim_factory, start=start, speedup=20)
     for name, value in params.items():
         sim.send(f"param {name} {value}")
     values = {n: sim.param(n) for n in ArduCopterParams.NAMES_4_6}
@@ -279,7 +283,7 @@ async def test_rtl_flies_the_pure_rules_altitude_and_lands(
 
 
 async def test_rtl_alt_final_hovers_at_5_m(sim_factory: SimFactory) -> None:
-    sim, _ = ardu_sim(sim_factory, start=(60, 0, 15), speedup=40)
+    sim, _ = ardu_sim(sim_factory, start=(60, 0, 15), speedup=20)
     async with mavsdk_client(sim.connect_url) as c:
         await c.param.set_param_int("RTL_ALT_FINAL", 500)
         await _fly_rtl(c, sim)
