@@ -269,3 +269,35 @@ def test_bad_autopilot_options_are_exit_2_with_one_line(args: list[str], says: s
     assert done.returncode == 2
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and says in lines[0], done.stderr
+
+
+def test_guided_velocity_target_times_out_after_guid_timeout() -> None:
+    from rtlctl.sim.offboard import Setpoint, SetpointKind
+
+    ap, handler, _ = _vehicle((0, 0, 10))
+    assert _mode(handler, 4) == ACCEPTED
+    ap.wall = 1.0
+    ap.offboard.record(ap.wall, Setpoint(SetpointKind.VELOCITY, ve=2.0))
+    for _ in range(100):  # 2 s of wall time (and sim time), no new target
+        ap.wall += 0.02
+        ap.step(0.02)
+    assert ap.model.state.ve == pytest.approx(2.0, abs=0.05)
+    for _ in range(100):  # past GUID_TIMEOUT (3 s): it stops where it is
+        ap.wall += 0.02
+        ap.step(0.02)
+    for _ in range(200):
+        ap.step(0.02)
+    assert abs(ap.model.state.ve) < 0.05
+    stopped_e = ap.model.state.e
+    ap.wall += 0.02
+    ap.offboard.record(ap.wall, Setpoint(SetpointKind.POSITION, 0.0, stopped_e + 10, 15.0))
+    for _ in range(1000):
+        ap.step(0.02)
+    s = ap.model.state
+    assert (s.e, s.up) == (pytest.approx(stopped_e + 10, abs=0.2), pytest.approx(15.0, abs=0.2))
+
+
+def test_guided_relative_altitude_is_above_home() -> None:
+    ap, _handler, _ = _vehicle(None)
+    ap.home.up = 3.0  # home 3 m above the estimator origin
+    assert ap.relative_alt_up(10.0) == 13.0
