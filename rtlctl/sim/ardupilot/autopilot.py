@@ -45,7 +45,7 @@ class ArduReturnDriver(ReturnDriver):
 
     def __init__(self, ap: Autopilot) -> None:
         super().__init__(ap)
-        self.ardu = ArduCopterParams()
+        self.rule_params = ArduCopterParams()
         self.dest = (0.0, 0.0)  # local north, east of the destination (home or a rally point)
         self.destination: Destination | None = None
 
@@ -68,7 +68,7 @@ class ArduReturnDriver(ReturnDriver):
             origin_distance_m=math.hypot(sn - dn, se - de),
             destination_alt_m=dest.alt_m,
         )
-        self.ardu, self.dest, self.destination = params, (dn, de), dest
+        self.rule_params, self.dest, self.destination = params, (dn, de), dest
         self.climb_point = (sn, se)
         if dest.rally_index is not None:
             ap.log(f"rtl destination {dest.reason}")
@@ -79,6 +79,7 @@ class ArduReturnDriver(ReturnDriver):
         return math.hypot(s.n - self.dest[0], s.e - self.dest[1])
 
     def _first(self, landed: bool) -> Phase:
+        """On the ground (or disarmed) RTL is accepted and nothing moves."""
         plan = self.plan
         if landed or plan is None or not self.ap.armed:
             return Phase.IDLE
@@ -113,23 +114,23 @@ class ArduReturnDriver(ReturnDriver):
         plan, ap = self.plan, self.ap
         if plan is None or self.phase in (Phase.IDLE, Phase.LANDED):
             return Target(TargetKind.IDLE)
-        params: ArduCopterParams = self.ardu
-        hn, he = self.dest
-        hup = ap.home.up
-        ret_up = hup + plan.return_alt_m
+        params = self.rule_params
+        dn, de = self.dest
+        home_up = ap.home.up  # altitudes are above home, wherever the destination is
+        ret_up = home_up + plan.return_alt_m
         phase = self.phase
         if phase is Phase.CLIMB:
             cn, ce = self.climb_point
             return Target(TargetKind.POSITION, cn, ce, ret_up)
         if phase is Phase.RETURN:
             speed = ap.speed_override or params.return_speed_m_s
-            return Target(TargetKind.POSITION, hn, he, ret_up, speed_m_s=speed)
+            return Target(TargetKind.POSITION, dn, de, ret_up, speed_m_s=speed)
         if phase is Phase.HOLD:
-            return Target(TargetKind.POSITION, hn, he, ret_up)
+            return Target(TargetKind.POSITION, dn, de, ret_up)
         if phase is Phase.DESCEND:
-            return Target(TargetKind.POSITION, hn, he, hup + plan.hold_alt_m)
+            return Target(TargetKind.POSITION, dn, de, home_up + plan.hold_alt_m)
         if phase is Phase.LAND:
-            return Target(TargetKind.LAND, hn, he, hup, land_fast_m_s=params.land_fast_m_s)
+            return Target(TargetKind.LAND, dn, de, home_up, land_fast_m_s=params.land_fast_m_s)
         return Target(TargetKind.IDLE)
 
 
