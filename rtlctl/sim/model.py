@@ -196,11 +196,16 @@ class FlightModel:
             dvn, dve = dvn * lim / dv, dve * lim / dv
         s.vn += dvn
         s.ve += dve
-        s.vu = _toward(s.vu, want_u, 3.0 * dt)
+        s.vu = _toward(s.vu, want_u, self._accel_z() * dt)
         if t.yaw_rad is not None:
             s.yaw = t.yaw_rad
         elif s.ground_speed > 1.0:
             s.yaw = math.atan2(s.ve, s.vn)
+
+    def _accel_z(self) -> float:
+        """Vertical acceleration limit: PX4's 3 m/s² (MPC_ACC_UP_MAX is not in the PX4 table);
+        the ArduCopter personality answers it with WPNAV_ACCEL_Z."""
+        return max(0.2, float(self.params.get("MPC_ACC_UP_MAX", 3.0)))
 
     def _copter_vertical(self, up: float, t: Target) -> float:
         p = self.params
@@ -218,7 +223,8 @@ class FlightModel:
         up_max = float(p["MPC_TKO_SPEED"] if t.kind is TargetKind.TAKEOFF else p["MPC_Z_V_AUTO_UP"])
         dn_max = float(p["MPC_Z_V_AUTO_DN"])
         dz = t.up - up
-        mag = min(math.sqrt(2.0 * 1.5 * abs(dz)), 1.0 * abs(dz) + 0.05 * (abs(dz) > 0.02))
+        brake_z = min(1.5, 0.8 * self._accel_z())
+        mag = min(math.sqrt(2.0 * brake_z * abs(dz)), 1.0 * abs(dz) + 0.05 * (abs(dz) > 0.02))
         return _clamp(math.copysign(mag, dz), -max(0.1, dn_max), max(0.1, up_max))
 
     # -- fixed-wing ------------------------------------------------------------------------

@@ -161,6 +161,7 @@ _ALIASES: dict[str, _Alias] = {
     "MPC_XY_CRUISE": lambda v: v["WPNAV_SPEED"] / 100,
     "MPC_XY_VEL_MAX": lambda v: v["WPNAV_SPEED"] / 100,
     "MPC_ACC_HOR": lambda v: v["WPNAV_ACCEL"] / 100,
+    "MPC_ACC_UP_MAX": lambda v: v["WPNAV_ACCEL_Z"] / 100,
     "MPC_Z_VEL_MAX_UP": lambda v: v["WPNAV_SPEED_UP"] / 100,
     "MPC_Z_VEL_MAX_DN": lambda v: v["WPNAV_SPEED_DN"] / 100,
     "MPC_Z_V_AUTO_UP": lambda v: v["WPNAV_SPEED_UP"] / 100,
