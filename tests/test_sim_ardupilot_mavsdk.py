@@ -296,3 +296,19 @@ async def test_rtl_alt_final_hovers_at_5_m(sim_factory: SimFactory) -> None:
         assert (await c.telemetry.position()).relative_altitude_m == pytest.approx(5.0, abs=0.2)
     state = sim.state()
     assert (state["mode"], state["phase"], state["armed"]) == ("RTL", "DESCEND", True)
+
+
+async def test_rtl_returns_to_the_nearest_rally_point(sim_factory: SimFactory) -> None:
+    from rtlctl.returnlogic import offset_deg
+    from rtlctl.sim.config import DEFAULT_HOME
+
+    sim, _ = ardu_sim(sim_factory, start=(200, 0, 20))
+    lat, lon = offset_deg(DEFAULT_HOME[0], DEFAULT_HOME[1], 150.0, 40.0)
+    assert sim.send(f"rally {lat:.7f},{lon:.7f},30,3").startswith("{")
+    async with mavsdk_client(sim.connect_url) as c:
+        _peak, loiter = await _fly_rtl(c, sim)
+        assert loiter == pytest.approx(30.0, abs=1.0)  # the rally point's altitude
+        await c.wait(c.telemetry.armed, lambda a: not a, 60)
+    sim.wait_for(r"^rtl destination rally point 1", 1)
+    state = sim.state()
+    assert (state["n"], state["e"]) == (pytest.approx(150, abs=1), pytest.approx(40, abs=1))
