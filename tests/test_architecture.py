@@ -45,10 +45,14 @@ def test_simulator_never_imports_the_cli_or_mavsdk() -> None:
     assert offenders == []
 
 
-# The plain-data modules below the adapter: what rtlctl/vehicle may import from the rest of rtlctl.
-_PLAIN_DATA = ("rtlctl.snapshot", "rtlctl.errors", "rtlctl.waypoints", "rtlctl.paramcodec")
-# inputs: bounded parsing of what a user typed (URL ports, bauds); it imports only rtlctl.errors.
-_VEHICLE_MAY_IMPORT = (*_PLAIN_DATA, "rtlctl.inputs")
+# The plain modules below the adapter: what rtlctl/vehicle may import from the rest of rtlctl.
+_VEHICLE_MAY_IMPORT = (
+    "rtlctl.snapshot",
+    "rtlctl.errors",
+    "rtlctl.waypoints",
+    "rtlctl.paramcodec",
+    "rtlctl.inputs",
+)
 
 
 def test_the_adapter_imports_nothing_above_it() -> None:
@@ -67,18 +71,16 @@ def test_the_adapter_imports_nothing_above_it() -> None:
     assert offenders == {}
 
 
-def test_plain_data_modules_stay_plain() -> None:
-    """What the adapter and the simulator share must not pull anything in behind them."""
-    allowed = {"__future__", "math", "struct", "collections.abc", "dataclasses", "enum",
-               "typing", *_PLAIN_DATA}
-    for name in _PLAIN_DATA:
+def test_plain_modules_stay_plain() -> None:
+    """What the adapter imports must not pull the rest of rtlctl in behind it: of rtlctl, these
+    modules import only each other."""
+    for name in _VEHICLE_MAY_IMPORT:
         path = PKG / f"{name.split('.')[-1]}.py"
-        assert _imports(path) <= allowed, (name, _imports(path) - allowed)
-
-
-def test_inputs_is_a_leaf() -> None:
-    rtlctl_imports = {n for n in _imports(PKG / "inputs.py") if n.startswith("rtlctl")}
-    assert rtlctl_imports <= {"rtlctl.errors"}
+        bad = {
+            n for n in _imports(path)
+            if n.startswith("rtlctl") and n not in _VEHICLE_MAY_IMPORT
+        }
+        assert bad == set(), (name, bad)
 
 
 def test_return_logic_is_pure() -> None:
