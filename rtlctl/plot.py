@@ -1,7 +1,7 @@
 """`rtlctl plot`: a recorded return drawn against its plan (altitude/distance and ground track).
 
 Reads the recordings `--record` writes (CSV or JSON lines, rtlctl/record.py) and PX4's recorded
-flights (shared/flights), which share the column names. The plan drawn over the flight is the
+flights (tests/data), which share the column names. The plan drawn over the flight is the
 recording's own (`planned_return_alt_m`, `target_alt_m`) unless a profile or rule is given, in
 which case returnlogic plans it afresh from where the return started. matplotlib is an optional
 extra, imported only here and only when drawing.

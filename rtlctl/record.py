@@ -1,7 +1,7 @@
 """`--record FILE`: every telemetry sample of a watched return, one line each, flushed as written.
 
 Flushed per line so that a crash, a Ctrl-C or a dead laptop battery loses at most the sample being
-written. The columns shared with PX4's recorded flights (shared/flights: t_s, mode, armed,
+written. The columns shared with PX4's recorded flights (tests/data: t_s, mode, armed,
 alt_rel_m, north_m, east_m, ground_speed_m_s, vz_down_m_s) have the same names and meaning, so
 `rtlctl plot` reads either. The planned return altitude rides on every row: a recording is then
 self-contained for drawing the plan over the flight.

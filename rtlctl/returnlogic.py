@@ -2,7 +2,7 @@
 
 This is the one place the rules live. The simulator's Return, `rtlctl plan`, the dashboard's
 prediction and the offboard fallback all call it, so a rule is written once and the tests that
-guard it use PX4's own numbers (shared/vectors), not this module's.
+guard it use PX4's own numbers (tests/data/return_altitude.csv), not this module's.
 
 The rule changed at PX4 v1.12 and v1.16 (px4-reference.md §1); each release's rule is kept so
 that rtlctl predicts what *that* vehicle will do. `Rule.SEED` is the behaviour PX4's user guide

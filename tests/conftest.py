@@ -1,6 +1,6 @@
 """Shared test fixtures: free ports and `rtlctl sim` as a subprocess.
 
-Every process a test starts is stopped by its fixture. See /work/notes/sim-ready.md.
+Every process a test starts is stopped by its fixture.
 
     def test_x(sim_factory):
         sim = sim_factory(vehicle="mc", start=(0, 0, 20), speedup=10)
@@ -12,6 +12,7 @@ Every process a test starts is stopped by its fixture. See /work/notes/sim-ready
 
 from __future__ import annotations
 
+import asyncio
 import json
 import os
 import queue
@@ -28,6 +29,8 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 import pytest
+
+from rtlctl.snapshot import Snapshot
 
 T = TypeVar("T")
 
@@ -63,6 +66,23 @@ def wait_until(
         if time.monotonic() > deadline:
             raise AssertionError(f"timed out after {timeout_s:g} s waiting for {what or predicate}")
         time.sleep(interval_s)
+
+
+async def until_snapshot(
+    vehicle: Any, predicate: Callable[[Snapshot], bool], timeout_s: float = 15.0, what: str = ""
+) -> Snapshot:
+    """The first of the vehicle's snapshots (10 Hz) that satisfies `predicate`; AssertionError
+    (with the last snapshot) if none does within `timeout_s`: every wait in a test ends."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        snap: Snapshot = vehicle.snapshot()
+        if predicate(snap):
+            return snap
+        if time.monotonic() > deadline:
+            raise AssertionError(
+                f"timed out after {timeout_s:g} s waiting for {what or predicate}; last: {snap}"
+            )
+        await asyncio.sleep(0.1)
 
 
 class SimProcess:

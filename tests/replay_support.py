@@ -1,6 +1,6 @@
 """Snapshots for monitor and dashboard tests: replays of the real PX4 flights, and synthetic ones.
 
-The real flights (shared/flights, PX4 1.16.0 SITL) are the strongest test the phase inference
+The real flights (tests/data, PX4 1.16.0 SITL) are the strongest test the phase inference
 gets: they are what a real navigator did, not what returnlogic says it should do.
 """
 
@@ -10,12 +10,11 @@ import csv
 import math
 from collections.abc import Iterator
 from dataclasses import replace
-from pathlib import Path
 
 from rtlctl.returnlogic import Airframe, Plan, ReturnParams, Rule, offset_deg, plan_return
 from rtlctl.snapshot import FlightMode, GeoPoint, LandedState, Snapshot, VtolState
+from tests.datafiles import flight_file
 
-FLIGHTS = Path("/work/shared/flights")
 HOME = GeoPoint(47.397742, 8.545594, 488.0)
 
 _MODES = {
@@ -84,7 +83,7 @@ def snap(
 
 
 def flight_rows(name: str) -> list[dict[str, str]]:
-    with (FLIGHTS / f"px4-1.16-sih-{name}.csv").open() as f:
+    with flight_file(name).open() as f:
         return list(csv.DictReader(f))
 
 

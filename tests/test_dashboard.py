@@ -20,6 +20,7 @@ from rtlctl.dashboard import (
 from rtlctl.monitor import Monitor, MonitorConfig, MonitorState
 from rtlctl.returnlogic import Phase, ReturnParams, Rule, plan_return
 
+TERMINAL_ROWS = 24  # the README's promise: the Live view fits 80×24, at one height
 
 def _plan():  # type: ignore[no-untyped-def]
     values = {"RTL_RETURN_ALT": 30, "RTL_DESCEND_ALT": 10, "RTL_LAND_DELAY": 0, "NAV_ACC_RAD": 2}
@@ -96,18 +97,22 @@ def test_panel_height_does_not_change_between_updates() -> None:
         if i % 25 == 0:
             monitor.add_text(f"message {i} " + "x" * 120, s.time_s)
         heights.add(screen(render(ctx, monitor.update(s)))[1])
-    assert heights == {22}
+    # the spec: one height, and it fits an 80×24 terminal
+    assert len(heights) == 1 and max(heights) <= TERMINAL_ROWS
 
 
 def test_real_flight_renders_at_every_phase() -> None:
     plan, snaps = replay("vtol")
     ctx = Context(plan=plan, vehicle="standard VTOL", rule_source="PX4 1.16.0")
     monitor = Monitor(MonitorConfig(plan=plan, home=HOME), snaps[0].time_s)
+    heights = set()
     for s in snaps:
         state = monitor.update(s)
         if state.phase_changed:
             text, height = screen(render(ctx, state))
-            assert f"[{state.phase.value}]" in text and height == 22
+            heights.add(height)
+            assert f"[{state.phase.value}]" in text
+    assert len(heights) == 1 and max(heights) <= TERMINAL_ROWS
 
 
 def test_plain_lines_phase_changes_and_every_five_seconds() -> None:

@@ -8,6 +8,7 @@ in bench/fallback.py.
 from __future__ import annotations
 
 import asyncio
+import math
 import time
 from collections.abc import Callable
 from typing import Any
@@ -20,7 +21,7 @@ from rtlctl.returning import read_values
 from rtlctl.returnlogic import Phase, Rule
 from rtlctl.snapshot import VtolState
 from rtlctl.vehicle import connect
-from tests.conftest import SimProcess, wait_until
+from tests.conftest import SimProcess, until_snapshot, wait_until
 from tests.fallback_support import Recorder, fly_fallback, plan_here, profile_of, ready
 
 pytestmark = pytest.mark.flight
@@ -46,35 +47,45 @@ def cruise_samples(samples: list[dict[str, Any]], home_margin_m: float) -> list[
 
 
 @pytest.mark.parametrize(
-    ("cone", "start", "ret"),
+    ("cone", "start", "ret", "intended"),
     [
-        (45, (60, 40, 12), 30),  # outside MIN_DIST, below the cone → RTL_RETURN_ALT
-        (0, (40, -30, 8), 25),  # no cone
-        (90, (50, 20, 18), 30),  # cone 90: current altitude
-        (25, (7, 5, 4), 30),  # inside MIN_DIST → DESCEND_ALT
-        (65, (80, 0, 40), 30),  # above RTL_RETURN_ALT
+        # the seed page's rule, worked by hand (RTL_DESCEND_ALT 10, RTL_MIN_DIST 10: the quad's
+        # boot values), not by returnlogic: that is what the fallback is checked against
+        (45, (60, 40, 12), 30, 30.0),  # 72 m out, below the cone → RTL_RETURN_ALT
+        (0, (40, -30, 8), 25, 25.0),  # no cone → RTL_RETURN_ALT
+        (90, (50, 20, 18), 30, 18.0),  # cone 90: the current altitude
+        (25, (7, 5, 4), 30, 10.0),  # 8.6 m out, inside RTL_MIN_DIST → RTL_DESCEND_ALT
+        (65, (80, 0, 40), 30, 40.0),  # above RTL_RETURN_ALT: stays where it is
     ],
 )
-def test_mc_falls_back_and_lands_at_home_at_the_planned_altitude(
-    sim_factory: Callable[..., SimProcess], cone: int, start: tuple[float, float, float], ret: float
+def test_mc_falls_back_and_lands_at_home_at_the_intended_altitude(
+    sim_factory: Callable[..., SimProcess], cone: int, start: tuple[float, float, float],
+    ret: float, intended: float,
 ) -> None:
     sim = sim_factory(vehicle="mc", start=start, no_rtl=True, speedup=SPEEDUP)
     set_sim_params(sim, RTL_CONE_ANG=cone, RTL_RETURN_ALT=ret, RTL_LAND_DELAY=0.5)
-    rec = Recorder(sim)
+    rec = Recorder(sim, period_s=0.02)
     rec.start()
     try:
         result, plan, _fb = asyncio.run(fly_fallback(sim.connect_url))
     finally:
         rec.stop()
+    assert plan.return_alt_m == pytest.approx(intended, abs=0.05)
     final = sim.state()
     assert result.ending == "landed" and final["landed"]
     assert final["distance_to_home"] <= plan.params.acc_rad_m + 1.0
-    cruise = cruise_samples(rec.samples, plan.params.acc_rad_m + 3)
-    if plan.distance_m > 15:
-        assert cruise, "no cruise leg recorded"
-    for s in cruise:
-        assert abs(s["up"] - plan.return_alt_m) <= 1.0, (s, plan.return_alt_m)
-    assert max(s["up"] for s in rec.samples) <= max(plan.return_alt_m, start[2]) + 1.0
+    d0 = math.hypot(start[0], start[1])
+    flying = [s for s in rec.samples if s["mode"] == "OFFBOARD"]
+    # it reaches the return altitude over the start, before heading home ...
+    assert any(abs(s["up"] - intended) <= 1.0 and s["distance_to_home"] >= d0 - 2.0
+               for s in flying), "never at the return altitude over the start"
+    # ... and flies the whole way home at it (the 8.6 m case included)
+    leg = [s for s in flying
+           if plan.params.acc_rad_m + 1.5 < s["distance_to_home"] < d0 - 1.5]
+    assert leg, "no samples on the way home"
+    for s in leg:
+        assert abs(s["up"] - intended) <= 1.0, (s, intended)
+    assert max(s["up"] for s in rec.samples) <= max(intended, start[2]) + 1.0
 
 
 # -- fw: circles home ----------------------------------------------------------------------------
@@ -148,8 +159,8 @@ def test_native_return_and_fallback_fly_the_same_profile(
         async with connect(native.connect_url, timeout_s=10) as vehicle:
             await ready(vehicle)
             await vehicle.return_to_launch()
-            while vehicle.snapshot().landed_state.value != "ON_GROUND":
-                await asyncio.sleep(0.1)
+            await until_snapshot(vehicle, lambda s: s.landed_state.value == "ON_GROUND", 120,
+                                 "native touchdown")
 
     rec_n, rec_f = Recorder(native), Recorder(offb)
     rec_n.start()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import os
 import subprocess
 import sys
@@ -12,6 +13,7 @@ import pytest
 
 from rtlctl.plot import planned_from_recording, read_recording, return_start
 from rtlctl.record import COLUMNS, Recorder
+from tests.datafiles import flight_file
 
 REPO = Path(__file__).resolve().parent.parent
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -88,12 +90,28 @@ def test_fresh_plan_from_profile(tmp_path: Path) -> None:
     assert out.read_bytes().startswith(PNG_MAGIC)
 
 
-def test_px4_flight_files_plot(tmp_path: Path) -> None:
-    flight = Path("/work/shared/flights/px4-1.16-sih-quad.csv")
-    if not flight.exists():
-        pytest.skip("shared PX4 flights not available here")
-    rec = read_recording(flight)
-    assert return_start(rec) is not None
+@pytest.mark.parametrize(("flight", "vehicle"), [("quad", "mc"), ("plane", "fw"), ("vtol", "vtol")])
+def test_px4_flight_files_plot(tmp_path: Path, flight: str, vehicle: str) -> None:
+    """The real PX4 flights read (every row, the return found where PX4 entered RTL) and draw
+    with a fresh plan over them (they record none)."""
+    path = flight_file(flight)
+    rec = read_recording(path)
+    with path.open() as f:
+        rows = list(csv.DictReader(f))
+    assert len(rec) == len(rows)
+    start = return_start(rec)
+    assert start is not None and rows[start]["mode"] == "RTL"
+    assert start == next(i for i, r in enumerate(rows) if r["mode"] == "RTL")
+    out = tmp_path / f"{flight}.png"
+    proc = subprocess.run(
+        [sys.executable, "-m", "rtlctl", "plot", str(path), "-o", str(out), "--rule", "px4-1.16",
+         "--vehicle", vehicle],
+        capture_output=True, text=True, timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == f"wrote {out}"  # no "no plan in the recording" note
+    data = out.read_bytes()
+    assert data.startswith(PNG_MAGIC) and len(data) > 20_000
 
 
 @pytest.mark.parametrize(

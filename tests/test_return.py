@@ -29,6 +29,7 @@ from rtlctl.returning import ReturnRequest, run_return
 from rtlctl.returnlogic import ReturnParams, Rule, plan_return, rule_for_release
 from rtlctl.vehicle import connect
 from rtlctl.watch import LineOutput
+from tests.conftest import until_snapshot
 
 SimFactory = Callable[..., Any]
 REPO = Path(__file__).resolve().parent.parent
@@ -229,9 +230,7 @@ async def test_vtol_in_fixed_wing_transitions_and_lands_exit_0(sim_factory: SimF
                 break
             except RefusedError:
                 await asyncio.sleep(0.1)
-        async for snap in vehicle.snapshots(10):
-            if snap.vtol_state.value == "FW":
-                break
+        await until_snapshot(vehicle, lambda s: s.vtol_state.value == "FW", 30, "FW flight")
     cli = cli_return(sim)
     code, err = cli.finish()
     records = cli.records()
@@ -278,7 +277,9 @@ def test_ctrl_c_stops_watching_never_the_vehicle(sim_factory: SimFactory) -> Non
     assert code == 130
     assert "vehicle continues" in err
     assert commands_sent(sim) == before
-    assert sim.state()["mode"] in ("AUTO.RTL", "RETURN")
+    state = sim.state()  # still flying PX4's Return, on its way home
+    assert state["mode"] == "AUTO.RTL" and state["armed"] and not state["landed"], state
+    assert state["phase"] in ("CLIMB", "RETURN"), state
 
 
 # --------------------------------------------------------------------------- refusals

@@ -1,10 +1,10 @@
-"""The return-altitude rules against PX4's own numbers (shared/vectors), plus properties."""
+"""The return-altitude rules against PX4's own numbers (tests/data/return_altitude.csv), plus
+properties."""
 
 from __future__ import annotations
 
 import csv
 import math
-from pathlib import Path
 
 import pytest
 from hypothesis import given
@@ -29,12 +29,9 @@ from rtlctl.returnlogic import (
     rule_for_version,
     version_for_release,
 )
+from tests.datafiles import vectors_file
 
-VECTORS = Path(__file__).resolve().parents[2] / "shared" / "vectors" / "return_altitude.csv"
-if not VECTORS.exists():  # CI lays shared/ beside the clone
-    VECTORS = (
-        Path(__file__).resolve().parents[1].parent / "shared" / "vectors" / "return_altitude.csv"
-    )
+VECTORS = vectors_file()
 
 COLUMNS = {
     "seed_page": Rule.SEED,
@@ -60,7 +57,6 @@ def _params(row: dict[str, str]) -> ReturnParams:
     )
 
 
-@pytest.mark.skipif(not VECTORS.exists(), reason="shared/vectors not laid beside the repo")
 def test_every_vector_row_matches_px4() -> None:
     rows = _rows()
     assert len(rows) == 400

@@ -136,13 +136,30 @@ async def test_sticks_take_over_return_but_not_offboard_nor_battery_failsafe(sim
     sim.wait_for(r"^statustext Failsafe activated: critical battery")
 
 
-def test_cut_link_stops_heartbeats_then_restores(sim: SimProcess) -> None:
-    assert sim.send("cut-link 1.5") == "ok cut-link 1.5"
-    before = sim.stats()["sent"]["HEARTBEAT"]
-    sim.wait_for(r"^link cut")
-    sim.wait_for(r"^link restored", 10)
-    links = sim.stats()["links"][0]
-    assert links["dropped_out"] > 0 and links["sent"]["HEARTBEAT"] >= before
+def test_cut_link_silences_the_link_then_restores(sim: SimProcess) -> None:
+    """Nothing reaches a GCS while the link is cut (the sim's counters alone cannot show it:
+    `sent` counts what the sim tried to send), and heartbeats come back after."""
+    conn = _gcs(sim)
+    try:
+        mark = sim.mark()
+        assert sim.send("cut-link 4") == "ok cut-link 4"
+        sim.wait_for(r"^link cut", since=mark)
+        while conn.recv_match(blocking=False) is not None:
+            pass  # sent before the cut
+        heard: list[str] = []
+        listen_until = time.monotonic() + 1.5  # well inside the 4 s cut
+        while time.monotonic() < listen_until:
+            msg = conn.recv_match(blocking=True, timeout=0.1)
+            if msg is not None:
+                heard.append(msg.get_type())
+        assert not any(ln.startswith("link restored") for ln in sim.log_lines()[mark:]), (
+            "the machine stalled past the cut: nothing was shown")
+        assert heard == []
+        sim.wait_for(r"^link restored", 15, since=mark)
+        assert conn.recv_match(type="HEARTBEAT", blocking=True, timeout=5) is not None
+        assert sim.stats()["links"][0]["dropped_out"] > 0
+    finally:
+        conn.close()
 
 
 def test_clear_home_rejects_return_and_gps_degrades(sim_factory) -> None:

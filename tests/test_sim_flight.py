@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import asyncio
-import math
 
 import pytest
 from mavsdk.asyncio.plugins.action import ActionError
@@ -139,9 +138,12 @@ async def test_offboard_position_moves_vehicle_and_loss_applies_com_obl_rc_act(
         c.offboard.destroy()  # stop streaming without asking for another mode
         sim.wait_for(r"^offboard lost -> POSCTL", 10, since=mark)  # COM_OBL_RC_ACT 0
         await _mode(c, "POSCTL")
-    stats = sim.stats()["offboard"]
-    assert stats["count"] > 20
-    assert stats["interval_p50_ms"] is not None  # the sim measures the stream it got
+    every = sim.stats()
+    stats = every["offboard"]
+    received = every["links"][0]["received"]
+    # the sim measures every setpoint it got: as many as its link counted, in sane statistics
+    assert stats["count"] == received["SET_POSITION_TARGET_LOCAL_NED"] > 20
+    assert 0 < stats["interval_p50_ms"] <= stats["interval_p99_ms"] <= stats["interval_max_ms"]
 
 
 async def test_offboard_global_and_velocity_setpoints(sim_factory) -> None:
@@ -203,4 +205,7 @@ async def test_two_ground_stations_both_see_and_command(sim_factory) -> None:
     for ln in links:
         assert ln["received"].get("COMMAND_LONG", 0) >= 1
         assert ln["sent"]["GLOBAL_POSITION_INT"] > 5
-    assert math.isfinite(sim.state()["lat"])
+    # both see the same stream, and the last command (b's Hold) is what the vehicle does
+    hb = [ln["sent"]["HEARTBEAT"] for ln in links]
+    assert abs(hb[0] - hb[1]) <= 1, hb
+    assert sim.state()["mode"] == "AUTO.LOITER"

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import asyncio
 import math
+import time
 
 import pytest
 
@@ -138,7 +139,9 @@ async def test_mavsdk_flight_flies_the_return_altitude(
         def landing() -> bool:
             return any(ln.startswith("phase LAND") for ln in sim.log_lines()[mark:])
 
+        deadline = time.monotonic() + 120
         while not landing():
+            assert time.monotonic() < deadline, "the return never reached LAND"
             alt = (await c.telemetry.position()).relative_altitude_m
             if math.isfinite(alt):
                 alts.append(alt)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import math
 from collections.abc import AsyncIterator, Iterator
 from typing import Any
 
@@ -13,6 +14,7 @@ from rtlctl.snapshot import FlightMode, LandedState
 from rtlctl.vehicle import UnknownParamError, Vehicle, connect
 from rtlctl.vehicle.actions import CommandRefusedError
 from rtlctl.vehicle.params import ParamWrongTypeError
+from tests.conftest import until_snapshot
 from tests.fake_px4 import DEFAULT_PARAMS, FakePx4, fake_px4, free_udp_port
 
 MAV_RESULT_TEMPORARILY_REJECTED = 1
@@ -66,9 +68,7 @@ async def test_snapshots_iterator_and_mode_follow_heartbeat(
     vehicle: Vehicle, fake: FakePx4
 ) -> None:
     await vehicle.set_position_mode()
-    async for snap in vehicle.snapshots(rate_hz=20):
-        if snap.flight_mode is FlightMode.POSCTL:
-            break
+    await until_snapshot(vehicle, lambda s: s.flight_mode is FlightMode.POSCTL, 10, "POSCTL")
     assert any(c == MAV_CMD_DO_SET_MODE and p[1] == 3.0 for c, p in list(fake.commands))
 
 
@@ -139,24 +139,42 @@ async def test_refusals_map_to_refused_error(
     assert result_name in err.value.message and "\n" not in err.value.message
 
 
-async def test_accepted_actions_return(vehicle: Vehicle, fake: FakePx4) -> None:
+def _given(params: list[float]) -> dict[int, float]:
+    """The parameters a command set (param1 = index 1 ... z = 7); NaN means "not set"."""
+    return {i + 1: v for i, v in enumerate(params) if not math.isnan(v)}
+
+
+async def test_accepted_actions_send_px4_the_right_command(
+    vehicle: Vehicle, fake: FakePx4
+) -> None:
+    """Each action is exactly one command, with the numbers PX4 reads (px4-reference.md)."""
     await vehicle.wait_for_telemetry(5.0)
-    calls: list[tuple[str, tuple[Any, ...]]] = [
-        ("arm", ()),
-        ("takeoff", ()),
-        ("takeoff", (5.0,)),
-        ("goto", (47.398, 8.546, 500.0)),
-        ("hold", ()),
-        ("return_to_launch", ()),
-        ("land", ()),
-        ("transition_to_fixedwing", ()),
-        ("transition_to_multicopter", ()),
-        ("disarm", ()),
+    here = vehicle.snapshot().position
+    assert here is not None
+    expected: list[tuple[str, tuple[Any, ...], int, dict[int, float]]] = [
+        ("arm", (), 400, {1: 1.0}),  # COMPONENT_ARM_DISARM, arm
+        ("takeoff", (), 22, {}),  # NAV_TAKEOFF at MIS_TAKEOFF_ALT
+        # NAV_TAKEOFF to home + 5 m AMSL, over where it is (param5/6 = lat/lon, 7 = alt)
+        ("takeoff", (5.0,), 22, {1: 0.0, 2: 0.0, 3: 0.0, 4: 0.0, 5: here.lat_deg,
+                                 6: here.lon_deg, 7: 488.0 + 5.0}),
+        # DO_REPOSITION (COMMAND_INT: x/y in degE7), param2 1 = switch to the reposition mode
+        ("goto", (47.398, 8.546, 500.0), 192, {2: 1.0, 5: 473980000, 6: 85460000, 7: 500.0}),
+        ("hold", (), 176, {1: 1.0, 2: 4.0, 3: 3.0}),  # DO_SET_MODE AUTO.LOITER
+        ("return_to_launch", (), 176, {1: 1.0, 2: 4.0, 3: 5.0}),  # DO_SET_MODE AUTO.RTL
+        ("land", (), 21, {}),  # NAV_LAND
+        ("transition_to_fixedwing", (), 3000, {1: 4.0}),  # DO_VTOL_TRANSITION to FW
+        ("transition_to_multicopter", (), 3000, {1: 3.0}),  # ... to MC
+        ("disarm", (), 400, {1: 0.0}),
     ]
-    for name, args in calls:
+    for name, args, command, params in expected:
+        before = len(fake.commands)
         await getattr(vehicle, name)(*args)
-    takeoff = [p for c, p in fake.commands if c == 22]
-    assert takeoff[-1][6] == pytest.approx(488.0 + 5.0, abs=0.01)  # AMSL = home + 5 m
+        sent = list(fake.commands)[before:]
+        assert [c for c, _ in sent] == [command], (name, sent)
+        got = _given(sent[0][1])
+        assert got.keys() == params.keys(), (name, got)
+        for i, want in params.items():
+            assert got[i] == pytest.approx(want, abs=1e-4), (name, i, got)
 
 
 async def test_no_vehicle_is_exit_3_naming_the_url(port: int) -> None:

@@ -11,6 +11,7 @@ from rtlctl.errors import ExitCode
 from rtlctl.snapshot import FlightMode
 from rtlctl.vehicle import connect
 from rtlctl.vehicle.actions import CommandRefusedError
+from tests.conftest import until_snapshot, wait_until
 
 SimFactory = Callable[..., Any]
 
@@ -27,10 +28,9 @@ async def test_discovers_the_sim_as_px4(sim: Any) -> None:
 async def test_return_while_disarmed_is_accepted(sim: Any) -> None:
     async with connect(sim.connect_url, timeout_s=15) as vehicle:
         await vehicle.return_to_launch()
-        async for snap in vehicle.snapshots(rate_hz=10):
-            if snap.flight_mode is FlightMode.RETURN:
-                break
-        assert not vehicle.snapshot().armed
+        snap = await until_snapshot(vehicle, lambda s: s.flight_mode is FlightMode.RETURN,
+                                    10, "mode RETURN")
+        assert not snap.armed
 
 
 async def test_no_rtl_sim_answers_return_with_unsupported(sim_factory: SimFactory) -> None:
@@ -52,13 +52,25 @@ async def test_arm_takeoff_goto_hold_land(sim_factory: SimFactory) -> None:
         await vehicle.wait_for_telemetry(5.0)
         await vehicle.arm()
         await vehicle.takeoff()
-        async for snap in vehicle.snapshots(rate_hz=10):
-            if snap.in_air and (snap.alt_rel_m or 0) > 1.5:
-                break
+        await until_snapshot(vehicle, lambda s: s.in_air and (s.alt_rel_m or 0) > 1.5, 15,
+                             "airborne")
         home = vehicle.snapshot().home
         assert home is not None
+        # goto: the sim flies there (~22 m north, 10 m up) and stays
         await vehicle.goto(home.lat_deg + 0.0002, home.lon_deg, home.alt_amsl_m + 10)
+        there = wait_until(lambda: (s := sim.state())["n"] > 21 and abs(s["up"] - 10) < 0.5
+                           and s["ground_speed"] < 0.3 and s, 30, what="arrival at the goto")
+        assert abs(there["e"]) < 1.0
+        # hold: a vehicle on its way to a farther point stops short of it
+        await vehicle.goto(home.lat_deg + 0.0006, home.lon_deg, home.alt_amsl_m + 10)
+        wait_until(lambda: sim.state()["n"] > 35, 30, what="on the way to the second goto")
         await vehicle.hold()
+        held = wait_until(lambda: (s := sim.state())["ground_speed"] < 0.2 and s, 30,
+                          what="stopped in Hold")
+        assert held["mode"] == "AUTO.LOITER" and 35 < held["n"] < 62
+        # land: straight down where it is, not at home
         await vehicle.land()
+        landed = wait_until(lambda: (s := sim.state())["landed"] and s, 60, what="touchdown")
+        assert abs(landed["n"] - held["n"]) < 2.0 and landed["up"] < 0.5
         with pytest.raises(CommandRefusedError):
             await vehicle.transition_to_fixedwing()  # a quad is no VTOL

@@ -143,9 +143,13 @@ async def test_live_dashboard_captured_during_a_real_return(sim_factory: SimFact
         assert field in text, field
     frames = ["╭─ rtlctl" + f for f in text.split("╭─ rtlctl")[1:]]
     assert len(frames) > 20  # redrawn at 5 Hz and on every event
+    heights = set()
     for frame in frames[:-1]:  # the last is followed by the summary panel
         lines = frame.rstrip("\n").split("\n")
-        assert len(lines) == 22 and all(len(line) <= 80 for line in lines[1:-1])
+        heights.add(len(lines))
+        assert all(len(line) <= 80 for line in lines), lines
+    # the spec: a constant height that fits 80×24 (so Live redraws in place)
+    assert len(heights) == 1 and max(heights) <= 24, heights
 
 
 def _cli(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:

@@ -1,4 +1,4 @@
-"""Kinematic flight model: a point that flies like PX4's controllers, tuned to shared/flights.
+"""Kinematic flight model: a point that flies like PX4's controllers, tuned to real PX4 flights.
 
 Not a dynamics simulation: it is the smallest model whose profiles look like PX4's (climb
 ~3 m/s, multicopter cruise MPC_XY_CRUISE with smooth acceleration, PX4's land-speed profile,
