@@ -12,7 +12,8 @@ PX4 busy for 5 s).
   download of the previous points that `rally set` does first (for the table and the restore).
 - pymavlink: MISSION_COUNT, answer each MISSION_REQUEST_INT with its item, until the MISSION_ACK;
   the last message is re-sent after 0.5 s of silence and a refused (busy) upload restarts after
-  0.5 s, as a careful ground station would. The ACK is its only check: no read-back.
+  0.5 s, as a careful ground station would. Timed twice: the upload alone (the ACK as its only
+  check, what most tools do) and with a read-back of its own (the same work rtlctl does).
 
 What is timed is the connected part only (discovery excluded); the first rtlctl upload of each
 block warms up and is not counted. Consecutive uploads alternate between two sets of points, so
@@ -41,6 +42,7 @@ from pymavlink.dialects.v20 import common as M
 
 from rtlctl.rally.session import VehicleRallyIO
 from rtlctl.rally.upload import execute
+from rtlctl.rally.validate import mismatch
 from rtlctl.returnlogic import offset_deg
 from rtlctl.vehicle import connect
 from rtlctl.waypoints import RallyPoint
@@ -112,6 +114,35 @@ class PlainUpload:
                 round(p.lon_deg * 1e7), p.alt_m, 2)
             m.mav.send(last)
         return None
+
+    def download(self, deadline_s: float = 120.0) -> tuple[RallyPoint, ...]:
+        """MISSION_REQUEST_LIST, then each item by MISSION_REQUEST_INT, re-sent after 0.5 s of
+        silence; the ack at the end."""
+        m = self.m
+        deadline = time.monotonic() + deadline_s
+        req: Any = M.MAVLink_mission_request_list_message(self.target, 1, 2)
+        m.mav.send(req)
+        count: int | None = None
+        got: list[RallyPoint] = []
+        while time.monotonic() < deadline:
+            msg = m.recv_match(type=["MISSION_COUNT", "MISSION_ITEM_INT"], blocking=True,
+                               timeout=RESEND_S)
+            if msg is None:
+                m.mav.send(req)
+                continue
+            if msg.get_type() == "MISSION_COUNT" and count is None:
+                count = int(msg.count)
+            elif (msg.get_type() == "MISSION_ITEM_INT" and count is not None
+                  and int(msg.seq) == len(got)):
+                got.append(RallyPoint(msg.x * 1e-7, msg.y * 1e-7, float(msg.z), int(msg.frame)))
+            else:
+                continue
+            if count is not None and len(got) == count:
+                m.mav.send(M.MAVLink_mission_ack_message(self.target, 1, 0, 2))
+                return tuple(got)
+            req = M.MAVLink_mission_request_int_message(self.target, 1, len(got), 2)
+            m.mav.send(req)
+        raise SystemExit("pymavlink: download never completed")
 
     def close(self) -> None:
         self.m.close()
@@ -194,6 +225,7 @@ def main() -> None:
     rtl: list[float] = []
     rtl_total: list[float] = []
     plain_times: list[float] = []
+    plain_verified: list[float] = []  # pymavlink upload + its own read-back
     failures, turn = 0, 0
     try:
         time.sleep(1.0)
@@ -208,8 +240,14 @@ def main() -> None:
                 failures += f
                 time.sleep(SETTLE_S)
                 for _ in range(n):
-                    plain_times.append(plain.upload(sets[turn % 2]))
+                    points = sets[turn % 2]
                     turn += 1
+                    t0 = time.perf_counter()
+                    plain_times.append(plain.upload(points))
+                    back = plain.download()
+                    plain_verified.append(time.perf_counter() - t0)
+                    if mismatch(points, back) is not None:
+                        raise SystemExit("pymavlink: read-back differs")
                 time.sleep(SETTLE_S)
                 print(f"  block {b + 1}/{opts.blocks} done", file=sys.stderr, flush=True)
         finally:
@@ -222,12 +260,15 @@ def main() -> None:
             sim.kill()
     r, rt, s = (statistics.median(rtl), statistics.median(rtl_total),
                 statistics.median(plain_times))
+    sv = statistics.median(plain_verified)
     print()
     print(f"Upload of {opts.points} rally points, {opts.latency:g} ms one-way latency, "
           f"{opts.loss:.0%} loss per direction, seed {opts.seed} (median s, connected part)")
     print(f"{'rtlctl (upload+verify)':>24} {'rtlctl+old':>11} {'pymavlink upload':>17} "
           f"{'ratio':>6} {'runs':>5} {'rtlctl failures':>16}")
     print(f"{r:>24.2f} {rt:>11.2f} {s:>17.2f} {r / s:>6.2f} {len(rtl):>5} {failures:>16}")
+    print(f"pymavlink upload + read-back (same work as rtlctl's): {sv:.2f} s; ratio "
+          f"{r / sv:.2f}")
     print(f"rtlctl: MissionRaw upload {statistics.median(UPLOADS):.2f} s + read-back "
           f"{statistics.median(VERIFIES):.2f} s (medians)")
     print(f"rtlctl min/max {min(rtl):.2f}/{max(rtl):.2f} s; pymavlink min/max "

@@ -23,7 +23,7 @@ from rtlctl.errors import ExitCode, LinkLostError, RefusedError
 from rtlctl.rally.validate import mismatch
 from rtlctl.waypoints import RallyPoint
 
-BUSY_RETRY_S = 6.0  # PX4 stays busy up to 5 s after a transfer whose last ack was lost
+BUSY_RETRIES = 4  # uploads started again after an answer in BUSY_RESULTS
 # Answers that mean "a transfer got in the way", not "no": PX4 acks a repeated MISSION_COUNT
 # during an upload with ERROR and stays in that upload until its 5 s timeout (MAVSDK reports
 # PROTOCOL_ERROR or ERROR); seen at 20 % loss. Refusals proper (DENIED, NO_SPACE) are final.
@@ -84,16 +84,16 @@ class RallyReport:
 
 
 async def upload_retrying_busy(io: RallyIO, points: Sequence[RallyPoint],
-                               budget_s: float = BUSY_RETRY_S) -> None:
-    """Upload; a BUSY_RESULTS answer (PX4 still busy with an earlier transfer) is retried once
-    a second for `budget_s`. DENIED, NO_SPACE and the rest are final."""
-    deadline = time.monotonic() + budget_s
-    while True:
+                               retries: int = BUSY_RETRIES) -> None:
+    """Upload; a BUSY_RESULTS answer (a transfer got in the way) is retried up to `retries`
+    times, a second apart (each attempt is bounded by the link's own timeout). DENIED,
+    NO_SPACE and the rest are final."""
+    for attempt in range(retries + 1):
         try:
             await io.upload(points)
             return
         except RefusedError as exc:
-            if getattr(exc, "result", None) not in BUSY_RESULTS or time.monotonic() >= deadline:
+            if getattr(exc, "result", None) not in BUSY_RESULTS or attempt == retries:
                 raise
         await asyncio.sleep(1.0)
 
