@@ -103,10 +103,16 @@ def read_and_check(path: str, ctx: RallyContext) -> None:
     ctx.requested, ctx.origins = resolved.points, resolved.origins
 
 
-async def vehicle_home(vehicle: Vehicle) -> Home | None:
-    await vehicle.wait_for_telemetry(HOME_WAIT_S)
-    home = vehicle.snapshot().home
-    return None if home is None else (home.lat_deg, home.lon_deg, home.alt_amsl_m)
+async def vehicle_home(vehicle: Vehicle, wait_s: float = HOME_WAIT_S) -> Home | None:
+    """The vehicle's home, waiting (bounded) only for HOME_POSITION, not all telemetry."""
+    deadline = time.monotonic() + wait_s
+    while True:
+        home = vehicle.snapshot().home
+        if home is not None:
+            return home.lat_deg, home.lon_deg, home.alt_amsl_m
+        if time.monotonic() >= deadline:
+            return None
+        await asyncio.sleep(0.05)
 
 
 async def run_rally_set(
