@@ -85,7 +85,13 @@ def test_plain_modules_stay_plain() -> None:
 
 def test_return_logic_is_pure() -> None:
     allowed = {"__future__", "math", "collections.abc", "dataclasses", "enum", "typing"}
-    assert _imports(PKG / "returnlogic.py") <= allowed
+    pure_siblings = {
+        "rtlctl.returnlogic", "rtlctl.waypoints", "rtlctl.destination", "rtlctl.snapshot"
+    }
+    assert _imports(PKG / "returnlogic.py") <= allowed | {"rtlctl.destination"}
+    assert _imports(PKG / "waypoints.py") <= allowed
+    assert _imports(PKG / "destination.py") <= allowed | pure_siblings
+    assert _imports(PKG / "snapshot.py") <= allowed
     pure_data = {"rtlctl.returnlogic", "rtlctl.waypoints"}
     assert _imports(PKG / "arducopter_rtl.py") <= allowed | pure_data
 

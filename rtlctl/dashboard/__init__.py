@@ -12,7 +12,15 @@ a vehicle, so every view is tested by rendering it into a recording Console.
 from __future__ import annotations
 
 from rtlctl.dashboard.chart import CHART_ROWS, profile_chart
-from rtlctl.dashboard.context import FALLBACK_BANNER, WIDTH, Context, phase_chain, plan_text
+from rtlctl.dashboard.context import (
+    FALLBACK_BANNER,
+    WIDTH,
+    Context,
+    destination_word,
+    phase_chain,
+    plan_text,
+    target_label,
+)
 from rtlctl.dashboard.fmt import battery_text, gps_text, link_text
 from rtlctl.dashboard.lines import (
     STATUS_EVERY_S,
@@ -37,6 +45,7 @@ __all__ = [
     "LineEmitter",
     "LiveView",
     "battery_text",
+    "destination_word",
     "gps_text",
     "json_line",
     "link_text",
@@ -51,4 +60,5 @@ __all__ = [
     "summary_lines",
     "summary_record",
     "summary_renderable",
+    "target_label",
 ]

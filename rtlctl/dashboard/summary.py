@@ -27,6 +27,8 @@ def summary_record(summary: Summary) -> dict[str, Any]:
         "planned_return_alt_m": round(summary.planned_return_alt_m, 2),
         "cruise_error_m": cruise_err,
         "landing_distance_m": rounded(summary.landing_distance_m, 2),
+        "destination": summary.destination,
+        "landing_home_distance_m": rounded(summary.landing_home_distance_m, 2),
         "path_length_m": round(summary.path_length_m, 1),
         "final_phase": summary.final_phase.value,
         "exit_code": int(summary.outcome.code),
@@ -47,8 +49,14 @@ def summary_lines(summary: Summary) -> list[str]:
         f"duration {duration(summary.duration_s)}  ·  peak altitude "
         f"{num(summary.peak_alt_m, '.1f', ' m')}  ·  path {summary.path_length_m:.0f} m",
         f"cruise altitude {cruise}",
-        f"landing distance from home {num(summary.landing_distance_m, '.1f', ' m')}"
-        f"  ·  final phase {summary.final_phase.value}",
+        f"landing distance from {summary.destination} "
+        f"{num(summary.landing_distance_m, '.1f', ' m')}"
+        + (
+            ""
+            if summary.landing_home_distance_m is None
+            else f", from home {summary.landing_home_distance_m:.1f} m"
+        )
+        + f"  ·  final phase {summary.final_phase.value}",
     ]
     if summary.warnings_seen:
         lines.append("warnings: " + "; ".join(summary.warnings_seen))
