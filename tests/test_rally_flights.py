@@ -79,8 +79,7 @@ def test_two_rally_points_returns_to_the_closer_one(sim_factory, vehicle: str) -
     assert proc.returncode == 0, proc.stderr
     summary = summary_of(proc.stdout)
     assert summary["destination"] == "rally point 2"
-    tolerance = 1.0 if vehicle != "fw" else 10.0  # NAV_FW_ALT_RAD: PX4's own acceptance
-    assert summary["cruise_alt_m"] + 20 == pytest.approx(planned, abs=tolerance)
+    assert summary["cruise_alt_m"] + 20 == pytest.approx(planned, abs=1.0)  # median in RETURN
     acc = sim.param("NAV_ACC_RAD")
     if vehicle == "fw":
         radius = sim.param("RTL_LOITER_RAD")
