@@ -537,6 +537,7 @@ def _mission_path(
             rtl_type=rtl_type,
             mission_items=seq,
             landing_items=landing_sequence(mission),
+            notes=(_from_item(current),),
         )
     home_c = Candidate(DestinationKind.HOME, None, home)
     if not items:
@@ -562,6 +563,14 @@ def _mission_path(
         path=ReturnPath.MISSION_REVERSE,
         rtl_type=rtl_type,
         mission_items=seq,
+        notes=(_from_item(current),),
+    )
+
+
+def _from_item(current: int) -> str:
+    return (
+        f"the mission path is predicted from mission item {current}; PX4 goes on from the item "
+        "it is flying when Return starts"
     )
 
 
