@@ -203,13 +203,6 @@ class Destination:
         return self.path in (ReturnPath.MISSION_FORWARD, ReturnPath.MISSION_REVERSE)
 
 
-def home_destination(
-    vehicle: GeoPoint, home: GeoPoint, reason: str = "home (no rally points or mission landing)"
-) -> Destination:
-    """Home as the destination: what every return was before rally points."""
-    return _make(Candidate(DestinationKind.HOME, None, home), vehicle, home, reason)
-
-
 def _make(
     cand: Candidate,
     vehicle: GeoPoint,
