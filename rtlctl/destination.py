@@ -176,6 +176,7 @@ class Destination:
     hazard: str | None = None  # PX4 cannot use this destination: what and how to fix it
     mission_items: tuple[int, ...] = ()  # mission-path returns: the items flown, in order
     landing_items: tuple[int, ...] = ()  # a mission landing: the landing sequence's items
+    approach_m: float = 0.0  # a mission landing: from its first waypoint to the touchdown point
     notes: tuple[str, ...] = field(default_factory=tuple)
 
     @property
@@ -437,9 +438,11 @@ def _finish(
 ) -> Destination:
     path = ReturnPath.DIRECT
     landing_items: tuple[int, ...] = ()
+    approach = 0.0
     if best.kind is DestinationKind.MISSION_LAND and mission is not None:
         path = ReturnPath.MISSION_LANDING
         landing_items = landing_sequence(mission)
+        approach = approach_length_m(mission, landing_items)
     return _make(
         best,
         vehicle,
@@ -448,8 +451,18 @@ def _finish(
         path=path,
         rtl_type=rtl_type,
         landing_items=landing_items,
+        approach_m=approach,
         notes=notes,
     )
+
+
+def approach_length_m(mission: Mission, landing_items: Sequence[int]) -> float:
+    """How far the landing sequence starts from where it touches down (its first and last
+    waypoints): the monitor expects the descent to begin that far out, not at the point."""
+    if len(landing_items) < 2:
+        return 0.0
+    first, last = mission.items[landing_items[0]], mission.items[landing_items[-1]]
+    return haversine_m(first.lat_deg, first.lon_deg, last.lat_deg, last.lon_deg)
 
 
 def landing_sequence(mission: Mission) -> tuple[int, ...]:
@@ -530,6 +543,7 @@ def _mission_path(
             rtl_type=rtl_type,
             mission_items=seq,
             landing_items=landing_sequence(mission),
+            approach_m=approach_length_m(mission, landing_sequence(mission)),
             notes=(_from_item(current),),
         )
     home_c = Candidate(DestinationKind.HOME, None, home)

@@ -345,9 +345,14 @@ class Monitor:
         below = prog.altitude_m < step.target_alt_m - 2 * self.plan.alt_acceptance_m
         return prog.landed or (sinking and below)
 
+    def _approach_m(self) -> float:
+        """A mission landing descends along its landing sequence, this far from touchdown."""
+        dest = self.plan.destination
+        return 0.0 if dest is None else dest.approach_m
+
     def _left_cruise(self, snap: Snapshot, prog: Progress) -> bool:
         plan = self.plan
-        near = plan.arrival_radius_m
+        near = max(plan.arrival_radius_m, self._approach_m() + plan.params.acc_rad_m)
         if plan.fixed_wing_return and plan.airframe is not Airframe.MC:
             near = max(near, plan.params.loiter_radius_m)
         sinking = snap.velocity_ned_m_s is not None and snap.velocity_ned_m_s[2] > 0.3
@@ -378,10 +383,12 @@ class Monitor:
         now = snap.time_s
         vel = snap.velocity_ned_m_s
         outbound = self.phase in (Phase.CLIMB, Phase.RETURN)
-        far = prog.distance_m > plan.arrival_radius_m + 5.0
+        far = prog.distance_m > max(plan.arrival_radius_m + 5.0, self._approach_m() + 10.0)
 
         off = prog.altitude_m - plan.return_alt_m
         cruising = self.phase is Phase.RETURN and now - self.phase_since_s > grace
+        if self._approach_m() > 0:  # a mission landing flies its own altitudes near the end
+            cruising = cruising and prog.distance_m > self._approach_m() + 10.0
         self._flag(
             Warn.OFF_ALTITUDE,
             cruising and abs(off) > cfg.cruise_tolerance_m,

@@ -127,6 +127,8 @@ def test_mission_landing_rtl_type_1_flies_it_as_planned(sim_factory) -> None:
     )
     proc = rtlctl("return", "--yes", "--watch", "--json", "--connect", sim.connect_url, timeout=300)
     assert proc.returncode == 0, proc.stderr
+    summary = summary_of(proc.stdout)
+    assert summary["destination"] == "the mission landing" and summary["warnings"] == []
     st = sim.state()
     assert math.hypot(st["n"] - dest["north_m"], st["e"] - dest["east_m"]) <= (
         sim.param("NAV_ACC_RAD") + 1
