@@ -249,7 +249,7 @@ def plan_command(
       rtlctl plan --from 150,0,20 --rally rally.plan --rule px4-1.16
 
     \b
-    Exit codes: 0 shown; 2 bad option or profile; 3 no vehicle;
+    Exit codes: 0 shown; 2 bad option, profile, rally or mission file; 3 no vehicle;
     4 no position or home yet (wait for GPS, or plan offline with --from).
     """
 
