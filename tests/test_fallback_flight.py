@@ -306,3 +306,24 @@ def test_fallback_warnings_from_the_values_return_reads(
 
     lines = asyncio.run(go())
     assert lines[0].startswith("DANGER") and "DISARMS" in lines[0] and "2 s" in lines[0]
+
+
+def test_a_fallback_landing_leaves_the_vehicle_in_hold(
+    sim_factory: Callable[..., SimProcess],
+) -> None:
+    """PX4 1.16 stays in OFFBOARD once disarmed after an offboard landing (the sim does the
+    same); PX4's own Return ends in Hold, so the fallback switches to Hold after touchdown."""
+    sim = sim_factory(vehicle="mc", start=(40, 0, 10), no_rtl=True, speedup=SPEEDUP)
+    assert sim.send("no-land") == "ok no-land"  # rtlctl descends to touchdown itself
+    events: list[str] = []
+    result, _plan, _fb = asyncio.run(fly_fallback(sim.connect_url, events=events))
+    assert result.ending == "landed"
+    assert any("no Land here" in e for e in events), events
+    assert any("the vehicle is in Hold" in e for e in events), events
+    state = sim.state()
+    assert state["landed"] and not state["armed"] and state["mode"] == "AUTO.LOITER", state
+    lines = sim.log_lines()
+    after = lines[max(i for i, ln in enumerate(lines) if ln.startswith("disarmed")):]
+    # the sim stayed in OFFBOARD at the disarm: the Hold is rtlctl's command, sent after it
+    assert any(ln.startswith("cmd MAV_CMD_DO_SET_MODE") and "ACCEPTED" in ln for ln in after), after
+    assert any(ln.startswith("mode AUTO.LOITER") for ln in after), after

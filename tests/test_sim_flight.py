@@ -209,3 +209,28 @@ async def test_two_ground_stations_both_see_and_command(sim_factory) -> None:
     hb = [ln["sent"]["HEARTBEAT"] for ln in links]
     assert abs(hb[0] - hb[1]) <= 1, hb
     assert sim.state()["mode"] == "AUTO.LOITER"
+
+
+def test_vtol_mode_fw_spawns_a_vtol_flying_as_a_plane(sim_factory) -> None:
+    sim = sim_factory(vehicle="vtol", start=(300, 0, 40), speedup=10,
+                      extra_args=("--vtol-mode", "fw"))
+    state = sim.state()
+    assert state["vtol_state"] == "FW" and state["armed"] and not state["landed"]
+    assert state["ground_speed"] > 8.0  # at trim airspeed, not hovering
+    assert wait_until(lambda: sim.state()["vtol_state"] == "FW" and sim.state()["up"] > 30, 10)
+
+
+@pytest.mark.parametrize("args", [
+    ("--vehicle", "mc", "--start", "300,0,40", "--vtol-mode", "fw"),
+    ("--vehicle", "vtol", "--vtol-mode", "fw"),  # on the ground: not flying as anything
+    ("--vehicle", "vtol", "--start", "300,0,40", "--vtol-mode", "plane"),
+])
+def test_vtol_mode_fw_needs_an_airborne_vtol(args: tuple[str, ...]) -> None:
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, "-m", "rtlctl", "sim", *args, "--gcs-port", "9"],
+                          capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL)
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.count("\n") == 1 and "--vtol-mode" in proc.stderr
+    assert "Traceback" not in proc.stderr

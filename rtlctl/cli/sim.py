@@ -47,6 +47,15 @@ def sim_command(
             "home (default: on the ground at home, disarmed).",
         ),
     ] = None,
+    vtol_mode: Annotated[
+        str,
+        typer.Option(
+            "--vtol-mode", metavar="mc|fw",
+            help="With --vehicle vtol and --start: spawn flying as a multicopter (mc) or as a "
+            "plane at trim airspeed (fw), e.g. to try a fixed-wing Return that transitions "
+            "before landing.",
+        ),
+    ] = "mc",
     no_rtl: Annotated[
         bool,
         typer.Option(
@@ -128,6 +137,7 @@ def sim_command(
             vehicle=vehicle,
             home=parse_triple(home, "--home") if home else DEFAULT_HOME,
             start=parse_triple(start, "--start") if start else None,
+            vtol_mode=vtol_mode.strip().lower(),
             no_rtl=no_rtl,
             no_gps=no_gps,
             speedup=speedup,

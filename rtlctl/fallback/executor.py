@@ -293,6 +293,7 @@ class OffboardReturn:
                     await self._collect_pending(f)  # 2.
                 result = self._advance_stage(f)  # 3.
                 if result is not None:
+                    await self._leave_in_hold()
                     return result
                 self._check_link(f)  # 4.
                 self._check_battery(f)  # 5.
@@ -501,9 +502,26 @@ class OffboardReturn:
     async def _touch_down(self, f: _Flight) -> FallbackResult:
         f.link.halt("touchdown")
         self._enter(Phase.LANDED, f.track)
-        with contextlib.suppress(RtlctlError):
+        with contextlib.suppress(RtlctlError, TimeoutError):
             await asyncio.wait_for(self.vehicle.disarm(), ACTION_TIMEOUT_S)
+        await self._leave_in_hold()
         return self._result("landed", f)
+
+    async def _leave_in_hold(self) -> None:
+        """After touchdown, leave the vehicle where PX4's own Return leaves it: in Hold. PX4
+        stays in OFFBOARD once disarmed (and a later arm would start in it), so say Hold."""
+        if self.vehicle.snapshot().flight_mode is FlightMode.HOLD:
+            return
+        try:
+            await asyncio.wait_for(self.vehicle.hold(), ACTION_TIMEOUT_S)
+        except (RtlctlError, TimeoutError) as exc:
+            mode = self.vehicle.snapshot().flight_mode.value
+            self._event(
+                f"FALLBACK: landed; Hold refused ({getattr(exc, 'message', exc)}), the vehicle "
+                f"stays in {mode}"
+            )
+            return
+        self._event("FALLBACK: landed; the vehicle is in Hold, as after PX4's own Return")
 
     async def _stop_holding(self, f: _Flight) -> FallbackResult:
         await self._hold_and_halt(f.link, "holding time over")

@@ -47,6 +47,9 @@ _OFFBOARD_LOSS_MODES = {
 _DRAIN_AIR = {"mc": 100.0 / (20 * 60), "fw": 100.0 / (45 * 60), "vtol": 100.0 / (25 * 60)}
 _DRAIN_GROUND_ARMED = 0.005
 
+# PX4's land detector declares "landed" a few seconds after touchdown (2.5–5 s in the recorded
+# SIH flights, tests/data); until then the vehicle reports LANDING and stays armed.
+LAND_DETECT_S = 4.0
 
 @dataclass
 class Gps:
@@ -96,6 +99,9 @@ class Autopilot:
         self.failsafe: str | None = None
         self.has_flown = False
         self.landed_at_s: float | None = None
+        self.touchdown_s: float | None = None  # when the model touched the ground
+        self.touchdown_detected = False
+        self.land_available = True  # the `no-land` fault hook clears it
         self.hold_point = (0.0, 0.0, 0.0)
         self.land_point = (0.0, 0.0)
         self.takeoff_point = (0.0, 0.0, 0.0)
@@ -104,12 +110,12 @@ class Autopilot:
         self._low_battery_warned = False
         if cfg.start is not None:
             n, e, up = cfg.start
+            if up > 0 and cfg.vehicle == "vtol" and cfg.vtol_mode == "fw":
+                self.model.state.vtol_state = VtolState.FW  # placed flying as a plane
             self.model.place(n, e, up, airborne=up > 0)
             if up > 0:
                 self.armed = True
                 self.has_flown = True
-                if cfg.vehicle == "fw":
-                    self.model.state.vn = self.model.trim_speed()
             self.hold_point = (n, e, up)
             if cfg.no_gps:
                 self.mode = Mode.ALTCTL
@@ -173,7 +179,11 @@ class Autopilot:
     # -- state -----------------------------------------------------------------------------
     @property
     def landed(self) -> bool:
-        return self.model.state.on_ground
+        """On the ground as PX4's land detector says: after a flight, LAND_DETECT_S after
+        touchdown (the vehicle sits on the ground, still "landing", meanwhile)."""
+        if not self.model.state.on_ground:
+            return False
+        return not (self.armed and self.has_flown) or self.touchdown_detected
 
     @property
     def position_valid(self) -> bool:
@@ -237,7 +247,9 @@ class Autopilot:
         self.log("disarmed")
         if reason:
             self.say(reason)
-        if self.mode in (Mode.RETURN, Mode.LAND, Mode.TAKEOFF, Mode.OFFBOARD):
+        # PX4's navigator modes fall back to Hold once disarmed; Offboard does not: PX4 1.16
+        # stays in OFFBOARD, disarmed, after a landing flown by offboard setpoints (issue 9 §6).
+        if self.mode in (Mode.RETURN, Mode.LAND, Mode.TAKEOFF):
             self.set_mode(Mode.HOLD, by_failsafe=self.failsafe is not None)
 
     # -- pilot and faults ------------------------------------------------------------------
@@ -406,12 +418,19 @@ class Autopilot:
     def _detect_landing(self) -> None:
         if not self.armed:
             return
-        if not self.landed:
+        if not self.model.state.on_ground:
             self.has_flown = True
             self.landed_at_s = None
+            self.touchdown_s = None
+            self.touchdown_detected = False
             return
         if not self.has_flown:
             return
+        if self.touchdown_s is None:
+            self.touchdown_s = self.sim_time
+        if self.sim_time - self.touchdown_s < LAND_DETECT_S:
+            return
+        self.touchdown_detected = True
         if self.landed_at_s is None:
             self.landed_at_s = self.sim_time
             self.say("Landing detected")

@@ -146,7 +146,9 @@ class CommandHandler:
 
     def _land(self, cmd: Command) -> int:
         ap = self.ap
-        ap.set_mode(Mode.LAND)
+        if not ap.land_available:
+            return UNSUPPORTED
+        ap.set_mode(Mode.LAND)  # PX4 lands without a position too: straight down
         return ACCEPTED
 
     def _return(self, cmd: Command) -> int:
@@ -171,6 +173,8 @@ class CommandHandler:
             if not ap.position_valid or not ap.home.valid:
                 ap.say("Return mode not available: no home position", 4)
                 return TEMPORARILY_REJECTED
+        if mode is Mode.LAND and not ap.land_available:
+            return UNSUPPORTED
         if mode is Mode.OFFBOARD:
             return ACCEPTED if ap.request_offboard() else TEMPORARILY_REJECTED
         if mode.needs_position and not ap.position_valid:

@@ -11,6 +11,7 @@ from rtlctl.inputs import decimal
 from rtlctl.returnlogic import Airframe, Rule, parse_release, rule_for_release, version_for_release
 
 VEHICLES = ("mc", "fw", "vtol")
+VTOL_MODES = ("mc", "fw")
 PX4_VERSIONS = ("1.11", "1.13", "1.15", "1.16")
 DEFAULT_HOME = (47.397742, 8.545594, 488.0)  # PX4 SITL's default home (Zurich)
 DEFAULT_GCS_PORT = 14540
@@ -26,6 +27,7 @@ class SimConfig:
     vehicle: str = "mc"
     home: tuple[float, float, float] = DEFAULT_HOME  # lat, lon, alt AMSL
     start: tuple[float, float, float] | None = None  # north, east, up from home (airborne)
+    vtol_mode: str = "mc"  # a VTOL started airborne flies as a multicopter ("mc") or plane ("fw")
     no_rtl: bool = False
     no_gps: bool = False
     speedup: float = 1.0
@@ -43,6 +45,16 @@ class SimConfig:
         """Raise ValueError naming the bad option and what is accepted."""
         if self.vehicle not in VEHICLES:
             raise ValueError(f"--vehicle {self.vehicle!r}: expected one of {', '.join(VEHICLES)}")
+        if self.vtol_mode not in VTOL_MODES:
+            raise ValueError(f"--vtol-mode {self.vtol_mode!r}: expected mc or fw")
+        if self.vtol_mode == "fw" and (
+            self.vehicle != "vtol" or self.start is None or not self.start[2] > 0
+        ):
+            raise ValueError(
+                "--vtol-mode fw starts a VTOL flying as a plane: give --vehicle vtol and an "
+                "airborne --start N,E,UP (UP > 0), e.g. --vehicle vtol --start 400,0,40 "
+                "--vtol-mode fw"
+            )
         if self.px4_version not in PX4_VERSIONS:
             raise ValueError(
                 f"--px4-version {self.px4_version!r}: expected one of {', '.join(PX4_VERSIONS)}"

@@ -20,7 +20,8 @@ if TYPE_CHECKING:
 
 HELP = (
     "commands: sticks | cut-link SECONDS | battery-critical | battery PERCENT | "
-    "gps FIX SATS HDOP | refuse-next-param [NAME] | clear-home | state | param NAME [VALUE] | "
+    "gps FIX SATS HDOP | refuse-next-param [NAME] | clear-home | no-land | state | "
+    "param NAME [VALUE] | "
     "stats | help | " + MISSION_HELP
 )
 
@@ -74,6 +75,9 @@ def run_control(sim: Simulator, line: str) -> str:
             name = args[0] if args else None
             sim.params.refuse_next(name)
             return f"ok refuse-next-param {name or 'any'}"
+        if cmd == "no-land":
+            ap.land_available = False  # a firmware without Land: NAV_LAND / AUTO.LAND refused
+            return "ok no-land"
         if cmd == "clear-home":
             ap.home.valid = False
             return "ok clear-home"

@@ -15,6 +15,13 @@ from dataclasses import dataclass
 from enum import Enum, IntEnum
 
 G = 9.81
+# The SIH VTOL's back-transition (tests/data/px4-1.16-sih-vtol.csv): it brakes hard, from trim
+# airspeed to about a third of it in about a second, then flies on as a multicopter.
+BACK_TRANSITION_DECEL_M_S2 = 7.0
+BACK_TRANSITION_END_FRACTION = 0.33  # of trim airspeed
+# Fixed-wing altitude hold: vertical speed per metre of altitude error. The SIH plane climbs
+# gently (about 0.3 m/s a few metres below its target), the SIH VTOL in FW steeply.
+FW_ALT_GAIN = {"fw": 0.07, "vtol": 0.25}
 
 
 class VtolState(IntEnum):
@@ -133,7 +140,7 @@ class FlightModel:
         s.n, s.e, s.up = n, e, up
         s.vn = s.ve = s.vu = 0.0
         s.on_ground = not airborne
-        if airborne and self.vehicle == "fw":
+        if airborne and self.flies_as_plane:
             v = self.trim_speed()
             s.vn, s.ve = v * math.cos(s.yaw), v * math.sin(s.yaw)
 
@@ -247,7 +254,8 @@ class FlightModel:
         elif t.kind is TargetKind.LAND:
             want_u = -min(sink_max, 1.5)
         else:
-            want_u = _clamp(0.25 * (t.up - s.up), -sink_max, climb_max)
+            gain = FW_ALT_GAIN.get(self.vehicle, 0.25)
+            want_u = _clamp(gain * (t.up - s.up), -sink_max, climb_max)
         s.vu = _toward(s.vu, want_u, 1.5 * dt)
 
     def _orbit_course(self, cn: float, ce: float, radius: float, v: float) -> tuple[float, float]:
@@ -275,10 +283,11 @@ class FlightModel:
         if to_fw:
             speed = min(trim, speed + trim / duration * dt)
         else:
-            speed = max(0.0, speed - trim / duration * dt)
+            speed = max(0.0, speed - BACK_TRANSITION_DECEL_M_S2 * dt)
         s.vn, s.ve = speed * math.cos(s.yaw), speed * math.sin(s.yaw)
         s.vu = _toward(s.vu, _clamp(0.5 * (self.target.up - s.up), -1.0, 1.0), 2.0 * dt)
-        if s.transition_elapsed_s >= duration:
+        slow_enough = not to_fw and speed <= BACK_TRANSITION_END_FRACTION * trim
+        if s.transition_elapsed_s >= duration or slow_enough:
             s.vtol_state = VtolState.FW if to_fw else VtolState.MC
             if to_fw:
                 s.vn, s.ve = trim * math.cos(s.yaw), trim * math.sin(s.yaw)

@@ -26,6 +26,10 @@ from rtlctl.sim.model import Target, TargetKind, VtolState
 if TYPE_CHECKING:
     from rtlctl.sim.autopilot import Autopilot
 
+# PX4 starts a VTOL's back-transition v²/(2·VT_B_DEC_MSS) short of where it lands; the SIH VTOL
+# recording (tests/data) began braking about 20 m out at 9.5 m/s.
+BACK_TRANSITION_START_DECEL_M_S2 = 2.5
+
 
 class ReturnDriver:
     def __init__(self, ap: Autopilot) -> None:
@@ -182,13 +186,13 @@ class ReturnDriver:
         return Target(TargetKind.VELOCITY, hn, he, up, v * dn / d, v * de / d, climb)
 
     def _drive_transition(self) -> None:
-        """VTOL: fly at home in FW and back-transition where the deceleration ends over it."""
+        """VTOL: fly at home in FW and back-transition short of it, as PX4 does."""
         ap = self.ap
         model = ap.model
         if not model.flies_as_plane:
             return
-        duration = max(0.5, float(ap.params.get("VT_B_TRANS_DUR")))
-        stop_dist = model.trim_speed() * duration / 2.0 + 3.0
+        v = model.trim_speed()
+        stop_dist = v * v / (2.0 * BACK_TRANSITION_START_DECEL_M_S2)
         s = model.state
         hn, he, _ = ap.home_local()
         heading_err = abs(
