@@ -12,7 +12,14 @@ from rich.panel import Panel
 from rich.text import Text
 
 from rtlctl.dashboard.chart import profile_chart
-from rtlctl.dashboard.context import FALLBACK_BANNER, WIDTH, Context, phase_chain, plan_text
+from rtlctl.dashboard.context import (
+    FALLBACK_BANNER,
+    WIDTH,
+    Context,
+    phase_chain,
+    plan_text,
+    target_label,
+)
 from rtlctl.dashboard.fmt import battery_text, duration, gps_text, link_text, num
 from rtlctl.monitor import MonitorState
 from rtlctl.returnlogic import Phase
@@ -96,7 +103,7 @@ class LiveView:
                 "Altitude",
                 f"{num(state.altitude_m, '.1f', ' m')}  target "
                 f"{num(state.target_alt_m, '.1f', ' m')}",
-                "Home",
+                target_label(self.ctx.plan),
                 f"{num(state.distance_m, '.0f', ' m')}  ETA {duration(state.eta_home_s)}",
             ),
             _row_text(

@@ -71,6 +71,7 @@ class Home:
 
 
 class Autopilot:
+    land_detect_s = LAND_DETECT_S  # 0: "landed" at touchdown (a personality with its own)
     def __init__(
         self,
         cfg: SimConfig,
@@ -107,6 +108,7 @@ class Autopilot:
         self.takeoff_point = (0.0, 0.0, 0.0)
         self.speed_override: float | None = None
         self.rc_moved_wall: float | None = None
+        self.mode_changes = 0  # counts mode changes (ArduPilot heartbeats each one at once)
         self._low_battery_warned = False
         if cfg.start is not None:
             n, e, up = cfg.start
@@ -183,6 +185,8 @@ class Autopilot:
         touchdown (the vehicle sits on the ground, still "landing", meanwhile)."""
         if not self.model.state.on_ground:
             return False
+        if self.land_detect_s <= 0:
+            return True
         return not (self.armed and self.has_flown) or self.touchdown_detected
 
     @property
@@ -204,6 +208,16 @@ class Autopilot:
         return int(self.model.state.vtol_state)
 
     # -- modes -----------------------------------------------------------------------------
+    @property
+    def mode_name(self) -> str:
+        """The mode as the sim's log prints it (the autopilot's own name)."""
+        return self.mode.px4_name
+
+    def relative_alt_up(self, alt_m: float) -> float:
+        """A setpoint's "relative" altitude as local up: PX4 takes it relative to the
+        estimator origin (ArduPilot: to home)."""
+        return alt_m
+
     def set_mode(self, mode: Mode, *, by_failsafe: bool = False) -> None:
         """Switch mode (already validated) and set up what the new mode flies."""
         if not by_failsafe:
@@ -215,6 +229,7 @@ class Autopilot:
         self.mode = mode
         self.speed_override = None
         if mode is not previous:
+            self.mode_changes += 1
             self.log(f"mode {mode.px4_name}")
         n, e, up = self.stop_point()
         if mode in (Mode.HOLD, Mode.POSCTL, Mode.ALTCTL, Mode.MANUAL, Mode.MISSION):
@@ -428,7 +443,7 @@ class Autopilot:
             return
         if self.touchdown_s is None:
             self.touchdown_s = self.sim_time
-        if self.sim_time - self.touchdown_s < LAND_DETECT_S:
+        if self.sim_time - self.touchdown_s < self.land_detect_s:
             return
         self.touchdown_detected = True
         if self.landed_at_s is None:
@@ -487,6 +502,7 @@ class Autopilot:
             "failsafe": self.failsafe,
             "return_altitude": round(plan.return_alt_m, 3) if plan is not None else None,
             "return_case": plan.return_altitude.case.name if plan is not None else None,
+            "destination": self.ret.destination_dict(),
             "rule": self.cfg.rule.value,
             "params": {
                 name: (
