@@ -195,8 +195,8 @@ async def rtlctl_block(url: str, runs: int, sets: tuple[tuple[RallyPoint, ...], 
                 totals.append(t2 - t0)
                 UPLOADS.append(io.upload_s)
                 VERIFIES.append(io.download_s)
-        print(f"    rtlctl transfers started again after a MAVSDK timeout: {io.retries}",
-              file=sys.stderr)
+        print(f"    rtlctl transfers started again after a MAVSDK timeout: {io.retries}; "
+              f"uploads found complete by the probe: {io.acked_by_probe}", file=sys.stderr)
     return times, totals, turn, failures
 
 

@@ -35,6 +35,10 @@ RETRY_MIN_LEFT_S = 0.5  # not worth starting a transfer again with less time tha
 _PROBE_HOME: Home = (0.0, 0.0, 0.0)  # only to range-check points given from home, offline
 
 
+class _UploadDone(Exception):
+    """The vehicle confirmed the upload MAVSDK gave up on."""
+
+
 class VehicleRallyIO:
     """`RallyIO` over MAVSDK's MissionRaw. Each operation keeps trying for `timeout_s`: MAVSDK
     gives a transfer up after a few lost messages (measured: often at 20 % loss and 100 ms),
@@ -44,8 +48,10 @@ class VehicleRallyIO:
         self.vehicle = vehicle
         self.timeout_s = timeout_s
         self.retries = 0  # transfers started again after a timeout (for the bench)
+        self.acked_by_probe = 0  # uploads found complete after MAVSDK's TIMEOUT (the bench)
 
-    async def _retrying(self, what: str, make: Callable[[], Awaitable[T]]) -> T:
+    async def _retrying(self, what: str, make: Callable[[], Awaitable[T]],
+                        before_retry: Callable[[], Awaitable[None]] | None = None) -> T:
         deadline = time.monotonic() + self.timeout_s
         while True:
             left = deadline - time.monotonic()
@@ -59,6 +65,8 @@ class VehicleRallyIO:
                 if exc.result != "BUSY" or deadline - time.monotonic() < RETRY_MIN_LEFT_S:
                     raise
                 await asyncio.sleep(0.5)  # MAVSDK still finishing an abandoned transfer
+            if before_retry is not None:
+                await before_retry()
             self.retries += 1
 
     async def download(self) -> tuple[RallyPoint, ...]:
@@ -69,15 +77,35 @@ class VehicleRallyIO:
         if not points:
             await vmission.clear_rally_points(self.vehicle, self.timeout_s)
             return
+        # PX4 stays in a download whose final ACK was lost for 5 s and answers a MISSION_COUNT
+        # with ERROR meanwhile; a cancel from us ends only a transfer it runs with us, and is
+        # ignored when it is idle (mavlink_mission.cpp).
+        await self._end_stale_upload()
         try:
             await self._retrying(
                 "writing the rally points",
-                lambda: vmission.upload_rally_points(self.vehicle, points))
+                lambda: vmission.upload_rally_points(self.vehicle, points),
+                lambda: self._after_upload_timeout(points))
+        except _UploadDone:
+            return
         except vmission.MissionRefusedError as exc:
             if exc.result in BUSY_RESULTS:  # a stale transfer on the vehicle: end it, so the
-                # caller's retry (upload_retrying_busy) finds PX4 idle
-                await vmission.cancel_vehicle_transfer(self.vehicle, int(MissionType.RALLY))
+                await self._end_stale_upload()  # caller's retry finds PX4 idle
             raise
+
+    async def _after_upload_timeout(self, points: Sequence[RallyPoint]) -> None:
+        """MAVSDK reports TIMEOUT also when only the final ACK was lost (it never repeats the
+        last item, so PX4 never acks again): ask the vehicle before uploading again."""
+        if await vmission.probe_rally_upload_done(self.vehicle, points):
+            self.acked_by_probe += 1
+            raise _UploadDone
+        await self._end_stale_upload()
+
+    async def _end_stale_upload(self) -> None:
+        """After MAVSDK gave up mid-transfer PX4 still waits for the next item, or for the final
+        ACK of a download (and answers a new MISSION_COUNT with ERROR): tell it the transfer
+        is cancelled."""
+        await vmission.cancel_vehicle_transfer(self.vehicle, int(MissionType.RALLY))
 
 
 @dataclass

@@ -274,9 +274,11 @@ class MissionServer:
         mtype, seq = int(getattr(msg, "mission_type", 0)), int(msg.seq)
         if t is None or t.direction != "upload":
             last = self._last_upload
-            if last is not None and last[:3] == (src, mtype, seq):
-                # PX4: the last item again after the final ack (the ack was lost): ack again.
-                self._send_ack(idx, src, last[3], mtype)
+            if t is None and last is not None and last[0] == src:
+                # PX4: the last item again after the final ack (the ack was lost): ack again;
+                # any other item without a transfer: "IGN MISSION_ITEM: No transfer", ERROR.
+                again = last[1:3] == (mtype, seq)
+                self._send_ack(idx, src, last[3] if again else M.MAV_MISSION_ERROR, mtype)
             return
         if src != t.partner:
             return

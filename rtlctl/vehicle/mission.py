@@ -154,13 +154,13 @@ async def upload_rally_points(vehicle: Vehicle, points: Sequence[RallyPoint]) ->
     await _call(vehicle, "writing the rally points", lambda p: p.upload_rally_points(items))
 
 
-async def clear_rally_points(vehicle: Vehicle, timeout_s: float = 10.0) -> None:
-    """MISSION_CLEAR_ALL for the rally list (MAVSDK's MissionRaw refuses an empty upload and
-    clears only missions), re-sent every second until PX4's MISSION_ACK or `timeout_s`."""
+async def _send_until_ack(vehicle: Vehicle, name: str, fields: dict[str, Any],
+                          mission_type: int, timeout_s: float, resend_s: float) -> int | None:
+    """Send one mission-protocol message through MavlinkDirect, re-sent every `resend_s`, until
+    the vehicle's MISSION_ACK for `mission_type` (its type) or `timeout_s` (None)."""
     loop = asyncio.get_running_loop()
     direct = MavlinkDirect(vehicle.system._system)
     acked: asyncio.Future[int] = loop.create_future()
-    rally = int(MissionType.RALLY)
 
     def settle(result: int) -> None:
         if not acked.done():
@@ -170,36 +170,61 @@ async def clear_rally_points(vehicle: Vehicle, timeout_s: float = 10.0) -> None:
         if message.system_id != vehicle.sysid:
             return
         try:
-            fields = json.loads(message.fields_json)
-            mtype, result = int(fields.get("mission_type", 0)), int(fields["type"])
+            got = json.loads(message.fields_json)
+            mtype, result = int(got.get("mission_type", 0)), int(got["type"])
         except (ValueError, KeyError, TypeError):
             return
-        if mtype == rally:
+        if mtype == mission_type:
             with contextlib.suppress(RuntimeError):  # loop already closed
                 loop.call_soon_threadsafe(settle, result)
 
     handle = direct.subscribe_message("MISSION_ACK", on_ack)
-    fields = json.dumps({"target_system": vehicle.sysid, "target_component": 1,
-                         "mission_type": rally})
-    msg = MavlinkMessage("MISSION_CLEAR_ALL", 0, 0, vehicle.sysid, 1, fields)
+    body = {"target_system": vehicle.sysid, "target_component": 1, **fields,
+            "mission_type": mission_type}
+    msg = MavlinkMessage(name, 0, 0, vehicle.sysid, 1, json.dumps(body))
     try:
         deadline = loop.time() + timeout_s
         while not acked.done() and loop.time() < deadline:
             with contextlib.suppress(MavlinkDirectError):
                 direct.send_message(msg)
             with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(asyncio.shield(acked), min(1.0, timeout_s))
+                await asyncio.wait_for(asyncio.shield(acked),
+                                       max(0.01, min(resend_s, deadline - loop.time())))
     finally:
         direct.unsubscribe_message(handle)
         direct.destroy()
-    if not acked.done():
+    return acked.result() if acked.done() else None
+
+
+async def clear_rally_points(vehicle: Vehicle, timeout_s: float = 10.0) -> None:
+    """MISSION_CLEAR_ALL for the rally list (MAVSDK's MissionRaw refuses an empty upload and
+    clears only missions), re-sent every second until PX4's MISSION_ACK or `timeout_s`."""
+    result = await _send_until_ack(vehicle, "MISSION_CLEAR_ALL", {}, int(MissionType.RALLY),
+                                   timeout_s, 1.0)
+    if result is None:
         raise MissionLinkLostError(
             f"clearing the rally points: no answer from the vehicle within {timeout_s:g} s; "
             "check the link and retry", "TIMEOUT")
-    result = acked.result()
     if result != 0:
         name = _MAV_MISSION_RESULT.get(result, str(result))
         raise MissionRefusedError(f"clearing the rally points: refused ({name})", name)
+
+
+async def probe_rally_upload_done(vehicle: Vehicle, points: Sequence[RallyPoint],
+                                  wait_s: float = 1.5) -> bool:
+    """After MAVSDK reported TIMEOUT for an upload: did it complete with only the final ACK
+    lost? The last item is sent again; PX4 acks a repeat of the last item of a finished upload
+    (and stores it if that was the one it still waited for), ignores an out-of-step one and
+    answers ERROR without a transfer (mavlink_mission.cpp). True only on ACCEPTED."""
+    if not points:
+        return False
+    item = rally_items(points)[-1]
+    fields = {"seq": item.seq, "frame": item.frame, "command": item.command, "current": 0,
+              "autocontinue": 1, "param1": 0.0, "param2": 0.0, "param3": 0.0, "param4": 0.0,
+              "x": item.x, "y": item.y, "z": item.z}
+    result = await _send_until_ack(vehicle, "MISSION_ITEM_INT", fields, int(MissionType.RALLY),
+                                   wait_s, 0.5)
+    return result == 0
 
 
 async def cancel_vehicle_transfer(vehicle: Vehicle, mission_type: int) -> None:
@@ -211,7 +236,8 @@ async def cancel_vehicle_transfer(vehicle: Vehicle, mission_type: int) -> None:
                          "type": _MAV_MISSION_OPERATION_CANCELLED, "mission_type": mission_type})
     try:
         with contextlib.suppress(MavlinkDirectError):
-            direct.send_message(MavlinkMessage("MISSION_ACK", 0, 0, vehicle.sysid, 1, fields))
+            for _ in range(2):  # a lossy link: twice costs nothing, PX4 ignores a spare one
+                direct.send_message(MavlinkMessage("MISSION_ACK", 0, 0, vehicle.sysid, 1, fields))
     finally:
         direct.destroy()
 
