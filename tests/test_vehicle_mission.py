@@ -35,6 +35,10 @@ def test_rally_round_trip_and_clear(sim_factory: Callable[..., SimProcess]) -> N
             back = await vm.download_rally_points(v)
             stored = json.loads(sim.send("rally"))["rally"]
             assert [p["x"] for p in stored] == [473987654, 473967000]
+            # the probe used after MAVSDK's TIMEOUT: PX4 re-acks the last item of a finished
+            # upload, and answers ERROR for an item that belongs to no transfer
+            assert await vm.probe_rally_upload_done(v, POINTS)
+            assert not await vm.probe_rally_upload_done(v, POINTS[:1])
             await vm.clear_rally_points(v)
             return back, await vm.download_rally_points(v)
 
