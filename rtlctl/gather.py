@@ -9,6 +9,7 @@ checklist step that says `apply: true`.
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
 from pathlib import Path
 
 from rtlctl.checklist.params_check import ParamRow
@@ -25,6 +26,7 @@ from rtlctl.returnlogic import Airframe
 from rtlctl.snapshot import Snapshot, VtolState
 from rtlctl.vehicle import Vehicle, VehicleInfo
 from rtlctl.vehicle.capabilities import AvailableMode, available_modes, is_offboard, is_return
+from rtlctl.waypoints import Mission, RallyPoint
 
 _AIRFRAMES = {"mc": Airframe.MC, "fw": Airframe.FW, "vtol": Airframe.VTOL}
 MODES_TIMEOUT_S = 3.0  # PX4 answers in one round trip; the rest is for lost answers
@@ -102,6 +104,7 @@ class VehicleProbe:
         self._info = info
         self._timeout_s = timeout_s
         self._params: dict[str, float] | None = None
+        self._stored: StoredPlaces | None = None
 
     def snapshot(self) -> Snapshot:
         return self._vehicle.snapshot()
@@ -113,6 +116,18 @@ class VehicleProbe:
         if self._params is None:
             self._params = await read_plan_params(self._vehicle, self._info, self._timeout_s)
         return self._params
+
+    async def stored_places(self) -> tuple[tuple[RallyPoint, ...], Mission | None]:
+        """The rally points and mission RTL_TYPE reads, downloaded once (read-only)."""
+        if self._stored is None:
+            from rtlctl.planning import rtl_type_of
+
+            if self._info.autopilot != "PX4":
+                self._stored = StoredPlaces()
+            else:
+                rtl_type = rtl_type_of(await self.plan_params())
+                self._stored = await read_stored_places(self._vehicle, rtl_type, self._timeout_s)
+        return self._stored.rally_points, self._stored.mission
 
     async def return_support(self) -> ReturnSupport:
         """The autopilot's mode list first (read-only: REQUEST_MESSAGE), then the heuristic."""
@@ -164,3 +179,41 @@ class VehicleProbe:
         if not report.ok:
             raise RefusedError(f"applying {label} failed: {report.message}")
         return f"applied {label}: {report.message}"
+
+
+@dataclass(frozen=True)
+class StoredPlaces:
+    """The rally points and mission a vehicle holds, as far as the destination step needs them."""
+
+    rally_points: tuple[RallyPoint, ...] = ()
+    mission: Mission | None = None
+    notes: tuple[str, ...] = ()
+
+
+async def read_stored_places(vehicle: Vehicle, rtl_type: int, timeout_s: float) -> StoredPlaces:
+    """Download only what this RTL_TYPE reads (rally points unless 2/4, the mission unless 0).
+
+    A vehicle that cannot answer (no mission protocol, link trouble) gets a note, not a failure:
+    the plan then says it assumed none.
+    """
+    from rtlctl.errors import LinkLostError
+    from rtlctl.planning import needs_mission, needs_rally_points
+    from rtlctl.vehicle.mission import download_mission, download_rally_points, with_deadline
+
+    rally: tuple[RallyPoint, ...] = ()
+    mission: Mission | None = None
+    notes: list[str] = []
+    limit = min(timeout_s, 10.0)
+    if needs_rally_points(rtl_type):
+        try:
+            rally = await with_deadline(
+                download_rally_points(vehicle), limit, "reading the rally points"
+            )
+        except (RefusedError, LinkLostError) as exc:
+            notes.append(f"could not read the rally points ({exc}); the plan assumes none")
+    if needs_mission(rtl_type):
+        try:
+            mission = await with_deadline(download_mission(vehicle), limit, "reading the mission")
+        except (RefusedError, LinkLostError) as exc:
+            notes.append(f"could not read the mission ({exc}); the plan assumes none")
+    return StoredPlaces(rally, mission, tuple(notes))

@@ -19,7 +19,7 @@ from rtlctl.cli import main
 
 REPO = Path(__file__).resolve().parent.parent
 DOCUMENTED_EXIT_CODES = frozenset({0, 1, 2, 3, 4, 5, 6, 7, 8, 130})
-COMMAND_LOG = (r"^(cmd |param_set |mode )")  # what the sim logs for anything sent to it
+COMMAND_LOG = r"^(cmd |param_set |mode |mission_)"  # what the sim logs for anything sent to it
 
 
 @dataclass(frozen=True)
@@ -45,8 +45,10 @@ class Run:
 _runner = CliRunner()
 
 
-def run_inproc(args: list[str], stdin: str | None = None) -> Run:
-    with _runner.isolation(input=stdin) as (out, err, _):
+def run_inproc(
+    args: list[str], stdin: str | None = None, env: dict[str, str] | None = None
+) -> Run:
+    with _runner.isolation(input=stdin, env=env) as (out, err, _):
         code: int = 0
         escaped: str | None = None
         try:

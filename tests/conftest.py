@@ -1,6 +1,6 @@
 """Shared test fixtures: free ports and `rtlctl sim` as a subprocess.
 
-Every process a test starts is stopped by its fixture. See /work/notes/sim-ready.md.
+Every process a test starts is stopped by its fixture.
 
     def test_x(sim_factory):
         sim = sim_factory(vehicle="mc", start=(0, 0, 20), speedup=10)
@@ -12,6 +12,7 @@ Every process a test starts is stopped by its fixture. See /work/notes/sim-ready
 
 from __future__ import annotations
 
+import asyncio
 import json
 import os
 import queue
@@ -28,6 +29,8 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 import pytest
+
+from rtlctl.snapshot import Snapshot
 
 T = TypeVar("T")
 
@@ -63,6 +66,23 @@ def wait_until(
         if time.monotonic() > deadline:
             raise AssertionError(f"timed out after {timeout_s:g} s waiting for {what or predicate}")
         time.sleep(interval_s)
+
+
+async def until_snapshot(
+    vehicle: Any, predicate: Callable[[Snapshot], bool], timeout_s: float = 15.0, what: str = ""
+) -> Snapshot:
+    """The first of the vehicle's snapshots (10 Hz) that satisfies `predicate`; AssertionError
+    (with the last snapshot) if none does within `timeout_s`: every wait in a test ends."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        snap: Snapshot = vehicle.snapshot()
+        if predicate(snap):
+            return snap
+        if time.monotonic() > deadline:
+            raise AssertionError(
+                f"timed out after {timeout_s:g} s waiting for {what or predicate}; last: {snap}"
+            )
+        await asyncio.sleep(0.1)
 
 
 class SimProcess:
@@ -213,9 +233,12 @@ def sim_args(
     params_file: str | Path | None = None,
     gcs_ports: Sequence[int] = (),
     sysid: int = 1,
+    autopilot: str = "px4",
     extra_args: Sequence[str] = (),
 ) -> list[str]:
     args = ["--vehicle", vehicle, "--speedup", f"{speedup:g}", "--px4-version", px4_version]
+    if autopilot != "px4":
+        args += ["--autopilot", autopilot]
     if start is not None:
         args += ["--start", ",".join(f"{v:g}" for v in start)]
     if no_rtl:
@@ -268,3 +291,32 @@ def sim(sim_factory: Callable[..., SimProcess]) -> SimProcess:
     """A default multicopter on the ground (speedup 10)."""
     return sim_factory()
 
+
+
+# ---------------------------------------------------------------- fuzz counts (test_fuzz_inputs)
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """Where each (xdist worker) process leaves its fuzz counts; set before workers start."""
+    if not hasattr(config, "workerinput") and "RTLCTL_FUZZ_COUNTS_DIR" not in os.environ:
+        os.environ["RTLCTL_FUZZ_COUNTS_DIR"] = tempfile.mkdtemp(prefix="rtlctl-fuzz-")
+
+
+def pytest_terminal_summary(terminalreporter: Any) -> None:
+    folder = os.environ.get("RTLCTL_FUZZ_COUNTS_DIR")
+    if not folder or hasattr(terminalreporter.config, "workerinput"):
+        return
+    total: dict[str, int] = {}
+    for f in sorted(Path(folder).glob("*.json")):
+        for key, n in json.loads(f.read_text()).items():
+            total[key] = total.get(key, 0) + int(n)
+        f.unlink()
+    if not total:
+        return
+    kinds = ", ".join(f"{k[6:]} {n}" for k, n in sorted(total.items()) if k.startswith("cases."))
+    terminalreporter.write_line(
+        f"fuzz inputs: {total.get('cases', 0)} cases ({kinds}); "
+        f"{total.get('tracebacks', 0)} tracebacks; "
+        f"{total.get('writes_on_invalid', 0)} writes on invalid input; "
+        f"{total.get('urls_accepted', 0)} generated URLs accepted (not connected to)"
+    )

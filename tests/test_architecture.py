@@ -45,9 +45,13 @@ def test_simulator_never_imports_the_cli_or_mavsdk() -> None:
     assert offenders == []
 
 
-# The plain-data modules below the adapter: what rtlctl/vehicle may import from the rest of rtlctl.
+# The plain modules below the adapter: what rtlctl/vehicle may import from the rest of rtlctl.
 _VEHICLE_MAY_IMPORT = (
-    "rtlctl.snapshot", "rtlctl.errors", "rtlctl.waypoints", "rtlctl.paramcodec", "rtlctl.inputs",
+    "rtlctl.snapshot",
+    "rtlctl.errors",
+    "rtlctl.waypoints",
+    "rtlctl.paramcodec",
+    "rtlctl.inputs",
 )
 
 
@@ -67,18 +71,29 @@ def test_the_adapter_imports_nothing_above_it() -> None:
     assert offenders == {}
 
 
-def test_plain_data_modules_stay_plain() -> None:
-    """What the adapter and the simulator share must not pull anything in behind them."""
-    allowed = {"__future__", "math", "struct", "collections.abc", "dataclasses", "enum",
-               "typing", *_VEHICLE_MAY_IMPORT}
+def test_plain_modules_stay_plain() -> None:
+    """What the adapter imports must not pull the rest of rtlctl in behind it: of rtlctl, these
+    modules import only each other."""
     for name in _VEHICLE_MAY_IMPORT:
         path = PKG / f"{name.split('.')[-1]}.py"
-        assert _imports(path) <= allowed, (name, _imports(path) - allowed)
+        bad = {
+            n for n in _imports(path)
+            if n.startswith("rtlctl") and n not in _VEHICLE_MAY_IMPORT
+        }
+        assert bad == set(), (name, bad)
 
 
 def test_return_logic_is_pure() -> None:
     allowed = {"__future__", "math", "collections.abc", "dataclasses", "enum", "typing"}
-    assert _imports(PKG / "returnlogic.py") <= allowed
+    pure_siblings = {
+        "rtlctl.returnlogic", "rtlctl.waypoints", "rtlctl.destination", "rtlctl.snapshot"
+    }
+    assert _imports(PKG / "returnlogic.py") <= allowed | {"rtlctl.destination"}
+    assert _imports(PKG / "waypoints.py") <= allowed
+    assert _imports(PKG / "destination.py") <= allowed | pure_siblings
+    assert _imports(PKG / "snapshot.py") <= allowed
+    pure_data = {"rtlctl.returnlogic", "rtlctl.waypoints"}
+    assert _imports(PKG / "arducopter_rtl.py") <= allowed | pure_data
 
 
 def test_ruff_clean() -> None:

@@ -30,6 +30,18 @@ def phase_chain(plan: Plan, current: Phase) -> str:
     return " › ".join(f"[{p.value}]" if p is current else p.value for p in phases)
 
 
+def target_label(plan: Plan) -> str:
+    """Where the return goes, as the dashboard shows it: "Home" or "→ rally 2"."""
+    dest = plan.destination
+    return "Home" if dest is None or dest.is_home else f"→ {dest.short_label}"
+
+
+def destination_word(plan: Plan) -> str:
+    """The destination in a sentence: "home", "rally point 2", "the mission landing"."""
+    dest = plan.destination
+    return "home" if dest is None or dest.is_home else dest.label
+
+
 def plan_text(ctx: Context) -> str:
     plan = ctx.plan
     decision = plan.return_altitude
