@@ -20,6 +20,7 @@ class ExitCode(IntEnum):
     MODE_CHANGED = 6  # another mode change or a failsafe ended the return
     LINK_LOST = 7  # the link dropped and did not come back within --timeout
     TIMEOUT = 8  # the operation did not finish within --timeout
+    UNSUPPORTED = 9  # rtlctl cannot do this command right on this autopilot; nothing was sent
     INTERRUPTED = 130  # Ctrl-C: rtlctl stopped; the vehicle was not told anything
 
 
@@ -61,3 +62,10 @@ class TimeoutError_(RtlctlError):
     """Named with a trailing underscore so it never shadows the builtin `TimeoutError`."""
 
     exit_code = ExitCode.TIMEOUT
+
+
+class UnsupportedAutopilotError(RtlctlError):
+    """An autopilot (or a command on it) rtlctl does not fully support: refused before anything
+    is sent, so nothing unsupported can ever be reported as configured."""
+
+    exit_code = ExitCode.UNSUPPORTED

@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from rtlctl import dashboard
+from rtlctl.autopilots import Command, require
 from rtlctl.errors import ExitCode, LinkLostError, RefusedError, RtlctlError, UsageError
 from rtlctl.fallback import OffboardReturn
 from rtlctl.fallback.safety import link_loss_warnings
@@ -231,6 +232,7 @@ async def run_return(
     """Everything after connecting. Returns the exit code; raises RtlctlError for refusals."""
     printer = Printer(req.as_json)
     info = await vehicle.info()
+    require(info, Command.FALLBACK if req.fallback is FallbackChoice.FORCE else Command.RETURN)
     await vehicle.wait_for_telemetry(min(req.timeout_s, TELEMETRY_WAIT_S))
     snap: Snapshot = vehicle.snapshot()
     why = return_refusal(snap)
@@ -274,6 +276,7 @@ async def run_return(
                 use_fallback = reason != ""
             values, report, native = await planned()
             if use_fallback:
+                require(info, Command.FALLBACK)
                 plan = report.fallback_plan
                 ctx = dashboard.Context(
                     plan,
@@ -408,6 +411,7 @@ async def run_watch(req: ReturnRequest, vehicle: Any, *, output: Output | None =
     subscribed first, so the autopilot's first RTL message is not missed)."""
     printer = Printer(req.as_json)
     info = await vehicle.info()
+    require(info, Command.WATCH)
     await vehicle.wait_for_telemetry(min(req.timeout_s, TELEMETRY_WAIT_S))
     with interrupt_event() as stop:
         feed = await TextFeed.open(vehicle)

@@ -65,6 +65,7 @@ class FakePx4:
         command_results: dict[int, int] | None = None,
         answer_commands: bool = True,
         custom_mode: int = 0x03040000,
+        autopilot: int = mavlink.MAV_AUTOPILOT_PX4,
     ) -> None:
         self.gcs_port = gcs_port
         self.mav_type = mav_type
@@ -74,6 +75,8 @@ class FakePx4:
         self.command_results = dict(command_results or {})
         self.answer_commands = answer_commands
         self.custom_mode = custom_mode
+        self.autopilot = autopilot  # e.g. 3: an ArduPilot heartbeat, to test the refusals
+        self.param_sets: list[str] = []  # every PARAM_SET's name, in order
         self.armed = False
         self.commands: list[tuple[int, list[float]]] = []
         self.statustexts: list[str] = []
@@ -117,7 +120,7 @@ class FakePx4:
                     base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
                 mav.heartbeat_send(
                     self.mav_type,
-                    mavlink.MAV_AUTOPILOT_PX4,
+                    self.autopilot,
                     base,
                     self.custom_mode,
                     mavlink.MAV_STATE_STANDBY,
@@ -202,6 +205,7 @@ class FakePx4:
                 self._send_param(name, names.index(name), len(names))
         elif kind == "PARAM_SET":
             name = msg.param_id
+            self.param_sets.append(name)
             if name not in self.params:
                 return  # PX4: unknown name gets no reply
             _, ptype = self.params[name]

@@ -9,6 +9,7 @@ from typing import Annotated
 
 import typer
 
+from rtlctl.autopilots import Command, require
 from rtlctl.checklist import CheckReport, RunOptions, StepResult, load_checklist, run_checklist
 from rtlctl.checklist.junit import check_writable, write_junit
 from rtlctl.checklist.render import step_line, verdict_line
@@ -77,6 +78,7 @@ def check_command(
         )
         async with connect_vehicle(connect, timeout) as vehicle:
             info = await vehicle.info()
+            require(info, Command.CHECK)
             await vehicle.wait_for_telemetry(timeout_s=min(timeout, TELEMETRY_WARMUP_S))
             if not as_json:
                 release = info.release or "release unknown"

@@ -62,12 +62,14 @@ def offline_report(
 async def online_report(
     url: str, timeout_s: float, rule: Rule | None, profile: str | None
 ) -> PlanReport:
+    from rtlctl.autopilots import Command, require
     from rtlctl.gather import facts_from_info, read_plan_params
     from rtlctl.vehicle import connect
 
     values = profile_values(profile)[0] if profile else None
     async with connect(url, timeout_s) as vehicle:
         info = await vehicle.info()
+        require(info, Command.PLAN)
         await vehicle.wait_for_telemetry(timeout_s=min(timeout_s, 3.0))
         params = await read_plan_params(vehicle, info, timeout_s)
         snap = vehicle.snapshot()

@@ -13,6 +13,7 @@ from collections.abc import Awaitable, Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from rtlctl.autopilots import Command, require
 from rtlctl.errors import ExitCode, LinkLostError, RefusedError, RtlctlError, UsageError
 from rtlctl.params.catalogue import (
     ParamType,
@@ -190,6 +191,7 @@ async def _set_params_on(
     targets: list[Target],
 ) -> UploadReport:
     ctx.info = info = await vehicle.info()
+    require(info, Command.SET_PARAMS)
     release = release_of(info)
     if profile is not None and profile.vehicle and info.vehicle_type != profile.vehicle:
         ctx.warnings.append(
@@ -286,6 +288,7 @@ async def run_get_params(
 ) -> tuple[VehicleInfo, list[ParamRow], list[str]]:
     async with connect(connect_url, timeout_s) as vehicle:
         info = await vehicle.info()
+        require(info, Command.GET_PARAMS)
         release = release_of(info)
         with BatchParams(vehicle, bytewise=info.autopilot == "PX4") as batch:
             if all_params:
@@ -353,6 +356,7 @@ async def run_diff(
     warnings = list(profile.warnings)
     async with connect(connect_url, timeout_s) as vehicle:
         info = await vehicle.info()
+        require(info, Command.DIFF)
         release = release_of(info)
         with BatchParams(vehicle, bytewise=info.autopilot == "PX4") as batch:
             current, _ = await read_current(batch, [t.name for t in targets], timeout_s)

@@ -1,0 +1,39 @@
+"""ArduPilot (ardupilot-reference.md): identity and mode numbers; ArduCopter only.
+
+Supported commands grow here as each is done right on ArduCopter; anything not listed is refused
+with exit 9 before a byte is sent. ArduPlane and the other vehicles are not supported at all.
+"""
+
+from __future__ import annotations
+
+from rtlctl.autopilots.base import Autopilot, Command, IntEncoding
+
+MAV_AUTOPILOT_ARDUPILOTMEGA = 3
+
+# ArduCopter custom_mode numbers (ArduCopter/mode.h)
+COPTER_MODES: dict[int, str] = {
+    0: "STABILIZE", 1: "ACRO", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED", 5: "LOITER", 6: "RTL",
+    7: "CIRCLE", 9: "LAND", 11: "DRIFT", 13: "SPORT", 14: "FLIP", 15: "AUTOTUNE",
+    16: "POSHOLD", 17: "BRAKE", 18: "THROW", 19: "AVOID_ADSB", 20: "GUIDED_NOGPS",
+    21: "SMART_RTL", 22: "FLOWHOLD", 23: "FOLLOW", 24: "ZIGZAG", 25: "SYSTEMID",
+    26: "AUTOROTATE", 27: "AUTO_RTL", 28: "TURTLE",
+}
+COPTER_GUIDED = 4
+COPTER_LOITER = 5
+COPTER_RTL = 6
+COPTER_LAND = 9
+COPTER_BRAKE = 17
+
+ARDUPILOT = Autopilot(
+    family="ArduPilot",
+    mav_autopilot=MAV_AUTOPILOT_ARDUPILOTMEGA,
+    encoding=IntEncoding.C_CAST,
+    supported={"mc": frozenset({Command.STATUS})},
+    firmware_names={"mc": "ArduCopter", "fw": "ArduPlane", "vtol": "ArduPlane",
+                    "other": "ArduPilot"},
+    return_mode_name="RTL",
+)
+
+
+def copter_mode_name(custom_mode: int) -> str:
+    return COPTER_MODES.get(int(custom_mode), f"mode {int(custom_mode)}")

@@ -1,0 +1,65 @@
+"""What every autopilot family rtlctl talks to must say about itself (pure, no I/O).
+
+Code elsewhere asks the vehicle's `Autopilot` object ("which integer encoding?", "may I run
+`return` here?", "what is RTL called?") instead of testing "is this PX4?", so a second family is
+one module, and a command the family cannot do right is refused in one place — before anything is
+sent — instead of half-working (the ArduCopter that was told "nothing was written", exit 0, while
+its return altitude stayed 15 m).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from enum import StrEnum
+
+
+class Command(StrEnum):
+    """The vehicle commands, as the user types them (and the fallback, which flies)."""
+
+    STATUS = "status"
+    SET_PARAMS = "set-params"
+    GET_PARAMS = "get-params"
+    DIFF = "diff"
+    PLAN = "plan"
+    RETURN = "return"
+    WATCH = "watch"
+    CHECK = "check"
+    FALLBACK = "fallback"
+
+
+class IntEncoding(StrEnum):
+    """How an integer parameter travels in PARAM_SET/PARAM_VALUE's float field."""
+
+    BYTEWISE = "bytewise"  # PX4: the int32's bits reinterpreted as a float32
+    C_CAST = "c-cast"  # ArduPilot: (float)value — exact only up to 2^24
+
+
+@dataclass(frozen=True)
+class Autopilot:
+    """One autopilot family as rtlctl supports it."""
+
+    family: str  # "PX4", "ArduPilot": the name users and JSON see
+    mav_autopilot: int  # HEARTBEAT.autopilot
+    encoding: IntEncoding
+    # vehicle type (mc|fw|vtol|other) → the commands rtlctl does right on it; a type missing
+    # here is not supported at all (only `status`, which reads and changes nothing)
+    supported: Mapping[str, frozenset[Command]]
+    firmware_names: Mapping[str, str] = field(default_factory=dict)  # "mc" → "ArduCopter"
+    return_mode_name: str = "Return"
+
+    def firmware(self, vehicle_type: str) -> str:
+        """The firmware's own name for this vehicle: "PX4", "ArduCopter", "ArduPlane"."""
+        return self.firmware_names.get(vehicle_type, self.family)
+
+    def label(self, vehicle_type: str, release: str | None) -> str:
+        name = self.firmware(vehicle_type)
+        return f"{name} {release}" if release else f"{name} (release unknown)"
+
+    def supports(self, vehicle_type: str, command: Command) -> bool:
+        if command is Command.STATUS:
+            return True
+        return command in self.supported.get(vehicle_type, frozenset())
+
+
+ALL_COMMANDS = frozenset(Command)
