@@ -6,7 +6,8 @@ with exit 9 before a byte is sent. ArduPlane and the other vehicles are not supp
 
 from __future__ import annotations
 
-from rtlctl.autopilots.base import Autopilot, Command, IntEncoding
+from rtlctl.autopilots.ardupilot_params import ARDUPILOT_CATALOGUE
+from rtlctl.autopilots.base import Autopilot, Command, IntEncoding, NativeParam
 
 MAV_AUTOPILOT_ARDUPILOTMEGA = 3
 
@@ -24,6 +25,18 @@ COPTER_RTL = 6
 COPTER_LAND = 9
 COPTER_BRAKE = 17
 
+# 4.7's metre names first: the vehicle's release decides which one it has.
+ARDUPILOT_NEUTRAL: dict[str, tuple[NativeParam, ...]] = {
+    "return_alt_m": (NativeParam("RTL_ALT_M", 1, "m"), NativeParam("RTL_ALT", 100, "cm")),
+    "final_alt_m": (NativeParam("RTL_ALT_FINAL_M", 1, "m"),
+                    NativeParam("RTL_ALT_FINAL", 100, "cm")),
+    "land_delay_s": (NativeParam("RTL_LOIT_TIME", 1000, "ms"),),
+    "climb_min_m": (NativeParam("RTL_CLIMB_MIN_M", 1, "m"),
+                    NativeParam("RTL_CLIMB_MIN", 100, "cm")),
+    "cone_slope": (NativeParam("RTL_CONE_SLOPE", 1, ""),),
+    "speed_m_s": (NativeParam("RTL_SPEED_MS", 1, "m/s"), NativeParam("RTL_SPEED", 100, "cm/s")),
+}
+
 ARDUPILOT = Autopilot(
     family="ArduPilot",
     mav_autopilot=MAV_AUTOPILOT_ARDUPILOTMEGA,
@@ -32,6 +45,8 @@ ARDUPILOT = Autopilot(
     firmware_names={"mc": "ArduCopter", "fw": "ArduPlane", "vtol": "ArduPlane",
                     "other": "ArduPilot"},
     return_mode_name="RTL",
+    catalogue=ARDUPILOT_CATALOGUE,
+    neutral=ARDUPILOT_NEUTRAL,
 )
 
 

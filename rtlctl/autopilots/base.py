@@ -13,6 +13,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from enum import StrEnum
 
+from rtlctl.params.catalogue import Catalogue
+
 
 class Command(StrEnum):
     """The vehicle commands, as the user types them (and the fallback, which flies)."""
@@ -36,6 +38,15 @@ class IntEncoding(StrEnum):
 
 
 @dataclass(frozen=True)
+class NativeParam:
+    """One autopilot's parameter for a neutral key; `scale` native units per neutral unit."""
+
+    name: str
+    scale: int = 1
+    unit: str = ""
+
+
+@dataclass(frozen=True)
 class Autopilot:
     """One autopilot family as rtlctl supports it."""
 
@@ -45,6 +56,10 @@ class Autopilot:
     # vehicle type (mc|fw|vtol|other) → the commands rtlctl does right on it; a type missing
     # here is not supported at all (only `status`, which reads and changes nothing)
     supported: Mapping[str, frozenset[Command]]
+    catalogue: Catalogue
+    # neutral profile key → this family's parameters for it, preferred first (the first the
+    # vehicle's release has is used); a key missing here has no equivalent on this family
+    neutral: Mapping[str, tuple[NativeParam, ...]]
     firmware_names: Mapping[str, str] = field(default_factory=dict)  # "mc" → "ArduCopter"
     return_mode_name: str = "Return"
 

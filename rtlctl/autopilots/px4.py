@@ -2,9 +2,16 @@
 
 from __future__ import annotations
 
-from rtlctl.autopilots.base import ALL_COMMANDS, Autopilot, IntEncoding
+from rtlctl.autopilots.base import ALL_COMMANDS, Autopilot, IntEncoding, NativeParam
+from rtlctl.params.catalogue import PX4_CATALOGUE
 
 MAV_AUTOPILOT_PX4 = 12
+
+PX4_NEUTRAL: dict[str, tuple[NativeParam, ...]] = {
+    "return_alt_m": (NativeParam("RTL_RETURN_ALT", 1, "m"),),
+    "descend_alt_m": (NativeParam("RTL_DESCEND_ALT", 1, "m"),),
+    "land_delay_s": (NativeParam("RTL_LAND_DELAY", 1, "s"),),
+}
 
 PX4 = Autopilot(
     family="PX4",
@@ -12,4 +19,6 @@ PX4 = Autopilot(
     encoding=IntEncoding.BYTEWISE,
     supported={"mc": ALL_COMMANDS, "fw": ALL_COMMANDS, "vtol": ALL_COMMANDS,
                "other": ALL_COMMANDS},
+    catalogue=PX4_CATALOGUE,
+    neutral=PX4_NEUTRAL,
 )

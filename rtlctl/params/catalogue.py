@@ -10,6 +10,7 @@ given autopilot has, `None` when that release does not have the parameter at all
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from enum import StrEnum
 
@@ -45,6 +46,16 @@ class ParamSpec:
     # NAV_LOITER_RAD: the sign carries the circling direction, the range applies to |value|.
     signed_magnitude: bool = False
     return_related: bool = True  # shown by `get-params` without --all
+    # Integer width on the vehicle (ArduPilot has INT8/INT16 parameters that saturate); both
+    # travel as INT32-class values, but validation must refuse what does not fit.
+    int_bits: int = 32
+
+    @property
+    def type_name(self) -> str:
+        """The parameter's own type as the autopilot names it: FLOAT, INT32, INT16, INT8."""
+        if self.type is ParamType.FLOAT:
+            return "FLOAT"
+        return f"INT{self.int_bits}"
 
     def allowed_text(self) -> str:
         """What is allowed, as the user should read it in an error message."""
@@ -299,3 +310,32 @@ def since(name: str) -> Release | None:
 
 def release_text(release: Release) -> str:
     return f"{release[0]}.{release[1]}"
+
+
+@dataclass(frozen=True)
+class Catalogue:
+    """One autopilot family's parameter metadata, as the validation and workflows ask for it
+    (PX4's is this module; ArduPilot's is rtlctl/autopilots/ardupilot_params.py)."""
+
+    family: str  # "PX4", "ArduPilot": named in range errors
+    spec_for: Callable[[str, Release | None], ParamSpec | None]
+    is_known: Callable[[str], bool]
+    known_names: Callable[[], tuple[str, ...]]
+    since: Callable[[str], Release | None]
+    clamp_release: Callable[[Release | None], Release]
+    return_related_names: Callable[[Release | None], tuple[str, ...]]
+    example_name: str = "RTL_RETURN_ALT"
+
+    def label(self, release: Release) -> str:
+        return f"{self.family} {release_text(release)}"
+
+
+PX4_CATALOGUE = Catalogue(
+    family="PX4",
+    spec_for=spec_for,
+    is_known=is_known,
+    known_names=known_names,
+    since=since,
+    clamp_release=clamp_release,
+    return_related_names=return_related_names,
+)

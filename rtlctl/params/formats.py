@@ -29,7 +29,9 @@ VEHICLE_TYPES = ("mc", "fw", "vtol")
 # MAV_PARAM_TYPE numbers used in QGC files; PX4 only has these two.
 QGC_TYPES: dict[int, ParamType] = {6: ParamType.INT32, 9: ParamType.FLOAT}
 QGC_TYPE_OF: dict[ParamType, int] = {v: k for k, v in QGC_TYPES.items()}
-_YAML_KEYS = ("format", "vehicle", "description", "params")
+_YAML_KEYS = ("format", "vehicle", "description", "params", "px4", "ardupilot")
+# YAML sections that apply only on one autopilot family (`params:` applies on every one)
+_SECTION_FAMILY = {"px4": "PX4", "ardupilot": "ArduPilot"}
 
 
 @dataclass(frozen=True)
@@ -38,6 +40,7 @@ class ProfileEntry:
     raw: object
     line: int  # 1-based
     declared_type: ParamType | None = None
+    autopilot: str | None = None  # "PX4"/"ArduPilot": from that YAML section only; None: all
 
 
 @dataclass(frozen=True)
@@ -49,12 +52,30 @@ class Profile:
     description: str | None = None
     warnings: tuple[str, ...] = field(default_factory=tuple)
 
-    def settings(self) -> list[Setting]:
+    def raw_settings(self, autopilot: str | None = None) -> list[Setting]:
+        """The entries for one family (None: all), names and values as written."""
         label = os.path.basename(self.path)
         return [
             Setting(e.name, e.raw, f"{label} line {e.line}", e.declared_type)
             for e in self.entries
+            if autopilot is None or e.autopilot in (None, autopilot)
         ]
+
+    def settings(self, autopilot: str | None = "PX4",
+                 release: tuple[int, int] | None = None) -> list[Setting]:
+        """The settings for one autopilot family, neutral keys translated to its parameters
+        (`release` picks between renamed ones); `autopilot=None`: every entry as written."""
+        raw = self.raw_settings(autopilot)
+        if autopilot is None:
+            return raw
+        from rtlctl.autopilots import autopilot_for
+        from rtlctl.autopilots.neutral import native_settings
+
+        family = autopilot_for(autopilot)
+        if family is None:
+            return raw
+        release_label = f"{family.family} {release[0]}.{release[1]}" if release else family.family
+        return native_settings(raw, family, release_label, release)
 
 
 @dataclass(frozen=True)
@@ -138,6 +159,7 @@ def parse_yaml(text: str, path: str = "profile.yaml") -> Profile:
     vehicle: str | None = None
     description: str | None = None
     params_node: yaml.Node | None = None
+    sections: list[tuple[str, yaml.Node]] = []
     seen: set[str] = set()
     for key_node, value_node in root.value:
         key = str(key_node.value)
@@ -152,6 +174,8 @@ def parse_yaml(text: str, path: str = "profile.yaml") -> Profile:
             )
         if key == "params":
             params_node = value_node
+        elif key in _SECTION_FAMILY:
+            sections.append((key, value_node))
         elif key == "vehicle":
             vehicle = str(value_node.value).strip().lower()
             if vehicle not in VEHICLE_TYPES:
@@ -168,16 +192,28 @@ def parse_yaml(text: str, path: str = "profile.yaml") -> Profile:
             )
     if params_node is None:
         raise UsageError(f"{label}: no 'params:' section; put the parameters under 'params:'")
-    if isinstance(params_node, yaml.ScalarNode) and params_node.tag.endswith(":null"):
-        return Profile(path, "yaml", (), vehicle, description)
-    if not isinstance(params_node, yaml.MappingNode):
-        line = params_node.start_mark.line + 1
-        raise UsageError(
-            f"{label} line {line}: 'params:' must be a mapping of NAME: VALUE lines"
-        )
     entries: list[ProfileEntry] = []
     names: dict[str, int] = {}
-    for key_node, value_node in params_node.value:
+    for section, node in [("params", params_node), *sections]:
+        entries.extend(_yaml_section(node, section, label, names))
+    return Profile(path, "yaml", tuple(entries), vehicle, description)
+
+
+def _yaml_section(
+    node: yaml.Node, section: str, label: str, names: dict[str, int]
+) -> list[ProfileEntry]:
+    """NAME: VALUE lines of one section (`params:` for every autopilot, `px4:`/`ardupilot:`
+    for one); a name given twice in any sections is an error."""
+    if isinstance(node, yaml.ScalarNode) and node.tag.endswith(":null"):
+        return []
+    if not isinstance(node, yaml.MappingNode):
+        line = node.start_mark.line + 1
+        raise UsageError(
+            f"{label} line {line}: '{section}:' must be a mapping of NAME: VALUE lines"
+        )
+    autopilot = _SECTION_FAMILY.get(section)
+    entries: list[ProfileEntry] = []
+    for key_node, value_node in node.value:
         line = key_node.start_mark.line + 1
         if not isinstance(key_node, yaml.ScalarNode):
             raise UsageError(f"{label} line {line}: a parameter name must be plain text")
@@ -197,8 +233,8 @@ def parse_yaml(text: str, path: str = "profile.yaml") -> Profile:
             raw = value_node.value.lower() in ("true", "yes", "on", "y")
         else:
             raw = value_node.value
-        entries.append(ProfileEntry(name, raw, line))
-    return Profile(path, "yaml", tuple(entries), vehicle, description)
+        entries.append(ProfileEntry(name, raw, line, autopilot=autopilot))
+    return entries
 
 
 def dump_yaml(rows: Sequence[ExportRow], *, header: str, vehicle: str | None) -> str:

@@ -13,13 +13,13 @@ from collections.abc import Awaitable, Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from rtlctl.autopilots import Command, require
+from rtlctl.autopilots import FAMILIES, PX4, Autopilot, Command, IntEncoding, describe, require
+from rtlctl.autopilots.neutral import is_neutral, native_settings
 from rtlctl.errors import ExitCode, LinkLostError, RefusedError, RtlctlError, UsageError
 from rtlctl.params.catalogue import (
     ParamType,
     Release,
     known_names,
-    release_text,
     return_related_names,
     spec_for,
 )
@@ -37,6 +37,7 @@ from rtlctl.params.validate import (
     Target,
     consistency_warnings,
     format_value,
+    parse_number,
     resolve_against_vehicle,
     validate_offline,
     values_match,
@@ -44,14 +45,18 @@ from rtlctl.params.validate import (
 from rtlctl.vehicle import Vehicle, VehicleInfo, connect
 from rtlctl.vehicle.param_batch import BatchParams
 
-# Named options → PX4 names (the seed page's seven).
+# Named options → neutral profile keys (translated per autopilot) or PX4's own names.
 NAMED_OPTIONS: dict[str, str] = {
-    "--return-alt": "RTL_RETURN_ALT",
-    "--descend-alt": "RTL_DESCEND_ALT",
-    "--land-delay": "RTL_LAND_DELAY",
+    "--return-alt": "return_alt_m",
+    "--descend-alt": "descend_alt_m",
+    "--land-delay": "land_delay_s",
     "--min-dist": "RTL_MIN_DIST",
     "--cone-angle": "RTL_CONE_ANG",
     "--loiter-radius": "NAV_LOITER_RAD",
+    "--final-alt": "final_alt_m",
+    "--climb-min": "climb_min_m",
+    "--cone-slope": "cone_slope",
+    "--rtl-speed": "speed_m_s",
 }
 RC_OVERRIDE = "COM_RC_OVERRIDE"
 
@@ -85,11 +90,21 @@ def parse_set_option(raw: str) -> tuple[str, str]:
     return name.strip(), value.strip()
 
 
-def collect_settings(req: SetRequest, profile: Profile | None) -> list[Setting]:
-    """The file's settings, then the options, which replace the file's value for that name."""
+def collect_settings(req: SetRequest, profile: Profile | None,
+                     autopilot: Autopilot | None = PX4, release: Release | None = None,
+                     label: str = "") -> list[Setting]:
+    """The file's settings, then the options, which replace the file's value for that name —
+    both in `autopilot`'s own parameters (neutral keys translated; None: as written)."""
+    family = autopilot.family if autopilot is not None else None
+
+    def native(settings: list[Setting]) -> list[Setting]:
+        if autopilot is None:
+            return settings
+        return native_settings(settings, autopilot, label or autopilot.family, release)
+
     merged: dict[str, Setting] = {}
     if profile is not None:
-        for s in profile.settings():
+        for s in native(profile.raw_settings(family)):
             merged[s.name] = s
     from_options: dict[str, str] = {}
 
@@ -104,16 +119,32 @@ def collect_settings(req: SetRequest, profile: Profile | None) -> list[Setting]:
     for option, name in NAMED_OPTIONS.items():
         value = req.named.get(option)
         if value is not None:
-            put(Setting(name, value, option))
+            put(native([Setting(name, value, option)])[0])
     for raw in req.sets:
         name, value = parse_set_option(raw)
-        put(Setting(name, value, "--set"))
+        put(native([Setting(name, value, "--set")])[0])
     if req.rc_override is not None and RC_OVERRIDE in from_options:
         raise UsageError(
             f"--{'' if req.rc_override else 'no-'}rc-override: {RC_OVERRIDE} is also given by "
             f"{from_options[RC_OVERRIDE]}; give it once"
         )
     return list(merged.values())
+
+
+def precheck_offline(settings: Sequence[Setting]) -> None:
+    """Before connecting (the autopilot is not known yet): every number parses, and a name one
+    family's catalogue knows is valid there — so bad input is exit 2 without a vehicle."""
+    native: dict[str, list[Setting]] = {}
+    for s in settings:
+        if is_neutral(s.name):
+            parse_number(s)
+            continue
+        owner = next((f for f in FAMILIES if f.catalogue.is_known(s.name)), PX4)
+        native.setdefault(owner.family, []).append(s)
+    for f in FAMILIES:
+        if native.get(f.family):
+            validate_offline(native[f.family], None, f.catalogue,
+                             c_cast=f.encoding is IntEncoding.C_CAST)
 
 
 def release_of(info: VehicleInfo | None) -> Release | None:
@@ -168,18 +199,25 @@ async def run_set_params(
     profile = read_profile(req.profile_path) if req.profile_path else None
     if profile is not None:
         ctx.warnings.extend(profile.warnings)
-    ctx.settings = collect_settings(req, profile)
+    ctx.settings = collect_settings(req, profile, None)
     if not ctx.settings and req.rc_override is None:
         raise UsageError(
             "nothing to set: give a PROFILE file, a named option (e.g. --return-alt 40) or "
             "--set NAME=VALUE"
         )
-    targets = validate_offline(ctx.settings)
+    precheck_offline(ctx.settings)
 
     if vehicle is not None:
-        return await _set_params_on(vehicle, req, ctx, confirm, profile, targets)
+        return await _set_params_on(vehicle, req, ctx, confirm, profile)
     async with connect(req.connect_url, req.timeout_s) as connected:
-        return await _set_params_on(connected, req, ctx, confirm, profile, targets)
+        return await _set_params_on(connected, req, ctx, confirm, profile)
+
+
+def batch_for(vehicle: Vehicle, autopilot: Autopilot) -> BatchParams:
+    """The pipelined transport in the vehicle's own integer encoding."""
+    if autopilot.encoding is IntEncoding.C_CAST:
+        return BatchParams(vehicle, bytewise=False, sync_name="SYSID_THISMAV")
+    return BatchParams(vehicle, bytewise=True)
 
 
 async def _set_params_on(
@@ -188,21 +226,31 @@ async def _set_params_on(
     ctx: Context,
     confirm: Callable[[Plan, Context], Awaitable[bool]],
     profile: Profile | None,
-    targets: list[Target],
 ) -> UploadReport:
     ctx.info = info = await vehicle.info()
-    require(info, Command.SET_PARAMS)
+    autopilot = require(info, Command.SET_PARAMS)
+    cat = autopilot.catalogue
+    c_cast = autopilot.encoding is IntEncoding.C_CAST
+    label = describe(info)
     release = release_of(info)
+    # Everything in this autopilot's own parameters, validated before the first read.
+    ctx.settings = collect_settings(req, profile, autopilot, release, label)
+    if req.rc_override is not None and autopilot is not PX4:
+        raise UsageError(
+            f"--rc-override sets PX4's COM_RC_OVERRIDE; {label} has no such parameter (on "
+            "ArduCopter the pilot takes over by switching modes); nothing was sent"
+        )
+    targets = validate_offline(ctx.settings, release, cat, c_cast=c_cast)
     if profile is not None and profile.vehicle and info.vehicle_type != profile.vehicle:
         ctx.warnings.append(
             f"{os.path.basename(profile.path)} is for vehicle '{profile.vehicle}', this "
             f"vehicle is '{info.vehicle_type}'"
         )
-    with BatchParams(vehicle, bytewise=info.autopilot == "PX4") as batch:
+    with batch_for(vehicle, autopilot) as batch:
         names = [t.name for t in targets]
         if req.rc_override is not None and RC_OVERRIDE not in names:
             names.append(RC_OVERRIDE)
-        extra = [n for n in ("RTL_RETURN_ALT", "RTL_DESCEND_ALT", "RTL_LAND_DELAY")
+        extra = [n for n in _warning_inputs(autopilot)
                  if n not in names]  # for the consistency warnings
         current, missing = await read_current(batch, [*names, *extra], req.timeout_s)
         missing = [m for m in missing if m in names]
@@ -211,17 +259,21 @@ async def _set_params_on(
         if rc_setting is not None:
             by_name[RC_OVERRIDE] = rc_setting
         vehicle_types = {n: v.type for n, v in current.items()}
-        present, absent = resolve_against_vehicle(targets, by_name, vehicle_types, release)
-        rel_text = release_text(release) if release else "unknown release"
+        present, absent = resolve_against_vehicle(
+            targets, by_name, vehicle_types, release, cat, c_cast=c_cast,
+            vehicle_bits={n: v.int_bits for n, v in current.items()})
         for name in absent:
             origin = by_name[name].origin
-            if req.strict:
+            if req.strict or autopilot is not PX4:
+                # Off PX4 a missing parameter is never skipped: the field report's ArduCopter
+                # was told "nothing was written" (exit 0) while its return altitude stayed.
                 raise RefusedError(
-                    f"{origin}: this autopilot (PX4 {rel_text}) has no {name}; nothing was "
-                    "written — remove it from the profile, or drop --strict to skip it"
+                    f"{origin}: this autopilot ({label}) has no {name}; nothing was "
+                    "written — remove it from the profile"
+                    + (", or drop --strict to skip it" if autopilot is PX4 else "")
                 )
             ctx.warnings.append(
-                f"{origin}: this autopilot (PX4 {rel_text}) has no {name}; skipped "
+                f"{origin}: this autopilot ({label}) has no {name}; skipped "
                 "(--strict makes this an error)"
             )
         plan = make_plan(present + [_absent_target(n, targets) for n in absent], current)
@@ -230,12 +282,36 @@ async def _set_params_on(
         final.update({t.name: t.value for t in present})
         vtype = info.vehicle_type if info.vehicle_type != "other" else (
             profile.vehicle if profile is not None else None)
-        ctx.warnings.extend(consistency_warnings(final, vtype, release))
+        if autopilot is PX4:
+            ctx.warnings.extend(consistency_warnings(final, vtype, release))
+        else:
+            ctx.warnings.extend(arducopter_warnings(final))
         if req.dry_run:
             return dry_run_report(plan, ctx.warnings)
         if plan.writes and not await confirm(plan, ctx):
             raise RefusedError("cancelled at the confirmation; nothing was written")
         return await execute(plan, batch, patience_s=req.timeout_s, warnings=ctx.warnings)
+
+
+def _warning_inputs(autopilot: Autopilot) -> tuple[str, ...]:
+    if autopilot is PX4:
+        return ("RTL_RETURN_ALT", "RTL_DESCEND_ALT", "RTL_LAND_DELAY")
+    return ()
+
+
+def arducopter_warnings(final: Mapping[str, float]) -> list[str]:
+    """Combinations ArduCopter stores without a word but that rarely mean what the crew wants."""
+    out: list[str] = []
+    for name, scale in (("RTL_ALT_FINAL", 100.0), ("RTL_ALT_FINAL_M", 1.0)):
+        v = final.get(name)
+        if v is not None and float(v) > 0:
+            out.append(f"{name} {format_value(None, float(v))}: the vehicle ends the return "
+                       f"hovering {float(v) / scale:g} m over home and never lands by itself")
+    slope = final.get("RTL_CONE_SLOPE")
+    if slope is not None and 0 < float(slope) < 0.5:
+        out.append(f"RTL_CONE_SLOPE {format_value(None, float(slope))} is below 0.5, which "
+                   "ArduCopter treats as no cone at all")
+    return out
 
 
 def _absent_target(name: str, targets: Sequence[Target]) -> Target:

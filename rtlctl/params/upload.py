@@ -29,6 +29,7 @@ class WireValue:
     name: str
     type: ParamType
     value: Value
+    int_bits: int = 32  # an INT16/INT8 parameter (ArduPilot) says so in PARAM_VALUE
 
 
 @dataclass(frozen=True)

@@ -16,20 +16,18 @@ from dataclasses import dataclass
 
 from rtlctl.errors import UsageError
 from rtlctl.params.catalogue import (
+    PX4_CATALOGUE,
+    Catalogue,
     ParamSpec,
     ParamType,
     Release,
-    clamp_release,
-    is_known,
-    known_names,
     release_text,
-    since,
-    spec_for,
 )
 
 MAX_NAME_LEN = 16  # MAVLink param_id is char[16]
 INT32_MIN = -(2**31)
 INT32_MAX = 2**31 - 1
+C_CAST_EXACT = 2**24  # a float32 holds every integer up to this, and not all beyond
 FLOAT_REL_TOL = 1e-5
 _FLOAT32_MAX = 3.4028234663852886e38
 _NUMBER = re.compile(r"^[+-]?(\d+(\.\d*)?|\.\d+)([eE][+-]?\d+)?$")
@@ -144,7 +142,8 @@ def parse_number(s: Setting) -> float:
     return value
 
 
-def _check_range(s: Setting, spec: ParamSpec, value: float, release: Release) -> None:
+def _check_range(s: Setting, spec: ParamSpec, value: float, release: Release,
+                 cat: Catalogue = PX4_CATALOGUE) -> None:
     bad = False
     if spec.values:
         bad = int(value) not in spec.values
@@ -157,8 +156,8 @@ def _check_range(s: Setting, spec: ParamSpec, value: float, release: Release) ->
     if bad:
         unit = f" {spec.unit}" if spec.unit and not spec.values else ""
         raise UsageError(
-            f"{_where(s)} = {_raw_text(s)}{unit} is out of range for PX4 "
-            f"{release_text(release)}; allowed: {spec.allowed_text()}"
+            f"{_where(s)} = {_raw_text(s)}{unit} is out of range for "
+            f"{cat.label(release)}; allowed: {spec.allowed_text()}"
         )
 
 
@@ -166,15 +165,28 @@ def _raw_text(s: Setting) -> str:
     return str(s.raw).strip() if isinstance(s.raw, str) else repr(s.raw)
 
 
-def _typed(s: Setting, ptype: ParamType, value: float) -> Value:
+def _typed(s: Setting, ptype: ParamType, value: float, int_bits: int = 32,
+           c_cast: bool = False) -> Value:
+    """The value in the parameter's own type. ArduPilot saturates INT16/INT8 silently and
+    C-casts integers into a float32 (exact only up to 2^24), so both are refused here."""
     if ptype is ParamType.INT32:
+        name = f"INT{int_bits}"
         if value != math.floor(value):
             raise UsageError(
-                f"{_where(s)} = {_raw_text(s)} is not an integer; {s.name} is INT32, "
+                f"{_where(s)} = {_raw_text(s)} is not an integer; {s.name} is {name}, "
                 "write a whole number"
             )
-        if not INT32_MIN <= value <= INT32_MAX:
-            raise UsageError(f"{_where(s)} = {_raw_text(s)} does not fit in INT32")
+        low, high = -(2 ** (int_bits - 1)), 2 ** (int_bits - 1) - 1
+        if not low <= value <= high:
+            raise UsageError(
+                f"{_where(s)} = {_raw_text(s)} does not fit in {name} ({low}..{high})"
+                + ("; the vehicle would store another value" if int_bits < 32 else "")
+            )
+        if c_cast and abs(value) > C_CAST_EXACT:
+            raise UsageError(
+                f"{_where(s)} = {_raw_text(s)} cannot be sent exactly: ArduPilot carries "
+                f"integers as float32, exact only up to ±{C_CAST_EXACT}"
+            )
         return int(value)
     if abs(value) > _FLOAT32_MAX:
         raise UsageError(f"{_where(s)} = {_raw_text(s)} does not fit in a float32 parameter")
@@ -184,18 +196,19 @@ def _typed(s: Setting, ptype: ParamType, value: float) -> Value:
 def check_name_syntax(s: Setting) -> None:
     if not s.name or not _NAME.match(s.name) or len(s.name) > MAX_NAME_LEN:
         raise UsageError(
-            f"{s.origin}: {s.name!r} is not a parameter name; PX4 names are up to "
+            f"{s.origin}: {s.name!r} is not a parameter name; names are up to "
             f"{MAX_NAME_LEN} letters, digits and underscores (e.g. RTL_RETURN_ALT)"
         )
 
 
-def validate_offline(settings: Sequence[Setting], release: Release | None = None) -> list[Target]:
+def validate_offline(settings: Sequence[Setting], release: Release | None = None,
+                     cat: Catalogue = PX4_CATALOGUE, *, c_cast: bool = False) -> list[Target]:
     """Everything that can be checked without a vehicle; raises UsageError on the first problem.
 
     A name rtlctl has no metadata for is not an error yet (`--set` takes any parameter the
     vehicle has), unless it is so close to a known name that it is surely a typo of it.
     """
-    rel = clamp_release(release)
+    rel = cat.clamp_release(release)
     seen: dict[str, Setting] = {}
     targets: list[Target] = []
     for s in settings:
@@ -207,17 +220,18 @@ def validate_offline(settings: Sequence[Setting], release: Release | None = None
             )
         seen[s.name] = s
         value = parse_number(s)
-        if is_known(s.name):
-            spec = spec_for(s.name, rel)
+        if cat.is_known(s.name):
+            spec = cat.spec_for(s.name, rel)
             if spec is None:  # this release lacks it; the vehicle phase skips or fails it
-                spec = spec_for(s.name, None)
+                spec = cat.spec_for(s.name, None)
             assert spec is not None
-            _check_declared_type(s, spec.type)
-            typed = _typed(s, spec.type, value)
-            _check_range(s, spec, typed, rel if spec_for(s.name, rel) else _since(s.name))
+            _check_declared_type(s, spec.type, cat)
+            typed = _typed(s, spec.type, value, spec.int_bits, c_cast)
+            _check_range(s, spec, typed,
+                         rel if cat.spec_for(s.name, rel) else _since(s.name, cat), cat)
             targets.append(Target(s.name, spec.type, typed, s.origin, spec))
         else:
-            suggestion = closest_name(s.name, known_names())
+            suggestion = closest_name(s.name, cat.known_names())
             if suggestion is not None and (
                 suggestion.upper() == s.name.upper()
                 or difflib.SequenceMatcher(None, s.name.upper(), suggestion).ratio() >= 0.85
@@ -226,21 +240,21 @@ def validate_offline(settings: Sequence[Setting], release: Release | None = None
                     f"{s.origin}: unknown parameter {s.name}; did you mean {suggestion}?"
                 )
             ptype = s.declared_type
-            typed = _typed(s, ptype, value) if ptype is not None else value
+            typed = _typed(s, ptype, value, c_cast=c_cast) if ptype is not None else value
             targets.append(Target(s.name, ptype, typed, s.origin, None))
     return targets
 
 
-def _since(name: str) -> Release:
-    r = since(name)
+def _since(name: str, cat: Catalogue = PX4_CATALOGUE) -> Release:
+    r = cat.since(name)
     assert r is not None
     return r
 
 
-def _check_declared_type(s: Setting, ptype: ParamType) -> None:
+def _check_declared_type(s: Setting, ptype: ParamType, cat: Catalogue = PX4_CATALOGUE) -> None:
     if s.declared_type is not None and s.declared_type is not ptype:
         raise UsageError(
-            f"{_where(s)} is declared {s.declared_type.value} but PX4's {s.name} is "
+            f"{_where(s)} is declared {s.declared_type.value} but {cat.family}'s {s.name} is "
             f"{ptype.value}; fix the type column ({_QGC_TYPE_HINT[ptype]})"
         )
 
@@ -253,6 +267,10 @@ def resolve_against_vehicle(
     settings: Mapping[str, Setting],
     vehicle_types: Mapping[str, ParamType],
     release: Release | None,
+    cat: Catalogue = PX4_CATALOGUE,
+    *,
+    c_cast: bool = False,
+    vehicle_bits: Mapping[str, int] | None = None,
 ) -> tuple[list[Target], list[str]]:
     """Check the targets against what the connected autopilot has.
 
@@ -261,7 +279,7 @@ def resolve_against_vehicle(
     name), for a type the vehicle disagrees with, and for a value out of the range of the
     vehicle's own release.
     """
-    rel = clamp_release(release)
+    rel = cat.clamp_release(release)
     present: list[Target] = []
     missing: list[str] = []
     for t in targets:
@@ -269,7 +287,7 @@ def resolve_against_vehicle(
         vtype = vehicle_types.get(t.name)
         if vtype is None:
             if t.spec is None:
-                suggestion = closest_name(t.name, [*known_names(), *vehicle_types])
+                suggestion = closest_name(t.name, [*cat.known_names(), *vehicle_types])
                 fix = f"did you mean {suggestion}?" if suggestion else "check the spelling"
                 raise UsageError(
                     f"{t.origin}: unknown parameter {t.name} (this autopilot does not have it "
@@ -277,7 +295,7 @@ def resolve_against_vehicle(
                 )
             missing.append(t.name)
             continue
-        spec = spec_for(t.name, rel) if t.spec is not None else None
+        spec = cat.spec_for(t.name, rel) if t.spec is not None else None
         if spec is not None and spec.type is not vtype:
             # The vehicle is what will store it; trust its type, keep only the value check.
             spec = None
@@ -287,9 +305,10 @@ def resolve_against_vehicle(
                 f"{t.name} is {vtype.value}; fix the type column ({_QGC_TYPE_HINT[vtype]})"
             )
         value = parse_number(s)
-        typed = _typed(s, vtype, value)
+        bits = spec.int_bits if spec is not None else (vehicle_bits or {}).get(t.name, 32)
+        typed = _typed(s, vtype, value, bits, c_cast)
         if spec is not None:
-            _check_range(s, spec, typed, rel)
+            _check_range(s, spec, typed, rel, cat)
         present.append(Target(t.name, vtype, typed, t.origin, spec))
     return present, missing
 
@@ -299,7 +318,7 @@ def consistency_warnings(
 ) -> list[str]:
     """Combinations PX4 accepts but that rarely mean what the crew wants."""
     warnings: list[str] = []
-    rel = clamp_release(release)
+    rel = PX4_CATALOGUE.clamp_release(release)
     ret = final.get("RTL_RETURN_ALT")
     des = final.get("RTL_DESCEND_ALT")
     if ret is not None and des is not None and float(des) > float(ret):

@@ -13,10 +13,12 @@ them apart by counting (each PARAM_SET yields at most one echo, each read at mos
 the answers keep the order of the requests), and `_Ledger` keeps answers to earlier requests —
 late duplicates of an earlier batch — from being counted at all.
 
-PX4 packs INT32 values bytewise into the float field (px4-reference.md §3); mavlink_direct takes
-fields as JSON, so an INT32 whose bit pattern is a NaN/inf float (negative values, for one)
-cannot be expressed and goes through the typed param plugin instead. The same fallback serves
-when mavlink_direct is unusable altogether.
+ArduPilot instead C-casts every integer (INT8/INT16/INT32) into the float (bytewise=False): a
+PX4-style bytewise 2000 would set RTL_ALT to 0 there, so the encoding is the vehicle's, never a
+guess. PX4 packs INT32 values bytewise into the float field (px4-reference.md §3);
+mavlink_direct takes fields as JSON, so an INT32 whose bit pattern is a NaN/inf float (negative
+values, for one) cannot be expressed and goes through the typed param plugin instead. The same
+fallback serves when mavlink_direct is unusable altogether.
 """
 
 from __future__ import annotations
@@ -43,6 +45,9 @@ from rtlctl.vehicle.params import ParamValue
 
 MAV_PARAM_TYPE_INT32 = 6
 MAV_PARAM_TYPE_REAL32 = 9
+# MAV_PARAM_TYPE of the integer widths ArduPilot has (UINT8 1, INT8 2, UINT16 3, INT16 4, …)
+_INT_BITS = {1: 8, 2: 8, 3: 16, 4: 16, 5: 32, 6: 32}
+_MAV_INT_TYPE = {8: 2, 16: 4, 32: MAV_PARAM_TYPE_INT32}
 _AUTOPILOT_COMPONENT = 1
 _INITIAL_RTO_S = 0.5  # until a round trip is measured; MAVSDK uses the same
 _MIN_RTO_S = 0.03
@@ -90,6 +95,8 @@ def decode_param_value(fields_json: str, bytewise: bool = True) -> WireValue | N
                 return None  # the bits did not survive JSON; read it with the typed call
             return WireValue(name, ParamType.INT32, decode_int32(raw))
         return WireValue(name, ParamType.INT32, int(raw))
+    if not bytewise and mav_type in _INT_BITS and math.isfinite(raw) and raw == int(raw):
+        return WireValue(name, ParamType.INT32, int(raw), _INT_BITS[mav_type])  # C-cast
     return None  # PX4 uses only INT32 and REAL32
 
 
@@ -219,6 +226,7 @@ class _Ledger:
     progress: int = 0  # the vehicle has handled every request up to this one
     batch: frozenset[str] = frozenset()
     owner: object = None  # the one BatchParams that counts arrivals (each sees every answer)
+    sync_fallback: str = _SYNC_FALLBACK  # a name every vehicle of this family has
 
     def sent(self, name: str, count: int = 1) -> None:
         queue = self.waiting.get(name)
@@ -251,7 +259,7 @@ class _Ledger:
         """A name the vehicle answers for with nothing waiting from before the batch: a read of
         it, sent first, puts the batch in step as soon as it is answered."""
         start = self.batch_start or 0
-        for name in [*sorted(self.answered), _SYNC_FALLBACK]:
+        for name in [*sorted(self.answered), self.sync_fallback]:
             queue = self.waiting.get(name)
             if name not in self.batch and not (queue and queue[0] < start):
                 return name  # (the fallback, unanswered, keeps a queue and is not tried again)
@@ -320,7 +328,7 @@ class BatchParams:
     manager (or call close()) so the PARAM_VALUE subscription is released before disconnect."""
 
     def __init__(self, vehicle: Vehicle, *, bytewise: bool = True,
-                 use_direct: bool = True) -> None:
+                 use_direct: bool = True, sync_name: str = _SYNC_FALLBACK) -> None:
         self._vehicle = vehicle
         self._sysid = vehicle.sysid
         self._bytewise = bytewise
@@ -330,6 +338,7 @@ class BatchParams:
         self._stats = _STATS.setdefault(vehicle, _Stats())
         self._ledger = _LEDGERS.setdefault(vehicle, _Ledger())
         self._ledger.owner = self
+        self._ledger.sync_fallback = sync_name
         self._listener: Callable[[WireValue, int, float], bool] | None = None
         self._waiter: asyncio.Future[None] | None = None
         self._inbox: collections.deque[WireValue] = collections.deque()
@@ -430,10 +439,16 @@ class BatchParams:
 
     def _send_write(self, want: WireValue) -> bool:
         if want.type is ParamType.INT32:
-            raw = encode_int32(int(want.value)) if self._bytewise else float(int(want.value))
+            if self._bytewise:
+                raw = encode_int32(int(want.value))
+                mav_type = MAV_PARAM_TYPE_INT32
+            else:  # C-cast; ArduPilot ignores the type field but it should still be right
+                raw = float(int(want.value))
+                if raw != int(want.value):  # beyond 2^24: not exact (validation refuses it)
+                    return False
+                mav_type = _MAV_INT_TYPE.get(want.int_bits, MAV_PARAM_TYPE_INT32)
             if raw is None:
                 return False
-            mav_type = MAV_PARAM_TYPE_INT32
         else:
             raw = to_float32(float(want.value))
             mav_type = MAV_PARAM_TYPE_REAL32
