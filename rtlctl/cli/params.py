@@ -12,6 +12,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
+from rtlctl.autopilots import describe
 from rtlctl.cli import app
 from rtlctl.cli.options import DEFAULT_CONNECT, ConnectOpt, JsonOpt, TimeoutOpt, YesOpt
 from rtlctl.cli.runner import run_command
@@ -124,11 +125,22 @@ def set_params(
         help="Profile file: rtlctl YAML (.yaml), QGroundControl .params, or MAVProxy/Mission "
              "Planner (NAME VALUE / NAME,VALUE).")] = None,
     return_alt: Annotated[str | None, typer.Option(
-        "--return-alt", help="RTL_RETURN_ALT, m.")] = None,
+        "--return-alt", help="Return altitude, m (PX4 RTL_RETURN_ALT; ArduCopter RTL_ALT in cm, "
+                             "RTL_ALT_M on 4.7).")] = None,
     descend_alt: Annotated[str | None, typer.Option(
-        "--descend-alt", help="RTL_DESCEND_ALT, m.")] = None,
+        "--descend-alt", help="PX4 RTL_DESCEND_ALT, m.")] = None,
     land_delay: Annotated[str | None, typer.Option(
-        "--land-delay", help="RTL_LAND_DELAY, s (-1: hover/circle forever).")] = None,
+        "--land-delay", help="Wait over home before landing, s (PX4 RTL_LAND_DELAY, -1: hover/"
+                             "circle forever; ArduCopter RTL_LOIT_TIME in ms).")] = None,
+    final_alt: Annotated[str | None, typer.Option(
+        "--final-alt", help="ArduCopter RTL_ALT_FINAL, m (0: land; above 0 it hovers there).")
+    ] = None,
+    climb_min: Annotated[str | None, typer.Option(
+        "--climb-min", help="ArduCopter RTL_CLIMB_MIN, m.")] = None,
+    cone_slope: Annotated[str | None, typer.Option(
+        "--cone-slope", help="ArduCopter RTL_CONE_SLOPE (0: no cone).")] = None,
+    rtl_speed: Annotated[str | None, typer.Option(
+        "--rtl-speed", help="ArduCopter RTL_SPEED, m/s (0: WPNAV_SPEED).")] = None,
     min_dist: Annotated[str | None, typer.Option(
         "--min-dist", help="RTL_MIN_DIST, m.")] = None,
     cone_angle: Annotated[str | None, typer.Option(
@@ -150,17 +162,21 @@ def set_params(
     connect: ConnectOpt = DEFAULT_CONNECT,
     timeout: TimeoutOpt = 10.0,
 ) -> None:
-    """Validate, upload and read back Return parameters, all or nothing.
+    """Validate, upload and read back Return parameters, all or nothing, on PX4 or
+    ArduCopter. Options and neutral profile keys (return_alt_m, …) are in metres and seconds and
+    are translated to the autopilot's own parameters and units.
 
     Exit codes: 0 written and verified (or nothing to change), 2 bad input (nothing sent),
     3 no vehicle, 4 refused/cancelled (every value as it was), 7 link lost (report says which
-    parameters are known written, known unchanged, unknown).
+    parameters are known written, known unchanged, unknown), 9 autopilot not supported.
     """
     req = SetRequest(
         profile_path=profile,
         named={"--return-alt": return_alt, "--descend-alt": descend_alt,
                "--land-delay": land_delay, "--min-dist": min_dist,
-               "--loiter-radius": loiter_radius, "--cone-angle": cone_angle},
+               "--loiter-radius": loiter_radius, "--cone-angle": cone_angle,
+               "--final-alt": final_alt, "--climb-min": climb_min, "--cone-slope": cone_slope,
+               "--rtl-speed": rtl_speed},
         rc_override=rc_override, sets=list(set_ or []), dry_run=dry_run, strict=strict,
         connect_url=connect, timeout_s=timeout,
     )
@@ -233,7 +249,9 @@ def _format_for(path: str | None, fmt: str | None) -> Format:
     suffix = Path(path or "").suffix.lower()
     if suffix == ".params":
         return "qgc"
-    if suffix in (".parm", ".param", ".txt"):
+    if suffix == ".param":
+        return "missionplanner"
+    if suffix in (".parm", ".txt"):
         return "mavproxy"
     return "yaml"
 
@@ -248,8 +266,9 @@ def get_params(
         "--output", "-o", help="Write a profile file (replaced atomically) instead of a table.")
     ] = None,
     fmt: Annotated[str | None, typer.Option(
-        "--format", help="File format: yaml (rtlctl profile), qgc (.params) or mavproxy. "
-                         "Default from the -o extension, else yaml.")] = None,
+        "--format", help="File format: yaml (rtlctl profile), qgc (.params), mavproxy (.parm) "
+                         "or missionplanner (.param, NAME,VALUE). Default from the -o "
+                         "extension, else yaml.")] = None,
     connect: ConnectOpt = DEFAULT_CONNECT,
     timeout: TimeoutOpt = 10.0,
 ) -> None:
@@ -270,10 +289,10 @@ def get_params(
                 raise UsageError(f"-o {output}: directory {directory} does not exist")
         info, rows, missing = await run_get_params(connect, timeout, all_params)
         if file_format is not None:
-            text = dump(file_format, [ExportRow(r.name, r.type, r.value, r.unit, r.description)
-                                      for r in rows],
-                        header=f"exported by rtlctl get-params from {info.autopilot} "
-                               f"{info.release or ''} ({info.vehicle_type}), sysid {info.sysid}",
+            text = dump(file_format, [ExportRow(r.name, r.type, r.value, r.unit, r.description,
+                                                r.int_bits) for r in rows],
+                        header=f"exported by rtlctl get-params from {describe(info)} "
+                               f"({info.vehicle_type}), sysid {info.sysid}",
                         vehicle=info.vehicle_type)
             if output is not None:
                 write_atomically(output, text)

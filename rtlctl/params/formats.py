@@ -21,14 +21,17 @@ from rtlctl.errors import UsageError
 from rtlctl.params.catalogue import ParamType
 from rtlctl.params.validate import Setting, Value, format_value
 
-Format = Literal["yaml", "qgc", "mavproxy"]
-FORMATS: tuple[Format, ...] = ("yaml", "qgc", "mavproxy")
+Format = Literal["yaml", "qgc", "mavproxy", "missionplanner"]
+FORMATS: tuple[Format, ...] = ("yaml", "qgc", "mavproxy", "missionplanner")
 PROFILE_TAG = "rtlctl-profile/1"
 VEHICLE_TYPES = ("mc", "fw", "vtol")
 
 # MAV_PARAM_TYPE numbers used in QGC files; PX4 only has these two.
 QGC_TYPES: dict[int, ParamType] = {6: ParamType.INT32, 9: ParamType.FLOAT}
 QGC_TYPE_OF: dict[ParamType, int] = {v: k for k, v in QGC_TYPES.items()}
+# ArduPilot's narrower integers (QGC writes their MAV_PARAM_TYPE): INT8 2, INT16 4
+_QGC_NARROW_INTS = {2: 8, 4: 16}
+_QGC_INT_TYPE_OF_BITS = {8: 2, 16: 4, 32: 6}
 _YAML_KEYS = ("format", "vehicle", "description", "params", "px4", "ardupilot")
 # YAML sections that apply only on one autopilot family (`params:` applies on every one)
 _SECTION_FAMILY = {"px4": "PX4", "ardupilot": "ArduPilot"}
@@ -85,6 +88,7 @@ class ExportRow:
     value: Value
     unit: str = ""
     description: str = ""
+    int_bits: int = 32
 
 
 def detect_format(path: str, text: str) -> Format:
@@ -280,10 +284,11 @@ def parse_qgc(text: str, path: str = "profile.params") -> Profile:
                 f"{label} line {number}: sysid and compid must be numbers, got "
                 f"{sysid!r} and {compid!r}"
             )
-        if not type_text.isdigit() or int(type_text) not in QGC_TYPES:
+        if not type_text.isdigit() or (int(type_text) not in QGC_TYPES
+                                       and int(type_text) not in _QGC_NARROW_INTS):
             raise UsageError(
-                f"{label} line {number}: {name} type {type_text!r} is not a PX4 parameter "
-                "type; use 9 (FLOAT) or 6 (INT32)"
+                f"{label} line {number}: {name} type {type_text!r} is not a parameter type "
+                "rtlctl knows; use 9 (FLOAT), 6 (INT32), 4 (INT16) or 2 (INT8)"
             )
         if int(compid) != 1:
             warnings.append(
@@ -296,8 +301,15 @@ def parse_qgc(text: str, path: str = "profile.params") -> Profile:
                 f"{label} line {number}: {name} is also set on line {names[name]}; give it once"
             )
         names[name] = number
-        entries.append(ProfileEntry(name, value, number, QGC_TYPES[int(type_text)]))
+        declared = QGC_TYPES.get(int(type_text), ParamType.INT32)
+        entries.append(ProfileEntry(name, value, number, declared))
     return Profile(path, "qgc", tuple(entries), warnings=tuple(warnings))
+
+
+def _qgc_type(r: ExportRow) -> int:
+    if r.type is ParamType.INT32:
+        return _QGC_INT_TYPE_OF_BITS.get(r.int_bits, 6)
+    return QGC_TYPE_OF[r.type]
 
 
 def dump_qgc(rows: Sequence[ExportRow], *, header: str, sysid: int = 1) -> str:
@@ -308,7 +320,7 @@ def dump_qgc(rows: Sequence[ExportRow], *, header: str, sysid: int = 1) -> str:
     ]
     for r in rows:
         lines.append(
-            f"{sysid}\t1\t{r.name}\t{format_value(r.type, r.value)}\t{QGC_TYPE_OF[r.type]}"
+            f"{sysid}\t1\t{r.name}\t{format_value(r.type, r.value)}\t{_qgc_type(r)}"
         )
     return "\n".join(lines) + "\n"
 
@@ -348,11 +360,20 @@ def dump_mavproxy(rows: Sequence[ExportRow], *, header: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+def dump_missionplanner(rows: Sequence[ExportRow], *, header: str) -> str:
+    """Mission Planner's `.param`: NAME,VALUE per line (what its "Save to file" writes)."""
+    lines = [f"# {header}"]
+    lines.extend(f"{r.name},{format_value(r.type, r.value)}" for r in rows)
+    return "\n".join(lines) + "\n"
+
+
 def dump(fmt: Format, rows: Sequence[ExportRow], *, header: str, vehicle: str | None) -> str:
     if fmt == "yaml":
         return dump_yaml(rows, header=header, vehicle=vehicle)
     if fmt == "qgc":
         return dump_qgc(rows, header=header)
+    if fmt == "missionplanner":
+        return dump_missionplanner(rows, header=header)
     return dump_mavproxy(rows, header=header)
 
 

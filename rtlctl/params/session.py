@@ -20,7 +20,6 @@ from rtlctl.params.catalogue import (
     ParamType,
     Release,
     known_names,
-    return_related_names,
     spec_for,
 )
 from rtlctl.params.formats import Profile, read_profile
@@ -344,6 +343,11 @@ class ParamRow:
     unit: str
     default: int | float | None
     description: str
+    int_bits: int = 32
+
+    @property
+    def type_name(self) -> str:
+        return f"INT{self.int_bits}" if self.type is ParamType.INT32 else self.type.value
 
     def as_json(self) -> dict[str, Any]:
         conv: Callable[[float], int | float] = (
@@ -351,7 +355,7 @@ class ParamRow:
         )
         return {
             "name": self.name,
-            "type": self.type.value,
+            "type": self.type_name,
             "value": conv(self.value),
             "unit": self.unit,
             "default": None if self.default is None else conv(self.default),
@@ -364,24 +368,27 @@ async def run_get_params(
 ) -> tuple[VehicleInfo, list[ParamRow], list[str]]:
     async with connect(connect_url, timeout_s) as vehicle:
         info = await vehicle.info()
-        require(info, Command.GET_PARAMS)
+        autopilot = require(info, Command.GET_PARAMS)
+        cat = autopilot.catalogue
         release = release_of(info)
-        with BatchParams(vehicle, bytewise=info.autopilot == "PX4") as batch:
+        with batch_for(vehicle, autopilot) as batch:
             if all_params:
                 values = await batch.list_all()
                 names = sorted(values)
                 missing: list[str] = []
             else:
-                names = list(return_related_names(release))
+                names = list(cat.return_related_names(release))
                 values, missing = await read_current(batch, names, timeout_s)
     rows = []
     for n in names:
         if n not in values:
             continue
         v = values[n]
-        spec = spec_for(n, release)
+        spec = cat.spec_for(n, release)
+        bits = spec.int_bits if spec is not None else v.int_bits
         rows.append(ParamRow(n, v.type, v.value, spec.unit if spec else "",
-                             spec.default if spec else None, spec.description if spec else ""))
+                             spec.default if spec else None, spec.description if spec else "",
+                             bits))
     return info, rows, missing
 
 
@@ -427,20 +434,26 @@ async def run_diff(
     profile_path: str, connect_url: str, timeout_s: float
 ) -> tuple[VehicleInfo, list[DiffRow], list[str]]:
     profile = read_profile(profile_path)
-    settings = profile.settings()
-    targets = validate_offline(settings)
+    precheck_offline(profile.raw_settings(None))
     warnings = list(profile.warnings)
     async with connect(connect_url, timeout_s) as vehicle:
         info = await vehicle.info()
-        require(info, Command.DIFF)
+        autopilot = require(info, Command.DIFF)
+        cat = autopilot.catalogue
+        c_cast = autopilot.encoding is IntEncoding.C_CAST
         release = release_of(info)
-        with BatchParams(vehicle, bytewise=info.autopilot == "PX4") as batch:
+        settings = native_settings(profile.raw_settings(autopilot.family), autopilot,
+                                   describe(info), release)
+        targets = validate_offline(settings, release, cat, c_cast=c_cast)
+        with batch_for(vehicle, autopilot) as batch:
             current, _ = await read_current(batch, [t.name for t in targets], timeout_s)
     by_name = {s.name: s for s in settings}
     present, absent = resolve_against_vehicle(
-        targets, by_name, {n: v.type for n, v in current.items()}, release)
+        targets, by_name, {n: v.type for n, v in current.items()}, release, cat,
+        c_cast=c_cast, vehicle_bits={n: v.int_bits for n, v in current.items()})
     for name in absent:
-        warnings.append(f"{by_name[name].origin}: this autopilot has no {name}")
+        warnings.append(f"{by_name[name].origin}: this autopilot ({describe(info)}) has no "
+                        f"{name}")
     rows = diff_rows(present + [t for t in targets if t.name in absent], current)
     return info, rows, warnings
 
