@@ -157,6 +157,11 @@ class ReturnParams:
         )
 
 
+# Every parameter Return reads, by PX4 name: the one list `plan`, `status`, the fallback and the
+# simulator share (the loiter radii feed `loiter_radius_m`, RTL_LOITER_RAD first).
+RETURN_PARAM_NAMES: tuple[str, ...] = (*ReturnParams.PX4_NAMES, "RTL_LOITER_RAD", "NAV_LOITER_RAD")
+
+
 @dataclass(frozen=True)
 class AltitudeDecision:
     """A return altitude (metres above the destination) and the branch that chose it."""
@@ -259,7 +264,7 @@ def parse_release(release: str) -> tuple[int, int]:
     """'1.16', 'v1.16.0', '1.15.4' → (major, minor). Raises ValueError on anything else."""
     text = release.strip().lstrip("vV")
     parts = text.split(".")
-    if len(parts) < 2 or not all(p.isdigit() for p in parts[:2]):
+    if len(parts) < 2 or not all(p.isascii() and p.isdigit() for p in parts[:2]):
         raise ValueError(f"not a PX4 release: {release!r} (expected e.g. 1.16)")
     return int(parts[0]), int(parts[1])
 

@@ -11,7 +11,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from rtlctl.params.catalogue import Catalogue, ParamSpec, ParamType, Release
+from rtlctl.paramcodec import ParamType
+from rtlctl.params.catalogue import Catalogue, ParamSpec, Release
 
 KNOWN_RELEASES: tuple[Release, ...] = ((4, 5), (4, 6), (4, 7))
 OLDEST: Release = KNOWN_RELEASES[0]

@@ -16,8 +16,8 @@ from typing import Any
 from rtlctl.autopilots import FAMILIES, PX4, Autopilot, Command, IntEncoding, describe, require
 from rtlctl.autopilots.neutral import is_neutral, native_settings
 from rtlctl.errors import ExitCode, LinkLostError, RefusedError, RtlctlError, UsageError
+from rtlctl.paramcodec import ParamType
 from rtlctl.params.catalogue import (
-    ParamType,
     Release,
     known_names,
     spec_for,

@@ -10,16 +10,15 @@ from __future__ import annotations
 import difflib
 import math
 import re
-import struct
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
 from rtlctl.errors import UsageError
+from rtlctl.paramcodec import ParamType, float32_text, to_float32
 from rtlctl.params.catalogue import (
     PX4_CATALOGUE,
     Catalogue,
     ParamSpec,
-    ParamType,
     Release,
     release_text,
 )
@@ -30,7 +29,9 @@ INT32_MAX = 2**31 - 1
 C_CAST_EXACT = 2**24  # a float32 holds every integer up to this, and not all beyond
 FLOAT_REL_TOL = 1e-5
 _FLOAT32_MAX = 3.4028234663852886e38
-_NUMBER = re.compile(r"^[+-]?(\d+(\.\d*)?|\.\d+)([eE][+-]?\d+)?$")
+_NUMBER = re.compile(r"^[+-]?([0-9]+(\.[0-9]*)?|\.[0-9]+)([eE][+-]?[0-9]+)?$", re.ASCII)
+_NOT_FINITE = re.compile(r"^[+-]?\.?(nan|inf|infinity)$", re.IGNORECASE)
+_WITH_UNIT = re.compile(r"^[+-]?[0-9.]*[0-9][0-9.]*\s*[A-Za-z/%°]+$", re.ASCII)
 _NAME = re.compile(r"^[A-Za-z0-9_]+$")
 
 Value = int | float
@@ -57,11 +58,6 @@ class Target:
     spec: ParamSpec | None
 
 
-def to_float32(x: float) -> float:
-    """The value PX4 will store: parameters are float32 on the vehicle."""
-    return float(struct.unpack("<f", struct.pack("<f", x))[0])
-
-
 def values_match(ptype: ParamType, a: Value, b: Value) -> bool:
     """Read-back comparison: exact for INT32, relative 1e-5 for FLOAT (float32 on the wire)."""
     if ptype is ParamType.INT32:
@@ -80,21 +76,6 @@ def format_value(ptype: ParamType | None, value: Value | None) -> str:
         return str(int(value))
     return float32_text(float(value))
 
-
-def float32_text(x: float) -> str:
-    if not math.isfinite(x):
-        return repr(x)
-    f = to_float32(x)
-    text = repr(f)
-    for digits in range(1, 10):
-        candidate = repr(float(f"{f:.{digits}g}"))  # "30.0", not "3e+01"
-        try:
-            if to_float32(float(candidate)) == f:
-                text = candidate[:-2] if candidate.endswith(".0") else candidate
-                break
-        except OverflowError:  # rounds past the float32 maximum at this precision
-            continue
-    return text  # integers print without a trailing .0 ("40"), which every format reads
 
 
 def closest_name(name: str, candidates: Iterable[str]) -> str | None:
@@ -118,18 +99,20 @@ def parse_number(s: Setting) -> float:
     if raw is None:
         raise UsageError(f"{_where(s)} is empty; give a number")
     if isinstance(raw, int):
-        value = float(raw)
         if abs(raw) > 2**63:
-            raise UsageError(f"{_where(s)} = {raw} is too large")
+            raise UsageError(f"{_where(s)} is too large a number; write one that fits INT32")
+        value = float(raw)
     elif isinstance(raw, float):
         value = raw
     elif isinstance(raw, str):
         text = raw.strip()
         if not text:
             raise UsageError(f"{_where(s)} is empty; give a number")
+        if _NOT_FINITE.match(text):
+            raise UsageError(f"{_where(s)} = {raw!r} is not a finite number; write a number")
         if not _NUMBER.match(text):
             hint = ""
-            if re.match(r"^[+-]?[\d.]+\s*[A-Za-z/%]+$", text):
+            if _WITH_UNIT.match(text):
                 hint = " (leave out the unit)"
             raise UsageError(
                 f"{_where(s)} = {raw!r} is not a number{hint}; write e.g. 40 or 12.5"
@@ -346,3 +329,4 @@ def consistency_warnings(
             "RTL_CONE_ANG 90: a multicopter returns at its current altitude however low it is"
         )
     return warnings
+

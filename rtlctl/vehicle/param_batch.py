@@ -38,7 +38,7 @@ from typing import Any
 from mavsdk.plugins.mavlink_direct import MavlinkDirect, MavlinkDirectError, MavlinkMessage
 
 from rtlctl.errors import RtlctlError
-from rtlctl.params.catalogue import ParamType
+from rtlctl.paramcodec import C_CAST, ParamType
 from rtlctl.params.upload import WireValue, WriteResult
 from rtlctl.vehicle.connection import Vehicle
 from rtlctl.vehicle.params import ParamValue
@@ -443,7 +443,7 @@ class BatchParams:
                 raw = encode_int32(int(want.value))
                 mav_type = MAV_PARAM_TYPE_INT32
             else:  # C-cast; ArduPilot ignores the type field but it should still be right
-                raw = float(int(want.value))
+                raw = to_float32(C_CAST.encode(want.value, ParamType.INT32))
                 if raw != int(want.value):  # beyond 2^24: not exact (validation refuses it)
                     return False
                 mav_type = _MAV_INT_TYPE.get(want.int_bits, MAV_PARAM_TYPE_INT32)
@@ -667,8 +667,7 @@ class BatchParams:
     async def _typed_write(self, value: WireValue) -> WireValue | None:
         self._ledger.sent(value.name, _TYPED_ALLOWANCE)
         try:
-            await self._vehicle.set_param(value.name, value.value,
-                                          "INT32" if value.type is ParamType.INT32 else "FLOAT")
+            await self._vehicle.set_param(value.name, value.value, value.type)
         except RtlctlError:
             return await self._typed_read(value.name)
         return value  # MAVSDK checked the echo's value and type
