@@ -11,14 +11,15 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+from rtlctl.autopilots import autopilot_for
 from rtlctl.checklist.params_check import ParamRow
 from rtlctl.checklist.return_checks import ModeListing, ReturnSupport, judge_return_support
 from rtlctl.errors import RefusedError
 from rtlctl.params.formats import read_profile
-from rtlctl.params.session import diff_rows, read_current, release_of
+from rtlctl.params.session import batch_for, diff_rows, read_current, release_of
 from rtlctl.params.upload import execute, make_plan
 from rtlctl.params.validate import format_value, resolve_against_vehicle, validate_offline
-from rtlctl.planning import PLAN_PARAM_NAMES, VehicleFacts
+from rtlctl.planning import VehicleFacts
 from rtlctl.returnlogic import Airframe
 from rtlctl.snapshot import Snapshot, VtolState
 from rtlctl.vehicle import Vehicle, VehicleInfo
@@ -45,8 +46,11 @@ async def read_plan_params(
     vehicle: Vehicle, info: VehicleInfo, timeout_s: float
 ) -> dict[str, float]:
     """The plan's parameters as the vehicle holds them; names it lacks are simply absent."""
-    with BatchParams(vehicle, bytewise=info.autopilot == "PX4") as batch:
-        current, _missing = await read_current(batch, list(PLAN_PARAM_NAMES), timeout_s)
+    family = autopilot_for(info.autopilot)
+    names = facts_from_info(info).plan_param_names
+    with (batch_for(vehicle, family) if family is not None
+          else BatchParams(vehicle, bytewise=False)) as batch:
+        current, _missing = await read_current(batch, list(names), timeout_s)
     return {n: float(v.value) for n, v in current.items()}
 
 

@@ -13,6 +13,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from typing import Any
 
+from rtlctl import arducopter_rtl
+from rtlctl.autopilots import autopilot_for
 from rtlctl.errors import RefusedError, UsageError
 from rtlctl.inputs import MAX_DISTANCE_M, decimal
 from rtlctl.returnlogic import (
@@ -28,7 +30,6 @@ from rtlctl.returnlogic import (
     ned_from,
     plan_return,
     release_from_version,
-    rule_for_version,
 )
 from rtlctl.snapshot import Snapshot, VtolState
 
@@ -100,7 +101,7 @@ class VehicleFacts:
 
     @property
     def release(self) -> tuple[int, int, int] | None:
-        if self.autopilot != "PX4":
+        if autopilot_for(self.autopilot) is None:
             return None
         return release_from_version(self.flight_sw_version)
 
@@ -110,11 +111,24 @@ class VehicleFacts:
         return None if r is None else f"{r[0]}.{r[1]}.{r[2]}"
 
     @property
+    def label(self) -> str:
+        """"PX4 1.16.0", "ArduCopter 4.6.3": the firmware as its crews name it."""
+        family = autopilot_for(self.autopilot)
+        if family is None:
+            return self.autopilot
+        return family.label(self.airframe.value, self.release_text)
+
+    @property
     def known_rule(self) -> Rule | None:
-        """The rule this autopilot flies, when it is a PX4 of known release."""
-        if self.autopilot != "PX4":
-            return None
-        return rule_for_version(self.flight_sw_version)
+        """The rule this autopilot flies, when rtlctl knows its family and release."""
+        family = autopilot_for(self.autopilot)
+        return None if family is None else family.rule_for(self.flight_sw_version)
+
+    @property
+    def plan_param_names(self) -> tuple[str, ...]:
+        family = autopilot_for(self.autopilot)
+        return family.plan_param_names if family is not None and family.plan_param_names else (
+            PLAN_PARAM_NAMES)
 
 
 @dataclass(frozen=True)
@@ -134,10 +148,17 @@ def choose_rule(
 
     `plan` and the fallback differ only in how they explain the seed page (`seed_source`).
     """
+    own = facts.known_rule if facts is not None else None
+    if own is not None and not own.is_px4 and override is not None and override is not own:
+        assert facts is not None
+        raise UsageError(
+            f"--rule {override.value}: {facts.label} flies its own rule ({own.label}), not a "
+            "PX4 release's; drop --rule"
+        )
     if override is not None:
         return RuleChoice(override, "chosen by --rule")
-    if facts is not None and facts.known_rule is not None:
-        return RuleChoice(facts.known_rule, f"the vehicle runs PX4 {facts.release_text}")
+    if facts is not None and own is not None:
+        return RuleChoice(own, f"the vehicle runs {facts.label}")
     return RuleChoice(Rule.SEED, seed_source)
 
 
@@ -150,12 +171,13 @@ class ParamSources:
 
 
 def merge_param_values(
-    vehicle: Mapping[str, float] | None, profile: Mapping[str, float] | None
+    vehicle: Mapping[str, float] | None, profile: Mapping[str, float] | None,
+    names: tuple[str, ...] = PLAN_PARAM_NAMES,
 ) -> ParamSources:
     """The vehicle's values win; names it lacks come from the profile (issue 5's order)."""
     values: dict[str, float] = {}
     source: dict[str, str] = {}
-    for name in PLAN_PARAM_NAMES:
+    for name in names:
         if vehicle is not None and name in vehicle:
             values[name], source[name] = float(vehicle[name]), "vehicle"
         elif profile is not None and name in profile:
@@ -186,6 +208,8 @@ class Start:
     altitude_m: float
     north_m: float | None = None
     east_m: float | None = None
+    # horizontal velocity: ArduCopter's return starts from its stopping point
+    velocity_ne_m_s: tuple[float, float] = (0.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -228,9 +252,11 @@ def build_report(
     rule_override: Rule | None,
 ) -> PlanReport:
     """The autopilot's plan and the fallback's plan from the same start and parameters."""
+    choice = choose_rule(facts, rule_override)
+    if not choice.rule.is_px4:
+        return _arducopter_report(start, facts, vehicle_params, profile_params, choice)
     sources = merge_param_values(vehicle_params, profile_params)
     speeds = speeds_from_params(sources.values)
-    choice = choose_rule(facts, rule_override)
     fb_choice = choose_rule(facts, rule_override, SEED_FOR_FALLBACK)
 
     def make(rule: Rule) -> Plan:
@@ -264,6 +290,38 @@ def build_report(
     )
 
 
+def _arducopter_report(
+    start: Start,
+    facts: VehicleFacts | None,
+    vehicle_params: Mapping[str, float] | None,
+    profile_params: Mapping[str, float] | None,
+    choice: RuleChoice,
+) -> PlanReport:
+    """ArduCopter's RTL (rtlctl.arducopter_rtl), from the stopping point; the fallback flies
+    the same plan in GUIDED, so both are one plan."""
+    names = facts.plan_param_names if facts is not None else PLAN_PARAM_NAMES
+    sources = merge_param_values(vehicle_params, profile_params, names)
+    params = arducopter_rtl.ArduCopterParams.from_ardupilot(sources.values)
+    origin = start.distance_m
+    if start.north_m is not None and start.east_m is not None:
+        sn, se = arducopter_rtl.stopping_point(start.north_m, start.east_m,
+                                               *start.velocity_ne_m_s, params.accel_m_s2)
+        origin = math.hypot(sn, se)
+    plan = arducopter_rtl.plan_return(distance_m=start.distance_m, altitude_m=start.altitude_m,
+                                      params=params, origin_distance_m=origin)
+    notes: list[str] = []
+    core = (("RTL_ALT", "RTL_ALT_M"), ("RTL_CONE_SLOPE",), ("RTL_CLIMB_MIN", "RTL_CLIMB_MIN_M"),
+            ("RTL_ALT_FINAL", "RTL_ALT_FINAL_M"), ("RTL_LOIT_TIME",))
+    missing = [n[0] for n in core if not any(x in sources.values for x in n)]
+    if missing:
+        notes.append(f"not given, using ArduCopter defaults: {', '.join(missing)}")
+    speeds = Speeds(climb_m_s=params.climb_speed_m_s, cruise_m_s=params.return_speed_m_s,
+                    descent_m_s=params.descent_speed_m_s, land_m_s=params.land_speed_m_s)
+    return PlanReport(start=start, facts=facts, rule_choice=choice, plan=plan,
+                      fallback_rule_choice=choice, fallback_plan=plan, params=sources,
+                      speeds=speeds, offline=facts is None, notes=tuple(notes))
+
+
 def start_from_snapshot(snap: Snapshot) -> Start:
     """Where a return started now would begin; RefusedError when position or home is unknown.
 
@@ -283,7 +341,8 @@ def start_from_snapshot(snap: Snapshot) -> Start:
     if not math.isfinite(altitude):
         altitude = snap.alt_rel_m if snap.alt_rel_m is not None else 0.0
     north, east = ned_from(home.lat_deg, home.lon_deg, pos.lat_deg, pos.lon_deg)
-    return Start(distance, altitude, north, east)
+    vel = snap.velocity_ned_m_s
+    return Start(distance, altitude, north, east, (vel[0], vel[1]) if vel else (0.0, 0.0))
 
 
 def report_from_snapshot(
@@ -308,8 +367,11 @@ def report_from_snapshot(
         rule_override=rule_override,
     )
     if snap.on_ground or not (snap.in_air or snap.armed):
-        # px4-reference.md §2/§8: on the ground PX4 accepts Return and does nothing.
-        report = replace(report, notes=(ON_GROUND_NOTE, *report.notes))
+        # px4-reference.md §2/§8: on the ground PX4 accepts Return and does nothing (so does
+        # ArduCopter, ardupilot-reference.md).
+        report = replace(report, notes=(ON_GROUND_NOTE.replace("PX4", facts.label)
+                                        if facts.autopilot != "PX4" else ON_GROUND_NOTE,
+                                        *report.notes))
     return report
 
 
@@ -398,6 +460,11 @@ def plan_to_dict(plan: Plan, choice: RuleChoice) -> dict[str, Any]:
             for s in plan.steps
         ],
         "params": {
+            "return_alt_m": p.return_alt_m,
+            "final_alt_m": p.descend_alt_m,
+            "loiter_time_s": p.land_delay_s,
+            "wp_radius_m": p.acc_rad_m,
+        } if not plan.rule.is_px4 else {
             "RTL_RETURN_ALT": p.return_alt_m,
             "RTL_DESCEND_ALT": p.descend_alt_m,
             "RTL_LAND_DELAY": p.land_delay_s,

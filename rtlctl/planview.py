@@ -26,7 +26,9 @@ def ending_text(plan: Plan) -> str:
             f"circles home at {plan.hold_alt_m:.1f} m, radius {plan.params.loiter_radius_m:g} m, "
             "until you end it (RTL_LAND_DELAY -1)"
         )
-    return f"hovers over home at {plan.hold_alt_m:.1f} m until you end it (RTL_LAND_DELAY -1)"
+    why = "RTL_LAND_DELAY -1" if plan.rule.is_px4 else (
+        "RTL_ALT_FINAL above 0" if plan.params.land_delay_s >= 0 else "RTL_LOIT_TIME negative")
+    return f"hovers over home at {plan.hold_alt_m:.1f} m until you end it ({why})"
 
 
 def _rule_text(plan: Plan, choice: RuleChoice) -> str:
@@ -59,7 +61,7 @@ def render(report: PlanReport, *, fallback: bool = False) -> list[str]:
     who = (
         "offline"
         if facts is None
-        else (f"{facts.autopilot} {facts.release_text or '(release unknown)'}")
+        else facts.label if facts.release_text else f"{facts.label} (release unknown)"
     )
     mode = (
         " in fixed-wing flight" if plan.fixed_wing_return and plan.airframe is Airframe.VTOL else ""
@@ -131,6 +133,8 @@ def _speed_source(report: PlanReport, plan: Plan) -> str:
 
 def _params_text(report: PlanReport, plan: Plan) -> str:
     p = plan.params
+    if not plan.rule.is_px4:
+        return _ardupilot_params_text(report)
     values = [
         ("RTL_RETURN_ALT", f"{p.return_alt_m:g}"),
         ("RTL_DESCEND_ALT", f"{p.descend_alt_m:g}"),
@@ -149,3 +153,16 @@ def _params_text(report: PlanReport, plan: Plan) -> str:
         return text + f" ({plan.rule.value} defaults)"
     detail = ", ".join(f"{n}: {report.params.source.get(n, 'default')}" for n, _ in values)
     return text + f" (sources — {detail})"
+
+
+def _ardupilot_params_text(report: PlanReport) -> str:
+    """The vehicle's own names and units, and whether each came from the vehicle."""
+    shown = [n for n in ("RTL_ALT", "RTL_ALT_M", "RTL_CLIMB_MIN", "RTL_CLIMB_MIN_M",
+                         "RTL_CONE_SLOPE", "RTL_ALT_FINAL", "RTL_ALT_FINAL_M", "RTL_LOIT_TIME",
+                         "RTL_SPEED", "RTL_SPEED_MS", "WPNAV_SPEED")
+             if n in report.params.values]
+    text = ", ".join(f"{n} {report.params.values[n]:g}" for n in shown) or "none read"
+    sources = {report.params.source.get(n, "default") for n in shown}
+    if sources == {"vehicle"}:
+        return text + " (from the vehicle)"
+    return text + " (others: ArduCopter defaults)"

@@ -6,8 +6,10 @@ with exit 9 before a byte is sent. ArduPlane and the other vehicles are not supp
 
 from __future__ import annotations
 
+from rtlctl.arducopter_rtl import ArduCopterParams
 from rtlctl.autopilots.ardupilot_params import ARDUPILOT_CATALOGUE
 from rtlctl.autopilots.base import Autopilot, Command, IntEncoding, NativeParam
+from rtlctl.returnlogic import Rule, release_from_version
 
 MAV_AUTOPILOT_ARDUPILOTMEGA = 3
 
@@ -37,17 +39,33 @@ ARDUPILOT_NEUTRAL: dict[str, tuple[NativeParam, ...]] = {
     "speed_m_s": (NativeParam("RTL_SPEED_MS", 1, "m/s"), NativeParam("RTL_SPEED", 100, "cm/s")),
 }
 
+# What an ArduCopter plan reads: RTL, waypoint and landing speeds, and the altitude fence.
+PLAN_PARAM_NAMES: tuple[str, ...] = (
+    *ArduCopterParams.NAMES_4_6, *ArduCopterParams.NAMES_4_7,
+    "FENCE_ENABLE", "FENCE_TYPE", "FENCE_ALT_MAX", "FENCE_MARGIN",
+)
+
+
+def copter_rule(flight_sw_version: int) -> Rule | None:
+    """ArduCopter 4.x's RTL altitude rule has been the same since 4.0 (mode_rtl.cpp);
+    rtlctl checked it on 4.6.3."""
+    release = release_from_version(flight_sw_version)
+    return Rule.ARDUCOPTER_4_6 if release is not None and release[0] == 4 else None
+
+
 ARDUPILOT = Autopilot(
     family="ArduPilot",
     mav_autopilot=MAV_AUTOPILOT_ARDUPILOTMEGA,
     encoding=IntEncoding.C_CAST,
     supported={"mc": frozenset({Command.STATUS, Command.SET_PARAMS, Command.GET_PARAMS,
-                                Command.DIFF})},
+                                Command.DIFF, Command.PLAN})},
     firmware_names={"mc": "ArduCopter", "fw": "ArduPlane", "vtol": "ArduPlane",
                     "other": "ArduPilot"},
     return_mode_name="RTL",
     catalogue=ARDUPILOT_CATALOGUE,
     neutral=ARDUPILOT_NEUTRAL,
+    rule_for=copter_rule,
+    plan_param_names=PLAN_PARAM_NAMES,
 )
 
 

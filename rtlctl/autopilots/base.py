@@ -9,11 +9,12 @@ its return altitude stayed 15 m).
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from enum import StrEnum
 
 from rtlctl.params.catalogue import Catalogue
+from rtlctl.returnlogic import Rule
 
 
 class Command(StrEnum):
@@ -60,6 +61,11 @@ class Autopilot:
     # neutral profile key → this family's parameters for it, preferred first (the first the
     # vehicle's release has is used); a key missing here has no equivalent on this family
     neutral: Mapping[str, tuple[NativeParam, ...]]
+    # the return rule a release of this family flies (AUTOPILOT_VERSION.flight_sw_version →
+    # Rule); None when rtlctl cannot tell
+    rule_for: Callable[[int], Rule | None] = lambda _version: None
+    # the parameters a plan of this family's rule reads (its own names)
+    plan_param_names: tuple[str, ...] = ()
     firmware_names: Mapping[str, str] = field(default_factory=dict)  # "mc" → "ArduCopter"
     return_mode_name: str = "Return"
 

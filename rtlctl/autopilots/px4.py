@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from rtlctl.autopilots.base import ALL_COMMANDS, Autopilot, IntEncoding, NativeParam
 from rtlctl.params.catalogue import PX4_CATALOGUE
+from rtlctl.returnlogic import rule_for_version
 
 MAV_AUTOPILOT_PX4 = 12
 
@@ -21,4 +22,5 @@ PX4 = Autopilot(
                "other": ALL_COMMANDS},
     catalogue=PX4_CATALOGUE,
     neutral=PX4_NEUTRAL,
+    rule_for=rule_for_version,
 )
