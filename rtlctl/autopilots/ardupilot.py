@@ -10,6 +10,7 @@ from rtlctl.arducopter_rtl import ArduCopterParams
 from rtlctl.autopilots.ardupilot_params import ARDUPILOT_CATALOGUE
 from rtlctl.autopilots.base import Autopilot, Command, IntEncoding, NativeParam
 from rtlctl.returnlogic import Rule, release_from_version
+from rtlctl.snapshot import FlightMode
 
 MAV_AUTOPILOT_ARDUPILOTMEGA = 3
 
@@ -39,6 +40,32 @@ ARDUPILOT_NEUTRAL: dict[str, tuple[NativeParam, ...]] = {
     "speed_m_s": (NativeParam("RTL_SPEED_MS", 1, "m/s"), NativeParam("RTL_SPEED", 100, "cm/s")),
 }
 
+# Copter mode → rtlctl's mode: RTL is Return, LOITER holds, GUIDED takes setpoints (the
+# fallback's Offboard), BRAKE is only "other" (arming is refused there until GUIDED).
+_FLIGHT_MODES: dict[int, FlightMode] = {
+    0: FlightMode.MANUAL, 2: FlightMode.ALTCTL, 3: FlightMode.MISSION, 4: FlightMode.OFFBOARD,
+    5: FlightMode.HOLD, 6: FlightMode.RETURN, 9: FlightMode.LAND, 16: FlightMode.POSCTL,
+}
+
+
+def copter_flight_mode(custom_mode: int) -> FlightMode:
+    return _FLIGHT_MODES.get(int(custom_mode), FlightMode.OTHER)
+
+
+# ArduPilot sends nothing but HEARTBEAT until asked (its SRn_ rates on a fresh link, and MAVSDK
+# 4 leaves its rates at 0): what rtlctl reads, at the rates PX4 streams them.
+STREAM_RATES_HZ: dict[int, float] = {
+    33: 10.0,  # GLOBAL_POSITION_INT: position, altitude, velocity, heading
+    32: 10.0,  # LOCAL_POSITION_NED: velocity NED
+    30: 10.0,  # ATTITUDE
+    74: 4.0,  # VFR_HUD
+    24: 2.0,  # GPS_RAW_INT: fix, satellites, HDOP
+    245: 2.0,  # EXTENDED_SYS_STATE: landed state
+    1: 1.0,  # SYS_STATUS: battery
+    147: 1.0,  # BATTERY_STATUS
+    242: 0.5,  # HOME_POSITION
+}
+
 # What an ArduCopter plan reads: RTL, waypoint and landing speeds, and the altitude fence.
 PLAN_PARAM_NAMES: tuple[str, ...] = (
     *ArduCopterParams.NAMES_4_6, *ArduCopterParams.NAMES_4_7,
@@ -66,6 +93,10 @@ ARDUPILOT = Autopilot(
     neutral=ARDUPILOT_NEUTRAL,
     rule_for=copter_rule,
     plan_param_names=PLAN_PARAM_NAMES,
+    flight_mode=copter_flight_mode,
+    stream_rates_hz=STREAM_RATES_HZ,
+    return_custom_mode=COPTER_RTL,
+    mode_names=COPTER_MODES,
 )
 
 

@@ -15,6 +15,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
+from rtlctl.autopilots import autopilot_for, describe
 from rtlctl.cli import app
 from rtlctl.cli.options import DEFAULT_CONNECT, ConnectOpt, JsonOpt, TimeoutOpt
 from rtlctl.cli.runner import run_command
@@ -56,6 +57,7 @@ def build_report(
             "type": info.vehicle_type,
             "mav_type": info.mav_type,
             "autopilot": info.autopilot,
+            "firmware": describe(info),
             "flight_sw_version": info.flight_sw_version,
             "release": info.release,
         },
@@ -108,7 +110,8 @@ def render_table(report: dict[str, Any], console: Console) -> None:
     table.add_column("value")
     version = v["release"] or "unknown (no AUTOPILOT_VERSION)"
     table.add_row("vehicle", f"{v['type']} (MAV_TYPE {_fmt(v['mav_type'])}), sysid {v['sysid']}")
-    table.add_row("autopilot", f"{v['autopilot']} {version}")
+    firmware = v.get("firmware") or v["autopilot"]
+    table.add_row("autopilot", firmware if v["release"] else f"{firmware} {version}")
     table.add_row("mode", s["mode"])
     table.add_row("armed", _fmt(s["armed"]))
     table.add_row("in air", f"{_fmt(s['in_air'])} ({s['landed_state']})")
@@ -133,8 +136,17 @@ def render_table(report: dict[str, Any], console: Console) -> None:
     console.print(ptable)
 
 
-async def _read_params(vehicle: Any) -> tuple[dict[str, dict[str, Any]], list[str]]:
-    values, missing = await vehicle.read_params(STATUS_PARAMS)
+def status_params(autopilot: str) -> tuple[str, ...]:
+    """The Return parameters of this autopilot family, by its own names."""
+    family = autopilot_for(autopilot)
+    if family is None or family.family == "PX4":
+        return STATUS_PARAMS
+    return family.catalogue.return_related_names(None)
+
+
+async def _read_params(vehicle: Any, names: tuple[str, ...] = STATUS_PARAMS
+                       ) -> tuple[dict[str, dict[str, Any]], list[str]]:
+    values, missing = await vehicle.read_params(names)
     params = {n: {"value": p.value, "type": p.type} for n, p in values.items()}
     return params, missing
 
@@ -143,9 +155,10 @@ async def _status(url: str, timeout_s: float) -> dict[str, Any]:
     from rtlctl.vehicle import connect
 
     async with connect(url, timeout_s) as vehicle:
-        info, (params, missing), _ = await asyncio.gather(
-            vehicle.info(), _read_params(vehicle), vehicle.wait_for_telemetry(TELEMETRY_WAIT_S)
-        )
+        telemetry = asyncio.create_task(vehicle.wait_for_telemetry(TELEMETRY_WAIT_S))
+        info = await vehicle.info()
+        params, missing = await _read_params(vehicle, status_params(info.autopilot))
+        await telemetry
         return build_report(vehicle.url, info, vehicle.snapshot(), params, missing)
 
 

@@ -19,12 +19,16 @@ import time
 from collections.abc import AsyncIterator, Callable
 from typing import Any
 
-from mavsdk.plugins.mavlink_direct import MavlinkDirect
+from mavsdk.plugins.mavlink_direct import MavlinkDirect, MavlinkMessage
 from mavsdk.plugins.telemetry import Telemetry
 
+from rtlctl.autopilots import ARDUPILOT, family_by_mav
 from rtlctl.snapshot import FlightMode, GeoPoint, LandedState, Snapshot, VtolState
 from rtlctl.vehicle.decode import MAV_AUTOPILOT_PX4, mavsdk_flight_mode, px4_flight_mode
 
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
+STREAM_RETRY_S = 1.0  # ask again for streams that have not started (a lost request)
+_MAVSDK_ARDUPILOT = 2  # mavsdk Autopilot enum
 LINK_WINDOW_S = 10.0  # heartbeat-loss estimate window
 HEARTBEAT_PERIOD_S = 1.0  # PX4 sends HEARTBEAT at 1 Hz
 STATUS_TEXT_BACKLOG = 200
@@ -106,6 +110,25 @@ class TelemetryCache:
                 self.direct.subscribe_message("HEARTBEAT", self._on_heartbeat),
             )
         )
+        # An autopilot that streams nothing until asked (ArduPilot): ask now, and again while
+        # wait_for still misses a stream.
+        self._stream_rates: dict[int, float] = {}
+        with contextlib.suppress(Exception):
+            if int(raw_system.autopilot_type()) == _MAVSDK_ARDUPILOT:
+                self._stream_rates = dict(ARDUPILOT.stream_rates_hz)
+        self.request_streams()
+
+    def request_streams(self) -> None:
+        """SET_MESSAGE_INTERVAL for each stream the autopilot needs asking for; fire and forget
+        (MavlinkDirect queues the datagram): what arrives is what counts."""
+        for msg_id, hz in self._stream_rates.items():
+            fields = {"target_system": self._sysid, "target_component": 1,
+                      "command": MAV_CMD_SET_MESSAGE_INTERVAL, "confirmation": 0,
+                      "param1": float(msg_id), "param2": 1e6 / hz, "param3": 0.0,
+                      "param4": 0.0, "param5": 0.0, "param6": 0.0, "param7": 0.0}
+            with contextlib.suppress(Exception):
+                self.direct.send_message(MavlinkMessage(
+                    "COMMAND_LONG", 0, 0, self._sysid, 1, json.dumps(fields)))
 
     # -- callbacks (MAVSDK threads) ---------------------------------------------------------
     def _store_cb(self, name: str) -> Callable[[Any, Any], None]:
@@ -182,6 +205,9 @@ class TelemetryCache:
         hb = self._heartbeat
         if hb is not None and hb.autopilot == MAV_AUTOPILOT_PX4:
             return px4_flight_mode(hb.custom_mode)
+        family = family_by_mav(hb.autopilot) if hb is not None else None
+        if hb is not None and family is not None and family.flight_mode is not None:
+            return family.flight_mode(hb.custom_mode)
         if "flight_mode" in self._latest:
             return mavsdk_flight_mode(int(self._latest["flight_mode"]))
         return FlightMode.UNKNOWN
@@ -235,9 +261,14 @@ class TelemetryCache:
     async def wait_for(self, names: tuple[str, ...], timeout_s: float) -> bool:
         """Wait (bounded) until every named stream delivered once; True if they all did."""
         deadline = time.monotonic() + timeout_s
+        next_ask = time.monotonic() + STREAM_RETRY_S
         while not all(self.has(n) for n in names):
-            if time.monotonic() >= deadline:
+            now = time.monotonic()
+            if now >= deadline:
                 return False
+            if self._stream_rates and now >= next_ask:
+                self.request_streams()
+                next_ask = now + STREAM_RETRY_S
             await asyncio.sleep(0.05)
         return True
 
