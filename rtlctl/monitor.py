@@ -437,14 +437,30 @@ class Monitor:
                 ExitCode.MODE_CHANGED, "the vehicle disarmed in the air; check it at once"
             )
             return
-        forever = plan.ending in (Ending.HOLD, Ending.CIRCLE)
-        if forever and self.phase in (Phase.HOLD, Phase.CIRCLING):
-            what = "circling home" if self.phase is Phase.CIRCLING else "holding over home"
+        if self._holding_at_end(prog):
+            what = "circling home" if self.phase is Phase.CIRCLING else "holding"
+            where = "" if self.phase is Phase.CIRCLING else " over home"
+            why = "RTL_LAND_DELAY -1" if plan.rule.is_px4 else (
+                "RTL_ALT_FINAL above 0" if self.phase is Phase.DESCEND
+                else "RTL_LOIT_TIME negative")
             self._outcome = Outcome(
                 ExitCode.OK,
-                f"{what} at {prog.altitude_m:.0f} m (RTL_LAND_DELAY -1: the configured end); "
+                f"{what} at {prog.altitude_m:.0f} m{where} ({why}: the configured end); "
                 "the vehicle stays there until the pilot takes it",
             )
+
+    def _holding_at_end(self, prog: Progress) -> bool:
+        """A return that never lands has reached where it stays: PX4's endless hold or circle,
+        or ArduCopter's hover at RTL_ALT_FINAL once its final descent arrived there."""
+        plan = self.plan
+        if plan.ending not in (Ending.HOLD, Ending.CIRCLE) or not plan.steps:
+            return False
+        if self.phase in (Phase.HOLD, Phase.CIRCLING) and plan.rule.is_px4:
+            return True
+        last = plan.steps[-1]
+        # ArduCopter's final descent ends within 0.2 m of RTL_ALT_FINAL (descent_run)
+        return self.phase is last.phase and (
+            abs(prog.altitude_m - last.target_alt_m) <= min(plan.alt_acceptance_m, 0.4))
 
     def _landed(self, prog: Progress) -> None:
         if self.phase is not Phase.LANDED:

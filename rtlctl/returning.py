@@ -120,8 +120,7 @@ def start_of(snap: Snapshot) -> Start:
 
 def vehicle_label(facts: VehicleFacts, sysid: int | None = None) -> str:
     parts = [_AIRFRAME_LABEL.get(facts.airframe.value, facts.airframe.value)]
-    release = facts.release_text
-    parts.append(f"{facts.autopilot} {release}" if release else facts.autopilot)
+    parts.append(facts.label)
     if sysid is not None:
         parts.append(f"system {sysid}")
     return " · ".join(parts)

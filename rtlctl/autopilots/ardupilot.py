@@ -85,7 +85,7 @@ ARDUPILOT = Autopilot(
     mav_autopilot=MAV_AUTOPILOT_ARDUPILOTMEGA,
     encoding=IntEncoding.C_CAST,
     supported={"mc": frozenset({Command.STATUS, Command.SET_PARAMS, Command.GET_PARAMS,
-                                Command.DIFF, Command.PLAN})},
+                                Command.DIFF, Command.PLAN, Command.RETURN, Command.WATCH})},
     firmware_names={"mc": "ArduCopter", "fw": "ArduPlane", "vtol": "ArduPlane",
                     "other": "ArduPilot"},
     return_mode_name="RTL",
