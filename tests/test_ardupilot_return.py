@@ -1,0 +1,166 @@
+"""The must-show of issue 12 on `rtlctl sim --autopilot ardupilot`, end to end through MAVSDK:
+the examples profile in ArduPilot's units read back by an independent pymavlink ground station,
+`return --watch` flying the altitude `plan` predicts (cone, climb-min, above RTL_ALT, RTL_ALT)
+to touchdown, and RTL_ALT_FINAL 5 ending as "holding at 5 m" (exit 0)."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import csv
+import io
+import json
+import os
+import statistics
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from rtlctl.params.session import Context, SetRequest, run_set_params
+from rtlctl.params.upload import Plan as UploadPlan
+from rtlctl.returning import ReturnRequest, run_return
+from rtlctl.vehicle import connect
+from rtlctl.watch import LineOutput
+from tests.conftest import SimProcess, free_udp_port
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil
+
+pytestmark = pytest.mark.flight
+
+SimFactory = Callable[..., SimProcess]
+REPO = Path(__file__).resolve().parent.parent
+INT32 = 6
+
+
+@contextlib.contextmanager
+def pymavlink_gcs(port: int) -> Iterator[Any]:
+    m: Any = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=250,
+                                        source_component=190)
+    try:
+        assert m.wait_heartbeat(timeout=10) is not None
+        yield m
+    finally:
+        m.close()
+
+
+def read_param(m: Any, name: str, timeout_s: float = 5.0) -> tuple[float, int] | None:
+    """PARAM_REQUEST_READ → (the float field as it travelled, its MAV_PARAM_TYPE)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        m.mav.param_request_read_send(1, 1, name.encode(), -1)
+        msg = m.recv_match(type="PARAM_VALUE", blocking=True, timeout=0.5)
+        while msg is not None and msg.param_id != name:
+            msg = m.recv_match(type="PARAM_VALUE", blocking=True, timeout=0.5)
+        if msg is not None:
+            return float(msg.param_value), int(msg.param_type)
+    return None
+
+
+def rtlctl(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "rtlctl", *args], cwd=REPO,
+                          capture_output=True, text=True, timeout=120)
+
+
+def test_examples_profile_read_back_by_pymavlink_in_ardupilot_units(
+    sim_factory: SimFactory,
+) -> None:
+    ports = [free_udp_port(), free_udp_port()]
+    sim = sim_factory(autopilot="ardupilot", gcs_ports=ports, speedup=20)
+    result = rtlctl("set-params", str(REPO / "examples/profiles/default.yaml"), "--yes",
+                    "--connect", sim.connect_url)
+    assert result.returncode == 0, result.stderr
+    with pymavlink_gcs(ports[1]) as m:
+        assert read_param(m, "RTL_ALT") == (4000.0, INT32)  # 40 m, C-cast: not 5.6e-42
+        assert read_param(m, "RTL_LOIT_TIME") == (2000.0, INT32)  # 2 s
+        assert read_param(m, "RTL_CONE_SLOPE") == (3.0, 9)
+
+
+# Starts (N, E, UP from home) and values (`--set`, ArduPilot units) covering every branch of
+# the rule: the cone near home, RTL_CLIMB_MIN, already above RTL_ALT, and RTL_ALT itself.
+FLIGHTS: dict[str, tuple[tuple[float, float, float], dict[str, float]]] = {
+    "cone-4m-out": ((4.0, 0.0, 8.0), {"RTL_CLIMB_MIN": 100}),  # the reference's 12 m case
+    "cone-3m-out": ((0.0, 3.0, 2.0), {}),
+    "climb-min": ((100.0, 0.0, 20.0), {"RTL_CLIMB_MIN": 500}),
+    "climb-min-near-rtl-alt": ((-80.0, 60.0, 14.0), {"RTL_CLIMB_MIN": 300}),
+    "above-rtl-alt": ((150.0, 0.0, 30.0), {}),
+    "above-rtl-alt-cone-off": ((40.0, -30.0, 25.0), {"RTL_CONE_SLOPE": 0}),
+    "rtl-alt": ((150.0, 0.0, 5.0), {}),
+    "rtl-alt-30m": ((150.0, 0.0, 15.0), {"RTL_ALT": 3000}),
+}
+
+
+class Recorder(LineOutput):
+    def __init__(self) -> None:
+        super().__init__(as_json=True, stream=io.StringIO())
+
+    def records(self) -> list[dict[str, Any]]:
+        assert isinstance(self.stream, io.StringIO)
+        return [json.loads(ln) for ln in self.stream.getvalue().splitlines()]
+
+
+async def _set(vehicle: Any, url: str, values: dict[str, float]) -> None:
+    async def yes(_plan: UploadPlan, _ctx: Context) -> bool:
+        return True
+
+    req = SetRequest(sets=[f"{k}={v:g}" for k, v in values.items()], connect_url=url,
+                     timeout_s=10)
+    report = await run_set_params(req, Context(), yes, vehicle=vehicle)
+    assert report.ok, report.message
+
+
+@pytest.mark.parametrize("name", list(FLIGHTS))
+async def test_return_flies_the_planned_altitude_and_lands(
+    sim_factory: SimFactory, tmp_path: Path, name: str
+) -> None:
+    start, values = FLIGHTS[name]
+    sim = sim_factory(autopilot="ardupilot", start=start, speedup=30)
+    record = tmp_path / "flight.csv"
+    out = Recorder()
+    req = ReturnRequest(connect_url=sim.connect_url, watch=True, yes=True, as_json=True,
+                        record=record, timeout_s=15)
+    async with connect(sim.connect_url, timeout_s=15) as vehicle:
+        if values:
+            await _set(vehicle, sim.connect_url, values)
+        code = await asyncio.wait_for(run_return(req, vehicle, output=out), timeout=90)
+    records = out.records()
+    first = records[0]
+    assert first["event"] == "start" and first["rule"] == "arducopter-4.6"
+    planned = float(first["planned_return_alt_m"])
+    with record.open() as f:
+        rows = list(csv.DictReader(f))
+    # The altitude it flew home at: the level it climbed to (never above it), and every sample
+    # of the homeward leg (at speedup 30 a 4 m leg may have none).
+    peak = max(float(r["alt_rel_m"]) for r in rows)
+    cruise = [float(r["alt_rel_m"]) for r in rows
+              if r["phase"] == "RETURN" and float(r["distance_m"]) > 1.0]
+    assert abs(peak - planned) <= 1.0, (planned, peak)
+    if cruise:
+        assert abs(statistics.median(cruise) - planned) <= 1.0, (planned, cruise)
+    assert code == 0 and records[-1]["event"] == "summary", records[-1]
+    assert "landed" in json.dumps(records[-1])
+
+
+def test_the_flights_cover_every_branch() -> None:
+    from rtlctl.arducopter_rtl import ArduCopterParams, target_altitude
+
+    cases = set()
+    for start, values in FLIGHTS.values():
+        params = ArduCopterParams.from_ardupilot(values)
+        d = (start[0] ** 2 + start[1] ** 2) ** 0.5
+        cases.add(target_altitude(d, start[2], params).case.name)
+    assert {"AP_CONE", "AP_CLIMB_MIN", "CURRENT_ALTITUDE", "AP_RTL_ALT"} <= cases, cases
+
+
+def test_rtl_alt_final_5_ends_holding_at_5_m_exit_0(sim_factory: SimFactory) -> None:
+    sim = sim_factory(autopilot="ardupilot", start=(120.0, 0.0, 20.0), speedup=30)
+    set_result = rtlctl("set-params", "--final-alt", "5", "--yes", "--connect", sim.connect_url)
+    assert set_result.returncode == 0, set_result.stderr
+    result = rtlctl("return", "--watch", "--yes", "--connect", sim.connect_url)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert "holding at 5 m" in result.stdout, result.stdout
