@@ -265,7 +265,7 @@ async def run_return(
                     fallback_reason=reason,
                 )
                 printer.note(f"offboard fallback: {reason}")
-                warnings = fallback_warnings(values)
+                warnings = fallback_warnings(values, plan.rule)
                 for warning in warnings:
                     printer.note(warning)
                 fallback = make_fallback(vehicle, plan, vehicle.snapshot(), values, req.timeout_s)

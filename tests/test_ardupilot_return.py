@@ -164,3 +164,28 @@ def test_rtl_alt_final_5_ends_holding_at_5_m_exit_0(sim_factory: SimFactory) -> 
     result = rtlctl("return", "--watch", "--yes", "--connect", sim.connect_url)
     assert result.returncode == 0, result.stdout + result.stderr
     assert "holding at 5 m" in result.stdout, result.stdout
+
+
+def test_forced_fallback_flies_guided_lands_at_home_and_never_brakes(
+    sim_factory: SimFactory,
+) -> None:
+    """MAVSDK's hold()/offboard.stop() send BRAKE on ArduCopter, after which it refuses to arm
+    until GUIDED: the fallback must end landed (or in LOITER), never in BRAKE."""
+    ports = [free_udp_port(), free_udp_port()]
+    sim = sim_factory(autopilot="ardupilot", gcs_ports=ports, start=(120.0, 30.0, 18.0),
+                      speedup=30)
+    result = rtlctl("return", "--watch", "--fallback", "force", "--yes", "--json",
+                    "--connect", sim.connect_url)
+    assert result.returncode == 0, result.stdout[-2000:] + result.stderr
+    summary = [json.loads(ln) for ln in result.stdout.splitlines() if ln.startswith("{")][-1]
+    assert summary["event"] == "summary" and "landed" in json.dumps(summary)
+    modes = [ln for ln in sim.log_lines() if ln.startswith("mode ")]
+    assert "mode GUIDED" in modes and "mode BRAKE" not in modes, modes
+    with pymavlink_gcs(ports[1]) as m:  # an independent look at the vehicle afterwards
+        hb = m.recv_match(type="HEARTBEAT", blocking=True, timeout=5)
+        assert hb is not None and hb.custom_mode != 17  # not BRAKE
+        assert not hb.base_mode & 128  # disarmed: landed
+        pos = m.recv_match(type="GLOBAL_POSITION_INT", blocking=True, timeout=5)
+        if pos is not None:  # streams may stay off for this link: the log is the proof then
+            assert abs(pos.relative_alt) < 500
+    assert any("disarmed" in ln for ln in sim.log_lines())

@@ -85,7 +85,8 @@ ARDUPILOT = Autopilot(
     mav_autopilot=MAV_AUTOPILOT_ARDUPILOTMEGA,
     encoding=IntEncoding.C_CAST,
     supported={"mc": frozenset({Command.STATUS, Command.SET_PARAMS, Command.GET_PARAMS,
-                                Command.DIFF, Command.PLAN, Command.RETURN, Command.WATCH})},
+                                Command.DIFF, Command.PLAN, Command.RETURN, Command.WATCH,
+                                Command.FALLBACK})},
     firmware_names={"mc": "ArduCopter", "fw": "ArduPlane", "vtol": "ArduPlane",
                     "other": "ArduPilot"},
     return_mode_name="RTL",
@@ -97,6 +98,8 @@ ARDUPILOT = Autopilot(
     stream_rates_hz=STREAM_RATES_HZ,
     return_custom_mode=COPTER_RTL,
     mode_names=COPTER_MODES,
+    hold_custom_mode=COPTER_LOITER,
+    hold_mode_name="LOITER",
 )
 
 

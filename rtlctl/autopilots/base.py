@@ -75,6 +75,11 @@ class Autopilot:
     # HEARTBEAT.custom_mode of its Return; its own name for the mode numbers
     return_custom_mode: int | None = None
     mode_names: Mapping[int, str] = field(default_factory=dict)
+    # custom_mode for "hold here" and for "the pilot flies, position held" when MAVSDK's own
+    # calls would be wrong (ArduPilot: hold() sends BRAKE, after which arming is refused until
+    # GUIDED); None: MAVSDK's hold() and PX4's Position mode
+    hold_custom_mode: int | None = None
+    hold_mode_name: str = "Hold"
     firmware_names: Mapping[str, str] = field(default_factory=dict)  # "mc" → "ArduCopter"
     return_mode_name: str = "Return"
 

@@ -125,6 +125,14 @@ async def set_mode(direct: MavlinkDirect, sysid: int, mode: FlightMode) -> None:
     )
 
 
+async def set_custom_mode(direct: MavlinkDirect, sysid: int, name: str, custom_mode: int) -> None:
+    """DO_SET_MODE with an autopilot's own custom_mode (ArduCopter's LOITER, say)."""
+    await send_command_long(
+        direct, sysid, f"switch to {name}", MAV_CMD_DO_SET_MODE,
+        (float(MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(custom_mode)),
+    )
+
+
 async def takeoff_to(
     direct: MavlinkDirect,
     sysid: int,

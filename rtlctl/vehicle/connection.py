@@ -22,6 +22,7 @@ from mavsdk.plugins.action import Action
 from mavsdk.plugins.info import Info, InfoError
 from mavsdk.plugins.param import Param
 
+from rtlctl.autopilots import Autopilot, family_by_mav
 from rtlctl.errors import NoVehicleError, RefusedError, UsageError
 from rtlctl.paramcodec import ParamType
 from rtlctl.snapshot import FlightMode, Snapshot
@@ -153,7 +154,18 @@ class Vehicle:
     async def return_to_launch(self) -> None:
         await actions.run_action(self._action, "Return", "return_to_launch")
 
+    def _family(self) -> Autopilot | None:
+        hb = self._telemetry.heartbeat
+        return family_by_mav(hb.autopilot) if hb is not None else None
+
     async def hold(self) -> None:
+        """Hold position. On ArduCopter that is LOITER: MAVSDK's hold() sends BRAKE there, after
+        which arming is refused until GUIDED (ardupilot-reference.md)."""
+        family = self._family()
+        if family is not None and family.hold_custom_mode is not None:
+            await actions.set_custom_mode(self._telemetry.direct, self.sysid,
+                                          family.hold_mode_name, family.hold_custom_mode)
+            return
         await actions.run_action(self._action, "Hold", "hold")
 
     async def land(self) -> None:
@@ -208,6 +220,11 @@ class Vehicle:
         await actions.set_mode(self._telemetry.direct, self.sysid, mode)
 
     async def set_position_mode(self) -> None:
+        """The pilot's position-holding mode: PX4's Position, ArduCopter's LOITER."""
+        family = self._family()
+        if family is not None and family.hold_custom_mode is not None:
+            await self.hold()
+            return
         await self.set_mode(FlightMode.POSCTL)
 
     # -- parameters ---------------------------------------------------------------------------

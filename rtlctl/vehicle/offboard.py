@@ -29,6 +29,7 @@ from typing import TYPE_CHECKING, Any
 from mavsdk.plugins.mavlink_direct import MavlinkDirect
 from mavsdk.plugins.offboard import Offboard, OffboardError, PositionGlobalYaw
 
+from rtlctl.autopilots import family_by_mav
 from rtlctl.errors import LinkLostError, RefusedError
 from rtlctl.snapshot import FlightMode
 from rtlctl.vehicle._threads import call_blocking
@@ -240,12 +241,19 @@ class OffboardLink:
     def _on_heartbeat(self, msg: Any, _user: Any = None) -> None:
         try:
             fields = self._fields(msg)
-            if fields is None or int(fields.get("autopilot", 0)) != MAV_AUTOPILOT_PX4:
+            if fields is None:
+                return
+            autopilot = int(fields.get("autopilot", 0))
+            family = family_by_mav(autopilot)
+            if autopilot != MAV_AUTOPILOT_PX4 and (family is None or family.flight_mode is None):
                 return
             now = time.monotonic()
             previous = self._last_hb_wall
             self._last_hb_wall = now
-            mode = px4_flight_mode(int(fields.get("custom_mode", 0)))
+            custom = int(fields.get("custom_mode", 0))
+            mode = (px4_flight_mode(custom) if autopilot == MAV_AUTOPILOT_PX4
+                    else family.flight_mode(custom) if family is not None
+                    and family.flight_mode is not None else FlightMode.UNKNOWN)
             self.armed = bool(int(fields.get("base_mode", 0)) & 128)
             self.mode = mode
             allowed = self._allowed
