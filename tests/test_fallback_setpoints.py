@@ -240,7 +240,8 @@ def test_the_fallback_flies_the_release_rule_else_the_seed_page() -> None:
     assert fallback_rule(facts(version=version_for_release(1, 16)), None) is Rule.PX4_1_16
     assert fallback_rule(facts(version=version_for_release(1, 14)), None) is Rule.PX4_1_15
     assert fallback_rule(facts(version=version_for_release(1, 16)), Rule.SEED) is Rule.SEED
-    assert fallback_rule(facts("ArduPilot", version_for_release(4, 5)), None) is Rule.SEED
+    # issue 12: an ArduCopter 4.x flies (and falls back to) its own rule
+    assert fallback_rule(facts("ArduPilot", version_for_release(4, 5)), None) is Rule.ARDUCOPTER_4_6
 
 
 def test_plan_and_fallback_choose_the_rule_in_one_place() -> None:
