@@ -11,14 +11,20 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from rtlctl.autopilots import autopilot_for
+from rtlctl.autopilots import PX4, Autopilot, Command, autopilot_for, describe, require
 from rtlctl.checklist.params_check import ParamRow
 from rtlctl.checklist.return_checks import ModeListing, ReturnSupport, judge_return_support
 from rtlctl.errors import RefusedError
 from rtlctl.params.formats import read_profile
-from rtlctl.params.session import batch_for, diff_rows, read_current, release_of
+from rtlctl.params.session import (
+    batch_for,
+    diff_rows,
+    profile_targets,
+    read_current,
+    resolve_for,
+)
 from rtlctl.params.upload import execute, make_plan
-from rtlctl.params.validate import format_value, resolve_against_vehicle, validate_offline
+from rtlctl.params.validate import format_value
 from rtlctl.planning import VehicleFacts
 from rtlctl.returnlogic import Airframe
 from rtlctl.snapshot import Snapshot, VtolState
@@ -62,22 +68,25 @@ def return_support(facts: VehicleFacts, plan_params: dict[str, float]) -> Return
     - Anything else: not known.
     Offboard: every PX4 release accepts Offboard setpoints (the fallback's transport).
     """
-    has_rtl_param = "RTL_RETURN_ALT" in plan_params
-    if facts.autopilot == "PX4":
+    family = autopilot_for(facts.autopilot)
+    if family is not None and family.return_param_names:
         offboard: bool | None = True
-        offboard_basis = "PX4 accepts Offboard setpoints"
-        if not has_rtl_param:
+        offboard_basis = family.setpoints_basis
+        have = [n for n in family.return_param_names if n in plan_params]
+        name = family.firmware(facts.airframe.value)
+        if not have:
             return ReturnSupport(
                 False,
-                "the vehicle has no RTL_RETURN_ALT: a PX4 build without Return",
+                f"the vehicle has no {family.return_param_names[0]}: a {name} build without "
+                f"{family.return_mode_name}",
                 offboard,
                 offboard_basis,
             )
         if facts.release_text is not None:
             return ReturnSupport(
-                True, f"PX4 {facts.release_text} with RTL_RETURN_ALT", offboard, offboard_basis
+                True, f"{facts.label} with {have[0]}", offboard, offboard_basis
             )
-        return ReturnSupport(None, "PX4 of unknown release", offboard, offboard_basis)
+        return ReturnSupport(None, f"{name} of unknown release", offboard, offboard_basis)
     return ReturnSupport(
         None,
         f"{facts.autopilot} autopilot: rtlctl cannot tell without trying",
@@ -109,6 +118,9 @@ class VehicleProbe:
     def snapshot(self) -> Snapshot:
         return self._vehicle.snapshot()
 
+    def _autopilot(self) -> Autopilot:
+        return require(self._info, Command.CHECK)
+
     async def facts(self) -> VehicleFacts:
         return facts_from_info(self._info, self._vehicle.snapshot())
 
@@ -127,16 +139,11 @@ class VehicleProbe:
 
     async def compare_profile(self, profile: Path) -> list[ParamRow]:
         """The `rtlctl diff` comparison, on this connection."""
-        prof = read_profile(str(profile))
-        settings = prof.settings()
-        targets = validate_offline(settings)
-        release = release_of(self._info)
-        with BatchParams(self._vehicle, bytewise=self._info.autopilot == "PX4") as batch:
+        autopilot = self._autopilot()
+        settings, targets = profile_targets(read_profile(str(profile)), self._info, autopilot)
+        with batch_for(self._vehicle, autopilot) as batch:
             current, _ = await read_current(batch, [t.name for t in targets], self._timeout_s)
-        by_name = {s.name: s for s in settings}
-        present, absent = resolve_against_vehicle(
-            targets, by_name, {n: v.type for n, v in current.items()}, release
-        )
+        present, absent = resolve_for(autopilot, self._info, targets, settings, current)
         rows = diff_rows(present + [t for t in targets if t.name in absent], current)
         return [
             ParamRow(
@@ -150,17 +157,15 @@ class VehicleProbe:
 
     async def apply_profile(self, profile: Path) -> str:
         """set-params' all-or-nothing upload of the profile (no prompt: the checklist asked)."""
-        prof = read_profile(str(profile))
-        settings = prof.settings()
-        targets = validate_offline(settings)
-        release = release_of(self._info)
+        autopilot = self._autopilot()
+        settings, targets = profile_targets(read_profile(str(profile)), self._info, autopilot)
         label = os.path.basename(profile)
-        with BatchParams(self._vehicle, bytewise=self._info.autopilot == "PX4") as batch:
+        with batch_for(self._vehicle, autopilot) as batch:
             current, _ = await read_current(batch, [t.name for t in targets], self._timeout_s)
-            by_name = {s.name: s for s in settings}
-            present, absent = resolve_against_vehicle(
-                targets, by_name, {n: v.type for n, v in current.items()}, release
-            )
+            present, absent = resolve_for(autopilot, self._info, targets, settings, current)
+            if absent and autopilot is not PX4:  # never "skipped" off PX4 (see set-params)
+                raise RefusedError(f"applying {label} refused: {describe(self._info)} has no "
+                                   f"{', '.join(absent)}; nothing was written")
             plan = make_plan(present + [t for t in targets if t.name in absent], current)
             report = await execute(plan, batch, patience_s=self._timeout_s)
         self._params = None  # the plan's parameters may have changed

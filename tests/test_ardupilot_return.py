@@ -189,3 +189,26 @@ def test_forced_fallback_flies_guided_lands_at_home_and_never_brakes(
         if pos is not None:  # streams may stay off for this link: the log is the proof then
             assert abs(pos.relative_alt) < 500
     assert any("disarmed" in ln for ln in sim.log_lines())
+
+
+def test_check_steps_work_unchanged_and_name_the_autopilot(
+    sim_factory: SimFactory, tmp_path: Path
+) -> None:
+    sim = sim_factory(autopilot="ardupilot", speedup=20)
+    applied = rtlctl("set-params", str(REPO / "examples/profiles/default.yaml"), "--yes",
+                     "--connect", sim.connect_url)
+    assert applied.returncode == 0, applied.stderr
+    checklist = tmp_path / "ap.yaml"
+    checklist.write_text(
+        "name: ArduCopter preflight\nsteps:\n"
+        f"  - params: {REPO / 'examples/profiles/default.yaml'}\n"
+        "  - return_available: {allow_fallback: false}\n"
+        "  - return_altitude: {min_m: 39, max_m: 41, from: [150, 0, 20]}\n"
+        "  - armed: false\n")
+    result = rtlctl("check", str(checklist), "--json", "--connect", sim.connect_url)
+    assert result.returncode == 0, result.stdout + result.stderr
+    report = json.loads(result.stdout)
+    assert report["status"] == "pass" and report["counts"]["fail"] == 0
+    assert report["vehicle"]["firmware"] == "ArduCopter 4.6.3"
+    text = rtlctl("check", str(checklist), "--connect", sim.connect_url)
+    assert "ArduCopter 4.6.3" in text.stdout.splitlines()[0]

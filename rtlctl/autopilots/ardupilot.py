@@ -86,7 +86,7 @@ ARDUPILOT = Autopilot(
     encoding=IntEncoding.C_CAST,
     supported={"mc": frozenset({Command.STATUS, Command.SET_PARAMS, Command.GET_PARAMS,
                                 Command.DIFF, Command.PLAN, Command.RETURN, Command.WATCH,
-                                Command.FALLBACK})},
+                                Command.FALLBACK, Command.CHECK})},
     firmware_names={"mc": "ArduCopter", "fw": "ArduPlane", "vtol": "ArduPlane",
                     "other": "ArduPilot"},
     return_mode_name="RTL",
@@ -100,6 +100,8 @@ ARDUPILOT = Autopilot(
     mode_names=COPTER_MODES,
     hold_custom_mode=COPTER_LOITER,
     hold_mode_name="LOITER",
+    return_param_names=("RTL_ALT", "RTL_ALT_M"),
+    setpoints_basis="ArduCopter flies setpoints in GUIDED",
 )
 
 

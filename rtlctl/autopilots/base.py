@@ -80,6 +80,9 @@ class Autopilot:
     # GUIDED); None: MAVSDK's hold() and PX4's Position mode
     hold_custom_mode: int | None = None
     hold_mode_name: str = "Hold"
+    # the parameter every build with Return has (any one of them); and how setpoints are flown
+    return_param_names: tuple[str, ...] = ()
+    setpoints_basis: str = ""
     firmware_names: Mapping[str, str] = field(default_factory=dict)  # "mc" → "ArduCopter"
     return_mode_name: str = "Return"
 

@@ -23,4 +23,6 @@ PX4 = Autopilot(
     catalogue=PX4_CATALOGUE,
     neutral=PX4_NEUTRAL,
     rule_for=rule_for_version,
+    return_param_names=("RTL_RETURN_ALT",),
+    setpoints_basis="PX4 accepts Offboard setpoints",
 )

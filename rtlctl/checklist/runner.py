@@ -212,6 +212,7 @@ def _facts_json(facts: VehicleFacts | None) -> dict[str, Any]:
         "autopilot": facts.autopilot,
         "release": facts.release_text,
         "airframe": facts.airframe.value,
+        "firmware": facts.label,
     }
 
 

@@ -9,7 +9,7 @@ from typing import Annotated
 
 import typer
 
-from rtlctl.autopilots import Command, require
+from rtlctl.autopilots import Command, describe, require
 from rtlctl.checklist import CheckReport, RunOptions, StepResult, load_checklist, run_checklist
 from rtlctl.checklist.junit import check_writable, write_junit
 from rtlctl.checklist.render import step_line, verdict_line
@@ -81,8 +81,7 @@ def check_command(
             require(info, Command.CHECK)
             await vehicle.wait_for_telemetry(timeout_s=min(timeout, TELEMETRY_WARMUP_S))
             if not as_json:
-                release = info.release or "release unknown"
-                echo_lines([f"{cl.name} — {info.autopilot} {release}, {info.vehicle_type}"])
+                echo_lines([f"{cl.name} — {describe(info)}, {info.vehicle_type}"])
             report = await run_checklist(cl, VehicleProbe(vehicle, info, timeout), options)
         finish(report, as_json, junit)
         return 0 if report.passed else 1

@@ -212,6 +212,28 @@ async def run_set_params(
         return await _set_params_on(connected, req, ctx, confirm, profile)
 
 
+def profile_targets(profile: Profile, info: VehicleInfo, autopilot: Autopilot
+                    ) -> tuple[list[Setting], list[Target]]:
+    """A profile's settings for this vehicle, in its own parameters, validated for it."""
+    release = release_of(info)
+    settings = native_settings(profile.raw_settings(autopilot.family), autopilot,
+                               describe(info), release)
+    targets = validate_offline(settings, release, autopilot.catalogue,
+                               c_cast=autopilot.encoding is IntEncoding.C_CAST)
+    return settings, targets
+
+
+def resolve_for(autopilot: Autopilot, info: VehicleInfo, targets: Sequence[Target],
+                settings: Sequence[Setting], current: Mapping[str, WireValue]
+                ) -> tuple[list[Target], list[str]]:
+    """`resolve_against_vehicle` in this autopilot's catalogue, encoding and widths."""
+    return resolve_against_vehicle(
+        targets, {s.name: s for s in settings}, {n: v.type for n, v in current.items()},
+        release_of(info), autopilot.catalogue,
+        c_cast=autopilot.encoding is IntEncoding.C_CAST,
+        vehicle_bits={n: v.int_bits for n, v in current.items()})
+
+
 def batch_for(vehicle: Vehicle, autopilot: Autopilot) -> BatchParams:
     """The pipelined transport in the vehicle's own integer encoding."""
     if autopilot.encoding is IntEncoding.C_CAST:
@@ -439,18 +461,11 @@ async def run_diff(
     async with connect(connect_url, timeout_s) as vehicle:
         info = await vehicle.info()
         autopilot = require(info, Command.DIFF)
-        cat = autopilot.catalogue
-        c_cast = autopilot.encoding is IntEncoding.C_CAST
-        release = release_of(info)
-        settings = native_settings(profile.raw_settings(autopilot.family), autopilot,
-                                   describe(info), release)
-        targets = validate_offline(settings, release, cat, c_cast=c_cast)
+        settings, targets = profile_targets(profile, info, autopilot)
         with batch_for(vehicle, autopilot) as batch:
             current, _ = await read_current(batch, [t.name for t in targets], timeout_s)
     by_name = {s.name: s for s in settings}
-    present, absent = resolve_against_vehicle(
-        targets, by_name, {n: v.type for n, v in current.items()}, release, cat,
-        c_cast=c_cast, vehicle_bits={n: v.int_bits for n, v in current.items()})
+    present, absent = resolve_for(autopilot, info, targets, settings, current)
     for name in absent:
         warnings.append(f"{by_name[name].origin}: this autopilot ({describe(info)}) has no "
                         f"{name}")
