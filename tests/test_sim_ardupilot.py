@@ -121,9 +121,10 @@ def test_c_cast_is_an_integer_in_range_or_a_crash(raw: float, ptype: ApType) -> 
 # -- modes and RTL in simulated time ----------------------------------------------------------
 
 
-def _vehicle(start: tuple[float, float, float] | None, *, no_gps: bool = False, **params: float
+def _vehicle(start: tuple[float, float, float] | None, *, no_gps: bool = False,
+             no_rtl: bool = False, **params: float
              ) -> tuple[ArduCopterAutopilot, ArduCommandHandler, list[str]]:
-    cfg = SimConfig(autopilot="ardupilot", start=start, no_gps=no_gps)
+    cfg = SimConfig(autopilot="ardupilot", start=start, no_gps=no_gps, no_rtl=no_rtl)
     store = ArduParamStore()
     for name, value in params.items():
         store.set(name, value)
@@ -244,3 +245,59 @@ def test_rtl_without_position_is_refused() -> None:
     assert _mode(handler, 6) == FAILED
     assert texts[-1] == "Mode change to RTL failed: requires position"
     assert _mode(handler, 9) == ACCEPTED  # LAND needs no position
+
+
+def test_built_without_rtl() -> None:
+    ap, handler, texts = _vehicle((50, 0, 20), no_rtl=True)
+    assert _mode(handler, 6) == FAILED and texts[-1] == "No such mode 6"
+    assert ap.copter_mode is CopterMode.LOITER
+
+
+@pytest.mark.parametrize(
+    ("args", "says"),
+    [
+        (["--autopilot", "apm"], "--autopilot 'apm': expected one of px4, ardupilot"),
+        (["--autopilot", "ardupilot", "--vehicle", "fw"], "use --vehicle mc, not fw"),
+    ],
+)
+def test_bad_autopilot_options_are_exit_2_with_one_line(args: list[str], says: str) -> None:
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-m", "rtlctl", "sim", *args], capture_output=True,
+                          text=True, timeout=60, stdin=subprocess.DEVNULL)
+    assert done.returncode == 2
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and says in lines[0], done.stderr
+
+
+def test_guided_velocity_target_times_out_after_guid_timeout() -> None:
+    from rtlctl.sim.offboard import Setpoint, SetpointKind
+
+    ap, handler, _ = _vehicle((0, 0, 10))
+    assert _mode(handler, 4) == ACCEPTED
+    ap.wall = 1.0
+    ap.offboard.record(ap.wall, Setpoint(SetpointKind.VELOCITY, ve=2.0))
+    for _ in range(100):  # 2 s of wall time (and sim time), no new target
+        ap.wall += 0.02
+        ap.step(0.02)
+    assert ap.model.state.ve == pytest.approx(2.0, abs=0.05)
+    for _ in range(100):  # past GUID_TIMEOUT (3 s): it stops where it is
+        ap.wall += 0.02
+        ap.step(0.02)
+    for _ in range(200):
+        ap.step(0.02)
+    assert abs(ap.model.state.ve) < 0.05
+    stopped_e = ap.model.state.e
+    ap.wall += 0.02
+    ap.offboard.record(ap.wall, Setpoint(SetpointKind.POSITION, 0.0, stopped_e + 10, 15.0))
+    for _ in range(1000):
+        ap.step(0.02)
+    s = ap.model.state
+    assert (s.e, s.up) == (pytest.approx(stopped_e + 10, abs=0.2), pytest.approx(15.0, abs=0.2))
+
+
+def test_guided_relative_altitude_is_above_home() -> None:
+    ap, _handler, _ = _vehicle(None)
+    ap.home.up = 3.0  # home 3 m above the estimator origin
+    assert ap.relative_alt_up(10.0) == 13.0

@@ -16,7 +16,8 @@ from typing import Any
 from rtlctl.autopilots import FAMILIES, PX4, Autopilot, Command, IntEncoding, describe, require
 from rtlctl.autopilots.neutral import is_neutral, native_settings
 from rtlctl.errors import ExitCode, LinkLostError, RefusedError, RtlctlError, UsageError
-from rtlctl.paramcodec import ParamType
+from rtlctl.paramcodec import C_CAST, PX4_BYTEWISE, ParamType
+from rtlctl.params.batch import BatchParams
 from rtlctl.params.catalogue import (
     Release,
     known_names,
@@ -42,7 +43,6 @@ from rtlctl.params.validate import (
     values_match,
 )
 from rtlctl.vehicle import Vehicle, VehicleInfo, connect
-from rtlctl.vehicle.param_batch import BatchParams
 
 # Named options → neutral profile keys (translated per autopilot) or PX4's own names.
 NAMED_OPTIONS: dict[str, str] = {
@@ -237,8 +237,8 @@ def resolve_for(autopilot: Autopilot, info: VehicleInfo, targets: Sequence[Targe
 def batch_for(vehicle: Vehicle, autopilot: Autopilot) -> BatchParams:
     """The pipelined transport in the vehicle's own integer encoding."""
     if autopilot.encoding is IntEncoding.C_CAST:
-        return BatchParams(vehicle, bytewise=False, sync_name="SYSID_THISMAV")
-    return BatchParams(vehicle, bytewise=True)
+        return BatchParams(vehicle, encoding=C_CAST, sync_name="SYSID_THISMAV")
+    return BatchParams(vehicle, encoding=PX4_BYTEWISE)
 
 
 async def _set_params_on(
@@ -248,7 +248,7 @@ async def _set_params_on(
     confirm: Callable[[Plan, Context], Awaitable[bool]],
     profile: Profile | None,
 ) -> UploadReport:
-    ctx.info = info = await vehicle.info()
+    ctx.info = info = await vehicle.info(exact_type=False)  # no 1 s heartbeat wait
     autopilot = require(info, Command.SET_PARAMS)
     cat = autopilot.catalogue
     c_cast = autopilot.encoding is IntEncoding.C_CAST
@@ -389,7 +389,7 @@ async def run_get_params(
     connect_url: str, timeout_s: float, all_params: bool
 ) -> tuple[VehicleInfo, list[ParamRow], list[str]]:
     async with connect(connect_url, timeout_s) as vehicle:
-        info = await vehicle.info()
+        info = await vehicle.info(exact_type=False)
         autopilot = require(info, Command.GET_PARAMS)
         cat = autopilot.catalogue
         release = release_of(info)
@@ -459,7 +459,7 @@ async def run_diff(
     precheck_offline(profile.raw_settings(None))
     warnings = list(profile.warnings)
     async with connect(connect_url, timeout_s) as vehicle:
-        info = await vehicle.info()
+        info = await vehicle.info(exact_type=False)
         autopilot = require(info, Command.DIFF)
         settings, targets = profile_targets(profile, info, autopilot)
         with batch_for(vehicle, autopilot) as batch:

@@ -8,13 +8,16 @@ runs. The CLI only parses options and renders what comes back.
 
 from __future__ import annotations
 
+import asyncio
+import time
 from collections.abc import Awaitable, Callable, Sequence
 from dataclasses import dataclass, field
+from typing import TypeVar
 
 from rtlctl.errors import LinkLostError, RefusedError, UsageError
 from rtlctl.params.session import release_of
 from rtlctl.rally.files import Home, RallyFile, read_rally_file
-from rtlctl.rally.upload import RallyReport, Result, execute
+from rtlctl.rally.upload import BUSY_RESULTS, RallyReport, Result, execute
 from rtlctl.rally.validate import (
     RALLY_CAPACITY,
     mismatch,
@@ -24,32 +27,57 @@ from rtlctl.rally.validate import (
 )
 from rtlctl.vehicle import Vehicle, VehicleInfo, connect
 from rtlctl.vehicle import mission as vmission
-from rtlctl.waypoints import RallyPoint
+from rtlctl.waypoints import MissionType, RallyPoint
 
+T = TypeVar("T")
 HOME_WAIT_S = 2.0
+RETRY_MIN_LEFT_S = 0.5  # not worth starting a transfer again with less time than this
 _PROBE_HOME: Home = (0.0, 0.0, 0.0)  # only to range-check points given from home, offline
 
 
 class VehicleRallyIO:
-    """`RallyIO` over MAVSDK's MissionRaw, every transfer bounded by `timeout_s`."""
+    """`RallyIO` over MAVSDK's MissionRaw. Each operation keeps trying for `timeout_s`: MAVSDK
+    gives a transfer up after a few lost messages (measured: often at 20 % loss and 100 ms),
+    and both a download and a re-upload of the same list are safe to repeat."""
 
     def __init__(self, vehicle: Vehicle, timeout_s: float) -> None:
         self.vehicle = vehicle
         self.timeout_s = timeout_s
+        self.retries = 0  # transfers started again after a timeout (for the bench)
+
+    async def _retrying(self, what: str, make: Callable[[], Awaitable[T]]) -> T:
+        deadline = time.monotonic() + self.timeout_s
+        while True:
+            left = deadline - time.monotonic()
+            try:
+                result: T = await vmission.with_deadline(make(), max(left, 0.1), what)
+                return result
+            except vmission.MissionLinkLostError:
+                if deadline - time.monotonic() < RETRY_MIN_LEFT_S:
+                    raise
+            except vmission.MissionRefusedError as exc:
+                if exc.result != "BUSY" or deadline - time.monotonic() < RETRY_MIN_LEFT_S:
+                    raise
+                await asyncio.sleep(0.5)  # MAVSDK still finishing an abandoned transfer
+            self.retries += 1
 
     async def download(self) -> tuple[RallyPoint, ...]:
-        points: tuple[RallyPoint, ...] = await vmission.with_deadline(
-            vmission.download_rally_points(self.vehicle), self.timeout_s,
-            "reading the rally points")
-        return points
+        return await self._retrying(
+            "reading the rally points", lambda: vmission.download_rally_points(self.vehicle))
 
     async def upload(self, points: Sequence[RallyPoint]) -> None:
-        if points:
-            await vmission.with_deadline(
-                vmission.upload_rally_points(self.vehicle, points), self.timeout_s,
-                "writing the rally points")
-        else:
+        if not points:
             await vmission.clear_rally_points(self.vehicle, self.timeout_s)
+            return
+        try:
+            await self._retrying(
+                "writing the rally points",
+                lambda: vmission.upload_rally_points(self.vehicle, points))
+        except vmission.MissionRefusedError as exc:
+            if exc.result in BUSY_RESULTS:  # a stale transfer on the vehicle: end it, so the
+                # caller's retry (upload_retrying_busy) finds PX4 idle
+                await vmission.cancel_vehicle_transfer(self.vehicle, int(MissionType.RALLY))
+            raise
 
 
 @dataclass
@@ -75,10 +103,16 @@ def read_and_check(path: str, ctx: RallyContext) -> None:
     ctx.requested, ctx.origins = resolved.points, resolved.origins
 
 
-async def vehicle_home(vehicle: Vehicle) -> Home | None:
-    await vehicle.wait_for_telemetry(HOME_WAIT_S)
-    home = vehicle.snapshot().home
-    return None if home is None else (home.lat_deg, home.lon_deg, home.alt_amsl_m)
+async def vehicle_home(vehicle: Vehicle, wait_s: float = HOME_WAIT_S) -> Home | None:
+    """The vehicle's home, waiting (bounded) only for HOME_POSITION, not all telemetry."""
+    deadline = time.monotonic() + wait_s
+    while True:
+        home = vehicle.snapshot().home
+        if home is not None:
+            return home.lat_deg, home.lon_deg, home.alt_amsl_m
+        if time.monotonic() >= deadline:
+            return None
+        await asyncio.sleep(0.05)
 
 
 async def run_rally_set(

@@ -24,20 +24,36 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 from mavsdk.plugins.mavlink_direct import MavlinkDirect
 from mavsdk.plugins.offboard import Offboard, OffboardError, PositionGlobalYaw
 
-from rtlctl.autopilots import family_by_mav
 from rtlctl.errors import LinkLostError, RefusedError
+from rtlctl.mavmodes import flight_mode_for
 from rtlctl.snapshot import FlightMode
 from rtlctl.vehicle._threads import call_blocking
 from rtlctl.vehicle.decode import MAV_AUTOPILOT_PX4, px4_flight_mode
 
 if TYPE_CHECKING:
-    from rtlctl.fallback.setpoints import Setpoint
     from rtlctl.vehicle.connection import Vehicle
+
+
+class Setpoint(Protocol):
+    """What is streamed: a global position with an AMSL altitude, and a yaw (the fallback's
+    `rtlctl.fallback.setpoints.Setpoint`; declared here so the adapter imports nothing above)."""
+
+    @property
+    def lat_deg(self) -> float: ...
+
+    @property
+    def lon_deg(self) -> float: ...
+
+    @property
+    def alt_amsl_m(self) -> float: ...
+
+    @property
+    def yaw_deg(self) -> float: ...
 
 _AMSL = PositionGlobalYaw.AltitudeType.AMSL
 _TAKEOVER_TEXTS = ("pilot took over", "took over using sticks")
@@ -244,16 +260,15 @@ class OffboardLink:
             if fields is None:
                 return
             autopilot = int(fields.get("autopilot", 0))
-            family = family_by_mav(autopilot)
-            if autopilot != MAV_AUTOPILOT_PX4 and (family is None or family.flight_mode is None):
+            custom = int(fields.get("custom_mode", 0))
+            decoded = (px4_flight_mode(custom) if autopilot == MAV_AUTOPILOT_PX4
+                       else flight_mode_for(autopilot, custom))
+            if decoded is None:
                 return
             now = time.monotonic()
             previous = self._last_hb_wall
             self._last_hb_wall = now
-            custom = int(fields.get("custom_mode", 0))
-            mode = (px4_flight_mode(custom) if autopilot == MAV_AUTOPILOT_PX4
-                    else family.flight_mode(custom) if family is not None
-                    and family.flight_mode is not None else FlightMode.UNKNOWN)
+            mode = decoded
             self.armed = bool(int(fields.get("base_mode", 0)) & 128)
             self.mode = mode
             allowed = self._allowed

@@ -22,7 +22,7 @@ from typing import Any
 from mavsdk.plugins.mavlink_direct import MavlinkDirect, MavlinkMessage
 from mavsdk.plugins.telemetry import Telemetry
 
-from rtlctl.autopilots import ARDUPILOT, family_by_mav
+from rtlctl.mavmodes import MAV_AUTOPILOT_ARDUPILOTMEGA, flight_mode_for, stream_rates_for
 from rtlctl.snapshot import FlightMode, GeoPoint, LandedState, Snapshot, VtolState
 from rtlctl.vehicle.decode import MAV_AUTOPILOT_PX4, mavsdk_flight_mode, px4_flight_mode
 
@@ -115,7 +115,7 @@ class TelemetryCache:
         self._stream_rates: dict[int, float] = {}
         with contextlib.suppress(Exception):
             if int(raw_system.autopilot_type()) == _MAVSDK_ARDUPILOT:
-                self._stream_rates = dict(ARDUPILOT.stream_rates_hz)
+                self._stream_rates = stream_rates_for(MAV_AUTOPILOT_ARDUPILOTMEGA)
         self.request_streams()
 
     def request_streams(self) -> None:
@@ -205,9 +205,9 @@ class TelemetryCache:
         hb = self._heartbeat
         if hb is not None and hb.autopilot == MAV_AUTOPILOT_PX4:
             return px4_flight_mode(hb.custom_mode)
-        family = family_by_mav(hb.autopilot) if hb is not None else None
-        if hb is not None and family is not None and family.flight_mode is not None:
-            return family.flight_mode(hb.custom_mode)
+        decoded = flight_mode_for(hb.autopilot, hb.custom_mode) if hb is not None else None
+        if decoded is not None:
+            return decoded
         if "flight_mode" in self._latest:
             return mavsdk_flight_mode(int(self._latest["flight_mode"]))
         return FlightMode.UNKNOWN
