@@ -313,7 +313,7 @@ def build_report(
     """
     choice = choose_rule(facts, rule_override)
     if not choice.rule.is_px4:
-        return _arducopter_report(start, facts, vehicle_params, profile_params, choice)
+        return _arducopter_report(start, facts, vehicle_params, profile_params, choice, places)
     sources = merge_param_values(vehicle_params, profile_params)
     speeds = speeds_from_params(sources.values)
     fb_choice = choose_rule(facts, rule_override, SEED_FOR_FALLBACK)
@@ -375,9 +375,11 @@ def _arducopter_report(
     vehicle_params: Mapping[str, float] | None,
     profile_params: Mapping[str, float] | None,
     choice: RuleChoice,
+    places: Places | None = None,
 ) -> PlanReport:
     """ArduCopter's RTL (rtlctl.arducopter_rtl), from the stopping point; the fallback flies
-    the same plan in GUIDED, so both are one plan."""
+    the same plan in GUIDED, so both are one plan. Planned to home: when AP_Rally would pick a
+    rally point instead, the report says so in a note (its geometry is not planned yet)."""
     names = facts.plan_param_names if facts is not None else PLAN_PARAM_NAMES
     sources = merge_param_values(vehicle_params, profile_params, names)
     params = arducopter_rtl.ArduCopterParams.from_ardupilot(sources.values)
@@ -394,6 +396,18 @@ def _arducopter_report(
     missing = [n[0] for n in core if not any(x in sources.values for x in n)]
     if missing:
         notes.append(f"not given, using ArduCopter defaults: {', '.join(missing)}")
+    if places is not None and places.rally_points:
+        v = sources.values
+        dest = arducopter_rtl.choose_destination(
+            places.vehicle.lat_deg, places.vehicle.lon_deg,
+            (places.home.lat_deg, places.home.lon_deg, places.home.alt_amsl_m),
+            places.rally_points, limit_km=float(v.get("RALLY_LIMIT_KM", 0.3)),
+            include_home=round(v.get("RALLY_INCL_HOME", 1)) != 0)
+        if dest.rally_index is not None:
+            notes.append(
+                f"WARNING: ArduCopter's RTL goes to {dest.reason}, not home (AP_Rally): this "
+                "plan is to home and rtlctl does not plan ArduCopter rally returns yet; expect "
+                "a different path, altitude and landing place")
     speeds = Speeds(climb_m_s=params.climb_speed_m_s, cruise_m_s=params.return_speed_m_s,
                     descent_m_s=params.descent_speed_m_s, land_m_s=params.land_speed_m_s)
     return PlanReport(start=start, facts=facts, rule_choice=choice, plan=plan,

@@ -35,6 +35,7 @@ ARDUPILOT_NEUTRAL: dict[str, tuple[NativeParam, ...]] = {
 PLAN_PARAM_NAMES: tuple[str, ...] = (
     *ArduCopterParams.NAMES_4_6, *ArduCopterParams.NAMES_4_7,
     "FENCE_ENABLE", "FENCE_TYPE", "FENCE_ALT_MAX", "FENCE_MARGIN",
+    "RALLY_LIMIT_KM", "RALLY_INCL_HOME",
 )
 
 
