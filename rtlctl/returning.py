@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from rtlctl import dashboard
+from rtlctl.autopilots import Command, require
 from rtlctl.errors import ExitCode, LinkLostError, RefusedError, RtlctlError, UsageError
 from rtlctl.fallback import OffboardReturn
 from rtlctl.fallback.setup import fallback_warnings, params_source
@@ -124,8 +125,7 @@ def start_of(snap: Snapshot) -> Start:
 
 def vehicle_label(facts: VehicleFacts, sysid: int | None = None) -> str:
     parts = [_AIRFRAME_LABEL.get(facts.airframe.value, facts.airframe.value)]
-    release = facts.release_text
-    parts.append(f"{facts.autopilot} {release}" if release else facts.autopilot)
+    parts.append(facts.label)
     if sysid is not None:
         parts.append(f"system {sysid}")
     return " · ".join(parts)
@@ -281,6 +281,7 @@ async def run_return(
     """Everything after connecting. Returns the exit code; raises RtlctlError for refusals."""
     printer = Printer(req.as_json)
     info = await vehicle.info()
+    require(info, Command.FALLBACK if req.fallback is FallbackChoice.FORCE else Command.RETURN)
     await vehicle.wait_for_telemetry(min(req.timeout_s, TELEMETRY_WAIT_S))
     snap: Snapshot = vehicle.snapshot()
     why = return_refusal(snap)
@@ -338,6 +339,7 @@ async def run_return(
                 use_fallback = reason != ""
             values, report, native = await planned()
             if use_fallback:
+                require(info, Command.FALLBACK)
                 plan = report.fallback_plan
                 ctx = dashboard.Context(
                     plan,
@@ -353,7 +355,7 @@ async def run_return(
                         f"the fallback flies to {plan.destination.label}, where PX4's Return "
                         f"would go: {plan.destination.reason}"
                     )
-                warnings = fallback_warnings(values)
+                warnings = fallback_warnings(values, plan.rule)
                 for warning in warnings:
                     printer.note(warning)
                 fallback = make_fallback(
@@ -484,6 +486,7 @@ async def run_watch(req: ReturnRequest, vehicle: Any, *, output: Output | None =
     subscribed first, so the autopilot's first RTL message is not missed)."""
     printer = Printer(req.as_json)
     info = await vehicle.info()
+    require(info, Command.WATCH)
     await vehicle.wait_for_telemetry(min(req.timeout_s, TELEMETRY_WAIT_S))
     with interrupt_event() as stop:
         feed = await TextFeed.open(vehicle)

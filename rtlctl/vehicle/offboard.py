@@ -30,6 +30,7 @@ from mavsdk.plugins.mavlink_direct import MavlinkDirect
 from mavsdk.plugins.offboard import Offboard, OffboardError, PositionGlobalYaw
 
 from rtlctl.errors import LinkLostError, RefusedError
+from rtlctl.mavmodes import flight_mode_for
 from rtlctl.snapshot import FlightMode
 from rtlctl.vehicle._threads import call_blocking
 from rtlctl.vehicle.decode import MAV_AUTOPILOT_PX4, px4_flight_mode
@@ -256,12 +257,18 @@ class OffboardLink:
     def _on_heartbeat(self, msg: Any, _user: Any = None) -> None:
         try:
             fields = self._fields(msg)
-            if fields is None or int(fields.get("autopilot", 0)) != MAV_AUTOPILOT_PX4:
+            if fields is None:
+                return
+            autopilot = int(fields.get("autopilot", 0))
+            custom = int(fields.get("custom_mode", 0))
+            decoded = (px4_flight_mode(custom) if autopilot == MAV_AUTOPILOT_PX4
+                       else flight_mode_for(autopilot, custom))
+            if decoded is None:
                 return
             now = time.monotonic()
             previous = self._last_hb_wall
             self._last_hb_wall = now
-            mode = px4_flight_mode(int(fields.get("custom_mode", 0)))
+            mode = decoded
             self.armed = bool(int(fields.get("base_mode", 0)) & 128)
             self.mode = mode
             allowed = self._allowed

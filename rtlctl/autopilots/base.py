@@ -1,0 +1,103 @@
+"""What every autopilot family rtlctl talks to must say about itself (pure, no I/O).
+
+Code elsewhere asks the vehicle's `Autopilot` object ("which integer encoding?", "may I run
+`return` here?", "what is RTL called?") instead of testing "is this PX4?", so a second family is
+one module, and a command the family cannot do right is refused in one place — before anything is
+sent — instead of half-working (the ArduCopter that was told "nothing was written", exit 0, while
+its return altitude stayed 15 m).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from enum import StrEnum
+
+from rtlctl.params.catalogue import Catalogue
+from rtlctl.returnlogic import Rule
+from rtlctl.snapshot import FlightMode
+
+
+class Command(StrEnum):
+    """The vehicle commands, as the user types them (and the fallback, which flies)."""
+
+    STATUS = "status"
+    SET_PARAMS = "set-params"
+    GET_PARAMS = "get-params"
+    DIFF = "diff"
+    PLAN = "plan"
+    RETURN = "return"
+    WATCH = "watch"
+    CHECK = "check"
+    FALLBACK = "fallback"
+
+
+class IntEncoding(StrEnum):
+    """How an integer parameter travels in PARAM_SET/PARAM_VALUE's float field."""
+
+    BYTEWISE = "bytewise"  # PX4: the int32's bits reinterpreted as a float32
+    C_CAST = "c-cast"  # ArduPilot: (float)value — exact only up to 2^24
+
+
+@dataclass(frozen=True)
+class NativeParam:
+    """One autopilot's parameter for a neutral key; `scale` native units per neutral unit."""
+
+    name: str
+    scale: int = 1
+    unit: str = ""
+
+
+@dataclass(frozen=True)
+class Autopilot:
+    """One autopilot family as rtlctl supports it."""
+
+    family: str  # "PX4", "ArduPilot": the name users and JSON see
+    mav_autopilot: int  # HEARTBEAT.autopilot
+    encoding: IntEncoding
+    # vehicle type (mc|fw|vtol|other) → the commands rtlctl does right on it; a type missing
+    # here is not supported at all (only `status`, which reads and changes nothing)
+    supported: Mapping[str, frozenset[Command]]
+    catalogue: Catalogue
+    # neutral profile key → this family's parameters for it, preferred first (the first the
+    # vehicle's release has is used); a key missing here has no equivalent on this family
+    neutral: Mapping[str, tuple[NativeParam, ...]]
+    # the return rule a release of this family flies (AUTOPILOT_VERSION.flight_sw_version →
+    # Rule); None when rtlctl cannot tell
+    rule_for: Callable[[int], Rule | None] = lambda _version: None
+    # the parameters a plan of this family's rule reads (its own names)
+    plan_param_names: tuple[str, ...] = ()
+    # HEARTBEAT.custom_mode → rtlctl's FlightMode; None: decoded elsewhere (PX4's main/sub)
+    flight_mode: Callable[[int], FlightMode] | None = None
+    # message id → Hz to request with SET_MESSAGE_INTERVAL after connecting: an autopilot that
+    # streams nothing until asked (ArduPilot) needs it; PX4 streams on its own (empty)
+    stream_rates_hz: Mapping[int, float] = field(default_factory=dict)
+    # HEARTBEAT.custom_mode of its Return; its own name for the mode numbers
+    return_custom_mode: int | None = None
+    mode_names: Mapping[int, str] = field(default_factory=dict)
+    # custom_mode for "hold here" and for "the pilot flies, position held" when MAVSDK's own
+    # calls would be wrong (ArduPilot: hold() sends BRAKE, after which arming is refused until
+    # GUIDED); None: MAVSDK's hold() and PX4's Position mode
+    hold_custom_mode: int | None = None
+    hold_mode_name: str = "Hold"
+    # the parameter every build with Return has (any one of them); and how setpoints are flown
+    return_param_names: tuple[str, ...] = ()
+    setpoints_basis: str = ""
+    firmware_names: Mapping[str, str] = field(default_factory=dict)  # "mc" → "ArduCopter"
+    return_mode_name: str = "Return"
+
+    def firmware(self, vehicle_type: str) -> str:
+        """The firmware's own name for this vehicle: "PX4", "ArduCopter", "ArduPlane"."""
+        return self.firmware_names.get(vehicle_type, self.family)
+
+    def label(self, vehicle_type: str, release: str | None) -> str:
+        name = self.firmware(vehicle_type)
+        return f"{name} {release}" if release else f"{name} (release unknown)"
+
+    def supports(self, vehicle_type: str, command: Command) -> bool:
+        if command is Command.STATUS:
+            return True
+        return command in self.supported.get(vehicle_type, frozenset())
+
+
+ALL_COMMANDS = frozenset(Command)
