@@ -19,6 +19,11 @@ The judging (`judge_write` and its helpers), the round-trip estimator (`RttEstim
 (rtlctl.paramcodec: PX4 packs INT32 bytewise into the float field, px4-reference.md §3). A value
 the raw messages cannot carry (an INT32 whose bit pattern is a NaN/inf float, as negative ones
 are), and every value when mavlink_direct is unusable, goes through the typed param plugin.
+
+ArduPilot C-casts every integer (INT8/INT16/INT32) into the float (paramcodec.C_CAST): a
+PX4-style bytewise 2000 would set RTL_ALT to 0 there, so the encoding is the vehicle's, never a
+guess; its narrower integers arrive with their own MAV_PARAM_TYPE and keep their width
+(`WireValue.int_bits`), and an integer a float32 cannot hold exactly is never sent.
 """
 
 from __future__ import annotations
@@ -32,7 +37,7 @@ from dataclasses import dataclass, field
 from enum import Enum
 
 from rtlctl.errors import RtlctlError
-from rtlctl.paramcodec import PX4_BYTEWISE, ParamEncoding, ParamType, to_float32
+from rtlctl.paramcodec import PX4_BYTEWISE, Bytewise, ParamEncoding, ParamType, to_float32
 from rtlctl.params.upload import WireValue, WriteResult
 from rtlctl.vehicle import ParamValue, Vehicle
 from rtlctl.vehicle.param_batch import ParamMessages, RawParamValue
@@ -50,12 +55,21 @@ MAX_CONTRADICTIONS = 8
 _TYPED_ALLOWANCE = 4
 # Every PX4 has it; read to put a batch in step when no parameter seen so far is free to.
 _SYNC_FALLBACK = "MAV_SYS_ID"
+# MAV_PARAM_TYPE of the integer widths ArduPilot has (UINT8 1, INT8 2, UINT16 3, INT16 4, …)
+_INT_BITS = {1: 8, 2: 8, 3: 16, 4: 16, 5: 32, 6: 32}
+_MAV_INT_TYPE = {8: 2, 16: 4, 32: 6}
 
 
 def decode_param_value(value: RawParamValue,
                        encoding: ParamEncoding = PX4_BYTEWISE) -> WireValue | None:
     """A PARAM_VALUE → WireValue; None if it cannot be decoded exactly."""
     ptype = ParamType.from_mav_type(value.mav_type)
+    if ptype is None and not isinstance(encoding, Bytewise) and value.mav_type in _INT_BITS:
+        if not math.isfinite(value.raw) or value.raw != int(value.raw):
+            return None
+        return WireValue(value.name, ParamType.INT32,
+                         int(encoding.decode(value.raw, ParamType.INT32)),
+                         _INT_BITS[value.mav_type])  # C-cast INT8/INT16/UINT*
     if ptype is None:
         return None  # PX4 uses only INT32 and REAL32
     if ptype is ParamType.INT32:
@@ -191,6 +205,7 @@ class Ledger:
     progress: int = 0  # the vehicle has handled every request up to this one
     batch: frozenset[str] = frozenset()
     owner: object = None  # the one BatchParams that counts arrivals (each sees every answer)
+    sync_fallback: str = _SYNC_FALLBACK  # a name every vehicle of this family has
 
     def sent(self, name: str, count: int = 1) -> None:
         queue = self.waiting.get(name)
@@ -223,7 +238,7 @@ class Ledger:
         """A name the vehicle answers for with nothing waiting from before the batch: a read of
         it, sent first, puts the batch in step as soon as it is answered."""
         start = self.batch_start or 0
-        for name in [*sorted(self.answered), _SYNC_FALLBACK]:
+        for name in [*sorted(self.answered), self.sync_fallback]:
             queue = self.waiting.get(name)
             if name not in self.batch and not (queue and queue[0] < start):
                 return name  # (the fallback, unanswered, keeps a queue and is not tried again)
@@ -292,7 +307,7 @@ class BatchParams:
     manager (or call close()) so the PARAM_VALUE subscription is released before disconnect."""
 
     def __init__(self, vehicle: Vehicle, *, encoding: ParamEncoding = PX4_BYTEWISE,
-                 use_direct: bool = True) -> None:
+                 use_direct: bool = True, sync_name: str = _SYNC_FALLBACK) -> None:
         self._vehicle = vehicle
         self._encoding = encoding
         self._loop = asyncio.get_running_loop()
@@ -301,6 +316,7 @@ class BatchParams:
         self._stats = _STATS.setdefault(vehicle, RttEstimator())
         self._ledger = _LEDGERS.setdefault(vehicle, Ledger())
         self._ledger.owner = self
+        self._ledger.sync_fallback = sync_name
         self._listener: Callable[[WireValue, int, float], bool] | None = None
         self._waiter: asyncio.Future[None] | None = None
         self._messages = ParamMessages.open(vehicle, self._on_values) if use_direct else None
@@ -368,8 +384,13 @@ class BatchParams:
 
     def _send_write(self, want: WireValue) -> bool:
         raw = self._encoding.encode(want.value, want.type)
+        mav_type = want.type.mav_type
+        if want.type is ParamType.INT32 and not isinstance(self._encoding, Bytewise):
+            if to_float32(raw) != int(want.value):
+                return False  # beyond 2^24 a float32 is not exact (validation refuses it)
+            mav_type = _MAV_INT_TYPE.get(want.int_bits, mav_type)  # ignored by ArduPilot
         if self._messages is None or not self._messages.send_write(
-                want.name, raw, want.type.mav_type):
+                want.name, raw, mav_type):
             return False  # e.g. a bytewise INT32 whose bits are a NaN: not expressible in JSON
         self._ledger.sent(want.name)
         return True

@@ -21,7 +21,7 @@ if TYPE_CHECKING:
 HELP = (
     "commands: sticks | cut-link SECONDS | battery-critical | battery PERCENT | "
     "gps FIX SATS HDOP | refuse-next-param [NAME] | lie-next-param [NAME] [STORED] | "
-    "clear-home | state | param NAME [VALUE] | stats | help | " + MISSION_HELP
+    "clear-home | no-land | state | param NAME [VALUE] | stats | help | " + MISSION_HELP
 )
 
 
@@ -74,6 +74,9 @@ def run_control(sim: Simulator, line: str) -> str:
             name = args[0] if args else None
             sim.params.refuse_next(name)
             return f"ok refuse-next-param {name or 'any'}"
+        if cmd == "no-land":
+            ap.land_available = False  # a firmware without Land: NAV_LAND / AUTO.LAND refused
+            return "ok no-land"
         if cmd == "lie-next-param":
             lie = getattr(sim.params, "lie_next", None)
             if lie is None:
