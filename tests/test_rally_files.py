@@ -164,6 +164,7 @@ class FakeIO:
         self.fail_uploads: list[Exception] = []
         self.fail_downloads: list[Exception] = []
         self.corrupt = 0
+        self.drop = 0  # uploads that "succeed" but never reach the store
         self.uploads = 0
 
     async def download(self) -> tuple[RallyPoint, ...]:
@@ -175,6 +176,9 @@ class FakeIO:
         self.uploads += 1
         if self.fail_uploads:
             raise self.fail_uploads.pop(0)
+        if self.drop:
+            self.drop -= 1
+            return
         pts = list(points)
         if self.corrupt and pts:
             self.corrupt -= 1
@@ -243,3 +247,13 @@ def test_busy_is_retried_denied_is_not() -> None:
     io = FakeIO(OLD)
     io.fail_uploads = [RefusedError("no")]
     assert _run(io) is Result.REFUSED
+
+
+def test_an_upload_that_never_took_effect_is_sent_again() -> None:
+    io = FakeIO(OLD)
+    io.drop = 1  # acked, but the vehicle still has exactly its previous list
+    assert _run(io) is Result.APPLIED and io.uploads == 2 and io.stored == NEW
+    io = FakeIO(OLD)
+    io.drop = 2  # twice: give up, nothing changed on the vehicle
+    report = asyncio.run(execute(io, NEW, OLD))
+    assert report.result is Result.ROLLED_BACK and io.stored == OLD

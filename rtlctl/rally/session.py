@@ -61,12 +61,12 @@ class VehicleRallyIO:
             except vmission.MissionLinkLostError:
                 if deadline - time.monotonic() < RETRY_MIN_LEFT_S:
                     raise
+                if before_retry is not None:  # only after MAVSDK really ran the transfer
+                    await before_retry()
             except vmission.MissionRefusedError as exc:
                 if exc.result != "BUSY" or deadline - time.monotonic() < RETRY_MIN_LEFT_S:
                     raise
                 await asyncio.sleep(0.5)  # MAVSDK still finishing an abandoned transfer
-            if before_retry is not None:
-                await before_retry()
             self.retries += 1
 
     async def download(self) -> tuple[RallyPoint, ...]:

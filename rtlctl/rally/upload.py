@@ -137,13 +137,22 @@ async def execute(
         why = f"the vehicle refused the upload ({exc.message}) and its list changed"
         return await _restore(io, previous, why, report)
 
-    try:
-        stored = await io.download()
-    except (LinkLostError, RefusedError) as exc:
-        return report(Result.LINK_LOST, (
-            f"the vehicle acknowledged {len(requested)} rally point(s) but reading them back "
-            f"failed ({exc.message}); they are most likely stored, unverified: run `rtlctl "
-            "rally get` once the link is back"), None)
+    for attempt in range(2):
+        try:
+            stored = await io.download()
+        except (LinkLostError, RefusedError) as exc:
+            return report(Result.LINK_LOST, (
+                f"the vehicle acknowledged {len(requested)} rally point(s) but reading them "
+                f"back failed ({exc.message}); they are most likely stored, unverified: run "
+                "`rtlctl rally get` once the link is back"), None)
+        if attempt or mismatch(requested, stored) is None or mismatch(previous, stored):
+            break
+        # Exactly the previous list: this upload never took effect on the vehicle (an ack PX4
+        # repeated for an earlier upload was taken for it). Nothing changed, so once more.
+        try:
+            await upload_retrying_busy(io, requested)
+        except (LinkLostError, RefusedError):
+            break
     differs = mismatch(requested, stored)
     if differs is None:
         return report(Result.APPLIED, f"wrote and verified {len(requested)} rally point(s)",
