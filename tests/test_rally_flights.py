@@ -79,7 +79,10 @@ def test_two_rally_points_returns_to_the_closer_one(sim_factory, vehicle: str) -
     assert proc.returncode == 0, proc.stderr
     summary = summary_of(proc.stdout)
     assert summary["destination"] == "rally point 2"
-    assert summary["cruise_alt_m"] + 20 == pytest.approx(planned, abs=1.0)  # median in RETURN
+    # the median altitude in RETURN; a plane's is sampled over UDP while it may still be
+    # climbing on a loaded machine: PX4's own NAV_FW_ALT_RAD (the in-process flight: 1 m)
+    tolerance = 1.0 if vehicle != "fw" else 10.0
+    assert summary["cruise_alt_m"] + 20 == pytest.approx(planned, abs=tolerance)
     acc = sim.param("NAV_ACC_RAD")
     if vehicle == "fw":
         radius = sim.param("RTL_LOITER_RAD")

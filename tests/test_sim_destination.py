@@ -98,7 +98,7 @@ def test_mc_lands_at_the_closer_rally_point_at_the_planned_altitude(release: str
 
 
 def test_fw_loiters_over_the_closer_rally_point() -> None:
-    ap, handler, _ = _vehicle("fw", "1.16", (900.0, 0.0, 90.0), RTL_TYPE=0)
+    ap, handler, _ = _vehicle("fw", "1.16", (1500.0, 0.0, 90.0), RTL_TYPE=0)
     ap.missions.set_rally((rally_at(ap, 500, 0, up_m=10.0), rally_at(ap, -800, 0)))
     radius = float(ap.params.get("RTL_LOITER_RAD"))
 
@@ -106,8 +106,13 @@ def test_fw_loiters_over_the_closer_rally_point() -> None:
         return a.ret.phase is Phase.CIRCLING and a.sim_time - a.ret.phase_started_s > 120
 
     track = fly(ap, handler, circled, max_s=900)
-    dest = ap.ret.px4_destination
+    dest, plan = ap.ret.px4_destination, ap.ret.plan
     assert dest is not None and (dest.kind, dest.index) == (DestinationKind.RALLY, 0)
+    # RTL_RETURN_ALT 100 (the SIH plane's) above a rally point 10 m up: 110 m above home
+    assert plan is not None and plan.return_alt_m + plan.destination_up_m == pytest.approx(110)
+    cruise = [up for *_, up, ph in track if ph is Phase.RETURN]
+    tail = cruise[3 * len(cruise) // 4 :]  # once the climb (done on the way) has settled
+    assert tail and all(abs(up - 110.0) <= 1.0 for up in tail)
     # The centre of the last full circle: the mean of a minute of track (one lap ≈ 36 s).
     lap = [(n, e) for t, n, e, _u, ph in track if ph is Phase.CIRCLING][-int(72 / 0.05) :]
     cn = sum(n for n, _ in lap) / len(lap)
