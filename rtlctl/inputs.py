@@ -121,18 +121,6 @@ def number_option(
     return callback
 
 
-def parse_triple(text: str, what: str, limit: float = MAX_DISTANCE_M) -> tuple[float, float, float]:
-    """'150,0,20' → three finite floats, each within ±limit; UsageError naming the option."""
-    parts = [p.strip() for p in text.split(",")]
-    numbers = [decimal(p) for p in parts] if len(parts) == 3 else []
-    if len(numbers) != 3 or any(n is None for n in numbers):
-        raise UsageError(f"{what} {text!r}: expected three comma-separated numbers, e.g. 150,0,20")
-    a, b, c = (float(n) for n in numbers if n is not None)
-    for n in (a, b, c):
-        check_bounds(n, what, -limit, limit)
-    return a, b, c
-
-
 # ---------------------------------------------------------------- files
 
 

@@ -45,7 +45,7 @@ def ensure_writable(path: str | Path, what: str, example: str) -> None:
     if st is not None:
         if stat.S_ISDIR(st.st_mode):
             raise UsageError(
-                f"{what} {name} is a directory (a folder); give a file name such as {example}"
+                f"{what} {name} is a folder (a directory); give a file name such as {example}"
             )
         if not stat.S_ISREG(st.st_mode):
             raise UsageError(
@@ -66,7 +66,8 @@ def ensure_writable(path: str | Path, what: str, example: str) -> None:
         os.close(fd)
     except OSError as exc:
         raise UsageError(
-            f"{what} {name}: cannot write in folder {folder} ({_problem(exc)}); give another path"
+            f"{what} {name}: cannot write it, folder {folder} is not writable ({_problem(exc)}); "
+            "give another path"
         ) from None
     finally:
         if probe is not None:

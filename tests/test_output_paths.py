@@ -51,7 +51,7 @@ def _assert_exit2_nothing_sent(sim: SimProcess, args: list[str], needle: str) ->
 def test_return_record_into_a_folder_sends_nothing(hover: SimProcess, tmp_path: Path) -> None:
     (tmp_path / "d.csv").mkdir()
     _assert_exit2_nothing_sent(
-        hover, ["return", "--watch", "--yes", "--record", str(tmp_path / "d.csv")], "is a directory"
+        hover, ["return", "--watch", "--yes", "--record", str(tmp_path / "d.csv")], "is a folder"
     )
     assert hover.state()["mode"] != "AUTO.RTL"
 
