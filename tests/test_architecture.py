@@ -52,6 +52,7 @@ _VEHICLE_MAY_IMPORT = (
     "rtlctl.waypoints",
     "rtlctl.paramcodec",
     "rtlctl.inputs",
+    "rtlctl.mavmodes",
 )
 
 

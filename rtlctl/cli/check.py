@@ -69,6 +69,7 @@ def check_command(
         cl = load_checklist(checklist)  # a bad file stops here, before connecting (exit 2)
         if junit is not None:
             check_writable(junit)
+        from rtlctl.autopilots import Command, describe, require
         from rtlctl.gather import VehicleProbe
         from rtlctl.vehicle import connect as connect_vehicle
 
@@ -82,10 +83,10 @@ def check_command(
         )
         async with connect_vehicle(connect, timeout) as vehicle:
             info = await vehicle.info()
+            require(info, Command.CHECK)
             await vehicle.wait_for_telemetry(timeout_s=min(timeout, TELEMETRY_WARMUP_S))
             if not as_json:
-                release = info.release or "release unknown"
-                echo_lines([f"{cl.name} — {info.autopilot} {release}, {info.vehicle_type}"])
+                echo_lines([f"{cl.name} — {describe(info)}, {info.vehicle_type}"])
             report = await run_checklist(cl, VehicleProbe(vehicle, info, timeout), options)
         finish(report, as_json, junit)
         return 0 if report.passed else 1

@@ -62,7 +62,7 @@ def offline_places(
     home = parse_home(home_text) if home_text else None
     if home is None:
         for path in (p for p in (rally, mission) if p is not None and p.endswith(".plan")):
-            planned = read_rally_file_home(path)
+            planned = planned_home_of(path)
             if planned is not None:
                 home = planned
                 break
@@ -94,7 +94,7 @@ def offline_places(
     )
 
 
-def read_rally_file_home(path: str) -> tuple[float, float, float] | None:
+def planned_home_of(path: str) -> tuple[float, float, float] | None:
     """A QGC .plan's mission.plannedHomePosition, if it has one."""
     import json as _json
     from pathlib import Path
@@ -144,6 +144,7 @@ def offline_report(
 async def online_report(
     url: str, timeout_s: float, rule: Rule | None, profile: str | None
 ) -> PlanReport:
+    from rtlctl.autopilots import Command, require
     from rtlctl.gather import facts_from_info, read_plan_params, read_stored_places
     from rtlctl.params.formats import profile_values
     from rtlctl.planning import rtl_type_of
@@ -152,6 +153,7 @@ async def online_report(
     values = profile_values(profile)[0] if profile else None
     async with connect(url, timeout_s) as vehicle:
         info = await vehicle.info()
+        require(info, Command.PLAN)
         await vehicle.wait_for_telemetry(timeout_s=min(timeout_s, 3.0))
         params = await read_plan_params(vehicle, info, timeout_s)
         stored = await read_stored_places(vehicle, rtl_type_of(params), timeout_s)

@@ -23,6 +23,7 @@ from mavsdk.plugins.info import Info, InfoError
 from mavsdk.plugins.param import Param
 
 from rtlctl.errors import NoVehicleError, RefusedError, UsageError
+from rtlctl.mavmodes import hold_mode_for
 from rtlctl.paramcodec import ParamType
 from rtlctl.snapshot import FlightMode, Snapshot
 from rtlctl.vehicle import actions, logsink
@@ -164,7 +165,17 @@ class Vehicle:
     async def return_to_launch(self) -> None:
         await actions.run_action(self._action, "Return", "return_to_launch")
 
+    def _hold_mode(self) -> tuple[str, int] | None:
+        hb = self._telemetry.heartbeat
+        return hold_mode_for(hb.autopilot) if hb is not None else None
+
     async def hold(self) -> None:
+        """Hold position. On ArduCopter that is LOITER: MAVSDK's hold() sends BRAKE there, after
+        which arming is refused until GUIDED (ardupilot-reference.md)."""
+        own = self._hold_mode()
+        if own is not None:
+            await actions.set_custom_mode(self._telemetry.direct, self.sysid, *own)
+            return
         await actions.run_action(self._action, "Hold", "hold")
 
     async def land(self) -> None:
@@ -219,6 +230,10 @@ class Vehicle:
         await actions.set_mode(self._telemetry.direct, self.sysid, mode)
 
     async def set_position_mode(self) -> None:
+        """The pilot's position-holding mode: PX4's Position, ArduCopter's LOITER."""
+        if self._hold_mode() is not None:
+            await self.hold()
+            return
         await self.set_mode(FlightMode.POSCTL)
 
     # -- parameters ---------------------------------------------------------------------------
