@@ -32,3 +32,22 @@ JsonOpt = Annotated[
 YesOpt = Annotated[
     bool, typer.Option("--yes", "-y", help="Do not ask for confirmation (needed without a TTY).")
 ]
+SysidOpt = Annotated[
+    list[int] | None,
+    typer.Option(
+        "--sysid",
+        metavar="N",
+        help=(
+            "Work on the vehicle with MAVLink system id N when several answer on the link; "
+            "repeat for several (commands that take --all). Without --sysid/--all, one vehicle "
+            "is used as is and several are an error listing the ids that answered (exit 2)."
+        ),
+    ),
+]
+AllOpt = Annotated[
+    bool,
+    typer.Option(
+        "--all",
+        help="Work on every vehicle that answers on the link (rtlctl listens 1 s for them).",
+    ),
+]

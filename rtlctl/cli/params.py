@@ -13,7 +13,15 @@ from rich.console import Console
 from rich.table import Table
 
 from rtlctl.cli import app
-from rtlctl.cli.options import DEFAULT_CONNECT, ConnectOpt, JsonOpt, TimeoutOpt, YesOpt
+from rtlctl.cli.options import (
+    DEFAULT_CONNECT,
+    AllOpt,
+    ConnectOpt,
+    JsonOpt,
+    SysidOpt,
+    TimeoutOpt,
+    YesOpt,
+)
 from rtlctl.cli.runner import run_command
 from rtlctl.errors import ExitCode, RtlctlError, UsageError
 from rtlctl.params.formats import FORMATS, ExportRow, Format, dump, write_atomically
@@ -29,6 +37,7 @@ from rtlctl.params.session import (
 )
 from rtlctl.params.upload import Outcome, Plan, UploadReport
 from rtlctl.params.validate import format_value
+from rtlctl.selection import Selection, is_fleet
 from rtlctl.vehicle import VehicleInfo
 
 SCHEMA_VERSION = 1
@@ -149,8 +158,14 @@ def set_params(
     json_out: JsonOpt = False,
     connect: ConnectOpt = DEFAULT_CONNECT,
     timeout: TimeoutOpt = 10.0,
+    sysid: SysidOpt = None,
+    all_vehicles: AllOpt = False,
 ) -> None:
     """Validate, upload and read back Return parameters, all or nothing.
+
+    With --all (or several --sysid) every selected vehicle gets the same profile, all at once,
+    each all or nothing on its own; the report names each vehicle's result and the exit code
+    is 0 only when every vehicle applied, else the most serious vehicle's code.
 
     Exit codes: 0 written and verified (or nothing to change), 2 bad input (nothing sent),
     3 no vehicle, 4 refused/cancelled (every value as it was), 7 link lost (report says which
@@ -182,6 +197,11 @@ def set_params(
                     "stdin is not a terminal, so set-params cannot ask for confirmation; pass "
                     "--yes to write without asking (or --dry-run to only show the change)"
                 )
+            req.selection = Selection.of(sysid, all_vehicles)
+            if is_fleet(req.selection):
+                from rtlctl.cli.params_fleet import set_params_fleet
+
+                return await set_params_fleet(req, yes=yes, json_out=json_out)
             report = await run_set_params(
                 req, ctx, _confirm_with_table(confirm, out, err, shown, quiet=json_out and yes))
         except RtlctlError as exc:
@@ -252,6 +272,9 @@ def get_params(
                          "Default from the -o extension, else yaml.")] = None,
     connect: ConnectOpt = DEFAULT_CONNECT,
     timeout: TimeoutOpt = 10.0,
+    sysid: Annotated[int | None, typer.Option(
+        "--sysid", metavar="N", help="The vehicle with MAVLink system id N, when several "
+        "answer (here --all means every parameter, so one vehicle at a time).")] = None,
 ) -> None:
     """Read the Return parameters: name, value, unit, default, what it does. The exported file
     round-trips through `rtlctl set-params`.
@@ -268,7 +291,8 @@ def get_params(
             directory = os.path.dirname(output) or "."
             if not os.path.isdir(directory):
                 raise UsageError(f"-o {output}: directory {directory} does not exist")
-        info, rows, missing = await run_get_params(connect, timeout, all_params)
+        selection = Selection.of([sysid] if sysid is not None else ())
+        info, rows, missing = await run_get_params(connect, timeout, all_params, selection)
         if file_format is not None:
             text = dump(file_format, [ExportRow(r.name, r.type, r.value, r.unit, r.description)
                                       for r in rows],
@@ -317,12 +341,15 @@ def diff(
     json_out: JsonOpt = False,
     connect: ConnectOpt = DEFAULT_CONNECT,
     timeout: TimeoutOpt = 10.0,
+    sysid: SysidOpt = None,
+    all_vehicles: AllOpt = False,
 ) -> None:
     """What differs between the vehicle and PROFILE. Exit 1 if anything differs, 0 if not
     (a parameter the autopilot lacks is reported as missing with a warning, not a difference)."""
 
     async def body() -> int:
-        info, rows, warnings = await run_diff(profile, connect, timeout)
+        selection = Selection.of(sysid, all_vehicles)
+        info, rows, warnings = await run_diff(profile, connect, timeout, selection)
         code = exit_code_for_diff(rows)
         if json_out:
             _print_json({"schema": SCHEMA_VERSION, "command": "diff",

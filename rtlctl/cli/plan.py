@@ -9,7 +9,14 @@ from typing import Annotated
 import typer
 
 from rtlctl.cli import app
-from rtlctl.cli.options import DEFAULT_CONNECT, ConnectOpt, JsonOpt, TimeoutOpt
+from rtlctl.cli.options import (
+    DEFAULT_CONNECT,
+    AllOpt,
+    ConnectOpt,
+    JsonOpt,
+    SysidOpt,
+    TimeoutOpt,
+)
 from rtlctl.cli.runner import echo_lines, run_command
 from rtlctl.errors import UsageError
 from rtlctl.planning import (
@@ -24,6 +31,7 @@ from rtlctl.planning import (
 )
 from rtlctl.planview import render
 from rtlctl.returnlogic import Airframe, Rule
+from rtlctl.selection import Selection
 
 
 def profile_values(path: str) -> tuple[dict[str, float], str | None]:
@@ -60,13 +68,17 @@ def offline_report(
 
 
 async def online_report(
-    url: str, timeout_s: float, rule: Rule | None, profile: str | None
+    url: str,
+    timeout_s: float,
+    rule: Rule | None,
+    profile: str | None,
+    selection: Selection | None = None,
 ) -> PlanReport:
     from rtlctl.gather import facts_from_info, read_plan_params
     from rtlctl.vehicle import connect
 
     values = profile_values(profile)[0] if profile else None
-    async with connect(url, timeout_s) as vehicle:
+    async with connect(url, timeout_s, selection) as vehicle:
         info = await vehicle.info()
         await vehicle.wait_for_telemetry(timeout_s=min(timeout_s, 3.0))
         params = await read_plan_params(vehicle, info, timeout_s)
@@ -121,6 +133,8 @@ def plan_command(
     connect: ConnectOpt = DEFAULT_CONNECT,
     timeout: TimeoutOpt = 10.0,
     as_json: JsonOpt = False,
+    sysid: SysidOpt = None,
+    all_vehicles: AllOpt = False,
 ) -> None:
     """The return the vehicle would fly if Return started now: altitude and rule, phases, time.
 
@@ -148,7 +162,8 @@ def plan_command(
                     "--vehicle/--in-fw are for offline plans; add --from N,E,UP (online, the "
                     "vehicle says what it is)"
                 )
-            report = await online_report(connect, timeout, chosen, profile)
+            selection = Selection.of(sysid, all_vehicles)
+            report = await online_report(connect, timeout, chosen, profile, selection)
         else:
             report = offline_report(from_, chosen, profile, vehicle, in_fw)
         show(report, as_json, fallback)

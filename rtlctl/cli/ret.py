@@ -10,11 +10,12 @@ from typing import Annotated
 import typer
 
 from rtlctl.cli import app
-from rtlctl.cli.options import DEFAULT_CONNECT, ConnectOpt, JsonOpt, YesOpt
+from rtlctl.cli.options import DEFAULT_CONNECT, AllOpt, ConnectOpt, JsonOpt, SysidOpt, YesOpt
 from rtlctl.cli.runner import run_command
 from rtlctl.errors import RtlctlError
 from rtlctl.planning import RULE_NAMES, parse_rule
 from rtlctl.returning import ReturnRequest, check_request, parse_fallback, run_return, run_watch
+from rtlctl.selection import Selection
 
 WatchTimeoutOpt = Annotated[
     float,
@@ -70,6 +71,8 @@ def return_cmd(
     json_out: JsonOpt = False,
     yes: YesOpt = False,
     connect: ConnectOpt = DEFAULT_CONNECT,
+    sysid: SysidOpt = None,
+    all_vehicles: AllOpt = False,
 ) -> None:
     """Trigger Return (after checking the vehicle can fly it) and optionally watch it live.
 
@@ -96,7 +99,8 @@ def return_cmd(
                 yes=yes,
             )
             check_request(req, sys.stdin.isatty())
-            async with connect_vehicle(connect, timeout) as vehicle:
+            selection = Selection.of(sysid, all_vehicles)
+            async with connect_vehicle(connect, timeout, selection) as vehicle:
                 return await run_return(req, vehicle)
         except RtlctlError as exc:
             _json_error(json_out, exc)
@@ -112,6 +116,8 @@ def watch_cmd(
     record: RecordOpt = None,
     json_out: JsonOpt = False,
     connect: ConnectOpt = DEFAULT_CONNECT,
+    sysid: SysidOpt = None,
+    all_vehicles: AllOpt = False,
 ) -> None:
     """Attach to a flight: follow a return under way, or wait for one to start, to its end.
 
@@ -131,7 +137,8 @@ def watch_cmd(
                 yes=True,
             )
             check_request(req, True)
-            async with connect_vehicle(connect, timeout) as vehicle:
+            selection = Selection.of(sysid, all_vehicles)
+            async with connect_vehicle(connect, timeout, selection) as vehicle:
                 return await run_watch(req, vehicle)
         except RtlctlError as exc:
             _json_error(json_out, exc)

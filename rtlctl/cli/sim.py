@@ -6,7 +6,7 @@ import signal
 import sys
 import threading
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -14,10 +14,7 @@ from rtlctl.cli import app
 from rtlctl.errors import ExitCode
 
 
-def _stdin_loop(sim: object, done: threading.Event) -> None:
-    from rtlctl.sim import Simulator
-
-    assert isinstance(sim, Simulator)
+def _stdin_loop(sim: Any, done: threading.Event) -> None:
     for line in sys.stdin:
         if not line.strip():
             continue
@@ -40,11 +37,29 @@ def sim_command(
         ),
     ] = None,
     start: Annotated[
-        str | None,
+        list[str] | None,
         typer.Option(
             "--start", metavar="N,E,UP",
             help="Spawn airborne, armed and holding this many metres north, east and up from "
-            "home (default: on the ground at home, disarmed).",
+            "home (default: on the ground at home, disarmed). With --fleet: once (every "
+            "vehicle, from its own home) or once per vehicle, in system-id order.",
+        ),
+    ] = None,
+    fleet: Annotated[
+        int,
+        typer.Option(
+            "--fleet", metavar="N",
+            help="Simulate N independent vehicles (system ids --sysid .. --sysid+N-1, homes "
+            "on a 5 m grid) on the same ports; control lines then take '@ID COMMAND' "
+            "('@* COMMAND' for all; without '@' the first vehicle).",
+        ),
+    ] = 1,
+    spread: Annotated[
+        str | None,
+        typer.Option(
+            "--spread", metavar="random:R|ring:R",
+            help="With --fleet: start every vehicle airborne, at random within R metres of its "
+            "home (20-40 m up; repeatable with --seed) or evenly on a ring of radius R (30 m up).",
         ),
     ] = None,
     no_rtl: Annotated[
@@ -110,7 +125,9 @@ def sim_command(
     It prints how to connect, then a line per mode, phase, command and parameter write.
     Type fault hooks on its stdin (one reply line each): sticks, cut-link SECONDS,
     battery-critical, battery PERCENT, gps FIX SATS HDOP, refuse-next-param [NAME],
-    clear-home, state, param NAME [VALUE], stats.
+    clear-home, state, param NAME [VALUE], stats. With --fleet, prefix a line with @ID for
+    one vehicle (`@3 sticks`) or @* for all; without a prefix it goes to the first vehicle.
+    Fleet log lines start with @ID.
 
     Example, in two terminals:
 
@@ -118,16 +135,23 @@ def sim_command(
 
       rtlctl status
 
+    A fleet: rtlctl sim --fleet 10 --spread random:300 --seed 4, then rtlctl status --all.
+
     Exit codes: 0 stopped by Ctrl-C (or SIGTERM); 2 bad option, --params-file or port.
     """
     from rtlctl.sim import SimConfig, Simulator
     from rtlctl.sim.config import DEFAULT_GCS_PORT, DEFAULT_HOME, parse_triple
+    from rtlctl.sim.fleet import FleetSimulator, parse_spread, vehicle_configs
 
+    sim: Simulator | FleetSimulator
     try:
+        starts = [parse_triple(s, "--start") for s in start or []]
+        if fleet == 1 and spread is None and len(starts) > 1:
+            raise ValueError("--start given more than once: that needs --fleet N")
         cfg = SimConfig(
             vehicle=vehicle,
             home=parse_triple(home, "--home") if home else DEFAULT_HOME,
-            start=parse_triple(start, "--start") if start else None,
+            start=starts[0] if starts else None,
             no_rtl=no_rtl,
             no_gps=no_gps,
             speedup=speedup,
@@ -140,7 +164,11 @@ def sim_command(
             params_file=params_file,
         )
         cfg.validate()
-        sim = Simulator(cfg)
+        if fleet == 1 and spread is None:
+            sim = Simulator(cfg)
+        else:
+            spread_form = parse_spread(spread) if spread is not None else None
+            sim = FleetSimulator(vehicle_configs(cfg, fleet, starts, spread_form))
     except ValueError as exc:
         typer.echo(f"rtlctl: {exc}", err=True)
         raise typer.Exit(int(ExitCode.USAGE)) from None

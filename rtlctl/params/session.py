@@ -40,6 +40,7 @@ from rtlctl.params.validate import (
     validate_offline,
     values_match,
 )
+from rtlctl.selection import Selection
 from rtlctl.vehicle import Vehicle, VehicleInfo, connect
 from rtlctl.vehicle.param_batch import BatchParams
 
@@ -65,6 +66,7 @@ class SetRequest:
     strict: bool = False
     connect_url: str = ""
     timeout_s: float = 10.0
+    selection: Selection | None = None  # --sysid (one vehicle); fleets: params.fleet
 
 
 @dataclass
@@ -177,7 +179,7 @@ async def run_set_params(
 
     if vehicle is not None:
         return await _set_params_on(vehicle, req, ctx, confirm, profile, targets)
-    async with connect(req.connect_url, req.timeout_s) as connected:
+    async with connect(req.connect_url, req.timeout_s, req.selection) as connected:
         return await _set_params_on(connected, req, ctx, confirm, profile, targets)
 
 
@@ -282,9 +284,9 @@ class ParamRow:
 
 
 async def run_get_params(
-    connect_url: str, timeout_s: float, all_params: bool
+    connect_url: str, timeout_s: float, all_params: bool, selection: Selection | None = None
 ) -> tuple[VehicleInfo, list[ParamRow], list[str]]:
-    async with connect(connect_url, timeout_s) as vehicle:
+    async with connect(connect_url, timeout_s, selection) as vehicle:
         info = await vehicle.info()
         release = release_of(info)
         with BatchParams(vehicle, bytewise=info.autopilot == "PX4") as batch:
@@ -345,13 +347,13 @@ def diff_rows(targets: Sequence[Target], current: Mapping[str, WireValue]) -> li
 
 
 async def run_diff(
-    profile_path: str, connect_url: str, timeout_s: float
+    profile_path: str, connect_url: str, timeout_s: float, selection: Selection | None = None
 ) -> tuple[VehicleInfo, list[DiffRow], list[str]]:
     profile = read_profile(profile_path)
     settings = profile.settings()
     targets = validate_offline(settings)
     warnings = list(profile.warnings)
-    async with connect(connect_url, timeout_s) as vehicle:
+    async with connect(connect_url, timeout_s, selection) as vehicle:
         info = await vehicle.info()
         release = release_of(info)
         with BatchParams(vehicle, bytewise=info.autopilot == "PX4") as batch:

@@ -85,6 +85,15 @@ class Simulator:
     def start(self) -> Simulator:
         if self._thread is not None:
             return self
+        self.open()
+        self._thread = threading.Thread(target=self._run, name="rtlctl-sim", daemon=True)
+        self.log(self.startup_line())
+        self.log(f"mode {self.ap.mode.px4_name}")
+        self._thread.start()
+        return self
+
+    def open(self) -> None:
+        """Open the links and start the clocks, without a thread (a fleet runs many in one)."""
         cfg = self.cfg
         now = time.monotonic()
         self._wall0 = self._last_phys = now
@@ -96,17 +105,15 @@ class Simulator:
             self.links.append(link)
             self.schedules.append(StreamSchedule(now))
         self.ap.wall = 0.0
-        self._thread = threading.Thread(target=self._run, name="rtlctl-sim", daemon=True)
-        self.log(self.startup_line())
-        self.log(f"mode {self.ap.mode.px4_name}")
-        self._thread.start()
-        return self
 
     def stop(self) -> None:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=5)
             self._thread = None
+        self.close()
+
+    def close(self) -> None:
         for link in self.links:
             link.close()
         self.links.clear()
@@ -142,40 +149,47 @@ class Simulator:
     # -- the loop --------------------------------------------------------------------------
     def _run(self) -> None:
         sel = selectors.DefaultSelector()
-        for i, link in enumerate(self.links):
-            sel.register(link.sock, selectors.EVENT_READ, i)
+        self.register(sel)
         try:
             while not self._stop.is_set():
-                timeout = self._next_wakeup() - time.monotonic()
+                timeout = self.next_wakeup() - time.monotonic()
                 events = sel.select(max(0.0, min(timeout, 0.05)))
-                with self._lock:
-                    now = time.monotonic()
-                    self._sync_clock(now)
-                    for key, _mask in events:
-                        idx = int(key.data)
-                        for msg in self.links[idx].read_socket():
-                            self._handle(idx, msg)
-                    for idx, link in enumerate(self.links):
-                        for msg in link.due_incoming():
-                            self._handle(idx, msg)
-                    self._physics(now)
-                    self._check_link(now)
-                    self._send_streams(now)
-                    self._flush_texts()
-                    for link in self.links:
-                        link.flush_outgoing()
+                self.service([int(key.data[1]) for key, _mask in events])
         except Exception as exc:  # keep one line, never a silent dead vehicle
             self.log(f"error: simulator loop crashed: {exc!r}")
             raise
         finally:
             sel.close()
 
+    def register(self, sel: selectors.BaseSelector) -> None:
+        """Put this vehicle's sockets on `sel`; each key's data is (simulator, link index)."""
+        for i, link in enumerate(self.links):
+            sel.register(link.sock, selectors.EVENT_READ, (self, i))
+
+    def service(self, readable: list[int]) -> None:
+        """One pass of the loop: read the readable links, step physics, send what is due."""
+        with self._lock:
+            now = time.monotonic()
+            self._sync_clock(now)
+            for idx in readable:
+                for msg in self.links[idx].read_socket():
+                    self._handle(idx, msg)
+            for idx, link in enumerate(self.links):
+                for msg in link.due_incoming():
+                    self._handle(idx, msg)
+            self._physics(now)
+            self._check_link(now)
+            self._send_streams(now)
+            self._flush_texts()
+            for link in self.links:
+                link.flush_outgoing()
+
     def _sync_clock(self, now: float) -> None:
         self.ap.wall = now - self._wall0
         for link in self.links:
             link.now = now
 
-    def _next_wakeup(self) -> float:
+    def next_wakeup(self) -> float:
         t = self._last_phys + WALL_TICK_S
         for sched in self.schedules:
             t = min(t, sched.next_time())

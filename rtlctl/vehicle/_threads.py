@@ -76,6 +76,16 @@ class DaemonThreadExecutor(concurrent.futures.ThreadPoolExecutor):
 _EXECUTOR = DaemonThreadExecutor()
 
 
+THREADS_PER_VEHICLE = 8  # blocking MAVSDK calls one vehicle's workflow may have in flight
+
+
+def reserve_threads(n_vehicles: int) -> None:
+    """Let the pool grow to serve `n_vehicles` at once (a fleet's concurrent uploads), so no
+    vehicle's calls queue behind another's (mavsdk4-notes.md pitfall 2)."""
+    with _EXECUTOR._lock:
+        _EXECUTOR._max_threads = max(_EXECUTOR._max_threads, THREADS_PER_VEHICLE * n_vehicles)
+
+
 def install_default_executor(loop: asyncio.AbstractEventLoop) -> None:
     """Give the loop a daemon executor unless its owner already chose one (rtlctl's runner does)."""
     if getattr(loop, "_default_executor", None) is None:

@@ -17,16 +17,15 @@ from dataclasses import dataclass
 from typing import Any
 
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk, System
-from mavsdk.exceptions import ConnectionError as MavsdkConnectionError
 from mavsdk.plugins.action import Action
 from mavsdk.plugins.info import Info, InfoError
 from mavsdk.plugins.param import Param
 
 from rtlctl.errors import NoVehicleError, RefusedError, UsageError
+from rtlctl.selection import Selection, id_list
 from rtlctl.snapshot import FlightMode, Snapshot
 from rtlctl.vehicle import actions, logsink
 from rtlctl.vehicle import params as params_mod
-from rtlctl.vehicle._threads import call_blocking, install_default_executor
 from rtlctl.vehicle.decode import (
     AutopilotName,
     VehicleType,
@@ -37,7 +36,6 @@ from rtlctl.vehicle.decode import (
 )
 from rtlctl.vehicle.params import ParamType, ParamValue
 from rtlctl.vehicle.telemetry import TelemetryCache
-from rtlctl.vehicle.urls import validate_connection_url
 
 INFO_WAIT_S = 3.0  # MAVSDK asks for AUTOPILOT_VERSION every 2 s until answered
 
@@ -275,38 +273,26 @@ def _cannot_open(url: str, reason: str) -> UsageError | NoVehicleError:
 
 
 @asynccontextmanager
-async def connect(url: str, timeout_s: float = 10.0) -> AsyncIterator[Vehicle]:
-    """Connect to the first autopilot heard on `url`; always shuts MAVSDK down on the way out.
+async def connect(
+    url: str, timeout_s: float = 10.0, selection: Selection | None = None
+) -> AsyncIterator[Vehicle]:
+    """Connect to the one autopilot on `url` (or the one `selection` names among several);
+    always shuts MAVSDK down on the way out. A fleet is `rtlctl.vehicle.fleet.connect_fleet`.
 
-    Raises UsageError (exit 2) for a malformed URL before anything is opened, and NoVehicleError
-    (exit 3) when no autopilot is heard within `timeout_s`.
+    Raises UsageError (exit 2) for a malformed URL before anything is opened, or when several
+    vehicles answer (or are selected) for this one-vehicle command; NoVehicleError (exit 3) when
+    no autopilot (or not the selected one) is heard within `timeout_s`, or two sources claim its
+    system id.
     """
-    url = validate_connection_url(url)
-    loop = asyncio.get_running_loop()
-    install_default_executor(loop)
-    mavsdk = Mavsdk(_silence_and_configure())
-    vehicle: Vehicle | None = None
-    try:
-        try:
-            await call_blocking(
-                mavsdk._mavsdk.add_any_connection_with_handle_and_forwarding,
-                url,
-                _forwarding_off(),
+    from rtlctl.vehicle.fleet import connect_fleet
+
+    async with connect_fleet(url, timeout_s, selection) as fleet:
+        if len(fleet.vehicles) != 1:
+            raise UsageError(
+                f"this command works on one vehicle at a time and {len(fleet.vehicles)} are "
+                f"selected (system ids {id_list(fleet.sysids)}): pick one with --sysid N"
             )
-        except (MavsdkConnectionError, ConnectionError) as exc:
-            # MAVSDK 4.1 raises its own ConnectionError (not the builtin) with the result name
-            # last: "Connection failed: BIND_ERROR".
-            raise _cannot_open(url, str(exc).rsplit(":", 1)[-1].strip()) from None
-        system = await mavsdk.first_autopilot(timeout_s=timeout_s)
-        if system is None:
-            raise _no_vehicle(url, timeout_s)
-        sysid = int(system._system.get_system_id())
-        vehicle = Vehicle(url, mavsdk, system, sysid)
-        yield vehicle
-    finally:
-        if vehicle is not None:
-            vehicle.close()
-        mavsdk.destroy()
+        yield fleet.vehicles[0]
 
 
 def _forwarding_off() -> Any:

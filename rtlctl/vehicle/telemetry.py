@@ -152,6 +152,10 @@ class TelemetryCache:
             return self._heartbeat is not None
         return name in self._latest
 
+    def heartbeat_times(self) -> list[float]:
+        """Arrival times (monotonic) of the last heartbeats kept, oldest first."""
+        return list(self._hb_times)
+
     def heartbeat_age_s(self, now: float | None = None) -> float | None:
         hb = self._heartbeat
         if hb is None:

@@ -1,0 +1,116 @@
+"""`set-params --all` (or several --sysid): run, then render one result per vehicle."""
+
+from __future__ import annotations
+
+import json
+import sys
+from collections.abc import Sequence
+from typing import Any
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from rtlctl.errors import ExitCode, RtlctlError
+from rtlctl.fleetrun import most_serious
+from rtlctl.params.fleet import PlannedChange, VehicleSet, check_offline, run_set_params_fleet
+from rtlctl.params.session import SetRequest
+from rtlctl.params.upload import Outcome
+
+SCHEMA_VERSION = 1
+
+
+def _result_name(v: VehicleSet) -> str:
+    if v.report is not None:
+        return v.report.result.value
+    assert v.error is not None
+    return {ExitCode.USAGE: "invalid", ExitCode.NO_VEHICLE: "no-vehicle",
+            ExitCode.REFUSED: "refused", ExitCode.LINK_LOST: "link-lost"}.get(
+                v.error.exit_code, "error")
+
+
+def _code(v: VehicleSet) -> ExitCode:
+    if v.report is not None:
+        return v.report.exit_code
+    assert v.error is not None
+    return v.error.exit_code
+
+
+def _message(v: VehicleSet) -> str:
+    return v.report.message if v.report is not None else (v.error.message if v.error else "")
+
+
+def fleet_json(url: str, results: Sequence[VehicleSet]) -> dict[str, Any]:
+    from rtlctl.cli.params import _set_json
+
+    code = most_serious(_code(v) for v in results)
+    vehicles = []
+    for v in results:
+        doc = _set_json(url, v.ctx, v.report, v.error)
+        vehicles.append({"sysid": v.sysid, **doc})
+    return {
+        "schema": SCHEMA_VERSION, "command": "set-params", "fleet": True,
+        "ok": code is ExitCode.OK, "exit_code": int(code), "message": summary(results),
+        "vehicles": vehicles,
+    }
+
+
+def summary(results: Sequence[VehicleSet]) -> str:
+    """One line: how many applied, and each other vehicle by id with its result."""
+    bad = [v for v in results if _code(v) is not ExitCode.OK]
+    n = len(results)
+    if not bad:
+        return f"all {n} vehicles applied (or already had every value)"
+    named = "; ".join(f"sysid {v.sysid} {_result_name(v)}: {_message(v)}" for v in bad)
+    return f"{n - len(bad)} of {n} vehicles applied; not applied — {named}"
+
+
+def _summary_table(results: Sequence[VehicleSet]) -> Table:
+    table = Table(title="set-params per vehicle", title_justify="left")
+    for col in ("sysid", "result", "written", "message"):
+        table.add_column(col, justify="right" if col in ("sysid", "written") else "left")
+    for v in results:
+        written = "" if v.report is None else str(len(v.report.by_outcome(Outcome.WRITTEN)))
+        table.add_row(str(v.sysid), _result_name(v), written, _message(v))
+    return table
+
+
+async def set_params_fleet(req: SetRequest, *, yes: bool, json_out: bool) -> int:
+    from rtlctl.cli.params import _plan_table, _report_table, _warn
+    from rtlctl.vehicle.fleet import connect_fleet
+
+    out = Console(stderr=json_out, highlight=False)
+    err = Console(stderr=True, highlight=False)
+    check_offline(req)
+
+    async def confirm_all(planned: Sequence[PlannedChange]) -> bool:
+        if not (json_out and yes):
+            for sysid, plan, ctx in planned:
+                _warn([f"sysid {sysid}: {w}" for w in ctx.warnings], err)
+                out.print(_plan_table(plan, f"sysid {sysid}: change"))
+        if yes:
+            return True
+        n = sum(len(plan.writes) for _s, plan, _c in planned)
+        return typer.confirm(
+            f"Write {n} parameter(s) to {len(planned)} vehicle(s)?", default=False, err=True
+        )
+
+    async with connect_fleet(req.connect_url, req.timeout_s, req.selection) as fleet:
+        results = await run_set_params_fleet(req, fleet.vehicles, confirm_all)
+    code = most_serious(_code(v) for v in results)
+    if json_out:
+        sys.stdout.write(json.dumps(fleet_json(req.connect_url, results), indent=2) + "\n")
+        sys.stdout.flush()
+    else:
+        for v in results:
+            if v.report is not None and _code(v) is not ExitCode.OK:
+                out.print(f"sysid {v.sysid}:", markup=False)
+                out.print(_report_table(v.report))
+        out.print(_summary_table(results))
+    if code is not ExitCode.OK:
+        error = RtlctlError(summary(results))
+        error.exit_code = code
+        raise error
+    if not json_out:
+        out.print(summary(results), markup=False)
+    return 0

@@ -1,0 +1,207 @@
+"""`connect_fleet()` and `Fleet`: every vehicle on one link, on one Mavsdk and one event loop.
+
+One MAVSDK instance hears every system on the connection (`subscribe_on_new_system`,
+`get_systems`); each `Vehicle` wraps one `System` with its own plugins, so a fleet costs what its
+vehicles cost — no thread or polling loop per vehicle. Opening a link listens for a settle window
+(one HEARTBEAT period, since every vehicle sends one per second) so that the choice between
+"one vehicle", "several: say which" and "these" is made on everyone who answered, and so that
+two sources claiming one system id are caught (rtlctl.duplicates) before anything is sent.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import time
+from collections.abc import AsyncIterator, Callable, Iterator
+from contextlib import asynccontextmanager
+from typing import Any
+
+from mavsdk.asyncio import Mavsdk
+from mavsdk.exceptions import ConnectionError as MavsdkConnectionError
+
+from rtlctl.duplicates import CLOCK_STREAMS, SourceWatch, duplicate_message
+from rtlctl.errors import NoVehicleError
+from rtlctl.selection import Selection, choose
+from rtlctl.vehicle._threads import call_blocking, install_default_executor, reserve_threads
+from rtlctl.vehicle.connection import (
+    Vehicle,
+    _cannot_open,
+    _forwarding_off,
+    _no_vehicle,
+    _silence_and_configure,
+)
+from rtlctl.vehicle.urls import validate_connection_url
+
+SETTLE_S = 1.1  # from opening the link: every vehicle present has sent a HEARTBEAT by then
+MIN_LISTEN_S = 0.6  # per system, for the duplicate check (about 6 boot-clock samples at 10 Hz)
+_POLL_S = 0.05
+
+
+class DuplicateSourceError(NoVehicleError):
+    """Two sources answer as one system id: no single vehicle can be addressed (exit 3)."""
+
+
+class Fleet:
+    """The vehicles chosen on one link, in system-id order (or the order of --sysid)."""
+
+    def __init__(self, url: str, mavsdk: Mavsdk, vehicles: list[Vehicle], heard: tuple[int, ...]):
+        self.url = url
+        self.mavsdk = mavsdk
+        self.vehicles = vehicles
+        self.heard = heard  # every autopilot system id that answered, ascending
+
+    def __iter__(self) -> Iterator[Vehicle]:
+        return iter(self.vehicles)
+
+    def __len__(self) -> int:
+        return len(self.vehicles)
+
+    @property
+    def sysids(self) -> tuple[int, ...]:
+        return tuple(v.sysid for v in self.vehicles)
+
+
+class _Discovery:
+    """Systems as MAVSDK finds them, each wrapped in a Vehicle at once (telemetry starts
+    caching from the first moment) with a SourceWatch fed from its boot clock and heartbeats."""
+
+    def __init__(self, url: str, mavsdk: Mavsdk) -> None:
+        self.url = url
+        self.mavsdk = mavsdk
+        self.vehicles: dict[int, Vehicle] = {}
+        self.found_at: dict[int, float] = {}
+        self.watches: dict[int, SourceWatch] = {}
+        self._clock_handles: list[tuple[Any, Any]] = []
+        self.changed = asyncio.Event()
+        loop = asyncio.get_running_loop()
+
+        def on_new(_user_data: Any) -> None:
+            with contextlib.suppress(RuntimeError):
+                loop.call_soon_threadsafe(self.changed.set)
+
+        self._new_handle = mavsdk._mavsdk.subscribe_on_new_system(on_new)
+
+    async def refresh(self) -> None:
+        systems = await call_blocking(self.mavsdk._mavsdk.get_systems)
+        for raw in systems:
+            try:
+                if not raw.has_autopilot():
+                    continue
+                sysid = int(raw.get_system_id())
+            except Exception:
+                continue
+            if sysid in self.vehicles:
+                continue
+            from mavsdk.asyncio import System
+
+            vehicle = Vehicle(self.url, self.mavsdk, System(raw), sysid)
+            self.vehicles[sysid] = vehicle
+            self.found_at[sysid] = time.monotonic()
+            watch = SourceWatch(sysid)
+            self.watches[sysid] = watch
+            direct = vehicle._telemetry.direct
+            for stream in CLOCK_STREAMS:
+                handle = direct.subscribe_message(stream, _clock_cb(watch, stream, sysid))
+                self._clock_handles.append((direct, handle))
+
+    def stop_watching(self) -> None:
+        """Release the settle-window subscriptions (the vehicles' own stay)."""
+        for direct, handle in self._clock_handles:
+            with contextlib.suppress(Exception):
+                direct.unsubscribe_message(handle)
+        self._clock_handles.clear()
+        with contextlib.suppress(Exception):
+            self.mavsdk._mavsdk.unsubscribe_on_new_system(self._new_handle)
+
+    def duplicate_cause(self, sysid: int) -> str | None:
+        watch = self.watches[sysid]
+        for t in self.vehicles[sysid]._telemetry.heartbeat_times():
+            if t >= self.found_at[sysid] - 1.0:
+                watch.heartbeat(t)
+        return watch.cause()
+
+
+def _clock_cb(watch: SourceWatch, stream: str, sysid: int) -> Callable[[Any, Any], None]:
+    def on_message(msg: Any, _user_data: Any) -> None:
+        try:
+            if msg.system_id != sysid or msg.component_id != 1:
+                return
+            watch.clock_sample(stream, int(json.loads(msg.fields_json)["time_boot_ms"]))
+        except Exception:
+            pass  # never raise into MAVSDK
+
+    return on_message
+
+
+async def _settle(
+    discovery: _Discovery, selection: Selection, opened_s: float, timeout_s: float
+) -> None:
+    """Listen until everyone present has answered and been heard long enough to judge; for
+    --sysid also until those ids answered (bounded by --timeout)."""
+    deadline_s = opened_s + max(timeout_s, SETTLE_S)
+    while True:
+        await discovery.refresh()
+        now = time.monotonic()
+        heard = set(discovery.vehicles)
+        listened = all(now - t >= MIN_LISTEN_S for t in discovery.found_at.values())
+        wanted = set(selection.sysids) <= heard
+        if heard and listened and wanted and now - opened_s >= SETTLE_S:
+            return
+        if now >= deadline_s:
+            return
+        discovery.changed.clear()
+        with contextlib.suppress(asyncio.TimeoutError):
+            await asyncio.wait_for(discovery.changed.wait(), _POLL_S)
+
+
+@asynccontextmanager
+async def connect_fleet(
+    url: str, timeout_s: float = 10.0, selection: Selection | None = None
+) -> AsyncIterator[Fleet]:
+    """Open `url`, find every autopilot on it, and yield the selected ones as a Fleet.
+
+    Raises UsageError (exit 2) for a malformed URL or several vehicles without --sysid/--all,
+    NoVehicleError (exit 3) when nobody (or a wanted --sysid) answers within `timeout_s`, and
+    DuplicateSourceError (exit 3) when a chosen system id is claimed by two sources. Nothing is
+    sent to any vehicle before this returns. Always shuts MAVSDK down on the way out.
+    """
+    selection = selection or Selection()
+    url = validate_connection_url(url)
+    loop = asyncio.get_running_loop()
+    install_default_executor(loop)
+    mavsdk = Mavsdk(_silence_and_configure())
+    discovery: _Discovery | None = None
+    try:
+        try:
+            await call_blocking(
+                mavsdk._mavsdk.add_any_connection_with_handle_and_forwarding,
+                url,
+                _forwarding_off(),
+            )
+        except (MavsdkConnectionError, ConnectionError) as exc:
+            raise _cannot_open(url, str(exc).rsplit(":", 1)[-1].strip()) from None
+        opened_s = time.monotonic()
+        discovery = _Discovery(url, mavsdk)
+        await _settle(discovery, selection, opened_s, timeout_s)
+        discovery.stop_watching()
+        if not discovery.vehicles:
+            raise _no_vehicle(url, timeout_s)
+        heard = tuple(sorted(discovery.vehicles))
+        chosen = choose(selection, heard, url)
+        for sysid in chosen:
+            cause = discovery.duplicate_cause(sysid)
+            if cause is not None:
+                raise DuplicateSourceError(duplicate_message(sysid, cause, url))
+        for sysid in heard:
+            if sysid not in chosen:
+                discovery.vehicles[sysid].close()
+        reserve_threads(len(chosen))
+        yield Fleet(url, mavsdk, [discovery.vehicles[s] for s in chosen], heard)
+    finally:
+        if discovery is not None:
+            discovery.stop_watching()
+            for vehicle in discovery.vehicles.values():
+                vehicle.close()
+        mavsdk.destroy()
