@@ -3,14 +3,22 @@
 # The verdict comes only from rtlctl's exit codes (0 ok, 1 check failed, 2 bad input,
 # 3 no vehicle, 4 refused); this script's exit code is rtlctl's, so it can be chained.
 #
-#   examples/field-check.sh [PROFILE] [CHECKLIST]
+#   examples/field-check.sh [--all] [PROFILE] [CHECKLIST]
 #   RTLCTL_CONNECT=udpin://0.0.0.0:14550 examples/field-check.sh
+#
+# --all: every vehicle on the link gets the profile and the checklist; GO only when every
+# vehicle applied it and passed (the failed steps are named per vehicle).
 #
 # Reports go to one folder per run (default field-reports/<UTC time>/ under the current
 # directory; set RTLCTL_REPORTS=DIR to choose it): set-params.log, preflight.txt (the ✔/✘
 # lines), preflight.xml (JUnit, for CI dashboards) and check.log (errors, if any).
 set -u
 here="$(cd "$(dirname "$0")" && pwd)"
+fleet=()
+if [ "${1:-}" = "--all" ]; then
+  fleet=(--all)
+  shift
+fi
 profile="${1:-$here/profiles/default.yaml}"
 checklist="${2:-$here/checklists/preflight.yaml}"
 rtlctl="${RTLCTL:-rtlctl}"
@@ -21,7 +29,7 @@ if ! mkdir -p "$reports" 2>/dev/null; then
   exit 2
 fi
 
-"$rtlctl" set-params "$profile" --yes >"$reports/set-params.log" 2>&1
+"$rtlctl" set-params "$profile" --yes ${fleet[@]+"${fleet[@]}"} >"$reports/set-params.log" 2>&1
 rc=$?
 if [ "$rc" -ne 0 ]; then
   case "$rc" in
@@ -35,15 +43,16 @@ if [ "$rc" -ne 0 ]; then
   exit "$rc"
 fi
 
-"$rtlctl" check "$checklist" --yes --junit "$reports/preflight.xml" \
+"$rtlctl" check "$checklist" --yes ${fleet[@]+"${fleet[@]}"} --junit "$reports/preflight.xml" \
   >"$reports/preflight.txt" 2>"$reports/check.log"
 rc=$?
 case "$rc" in
   0) echo "GO: profile applied and every preflight step passed (reports in $reports)" ;;
   1)
     # The names of the failed steps, from the ✘ lines, so the crew knows what to fix.
-    failed="$(sed -n 's/^✘ *[0-9]*\. //p' "$reports/preflight.txt" | sed 's/  .*//' \
-      | paste -sd, - | sed 's/,/, /g')"
+    # With --all the lines start with [ID]; the name then says which vehicle.
+    failed="$(sed -n -e 's/^✘ *[0-9]*\. //p' -e 's/^\[\([0-9]*\)\] ✘ *[0-9]*\. /sysid \1 /p' \
+      "$reports/preflight.txt" | sed 's/  .*//' | paste -sd, - | sed 's/,/, /g')"
     echo "NO-GO: preflight failed: ${failed:-see the report} (see $reports/preflight.txt)"
     ;;
   2) echo "NO-GO: bad checklist or option: $(head -n 1 "$reports/check.log")" ;;

@@ -10,6 +10,7 @@ import contextlib
 import os
 import tempfile
 import xml.etree.ElementTree as ET
+from collections.abc import Sequence
 from pathlib import Path
 
 from rtlctl.checklist.result import CheckReport, Status
@@ -17,10 +18,32 @@ from rtlctl.errors import UsageError
 
 
 def junit_xml(report: CheckReport) -> str:
+    suite = _suite(report)
+    ET.indent(suite)
+    return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(suite, "unicode") + "\n"
+
+
+def junit_fleet_xml(reports: Sequence[tuple[int, CheckReport]]) -> str:
+    """`check --all`: one <testsuite> per vehicle (named "CHECKLIST sysid N") in <testsuites>."""
+    suites = ET.Element(
+        "testsuites",
+        {
+            "tests": str(sum(len(r.results) for _s, r in reports)),
+            "failures": str(sum(r.count(Status.FAIL) for _s, r in reports)),
+        },
+    )
+    for sysid, report in reports:
+        suite = _suite(report, f"{report.checklist} sysid {sysid}")
+        suites.append(suite)
+    ET.indent(suites)
+    return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(suites, "unicode") + "\n"
+
+
+def _suite(report: CheckReport, name: str | None = None) -> ET.Element:
     suite = ET.Element(
         "testsuite",
         {
-            "name": report.checklist,
+            "name": name or report.checklist,
             "tests": str(len(report.results)),
             "failures": str(report.count(Status.FAIL)),
             "errors": "0",
@@ -51,8 +74,7 @@ def junit_xml(report: CheckReport) -> str:
             ET.SubElement(case, "skipped", {"message": r.message})
         out = ET.SubElement(case, "system-out")
         out.text = detail if r.status is not Status.WARN else f"WARNING: {detail}"
-    ET.indent(suite)
-    return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(suite, "unicode") + "\n"
+    return suite
 
 
 def _umask_mode() -> int:
@@ -82,7 +104,9 @@ def check_writable(path: str | Path) -> None:
         ) from None
 
 
-def write_junit(path: str | Path, report: CheckReport) -> None:
+def write_junit(path: str | Path, report: CheckReport | str) -> None:
+    """Write one report's XML (or XML already made, e.g. junit_fleet_xml) atomically."""
+    text = report if isinstance(report, str) else junit_xml(report)
     target = Path(path)
     check_writable(target)
     folder = target.parent if str(target.parent) else Path(".")
@@ -90,7 +114,7 @@ def write_junit(path: str | Path, report: CheckReport) -> None:
     try:
         fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=folder)
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(junit_xml(report))
+            fh.write(text)
             fh.flush()
             os.fchmod(fh.fileno(), _umask_mode())
             os.fsync(fh.fileno())

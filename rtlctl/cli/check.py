@@ -13,8 +13,17 @@ from rtlctl.checklist import CheckReport, RunOptions, StepResult, load_checklist
 from rtlctl.checklist.junit import check_writable, write_junit
 from rtlctl.checklist.render import step_line, verdict_line
 from rtlctl.cli import app
-from rtlctl.cli.options import DEFAULT_CONNECT, ConnectOpt, JsonOpt, TimeoutOpt, YesOpt
+from rtlctl.cli.options import (
+    DEFAULT_CONNECT,
+    AllOpt,
+    ConnectOpt,
+    JsonOpt,
+    SysidOpt,
+    TimeoutOpt,
+    YesOpt,
+)
 from rtlctl.cli.runner import echo_lines, run_command
+from rtlctl.selection import Selection, is_fleet
 
 TELEMETRY_WARMUP_S = 3.0  # position, home, battery and GPS arrive within a second or two
 
@@ -37,6 +46,8 @@ def check_command(
     connect: ConnectOpt = DEFAULT_CONNECT,
     timeout: TimeoutOpt = 10.0,
     as_json: JsonOpt = False,
+    sysid: SysidOpt = None,
+    all_vehicles: AllOpt = False,
 ) -> None:
     """Run every step of a checklist; ✔ pass, ✘ fail, ! warning or skipped.
 
@@ -56,8 +67,14 @@ def check_command(
     link, mode, armed, confirm, wait (see examples/checklists/ and the README).
 
     \b
+    Fleet (--all, or several --sysid): every vehicle runs the checklist at once; each
+    vehicle's step lines start with [ID]; the verdict is PASS only when every vehicle
+    passed; --json has one report per vehicle; --junit one testsuite per vehicle.
+
+    \b
     Exit codes: 0 all steps passed (warnings allowed); 1 a step failed;
-    2 bad checklist or option (nothing sent); 3 no vehicle; 130 Ctrl-C.
+    2 bad checklist or option, or several vehicles and no --sysid/--all (nothing sent);
+    3 no vehicle (or two sources claim one system id); 130 Ctrl-C.
     """
 
     async def body() -> int:
@@ -72,10 +89,18 @@ def check_command(
                 echo_lines([step_line(result)])
 
         interactive = sys.stdin.isatty()
+        selection = Selection.of(sysid, all_vehicles)
+        if is_fleet(selection):
+            from rtlctl.cli.check_fleet import check_fleet
+
+            return await check_fleet(
+                cl, selection, connect, timeout, yes=yes, junit=junit, as_json=as_json,
+                ask=ask_on_terminal if interactive else None,
+            )
         options = RunOptions(
             assume_yes=yes, ask=ask_on_terminal if interactive else None, on_result=live
         )
-        async with connect_vehicle(connect, timeout) as vehicle:
+        async with connect_vehicle(connect, timeout, selection) as vehicle:
             info = await vehicle.info()
             await vehicle.wait_for_telemetry(timeout_s=min(timeout, TELEMETRY_WARMUP_S))
             if not as_json:

@@ -16,9 +16,10 @@ from rich.console import Console
 from rich.table import Table
 
 from rtlctl.cli import app
-from rtlctl.cli.options import DEFAULT_CONNECT, ConnectOpt, JsonOpt, TimeoutOpt
+from rtlctl.cli.options import DEFAULT_CONNECT, AllOpt, ConnectOpt, JsonOpt, SysidOpt, TimeoutOpt
 from rtlctl.cli.runner import run_command
 from rtlctl.returnlogic import haversine_m
+from rtlctl.selection import Selection, is_fleet
 from rtlctl.snapshot import GeoPoint, Snapshot
 
 TELEMETRY_WAIT_S = 2.0
@@ -152,14 +153,51 @@ async def _read_params(vehicle: Any) -> tuple[dict[str, dict[str, Any]], list[st
     return params, missing
 
 
-async def _status(url: str, timeout_s: float) -> dict[str, Any]:
+async def _report_of(vehicle: Any) -> dict[str, Any]:
+    info, (params, missing), _ = await asyncio.gather(
+        vehicle.info(), _read_params(vehicle), vehicle.wait_for_telemetry(TELEMETRY_WAIT_S)
+    )
+    return build_report(vehicle.url, info, vehicle.snapshot(), params, missing)
+
+
+async def _status(url: str, timeout_s: float, selection: Selection | None = None) -> dict[str, Any]:
     from rtlctl.vehicle import connect
 
-    async with connect(url, timeout_s) as vehicle:
-        info, (params, missing), _ = await asyncio.gather(
-            vehicle.info(), _read_params(vehicle), vehicle.wait_for_telemetry(TELEMETRY_WAIT_S)
+    async with connect(url, timeout_s, selection) as vehicle:
+        return await _report_of(vehicle)
+
+
+async def _fleet_status(url: str, timeout_s: float, selection: Selection) -> list[dict[str, Any]]:
+    """Every selected vehicle's report, read concurrently (one settle window for all)."""
+    from rtlctl.vehicle.fleet import connect_fleet
+
+    async with connect_fleet(url, timeout_s, selection) as fleet:
+        return list(await asyncio.gather(*(_report_of(v) for v in fleet)))
+
+
+def _cell(v: Any, fmt: str = "{}") -> str:
+    return "—" if v is None else fmt.format(v)
+
+
+def render_fleet_table(reports: list[dict[str, Any]], console: Console) -> None:
+    """One row per vehicle, readable at 20 rows in 80 columns."""
+    url = reports[0]["connect"] if reports else ""
+    table = Table(title=f"rtlctl status — {len(reports)} vehicles on {url}", title_justify="left")
+    for col in ("id", "type", "PX4", "mode", "arm", "alt m", "home m", "bat%", "GPS", "hb s",
+                "RTL m"):
+        table.add_column(col, justify="left" if col in ("type", "PX4", "mode", "GPS") else "right",
+                         no_wrap=True)
+    for r in reports:
+        v, s, g = r["vehicle"], r["state"], r["gps"]
+        ret = r["rtl_params"].get("RTL_RETURN_ALT")
+        table.add_row(
+            str(v["sysid"]), v["type"], v["release"] or "?", s["mode"],
+            ("air" if s["in_air"] else "yes") if s["armed"] else "no",
+            _cell(r["alt_rel_m"], "{:.1f}"), _cell(r["distance_to_home_m"], "{:.0f}"),
+            _cell(r["battery"]["percent"], "{:.0f}"), f"{g['fix']}/{g['satellites']}",
+            _cell(s["heartbeat_age_s"], "{:.1f}"), _cell(ret["value"] if ret else None, "{:g}"),
         )
-        return build_report(vehicle.url, info, vehicle.snapshot(), params, missing)
+    console.print(table)
 
 
 @app.command()
@@ -167,18 +205,32 @@ def status(
     connect: ConnectOpt = DEFAULT_CONNECT,
     timeout: TimeoutOpt = 10.0,
     json_out: JsonOpt = False,
+    sysid: SysidOpt = None,
+    all_vehicles: AllOpt = False,
 ) -> None:
     """Show the vehicle: type, autopilot and version, mode, armed, position, home, battery, GPS,
     and the RTL parameters it will return with. Reads only; changes nothing on the vehicle.
 
     Example: rtlctl status --connect udpin://0.0.0.0:14550 --json
 
+    With --all (or several --sysid): one row per vehicle (id, type, release, mode, armed or in
+    the air, altitude, distance to home, battery, GPS fix/satellites, heartbeat age, return
+    altitude); --json prints a list of the one-vehicle documents.
+
     Exit codes: 0 shown; 2 bad option or --connect URL; 3 no vehicle heard within --timeout
     (or the port/device cannot be opened); 130 Ctrl-C.
     """
 
     async def body() -> int:
-        report = await _status(connect, timeout)
+        selection = Selection.of(sysid, all_vehicles)
+        if is_fleet(selection):
+            reports = await _fleet_status(connect, timeout, selection)
+            if json_out:
+                typer.echo(json.dumps(reports, indent=2))
+            else:
+                render_fleet_table(reports, Console())
+            return 0
+        report = await _status(connect, timeout, selection)
         if json_out:
             typer.echo(json.dumps(report, indent=2))
         else:
