@@ -5,7 +5,9 @@ one "system" in MAVSDK: position and mode flip between them and every command re
 single autopilot's boot clock (`time_boot_ms` in ATTITUDE and GLOBAL_POSITION_INT, streamed at
 10 Hz or more) only moves forward, so a second source shows up within a second as the clock
 stepping back or repeating; a doubled HEARTBEAT rate (PX4 sends 1 Hz) is the second witness.
-One step back is allowed (a reboot resets the clock); two or more are a verdict. MAVLink
+One step back is allowed (a reboot resets the clock); two or more are a verdict. The blind
+spot: two autopilots booted within one message period of each other whose messages also
+arrive in that order read as one faster source; then only the heartbeat gaps can tell. MAVLink
 sequence numbers would do as well but MAVSDK 4 does not expose them.
 
 Pure: `SourceWatch` is fed what was heard and says what it concluded.

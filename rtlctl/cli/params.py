@@ -205,6 +205,8 @@ def set_params(
             report = await run_set_params(
                 req, ctx, _confirm_with_table(confirm, out, err, shown, quiet=json_out and yes))
         except RtlctlError as exc:
+            if is_fleet(req.selection):
+                raise  # the fleet path reported it (one document for the fleet)
             if json_out:
                 _print_json(_set_json(connect, ctx, None, exc))
             elif not shown:

@@ -81,7 +81,6 @@ async def set_params_fleet(req: SetRequest, *, yes: bool, json_out: bool) -> int
 
     out = Console(stderr=json_out, highlight=False)
     err = Console(stderr=True, highlight=False)
-    check_offline(req)
 
     async def confirm_all(planned: Sequence[PlannedChange]) -> bool:
         if not (json_out and yes):
@@ -95,8 +94,16 @@ async def set_params_fleet(req: SetRequest, *, yes: bool, json_out: bool) -> int
             f"Write {n} parameter(s) to {len(planned)} vehicle(s)?", default=False, err=True
         )
 
-    async with connect_fleet(req.connect_url, req.timeout_s, req.selection) as fleet:
-        results = await run_set_params_fleet(req, fleet.vehicles, confirm_all)
+    try:
+        check_offline(req)
+        async with connect_fleet(req.connect_url, req.timeout_s, req.selection) as fleet:
+            results = await run_set_params_fleet(req, fleet.vehicles, confirm_all)
+    except RtlctlError as exc:  # stopped before any vehicle's workflow: nothing was written
+        if json_out:
+            doc = {"schema": SCHEMA_VERSION, "command": "set-params", "fleet": True, "ok": False,
+                   "exit_code": int(exc.exit_code), "message": exc.message, "vehicles": []}
+            sys.stdout.write(json.dumps(doc, indent=2) + "\n")
+        raise
     code = most_serious(_code(v) for v in results)
     if json_out:
         sys.stdout.write(json.dumps(fleet_json(req.connect_url, results), indent=2) + "\n")

@@ -7,8 +7,9 @@ no threads. Vehicle k (k = 0..N-1) has system id `sysid + k` and its home on a 5
 the first one's.
 
 Control lines: `@ID LINE` goes to the vehicle with that system id, `@* LINE` to every vehicle
-(one reply: a JSON list for `state`/`stats`, else `ok`/`error` per vehicle), and a line without
-`@` to the first vehicle — so everything written for one vehicle works unchanged.
+(one reply line: a JSON object keyed by system id holding each vehicle's reply — parsed JSON
+for `state`/`stats`, else the reply text), and a line without `@` to the first vehicle — so
+everything written for one vehicle works unchanged.
 """
 
 from __future__ import annotations
@@ -229,13 +230,10 @@ class FleetSimulator:
             return self.vehicles[0].control(text)
         target, _sep, rest = text[1:].partition(" ")
         if target == "*":
-            replies = [sim.control(rest) for sim in self.vehicles]
-            if all(r.startswith("{") for r in replies):
-                return "[" + ",".join(replies) + "]"
-            return json.dumps(
-                {str(sim.cfg.sysid): r for sim, r in zip(self.vehicles, replies, strict=True)},
-                separators=(",", ":"),
-            )
+            replies = {str(sim.cfg.sysid): sim.control(rest) for sim in self.vehicles}
+            if all(r.startswith("{") for r in replies.values()):
+                return "{" + ",".join(f'"{k}":{r}' for k, r in replies.items()) + "}"
+            return json.dumps(replies, separators=(",", ":"))
         try:
             sim = self._by_sysid.get(int(target))
         except ValueError:

@@ -1,0 +1,186 @@
+"""Pure fleet logic: selection, duplicate-source verdicts, per-vehicle outcomes, fleet layout."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from rtlctl.duplicates import SourceWatch, duplicate_message
+from rtlctl.errors import ExitCode, NoVehicleError, RefusedError, UsageError
+from rtlctl.fleetrun import SEVERITY, most_serious, run_per_vehicle
+from rtlctl.selection import Selection, choose, is_fleet
+from rtlctl.sim.config import SimConfig
+from rtlctl.sim.fleet import (
+    home_offset_m,
+    parse_spread,
+    spread_starts,
+    vehicle_configs,
+)
+
+URL = "udpin://127.0.0.1:14540"
+ids = st.integers(min_value=1, max_value=255)
+
+
+# ---------------------------------------------------------------- selection
+def test_one_vehicle_without_flags_is_used_as_is() -> None:
+    assert choose(Selection(), [7], URL) == (7,)
+
+
+def test_several_without_flags_is_a_usage_error_listing_them() -> None:
+    with pytest.raises(UsageError, match=r"system ids 1, 2, 5\).*--sysid N.*--all"):
+        choose(Selection(), [5, 1, 2], URL)
+
+
+def test_missing_sysid_is_no_vehicle_naming_who_answered() -> None:
+    with pytest.raises(NoVehicleError, match=r"system 9 not heard.*answered are 1, 2"):
+        choose(Selection.of([9]), [1, 2], URL)
+
+
+def test_bad_selections_are_usage_errors() -> None:
+    with pytest.raises(UsageError, match=r"1\.\.255"):
+        Selection.of([0])
+    with pytest.raises(UsageError, match="give one of them"):
+        Selection.of([1], True)
+
+
+@given(st.sets(ids, min_size=1, max_size=30))
+def test_all_takes_everyone_in_order(heard: set[int]) -> None:
+    assert choose(Selection(all=True), heard, URL) == tuple(sorted(heard))
+
+
+@given(st.sets(ids, min_size=1, max_size=30), st.data())
+def test_sysids_keep_the_order_given(heard: set[int], data: st.DataObject) -> None:
+    wanted = data.draw(st.lists(st.sampled_from(sorted(heard)), min_size=1, unique=True))
+    assert choose(Selection.of(wanted), heard, URL) == tuple(wanted)
+    assert is_fleet(Selection.of(wanted)) == (len(wanted) > 1)
+
+
+# ---------------------------------------------------------------- duplicate sources
+def _feed(watch: SourceWatch, boot_ms: list[int]) -> None:
+    for t in boot_ms:
+        watch.clock_sample("ATTITUDE", t)
+
+
+@given(st.lists(st.integers(0, 10**7), max_size=60, unique=True), st.integers(0, 10**6))
+def test_one_source_is_never_a_duplicate_even_across_one_reboot(
+    times: list[int], reboot_at: int
+) -> None:
+    ordered = sorted(times)
+    watch = SourceWatch(1)
+    _feed(watch, ordered + [0] + [t + 1 for t in sorted(times)[:5]])  # one reboot: clock resets
+    for k in range(5):
+        watch.heartbeat(k * 1.0 + reboot_at * 1e-6)
+    assert watch.cause() is None
+
+
+@given(
+    st.integers(0, 10**6),
+    st.integers(100, 10**6) | st.integers(-(10**6), 0),
+    st.integers(5, 40),
+    st.floats(0.0, 0.099),
+)
+def test_two_interleaved_sources_are_a_duplicate(
+    boot_a: int, offset_ms: int, n: int, phase_s: float
+) -> None:
+    """Two autopilots at 10 Hz, merged by arrival time. The one blind spot, by construction:
+    a second clock 0-100 ms behind the first that also arrives 0-100 ms after it reads as one
+    20 Hz source (there the doubled HEARTBEAT rate has to tell)."""
+    a = [(k * 0.1, boot_a + 100 * k) for k in range(n)]
+    b = [(k * 0.1 + phase_s, boot_a + offset_ms + 100 * k) for k in range(n)]
+    watch = SourceWatch(1)
+    _feed(watch, [t for _arr, t in sorted(a + b)])
+    assert watch.cause() is not None
+
+
+def test_a_loop_repeats_every_message_and_is_a_duplicate() -> None:
+    watch = SourceWatch(3)
+    _feed(watch, [t for t in range(0, 1000, 100) for _twice in (0, 1)])
+    cause = watch.cause()
+    assert cause is not None and "repeated" in cause
+    line = duplicate_message(3, cause, URL)
+    assert "system id 3" in line and "MAV_SYS_ID" in line and "nothing was sent" in line
+
+
+def test_doubled_heartbeats_alone_are_a_duplicate() -> None:
+    watch = SourceWatch(1)
+    for k in range(3):
+        watch.heartbeat(k * 1.0)
+        watch.heartbeat(k * 1.0 + 0.02)
+    assert "HEARTBEAT" in (watch.cause() or "")
+
+
+# ---------------------------------------------------------------- per-vehicle outcomes
+@given(st.lists(st.sampled_from(list(ExitCode)), max_size=20))
+def test_most_serious_is_the_first_in_the_severity_order(codes: list[ExitCode]) -> None:
+    worst = most_serious(codes)
+    assert worst in codes or (not codes and worst is ExitCode.OK)
+    assert all(SEVERITY.index(worst) <= SEVERITY.index(c) for c in codes)
+
+
+def test_refused_outranks_ok_and_link_lost_outranks_refused() -> None:
+    assert most_serious([0, 4, 0]) is ExitCode.REFUSED
+    assert most_serious([4, 7]) is ExitCode.LINK_LOST
+
+
+class _V:
+    def __init__(self, sysid: int) -> None:
+        self.sysid = sysid
+
+
+def test_run_per_vehicle_keeps_each_error_to_its_vehicle() -> None:
+    async def work(v: _V) -> int:
+        await asyncio.sleep(0.01 * (5 - v.sysid))
+        if v.sysid == 3:
+            raise RefusedError("no")
+        return v.sysid * 10
+
+    out = asyncio.run(run_per_vehicle([_V(k) for k in range(1, 5)], work))
+    assert [o.sysid for o in out] == [1, 2, 3, 4]
+    assert [o.value for o in out] == [10, 20, None, 40]
+    assert out[2].exit_code is ExitCode.REFUSED and out[0].exit_code is ExitCode.OK
+
+
+# ---------------------------------------------------------------- fleet layout (sim)
+def test_vehicle_configs_give_ids_homes_and_own_seeds() -> None:
+    cfgs = vehicle_configs(SimConfig(sysid=4), 6, starts=[(10, 0, 20)])
+    assert [c.sysid for c in cfgs] == [4, 5, 6, 7, 8, 9]
+    assert all(c.start == (10, 0, 20) for c in cfgs)
+    assert len({c.home for c in cfgs}) == 6 and len({c.seed for c in cfgs}) == 6
+
+
+@given(st.integers(0, 249), st.integers(0, 249))
+def test_homes_are_a_few_metres_apart_and_distinct(i: int, j: int) -> None:
+    (ni, ei), (nj, ej) = home_offset_m(i), home_offset_m(j)
+    d = math.hypot(ni - nj, ei - ej)
+    assert (d >= 5.0) if i != j else d == 0
+
+
+@given(st.integers(1, 40), st.integers(0, 1000), st.floats(1, 2000))
+def test_random_spread_stays_within_its_radius(n: int, seed: int, radius: float) -> None:
+    starts = spread_starts(parse_spread(f"random:{radius}"), n, seed)
+    assert len(starts) == n
+    assert all(math.hypot(s[0], s[1]) <= radius + 0.1 and 20 <= s[2] <= 40 for s in starts)
+    assert starts == spread_starts(parse_spread(f"random:{radius}"), n, seed)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"count": 0}, "1..250"),
+        ({"count": 3, "starts": [(0, 0, 1), (0, 0, 2)]}, "given 2 times for 3"),
+        ({"count": 300}, "1..250"),
+    ],
+)
+def test_bad_fleet_options_name_the_option(kwargs: dict[str, object], message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        vehicle_configs(SimConfig(), **kwargs)  # type: ignore[arg-type]
+
+
+def test_bad_spread_names_the_forms() -> None:
+    for text in ("random", "grid:3", "random:-1", "random:x"):
+        with pytest.raises(ValueError, match="random:RADIUS_M"):
+            parse_spread(text)

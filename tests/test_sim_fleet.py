@@ -1,0 +1,53 @@
+"""`rtlctl sim --fleet N`: independent vehicles in one process, addressed by `@ID` lines."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from rtlctl.sim.config import SimConfig
+from rtlctl.sim.fleet import FleetSimulator, vehicle_configs
+from tests.conftest import free_udp_port
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def test_control_lines_reach_the_vehicle_they_name() -> None:
+    lines: list[str] = []
+    cfgs = vehicle_configs(SimConfig(gcs_ports=(free_udp_port(),), speedup=10), 3)
+    with FleetSimulator(cfgs, log=lines.append) as fleet:
+        assert fleet.control("@2 battery 42").startswith("ok")
+        states = json.loads(fleet.control("@* state"))
+        assert [states[k]["battery"] for k in ("1", "2", "3")] == [100.0, 42.0, 100.0]
+        homes = {(s["home"]["lat"], s["home"]["lon"]) for s in states.values()}
+        assert len(homes) == 3  # each vehicle its own home
+        assert json.loads(fleet.control("state"))["battery"] == 100.0  # no prefix: the first
+        assert fleet.control("@9 state").startswith("error no vehicle '9'")
+        assert fleet.control("@x state").startswith("error")
+        replies = json.loads(fleet.control("@* battery 55"))
+        assert all(r.startswith("ok") for r in replies.values()) and len(replies) == 3
+    assert lines[0].startswith("rtlctl sim: fleet of 3 ") and "sysids 1-3" in lines[0]
+    assert "@1 mode AUTO.LOITER" in lines and "@3 mode AUTO.LOITER" in lines
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--fleet", "0"], "--fleet 0: expected 1..250"),
+        (["--fleet", "3", "--spread", "grid:4"], "--spread 'grid:4'"),
+        (["--start", "1,0,5", "--start", "2,0,5"], "needs --fleet N"),
+        (["--fleet", "2", "--sysid", "255"], "would pass 255"),
+    ],
+)
+def test_bad_fleet_options_are_one_line_exit_2(args: list[str], message: str) -> None:
+    result = subprocess.run(
+        [sys.executable, "-m", "rtlctl", "sim", "--gcs-port", str(free_udp_port()), *args],
+        capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL, cwd=str(REPO),
+    )
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], result.stderr
