@@ -10,7 +10,9 @@ from __future__ import annotations
 import contextlib
 import os
 import random
+import re
 import socket
+import struct
 from collections import Counter, deque
 from typing import Any
 
@@ -19,6 +21,44 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink
 
 HOST = "127.0.0.1"
+RCVBUF_BYTES = 1 << 20
+
+
+def _target_offsets() -> dict[int, int]:
+    """Message id → byte offset of target_system in the MAVLink 2 payload (wire order)."""
+    offsets: dict[int, int] = {}
+    for msg_id, cls in mavlink.mavlink_map.items():
+        names = list(cls.ordered_fieldnames)
+        if "target_system" not in names:
+            continue
+        tokens = re.findall(r"\d*[a-zA-Z?]", cls.unpacker.format.lstrip("<"))
+        if len(tokens) != len(names):
+            continue
+        before = "".join(tokens[: names.index("target_system")])
+        offsets[msg_id] = struct.calcsize("<" + before)
+    return offsets
+
+
+_TARGET_OFFSETS = _target_offsets()
+
+
+def addressed_elsewhere(buf: bytes, sysid: int) -> bool:
+    """Whether this datagram is exactly one MAVLink 2 message for another system id.
+
+    A ground station on udpin sends every message to every vehicle it hears, so in a fleet
+    each simulated vehicle would parse the whole fleet's traffic; this header peek lets it skip
+    what is not for it without parsing (PX4 drops it too). Anything else is left to the parser.
+    """
+    if len(buf) < 12 or buf[0] != 0xFD:
+        return False
+    length = buf[1]
+    if len(buf) != 12 + length + (13 if buf[2] & 1 else 0):
+        return False
+    offset = _TARGET_OFFSETS.get(buf[7] | buf[8] << 8 | buf[9] << 16)
+    if offset is None:
+        return False
+    target = buf[10 + offset] if offset < length else 0  # MAVLink 2 trims trailing zeros
+    return target not in (0, sysid)
 
 
 class _Sink:
@@ -44,9 +84,14 @@ class GcsLink:
     ) -> None:
         self.gcs_port = gcs_port
         self.dest = (HOST, gcs_port)
+        self.sysid = sysid
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind((HOST, 0))
         self.sock.setblocking(False)
+        # A ground station on udpin sends every message to every vehicle it hears (MAVSDK
+        # does), so with a fleet each vehicle receives the whole fleet's bursts: room for them.
+        with contextlib.suppress(OSError):
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
         self.mav: Any = mavlink.MAVLink(_Sink(self), srcSystem=sysid, srcComponent=1)
         self.mav.robust_parsing = True
         self._parser: Any = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=1)
@@ -106,6 +151,8 @@ class GcsLink:
         msgs: list[Any] = []
         while self._in and self._in[0][0] <= self.now:
             _due, buf = self._in.popleft()
+            if addressed_elsewhere(buf, self.sysid):
+                continue
             try:
                 parsed = self._parser.parse_buffer(buf)
             except Exception:  # a corrupt datagram is dropped, as a radio would

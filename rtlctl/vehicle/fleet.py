@@ -32,6 +32,7 @@ from rtlctl.vehicle.connection import (
     _no_vehicle,
     _silence_and_configure,
 )
+from rtlctl.vehicle.sockbuf import enlarge_receive_buffer
 from rtlctl.vehicle.urls import validate_connection_url
 
 SETTLE_S = 1.1  # from opening the link: every vehicle present has sent a HEARTBEAT by then
@@ -183,6 +184,7 @@ async def connect_fleet(
         except (MavsdkConnectionError, ConnectionError) as exc:
             raise _cannot_open(url, str(exc).rsplit(":", 1)[-1].strip()) from None
         opened_s = time.monotonic()
+        enlarge_receive_buffer(url)
         discovery = _Discovery(url, mavsdk)
         await _settle(discovery, selection, opened_s, timeout_s)
         discovery.stop_watching()
