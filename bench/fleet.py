@@ -1,6 +1,7 @@
 """Fleet benchmarks against `rtlctl sim --fleet N`, one section per subcommand.
 
-    python bench/fleet.py set-params [--runs N] [--vehicles 20]
+    python bench/fleet.py set-params [--runs N] [--vehicles 20] [--latency MS ...]
+    python bench/fleet.py sim [--vehicles N ...] [--seconds S]
     python bench/fleet.py all            # every section
 
 Sections register in SECTIONS (name → function(args) returning result lines), so another
@@ -15,13 +16,18 @@ two sides take turns in blocks. Timed twice:
   the first run of each block warms up and is not counted;
 - command: the whole `python -m rtlctl set-params --set ... --all --yes` process (interpreter
   start, the 1.1 s discovery window, the upload, shutdown).
-Target: 20 vehicles ≤ 2× one vehicle (the uploads run concurrently).
+Target: 20 vehicles ≤ 2× one vehicle (the uploads run concurrently). On loopback the upload
+is CPU-bound (rtlctl's CPU per vehicle is reported beside it); at 50 ms one-way, like a radio
+link, it is bound by round trips, which the concurrent uploads share.
+
+sim: CPU of `rtlctl sim --fleet N` for 1, 5 and 20 hovering vehicles.
 """
 
 from __future__ import annotations
 
 import argparse
 import asyncio
+import os
 import socket
 import statistics
 import subprocess
@@ -160,8 +166,49 @@ def bench_set_params(args: argparse.Namespace) -> list[str]:
     return lines
 
 
+def _cpu_s(pid: int) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def bench_sim(args: argparse.Namespace) -> list[str]:
+    """CPU of `rtlctl sim --fleet N` (airborne, hovering, streaming at PX4 rates to a ground
+    station port) over a wall-time window: 20 vehicles must fit on one core."""
+    lines = [f"sim --fleet N, hovering, {args.seconds:g} s window, speedup {args.speedup:g}"]
+    for n in args.vehicles or [1, 5, 20]:
+        port = free_port()
+        listener = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        listener.bind(("127.0.0.1", port))  # a ground station port that drains the streams
+        listener.setblocking(False)
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "rtlctl", "sim", "--fleet", str(n), "--gcs-port", str(port),
+             "--spread", "ring:100", "--speedup", f"{args.speedup:g}"],
+            stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=REPO,
+        )
+        try:
+            time.sleep(2.0)
+            c0, t0, received = _cpu_s(proc.pid), time.monotonic(), 0
+            while time.monotonic() - t0 < args.seconds:
+                try:
+                    while True:
+                        listener.recv(65535)
+                        received += 1
+                except BlockingIOError:
+                    time.sleep(0.01)
+            share = (_cpu_s(proc.pid) - c0) / (time.monotonic() - t0)
+        finally:
+            stop(proc)
+            listener.close()
+        lines.append(
+            f"  {n:2d} vehicles: {100 * share:5.1f} % of one core ({100 * share / n:.2f} % per "
+            f"vehicle), {received / args.seconds / n:.0f} messages/s per vehicle received"
+        )
+    return lines
+
+
 SECTIONS: dict[str, Callable[[argparse.Namespace], list[str]]] = {
     "set-params": bench_set_params,
+    "sim": bench_sim,
 }
 
 
@@ -175,6 +222,10 @@ def main() -> None:
     sp.add_argument("--commands", type=int, default=3, help="whole commands per side")
     sp.add_argument("--latency", type=float, action="append",
                     help="one-way link latency in ms (repeatable; default 0 and 50)")
+    sm = sub.add_parser("sim", help="CPU of sim --fleet N (1, 5, 20 vehicles)")
+    sm.add_argument("--vehicles", type=int, action="append", help="fleet sizes (repeatable)")
+    sm.add_argument("--seconds", type=float, default=15.0)
+    sm.add_argument("--speedup", type=float, default=1.0)
     sub.add_parser("all", help="every section with its defaults")
     args = ap.parse_args()
     if args.section == "all":
