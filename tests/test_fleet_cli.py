@@ -140,10 +140,10 @@ def test_status_all_one_row_per_vehicle(sim_factory: SimFactory) -> None:
     sim = sim_factory(extra_args=["--fleet", "5", "--spread", "ring:60"], speedup=5)
     table = rtlctl("status", "--all", "--connect", sim.connect_url)
     assert table.returncode == 0, table.stderr
-    rows = [ln for ln in table.stdout.splitlines() if re.match(r"^│\s+\d+ │", ln)]
-    assert [int(r.split("│")[1]) for r in rows] == [1, 2, 3, 4, 5]
+    rows = [ln.split() for ln in table.stdout.splitlines() if re.match(r"^\s*\d+\s+mc\s", ln)]
+    assert [int(r[0]) for r in rows] == [1, 2, 3, 4, 5]
     assert all(len(ln) <= 80 for ln in table.stdout.splitlines())
-    assert all("HOLD" in r and " air " in r for r in rows)
+    assert all(r[3:6] == ["HOLD", "in", "air"] and r[9] == "3D/12" for r in rows), rows
     doc = json.loads(rtlctl("status", "--all", "--json", "--connect", sim.connect_url).stdout)
     assert isinstance(doc, list) and [d["vehicle"]["sysid"] for d in doc] == [1, 2, 3, 4, 5]
     assert all(55 < d["distance_to_home_m"] < 65 for d in doc)

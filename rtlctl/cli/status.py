@@ -12,32 +12,20 @@ import math
 from typing import Any
 
 import typer
+from rich import box
 from rich.console import Console
 from rich.table import Table
 
 from rtlctl.cli import app
 from rtlctl.cli.options import DEFAULT_CONNECT, AllOpt, ConnectOpt, JsonOpt, SysidOpt, TimeoutOpt
 from rtlctl.cli.runner import run_command
-from rtlctl.returnlogic import haversine_m
+from rtlctl.returnlogic import RETURN_PARAM_NAMES, haversine_m
 from rtlctl.selection import Selection, is_fleet
-from rtlctl.snapshot import GeoPoint, Snapshot
+from rtlctl.snapshot import GeoPoint, Snapshot, fix_name
 
 TELEMETRY_WAIT_S = 2.0
-STATUS_PARAMS: tuple[str, ...] = (
-    "RTL_RETURN_ALT",
-    "RTL_DESCEND_ALT",
-    "RTL_LAND_DELAY",
-    "RTL_MIN_DIST",
-    "RTL_CONE_ANG",
-    "RTL_LOITER_RAD",
-    "NAV_LOITER_RAD",
-    "NAV_ACC_RAD",
-    "COM_RC_OVERRIDE",
-)
+STATUS_PARAMS: tuple[str, ...] = (*RETURN_PARAM_NAMES, "COM_RC_OVERRIDE")
 SCHEMA_VERSION = 1
-
-_FIX_NAMES = {0: "no GPS", 1: "no fix", 2: "2D", 3: "3D", 4: "DGPS", 5: "RTK float", 6: "RTK fixed"}
-
 
 def _point(p: GeoPoint | None) -> dict[str, float] | None:
     if p is None:
@@ -92,7 +80,7 @@ def build_report(
         },
         "gps": {
             "fix_type": snap.gps_fix_type,
-            "fix": _FIX_NAMES.get(snap.gps_fix_type, str(snap.gps_fix_type)),
+            "fix": fix_name(snap.gps_fix_type),
             "satellites": snap.satellites,
             "hdop": _round(snap.hdop, 2),
         },
@@ -179,22 +167,30 @@ def _cell(v: Any, fmt: str = "{}") -> str:
     return "—" if v is None else fmt.format(v)
 
 
+_SHORT_FIX = {0: "none", 1: "none", 2: "2D", 3: "3D", 4: "DGPS", 5: "RTKf", 6: "RTK"}
+
+
 def render_fleet_table(reports: list[dict[str, Any]], console: Console) -> None:
-    """One row per vehicle, readable at 20 rows in 80 columns."""
+    """One row per vehicle, readable at 20 rows in 80 columns (no vertical rules)."""
     url = reports[0]["connect"] if reports else ""
-    table = Table(title=f"rtlctl status — {len(reports)} vehicles on {url}", title_justify="left")
-    for col in ("id", "type", "PX4", "mode", "arm", "alt m", "home m", "bat%", "GPS", "hb s",
-                "RTL m"):
-        table.add_column(col, justify="left" if col in ("type", "PX4", "mode", "GPS") else "right",
-                         no_wrap=True)
+    table = Table(
+        title=f"rtlctl status — {len(reports)} vehicles on {url}", title_justify="left",
+        box=box.SIMPLE_HEAD, show_edge=False, pad_edge=False, padding=(0, 1),
+        collapse_padding=True,
+    )
+    for col in ("id", "type", "PX4", "mode", "armed", "alt m", "home m", "bat %", "GPS",
+                "hb s", "RTL m"):
+        table.add_column(col, justify="left" if col in ("type", "PX4", "mode", "armed", "GPS")
+                         else "right", no_wrap=True)
     for r in reports:
         v, s, g = r["vehicle"], r["state"], r["gps"]
         ret = r["rtl_params"].get("RTL_RETURN_ALT")
         table.add_row(
             str(v["sysid"]), v["type"], v["release"] or "?", s["mode"],
-            ("air" if s["in_air"] else "yes") if s["armed"] else "no",
+            ("in air" if s["in_air"] else "yes") if s["armed"] else "no",
             _cell(r["alt_rel_m"], "{:.1f}"), _cell(r["distance_to_home_m"], "{:.0f}"),
-            _cell(r["battery"]["percent"], "{:.0f}"), f"{g['fix']}/{g['satellites']}",
+            _cell(r["battery"]["percent"], "{:.0f}"),
+            f"{_SHORT_FIX.get(g['fix_type'], str(g['fix_type']))}/{g['satellites']}",
             _cell(s["heartbeat_age_s"], "{:.1f}"), _cell(ret["value"] if ret else None, "{:g}"),
         )
     console.print(table)

@@ -22,6 +22,7 @@ from mavsdk.plugins.info import Info, InfoError
 from mavsdk.plugins.param import Param
 
 from rtlctl.errors import NoVehicleError, RefusedError, UsageError
+from rtlctl.paramcodec import ParamType
 from rtlctl.selection import Selection, id_list
 from rtlctl.snapshot import FlightMode, Snapshot
 from rtlctl.vehicle import actions, logsink
@@ -34,7 +35,7 @@ from rtlctl.vehicle.decode import (
     release_string,
     vehicle_type_from_mav_type,
 )
-from rtlctl.vehicle.params import ParamType, ParamValue
+from rtlctl.vehicle.params import ParamValue
 from rtlctl.vehicle.telemetry import TelemetryCache
 
 INFO_WAIT_S = 3.0  # MAVSDK asks for AUTOPILOT_VERSION every 2 s until answered
