@@ -166,8 +166,11 @@ def set_params(
     each all or nothing on its own; the report names each vehicle's result and the exit code
     is 0 only when every vehicle applied, else the most serious vehicle's code.
 
-    Exit codes: 0 written and verified (or nothing to change), 2 bad input (nothing sent),
-    3 no vehicle, 4 refused/cancelled (every value as it was), 7 link lost (report says which
+    Example, a fleet: rtlctl set-params examples/profiles/default.yaml --all --yes
+
+    Exit codes: 0 written and verified (or nothing to change), 2 bad input, or several
+    vehicles and no --sysid/--all (nothing sent), 3 no vehicle (or two sources claim one
+    system id), 4 refused/cancelled (every value as it was), 7 link lost (report says which
     parameters are known written, known unchanged, unknown).
     """
     req = SetRequest(

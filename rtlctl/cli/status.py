@@ -213,8 +213,9 @@ def status(
     the air, altitude, distance to home, battery, GPS fix/satellites, heartbeat age, return
     altitude); --json prints a list of the one-vehicle documents.
 
-    Exit codes: 0 shown; 2 bad option or --connect URL; 3 no vehicle heard within --timeout
-    (or the port/device cannot be opened); 130 Ctrl-C.
+    Exit codes: 0 shown; 2 bad option or --connect URL, or several vehicles answered and
+    no --sysid/--all chose (the ids are listed); 3 no vehicle heard within --timeout (or the
+    port/device cannot be opened, or two sources claim one system id); 130 Ctrl-C.
     """
 
     async def body() -> int:
