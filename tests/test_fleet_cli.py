@@ -126,6 +126,13 @@ def test_set_params_all_to_20_vehicles_with_one_refusing(sim_factory: SimFactory
         assert values == (BOOT if sysid == 7 else DEFAULT), sysid
 
 
+def test_sysid_and_all_together_are_a_usage_error() -> None:
+    result = rtlctl("status", "--sysid", "1", "--all", "--connect",
+                    f"udpin://127.0.0.1:{free_udp_port()}", "--timeout", "1")
+    assert result.returncode == 2
+    assert "--sysid and --all" in one_line_error(result)
+
+
 def test_set_params_all_bad_profile_is_refused_once_before_connecting(tmp_path: Path) -> None:
     bad = tmp_path / "bad.yaml"
     bad.write_text("params:\n  RTL_RETURN_ALT: 60m\n")

@@ -41,6 +41,7 @@ def test_control_lines_reach_the_vehicle_they_name() -> None:
         (["--fleet", "3", "--spread", "grid:4"], "--spread 'grid:4'"),
         (["--start", "1,0,5", "--start", "2,0,5"], "needs --fleet N"),
         (["--fleet", "2", "--sysid", "255"], "would pass 255"),
+        (["--fleet", "2", "--params-file", "p.json"], "--params-file works with one vehicle"),
     ],
 )
 def test_bad_fleet_options_are_one_line_exit_2(args: list[str], message: str) -> None:
