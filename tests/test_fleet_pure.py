@@ -184,3 +184,47 @@ def test_bad_spread_names_the_forms() -> None:
     for text in ("random", "grid:3", "random:-1", "random:x"):
         with pytest.raises(ValueError, match="random:RADIUS_M"):
             parse_spread(text)
+
+
+# ---------------------------------------------------------------- one confirmation for a fleet
+def test_the_fleet_is_asked_once_after_every_vehicle_planned_or_left() -> None:
+    from rtlctl.params.fleet import _ConfirmOnce
+    from rtlctl.params.session import Context
+    from rtlctl.params.upload import Plan
+
+    asked: list[list[int]] = []
+
+    async def confirm_all(planned: object) -> bool:
+        asked.append([sysid for sysid, _plan, _ctx in planned])  # type: ignore[attr-defined]
+        return False
+
+    async def scenario() -> list[bool]:
+        gate = _ConfirmOnce(3, confirm_all)
+
+        async def vehicle(sysid: int, delay_s: float) -> bool:
+            await asyncio.sleep(delay_s)
+            return await gate.confirm(sysid, Plan(()), Context())
+
+        async def leaver() -> bool:
+            await asyncio.sleep(0.03)
+            gate.leave()  # nothing to write, or stopped before the question
+            return True
+
+        return list(await asyncio.gather(vehicle(2, 0.02), vehicle(1, 0.0), leaver()))
+
+    assert asyncio.run(scenario()) == [False, False, True]
+    assert asked == [[1, 2]]
+
+
+def test_identical_changes_share_one_table() -> None:
+    from rtlctl.cli.params_fleet import same_changes
+    from rtlctl.params.catalogue import ParamType
+    from rtlctl.params.session import Context
+    from rtlctl.params.upload import Plan, PlanRow
+
+    def plan(old: float) -> Plan:
+        return Plan((PlanRow("RTL_RETURN_ALT", ParamType.FLOAT, "m", old, 40.0, "file"),))
+
+    groups = same_changes([(1, plan(30), Context()), (2, plan(35), Context()),
+                           (3, plan(30), Context())])
+    assert [g[0] for g in groups] == [[1, 3], [2]]

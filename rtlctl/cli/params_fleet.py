@@ -15,7 +15,8 @@ from rtlctl.errors import ExitCode, RtlctlError
 from rtlctl.fleetrun import most_serious
 from rtlctl.params.fleet import PlannedChange, VehicleSet, check_offline, run_set_params_fleet
 from rtlctl.params.session import SetRequest
-from rtlctl.params.upload import Outcome
+from rtlctl.params.upload import Outcome, Plan
+from rtlctl.selection import id_list
 
 SCHEMA_VERSION = 1
 
@@ -38,6 +39,18 @@ def _code(v: VehicleSet) -> ExitCode:
 
 def _message(v: VehicleSet) -> str:
     return v.report.message if v.report is not None else (v.error.message if v.error else "")
+
+
+def same_changes(planned: Sequence[PlannedChange]) -> list[tuple[list[int], Plan, list[str]]]:
+    """Vehicles whose change (and warnings) are the same, grouped: one table for a uniform
+    fleet instead of twenty identical ones."""
+    groups: dict[object, tuple[list[int], Plan, list[str]]] = {}
+    for sysid, plan, ctx in planned:
+        key = (plan.rows, tuple(ctx.warnings))
+        if key not in groups:
+            groups[key] = ([], plan, list(ctx.warnings))
+        groups[key][0].append(sysid)
+    return list(groups.values())
 
 
 def fleet_json(url: str, results: Sequence[VehicleSet]) -> dict[str, Any]:
@@ -84,9 +97,9 @@ async def set_params_fleet(req: SetRequest, *, yes: bool, json_out: bool) -> int
 
     async def confirm_all(planned: Sequence[PlannedChange]) -> bool:
         if not (json_out and yes):
-            for sysid, plan, ctx in planned:
-                _warn([f"sysid {sysid}: {w}" for w in ctx.warnings], err)
-                out.print(_plan_table(plan, f"sysid {sysid}: change"))
+            for sysids, plan, warnings in same_changes(planned):
+                _warn([f"sysid {id_list(sysids)}: {w}" for w in warnings], err)
+                out.print(_plan_table(plan, f"sysid {id_list(sysids)}: change"))
         if yes:
             return True
         n = sum(len(plan.writes) for _s, plan, _c in planned)
