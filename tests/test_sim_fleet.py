@@ -52,3 +52,17 @@ def test_bad_fleet_options_are_one_line_exit_2(args: list[str], message: str) ->
     assert result.returncode == 2
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and message in lines[0], result.stderr
+
+
+def test_the_boot_clock_never_repeats_even_at_a_crawl() -> None:
+    """At --speedup 0.001 simulated time stands still between sends; time_boot_ms must not
+    (a repeated one is how rtlctl tells two sources on one system id)."""
+    from rtlctl.sim import Simulator
+
+    sim = Simulator(SimConfig(gcs_ports=(free_udp_port(),), speedup=0.001, log=lambda _l: None))
+    stamps = []
+    for _ in range(5):
+        sim.builder.new_tick()
+        stamps.append(sim.builder.build(30).time_boot_ms)  # ATTITUDE
+        sim.builder.build(33)  # GLOBAL_POSITION_INT in the same tick: same stamp
+    assert stamps == sorted(set(stamps)) and len(stamps) == 5

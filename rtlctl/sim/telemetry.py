@@ -136,12 +136,15 @@ class MessageBuilder:
             M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self.autopilot_version,
         }
         self._cache: dict[int, Any | None] = {}
+        self._tick_ms: int | None = None
+        self._last_ms = -1
 
     def known(self, msg_id: int) -> bool:
         return msg_id in self._builders
 
     def new_tick(self) -> None:
         self._cache.clear()
+        self._tick_ms = None
 
     def build(self, msg_id: int) -> Any | None:
         if msg_id not in self._cache:
@@ -151,7 +154,13 @@ class MessageBuilder:
 
     # -- helpers ---------------------------------------------------------------------------
     def _boot_ms(self) -> int:
-        return int(self.ap.sim_time * 1000) & 0xFFFFFFFF
+        """Simulated boot time, one value per tick, and never the same twice: at a very low
+        --speedup simulated time may not move between two sends, and a running PX4's clock
+        always does (a repeated time_boot_ms is how rtlctl tells a second source)."""
+        if self._tick_ms is None:
+            self._tick_ms = max(int(self.ap.sim_time * 1000), self._last_ms + 1)
+            self._last_ms = self._tick_ms
+        return self._tick_ms & 0xFFFFFFFF
 
     def _boot_us(self) -> int:
         return int(self.ap.sim_time * 1e6)
