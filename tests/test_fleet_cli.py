@@ -181,3 +181,22 @@ def test_check_all_per_vehicle_results_and_junit(sim_factory: SimFactory, tmp_pa
     doc = json.loads(ok.stdout)
     assert doc["status"] == "pass" and [v["sysid"] for v in doc["vehicles"]] == [1, 2, 3]
     assert all(v["status"] == "pass" for v in doc["vehicles"])
+
+
+def test_set_params_on_one_sysid_then_diff_all(sim_factory: SimFactory) -> None:
+    sim = sim_factory(extra_args=["--fleet", "3"], speedup=5)
+    one = rtlctl("set-params", str(PROFILE), "--sysid", "3", "--yes", "--json",
+                 "--connect", sim.connect_url)
+    assert one.returncode == 0, one.stderr
+    assert json.loads(one.stdout)["vehicle"]["sysid"] == 3
+    assert fleet_params(sim) == {1: BOOT, 2: BOOT, 3: DEFAULT}
+    diff = rtlctl("diff", str(PROFILE), "--all", "--connect", sim.connect_url)
+    assert diff.returncode == 1, diff.stderr
+    lines = diff.stdout.splitlines()
+    assert "sysid 3: matches the profile" in lines
+    assert lines[-1] == "2 of 3 vehicles differ (sysid 1, 2)"
+    two = rtlctl("diff", str(PROFILE), "--sysid", "3", "--sysid", "1", "--json",
+                 "--connect", sim.connect_url)
+    assert two.returncode == 1
+    doc = json.loads(two.stdout)
+    assert [(v["sysid"], v["differs"]) for v in doc["vehicles"]] == [(3, False), (1, True)]

@@ -349,10 +349,17 @@ def diff(
     all_vehicles: AllOpt = False,
 ) -> None:
     """What differs between the vehicle and PROFILE. Exit 1 if anything differs, 0 if not
-    (a parameter the autopilot lacks is reported as missing with a warning, not a difference)."""
+    (a parameter the autopilot lacks is reported as missing with a warning, not a difference).
+
+    With --all (or several --sysid): one line per vehicle (same, or what differs); exit 1 if
+    any vehicle differs; --json has one document per vehicle."""
 
     async def body() -> int:
         selection = Selection.of(sysid, all_vehicles)
+        if is_fleet(selection):
+            from rtlctl.cli.params_fleet import diff_fleet
+
+            return await diff_fleet(profile, connect, timeout, selection, json_out=json_out)
         info, rows, warnings = await run_diff(profile, connect, timeout, selection)
         code = exit_code_for_diff(rows)
         if json_out:

@@ -12,11 +12,12 @@ from rich.console import Console
 from rich.table import Table
 
 from rtlctl.errors import ExitCode, RtlctlError
-from rtlctl.fleetrun import most_serious
+from rtlctl.fleetrun import most_serious, run_per_vehicle
 from rtlctl.params.fleet import PlannedChange, VehicleSet, check_offline, run_set_params_fleet
 from rtlctl.params.session import SetRequest
 from rtlctl.params.upload import Outcome, Plan
-from rtlctl.selection import id_list
+from rtlctl.params.validate import format_value, validate_offline
+from rtlctl.selection import Selection, id_list
 
 SCHEMA_VERSION = 1
 
@@ -134,3 +135,57 @@ async def set_params_fleet(req: SetRequest, *, yes: bool, json_out: bool) -> int
     if not json_out:
         out.print(summary(results), markup=False)
     return 0
+
+
+async def diff_fleet(
+    profile_path: str, url: str, timeout_s: float, selection: Selection, *, json_out: bool
+) -> int:
+    """`diff --all`: the profile against every selected vehicle at once."""
+    from rtlctl.cli.params import _vehicle_json
+    from rtlctl.params.formats import read_profile
+    from rtlctl.params.session import diff_on, exit_code_for_diff
+    from rtlctl.vehicle.fleet import connect_fleet
+
+    profile = read_profile(profile_path)
+    validate_offline(profile.settings())  # a bad profile: exit 2 before connecting
+    async with connect_fleet(url, timeout_s, selection) as fleet:
+        outcomes = await run_per_vehicle(fleet.vehicles, lambda v: diff_on(v, profile, timeout_s))
+    codes = [o.exit_code if o.value is None else exit_code_for_diff(o.value[1])
+             for o in outcomes]
+    code = most_serious(codes)
+    differing = [o.sysid for o, c in zip(outcomes, codes, strict=True) if c is ExitCode.DIFFERS]
+    if json_out:
+        vehicles: list[dict[str, Any]] = []
+        for o in outcomes:
+            if o.value is None:
+                vehicles.append({"sysid": o.sysid, "error": o.error.message if o.error else "",
+                                 "exit_code": int(o.exit_code)})
+                continue
+            info, rows, warnings = o.value
+            vehicles.append({"sysid": o.sysid, "vehicle": _vehicle_json(url, info),
+                             "differs": exit_code_for_diff(rows) is ExitCode.DIFFERS,
+                             "warnings": warnings, "params": [r.as_json() for r in rows]})
+        doc = {"schema": SCHEMA_VERSION, "command": "diff", "fleet": True, "profile": profile_path,
+               "differs": bool(differing), "vehicles": vehicles}
+        sys.stdout.write(json.dumps(doc, indent=2) + "\n")
+        sys.stdout.flush()
+    else:
+        out = Console(highlight=False)
+        for o in outcomes:
+            if o.value is None:
+                continue
+            rows = o.value[1]
+            diffs = [f"{r.name} {format_value(r.type, r.vehicle)} (profile "
+                     f"{format_value(r.type, r.profile)})" for r in rows if r.status == "differs"]
+            out.print(f"sysid {o.sysid}: " + ("differs: " + ", ".join(diffs) if diffs
+                                              else "matches the profile"), markup=False)
+        out.print(f"{len(differing)} of {len(outcomes)} vehicles differ (sysid "
+                  f"{id_list(differing)})" if differing else
+                  f"all {len(outcomes)} vehicles match the profile", markup=False)
+    errors = [o for o in outcomes if o.error is not None]
+    if errors:
+        error = RtlctlError("; ".join(f"sysid {o.sysid}: {o.error.message}" for o in errors
+                                      if o.error is not None))
+        error.exit_code = code
+        raise error
+    return int(code)

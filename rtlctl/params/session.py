@@ -350,14 +350,21 @@ async def run_diff(
     profile_path: str, connect_url: str, timeout_s: float, selection: Selection | None = None
 ) -> tuple[VehicleInfo, list[DiffRow], list[str]]:
     profile = read_profile(profile_path)
+    async with connect(connect_url, timeout_s, selection) as vehicle:
+        return await diff_on(vehicle, profile, timeout_s)
+
+
+async def diff_on(
+    vehicle: Vehicle, profile: Profile, timeout_s: float
+) -> tuple[VehicleInfo, list[DiffRow], list[str]]:
+    """The diff against one connected vehicle (`diff --all` runs it on each)."""
     settings = profile.settings()
     targets = validate_offline(settings)
     warnings = list(profile.warnings)
-    async with connect(connect_url, timeout_s, selection) as vehicle:
-        info = await vehicle.info()
-        release = release_of(info)
-        with BatchParams(vehicle, encoding=encoding_for(info.autopilot)) as batch:
-            current, _ = await read_current(batch, [t.name for t in targets], timeout_s)
+    info = await vehicle.info()
+    release = release_of(info)
+    with BatchParams(vehicle, encoding=encoding_for(info.autopilot)) as batch:
+        current, _ = await read_current(batch, [t.name for t in targets], timeout_s)
     by_name = {s.name: s for s in settings}
     present, absent = resolve_against_vehicle(
         targets, by_name, {n: v.type for n, v in current.items()}, release)
