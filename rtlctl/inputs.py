@@ -173,7 +173,7 @@ def read_text_file(path: str | Path, what: str, fix: str) -> str:
     except ValueError:
         raise UsageError(f"{what} {name!r}: not a file name; {fix}") from None
     if stat.S_ISDIR(st.st_mode):
-        raise UsageError(f"{what} {name} is a folder (a directory); {fix}")
+        raise UsageError(f"{what} {name} is a directory (a folder); {fix}")
     if not stat.S_ISREG(st.st_mode):
         raise UsageError(f"{what} {name} is not a regular file (a device or pipe); {fix}")
     if st.st_size > MAX_FILE_BYTES:
@@ -237,9 +237,18 @@ def _depth_limited_loader() -> type:
     return _LOADER
 
 
+def load_yaml(text: str) -> Any:
+    """yaml.safe_load with the same nesting limit as compose_yaml (a MarkedYAMLError past it)."""
+    import yaml
+
+    return yaml.load(text, Loader=_depth_limited_loader())  # a SafeLoader subclass
+
+
 def loads_json(text: str) -> Any:
-    """json.loads whose nesting-too-deep failure is a ValueError like every other JSON error."""
+    """json.loads whose nesting-too-deep failure is a JSONDecodeError like every other one."""
     try:
         return json.loads(text)
     except RecursionError:
-        raise ValueError(f"nested too deep (keep it under {MAX_NESTING} levels)") from None
+        raise json.JSONDecodeError(
+            f"nested too deep (keep it under {MAX_NESTING} levels)", text, 0
+        ) from None

@@ -16,6 +16,7 @@ from typing import Any
 from rtlctl.errors import RefusedError, UsageError
 from rtlctl.inputs import MAX_DISTANCE_M, decimal
 from rtlctl.returnlogic import (
+    PX4_RULES,
     RETURN_PARAM_NAMES,
     Airframe,
     Phase,
@@ -31,7 +32,7 @@ from rtlctl.returnlogic import (
 )
 from rtlctl.snapshot import Snapshot, VtolState
 
-RULE_NAMES = tuple(r.value for r in Rule)
+RULE_NAMES = tuple(r.value for r in PX4_RULES)
 
 # Speed parameter → Speeds field. Only the time estimate uses these, never an altitude.
 SPEED_PARAMS: dict[str, str] = {
@@ -55,6 +56,8 @@ def parse_rule(text: str) -> Rule:
     aliases = {"1.11": "px4-1.11", "1.13": "px4-1.13", "1.15": "px4-1.15", "1.16": "px4-1.16"}
     value = aliases.get(value, value)
     try:
+        if value not in RULE_NAMES:
+            raise ValueError(value)
         return Rule(value)
     except ValueError:
         raise UsageError(
@@ -74,7 +77,8 @@ def parse_from(text: str) -> tuple[float, float, float]:
     parts = [decimal(p) for p in text.split(",")]
     if len(parts) != 3 or any(p is None for p in parts):
         raise UsageError(
-            f"--from {text!r}: expected NORTH,EAST,UP in metres from home, e.g. --from 150,0,20"
+            f"--from {text!r}: expected NORTH,EAST,UP as finite numbers of metres from home, "
+            "e.g. --from 150,0,20"
         )
     north, east, up = (float(p) for p in parts if p is not None)
     if not all(math.isfinite(v) and abs(v) <= MAX_DISTANCE_M for v in (north, east, up)):

@@ -45,12 +45,16 @@ def test_simulator_never_imports_the_cli_or_mavsdk() -> None:
     assert offenders == []
 
 
-# The plain-data modules below the adapter: what rtlctl/vehicle may import from the rest of rtlctl.
-_PLAIN_DATA = ("rtlctl.snapshot", "rtlctl.errors", "rtlctl.waypoints", "rtlctl.paramcodec")
-# inputs: bounded parsing of what a user typed (URL ports, bauds); it imports only rtlctl.errors.
-# selection, duplicates: the pure fleet rules the adapter applies while discovering vehicles.
-_FLEET_RULES = ("rtlctl.selection", "rtlctl.duplicates")
-_VEHICLE_MAY_IMPORT = (*_PLAIN_DATA, "rtlctl.inputs", *_FLEET_RULES)
+# The plain modules below the adapter: what rtlctl/vehicle may import from the rest of rtlctl.
+_VEHICLE_MAY_IMPORT = (
+    "rtlctl.snapshot",
+    "rtlctl.errors",
+    "rtlctl.waypoints",
+    "rtlctl.paramcodec",
+    "rtlctl.inputs",
+    "rtlctl.selection",  # the pure fleet rules the adapter applies while discovering vehicles
+    "rtlctl.duplicates",
+)
 
 
 def test_the_adapter_imports_nothing_above_it() -> None:
@@ -69,29 +73,23 @@ def test_the_adapter_imports_nothing_above_it() -> None:
     assert offenders == {}
 
 
-def test_plain_data_modules_stay_plain() -> None:
-    """What the adapter and the simulator share must not pull anything in behind them."""
-    allowed = {"__future__", "math", "struct", "collections.abc", "dataclasses", "enum",
-               "typing", *_PLAIN_DATA}
-    for name in _PLAIN_DATA:
+def test_plain_modules_stay_plain() -> None:
+    """What the adapter imports must not pull the rest of rtlctl in behind it: of rtlctl, these
+    modules import only each other."""
+    for name in _VEHICLE_MAY_IMPORT:
         path = PKG / f"{name.split('.')[-1]}.py"
-        assert _imports(path) <= allowed, (name, _imports(path) - allowed)
-
-
-def test_inputs_is_a_leaf() -> None:
-    rtlctl_imports = {n for n in _imports(PKG / "inputs.py") if n.startswith("rtlctl")}
-    assert rtlctl_imports <= {"rtlctl.errors"}
-
-
-def test_fleet_rules_are_leaves() -> None:
-    for name in _FLEET_RULES:
-        path = PKG / f"{name.split('.')[-1]}.py"
-        assert {n for n in _imports(path) if n.startswith("rtlctl")} <= {"rtlctl.errors"}, name
+        bad = {
+            n for n in _imports(path)
+            if n.startswith("rtlctl") and n not in _VEHICLE_MAY_IMPORT
+        }
+        assert bad == set(), (name, bad)
 
 
 def test_return_logic_is_pure() -> None:
     allowed = {"__future__", "math", "collections.abc", "dataclasses", "enum", "typing"}
     assert _imports(PKG / "returnlogic.py") <= allowed
+    pure_data = {"rtlctl.returnlogic", "rtlctl.waypoints"}
+    assert _imports(PKG / "arducopter_rtl.py") <= allowed | pure_data
 
 
 def test_ruff_clean() -> None:

@@ -42,7 +42,7 @@ from rtlctl.inputs import (
     read_text_file,
     user_path,
 )
-from rtlctl.returnlogic import Rule
+from rtlctl.returnlogic import PX4_RULES, Rule
 from rtlctl.snapshot import FlightMode
 
 TOP_KEYS = ("name", "description", "stop_on_fail", "steps")
@@ -213,9 +213,12 @@ def _modes(node: yaml.Node, where: _Where) -> tuple[FlightMode, ...]:
 def _rule(node: yaml.Node, where: _Where) -> Rule:
     text = str(_scalar(node)).strip().lower() if isinstance(node, yaml.ScalarNode) else ""
     try:
-        return Rule(text)
+        rule = Rule(text)
+        if rule not in PX4_RULES:
+            raise ValueError(text)
+        return rule
     except ValueError:
-        names = ", ".join(r.value for r in Rule)
+        names = ", ".join(r.value for r in PX4_RULES)
         raise where.fail(f"{_kind(node)} is not a rule; use one of {names}") from None
 
 

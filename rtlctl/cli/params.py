@@ -5,11 +5,9 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
-from rich.console import Console
-from rich.table import Table
 
 from rtlctl.cli import app
 from rtlctl.cli.options import (
@@ -23,21 +21,17 @@ from rtlctl.cli.options import (
 )
 from rtlctl.cli.runner import run_command
 from rtlctl.errors import ExitCode, RtlctlError, UsageError
-from rtlctl.params.formats import FORMATS, ExportRow, Format, dump, write_atomically
-from rtlctl.params.session import (
-    Context,
-    DiffRow,
-    ParamRow,
-    SetRequest,
-    exit_code_for_diff,
-    run_diff,
-    run_get_params,
-    run_set_params,
-)
-from rtlctl.params.upload import Outcome, Plan, UploadReport
-from rtlctl.params.validate import format_value
 from rtlctl.selection import Selection, is_fleet
-from rtlctl.vehicle import VehicleInfo
+
+# The workflows (MAVSDK, YAML, rich) load when a command runs, not for `rtlctl --help`.
+if TYPE_CHECKING:
+    from rich.console import Console
+    from rich.table import Table
+
+    from rtlctl.params.formats import Format
+    from rtlctl.params.session import Context, DiffRow, ParamRow
+    from rtlctl.params.upload import Plan, UploadReport
+    from rtlctl.vehicle import VehicleInfo
 
 SCHEMA_VERSION = 1
 
@@ -62,13 +56,17 @@ def _print_json(doc: dict[str, Any]) -> None:
 
 def _warn(lines: list[str], console: Console) -> None:
     for w in lines:
-        console.print(f"warning: {w}", highlight=False, markup=False)
+        console.print(f"warning: {w}", highlight=False, markup=False, soft_wrap=True)
 
 
 # ---------------------------------------------------------------- set-params
 
 
 def _plan_table(plan: Plan, title: str) -> Table:
+    from rich.table import Table
+
+    from rtlctl.params.validate import format_value
+
     table = Table(title=title, title_justify="left")
     for col in ("parameter", "current", "", "new", "unit", "note"):
         table.add_column(col, justify="right" if col in ("current", "new") else "left")
@@ -80,6 +78,10 @@ def _plan_table(plan: Plan, title: str) -> Table:
 
 
 def _report_table(report: UploadReport) -> Table:
+    from rich.table import Table
+
+    from rtlctl.params.validate import format_value
+
     table = Table(title_justify="left")
     for col in ("parameter", "old", "new", "now", "unit", "outcome"):
         table.add_column(col, justify="right" if col in ("old", "new", "now") else "left")
@@ -91,6 +93,9 @@ def _report_table(report: UploadReport) -> Table:
 
 def _set_json(url: str, ctx: Context, report: UploadReport | None,
               error: RtlctlError | None) -> dict[str, Any]:
+    from rtlctl.params.upload import Outcome
+    from rtlctl.params.validate import format_value
+
     if report is not None:
         return {
             "schema": SCHEMA_VERSION, "command": "set-params", "ok": report.ok,
@@ -173,6 +178,10 @@ def set_params(
     system id), 4 refused/cancelled (every value as it was), 7 link lost (report says which
     parameters are known written, known unchanged, unknown).
     """
+    from rich.console import Console
+
+    from rtlctl.params.session import Context, SetRequest, run_set_params
+
     req = SetRequest(
         profile_path=profile,
         named={"--return-alt": return_alt, "--descend-alt": descend_alt,
@@ -211,8 +220,8 @@ def set_params(
                 raise  # the fleet path reported it (one document for the fleet)
             if json_out:
                 _print_json(_set_json(connect, ctx, None, exc))
-            elif not shown:
-                _warn(ctx.warnings, err)
+            elif not shown and exc.exit_code is not ExitCode.USAGE:
+                _warn(ctx.warnings, err)  # bad input: its one line is all stderr says
             raise
         if json_out:
             _print_json(_set_json(connect, ctx, report, None))
@@ -250,6 +259,8 @@ def _confirm_with_table(confirm: Any, out: Console, err: Console, shown: list[bo
 
 
 def _format_for(path: str | None, fmt: str | None) -> Format:
+    from rtlctl.params.formats import FORMATS
+
     if fmt is not None:
         if fmt not in FORMATS:
             raise UsageError(f"--format {fmt!r}: use one of {', '.join(FORMATS)}")
@@ -289,6 +300,11 @@ def get_params(
     7 link lost.
     """
 
+    from rich.console import Console
+
+    from rtlctl.params.formats import ExportRow, dump, write_atomically
+    from rtlctl.params.session import run_get_params
+
     async def body() -> int:
         file_format = _format_for(output, fmt) if (output or fmt) else None
         if output is not None:
@@ -323,6 +339,11 @@ def get_params(
 
 
 def _render_params(rows: list[ParamRow], missing: list[str]) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    from rtlctl.params.validate import format_value
+
     console = Console(highlight=False)
     table = Table()
     for col in ("name", "value", "unit", "default", "what it does"):
@@ -354,6 +375,10 @@ def diff(
     With --all (or several --sysid): one line per vehicle (same, or what differs); exit 1 if
     any vehicle differs; --json has one document per vehicle."""
 
+    from rich.console import Console
+
+    from rtlctl.params.session import exit_code_for_diff, run_diff
+
     async def body() -> int:
         selection = Selection.of(sysid, all_vehicles)
         if is_fleet(selection):
@@ -376,6 +401,11 @@ def diff(
 
 
 def _render_diff(rows: list[DiffRow]) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    from rtlctl.params.validate import format_value
+
     console = Console(highlight=False)
     table = Table()
     for col in ("parameter", "vehicle", "profile", "unit", ""):

@@ -6,15 +6,11 @@ TELEMETRY_WAIT_S for the first position/battery/GPS so the values are not empty.
 
 from __future__ import annotations
 
-import asyncio
 import json
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import typer
-from rich import box
-from rich.console import Console
-from rich.table import Table
 
 from rtlctl.cli import app
 from rtlctl.cli.options import DEFAULT_CONNECT, AllOpt, ConnectOpt, JsonOpt, SysidOpt, TimeoutOpt
@@ -22,6 +18,9 @@ from rtlctl.cli.runner import run_command
 from rtlctl.returnlogic import RETURN_PARAM_NAMES, haversine_m
 from rtlctl.selection import Selection, is_fleet
 from rtlctl.snapshot import GeoPoint, Snapshot, fix_name
+
+if TYPE_CHECKING:  # rich loads when a table is drawn, not for `rtlctl --help`
+    from rich.console import Console
 
 TELEMETRY_WAIT_S = 2.0
 STATUS_PARAMS: tuple[str, ...] = (*RETURN_PARAM_NAMES, "COM_RC_OVERRIDE")
@@ -104,6 +103,8 @@ def _fmt_point(p: dict[str, float] | None) -> str:
 
 
 def render_table(report: dict[str, Any], console: Console) -> None:
+    from rich.table import Table
+
     v, s = report["vehicle"], report["state"]
     table = Table(title=f"rtlctl status — {report['connect']}", show_header=False)
     table.add_column("what", style="bold")
@@ -142,6 +143,8 @@ async def _read_params(vehicle: Any) -> tuple[dict[str, dict[str, Any]], list[st
 
 
 async def _report_of(vehicle: Any) -> dict[str, Any]:
+    import asyncio
+
     info, (params, missing), _ = await asyncio.gather(
         vehicle.info(), _read_params(vehicle), vehicle.wait_for_telemetry(TELEMETRY_WAIT_S)
     )
@@ -157,6 +160,8 @@ async def _status(url: str, timeout_s: float, selection: Selection | None = None
 
 async def _fleet_status(url: str, timeout_s: float, selection: Selection) -> list[dict[str, Any]]:
     """Every selected vehicle's report, read concurrently (one settle window for all)."""
+    import asyncio
+
     from rtlctl.vehicle.fleet import connect_fleet
 
     async with connect_fleet(url, timeout_s, selection) as fleet:
@@ -172,6 +177,9 @@ _SHORT_FIX = {0: "none", 1: "none", 2: "2D", 3: "3D", 4: "DGPS", 5: "RTKf", 6: "
 
 def render_fleet_table(reports: list[dict[str, Any]], console: Console) -> None:
     """One row per vehicle, readable at 20 rows in 80 columns (no vertical rules)."""
+    from rich import box
+    from rich.table import Table
+
     url = reports[0]["connect"] if reports else ""
     table = Table(
         title=f"rtlctl status — {len(reports)} vehicles on {url}", title_justify="left",
@@ -219,6 +227,8 @@ def status(
     """
 
     async def body() -> int:
+        from rich.console import Console
+
         selection = Selection.of(sysid, all_vehicles)
         if is_fleet(selection):
             reports = await _fleet_status(connect, timeout, selection)

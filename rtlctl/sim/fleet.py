@@ -178,7 +178,7 @@ class FleetSimulator:
             sim.open()
         self.log(self.startup_line())
         for sim in self.vehicles:
-            sim.log(f"mode {sim.ap.mode.px4_name}")
+            sim.log(f"mode {sim.ap.mode_name}")
         self._thread = threading.Thread(target=self._run, name="rtlctl-sim-fleet", daemon=True)
         self._thread.start()
         return self

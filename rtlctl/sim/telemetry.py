@@ -12,7 +12,6 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from rtlctl.paramcodec import PX4_BYTEWISE
 from rtlctl.sim.autopilot import Autopilot
 from rtlctl.sim.modes import Mode
 from rtlctl.sim.params import ParamStore
@@ -74,17 +73,22 @@ def _i16(x: float) -> int:
 class StreamSchedule:
     """Per-link stream intervals (SET_MESSAGE_INTERVAL applies to the link that asked)."""
 
+    defaults: dict[int, float] = DEFAULT_RATES_HZ  # the autopilot's boot rates
+
     def __init__(self, now: float) -> None:
-        self.rates = dict(DEFAULT_RATES_HZ)
+        self.rates = dict(self.defaults)
         self.next_due: dict[int, float] = {mid: now for mid in self.rates}
 
+    def request_data_stream(self, stream_id: int, rate_hz: float, start: bool, now: float) -> None:
+        """REQUEST_DATA_STREAM: PX4 ignores it (ArduPilot's schedule overrides this)."""
+
     def set_interval(self, msg_id: int, interval_us: float, now: float) -> bool:
-        if msg_id not in DEFAULT_RATES_HZ or msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
+        if msg_id not in self.defaults or msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
             return bool(msg_id == M.MAVLINK_MSG_ID_HEARTBEAT)
         if interval_us < 0:
             self.rates[msg_id] = 0.0
         elif interval_us == 0:
-            self.rates[msg_id] = DEFAULT_RATES_HZ[msg_id]
+            self.rates[msg_id] = self.defaults[msg_id]
         else:
             self.rates[msg_id] = min(1e6 / interval_us, 100.0)
         self.next_due[msg_id] = now
@@ -136,31 +140,33 @@ class MessageBuilder:
             M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self.autopilot_version,
         }
         self._cache: dict[int, Any | None] = {}
-        self._tick_ms: int | None = None
-        self._last_ms = -1
+        self._building: int | None = None  # the message id being built
+        self._last_ms: dict[int, int] = {}  # time_boot_ms last sent, per message id
 
     def known(self, msg_id: int) -> bool:
         return msg_id in self._builders
 
     def new_tick(self) -> None:
         self._cache.clear()
-        self._tick_ms = None
 
     def build(self, msg_id: int) -> Any | None:
         if msg_id not in self._cache:
             builder = self._builders.get(msg_id)
+            self._building = msg_id
             self._cache[msg_id] = builder() if builder is not None else None
+            self._building = None
         return self._cache[msg_id]
 
     # -- helpers ---------------------------------------------------------------------------
     def _boot_ms(self) -> int:
-        """Simulated boot time, one value per tick, and never the same twice: at a very low
-        --speedup simulated time may not move between two sends, and a running PX4's clock
-        always does (a repeated time_boot_ms is how rtlctl tells a second source)."""
-        if self._tick_ms is None:
-            self._tick_ms = max(int(self.ap.sim_time * 1000), self._last_ms + 1)
-            self._last_ms = self._tick_ms
-        return self._tick_ms & 0xFFFFFFFF
+        """Simulated boot time; never the same twice for one message: at a very low --speedup
+        simulated time may not move between two sends, and a running PX4's clock always does
+        (a repeated time_boot_ms is how rtlctl tells a second source)."""
+        ms = int(self.ap.sim_time * 1000)
+        if self._building is not None:
+            ms = max(ms, self._last_ms.get(self._building, -1) + 1)
+            self._last_ms[self._building] = ms
+        return ms & 0xFFFFFFFF
 
     def _boot_us(self) -> int:
         return int(self.ap.sim_time * 1e6)
@@ -349,10 +355,10 @@ class MessageBuilder:
             for seq, piece in enumerate(pieces)
         ]
 
-    def param_value(self, name: str) -> Any:
+    def param_value(self, name: str, value: float | None = None) -> Any:
+        """PARAM_VALUE for `name`, echoing `value` instead of the stored one if given."""
         p = self.params
-        ptype = p.ptype(name)
+        wire, mav_type = p.wire_value(name, value)
         return M.MAVLink_param_value_message(
-            name.encode(), PX4_BYTEWISE.encode(p.get(name), ptype), ptype.mav_type, len(p),
-            p.index_of(name),
+            name.encode(), wire, mav_type, len(p), p.index_of(name)
         )
