@@ -105,6 +105,8 @@ def test_two_sims_with_their_own_sysids_are_both_listed(sim_factory: SimFactory)
     # A one-vehicle command asked for two vehicles says so instead of picking one.
     two = rtlctl("get-params", "--connect", url)
     assert two.returncode == 2 and "system ids 1, 2" in one_line_error(two)
+    both = rtlctl("plan", "--all", "--connect", url)
+    assert both.returncode == 2 and "one vehicle at a time" in one_line_error(both)
 
 
 # ---------------------------------------------------------------- set-params --all
@@ -126,11 +128,16 @@ def test_set_params_all_to_20_vehicles_with_one_refusing(sim_factory: SimFactory
         assert values == (BOOT if sysid == 7 else DEFAULT), sysid
 
 
-def test_sysid_and_all_together_are_a_usage_error() -> None:
-    result = rtlctl("status", "--sysid", "1", "--all", "--connect",
-                    f"udpin://127.0.0.1:{free_udp_port()}", "--timeout", "1")
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [(["--sysid", "1", "--all"], "--sysid and --all"), (["--sysid", "0"], "1..255"),
+     (["--sysid", "256"], "1..255")],
+)
+def test_bad_selections_are_usage_errors(args: list[str], message: str) -> None:
+    result = rtlctl("status", *args, "--connect", f"udpin://127.0.0.1:{free_udp_port()}",
+                    "--timeout", "1")
     assert result.returncode == 2
-    assert "--sysid and --all" in one_line_error(result)
+    assert message in one_line_error(result)
 
 
 def test_set_params_all_bad_profile_is_refused_once_before_connecting(tmp_path: Path) -> None:
