@@ -1,7 +1,8 @@
 """The vehicle adapter: the only package that imports mavsdk.
 
-Use `async with connect(url, timeout_s) as vehicle:`; everything it returns is plain rtlctl data
-(Snapshot, VehicleInfo, ParamValue) and every failure an rtlctl.errors class.
+Use `async with connect(url, timeout_s) as vehicle:` (several vehicles on one link:
+`async with connect_fleet(url, timeout_s, selection) as fleet:`); everything it returns is plain
+rtlctl data (Snapshot, VehicleInfo, ParamValue) and every failure an rtlctl.errors class.
 
 The names are loaded on first use (PEP 562): importing a light submodule (`urls`, `_threads`)
 must not load MAVSDK, or `rtlctl --help` pays for it.
@@ -15,6 +16,7 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     from rtlctl.paramcodec import ParamType
     from rtlctl.vehicle.connection import Vehicle, VehicleInfo, connect
+    from rtlctl.vehicle.fleet import DuplicateSourceError, Fleet, connect_fleet
     from rtlctl.vehicle.params import ParamValue, UnknownParamError
     from rtlctl.vehicle.urls import ACCEPTED_FORMS, validate_connection_url
 
@@ -22,6 +24,9 @@ _WHERE = {
     "Vehicle": "connection",
     "VehicleInfo": "connection",
     "connect": "connection",
+    "Fleet": "fleet",
+    "connect_fleet": "fleet",
+    "DuplicateSourceError": "fleet",
     "ParamType": "rtlctl.paramcodec",
     "ParamValue": "params",
     "UnknownParamError": "params",
@@ -31,12 +36,15 @@ _WHERE = {
 
 __all__ = [
     "ACCEPTED_FORMS",
+    "DuplicateSourceError",
+    "Fleet",
     "ParamType",
     "ParamValue",
     "UnknownParamError",
     "Vehicle",
     "VehicleInfo",
     "connect",
+    "connect_fleet",
     "validate_connection_url",
 ]
 
