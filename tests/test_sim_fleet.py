@@ -6,6 +6,7 @@ import json
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -66,3 +67,45 @@ def test_the_boot_clock_never_repeats_even_at_a_crawl() -> None:
         stamps.append(sim.builder.build(30).time_boot_ms)  # ATTITUDE
         sim.builder.build(33)  # GLOBAL_POSITION_INT in the same tick: same stamp
     assert stamps == sorted(set(stamps)) and len(stamps) == 5
+
+
+def _message_with_target(cls: Any, target: int) -> Any:
+    """Any pymavlink message class, zero fields but target_system."""
+    lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True))
+    types = dict(zip(cls.fieldnames, cls.fieldtypes, strict=True))
+    args: list[Any] = []
+    for name in cls.fieldnames:
+        if name == "target_system":
+            args.append(target)
+        elif types[name] == "char":
+            args.append(b"")
+        elif lengths[name]:
+            args.append([0] * lengths[name])
+        else:
+            args.append(0)
+    return cls(*args)
+
+
+def test_the_header_peek_agrees_with_the_parser() -> None:
+    """A fleet vehicle skips datagrams for other system ids by their header; for every message
+    type with a target_system the peek must say exactly what a full parse would."""
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+    from pymavlink.dialects.v20 import common as mavlink
+
+    from rtlctl.sim.link import addressed_elsewhere
+
+    classes = sorted(
+        (c for c in mavlink.mavlink_map.values() if "target_system" in c.fieldnames),
+        key=lambda c: c.id,
+    )
+    assert len(classes) > 40
+    encoder = mavlink.MAVLink(None, srcSystem=245, srcComponent=190)
+
+    @settings(max_examples=300, deadline=None)
+    @given(st.sampled_from(classes), st.integers(0, 255), st.integers(1, 255))
+    def check(cls: Any, target: int, own: int) -> None:
+        buf = bytes(_message_with_target(cls, target).pack(encoder))
+        assert addressed_elsewhere(buf, own) == (target not in (0, own)), cls.__name__
+
+    check()
