@@ -25,6 +25,7 @@ SEVERITY: tuple[ExitCode, ...] = (
     ExitCode.PILOT_TOOK_OVER,
     ExitCode.TIMEOUT,
     ExitCode.REFUSED,
+    ExitCode.UNSUPPORTED,
     ExitCode.NO_VEHICLE,
     ExitCode.USAGE,
     ExitCode.DIFFERS,
@@ -54,7 +55,8 @@ def most_serious(codes: Iterable[ExitCode | int]) -> ExitCode:
     for code in SEVERITY:
         if code in found:
             return code
-    return ExitCode.OK
+    unranked = found - {ExitCode.OK}  # a code added later and not ranked yet: never lost
+    return max(unranked) if unranked else ExitCode.OK
 
 
 async def run_per_vehicle(

@@ -13,6 +13,15 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from typing import Any
 
+from rtlctl import arducopter_rtl
+from rtlctl.autopilots import autopilot_for
+from rtlctl.destination import (
+    Destination,
+    GeoPoint,
+    ReturnPath,
+    choose_destination,
+    plan_to_destination,
+)
 from rtlctl.errors import RefusedError, UsageError
 from rtlctl.inputs import MAX_DISTANCE_M, decimal
 from rtlctl.returnlogic import (
@@ -26,11 +35,12 @@ from rtlctl.returnlogic import (
     Speeds,
     haversine_m,
     ned_from,
+    offset_deg,
     plan_return,
     release_from_version,
-    rule_for_version,
 )
 from rtlctl.snapshot import Snapshot, VtolState
+from rtlctl.waypoints import Mission, RallyPoint
 
 RULE_NAMES = tuple(r.value for r in PX4_RULES)
 
@@ -47,7 +57,8 @@ SPEED_PARAMS: dict[str, str] = {
 }
 
 # Parameters a plan reads: Return's own and the speeds above.
-PLAN_PARAM_NAMES: tuple[str, ...] = (*RETURN_PARAM_NAMES, *SPEED_PARAMS)
+# RTL_TYPE: which destinations Return considers (px4-reference.md §9).
+PLAN_PARAM_NAMES: tuple[str, ...] = (*RETURN_PARAM_NAMES, "RTL_TYPE", *SPEED_PARAMS)
 
 
 def parse_rule(text: str) -> Rule:
@@ -101,7 +112,7 @@ class VehicleFacts:
 
     @property
     def release(self) -> tuple[int, int, int] | None:
-        if self.autopilot != "PX4":
+        if autopilot_for(self.autopilot) is None:
             return None
         return release_from_version(self.flight_sw_version)
 
@@ -111,11 +122,24 @@ class VehicleFacts:
         return None if r is None else f"{r[0]}.{r[1]}.{r[2]}"
 
     @property
+    def label(self) -> str:
+        """"PX4 1.16.0", "ArduCopter 4.6.3": the firmware as its crews name it."""
+        family = autopilot_for(self.autopilot)
+        if family is None:
+            return self.autopilot
+        return family.label(self.airframe.value, self.release_text)
+
+    @property
     def known_rule(self) -> Rule | None:
-        """The rule this autopilot flies, when it is a PX4 of known release."""
-        if self.autopilot != "PX4":
-            return None
-        return rule_for_version(self.flight_sw_version)
+        """The rule this autopilot flies, when rtlctl knows its family and release."""
+        family = autopilot_for(self.autopilot)
+        return None if family is None else family.rule_for(self.flight_sw_version)
+
+    @property
+    def plan_param_names(self) -> tuple[str, ...]:
+        family = autopilot_for(self.autopilot)
+        return family.plan_param_names if family is not None and family.plan_param_names else (
+            PLAN_PARAM_NAMES)
 
 
 @dataclass(frozen=True)
@@ -135,10 +159,17 @@ def choose_rule(
 
     `plan` and the fallback differ only in how they explain the seed page (`seed_source`).
     """
+    own = facts.known_rule if facts is not None else None
+    if own is not None and not own.is_px4 and override is not None and override is not own:
+        assert facts is not None
+        raise UsageError(
+            f"--rule {override.value}: {facts.label} flies its own rule ({own.label}), not a "
+            "PX4 release's; drop --rule"
+        )
     if override is not None:
         return RuleChoice(override, "chosen by --rule")
-    if facts is not None and facts.known_rule is not None:
-        return RuleChoice(facts.known_rule, f"the vehicle runs PX4 {facts.release_text}")
+    if facts is not None and own is not None:
+        return RuleChoice(own, f"the vehicle runs {facts.label}")
     return RuleChoice(Rule.SEED, seed_source)
 
 
@@ -151,12 +182,13 @@ class ParamSources:
 
 
 def merge_param_values(
-    vehicle: Mapping[str, float] | None, profile: Mapping[str, float] | None
+    vehicle: Mapping[str, float] | None, profile: Mapping[str, float] | None,
+    names: tuple[str, ...] = PLAN_PARAM_NAMES,
 ) -> ParamSources:
     """The vehicle's values win; names it lacks come from the profile (issue 5's order)."""
     values: dict[str, float] = {}
     source: dict[str, str] = {}
-    for name in PLAN_PARAM_NAMES:
+    for name in names:
         if vehicle is not None and name in vehicle:
             values[name], source[name] = float(vehicle[name]), "vehicle"
         elif profile is not None and name in profile:
@@ -187,6 +219,8 @@ class Start:
     altitude_m: float
     north_m: float | None = None
     east_m: float | None = None
+    # horizontal velocity: ArduCopter's return starts from its stopping point
+    velocity_ne_m_s: tuple[float, float] = (0.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -205,6 +239,10 @@ class PlanReport:
     notes: tuple[str, ...] = field(default_factory=tuple)
 
     @property
+    def destination(self) -> Destination | None:
+        return self.plan.destination
+
+    @property
     def fallback_same(self) -> bool:
         return _plans_equal(self.plan, self.fallback_plan)
 
@@ -218,6 +256,43 @@ def _plans_equal(a: Plan, b: Plan) -> bool:
     )
 
 
+@dataclass(frozen=True)
+class Places:
+    """What the destination step needs besides the rule: where home and the vehicle are, and
+    the rally points and mission the vehicle holds (or the files given offline)."""
+
+    home: GeoPoint
+    vehicle: GeoPoint
+    rally_points: tuple[RallyPoint, ...] = ()
+    mission: Mission | None = None
+    current_seq: int = 0
+
+
+def rtl_type_of(values: Mapping[str, float]) -> int:
+    """RTL_TYPE as PX4 holds it; 0 (home and rally points) when the vehicle lacks it."""
+    v = values.get("RTL_TYPE")
+    return round(v) if v is not None and math.isfinite(v) else 0
+
+
+def needs_rally_points(rtl_type: int) -> bool:
+    """RTL_TYPE 2 and 4 follow the mission and never look at rally points."""
+    return rtl_type not in (2, 4)
+
+
+def needs_mission(rtl_type: int) -> bool:
+    """RTL_TYPE 0 ignores the mission landing; every other type reads the mission."""
+    return rtl_type != 0
+
+
+def fallback_destination(dest: Destination) -> Destination:
+    """The fallback flies straight to PX4's destination (it flies no mission path); where PX4
+    would hover (a frame-6 rally point, RTL_TYPE 2 without mission) it flies to what PX4's rule
+    picks among the usable points instead — the hazard is PX4's, not the fallback's."""
+    if dest.path is ReturnPath.DIRECT:
+        return dest
+    return replace(dest, path=ReturnPath.DIRECT, hazard=None, mission_items=(), landing_items=())
+
+
 def build_report(
     *,
     start: Start,
@@ -227,18 +302,44 @@ def build_report(
     vehicle_params: Mapping[str, float] | None,
     profile_params: Mapping[str, float] | None,
     rule_override: Rule | None,
+    places: Places | None = None,
 ) -> PlanReport:
-    """The autopilot's plan and the fallback's plan from the same start and parameters."""
+    """The autopilot's plan and the fallback's plan from the same start and parameters.
+
+    With `places` the plan goes to the destination PX4's rule picks (home, a rally point, the
+    mission landing) and its altitude is measured against it; without, to home. ArduCopter's
+    rule (arducopter_rtl) plans to home: its rally points are not taken into account yet.
+    """
+    choice = choose_rule(facts, rule_override)
+    if not choice.rule.is_px4:
+        return _arducopter_report(start, facts, vehicle_params, profile_params, choice, places)
     sources = merge_param_values(vehicle_params, profile_params)
     speeds = speeds_from_params(sources.values)
-    choice = choose_rule(facts, rule_override)
     fb_choice = choose_rule(facts, rule_override, SEED_FOR_FALLBACK)
+    dest: Destination | None = None
+    if places is not None:
+        dest = choose_destination(
+            rule=choice.rule,
+            rtl_type=rtl_type_of(sources.values),
+            vehicle=places.vehicle,
+            home=places.home,
+            rally_points=places.rally_points,
+            mission=places.mission,
+            vtol_in_hover=airframe is Airframe.VTOL and not in_fixed_wing,
+            current_seq=places.current_seq,
+        )
 
-    def make(rule: Rule) -> Plan:
+    def make(rule: Rule, to: Destination | None = None) -> Plan:
+        params = return_params_for(sources.values, rule, airframe)
+        if to is not None and places is not None:
+            return plan_to_destination(
+                to, places.vehicle.alt_amsl_m, params=params, rule=rule, airframe=airframe,
+                in_fixed_wing=in_fixed_wing, speeds=speeds,
+            )
         return plan_return(
             distance_m=start.distance_m,
             altitude_m=start.altitude_m,
-            params=return_params_for(sources.values, rule, airframe),
+            params=params,
             rule=rule,
             airframe=airframe,
             in_fixed_wing=in_fixed_wing,
@@ -251,18 +352,66 @@ def build_report(
         notes.append(f"not given, using {choice.rule.value} defaults: {', '.join(missing)}")
     if facts is not None and facts.autopilot != "PX4":
         notes.append(f"autopilot is {facts.autopilot}, not PX4: the prediction assumes PX4 rules")
+    if dest is not None:
+        notes += dest.notes
     return PlanReport(
         start=start,
         facts=facts,
         rule_choice=choice,
-        plan=make(choice.rule),
+        plan=make(choice.rule, dest),
         fallback_rule_choice=fb_choice,
-        fallback_plan=make(fb_choice.rule),
+        fallback_plan=make(fb_choice.rule, None if dest is None else fallback_destination(dest)),
         params=sources,
         speeds=speeds,
         offline=facts is None,
         notes=tuple(notes),
     )
+
+
+def _arducopter_report(
+    start: Start,
+    facts: VehicleFacts | None,
+    vehicle_params: Mapping[str, float] | None,
+    profile_params: Mapping[str, float] | None,
+    choice: RuleChoice,
+    places: Places | None = None,
+) -> PlanReport:
+    """ArduCopter's RTL (rtlctl.arducopter_rtl), from the stopping point; the fallback flies
+    the same plan in GUIDED, so both are one plan. Planned to home: when AP_Rally would pick a
+    rally point instead, the report says so in a note (its geometry is not planned yet)."""
+    names = facts.plan_param_names if facts is not None else PLAN_PARAM_NAMES
+    sources = merge_param_values(vehicle_params, profile_params, names)
+    params = arducopter_rtl.ArduCopterParams.from_ardupilot(sources.values)
+    origin = start.distance_m
+    if start.north_m is not None and start.east_m is not None:
+        sn, se = arducopter_rtl.stopping_point(start.north_m, start.east_m,
+                                               *start.velocity_ne_m_s, params.accel_m_s2)
+        origin = math.hypot(sn, se)
+    plan = arducopter_rtl.plan_return(distance_m=start.distance_m, altitude_m=start.altitude_m,
+                                      params=params, origin_distance_m=origin)
+    notes: list[str] = []
+    core = (("RTL_ALT", "RTL_ALT_M"), ("RTL_CONE_SLOPE",), ("RTL_CLIMB_MIN", "RTL_CLIMB_MIN_M"),
+            ("RTL_ALT_FINAL", "RTL_ALT_FINAL_M"), ("RTL_LOIT_TIME",))
+    missing = [n[0] for n in core if not any(x in sources.values for x in n)]
+    if missing:
+        notes.append(f"not given, using ArduCopter defaults: {', '.join(missing)}")
+    if places is not None and places.rally_points:
+        v = sources.values
+        dest = arducopter_rtl.choose_destination(
+            places.vehicle.lat_deg, places.vehicle.lon_deg,
+            (places.home.lat_deg, places.home.lon_deg, places.home.alt_amsl_m),
+            places.rally_points, limit_km=float(v.get("RALLY_LIMIT_KM", 0.3)),
+            include_home=round(v.get("RALLY_INCL_HOME", 1)) != 0)
+        if dest.rally_index is not None:
+            notes.append(
+                f"WARNING: ArduCopter's RTL goes to {dest.reason}, not home (AP_Rally): this "
+                "plan is to home and rtlctl does not plan ArduCopter rally returns yet; expect "
+                "a different path, altitude and landing place")
+    speeds = Speeds(climb_m_s=params.climb_speed_m_s, cruise_m_s=params.return_speed_m_s,
+                    descent_m_s=params.descent_speed_m_s, land_m_s=params.land_speed_m_s)
+    return PlanReport(start=start, facts=facts, rule_choice=choice, plan=plan,
+                      fallback_rule_choice=choice, fallback_plan=plan, params=sources,
+                      speeds=speeds, offline=facts is None, notes=tuple(notes))
 
 
 def start_from_snapshot(snap: Snapshot) -> Start:
@@ -284,7 +433,8 @@ def start_from_snapshot(snap: Snapshot) -> Start:
     if not math.isfinite(altitude):
         altitude = snap.alt_rel_m if snap.alt_rel_m is not None else 0.0
     north, east = ned_from(home.lat_deg, home.lon_deg, pos.lat_deg, pos.lon_deg)
-    return Start(distance, altitude, north, east)
+    vel = snap.velocity_ned_m_s
+    return Start(distance, altitude, north, east, (vel[0], vel[1]) if vel else (0.0, 0.0))
 
 
 def report_from_snapshot(
@@ -294,8 +444,11 @@ def report_from_snapshot(
     *,
     profile_params: Mapping[str, float] | None = None,
     rule_override: Rule | None = None,
+    rally_points: tuple[RallyPoint, ...] = (),
+    mission: Mission | None = None,
 ) -> PlanReport:
-    """The plan from the vehicle's state right now (what `rtlctl plan` shows online)."""
+    """The plan from the vehicle's state right now (what `rtlctl plan` shows online), to the
+    destination PX4 picks among home and the rally points and mission given."""
     in_fw = facts.in_fixed_wing or (
         facts.airframe is Airframe.VTOL and snap.vtol_state is VtolState.FW
     )
@@ -307,11 +460,32 @@ def report_from_snapshot(
         vehicle_params=vehicle_params,
         profile_params=profile_params,
         rule_override=rule_override,
+        places=places_from_snapshot(snap, rally_points, mission),
     )
     if snap.on_ground or not (snap.in_air or snap.armed):
-        # px4-reference.md §2/§8: on the ground PX4 accepts Return and does nothing.
-        report = replace(report, notes=(ON_GROUND_NOTE, *report.notes))
+        # px4-reference.md §2/§8: on the ground PX4 accepts Return and does nothing (so does
+        # ArduCopter, ardupilot-reference.md).
+        report = replace(report, notes=(ON_GROUND_NOTE.replace("PX4", facts.label)
+                                        if facts.autopilot != "PX4" else ON_GROUND_NOTE,
+                                        *report.notes))
     return report
+
+
+def places_from_snapshot(
+    snap: Snapshot, rally_points: tuple[RallyPoint, ...], mission: Mission | None
+) -> Places | None:
+    if snap.position is None or snap.home is None:
+        return None
+    pos, home = snap.position, snap.home
+    alt = pos.alt_amsl_m
+    if not math.isfinite(alt):
+        alt = home.alt_amsl_m + (snap.alt_rel_m or 0.0)
+    return Places(
+        home=GeoPoint(home.lat_deg, home.lon_deg, home.alt_amsl_m),
+        vehicle=GeoPoint(pos.lat_deg, pos.lon_deg, alt),
+        rally_points=rally_points,
+        mission=mission,
+    )
 
 
 ON_GROUND_NOTE = (
@@ -330,8 +504,18 @@ def report_from_offset(
     vehicle_params: Mapping[str, float],
     *,
     rule_override: Rule | None = None,
+    home: GeoPoint | None = None,
+    rally_points: tuple[RallyPoint, ...] = (),
+    mission: Mission | None = None,
 ) -> PlanReport:
-    """The vehicle's rule and parameters, but a return started at `offset` (N, E, UP from home)."""
+    """The vehicle's rule and parameters, but a return started at `offset` (N, E, UP from home);
+    with `home`, to the destination PX4 would pick from there among the rally points and
+    mission given."""
+    places = None
+    if home is not None:
+        lat, lon = offset_deg(home.lat_deg, home.lon_deg, offset[0], offset[1])
+        vehicle = GeoPoint(lat, lon, home.alt_amsl_m + offset[2])
+        places = Places(home, vehicle, rally_points, mission)
     return build_report(
         start=start_from_offset(*offset),
         facts=facts,
@@ -340,6 +524,7 @@ def report_from_offset(
         vehicle_params=vehicle_params,
         profile_params=None,
         rule_override=rule_override,
+        places=places,
     )
 
 
@@ -373,6 +558,13 @@ def _finite_or_none(x: float) -> float | None:
     return round(x, 3) if math.isfinite(x) else None
 
 
+def _over(plan: Plan, over_home: bool) -> str:
+    """Where a step happens: "home", "destination" (a rally point, the mission landing), "start"."""
+    if not over_home:
+        return "start"
+    return "home" if plan.destination is None or plan.destination.is_home else "destination"
+
+
 def plan_to_dict(plan: Plan, choice: RuleChoice) -> dict[str, Any]:
     p = plan.params
     return {
@@ -381,7 +573,8 @@ def plan_to_dict(plan: Plan, choice: RuleChoice) -> dict[str, Any]:
         "rule_source": choice.source,
         "airframe": plan.airframe.value,
         "fixed_wing_return": plan.fixed_wing_return,
-        "return_altitude_m": round(plan.return_alt_m, 3),
+        "return_altitude_m": round(plan.return_alt_m, 3),  # above the destination
+        "return_altitude_above_home_m": round(plan.return_alt_m + plan.destination_up_m, 3),
         "case": plan.return_altitude.case.name.lower(),
         "explanation": plan.return_altitude.explanation,
         "hold_altitude_m": round(plan.hold_alt_m, 3),
@@ -391,7 +584,7 @@ def plan_to_dict(plan: Plan, choice: RuleChoice) -> dict[str, Any]:
         "phases": [
             {
                 "phase": s.phase.value,
-                "over": "home" if s.over_home else "start",
+                "over": _over(plan, s.over_home),
                 "target_altitude_m": round(s.target_alt_m, 3),
                 "horizontal_m": round(s.horizontal_m, 3),
                 "duration_s": _finite_or_none(s.duration_s),
@@ -399,6 +592,11 @@ def plan_to_dict(plan: Plan, choice: RuleChoice) -> dict[str, Any]:
             for s in plan.steps
         ],
         "params": {
+            "return_alt_m": p.return_alt_m,
+            "final_alt_m": p.descend_alt_m,
+            "loiter_time_s": p.land_delay_s,
+            "wp_radius_m": p.acc_rad_m,
+        } if not plan.rule.is_px4 else {
             "RTL_RETURN_ALT": p.return_alt_m,
             "RTL_DESCEND_ALT": p.descend_alt_m,
             "RTL_LAND_DELAY": p.land_delay_s,
@@ -407,6 +605,31 @@ def plan_to_dict(plan: Plan, choice: RuleChoice) -> dict[str, Any]:
             "NAV_ACC_RAD": p.acc_rad_m,
             "loiter_radius_m": p.loiter_radius_m,
         },
+    }
+
+
+def destination_to_dict(dest: Destination | None) -> dict[str, Any] | None:
+    """`plan.destination` of `plan --json` (README: JSON shapes)."""
+    if dest is None:
+        return None
+    return {
+        "kind": dest.kind.value,
+        "index": dest.index,
+        "label": dest.label,
+        "lat_deg": round(dest.point.lat_deg, 8),
+        "lon_deg": round(dest.point.lon_deg, 8),
+        "alt_amsl_m": round(dest.point.alt_amsl_m, 3),
+        "north_m": round(dest.north_m, 3),
+        "east_m": round(dest.east_m, 3),
+        "up_m": round(dest.up_m, 3),
+        "distance_m": round(dest.distance_m, 3),
+        "home_distance_m": round(dest.home_distance_m, 3),
+        "reason": dest.reason,
+        "rtl_type": dest.rtl_type,
+        "path": dest.path.value,
+        "mission_items": list(dest.mission_items),
+        "landing_items": list(dest.landing_items),
+        "hazard": dest.hazard,
     }
 
 
@@ -428,9 +651,13 @@ def report_to_dict(report: PlanReport) -> dict[str, Any]:
             "north_m": None if report.start.north_m is None else round(report.start.north_m, 3),
             "east_m": None if report.start.east_m is None else round(report.start.east_m, 3),
         },
-        "plan": plan_to_dict(report.plan, report.rule_choice),
+        "plan": {
+            **plan_to_dict(report.plan, report.rule_choice),
+            "destination": destination_to_dict(report.plan.destination),
+        },
         "fallback": {
             **plan_to_dict(report.fallback_plan, report.fallback_rule_choice),
+            "destination": destination_to_dict(report.fallback_plan.destination),
             "same_as_plan": report.fallback_same,
         },
         "param_sources": dict(sorted(report.params.source.items())),

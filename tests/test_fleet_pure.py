@@ -228,3 +228,7 @@ def test_identical_changes_share_one_table() -> None:
     groups = same_changes([(1, plan(30), Context()), (2, plan(35), Context()),
                            (3, plan(30), Context())])
     assert [g[0] for g in groups] == [[1, 3], [2]]
+
+
+def test_every_exit_code_is_ranked() -> None:
+    assert set(SEVERITY) == set(ExitCode)

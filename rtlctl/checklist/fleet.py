@@ -31,6 +31,7 @@ async def run_checklist_fleet(
 ) -> list[VehicleOutcome[CheckReport]]:
     """One report per vehicle (an RtlctlError instead where the vehicle could not be checked),
     in the vehicles' order; `on_report` sees each report as soon as its vehicle is done."""
+    from rtlctl.autopilots import Command, describe, require
     from rtlctl.gather import VehicleProbe
 
     ask_lock = asyncio.Lock()
@@ -42,6 +43,7 @@ async def run_checklist_fleet(
                 return await ask(f"sysid {vehicle.sysid}: {question}")
 
         info = await vehicle.info()
+        require(info, Command.CHECK)  # an autopilot rtlctl cannot check: that vehicle's exit 9
         await vehicle.wait_for_telemetry(timeout_s=min(timeout_s, TELEMETRY_WARMUP_S))
         options = RunOptions(
             assume_yes=assume_yes, ask=ask_for_vehicle if ask is not None else None
@@ -54,6 +56,7 @@ async def run_checklist_fleet(
                 "type": info.vehicle_type,
                 "autopilot": info.autopilot,
                 "release": info.release,
+                "label": describe(info),
             },
         )
         if on_report is not None:

@@ -65,7 +65,7 @@ def check_command(
 
     \b
     Step types: gps, home, battery, params, return_altitude, return_available,
-    link, mode, armed, confirm, wait (see examples/checklists/ and the README).
+    destination, link, mode, armed, confirm, wait (examples/checklists/, README).
 
     \b
     Fleet (--all, or several --sysid): every vehicle runs the checklist at once; each
@@ -86,6 +86,7 @@ def check_command(
         cl = load_checklist(checklist)  # a bad file stops here, before connecting (exit 2)
         if junit is not None:
             check_writable(junit)
+        from rtlctl.autopilots import Command, describe, require
         from rtlctl.gather import VehicleProbe
         from rtlctl.vehicle import connect as connect_vehicle
 
@@ -107,10 +108,10 @@ def check_command(
         )
         async with connect_vehicle(connect, timeout, selection) as vehicle:
             info = await vehicle.info()
+            require(info, Command.CHECK)
             await vehicle.wait_for_telemetry(timeout_s=min(timeout, TELEMETRY_WARMUP_S))
             if not as_json:
-                release = info.release or "release unknown"
-                echo_lines([f"{cl.name} — {info.autopilot} {release}, {info.vehicle_type}"])
+                echo_lines([f"{cl.name} — {describe(info)}, {info.vehicle_type}"])
             report = await run_checklist(cl, VehicleProbe(vehicle, info, timeout), options)
         finish(report, as_json, junit)
         return 0 if report.passed else 1

@@ -21,8 +21,7 @@ from rtlctl.selection import Selection, id_list
 def vehicle_block(sysid: int, report: CheckReport) -> list[str]:
     """The one-vehicle output, every line prefixed with [ID] (a step's message line too)."""
     v = report.vehicle
-    lines = [f"{report.checklist} — {v.get('autopilot')} {v.get('release') or 'release unknown'}"
-             f", {v.get('type')}"]
+    lines = [f"{report.checklist} — {v.get('label')}, {v.get('type')}"]
     for r in report.results:
         lines.extend(step_line(r).split("\n"))
     lines.append(verdict_line(report))

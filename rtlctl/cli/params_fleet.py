@@ -16,7 +16,7 @@ from rtlctl.fleetrun import most_serious, run_per_vehicle
 from rtlctl.params.fleet import PlannedChange, VehicleSet, check_offline, run_set_params_fleet
 from rtlctl.params.session import SetRequest
 from rtlctl.params.upload import Outcome, Plan
-from rtlctl.params.validate import format_value, validate_offline
+from rtlctl.params.validate import format_value
 from rtlctl.selection import Selection, id_list
 
 SCHEMA_VERSION = 1
@@ -143,11 +143,11 @@ async def diff_fleet(
     """`diff --all`: the profile against every selected vehicle at once."""
     from rtlctl.cli.params import _vehicle_json
     from rtlctl.params.formats import read_profile
-    from rtlctl.params.session import diff_on, exit_code_for_diff
+    from rtlctl.params.session import diff_on, exit_code_for_diff, precheck_offline
     from rtlctl.vehicle.fleet import connect_fleet
 
     profile = read_profile(profile_path)
-    validate_offline(profile.settings())  # a bad profile: exit 2 before connecting
+    precheck_offline(profile.raw_settings(None))  # a bad profile: exit 2 before connecting
     async with connect_fleet(url, timeout_s, selection) as fleet:
         outcomes = await run_per_vehicle(fleet.vehicles, lambda v: diff_on(v, profile, timeout_s))
     codes = [o.exit_code if o.value is None else exit_code_for_diff(o.value[1])

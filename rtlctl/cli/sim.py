@@ -62,6 +62,15 @@ def sim_command(
             "home (20-40 m up; repeatable with --seed) or evenly on a ring of radius R (30 m up).",
         ),
     ] = None,
+    vtol_mode: Annotated[
+        str,
+        typer.Option(
+            "--vtol-mode", metavar="mc|fw",
+            help="With --vehicle vtol and --start: spawn flying as a multicopter (mc) or as a "
+            "plane at trim airspeed (fw), e.g. to try a fixed-wing Return that transitions "
+            "before landing.",
+        ),
+    ] = "mc",
     no_rtl: Annotated[
         bool,
         typer.Option(
@@ -165,6 +174,7 @@ def sim_command(
             vehicle=vehicle,
             home=parse_triple(home, "--home") if home else DEFAULT_HOME,
             start=starts[0] if starts else None,
+            vtol_mode=vtol_mode.strip().lower(),
             no_rtl=no_rtl,
             no_gps=no_gps,
             speedup=speedup,

@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING, Any
 
 import typer
 
+from rtlctl.autopilots import autopilot_for, describe
 from rtlctl.cli import app
 from rtlctl.cli.options import DEFAULT_CONNECT, AllOpt, ConnectOpt, JsonOpt, SysidOpt, TimeoutOpt
 from rtlctl.cli.runner import run_command
@@ -57,6 +58,7 @@ def build_report(
             "type": info.vehicle_type,
             "mav_type": info.mav_type,
             "autopilot": info.autopilot,
+            "firmware": describe(info),
             "flight_sw_version": info.flight_sw_version,
             "release": info.release,
         },
@@ -111,7 +113,8 @@ def render_table(report: dict[str, Any], console: Console) -> None:
     table.add_column("value")
     version = v["release"] or "unknown (no AUTOPILOT_VERSION)"
     table.add_row("vehicle", f"{v['type']} (MAV_TYPE {_fmt(v['mav_type'])}), sysid {v['sysid']}")
-    table.add_row("autopilot", f"{v['autopilot']} {version}")
+    firmware = v.get("firmware") or v["autopilot"]
+    table.add_row("autopilot", firmware if v["release"] else f"{firmware} {version}")
     table.add_row("mode", s["mode"])
     table.add_row("armed", _fmt(s["armed"]))
     table.add_row("in air", f"{_fmt(s['in_air'])} ({s['landed_state']})")
@@ -134,28 +137,82 @@ def render_table(report: dict[str, Any], console: Console) -> None:
     for name in report["rtl_params_missing"]:
         ptable.add_row(name, "—", "not on this autopilot")
     console.print(ptable)
+    dest = report.get("destination")
+    if dest is not None:
+        rally = dest["rally_points"]
+        items = dest["mission_items"]
+        console.print(
+            f"Return destinations: RTL_TYPE {dest['rtl_type']}; "
+            f"rally points {'not read (unused)' if rally is None else rally}; "
+            f"mission {'not read (unused)' if items is None else f'{items} items'}"
+            + (", with a landing" if dest["mission_landing"] else "")
+        )
 
 
-async def _read_params(vehicle: Any) -> tuple[dict[str, dict[str, Any]], list[str]]:
-    values, missing = await vehicle.read_params(STATUS_PARAMS)
+def status_params(autopilot: str) -> tuple[str, ...]:
+    """The Return parameters of this autopilot family, by its own names."""
+    family = autopilot_for(autopilot)
+    if family is None or family.family == "PX4":
+        return STATUS_PARAMS
+    return family.catalogue.return_related_names(None)
+
+
+async def _read_params(vehicle: Any, names: tuple[str, ...] = STATUS_PARAMS
+                       ) -> tuple[dict[str, dict[str, Any]], list[str]]:
+    values, missing = await vehicle.read_params(names)
     params = {n: {"value": p.value, "type": p.type} for n, p in values.items()}
     return params, missing
 
 
-async def _report_of(vehicle: Any) -> dict[str, Any]:
+async def _destination(vehicle: Any, info: Any, timeout_s: float) -> dict[str, Any] | None:
+    """RTL_TYPE, what it reads on the vehicle and whether PX4 can use it (issue 10 item 7)."""
+    if info.autopilot != "PX4":
+        return None
+    from rtlctl.destination import stored_hazard
+    from rtlctl.gather import read_stored_places
+    from rtlctl.planning import needs_mission, needs_rally_points
+    from rtlctl.returnlogic import Rule, rule_for_version
+
+    values, _missing = await vehicle.read_params(("RTL_TYPE",))
+    if "RTL_TYPE" not in values:
+        return None
+    rtl_type = round(float(values["RTL_TYPE"].value))
+    stored = await read_stored_places(vehicle, rtl_type, timeout_s)
+    rule = rule_for_version(info.flight_sw_version or 0) or Rule.PX4_1_16
+    mission = stored.mission
+    return {
+        "rtl_type": rtl_type,
+        "rally_points": len(stored.rally_points) if needs_rally_points(rtl_type) else None,
+        "unsafe_rally_points": [
+            i + 1 for i, p in enumerate(stored.rally_points) if not p.return_safe
+        ],
+        "mission_items": (
+            None if not needs_mission(rtl_type) else (0 if mission is None else len(mission.items))
+        ),
+        "mission_landing": None if mission is None else mission.has_landing,
+        "hazard": stored_hazard(rule, rtl_type, stored.rally_points, mission),
+        "notes": list(stored.notes),
+    }
+
+
+async def _report_of(vehicle: Any, timeout_s: float) -> dict[str, Any]:
+    """One vehicle's --json document (the fleet table renders a list of them)."""
     import asyncio
 
-    info, (params, missing), _ = await asyncio.gather(
-        vehicle.info(), _read_params(vehicle), vehicle.wait_for_telemetry(TELEMETRY_WAIT_S)
-    )
-    return build_report(vehicle.url, info, vehicle.snapshot(), params, missing)
+    telemetry = asyncio.create_task(vehicle.wait_for_telemetry(TELEMETRY_WAIT_S))
+    info = await vehicle.info()
+    params, missing = await _read_params(vehicle, status_params(info.autopilot))
+    await telemetry
+    report = build_report(vehicle.url, info, vehicle.snapshot(), params, missing)
+    report["destination"] = await _destination(vehicle, info, timeout_s)
+    return report
 
 
 async def _status(url: str, timeout_s: float, selection: Selection | None = None) -> dict[str, Any]:
     from rtlctl.vehicle import connect
 
     async with connect(url, timeout_s, selection) as vehicle:
-        return await _report_of(vehicle)
+        return await _report_of(vehicle, timeout_s)
 
 
 async def _fleet_status(url: str, timeout_s: float, selection: Selection) -> list[dict[str, Any]]:
@@ -165,7 +222,7 @@ async def _fleet_status(url: str, timeout_s: float, selection: Selection) -> lis
     from rtlctl.vehicle.fleet import connect_fleet
 
     async with connect_fleet(url, timeout_s, selection) as fleet:
-        return list(await asyncio.gather(*(_report_of(v) for v in fleet)))
+        return list(await asyncio.gather(*(_report_of(v, timeout_s) for v in fleet)))
 
 
 def _cell(v: Any, fmt: str = "{}") -> str:
@@ -186,9 +243,9 @@ def render_fleet_table(reports: list[dict[str, Any]], console: Console) -> None:
         box=box.SIMPLE_HEAD, show_edge=False, pad_edge=False, padding=(0, 1),
         collapse_padding=True,
     )
-    for col in ("id", "type", "PX4", "mode", "armed", "alt m", "home m", "bat %", "GPS",
+    for col in ("id", "type", "release", "mode", "armed", "alt m", "home m", "bat %", "GPS",
                 "hb s", "RTL m"):
-        table.add_column(col, justify="left" if col in ("type", "PX4", "mode", "armed", "GPS")
+        table.add_column(col, justify="left" if col in ("type", "release", "mode", "armed", "GPS")
                          else "right", no_wrap=True)
     for r in reports:
         v, s, g = r["vehicle"], r["state"], r["gps"]
@@ -242,6 +299,9 @@ def status(
             typer.echo(json.dumps(report, indent=2))
         else:
             render_table(report, Console())
+            hazard = (report.get("destination") or {}).get("hazard")
+            if hazard:
+                typer.echo(f"WARNING: {hazard}", err=True)
         return 0
 
     run_command(body)

@@ -9,10 +9,16 @@ from __future__ import annotations
 import json
 from typing import Any
 
-from rtlctl.dashboard.context import FALLBACK_BANNER, Context, plan_text
+from rtlctl.dashboard.context import (
+    FALLBACK_BANNER,
+    Context,
+    destination_word,
+    plan_text,
+    target_label,
+)
 from rtlctl.dashboard.fmt import duration, link_text, num, rounded
 from rtlctl.monitor import MonitorState, Warn
-from rtlctl.returnlogic import Phase
+from rtlctl.returnlogic import Phase, Plan
 
 STATUS_EVERY_S = 5.0
 
@@ -42,15 +48,19 @@ def state_record(state: MonitorState) -> dict[str, Any]:
     }
 
 
-def status_line(state: MonitorState, *, phase: str | None = None) -> str:
-    """One human line for non-terminal output; `phase` replaces the phase column."""
+def status_line(
+    state: MonitorState, *, phase: str | None = None, plan: Plan | None = None
+) -> str:
+    """One human line for non-terminal output; `phase` replaces the phase column; `plan` names
+    the destination when it is not home ("→ rally 2 62 m")."""
     snap = state.snapshot
+    where = "home" if plan is None else target_label(plan).lower()
     parts = [
         f"[{state.elapsed_s:7.1f} s]",
         f"{phase or state.phase.value:<10}",
         f"mode {snap.flight_mode.value}",
         f"alt {num(state.altitude_m)}/{num(state.target_alt_m)} m",
-        f"home {num(state.distance_m, '.0f')} m",
+        f"{where} {num(state.distance_m, '.0f')} m",
         f"gs {num(state.ground_speed_m_s)} m/s",
         f"vs {num(state.climb_m_s, '+.1f')} m/s",
         f"eta {duration(state.eta_home_s)}",
@@ -82,6 +92,25 @@ def plan_record(ctx: Context) -> dict[str, Any]:
         "phases": [p.value for p in plan.phases],
         "ending": plan.ending.value,
         "time_estimate_s": round(plan.time_estimate_s, 1),
+        "destination": _destination_record(plan),
+    }
+
+
+def _destination_record(plan: Plan) -> dict[str, Any] | None:
+    dest = plan.destination
+    if dest is None:
+        return None
+    return {
+        "kind": dest.kind.value,
+        "index": dest.index,
+        "label": dest.label,
+        "north_m": round(dest.north_m, 2),
+        "east_m": round(dest.east_m, 2),
+        "up_m": round(dest.up_m, 2),
+        "distance_m": round(dest.distance_m, 1),
+        "reason": dest.reason,
+        "path": dest.path.value,
+        "hazard": dest.hazard,
     }
 
 
@@ -94,7 +123,8 @@ def plan_lines(ctx: Context) -> list[str]:
     return [
         head,
         f"plan: return at {plan_text(ctx)} [{ctx.rule_source}]",
-        f"phases: {' › '.join(p.value for p in plan.phases)}; {plan.distance_m:.0f} m from home, "
+        f"phases: {' › '.join(p.value for p in plan.phases)}; {plan.distance_m:.0f} m from "
+        f"{destination_word(plan)}, "
         f"about {duration(plan.time_estimate_s)}",
     ]
 
@@ -106,6 +136,7 @@ class LineEmitter:
     def __init__(self, *, as_json: bool, every_s: float = STATUS_EVERY_S) -> None:
         self.as_json = as_json
         self.every_s = every_s
+        self.plan: Plan | None = None  # set at start: names the destination in status lines
         self._last_status_s: float | None = None
         self._texts_seen = 0
         self._warnings: set[Warn] = set()
@@ -167,8 +198,8 @@ class LineEmitter:
         if event == "phase":
             prev = item["previous_phase"]
             arrow = f"{prev} → {state.phase.value}" if prev else state.phase.value
-            return status_line(state, phase=f"phase {arrow}")
-        return status_line(state)
+            return status_line(state, phase=f"phase {arrow}", plan=self.plan)
+        return status_line(state, plan=self.plan)
 
 
 def json_line(record: dict[str, Any]) -> str:

@@ -15,9 +15,14 @@ from dataclasses import dataclass, field, replace
 from rtlctl.errors import RtlctlError, UsageError
 from rtlctl.fleetrun import run_per_vehicle
 from rtlctl.params.formats import read_profile
-from rtlctl.params.session import Context, SetRequest, collect_settings, run_set_params
+from rtlctl.params.session import (
+    Context,
+    SetRequest,
+    collect_settings,
+    precheck_offline,
+    run_set_params,
+)
 from rtlctl.params.upload import Plan, UploadReport
-from rtlctl.params.validate import validate_offline
 from rtlctl.vehicle import Vehicle
 
 
@@ -73,13 +78,13 @@ def check_offline(req: SetRequest) -> None:
     """The checks that need no vehicle, once for the fleet before connecting (exit 2 at once,
     not once per vehicle); each vehicle's workflow repeats them, which costs nothing."""
     profile = read_profile(req.profile_path) if req.profile_path else None
-    settings = collect_settings(req, profile)
+    settings = collect_settings(req, profile, None)
     if not settings and req.rc_override is None:
         raise UsageError(
             "nothing to set: give a PROFILE file, a named option (e.g. --return-alt 40) or "
             "--set NAME=VALUE"
         )
-    validate_offline(settings)
+    precheck_offline(settings)
 
 
 async def run_set_params_fleet(

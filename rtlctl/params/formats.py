@@ -22,15 +22,20 @@ from rtlctl.inputs import ascii_int, compose_yaml, read_text_file
 from rtlctl.paramcodec import ParamType
 from rtlctl.params.validate import Setting, Value, format_value, validate_offline
 
-Format = Literal["yaml", "qgc", "mavproxy"]
-FORMATS: tuple[Format, ...] = ("yaml", "qgc", "mavproxy")
+Format = Literal["yaml", "qgc", "mavproxy", "missionplanner"]
+FORMATS: tuple[Format, ...] = ("yaml", "qgc", "mavproxy", "missionplanner")
 PROFILE_TAG = "rtlctl-profile/1"
 VEHICLE_TYPES = ("mc", "fw", "vtol")
 
 # MAV_PARAM_TYPE numbers used in QGC files; PX4 only has these two.
 QGC_TYPES: dict[int, ParamType] = {6: ParamType.INT32, 9: ParamType.FLOAT}
 QGC_TYPE_OF: dict[ParamType, int] = {v: k for k, v in QGC_TYPES.items()}
-_YAML_KEYS = ("format", "vehicle", "description", "params")
+# ArduPilot's narrower integers (QGC writes their MAV_PARAM_TYPE): INT8 2, INT16 4
+_QGC_NARROW_INTS = {2: 8, 4: 16}
+_QGC_INT_TYPE_OF_BITS = {8: 2, 16: 4, 32: 6}
+_YAML_KEYS = ("format", "vehicle", "description", "params", "px4", "ardupilot")
+# YAML sections that apply only on one autopilot family (`params:` applies on every one)
+_SECTION_FAMILY = {"px4": "PX4", "ardupilot": "ArduPilot"}
 
 
 @dataclass(frozen=True)
@@ -39,6 +44,7 @@ class ProfileEntry:
     raw: object
     line: int  # 1-based
     declared_type: ParamType | None = None
+    autopilot: str | None = None  # "PX4"/"ArduPilot": from that YAML section only; None: all
 
 
 @dataclass(frozen=True)
@@ -50,12 +56,30 @@ class Profile:
     description: str | None = None
     warnings: tuple[str, ...] = field(default_factory=tuple)
 
-    def settings(self) -> list[Setting]:
+    def raw_settings(self, autopilot: str | None = None) -> list[Setting]:
+        """The entries for one family (None: all), names and values as written."""
         label = os.path.basename(self.path)
         return [
             Setting(e.name, e.raw, f"{label} line {e.line}", e.declared_type)
             for e in self.entries
+            if autopilot is None or e.autopilot in (None, autopilot)
         ]
+
+    def settings(self, autopilot: str | None = "PX4",
+                 release: tuple[int, int] | None = None) -> list[Setting]:
+        """The settings for one autopilot family, neutral keys translated to its parameters
+        (`release` picks between renamed ones); `autopilot=None`: every entry as written."""
+        raw = self.raw_settings(autopilot)
+        if autopilot is None:
+            return raw
+        from rtlctl.autopilots import autopilot_for
+        from rtlctl.autopilots.neutral import native_settings
+
+        family = autopilot_for(autopilot)
+        if family is None:
+            return raw
+        release_label = f"{family.family} {release[0]}.{release[1]}" if release else family.family
+        return native_settings(raw, family, release_label, release)
 
 
 @dataclass(frozen=True)
@@ -65,6 +89,7 @@ class ExportRow:
     value: Value
     unit: str = ""
     description: str = ""
+    int_bits: int = 32
 
 
 def detect_format(path: str, text: str) -> Format:
@@ -131,6 +156,7 @@ def parse_yaml(text: str, path: str = "profile.yaml") -> Profile:
     vehicle: str | None = None
     description: str | None = None
     params_node: yaml.Node | None = None
+    sections: list[tuple[str, yaml.Node]] = []
     seen: set[str] = set()
     for key_node, value_node in root.value:
         key = str(key_node.value)
@@ -145,6 +171,8 @@ def parse_yaml(text: str, path: str = "profile.yaml") -> Profile:
             )
         if key == "params":
             params_node = value_node
+        elif key in _SECTION_FAMILY:
+            sections.append((key, value_node))
         elif key == "vehicle":
             vehicle = str(value_node.value).strip().lower()
             if vehicle not in VEHICLE_TYPES:
@@ -161,16 +189,28 @@ def parse_yaml(text: str, path: str = "profile.yaml") -> Profile:
             )
     if params_node is None:
         raise UsageError(f"{label}: no 'params:' section; put the parameters under 'params:'")
-    if isinstance(params_node, yaml.ScalarNode) and params_node.tag.endswith(":null"):
-        return Profile(path, "yaml", (), vehicle, description)
-    if not isinstance(params_node, yaml.MappingNode):
-        line = params_node.start_mark.line + 1
-        raise UsageError(
-            f"{label} line {line}: 'params:' must be a mapping of NAME: VALUE lines"
-        )
     entries: list[ProfileEntry] = []
     names: dict[str, int] = {}
-    for key_node, value_node in params_node.value:
+    for section, node in [("params", params_node), *sections]:
+        entries.extend(_yaml_section(node, section, label, names))
+    return Profile(path, "yaml", tuple(entries), vehicle, description)
+
+
+def _yaml_section(
+    node: yaml.Node, section: str, label: str, names: dict[str, int]
+) -> list[ProfileEntry]:
+    """NAME: VALUE lines of one section (`params:` for every autopilot, `px4:`/`ardupilot:`
+    for one); a name given twice in any sections is an error."""
+    if isinstance(node, yaml.ScalarNode) and node.tag.endswith(":null"):
+        return []
+    if not isinstance(node, yaml.MappingNode):
+        line = node.start_mark.line + 1
+        raise UsageError(
+            f"{label} line {line}: '{section}:' must be a mapping of NAME: VALUE lines"
+        )
+    autopilot = _SECTION_FAMILY.get(section)
+    entries: list[ProfileEntry] = []
+    for key_node, value_node in node.value:
         line = key_node.start_mark.line + 1
         if not isinstance(key_node, yaml.ScalarNode):
             raise UsageError(f"{label} line {line}: a parameter name must be plain text")
@@ -190,8 +230,8 @@ def parse_yaml(text: str, path: str = "profile.yaml") -> Profile:
             raw = value_node.value.lower() in ("true", "yes", "on", "y")
         else:
             raw = value_node.value
-        entries.append(ProfileEntry(name, raw, line))
-    return Profile(path, "yaml", tuple(entries), vehicle, description)
+        entries.append(ProfileEntry(name, raw, line, autopilot=autopilot))
+    return entries
 
 
 def dump_yaml(rows: Sequence[ExportRow], *, header: str, vehicle: str | None) -> str:
@@ -238,10 +278,10 @@ def parse_qgc(text: str, path: str = "profile.params") -> Profile:
                 f"{label} line {number}: sysid and compid must be numbers, got "
                 f"{sysid!r} and {compid!r}"
             )
-        if type_n is None or type_n not in QGC_TYPES:
+        if type_n is None or (type_n not in QGC_TYPES and type_n not in _QGC_NARROW_INTS):
             raise UsageError(
-                f"{label} line {number}: {name} type {type_text!r} is not a PX4 parameter "
-                "type; use 9 (FLOAT) or 6 (INT32)"
+                f"{label} line {number}: {name} type {type_text!r} is not a parameter type "
+                "rtlctl knows; use 9 (FLOAT), 6 (INT32), 4 (INT16) or 2 (INT8)"
             )
         if compid_n != 1:
             warnings.append(
@@ -254,8 +294,15 @@ def parse_qgc(text: str, path: str = "profile.params") -> Profile:
                 f"{label} line {number}: {name} is also set on line {names[name]}; give it once"
             )
         names[name] = number
-        entries.append(ProfileEntry(name, value, number, QGC_TYPES[type_n]))
+        declared = QGC_TYPES.get(type_n, ParamType.INT32)
+        entries.append(ProfileEntry(name, value, number, declared))
     return Profile(path, "qgc", tuple(entries), warnings=tuple(warnings))
+
+
+def _qgc_type(r: ExportRow) -> int:
+    if r.type is ParamType.INT32:
+        return _QGC_INT_TYPE_OF_BITS.get(r.int_bits, 6)
+    return QGC_TYPE_OF[r.type]
 
 
 def dump_qgc(rows: Sequence[ExportRow], *, header: str, sysid: int = 1) -> str:
@@ -266,7 +313,7 @@ def dump_qgc(rows: Sequence[ExportRow], *, header: str, sysid: int = 1) -> str:
     ]
     for r in rows:
         lines.append(
-            f"{sysid}\t1\t{r.name}\t{format_value(r.type, r.value)}\t{QGC_TYPE_OF[r.type]}"
+            f"{sysid}\t1\t{r.name}\t{format_value(r.type, r.value)}\t{_qgc_type(r)}"
         )
     return "\n".join(lines) + "\n"
 
@@ -306,11 +353,20 @@ def dump_mavproxy(rows: Sequence[ExportRow], *, header: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+def dump_missionplanner(rows: Sequence[ExportRow], *, header: str) -> str:
+    """Mission Planner's `.param`: NAME,VALUE per line (what its "Save to file" writes)."""
+    lines = [f"# {header}"]
+    lines.extend(f"{r.name},{format_value(r.type, r.value)}" for r in rows)
+    return "\n".join(lines) + "\n"
+
+
 def dump(fmt: Format, rows: Sequence[ExportRow], *, header: str, vehicle: str | None) -> str:
     if fmt == "yaml":
         return dump_yaml(rows, header=header, vehicle=vehicle)
     if fmt == "qgc":
         return dump_qgc(rows, header=header)
+    if fmt == "missionplanner":
+        return dump_missionplanner(rows, header=header)
     return dump_mavproxy(rows, header=header)
 
 

@@ -22,6 +22,7 @@ from mavsdk.plugins.info import Info, InfoError
 from mavsdk.plugins.param import Param
 
 from rtlctl.errors import NoVehicleError, RefusedError, UsageError
+from rtlctl.mavmodes import hold_mode_for
 from rtlctl.paramcodec import ParamType
 from rtlctl.selection import Selection, id_list
 from rtlctl.snapshot import FlightMode, Snapshot
@@ -80,10 +81,20 @@ class Vehicle:
         self._closed = False
 
     # -- identity -----------------------------------------------------------------------------
-    async def info(self, wait_s: float = INFO_WAIT_S) -> VehicleInfo:
-        """Who this is; waits (bounded) for AUTOPILOT_VERSION and a raw HEARTBEAT."""
+    async def info(
+        self, wait_s: float = INFO_WAIT_S, *, exact_type: bool = True
+    ) -> VehicleInfo:
+        """Who this is; waits (bounded) for AUTOPILOT_VERSION and a raw HEARTBEAT.
+
+        The discovery heartbeat is gone by the time the raw subscription exists, so the raw one
+        costs up to a second (PX4 sends 1 Hz). `exact_type=False` skips that wait when MAVSDK's
+        own reading of the first heartbeat is unambiguous (multicopter or fixed-wing; a VTOL is
+        GENERIC to MAVSDK and still waits): `mav_type` is then None.
+        """
         deadline = time.monotonic() + wait_s
         version: Any = None
+        raw = self.system._system
+        type_known = not exact_type and int(raw.vehicle_type()) in _MAVSDK_VEHICLE
         while True:
             if version is None:
                 try:
@@ -91,10 +102,11 @@ class Vehicle:
                 except InfoError:
                     version = None
             hb = self._telemetry.heartbeat
-            if (version is not None and hb is not None) or time.monotonic() >= deadline:
+            if (version is not None and (hb is not None or type_known)) or (
+                time.monotonic() >= deadline
+            ):
                 break
-            await asyncio.sleep(0.05)
-        raw = self.system._system
+            await asyncio.sleep(0.005 if version is None else 0.02)
         if hb is not None:
             mav_autopilot = hb.autopilot
         else:
@@ -151,7 +163,17 @@ class Vehicle:
     async def return_to_launch(self) -> None:
         await actions.run_action(self._action, "Return", "return_to_launch")
 
+    def _hold_mode(self) -> tuple[str, int] | None:
+        hb = self._telemetry.heartbeat
+        return hold_mode_for(hb.autopilot) if hb is not None else None
+
     async def hold(self) -> None:
+        """Hold position. On ArduCopter that is LOITER: MAVSDK's hold() sends BRAKE there, after
+        which arming is refused until GUIDED (ardupilot-reference.md)."""
+        own = self._hold_mode()
+        if own is not None:
+            await actions.set_custom_mode(self._telemetry.direct, self.sysid, *own)
+            return
         await actions.run_action(self._action, "Hold", "hold")
 
     async def land(self) -> None:
@@ -206,6 +228,10 @@ class Vehicle:
         await actions.set_mode(self._telemetry.direct, self.sysid, mode)
 
     async def set_position_mode(self) -> None:
+        """The pilot's position-holding mode: PX4's Position, ArduCopter's LOITER."""
+        if self._hold_mode() is not None:
+            await self.hold()
+            return
         await self.set_mode(FlightMode.POSCTL)
 
     # -- parameters ---------------------------------------------------------------------------
