@@ -229,6 +229,14 @@ def _cell(v: Any, fmt: str = "{}") -> str:
     return "—" if v is None else fmt.format(v)
 
 
+def _return_alt_m(params: dict[str, dict[str, Any]]) -> float | None:
+    """The return altitude in metres, by whichever name this autopilot has."""
+    for name, scale in (("RTL_RETURN_ALT", 1.0), ("RTL_ALT_M", 1.0), ("RTL_ALT", 0.01)):
+        if name in params:
+            return round(float(params[name]["value"]) * scale, 2)
+    return None
+
+
 _SHORT_FIX = {0: "none", 1: "none", 2: "2D", 3: "3D", 4: "DGPS", 5: "RTKf", 6: "RTK"}
 
 
@@ -249,14 +257,14 @@ def render_fleet_table(reports: list[dict[str, Any]], console: Console) -> None:
                          else "right", no_wrap=True)
     for r in reports:
         v, s, g = r["vehicle"], r["state"], r["gps"]
-        ret = r["rtl_params"].get("RTL_RETURN_ALT")
+        return_alt_m = _return_alt_m(r["rtl_params"])
         table.add_row(
             str(v["sysid"]), v["type"], v["release"] or "?", s["mode"],
             ("in air" if s["in_air"] else "yes") if s["armed"] else "no",
             _cell(r["alt_rel_m"], "{:.1f}"), _cell(r["distance_to_home_m"], "{:.0f}"),
             _cell(r["battery"]["percent"], "{:.0f}"),
             f"{_SHORT_FIX.get(g['fix_type'], str(g['fix_type']))}/{g['satellites']}",
-            _cell(s["heartbeat_age_s"], "{:.1f}"), _cell(ret["value"] if ret else None, "{:g}"),
+            _cell(s["heartbeat_age_s"], "{:.1f}"), _cell(return_alt_m, "{:g}"),
         )
     console.print(table)
 

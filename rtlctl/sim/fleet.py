@@ -163,7 +163,8 @@ class FleetSimulator:
         first, last = self.vehicles[0].cfg, self.vehicles[-1].cfg
         dests = ", ".join(f"127.0.0.1:{p}" for p in first.gcs_ports)
         return (
-            f"rtlctl sim: fleet of {len(self.vehicles)} PX4 {first.px4_version} {first.vehicle} "
+            f"rtlctl sim: fleet of {len(self.vehicles)} {self.vehicles[0].persona.label} "
+            f"{first.vehicle} "
             f"sysids {first.sysid}-{last.sysid} sending to {dests} -- control lines '@ID "
             f"COMMAND' -- connect with --connect {self.connect_url}"
         )
