@@ -109,3 +109,22 @@ def test_the_header_peek_agrees_with_the_parser() -> None:
         assert addressed_elsewhere(buf, own) == (target not in (0, own)), cls.__name__
 
     check()
+
+
+def test_a_crashed_vehicle_goes_quiet_and_the_others_carry_on() -> None:
+    import time
+
+    from tests.conftest import wait_until
+
+    cfgs = vehicle_configs(SimConfig(gcs_ports=(free_udp_port(),), autopilot="ardupilot",
+                                     log=lambda _l: None), 2)
+    with FleetSimulator(cfgs, log=lambda _l: None) as fleet:
+        first, second = fleet.vehicles
+        first.crash("test")
+        time.sleep(0.3)  # let a pass of the loop run
+        sent_first = json.loads(fleet.control("@1 stats"))["sent"]
+        base = sum(json.loads(fleet.control("@2 stats"))["sent"].values())
+        wait_until(lambda: sum(json.loads(fleet.control("@2 stats"))["sent"].values()) > base,
+                   10, what="vehicle 2 still streaming")
+        assert json.loads(fleet.control("@1 stats"))["sent"] == sent_first
+    assert second.crashed is None

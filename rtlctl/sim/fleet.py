@@ -204,7 +204,10 @@ class FleetSimulator:
             sim.register(sel)
         try:
             while not self._stop.is_set():
-                wake = min(sim.next_wakeup() for sim in self.vehicles)
+                # A crashed vehicle (ArduPilot persona) only drains its sockets: its schedule
+                # no longer advances, so it must not set the pace.
+                live = [sim.next_wakeup() for sim in self.vehicles if sim.crashed is None]
+                wake = min(live, default=time.monotonic() + 0.2)
                 events = sel.select(max(0.0, min(wake - time.monotonic(), 0.05)))
                 readable: dict[int, list[int]] = {}
                 for key, _mask in events:
@@ -212,7 +215,8 @@ class FleetSimulator:
                     readable.setdefault(id(sim), []).append(int(idx))
                 now = time.monotonic()
                 for sim in self.vehicles:
-                    if id(sim) in readable or sim.next_wakeup() <= now:
+                    due = sim.crashed is None and sim.next_wakeup() <= now
+                    if id(sim) in readable or due:
                         sim.service(readable.get(id(sim), []))
         except Exception as exc:  # keep one line, never a silent dead fleet
             self.log(f"error: fleet loop crashed: {exc!r}")
