@@ -53,6 +53,8 @@ _VEHICLE_MAY_IMPORT = (
     "rtlctl.paramcodec",
     "rtlctl.inputs",
     "rtlctl.mavmodes",
+    "rtlctl.selection",  # the pure fleet rules the adapter applies while discovering vehicles
+    "rtlctl.duplicates",
 )
 
 

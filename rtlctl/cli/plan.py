@@ -11,7 +11,14 @@ from typing import Annotated
 import typer
 
 from rtlctl.cli import app
-from rtlctl.cli.options import DEFAULT_CONNECT, ConnectOpt, JsonOpt, TimeoutOpt
+from rtlctl.cli.options import (
+    DEFAULT_CONNECT,
+    AllOpt,
+    ConnectOpt,
+    JsonOpt,
+    SysidOpt,
+    TimeoutOpt,
+)
 from rtlctl.cli.runner import echo_lines, run_command
 from rtlctl.destination import GeoPoint
 from rtlctl.errors import UsageError
@@ -28,6 +35,7 @@ from rtlctl.planning import (
 )
 from rtlctl.planview import render
 from rtlctl.returnlogic import Airframe, Rule, offset_deg
+from rtlctl.selection import Selection
 from rtlctl.waypoints import RallyPoint
 
 # Offline, when neither --home nor a .plan's plannedHomePosition says where home is and the
@@ -142,7 +150,11 @@ def offline_report(
 
 
 async def online_report(
-    url: str, timeout_s: float, rule: Rule | None, profile: str | None
+    url: str,
+    timeout_s: float,
+    rule: Rule | None,
+    profile: str | None,
+    selection: Selection | None = None,
 ) -> PlanReport:
     from rtlctl.autopilots import Command, require
     from rtlctl.gather import facts_from_info, read_plan_params, read_stored_places
@@ -151,7 +163,7 @@ async def online_report(
     from rtlctl.vehicle import connect
 
     values = profile_values(profile)[0] if profile else None
-    async with connect(url, timeout_s) as vehicle:
+    async with connect(url, timeout_s, selection) as vehicle:
         info = await vehicle.info()
         require(info, Command.PLAN)
         await vehicle.wait_for_telemetry(timeout_s=min(timeout_s, 3.0))
@@ -232,6 +244,8 @@ def plan_command(
     connect: ConnectOpt = DEFAULT_CONNECT,
     timeout: TimeoutOpt = 10.0,
     as_json: JsonOpt = False,
+    sysid: SysidOpt = None,
+    all_vehicles: AllOpt = False,
 ) -> None:
     """The return the vehicle would fly if Return started now: altitude and rule, phases, time.
 
@@ -268,7 +282,8 @@ def plan_command(
                     "--rally/--mission/--home are for offline plans; add --from N,E,UP (online, "
                     "rtlctl reads the vehicle's own rally points and mission)"
                 )
-            report = await online_report(connect, timeout, chosen, profile)
+            selection = Selection.of(sysid, all_vehicles)
+            report = await online_report(connect, timeout, chosen, profile, selection)
         else:
             report = offline_report(from_, chosen, profile, vehicle, in_fw, rally, mission, home)
         show(report, as_json, fallback)
