@@ -25,6 +25,7 @@ import argparse
 import asyncio
 import io
 import json
+import os
 import resource
 import socket
 import statistics
@@ -69,16 +70,16 @@ async def baseline(url: str, seconds: float) -> dict[str, float]:
     await ActionAsync(system).return_to_launch()
     await telemetry.set_rate_position(RATE_HZ)
     samples = 0
-    t0, c0 = time.monotonic(), cpu_s()
+    t0, c0, m0 = time.monotonic(), cpu_s(), time.thread_time()
     stream = telemetry.subscribe_position()
     async for _pos in stream:
         samples += 1
         if time.monotonic() - t0 >= seconds:
             break
-    wall, cpu = time.monotonic() - t0, cpu_s() - c0
+    wall, cpu, main = time.monotonic() - t0, cpu_s() - c0, time.thread_time() - m0
     await stream.aclose()
     m.destroy()
-    return {"wall_s": wall, "cpu_s": cpu, "samples": samples}
+    return {"wall_s": wall, "cpu_s": cpu, "main_s": main, "samples": samples}
 
 
 async def watch_loop(url: str, seconds: float) -> dict[str, float]:
@@ -113,13 +114,13 @@ async def watch_loop(url: str, seconds: float) -> dict[str, float]:
         with tempfile.TemporaryDirectory() as tmp:
             recorder = Recorder(Path(tmp) / "watch.csv")
             asyncio.get_running_loop().call_later(seconds, stop.set)
-            t0, c0 = time.monotonic(), cpu_s()
+            t0, c0, m0 = time.monotonic(), cpu_s(), time.thread_time()
             await watch(vehicle, monitor, ctx, _Null(LiveOutput(console)), recorder=recorder,
                         rate_hz=RATE_HZ, stop=stop)
-            wall, cpu = time.monotonic() - t0, cpu_s() - c0
+            wall, cpu, main = time.monotonic() - t0, cpu_s() - c0, time.thread_time() - m0
             rows = recorder.rows
             recorder.close()
-    return {"wall_s": wall, "cpu_s": cpu, "samples": rows}
+    return {"wall_s": wall, "cpu_s": cpu, "main_s": main, "samples": rows}
 
 
 class _Null:
@@ -166,6 +167,8 @@ def one(kind: str, seconds: float) -> dict[str, float]:
             [sys.executable, __file__, "--child", kind, f"udpin://127.0.0.1:{port}",
              "--seconds", str(seconds)],
             cwd=REPO, capture_output=True, text=True, timeout=seconds + 60,
+            # this checkout's rtlctl, not whichever one the venv has installed
+            env={**os.environ, "PYTHONPATH": str(REPO)},
         )
         if out.returncode != 0:
             raise SystemExit(f"{kind} child failed:\n{out.stderr[-2000:]}")

@@ -17,13 +17,14 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from rich.console import Group, RenderableType
+from rich.console import RenderableType
 from rich.panel import Panel
 from rich.text import Text
 
 from rtlctl.monitor import MonitorState, Summary, Warn
 from rtlctl.planning import profile_points
 from rtlctl.returnlogic import Phase, Plan
+from rtlctl.screen import BoxedFrames, Line, Span, fit, to_text
 from rtlctl.snapshot import Snapshot
 
 WIDTH = 80
@@ -123,6 +124,58 @@ def profile_chart(
     return _frame(grid, x_max, y_max, width)
 
 
+class ProfileChart:
+    """`profile_chart` kept up to date point by point: the flown track only ever grows (or is
+    thinned, which redraws it), so each frame draws the points that are new since the last one
+    instead of the whole track — the same rows, for a fraction of the work."""
+
+    def __init__(self, plan: Plan, width: int = WIDTH - 12, rows: int = CHART_ROWS) -> None:
+        self.plan, self.width, self.rows = plan, width, rows
+        self._plan_x = max(plan.distance_m, 1.0)
+        self._plan_y = _plan_top(plan)
+        self._grid: list[list[str]] = []
+        self._scale: tuple[float, float] | None = None
+        self._drawn: tuple[tuple[float, float], ...] = ()
+        self._d_max = self._a_max = 0.0
+        self._now: tuple[int, int] | None = None  # the cell of '◆'
+        self._lines: list[str] = []
+
+    def lines(self, flown: tuple[tuple[float, float], ...]) -> list[str]:
+        if (flown is self._drawn or flown == self._drawn) and self._lines:
+            return self._lines
+        n = len(self._drawn)
+        grows = n <= len(flown) and (n == 0 or flown[n - 1] == self._drawn[-1])
+        new = flown[n:] if grows else flown
+        if not grows:
+            self._d_max = self._a_max = 0.0
+        for d, a in new:
+            self._d_max = max(self._d_max, d)
+            self._a_max = max(self._a_max, a)
+        x_max = max(self._plan_x, self._d_max) * 1.05
+        y_max = max(self._plan_y, self._a_max) * 1.1
+        if not grows or (x_max, y_max) != self._scale:
+            self._scale = (x_max, y_max)
+            self._grid = [
+                list(row) for row in _planned_grid(self.plan, self.width, self.rows, x_max, y_max)
+            ]
+            self._now = None
+            new = flown
+        sx = (self.width - 1) / x_max
+        sy = (self.rows - 1) / y_max
+        grid, rows, width = self._grid, self.rows, self.width
+        if self._now is not None:
+            grid[self._now[0]][self._now[1]] = "•"
+        for d, a in new:
+            grid[_row(a, sy, rows)][_col(d, sx, width)] = "•"
+        if flown:
+            d, a = flown[-1]
+            self._now = (_row(a, sy, rows), _col(d, sx, width))
+            grid[self._now[0]][self._now[1]] = "◆"
+        self._drawn = flown
+        self._lines = _frame(grid, x_max, y_max, width)
+        return self._lines
+
+
 def _col(d: float, sx: float, width: int) -> int:
     return min(width - 1, max(0, round(d * sx)))
 
@@ -164,144 +217,143 @@ def _frame(grid: list[list[str]], x_max: float, y_max: float, width: int) -> lis
 # --------------------------------------------------------------------------- Live view
 
 _LABEL_W, _VALUE_W, _LABEL2_W, _VALUE2_W = 9, 30, 9, 24
+LIVE_HEIGHT = 22  # fixed, so that the frame is redrawn in place on an 80×24 terminal
+_INNER_W = WIDTH - 4
 
 
 def _cell(text: str, width: int) -> str:
     """Exactly `width` columns: a long value is cut with an ellipsis, never wrapped (a wrap would
     change the panel's height and make the Live view jump)."""
-    if len(text) > width:
-        return text[: width - 1] + "…"
-    return text.ljust(width)
+    return fit(text, width)
 
 
-def _row_text(label: str, value: str | Text, label2: str, value2: str | Text) -> Text:
-    """One line of the fixed grid: `label value label2 value2` in fixed columns."""
-    row = Text(no_wrap=True, overflow="ellipsis")
-    row.append(_cell(label, _LABEL_W), style="bold")
-    row.append(" ")
-    _append_cell(row, value, _VALUE_W)
-    row.append(" ")
-    row.append(_cell(label2, _LABEL2_W), style="bold")
-    row.append(" ")
-    _append_cell(row, value2, _VALUE2_W)
-    return row
-
-
-def _append_cell(row: Text, value: str | Text, width: int) -> None:
-    if isinstance(value, Text):
-        row.append(_cell(value.plain, width), style=value.style)
-    else:
-        row.append(_cell(value, width))
+@functools.lru_cache(maxsize=256)
+def _row_line(label: str, value: Span, label2: str, value2: Span) -> Line:
+    """One line of the fixed grid: `label value label2 value2` in fixed columns (cached: most
+    rows read the same from one frame to the next)."""
+    return (
+        (_cell(label, _LABEL_W) + " ", "bold"),
+        (_cell(value[0], _VALUE_W) + " ", value[1]),
+        (_cell(label2, _LABEL2_W) + " ", "bold"),
+        (_cell(value2[0], _VALUE2_W), value2[1]),
+        (" " * (_INNER_W - _LABEL_W - _VALUE_W - _LABEL2_W - _VALUE2_W - 3), ""),
+    )
 
 
 class LiveView:
-    """The Live dashboard for one watch: the parts fixed by the plan are built once, and a frame
-    is rebuilt only when something visible changed (`frame` returns None otherwise), so the
-    renderer does no work for a vehicle that shows the same numbers."""
+    """The Live dashboard for one watch, as lines of styled spans (rtlctl.screen draws them).
+
+    The parts fixed by the plan are built once, the chart only when the flown track gained a
+    point, and `frame` returns None when the frame would look exactly like the last one, so the
+    renderer does no work for a vehicle that shows the same numbers.
+    """
 
     def __init__(self, ctx: Context) -> None:
         self.ctx = ctx
         self._title = f"rtlctl {'watch' if ctx.attached else 'return'} · {ctx.vehicle}"
         if ctx.fallback:
-            self._subtitle = Text(FALLBACK_BANNER, style="bold white on red")
+            self._subtitle: Span = (FALLBACK_BANNER, "bold white on red")
         else:
-            self._subtitle = Text("native PX4 Return", style="dim")
-        self._plan_line = Text(f"Plan  {plan_text(ctx)}", overflow="ellipsis", no_wrap=True)
-        self._chain: dict[Phase, Text] = {}
-        self._chart_key: tuple[object, ...] | None = None
-        self._chart = Text()
-        self._key: tuple[object, ...] | None = None
+            self._subtitle = ("native PX4 Return", "dim")
+        self._plan_line: Line = ((fit(f"Plan  {plan_text(ctx)}", _INNER_W), ""),)
+        self._chain: dict[Phase, Line] = {}
+        self._chart = ProfileChart(ctx.plan)
+        self._chart_rows: list[str] = []
+        self._chart_lines: list[Line] = []
+        self._panel = BoxedFrames(width=WIDTH, title=self._title, subtitle=self._subtitle)
+        self._texts_seen: tuple[tuple[float, str], ...] | None = None
+        self._messages: list[Line] = []
 
-    def frame(self, state: MonitorState) -> RenderableType | None:
-        """The panel for `state`, or None when it would look exactly like the last one."""
-        lines = self._lines(state)
-        key = (tuple(line.plain for line in lines), state.link_lost, state.phase)
-        if key == self._key:
-            return None
-        self._key = key
-        return self._panel(lines, state)
+    def frame(self, state: MonitorState) -> list[Line] | None:
+        """The framed lines for `state`, or None when they would look exactly like the last."""
+        lines = self._panel.lines(self._lines(state), self._border(state))
+        return lines if self._panel.changed else None
 
-    def render(self, state: MonitorState) -> RenderableType:
-        return self._panel(self._lines(state), state)
+    def lines(self, state: MonitorState) -> list[Line]:
+        return self._panel.lines(self._lines(state), self._border(state))
 
-    def _lines(self, state: MonitorState) -> list[Text]:
+    def _lines(self, state: MonitorState) -> list[Line]:
         snap = state.snapshot
         phase_style = "bold green" if state.phase is Phase.LANDED else "bold cyan"
         link_style = "bold red" if state.link_lost else ""
         rows = [
-            _row_text(
-                "Mode",
-                Text(snap.flight_mode.value, style="bold"),
-                "Phase",
-                Text(state.phase.value, style=phase_style),
+            _row_line(
+                "Mode", (snap.flight_mode.value, "bold"), "Phase", (state.phase.value, phase_style)
             ),
-            _row_text(
+            _row_line(
                 "Altitude",
-                f"{_num(state.altitude_m, '.1f', ' m')}  target "
-                f"{_num(state.target_alt_m, '.1f', ' m')}",
+                (
+                    f"{_num(state.altitude_m, '.1f', ' m')}  target "
+                    f"{_num(state.target_alt_m, '.1f', ' m')}",
+                    "",
+                ),
                 "Home",
-                f"{_num(state.distance_m, '.0f', ' m')}  ETA {_duration(state.eta_home_s)}",
+                (f"{_num(state.distance_m, '.0f', ' m')}  ETA {_duration(state.eta_home_s)}", ""),
             ),
-            _row_text(
+            _row_line(
                 "Speed",
-                f"{_num(state.ground_speed_m_s, '.1f', ' m/s')} ground  "
-                f"{_num(state.climb_m_s, '+.1f', ' m/s')} vert",
+                (
+                    f"{_num(state.ground_speed_m_s, '.1f', ' m/s')} ground  "
+                    f"{_num(state.climb_m_s, '+.1f', ' m/s')} vert",
+                    "",
+                ),
                 "Progress",
-                f"{_bar(state.progress, 12)} {state.progress * 100:.0f} %",
+                (f"{_bar(state.progress, 12)} {state.progress * 100:.0f} %", ""),
             ),
-            _row_text("Battery", battery_text(snap), "GPS", gps_text(snap)),
-            _row_text(
+            _row_line("Battery", (battery_text(snap), ""), "GPS", (gps_text(snap), "")),
+            _row_line(
                 "Link",
-                Text(link_text(state), style=link_style),
+                (link_text(state), link_style),
                 "Elapsed",
-                f"{_duration(state.elapsed_s)} in {state.phase.value} "
-                f"{_duration(state.phase_elapsed_s)}",
+                (
+                    f"{_duration(state.elapsed_s)} in {state.phase.value} "
+                    f"{_duration(state.phase_elapsed_s)}",
+                    "",
+                ),
             ),
         ]
         chain = self._chain.get(state.phase)
         if chain is None:
-            chain = Text(phase_chain(self.ctx.plan, state.phase), overflow="ellipsis", no_wrap=True)
+            chain = ((fit(phase_chain(self.ctx.plan, state.phase), _INNER_W), ""),)
             self._chain[state.phase] = chain
 
         if state.link_lost:
-            alert = Text(f"⚠ {link_text(state)} — waiting for heartbeats", style="bold red")
+            alert: Span = (f"⚠ {link_text(state)} — waiting for heartbeats", "bold red")
         elif state.warnings:
-            alert = Text("⚠ " + " · ".join(t for _, t in state.warnings), style="bold yellow")
+            alert = ("⚠ " + " · ".join(t for _, t in state.warnings), "bold yellow")
         else:
-            alert = Text("✓ conforms to the plan", style="green")
-        alert.overflow = "ellipsis"
-        alert.no_wrap = True
+            alert = ("✓ conforms to the plan", "green")
 
-        texts = [f"{_duration(t):>6}  {msg}" for t, msg in state.texts[-TEXT_ROWS:]]
-        texts += [""] * (TEXT_ROWS - len(texts))
-        messages = Text("\n".join(texts), style="dim", no_wrap=True, overflow="ellipsis")
-        return [*rows, chain, self._plan_line, self._chart_for(state), alert, messages]
+        if state.texts is not self._texts_seen:
+            texts = [f"{_duration(t):>6}  {msg}" for t, msg in state.texts[-TEXT_ROWS:]]
+            texts += [""] * (TEXT_ROWS - len(texts))
+            self._messages = [((fit(t, _INNER_W), "dim"),) for t in texts]
+            self._texts_seen = state.texts
+        messages = self._messages
+        return [
+            *rows,
+            chain,
+            self._plan_line,
+            *self._chart_for(state),
+            ((fit(alert[0], _INNER_W), alert[1]),),
+            *messages,
+        ]
 
-    def _chart_for(self, state: MonitorState) -> Text:
+    def _chart_for(self, state: MonitorState) -> list[Line]:
         """The profile chart, redrawn only when the flown track gained a point."""
-        profile = state.profile
-        key = (len(profile), profile[-1] if profile else None)
-        if key != self._chart_key:
-            self._chart_key = key
-            self._chart = Text("\n".join(profile_chart(self.ctx.plan, profile)), no_wrap=True)
-        return self._chart
+        rows = self._chart.lines(state.profile)
+        if rows is not self._chart_rows:
+            self._chart_rows = rows
+            self._chart_lines = [((fit(row, _INNER_W), ""),) for row in rows]
+        return self._chart_lines
 
-    def _panel(self, lines: list[Text], state: MonitorState) -> RenderableType:
-        return Panel(
-            Group(*lines),
-            title=self._title,
-            title_align="left",
-            subtitle=self._subtitle,
-            subtitle_align="right",
-            width=WIDTH,
-            height=22,
-            border_style="red" if self.ctx.fallback or state.link_lost else "blue",
-        )
+    def _border(self, state: MonitorState) -> str:
+        return "red" if self.ctx.fallback or state.link_lost else "blue"
 
 
 def render(ctx: Context, state: MonitorState) -> RenderableType:
     """The Live dashboard: a fixed-height panel that fits 80×24."""
-    return LiveView(ctx).render(state)
+    return to_text(LiveView(ctx).lines(state))
 
 
 def _bar(fraction: float, width: int) -> str:

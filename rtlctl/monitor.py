@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 
 from rtlctl.errors import ExitCode
+from rtlctl.plaindata import quick_init
 from rtlctl.returnlogic import (
     Airframe,
     Ending,
@@ -82,6 +83,7 @@ class MonitorConfig:
         return self.plan.params.acc_rad_m + LANDING_MARGIN_M
 
 
+@quick_init
 @dataclass(frozen=True)
 class MonitorState:
     """Everything the dashboard shows, as plain numbers (rendering lives in dashboard.py)."""
@@ -200,12 +202,14 @@ class Monitor:
         self.phase_since_s = start_s
         self._started = False
         self._texts: deque[tuple[float, str]] = deque(maxlen=TEXTS_KEPT)
+        self._texts_frozen: tuple[tuple[float, str], ...] | None = ()
+        self._ne: tuple[float, float] | None = None  # this sample's (north, east) from home
         self._texts_total = 0
         self._track = _Track()
         self._cruise: list[float] = []
         self._peak: float | None = None
         self._path_m = 0.0
-        self._last_pos: GeoPoint | None = None
+        self._last_ne: tuple[float, float] | None = None
         self._last_distance: float | None = None
         self._landing_distance: float | None = None
         self._warn_timers = {w: _Timer() for w in Warn}
@@ -220,6 +224,7 @@ class Monitor:
         """A STATUSTEXT from the vehicle, or an event of rtlctl's own (the fallback's)."""
         self._texts.append((time_s - self.start_s, text))
         self._texts_total += 1
+        self._texts_frozen = None
 
     def end(self, outcome: Outcome) -> None:
         """An ending decided outside the monitor (Ctrl-C, the fallback's own ending)."""
@@ -239,6 +244,12 @@ class Monitor:
         previous_phase = self.phase
 
         prog = progress_of(snap, cfg.home, now - self.phase_since_s)
+        pos = snap.position
+        self._ne = (
+            None
+            if pos is None
+            else ned_from(cfg.home.lat_deg, cfg.home.lon_deg, pos.lat_deg, pos.lon_deg)
+        )
         if self._outcome is None:
             if link_lost:
                 age = link_age if link_age is not None else now - self.start_s
@@ -303,6 +314,8 @@ class Monitor:
             # Over home and already sinking below the return altitude: it arrived while we were
             # not looking (a link loss, a coarse sample). The machine wants arrival at altitude.
             altitude = self.plan.return_alt_m
+        if elapsed == prog.time_in_phase_s and altitude == prog.altitude_m:
+            return prog
         return Progress(
             prog.distance_m,
             altitude,
@@ -339,10 +352,13 @@ class Monitor:
         self._peak = alt if self._peak is None else max(self._peak, alt)
         if self.phase is Phase.RETURN:
             self._cruise.append(alt)
-        if snap.position is not None:
-            if self._last_pos is not None:
-                self._path_m += distance_to(self._last_pos, snap.position)
-            self._last_pos = snap.position
+        ne = self._ne
+        if ne is not None:
+            # Steps of a metre or so on the plane tangent at home: the great circle would
+            # differ in the ninth digit.
+            if self._last_ne is not None:
+                self._path_m += math.hypot(ne[0] - self._last_ne[0], ne[1] - self._last_ne[1])
+            self._last_ne = ne
         self._track.add(prog.distance_m, alt)
 
     # -- conformance --------------------------------------------------------------------------
@@ -377,10 +393,8 @@ class Monitor:
             lambda: f"descending at {sink:.1f} m/s {prog.distance_m:.0f} m before home",
         )
         away = False
-        if vel is not None and snap.position is not None and outbound and far:
-            north, east = ned_from(
-                cfg.home.lat_deg, cfg.home.lon_deg, snap.position.lat_deg, snap.position.lon_deg
-            )
+        if vel is not None and self._ne is not None and outbound and far:
+            north, east = self._ne
             radial = (vel[0] * north + vel[1] * east) / max(math.hypot(north, east), 1e-6)
             away = radial > 0.5 and (fw or self.phase is Phase.RETURN)
         self._flag(
@@ -489,12 +503,18 @@ class Monitor:
             link_lost=link_lost,
             link_age_s=snap.heartbeat_age_s,
             warnings=tuple(self._warnings.items()),
-            texts=tuple(self._texts),
+            texts=self._frozen_texts(),
             texts_total=self._texts_total,
             profile=self._track.frozen,
             outcome=self._outcome,
             fallback=self.config.fallback,
         )
+
+    def _frozen_texts(self) -> tuple[tuple[float, str], ...]:
+        """The kept texts as a tuple, copied only when one was added (not per sample)."""
+        if self._texts_frozen is None:
+            self._texts_frozen = tuple(self._texts)
+        return self._texts_frozen
 
     def _eta(
         self, distance: float | None, altitude: float | None, ground: float | None, snap: Snapshot
@@ -523,12 +543,9 @@ class Monitor:
 
     def _closing_speed(self, distance: float, snap: Snapshot) -> float | None:
         vel = snap.velocity_ned_m_s
-        if vel is None or snap.position is None:
+        if vel is None or self._ne is None:
             return None
-        home = self.config.home
-        north, east = ned_from(
-            home.lat_deg, home.lon_deg, snap.position.lat_deg, snap.position.lon_deg
-        )
+        north, east = self._ne
         norm = math.hypot(north, east)
         if norm < 1e-6:
             return None

@@ -119,16 +119,17 @@ class Recorder:
             raise UsageError(
                 f"--record {path}: cannot write it ({exc.strerror}); pick another path"
             ) from None
-        self._writer: csv.DictWriter[str] | None = None
+        self._writer: Any = None
         if self._csv:
-            self._writer = csv.DictWriter(self._file, fieldnames=COLUMNS, extrasaction="ignore")
-            self._writer.writeheader()
+            self._writer = csv.writer(self._file)
+            self._writer.writerow(COLUMNS)
             self._file.flush()
         self.rows = 0
 
     def write(self, row: dict[str, Any]) -> None:
         if self._writer is not None:
-            self._writer.writerow({k: ("" if v is None else v) for k, v in row.items()})
+            get = row.get
+            self._writer.writerow(["" if (v := get(k)) is None else v for k in COLUMNS])
         else:
             self._file.write(json.dumps(row, allow_nan=False) + "\n")
         self._file.flush()

@@ -10,6 +10,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import StrEnum
 
+from rtlctl.plaindata import quick_init
+
 
 class FlightMode(StrEnum):
     """PX4 flight modes as rtlctl names them (decoded from HEARTBEAT custom_mode)."""
@@ -50,6 +52,7 @@ class GeoPoint:
     alt_amsl_m: float
 
 
+@quick_init
 @dataclass(frozen=True)
 class Snapshot:
     """Latest known state. `time_s` is the ground station's monotonic clock."""

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import gc
 import signal
 import sys
 import time
@@ -18,13 +19,13 @@ from collections.abc import AsyncIterator, Callable, Sequence
 from typing import Any, Protocol, TextIO
 
 from rich.console import Console
-from rich.live import Live
 
 from rtlctl import dashboard
 from rtlctl.errors import ExitCode, RtlctlError
 from rtlctl.monitor import Monitor, MonitorState, Outcome, Summary
 from rtlctl.record import Recorder, sample
 from rtlctl.returnlogic import Phase
+from rtlctl.screen import InPlace
 from rtlctl.snapshot import FlightMode, Snapshot
 
 RATE_HZ = 10.0  # sampling rate: every sample is monitored and recorded
@@ -66,12 +67,13 @@ class Output(Protocol):
 
 
 class LiveOutput:
-    """The rich Live dashboard, redrawn in place at RENDER_HZ and at once on every event.
+    """The live dashboard, redrawn in place at RENDER_HZ and at once on every event.
 
     Samples arrive at RATE_HZ (for the recorder and the monitor); redrawing each one would spend
-    most of the watch loop's CPU in rich for no visible gain, so a frame is drawn when a phase,
-    the link, a warning, a message or the ending changed, else at most every `min_interval_s`,
-    and never when it would look the same as the last one.
+    the watch loop's CPU on frames nobody can read, so a frame is drawn when a phase, the link,
+    a warning, a message or the ending changed, else at most every `min_interval_s`, and never
+    when it would look the same as the last one. Frames are drawn by rtlctl.screen (no layout
+    work per frame), the final summary by rich.
     """
 
     def __init__(
@@ -85,7 +87,7 @@ class LiveOutput:
         self.min_interval_s = min_interval_s
         self.clock = clock
         self.frames = 0  # frames drawn (the bench and the tests count them)
-        self._live: Live | None = None
+        self._screen: InPlace | None = None
         self._view: dashboard.LiveView | None = None
         self._drawn_s: float | None = None
         self._events: tuple[object, ...] | None = None
@@ -93,19 +95,10 @@ class LiveOutput:
 
     def start(self, ctx: dashboard.Context) -> None:
         self._view = dashboard.LiveView(ctx)
-        # Refreshed by update(), not by rich's own thread: one renderer, in step with the data.
-        self._live = Live(
-            console=self.console,
-            auto_refresh=False,
-            transient=False,
-            redirect_stdout=False,
-            redirect_stderr=False,
-            vertical_overflow="crop",
-        )
-        self._live.start()
+        self._screen = InPlace(self.console)
 
     def update(self, state: MonitorState) -> None:
-        if self._live is None or self._view is None:
+        if self._screen is None or self._view is None:
             return
         events = (
             state.phase,
@@ -123,20 +116,20 @@ class LiveOutput:
         self._draw(state, now)
 
     def _draw(self, state: MonitorState, now: float) -> None:
-        assert self._live is not None and self._view is not None
+        assert self._screen is not None and self._view is not None
         self._pending = None
         self._drawn_s = now
         frame = self._view.frame(state)
         if frame is not None:
-            self._live.update(frame, refresh=True)
+            self._screen.draw(frame)
             self.frames += 1
 
     def finish(self, summary: Summary) -> None:
-        if self._live is not None:
+        if self._screen is not None:
             if self._pending is not None:
                 self._draw(self._pending, self.clock())  # the last state, not one 0.1 s older
-            self._live.stop()
-            self._live = None
+            self._screen.close()
+            self._screen = None
         self.console.print(dashboard.summary_renderable(summary))
 
 
@@ -292,6 +285,18 @@ def _drain_events(fallback: Any, seen: int, monitor: Monitor, now_s: float) -> i
     return len(items)
 
 
+def settle_heap() -> None:
+    """Move everything alive now (the imported modules, MAVSDK's bindings, the plan) out of the
+    garbage collector's sight before the long loop starts.
+
+    The loop and MAVSDK's callbacks allocate small objects all the time; every so often that
+    triggers a full collection, which walks every object of the process — tens of milliseconds
+    each with rich, typer and MAVSDK's bindings loaded, more than the loop itself costs. None of
+    those objects will ever be garbage, so they need not be walked (gc.freeze, Python ≥ 3.7).
+    """
+    gc.freeze()
+
+
 async def watch(
     vehicle: WatchedVehicle,
     monitor: Monitor,
@@ -317,6 +322,7 @@ async def watch(
     home = monitor.config.home
     planned = monitor.plan.return_alt_m
     events_seen = 0
+    settle_heap()
     output.start(ctx)
     stream = vehicle.snapshots(rate_hz)
     try:

@@ -21,6 +21,7 @@ from rtlctl.errors import ExitCode, PilotTookOverError
 from rtlctl.monitor import Monitor, MonitorConfig
 from rtlctl.returning import ReturnRequest, run_return
 from rtlctl.returnlogic import Phase, Plan, ReturnParams, Rule, plan_return
+from rtlctl.screen import strip_ansi
 from rtlctl.snapshot import FlightMode, Snapshot
 from rtlctl.vehicle import connect
 from rtlctl.watch import INTERRUPTED_NATIVE, LineOutput, LiveOutput, watch
@@ -49,6 +50,11 @@ class FakeVehicle:
             yield t
         await asyncio.Event().wait()
 
+
+
+def screen_text(console: Console) -> str:
+    """What the terminal was sent, without the escape sequences and carriage returns."""
+    return strip_ansi(console.file.getvalue()).replace("\r", "")  # type: ignore[attr-defined]
 
 def _plan() -> Plan:
     values = {"RTL_RETURN_ALT": 30, "RTL_DESCEND_ALT": 10, "RTL_LAND_DELAY": 0, "NAV_ACC_RAD": 2}
@@ -108,7 +114,7 @@ async def test_fallback_is_marked_on_the_live_dashboard() -> None:
     await watch(FakeVehicle(snaps), Monitor(MonitorConfig(plan, HOME, fallback=True), 0.0),
                 Context(plan, "quad", "t", fallback=True), LiveOutput(console),
                 fallback=FakeFallback())
-    assert FALLBACK_BANNER in console.export_text()
+    assert FALLBACK_BANNER in screen_text(console)
 
 
 async def test_stop_event_ends_with_130_and_says_the_vehicle_continues() -> None:
@@ -133,7 +139,7 @@ async def test_live_dashboard_captured_during_a_real_return(sim_factory: SimFact
     req = ReturnRequest(connect_url=sim.connect_url, watch=True, yes=True)
     async with connect(sim.connect_url, timeout_s=15) as vehicle:
         code = await run_return(req, vehicle, output=LiveOutput(console))
-    text = console.export_text()
+    text = screen_text(console)
     assert code == 0
     for field in ("Mode", "RETURN", "Phase", "CLIMB › ", "[RETURN]", "[LAND]", "Altitude",
                   "target 30.0 m", "Home", "ETA", "ground", "vert", "Battery", "GPS", "3D fix",
@@ -200,7 +206,7 @@ class FakeClock:
 
 
 def _frames(console: Console) -> list[str]:
-    return ["╭─ rtlctl" + f for f in console.export_text().split("╭─ rtlctl")[1:]]
+    return ["╭─ rtlctl" + f for f in screen_text(console).split("╭─ rtlctl")[1:]]
 
 
 def test_live_redraws_at_5_hz_and_at_once_on_a_phase_change() -> None:

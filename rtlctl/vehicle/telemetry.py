@@ -50,6 +50,8 @@ def _finite(value: float) -> float | None:
     return value if value is not None and math.isfinite(value) else None
 
 
+LOSS_REFRESH_S = 0.5
+
 HDOP_UNKNOWN = 655.35  # GPS_RAW_INT.eph UINT16_MAX (= unknown), as MAVSDK scales it by 1/100
 
 
@@ -57,6 +59,34 @@ def _hdop(value: float) -> float | None:
     """MAVSDK passes eph=UINT16_MAX through as HDOP 655.35; that means 'not known'."""
     hdop = _finite(value)
     return None if hdop is None or hdop >= HDOP_UNKNOWN - 1e-3 else hdop
+
+
+def _geo(raw: Any) -> GeoPoint | None:
+    if raw is None or _finite(raw.latitude_deg) is None:
+        return None
+    return GeoPoint(raw.latitude_deg, raw.longitude_deg, raw.absolute_altitude_m)
+
+
+def _battery(raw: Any) -> tuple[float | None, float | None]:
+    if raw is None:
+        return None, None
+    return _finite(raw.remaining_percent), _finite(raw.voltage_v)
+
+
+def _gps(raw: Any) -> tuple[int, int]:
+    return (0, 0) if raw is None else (int(raw.fix_type), int(raw.num_satellites))
+
+
+def _raw_hdop(raw: Any) -> float | None:
+    return None if raw is None else _hdop(raw.hdop)
+
+
+def _landed(raw: Any) -> LandedState:
+    return LandedState.UNKNOWN if raw is None else LandedState[raw.name]
+
+
+def _vtol(raw: Any) -> VtolState:
+    return VtolState.UNDEFINED if raw is None else VtolState[raw.name]
 
 
 class Heartbeat:
@@ -90,6 +120,9 @@ class TelemetryCache:
         self._text_queues: list[asyncio.Queue[str]] = []
         self._handles: list[tuple[Callable[[Any], None], Any]] = []
         self._closed = False
+        self._conv: dict[str, tuple[Any, Any]] = {}
+        self._loss: tuple[Heartbeat, float, float | None] | None = None
+        self._mode: tuple[tuple[Any, Any], FlightMode] | None = None
         # Streams don't replay: seed what MAVSDK already decoded from the discovery heartbeat.
         try:
             self._latest["flight_mode"] = self.telemetry.flight_mode()
@@ -186,51 +219,74 @@ class TelemetryCache:
             return mavsdk_flight_mode(int(self._latest["flight_mode"]))
         return FlightMode.UNKNOWN
 
+    def _converted(self, name: str, convert: Callable[[Any], Any]) -> Any:
+        """`convert(latest value)`, computed again only when MAVSDK delivered a new value:
+        most streams change a few times a second while snapshots are taken at 10 Hz."""
+        raw = self._latest.get(name)
+        done = self._conv.get(name)
+        if done is not None and done[0] is raw:
+            return done[1]
+        value = convert(raw)
+        self._conv[name] = (raw, value)
+        return value
+
+    def _link(self, now: float) -> tuple[float | None, float | None]:
+        """Heartbeat age and loss; the loss (a scan of the last heartbeats) at most twice a
+        second or when a heartbeat arrived — it cannot change faster than that."""
+        hb = self._heartbeat
+        if hb is None:
+            return None, None
+        cached = self._loss
+        if cached is None or cached[0] is not hb or now - cached[1] >= LOSS_REFRESH_S:
+            cached = self._loss = (hb, now, self.link_loss_percent(now))
+        return max(0.0, now - hb.time_s), cached[2]
+
     def snapshot(self) -> Snapshot:
         now = time.monotonic()
-        get = self._latest.get
-        pos = get("position")
+        latest = self._latest
+        pos = latest.get("position")
         position: GeoPoint | None = None
         alt_rel: float | None = None
         if pos is not None and _finite(pos.latitude_deg) is not None:
             position = GeoPoint(pos.latitude_deg, pos.longitude_deg, pos.absolute_altitude_m)
             alt_rel = _finite(pos.relative_altitude_m)
-        home_raw = get("home")
-        home: GeoPoint | None = None
-        if home_raw is not None and _finite(home_raw.latitude_deg) is not None:
-            home = GeoPoint(
-                home_raw.latitude_deg, home_raw.longitude_deg, home_raw.absolute_altitude_m
-            )
-        vel = get("velocity_ned")
+        vel = latest.get("velocity_ned")
         velocity = (vel.north_m_s, vel.east_m_s, vel.down_m_s) if vel is not None else None
         hb = self._heartbeat
-        armed = bool(hb.base_mode & 128) if hb is not None else bool(get("armed", False))
-        landed = get("landed_state")
-        vtol = get("vtol_state")
-        battery = get("battery")
-        gps = get("gps_info")
-        raw_gps = get("raw_gps")
+        armed = bool(hb.base_mode & 128) if hb is not None else bool(latest.get("armed", False))
+        battery_percent, battery_v = self._converted("battery", _battery)
+        gps_fix, satellites = self._converted("gps_info", _gps)
         connected = bool(self._system.is_connected()) if not self._closed else False
+        age, loss = self._link(now)
         return Snapshot(
             time_s=now,
             connected=connected,
             position=position,
             alt_rel_m=alt_rel,
-            home=home,
+            home=self._converted("home", _geo),
             velocity_ned_m_s=velocity,
-            flight_mode=self.flight_mode(),
+            flight_mode=self._converted_mode(),
             armed=armed,
-            in_air=bool(get("in_air", False)),
-            landed_state=LandedState[landed.name] if landed is not None else LandedState.UNKNOWN,
-            vtol_state=VtolState[vtol.name] if vtol is not None else VtolState.UNDEFINED,
-            battery_percent=_finite(battery.remaining_percent) if battery is not None else None,
-            battery_voltage_v=_finite(battery.voltage_v) if battery is not None else None,
-            gps_fix_type=int(gps.fix_type) if gps is not None else 0,
-            satellites=int(gps.num_satellites) if gps is not None else 0,
-            hdop=_hdop(raw_gps.hdop) if raw_gps is not None else None,
-            heartbeat_age_s=self.heartbeat_age_s(now),
-            link_loss_percent=self.link_loss_percent(now),
+            in_air=bool(latest.get("in_air", False)),
+            landed_state=self._converted("landed_state", _landed),
+            vtol_state=self._converted("vtol_state", _vtol),
+            battery_percent=battery_percent,
+            battery_voltage_v=battery_v,
+            gps_fix_type=gps_fix,
+            satellites=satellites,
+            hdop=self._converted("raw_gps", _raw_hdop),
+            heartbeat_age_s=age,
+            link_loss_percent=loss,
         )
+
+    def _converted_mode(self) -> FlightMode:
+        key = (self._heartbeat, self._latest.get("flight_mode"))
+        cached = self._mode
+        if cached is not None and cached[0][0] is key[0] and cached[0][1] is key[1]:
+            return cached[1]
+        mode = self.flight_mode()
+        self._mode = (key, mode)
+        return mode
 
     async def wait_for(self, names: tuple[str, ...], timeout_s: float) -> bool:
         """Wait (bounded) until every named stream delivered once; True if they all did."""
