@@ -1,9 +1,11 @@
-"""The latest vehicle state, kept current by MAVSDK callbacks and read as a Snapshot.
+"""The latest vehicle state, kept current by MAVSDK callbacks and getters, read as a Snapshot.
 
 Why callbacks into a cache instead of async streams: MAVSDK streams don't replay and their queues
 are unbounded (mavsdk4-notes.md pitfalls 3-4), so a reader that wants "now" would read stale values
 or wait for the next message. The callbacks run on MAVSDK threads and only store references
-(atomic under the GIL); nothing here ever blocks them. The HEARTBEAT is taken raw through
+(atomic under the GIL); nothing here ever blocks them. What changes at 10 Hz (position,
+velocity, heading) is read with MAVSDK's getters when a snapshot is taken: a callback per message
+costs more CPU than the whole watch loop's own work (see _POLLED). The HEARTBEAT is taken raw through
 MavlinkDirect because it is the only source of PX4's exact mode, the MAV_TYPE (VTOL) and the
 heartbeat timing used for link-health estimates.
 """
@@ -29,10 +31,13 @@ LINK_WINDOW_S = 10.0  # heartbeat-loss estimate window
 HEARTBEAT_PERIOD_S = 1.0  # PX4 sends HEARTBEAT at 1 Hz
 STATUS_TEXT_BACKLOG = 200
 
+# Subscribed: each callback is a C thread entering Python (about 80 µs of CPU on this machine,
+# the GIL handed back and forth), fine for what changes a few times a second. Position, velocity
+# and heading change with every GLOBAL_POSITION_INT (10 Hz): those are read with MAVSDK's
+# getters when a snapshot is taken instead — a third of the watch loop's CPU when subscribed.
+_POLLED = ("position", "velocity_ned", "heading")
 _STREAMS = (
-    "position",
     "home",
-    "velocity_ned",
     "in_air",
     "landed_state",
     "vtol_state",
@@ -42,7 +47,6 @@ _STREAMS = (
     "flight_mode",
     "armed",
     "status_text",
-    "heading",
 )
 
 
@@ -183,7 +187,17 @@ class TelemetryCache:
     def has(self, name: str) -> bool:
         if name == "heartbeat":
             return self._heartbeat is not None
+        if name in _POLLED:
+            return self._position() is not None
         return name in self._latest
+
+    def _position(self) -> Any:
+        """MAVSDK's latest position, None until one arrived (its getter gives NaN until then)."""
+        try:
+            pos = self.telemetry.position()
+        except Exception:
+            return None
+        return pos if _finite(pos.latitude_deg) is not None else None
 
     def heartbeat_age_s(self, now: float | None = None) -> float | None:
         hb = self._heartbeat
@@ -208,8 +222,9 @@ class TelemetryCache:
         return round(max(0.0, min(100.0, 100.0 * (1.0 - received / expected))), 1)
 
     def heading_deg(self) -> float | None:
-        heading = self._latest.get("heading")
-        return _finite(heading.heading_deg) if heading is not None else None
+        if self._closed or self._position() is None:
+            return None
+        return _finite(self.telemetry.heading().heading_deg)
 
     def flight_mode(self) -> FlightMode:
         hb = self._heartbeat
@@ -244,14 +259,15 @@ class TelemetryCache:
     def snapshot(self) -> Snapshot:
         now = time.monotonic()
         latest = self._latest
-        pos = latest.get("position")
+        pos = None if self._closed else self._position()
         position: GeoPoint | None = None
         alt_rel: float | None = None
-        if pos is not None and _finite(pos.latitude_deg) is not None:
+        velocity: tuple[float, float, float] | None = None
+        if pos is not None:
             position = GeoPoint(pos.latitude_deg, pos.longitude_deg, pos.absolute_altitude_m)
             alt_rel = _finite(pos.relative_altitude_m)
-        vel = latest.get("velocity_ned")
-        velocity = (vel.north_m_s, vel.east_m_s, vel.down_m_s) if vel is not None else None
+            vel = self.telemetry.velocity_ned()  # from the same messages as the position
+            velocity = (vel.north_m_s, vel.east_m_s, vel.down_m_s)
         hb = self._heartbeat
         armed = bool(hb.base_mode & 128) if hb is not None else bool(latest.get("armed", False))
         battery_percent, battery_v = self._converted("battery", _battery)
