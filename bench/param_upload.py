@@ -12,7 +12,7 @@ both, and the first upload of each rtlctl block warms up and is not counted. The
 two profiles in turn, so every upload really changes all seven values:
 - rtlctl: write all seven and verify them — each PARAM_SET with its PARAM_REQUEST_READ right
   behind it, all in one burst, and each parameter verified by a read's answer
-  (rtlctl.params.upload.execute through rtlctl.vehicle.param_batch, the code `set-params` runs);
+  (rtlctl.params.upload.execute through rtlctl.params.batch, the code `set-params` runs);
   "rtlctl+old" adds the read of the old values that comes first (session.read_current).
 - serial: pymavlink PARAM_SET → wait for the PARAM_VALUE echo of that name → next, resending
   after 0.5 s without an echo (what MAVProxy/DroneKit do). The echo is its only verification;
@@ -39,12 +39,13 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink import mavutil
 
-from rtlctl.params.catalogue import SEED_SEVEN, ParamType, spec_for
+from rtlctl.paramcodec import ParamType
+from rtlctl.params.batch import BatchParams
+from rtlctl.params.catalogue import SEED_SEVEN, spec_for
 from rtlctl.params.session import read_current
 from rtlctl.params.upload import execute, make_plan
 from rtlctl.params.validate import Target
 from rtlctl.vehicle import connect
-from rtlctl.vehicle.param_batch import BatchParams
 
 PROFILES: tuple[dict[str, float], dict[str, float]] = (
     {"RTL_RETURN_ALT": 40, "RTL_DESCEND_ALT": 15, "RTL_LAND_DELAY": 2, "RTL_MIN_DIST": 10,

@@ -8,9 +8,7 @@ pitfall 8).
 
 from __future__ import annotations
 
-import asyncio
 import math
-import socket
 import sys
 import time
 from collections.abc import Callable
@@ -19,14 +17,12 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from rtlctl.errors import RefusedError, TimeoutError_, UsageError
-from rtlctl.monitor import distance_to
-from rtlctl.returning import ReturnRequest, run_return
 from rtlctl.returnlogic import offset_deg
 from rtlctl.snapshot import GeoPoint
-from rtlctl.watch import Output
 
 if TYPE_CHECKING:
     from rtlctl.vehicle import Vehicle
+    from rtlctl.watch import Output
 
 DEFAULT_PROFILE = Path(__file__).resolve().parent.parent / "examples" / "profiles" / "default.yaml"
 DEFAULT_SPEEDUP = 4.0
@@ -45,6 +41,8 @@ class DemoRequest:
 
 
 def free_port() -> int:
+    import socket
+
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
@@ -58,6 +56,21 @@ def check_demo(req: DemoRequest) -> None:
         )
     if not 1.0 <= req.speedup <= 50.0:
         raise UsageError(f"--speedup {req.speedup:g}: give a value from 1 to 50")
+    if req.record is not None:
+        from rtlctl.record import check_path
+
+        check_path(req.record)  # before the simulator starts: exit 2 means nothing flew
+
+
+def clock_note(speedup: float) -> str:
+    """The plan's "about N s" and each line's eta are flight time — what a real vehicle would
+    take — while the [t s] stamps are the wall clock, which the simulator outruns `speedup`×."""
+    if speedup == 1.0:
+        return "times: the [t s] stamps, eta and the plan's estimate are all real seconds"
+    return (
+        f"times: [t s] stamps are wall-clock seconds; eta and the plan's 'about N s' are flight "
+        f"seconds, which pass {speedup:g}× faster here (physics {speedup:g}× real time)"
+    )
 
 
 def _say(req: DemoRequest, text: str) -> None:
@@ -92,6 +105,8 @@ async def _apply_profile(req: DemoRequest, vehicle: Vehicle) -> None:
 
 
 async def run_demo(req: DemoRequest, *, output: Output | None = None) -> int:
+    from rtlctl.monitor import distance_to
+    from rtlctl.returning import ReturnRequest, run_return
     from rtlctl.sim import SimConfig, Simulator
     from rtlctl.vehicle import connect
 
@@ -136,6 +151,7 @@ async def run_demo(req: DemoRequest, *, output: Output | None = None) -> int:
             _say(req, f"applying {req.profile.name} (set-params: validate, write, read back)")
             await _apply_profile(req, vehicle)
             _say(req, "triggering Return and watching it to touchdown")
+            _say(req, clock_note(req.speedup))
             ret = ReturnRequest(
                 connect_url=f"udpin://127.0.0.1:{flight_port}",
                 watch=True,
@@ -146,4 +162,6 @@ async def run_demo(req: DemoRequest, *, output: Output | None = None) -> int:
             )
             return await run_return(ret, vehicle, output=output)
     finally:
+        import asyncio
+
         await asyncio.to_thread(sim.stop)

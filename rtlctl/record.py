@@ -1,7 +1,7 @@
 """`--record FILE`: every telemetry sample of a watched return, one line each, flushed as written.
 
 Flushed per line so that a crash, a Ctrl-C or a dead laptop battery loses at most the sample being
-written. The columns shared with PX4's recorded flights (shared/flights: t_s, mode, armed,
+written. The columns shared with PX4's recorded flights (tests/data: t_s, mode, armed,
 alt_rel_m, north_m, east_m, ground_speed_m_s, vz_down_m_s) have the same names and meaning, so
 `rtlctl plot` reads either. The planned return altitude rides on every row: a recording is then
 self-contained for drawing the plan over the flight.
@@ -17,6 +17,7 @@ from typing import Any, TextIO
 
 from rtlctl.errors import UsageError
 from rtlctl.monitor import MonitorState
+from rtlctl.outpaths import ensure_writable
 from rtlctl.returnlogic import ned_from
 from rtlctl.snapshot import GeoPoint
 
@@ -101,9 +102,7 @@ def check_path(path: Path) -> None:
             f"--record {path}: unknown format {suffix or '(no extension)'!r}; name the file "
             "*.csv for CSV or *.jsonl for JSON lines"
         )
-    parent = path.parent if str(path.parent) else Path(".")
-    if not parent.is_dir():
-        raise UsageError(f"--record {path}: folder {parent} does not exist; create it first")
+    ensure_writable(path, "--record", "flight.csv")
 
 
 class Recorder:

@@ -2,7 +2,7 @@
 
 This is the one place the rules live. The simulator's Return, `rtlctl plan`, the dashboard's
 prediction and the offboard fallback all call it, so a rule is written once and the tests that
-guard it use PX4's own numbers (shared/vectors), not this module's.
+guard it use PX4's own numbers (tests/data/return_altitude.csv), not this module's.
 
 The rule changed at PX4 v1.12 and v1.16 (px4-reference.md §1); each release's rule is kept so
 that rtlctl predicts what *that* vehicle will do. `Rule.SEED` is the behaviour PX4's user guide
@@ -17,7 +17,10 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from enum import StrEnum
-from typing import ClassVar
+from typing import TYPE_CHECKING, ClassVar
+
+if TYPE_CHECKING:  # pure data; destination.py imports this module at run time
+    from rtlctl.destination import Destination
 
 EARTH_RADIUS_M = 6_371_000.0
 
@@ -36,6 +39,7 @@ class Rule(StrEnum):
     PX4_1_13 = "px4-1.13"  # v1.12 – v1.13
     PX4_1_15 = "px4-1.15"  # v1.14 – v1.15
     PX4_1_16 = "px4-1.16"  # v1.16 and newer
+    ARDUCOPTER_4_6 = "arducopter-4.6"  # ArduCopter 4.6 (rtlctl.arducopter_rtl computes it)
 
     @property
     def label(self) -> str:
@@ -45,7 +49,16 @@ class Rule(StrEnum):
             Rule.PX4_1_13: "PX4 v1.12–v1.13",
             Rule.PX4_1_15: "PX4 v1.14–v1.15",
             Rule.PX4_1_16: "PX4 ≥ v1.16",
+            Rule.ARDUCOPTER_4_6: "ArduCopter 4.6",
         }[self]
+
+    @property
+    def is_px4(self) -> bool:
+        return self is not Rule.ARDUCOPTER_4_6
+
+
+# The rules `return_altitude`/`plan_return` below compute; ArduCopter's is in arducopter_rtl.
+PX4_RULES: tuple[Rule, ...] = tuple(r for r in Rule if r.is_px4)
 
 
 class Airframe(StrEnum):
@@ -95,6 +108,13 @@ class AltitudeCase(StrEnum):
     ACC_RAD_FLOOR = "raised to twice NAV_ACC_RAD"
     CURRENT_ALTITUDE = "already higher: returns at the current altitude"
     CAPPED_AT_RETURN_ALT = "capped at RTL_RETURN_ALT"
+    # ArduCopter (rtlctl.arducopter_rtl)
+    AP_RTL_ALT = "RTL_ALT: climbs to the return altitude"
+    AP_CLIMB_MIN = "RTL_CLIMB_MIN: climbs at least RTL_CLIMB_MIN above the current altitude"
+    AP_CONE = "cone: RTL_CONE_SLOPE × the distance from the stopping point to home"
+    AP_DESTINATION_ALT = "the rally point's altitude, above RTL_ALT"
+    AP_ALT_MIN = "RTL_ALT_MIN: never below 0.3 m"
+    AP_FENCE = "capped below the altitude fence (FENCE_ALT_MAX − FENCE_MARGIN)"
 
 
 @dataclass(frozen=True)
@@ -157,6 +177,11 @@ class ReturnParams:
         )
 
 
+# Every parameter Return reads, by PX4 name: the one list `plan`, `status`, the fallback and the
+# simulator share (the loiter radii feed `loiter_radius_m`, RTL_LOITER_RAD first).
+RETURN_PARAM_NAMES: tuple[str, ...] = (*ReturnParams.PX4_NAMES, "RTL_LOITER_RAD", "NAV_LOITER_RAD")
+
+
 @dataclass(frozen=True)
 class AltitudeDecision:
     """A return altitude (metres above the destination) and the branch that chose it."""
@@ -192,6 +217,8 @@ def return_altitude(
     `distance_m` is horizontal distance to the destination, `altitude_m` the vehicle's altitude
     above it. `fixed_wing` is true for planes and for a VTOL flying in fixed-wing mode.
     """
+    if not rule.is_px4:
+        raise ValueError(f"{rule.value} is not a PX4 rule: use rtlctl.arducopter_rtl")
     ret, des = params.return_alt_m, params.descend_alt_m
     h, d = altitude_m, distance_m
     cone = params.cone_angle_deg
@@ -259,7 +286,7 @@ def parse_release(release: str) -> tuple[int, int]:
     """'1.16', 'v1.16.0', '1.15.4' → (major, minor). Raises ValueError on anything else."""
     text = release.strip().lstrip("vV")
     parts = text.split(".")
-    if len(parts) < 2 or not all(p.isdigit() for p in parts[:2]):
+    if len(parts) < 2 or not all(p.isascii() and p.isdigit() for p in parts[:2]):
         raise ValueError(f"not a PX4 release: {release!r} (expected e.g. 1.16)")
     return int(parts[0]), int(parts[1])
 
@@ -348,8 +375,8 @@ class PlanStep:
     """One phase of the planned return: where, to what altitude, how far, how long."""
 
     phase: Phase
-    over_home: bool  # False: over the position where Return started (CLIMB)
-    target_alt_m: float  # above home
+    over_home: bool  # over the destination; False: over where Return started (CLIMB, hover)
+    target_alt_m: float  # above the destination (home unless Plan.destination says otherwise)
     horizontal_m: float
     duration_s: float  # math.inf for a hold that never ends
 
@@ -368,10 +395,16 @@ class Plan:
     hold_alt_m: float  # where it descends to over home: min(RTL_DESCEND_ALT, return altitude)
     ending: Ending
     steps: tuple[PlanStep, ...] = field(default_factory=tuple)
+    destination: Destination | None = None  # None: home (every return before rally points)
 
     @property
     def return_alt_m(self) -> float:
         return self.return_altitude.altitude_m
+
+    @property
+    def destination_up_m(self) -> float:
+        """The destination's altitude above home: add it to a target to get metres above home."""
+        return 0.0 if self.destination is None else self.destination.up_m
 
     @property
     def phases(self) -> tuple[Phase, ...]:
@@ -392,7 +425,8 @@ class Plan:
         A fixed-wing return ends where the loiter circle begins (NAV_ACC_RAD + loiter radius);
         a multicopter's at NAV_ACC_RAD.
         """
-        if self.fixed_wing_return and self.airframe is Airframe.FW:
+        lands_on_mission = self.destination is not None and self.destination.path != "direct"
+        if self.fixed_wing_return and self.airframe is Airframe.FW and not lands_on_mission:
             return self.params.acc_rad_m + self.params.loiter_radius_m
         return self.params.acc_rad_m
 
@@ -432,10 +466,14 @@ def plan_return(
     airframe: Airframe = Airframe.MC,
     in_fixed_wing: bool | None = None,
     speeds: Speeds | None = None,
+    destination: Destination | None = None,
 ) -> Plan:
-    """The phases, targets and time of a return started `distance_m` from home at `altitude_m`.
+    """The phases, targets and time of a return started `distance_m` from its destination at
+    `altitude_m` above it (the destination is home unless `destination` names another).
 
     `in_fixed_wing` says whether a VTOL is flying as a plane (default: planes yes, others no).
+    A destination PX4 cannot use gives a hover in place; a mission landing ends in the mission's
+    landing sequence (one LAND step), not in the descent over home.
     """
     sp = speeds or Speeds()
     fw_return = airframe is Airframe.FW or (airframe is Airframe.VTOL and bool(in_fixed_wing))
@@ -446,6 +484,14 @@ def plan_return(
     steps: list[PlanStep] = []
     accept = FW_ALT_ACCEPTANCE_M if fw_return else MC_ALT_ACCEPTANCE_M
     cruise = sp.fw_cruise_m_s if fw_return else sp.cruise_m_s
+    path = "direct" if destination is None else str(destination.path)
+    if path == "hover":  # PX4 1.16 hovered in place (px4-reference.md §9)
+        hover = (PlanStep(Phase.HOLD, False, altitude_m, 0.0, math.inf),)
+        return Plan(
+            rule, airframe, fw_return, params, distance_m, altitude_m,
+            AltitudeDecision(altitude_m, AltitudeCase.CURRENT_ALTITUDE, rule), altitude_m,
+            Ending.HOLD, hover, destination,
+        )
 
     if altitude_m < ret - accept:
         climb_rate = sp.fw_climb_m_s if fw_return else sp.climb_m_s
@@ -457,6 +503,14 @@ def plan_return(
     else:
         remaining = distance_m
     steps.append(PlanStep(Phase.RETURN, True, ret, remaining, remaining / cruise))
+    if path != "direct":  # the mission's landing sequence (or the mission path) ends it
+        land_s = max(ret, 0.0) / (sp.fw_sink_m_s if fw_return else sp.land_m_s)
+        steps.append(PlanStep(Phase.LAND, True, 0.0, 0.0, land_s))
+        steps.append(PlanStep(Phase.LANDED, True, 0.0, 0.0, 0.0))
+        return Plan(
+            rule, airframe, fw_return, params, distance_m, altitude_m, decision, hold_alt,
+            Ending.LAND, tuple(steps), destination,
+        )
 
     sink = sp.fw_sink_m_s if fw_return else sp.descent_m_s
     descend_s = max(0.0, ret - hold_alt) / sink
@@ -466,7 +520,7 @@ def plan_return(
         steps += _multicopter_arrival(params, rule, fw_return, ret, hold_alt, descend_s, sp)
     return Plan(
         rule, airframe, fw_return, params, distance_m, altitude_m, decision, hold_alt, ending,
-        tuple(steps),
+        tuple(steps), destination,
     )
 
 
@@ -523,8 +577,8 @@ def _multicopter_arrival(
 class Progress:
     """What the phase machine needs to know about the vehicle right now."""
 
-    distance_m: float  # horizontal, to home
-    altitude_m: float  # above home
+    distance_m: float  # horizontal, to the destination (home unless the plan names another)
+    altitude_m: float  # above the destination
     time_in_phase_s: float
     landed: bool
     in_fixed_wing: bool = False  # VTOL currently flying as a plane

@@ -19,7 +19,8 @@ vehicle its own level, at least `separation_m` from every other:
 
 Parameter bounds are those of each vehicle's PX4 release (RTL_RETURN_ALT ≤ 150 m and
 RTL_DESCEND_ALT 2–100 m up to v1.13). What cannot be met is reported in `problems`, never
-silently flown.
+silently flown; a vehicle that is not a PX4 (ArduCopter's RTL has other parameters) is named
+there and left out of the slots.
 
 No I/O: every input is an argument.
 """
@@ -188,6 +189,13 @@ def stack(returners: Sequence[Returner], separation_m: float) -> Schedule:
     if not math.isfinite(separation_m) or separation_m <= 0:
         raise ValueError(f"separation must be a positive number of metres, not {separation_m!r}")
     problems: list[str] = []
+    foreign = [v for v in returners if not all(r.is_px4 for r in v.rules)]
+    for v in foreign:
+        problems.append(
+            f"vehicle {v.sysid} is not a PX4 (rule {', '.join(r.value for r in v.rules)}): the "
+            "stack is computed for PX4's Return only; bring it home on its own first"
+        )
+    returners = [v for v in returners if v not in foreign]
     own = {v.sysid: own_return_alt_m(v) for v in returners}
     # Those no parameter can move fly their own altitude: placed first, the others fit around.
     pinned = [

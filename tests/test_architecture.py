@@ -3,12 +3,9 @@
 from __future__ import annotations
 
 import ast
-import shutil
 import subprocess
 import sys
 from pathlib import Path
-
-import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PKG = ROOT / "rtlctl"
@@ -48,21 +45,68 @@ def test_simulator_never_imports_the_cli_or_mavsdk() -> None:
     assert offenders == []
 
 
+# The plain modules below the adapter: what rtlctl/vehicle may import from the rest of rtlctl.
+_VEHICLE_MAY_IMPORT = (
+    "rtlctl.snapshot",
+    "rtlctl.errors",
+    "rtlctl.waypoints",
+    "rtlctl.paramcodec",
+    "rtlctl.inputs",
+)
+
+
+def test_the_adapter_imports_nothing_above_it() -> None:
+    """rtlctl/vehicle is the bottom layer: params/, fallback/, the monitor... build on it, never
+    the other way round (TYPE_CHECKING imports included: a type is a dependency too)."""
+    offenders = {
+        str(p.relative_to(ROOT)): sorted(bad)
+        for p in (PKG / "vehicle").rglob("*.py")
+        if (bad := {
+            n for n in _imports(p)
+            if n.startswith("rtlctl")
+            and not n.startswith("rtlctl.vehicle")
+            and n not in _VEHICLE_MAY_IMPORT
+        })
+    }
+    assert offenders == {}
+
+
+def test_plain_modules_stay_plain() -> None:
+    """What the adapter imports must not pull the rest of rtlctl in behind it: of rtlctl, these
+    modules import only each other."""
+    for name in _VEHICLE_MAY_IMPORT:
+        path = PKG / f"{name.split('.')[-1]}.py"
+        bad = {
+            n for n in _imports(path)
+            if n.startswith("rtlctl") and n not in _VEHICLE_MAY_IMPORT
+        }
+        assert bad == set(), (name, bad)
+
+
 def test_return_logic_is_pure() -> None:
     allowed = {"__future__", "math", "collections.abc", "dataclasses", "enum", "typing"}
-    assert _imports(PKG / "returnlogic.py") <= allowed
+    pure_siblings = {
+        "rtlctl.returnlogic", "rtlctl.waypoints", "rtlctl.destination", "rtlctl.snapshot"
+    }
+    assert _imports(PKG / "returnlogic.py") <= allowed | {"rtlctl.destination"}
+    assert _imports(PKG / "waypoints.py") <= allowed
+    assert _imports(PKG / "destination.py") <= allowed | pure_siblings
+    assert _imports(PKG / "snapshot.py") <= allowed
+    pure_data = {"rtlctl.returnlogic", "rtlctl.waypoints"}
+    assert _imports(PKG / "arducopter_rtl.py") <= allowed | pure_data
 
 
-@pytest.mark.skipif(shutil.which("ruff") is None, reason="ruff not installed")
 def test_ruff_clean() -> None:
     result = subprocess.run(
-        ["ruff", "check", "rtlctl", "tests", "bench"], cwd=ROOT, capture_output=True, text=True
+        [sys.executable, "-m", "ruff", "check", "rtlctl", "tests", "bench"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
     )
     assert result.returncode == 0, result.stdout + result.stderr
 
 
 def test_mypy_strict_clean() -> None:
-    pytest.importorskip("mypy")
     result = subprocess.run(
         [sys.executable, "-m", "mypy", "--no-error-summary"],
         cwd=ROOT,

@@ -1,10 +1,10 @@
-"""The return-altitude rules against PX4's own numbers (shared/vectors), plus properties."""
+"""The return-altitude rules against PX4's own numbers (tests/data/return_altitude.csv), plus
+properties."""
 
 from __future__ import annotations
 
 import csv
 import math
-from pathlib import Path
 
 import pytest
 from hypothesis import given
@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 
 from rtlctl.returnlogic import (
     CONE_ANGLES_DEG,
+    PX4_RULES,
     Airframe,
     Ending,
     Phase,
@@ -29,12 +30,9 @@ from rtlctl.returnlogic import (
     rule_for_version,
     version_for_release,
 )
+from tests.datafiles import vectors_file
 
-VECTORS = Path(__file__).resolve().parents[2] / "shared" / "vectors" / "return_altitude.csv"
-if not VECTORS.exists():  # CI lays shared/ beside the clone
-    VECTORS = (
-        Path(__file__).resolve().parents[1].parent / "shared" / "vectors" / "return_altitude.csv"
-    )
+VECTORS = vectors_file()
 
 COLUMNS = {
     "seed_page": Rule.SEED,
@@ -60,7 +58,6 @@ def _params(row: dict[str, str]) -> ReturnParams:
     )
 
 
-@pytest.mark.skipif(not VECTORS.exists(), reason="shared/vectors not laid beside the repo")
 def test_every_vector_row_matches_px4() -> None:
     rows = _rows()
     assert len(rows) == 400
@@ -120,7 +117,7 @@ params_st = st.builds(
 )
 
 
-@given(d=positive, h=positive, params=params_st, rule=st.sampled_from(list(Rule)))
+@given(d=positive, h=positive, params=params_st, rule=st.sampled_from(PX4_RULES))
 def test_never_below_current_altitude_except_v111_inside_min_dist(
     d: float, h: float, params: ReturnParams, rule: Rule
 ) -> None:
@@ -150,7 +147,7 @@ def test_v116_never_above_max_of_current_and_return_alt(
     assert alt <= max(h, params.return_alt_m) + 1e-9
 
 
-@given(d=positive, h=positive, params=params_st, rule=st.sampled_from(list(Rule)))
+@given(d=positive, h=positive, params=params_st, rule=st.sampled_from(PX4_RULES))
 def test_fixed_wing_is_max_of_current_and_return_alt(
     d: float, h: float, params: ReturnParams, rule: Rule
 ) -> None:
@@ -304,7 +301,7 @@ def _fly(plan_kwargs: dict[str, object]) -> list[Phase]:
     return seen
 
 
-@pytest.mark.parametrize("rule", list(Rule))
+@pytest.mark.parametrize("rule", PX4_RULES)
 @pytest.mark.parametrize("airframe", list(Airframe))
 @pytest.mark.parametrize("land_delay_s", [-1.0, 0.0, 3.0])
 def test_phase_machine_walks_the_plan(rule: Rule, airframe: Airframe, land_delay_s: float) -> None:

@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 
 from rtlctl.returnlogic import (
     CONE_ANGLES_DEG,
+    PX4_RULES,
     Airframe,
     ReturnParams,
     Rule,
@@ -146,6 +147,13 @@ def test_fallback_rule_too() -> None:
     check_schedule([v, w], sched, 5)
 
 
+def test_a_vehicle_that_is_not_a_px4_is_named_and_left_out() -> None:
+    ardu = Returner(2, 100, 10, QUAD, (Rule.ARDUCOPTER_4_6,))
+    sched = stack([quad(1, 100, 10), ardu], 5)
+    assert [s.sysid for s in sched.slots] == [1]
+    assert "vehicle 2 is not a PX4" in sched.problems[0]
+
+
 def test_separation_must_be_positive() -> None:
     with pytest.raises(ValueError):
         stack([quad(1, 10, 10)], 0)
@@ -153,7 +161,7 @@ def test_separation_must_be_positive() -> None:
 
 # --------------------------------------------------------------------------- properties
 
-_rules = st.sampled_from(list(Rule))
+_rules = st.sampled_from(list(PX4_RULES))
 
 
 @st.composite
@@ -196,7 +204,7 @@ def test_any_fleet_is_stacked_or_says_why(vehicles: list[Returner], sep: float) 
 
 @settings(max_examples=100, deadline=None)
 @given(st.lists(st.tuples(st.floats(15, 300), st.floats(2, 29)), min_size=1, max_size=20),
-       st.sampled_from([_r for _r in Rule]), st.sampled_from([2.0, 5.0, 10.0]))
+       _rules, st.sampled_from([2.0, 5.0, 10.0]))
 def test_quads_outside_min_dist_always_stack(
     starts: list[tuple[float, float]], rule: Rule, sep: float
 ) -> None:

@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 from pathlib import Path
 
+from rtlctl.destination import DestinationKind
 from rtlctl.returnlogic import Rule
 from rtlctl.snapshot import FlightMode
 
@@ -24,19 +25,6 @@ class GpsFix(StrEnum):
     @property
     def min_fix_type(self) -> int:
         return {GpsFix.FIX_2D: 2, GpsFix.FIX_3D: 3, GpsFix.RTK: 5}[self]
-
-
-def fix_name(fix_type: int) -> str:
-    """MAVLink GPS_FIX_TYPE → the words a crew reads."""
-    return {
-        0: "no GPS",
-        1: "no fix",
-        2: "2D fix",
-        3: "3D fix",
-        4: "DGPS",
-        5: "RTK float",
-        6: "RTK fixed",
-    }.get(fix_type, f"fix type {fix_type}")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -87,6 +75,16 @@ class ReturnAltitudeStep(Step):
     rule: Rule | None = None  # default: the autopilot's release, as `rtlctl plan`
     # `from: [N, E, UP]`: plan a return started there (metres from home) instead of from where
     # the vehicle is — what a preflight wants to know while the vehicle still sits on home.
+    start_offset: tuple[float, float, float] | None = None
+
+
+@dataclass(frozen=True, kw_only=True)
+class DestinationStep(Step):
+    """Where Return goes (issue 10 item 8): home, a rally point or the mission landing, from
+    where the vehicle is or from `from: [N, E, UP]`; fails on a destination PX4 cannot use."""
+
+    expect: DestinationKind | None = None  # None: only that the destination is usable
+    rule: Rule | None = None
     start_offset: tuple[float, float, float] | None = None
 
 
@@ -144,6 +142,7 @@ STEP_TYPES: dict[str, type[Step]] = {
     "params": ParamsStep,
     "return_altitude": ReturnAltitudeStep,
     "return_available": ReturnAvailableStep,
+    "destination": DestinationStep,
     "link": LinkStep,
     "mode": ModeStep,
     "armed": ArmedStep,

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import functools
+from typing import Any
+
 import typer
 
 app = typer.Typer(
@@ -45,6 +48,7 @@ from rtlctl.cli import (  # noqa: E402, F401
     params,
     plan,
     plot,
+    rally,
     ret,
     sim,
     status,
@@ -56,12 +60,58 @@ _UsageError: type[Exception] = next(
 )
 
 
-def main() -> None:
-    """Entry point: click's usage errors become one line too, like every other rtlctl error."""
+def _command_name(args: list[str]) -> str | None:
+    """The subcommand a command line runs (its first word that is not an option), if any."""
+    for arg in args:
+        if not arg.startswith("-"):
+            return arg
+        if arg == "--":
+            return None
+    return None
+
+
+def _registered_name(info: Any) -> str:
+    return str(info.name or info.callback.__name__.lower().replace("_", "-"))
+
+
+@functools.cache
+def _click_command(name: str | None = None) -> Any:
+    """What `app()` builds on every call, built once per process — and for a known subcommand
+    only that one: typer turns every parameter of every command into a pydantic adapter,
+    about 0.3 s for all of them, which `rtlctl status` would otherwise pay before it connects.
+    """
+    commands = [c for c in app.registered_commands if _registered_name(c) == name]
+    groups = [g for g in app.registered_groups if name is not None and g.name == name]
+    if not (commands or groups):
+        return typer.main.get_command(app)  # --help, --version, or an unknown name
+    only = typer.Typer(
+        name=app.info.name,
+        help=app.info.help,
+        no_args_is_help=True,
+        add_completion=False,
+        pretty_exceptions_enable=False,
+        rich_markup_mode=None,
+    )
+    only.registered_callback = app.registered_callback
+    only.registered_commands = commands
+    only.registered_groups = groups
+    return typer.main.get_command(only)
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Entry point: click's usage errors become one line too, like every other rtlctl error.
+
+    `argv` (default: sys.argv) lets tests run the very path a shell runs, in-process.
+    """
     import sys
 
     try:
-        code = app(standalone_mode=False)
+        if argv is None:
+            command = _click_command(_command_name(sys.argv[1:]))
+            code = command.main(standalone_mode=False)
+        else:
+            command = _click_command(_command_name(argv))
+            code = command.main(args=argv, prog_name="rtlctl", standalone_mode=False)
     except _UsageError as exc:
         ctx = getattr(exc, "ctx", None)
         if type(exc).__name__ == "NoArgsIsHelpError" and ctx is not None:

@@ -8,9 +8,9 @@ from typing import Annotated
 import typer
 
 from rtlctl.cli import app
-from rtlctl.cli.plan import profile_values
 from rtlctl.cli.runner import run_command
 from rtlctl.errors import UsageError
+from rtlctl.outpaths import ensure_writable
 from rtlctl.planning import parse_airframe, parse_rule, profile_points, return_params_for
 from rtlctl.plot import Recording
 from rtlctl.returnlogic import Airframe, Plan, Rule, plan_return
@@ -58,6 +58,7 @@ def plot_command(
         out = Path(output) if output else Path(recording).with_suffix(".png")
         if out.suffix.lower() != ".png":
             raise UsageError(f"-o {out}: rtlctl plot writes PNG; name the file *.png")
+        ensure_writable(out, "-o", "return.png")
         plotting.load_matplotlib()  # fail early (exit 2) before reading a large file
         rec = plotting.read_recording(recording)
         start = plotting.return_start(rec)
@@ -91,6 +92,8 @@ def fresh_plan(
             f"{rec.path.name}: no Return in the recording (no RETURN/RTL mode or return "
             "phase), so there is no start to plan from"
         )
+    from rtlctl.params.formats import profile_values
+
     chosen = parse_rule(rule) if rule is not None else Rule.SEED
     values, profile_vehicle = profile_values(profile) if profile else ({}, None)
     airframe = parse_airframe(vehicle) if vehicle else Airframe(profile_vehicle or "mc")

@@ -11,12 +11,14 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from rtlctl.returnlogic import Phase, haversine_m, ned_from, offset_deg
+from rtlctl.paramcodec import ParamType
+from rtlctl.returnlogic import RETURN_PARAM_NAMES, Phase, haversine_m, ned_from, offset_deg
 from rtlctl.sim.config import SimConfig
+from rtlctl.sim.missions import MissionStore
 from rtlctl.sim.model import FlightModel, Target, TargetKind, VtolState
 from rtlctl.sim.modes import Mode
 from rtlctl.sim.offboard import OffboardStream, SetpointKind
-from rtlctl.sim.params import ParamStore, ParamType
+from rtlctl.sim.params import ParamStore
 from rtlctl.sim.returnmode import ReturnDriver
 
 # MAV_LANDED_STATE
@@ -88,6 +90,7 @@ class Autopilot:
         self.armed = False
         self.battery_pct = 100.0
         self.offboard = OffboardStream()
+        self.missions = MissionStore()  # rally points and mission, stored as the protocol sent
         self.offboard_pending_wall: float | None = None
         self.ret = ReturnDriver(self)
         self.failsafe: str | None = None
@@ -98,6 +101,7 @@ class Autopilot:
         self.takeoff_point = (0.0, 0.0, 0.0)
         self.speed_override: float | None = None
         self.rc_moved_wall: float | None = None
+        self.mode_changes = 0  # counts mode changes (ArduPilot heartbeats each one at once)
         self._low_battery_warned = False
         if cfg.start is not None:
             n, e, up = cfg.start
@@ -191,6 +195,16 @@ class Autopilot:
         return int(self.model.state.vtol_state)
 
     # -- modes -----------------------------------------------------------------------------
+    @property
+    def mode_name(self) -> str:
+        """The mode as the sim's log prints it (the autopilot's own name)."""
+        return self.mode.px4_name
+
+    def relative_alt_up(self, alt_m: float) -> float:
+        """A setpoint's "relative" altitude as local up: PX4 takes it relative to the
+        estimator origin (ArduPilot: to home)."""
+        return alt_m
+
     def set_mode(self, mode: Mode, *, by_failsafe: bool = False) -> None:
         """Switch mode (already validated) and set up what the new mode flies."""
         if not by_failsafe:
@@ -202,6 +216,7 @@ class Autopilot:
         self.mode = mode
         self.speed_override = None
         if mode is not previous:
+            self.mode_changes += 1
             self.log(f"mode {mode.px4_name}")
         n, e, up = self.stop_point()
         if mode in (Mode.HOLD, Mode.POSCTL, Mode.ALTCTL, Mode.MANUAL, Mode.MISSION):
@@ -465,6 +480,7 @@ class Autopilot:
             "failsafe": self.failsafe,
             "return_altitude": round(plan.return_alt_m, 3) if plan is not None else None,
             "return_case": plan.return_altitude.case.name if plan is not None else None,
+            "destination": self.ret.destination_dict(),
             "rule": self.cfg.rule.value,
             "params": {
                 name: (
@@ -473,9 +489,7 @@ class Autopilot:
                     else self.params.get(name)
                 )
                 for name in (
-                    "RTL_RETURN_ALT", "RTL_DESCEND_ALT", "RTL_LAND_DELAY", "RTL_MIN_DIST",
-                    "RTL_CONE_ANG", "RTL_LOITER_RAD", "NAV_LOITER_RAD", "NAV_ACC_RAD",
-                    "COM_RC_OVERRIDE", "COM_OF_LOSS_T", "COM_OBL_RC_ACT",
+                    *RETURN_PARAM_NAMES, "COM_RC_OVERRIDE", "COM_OF_LOSS_T", "COM_OBL_RC_ACT",
                 )
                 if name in self.params
             },

@@ -2,16 +2,22 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from rtlctl.inputs import decimal
 from rtlctl.returnlogic import Airframe, Rule, parse_release, rule_for_release, version_for_release
 
 VEHICLES = ("mc", "fw", "vtol")
+AUTOPILOTS = ("px4", "ardupilot")
+ARDUCOPTER_RELEASE = (4, 6, 3)
 PX4_VERSIONS = ("1.11", "1.13", "1.15", "1.16")
 DEFAULT_HOME = (47.397742, 8.545594, 488.0)  # PX4 SITL's default home (Zurich)
 DEFAULT_GCS_PORT = 14540
+MAX_START_M = 100_000.0  # 100 km from home
+MAX_START_UP_M = 10_000.0
 
 # Patch release reported in AUTOPILOT_VERSION for each emulated minor release.
 _PATCH = {"1.11": 3, "1.13": 3, "1.15": 4, "1.16": 0}
@@ -30,8 +36,9 @@ class SimConfig:
     latency_ms: float = 0.0
     gcs_ports: tuple[int, ...] = (DEFAULT_GCS_PORT,)
     sysid: int = 1
-    px4_version: str = "1.16"
+    px4_version: str = "1.16"  # PX4 only
     params_file: Path | None = None
+    autopilot: str = "px4"  # "ardupilot": ArduCopter 4.6.3 (multicopter only)
     # Where log lines go (one line each, no newline); default prints to stdout.
     log: Callable[[str], None] | None = field(default=None, repr=False)
 
@@ -39,6 +46,16 @@ class SimConfig:
         """Raise ValueError naming the bad option and what is accepted."""
         if self.vehicle not in VEHICLES:
             raise ValueError(f"--vehicle {self.vehicle!r}: expected one of {', '.join(VEHICLES)}")
+        if self.autopilot not in AUTOPILOTS:
+            raise ValueError(
+                f"--autopilot {self.autopilot!r}: expected one of {', '.join(AUTOPILOTS)}"
+            )
+        if self.autopilot == "ardupilot" and self.vehicle != "mc":
+            raise ValueError(
+                f"--autopilot ardupilot emulates ArduCopter: use --vehicle mc, not {self.vehicle}"
+            )
+        if self.autopilot == "ardupilot" and self.params_file is not None:
+            raise ValueError("--params-file works with --autopilot px4 only; drop it")
         if self.px4_version not in PX4_VERSIONS:
             raise ValueError(
                 f"--px4-version {self.px4_version!r}: expected one of {', '.join(PX4_VERSIONS)}"
@@ -47,7 +64,7 @@ class SimConfig:
             raise ValueError(f"--speedup {self.speedup}: expected a number in (0, 1000]")
         if not 0.0 <= self.loss < 1.0:
             raise ValueError(f"--loss {self.loss}: expected a fraction in [0, 1)")
-        if self.latency_ms < 0 or self.latency_ms > 10_000:
+        if not 0 <= self.latency_ms <= 10_000:  # `not` form: NaN fails too
             raise ValueError(f"--latency {self.latency_ms}: expected milliseconds in [0, 10000]")
         if not 1 <= self.sysid <= 255:
             raise ValueError(f"--sysid {self.sysid}: expected 1..255")
@@ -56,9 +73,20 @@ class SimConfig:
         for port in self.gcs_ports:
             if not 1 <= port <= 65535:
                 raise ValueError(f"--gcs-port {port}: expected 1..65535")
-        lat, lon, _alt = self.home
+        lat, lon, alt = self.home
         if not (-90 <= lat <= 90 and -180 <= lon <= 180):
             raise ValueError(f"--home {self.home}: latitude/longitude out of range")
+        if not -500 <= alt <= 9000:
+            raise ValueError(f"--home altitude {alt:g}: expected metres AMSL in [-500, 9000]")
+        if self.start is not None:
+            north, east, up = self.start
+            if not (abs(north) <= MAX_START_M and abs(east) <= MAX_START_M):
+                raise ValueError(
+                    f"--start {north:g},{east:g}: north and east must be within "
+                    f"±{MAX_START_M:g} m of home"
+                )
+            if not 0 <= up <= MAX_START_UP_M:
+                raise ValueError(f"--start up {up:g}: expected metres in [0, {MAX_START_UP_M:g}]")
 
     @property
     def airframe(self) -> Airframe:
@@ -66,11 +94,15 @@ class SimConfig:
 
     @property
     def rule(self) -> Rule:
+        if self.autopilot == "ardupilot":
+            return Rule.ARDUCOPTER_4_6
         major, minor = parse_release(self.px4_version)
         return rule_for_release(major, minor)
 
     @property
     def release(self) -> tuple[int, int, int]:
+        if self.autopilot == "ardupilot":
+            return ARDUCOPTER_RELEASE
         major, minor = parse_release(self.px4_version)
         return major, minor, _PATCH.get(self.px4_version, 0)
 
@@ -80,12 +112,9 @@ class SimConfig:
 
 
 def parse_triple(text: str, what: str) -> tuple[float, float, float]:
-    """'47.39,8.54,488' → floats; ValueError naming the option and the expected form."""
-    parts = [p.strip() for p in text.split(",")]
-    if len(parts) != 3:
-        raise ValueError(f"{what} {text!r}: expected three comma-separated numbers")
-    try:
-        a, b, c = (float(p) for p in parts)
-    except ValueError:
-        raise ValueError(f"{what} {text!r}: expected three comma-separated numbers") from None
+    """'47.39,8.54,488' → finite floats; ValueError naming the option and the expected form."""
+    parts = [decimal(p) for p in text.split(",")]
+    if len(parts) != 3 or any(p is None or not math.isfinite(p) for p in parts):
+        raise ValueError(f"{what} {text!r}: expected three comma-separated numbers, each finite")
+    a, b, c = (float(p) for p in parts if p is not None)
     return a, b, c

@@ -5,8 +5,8 @@ are unbounded (mavsdk4-notes.md pitfalls 3-4), so a reader that wants "now" woul
 or wait for the next message. The callbacks run on MAVSDK threads and only store references
 (atomic under the GIL); nothing here ever blocks them. What changes at 10 Hz (position,
 velocity, heading) is read with MAVSDK's getters when a snapshot is taken: a callback per message
-costs more CPU than the whole watch loop's own work (see _POLLED). The HEARTBEAT is taken raw through
-MavlinkDirect because it is the only source of PX4's exact mode, the MAV_TYPE (VTOL) and the
+costs more CPU than the whole watch loop's own work (see _POLLED). The HEARTBEAT is taken raw
+through MavlinkDirect because it is the only source of PX4's exact mode, the MAV_TYPE (VTOL) and the
 heartbeat timing used for link-health estimates.
 """
 
