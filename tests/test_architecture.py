@@ -52,6 +52,9 @@ _VEHICLE_MAY_IMPORT = (
     "rtlctl.waypoints",
     "rtlctl.paramcodec",
     "rtlctl.inputs",
+    "rtlctl.mavmodes",
+    "rtlctl.selection",  # the pure fleet rules the adapter applies while discovering vehicles
+    "rtlctl.duplicates",
 )
 
 

@@ -12,10 +12,12 @@ from typing import TYPE_CHECKING, Any
 
 import typer
 
+from rtlctl.autopilots import autopilot_for, describe
 from rtlctl.cli import app
-from rtlctl.cli.options import DEFAULT_CONNECT, ConnectOpt, JsonOpt, TimeoutOpt
+from rtlctl.cli.options import DEFAULT_CONNECT, AllOpt, ConnectOpt, JsonOpt, SysidOpt, TimeoutOpt
 from rtlctl.cli.runner import run_command
 from rtlctl.returnlogic import RETURN_PARAM_NAMES, haversine_m
+from rtlctl.selection import Selection, is_fleet
 from rtlctl.snapshot import GeoPoint, Snapshot, fix_name
 
 if TYPE_CHECKING:  # rich loads when a table is drawn, not for `rtlctl --help`
@@ -56,6 +58,7 @@ def build_report(
             "type": info.vehicle_type,
             "mav_type": info.mav_type,
             "autopilot": info.autopilot,
+            "firmware": describe(info),
             "flight_sw_version": info.flight_sw_version,
             "release": info.release,
         },
@@ -110,7 +113,8 @@ def render_table(report: dict[str, Any], console: Console) -> None:
     table.add_column("value")
     version = v["release"] or "unknown (no AUTOPILOT_VERSION)"
     table.add_row("vehicle", f"{v['type']} (MAV_TYPE {_fmt(v['mav_type'])}), sysid {v['sysid']}")
-    table.add_row("autopilot", f"{v['autopilot']} {version}")
+    firmware = v.get("firmware") or v["autopilot"]
+    table.add_row("autopilot", firmware if v["release"] else f"{firmware} {version}")
     table.add_row("mode", s["mode"])
     table.add_row("armed", _fmt(s["armed"]))
     table.add_row("in air", f"{_fmt(s['in_air'])} ({s['landed_state']})")
@@ -145,8 +149,17 @@ def render_table(report: dict[str, Any], console: Console) -> None:
         )
 
 
-async def _read_params(vehicle: Any) -> tuple[dict[str, dict[str, Any]], list[str]]:
-    values, missing = await vehicle.read_params(STATUS_PARAMS)
+def status_params(autopilot: str) -> tuple[str, ...]:
+    """The Return parameters of this autopilot family, by its own names."""
+    family = autopilot_for(autopilot)
+    if family is None or family.family == "PX4":
+        return STATUS_PARAMS
+    return family.catalogue.return_related_names(None)
+
+
+async def _read_params(vehicle: Any, names: tuple[str, ...] = STATUS_PARAMS
+                       ) -> tuple[dict[str, dict[str, Any]], list[str]]:
+    values, missing = await vehicle.read_params(names)
     params = {n: {"value": p.value, "type": p.type} for n, p in values.items()}
     return params, missing
 
@@ -182,18 +195,70 @@ async def _destination(vehicle: Any, info: Any, timeout_s: float) -> dict[str, A
     }
 
 
-async def _status(url: str, timeout_s: float) -> dict[str, Any]:
+async def _report_of(vehicle: Any, timeout_s: float) -> dict[str, Any]:
+    """One vehicle's --json document (the fleet table renders a list of them)."""
     import asyncio
 
+    telemetry = asyncio.create_task(vehicle.wait_for_telemetry(TELEMETRY_WAIT_S))
+    info = await vehicle.info()
+    params, missing = await _read_params(vehicle, status_params(info.autopilot))
+    await telemetry
+    report = build_report(vehicle.url, info, vehicle.snapshot(), params, missing)
+    report["destination"] = await _destination(vehicle, info, timeout_s)
+    return report
+
+
+async def _status(url: str, timeout_s: float, selection: Selection | None = None) -> dict[str, Any]:
     from rtlctl.vehicle import connect
 
-    async with connect(url, timeout_s) as vehicle:
-        info, (params, missing), _ = await asyncio.gather(
-            vehicle.info(), _read_params(vehicle), vehicle.wait_for_telemetry(TELEMETRY_WAIT_S)
+    async with connect(url, timeout_s, selection) as vehicle:
+        return await _report_of(vehicle, timeout_s)
+
+
+async def _fleet_status(url: str, timeout_s: float, selection: Selection) -> list[dict[str, Any]]:
+    """Every selected vehicle's report, read concurrently (one settle window for all)."""
+    import asyncio
+
+    from rtlctl.vehicle.fleet import connect_fleet
+
+    async with connect_fleet(url, timeout_s, selection) as fleet:
+        return list(await asyncio.gather(*(_report_of(v, timeout_s) for v in fleet)))
+
+
+def _cell(v: Any, fmt: str = "{}") -> str:
+    return "—" if v is None else fmt.format(v)
+
+
+_SHORT_FIX = {0: "none", 1: "none", 2: "2D", 3: "3D", 4: "DGPS", 5: "RTKf", 6: "RTK"}
+
+
+def render_fleet_table(reports: list[dict[str, Any]], console: Console) -> None:
+    """One row per vehicle, readable at 20 rows in 80 columns (no vertical rules)."""
+    from rich import box
+    from rich.table import Table
+
+    url = reports[0]["connect"] if reports else ""
+    table = Table(
+        title=f"rtlctl status — {len(reports)} vehicles on {url}", title_justify="left",
+        box=box.SIMPLE_HEAD, show_edge=False, pad_edge=False, padding=(0, 1),
+        collapse_padding=True,
+    )
+    for col in ("id", "type", "release", "mode", "armed", "alt m", "home m", "bat %", "GPS",
+                "hb s", "RTL m"):
+        table.add_column(col, justify="left" if col in ("type", "release", "mode", "armed", "GPS")
+                         else "right", no_wrap=True)
+    for r in reports:
+        v, s, g = r["vehicle"], r["state"], r["gps"]
+        ret = r["rtl_params"].get("RTL_RETURN_ALT")
+        table.add_row(
+            str(v["sysid"]), v["type"], v["release"] or "?", s["mode"],
+            ("in air" if s["in_air"] else "yes") if s["armed"] else "no",
+            _cell(r["alt_rel_m"], "{:.1f}"), _cell(r["distance_to_home_m"], "{:.0f}"),
+            _cell(r["battery"]["percent"], "{:.0f}"),
+            f"{_SHORT_FIX.get(g['fix_type'], str(g['fix_type']))}/{g['satellites']}",
+            _cell(s["heartbeat_age_s"], "{:.1f}"), _cell(ret["value"] if ret else None, "{:g}"),
         )
-        report = build_report(vehicle.url, info, vehicle.snapshot(), params, missing)
-        report["destination"] = await _destination(vehicle, info, timeout_s)
-        return report
+    console.print(table)
 
 
 @app.command()
@@ -201,23 +266,38 @@ def status(
     connect: ConnectOpt = DEFAULT_CONNECT,
     timeout: TimeoutOpt = 10.0,
     json_out: JsonOpt = False,
+    sysid: SysidOpt = None,
+    all_vehicles: AllOpt = False,
 ) -> None:
     """Show the vehicle: type, autopilot and version, mode, armed, position, home, battery, GPS,
     and the RTL parameters it will return with. Reads only; changes nothing on the vehicle.
 
     Example: rtlctl status --connect udpin://0.0.0.0:14550 --json
 
-    Exit codes: 0 shown; 2 bad option or --connect URL; 3 no vehicle heard within --timeout
-    (or the port/device cannot be opened); 130 Ctrl-C.
+    With --all (or several --sysid): one row per vehicle (id, type, release, mode, armed or in
+    the air, altitude, distance to home, battery, GPS fix/satellites, heartbeat age, return
+    altitude); --json prints a list of the one-vehicle documents.
+
+    Exit codes: 0 shown; 2 bad option or --connect URL, or several vehicles answered and
+    no --sysid/--all chose (the ids are listed); 3 no vehicle heard within --timeout (or the
+    port/device cannot be opened, or two sources claim one system id); 130 Ctrl-C.
     """
 
     async def body() -> int:
-        report = await _status(connect, timeout)
+        from rich.console import Console
+
+        selection = Selection.of(sysid, all_vehicles)
+        if is_fleet(selection):
+            reports = await _fleet_status(connect, timeout, selection)
+            if json_out:
+                typer.echo(json.dumps(reports, indent=2))
+            else:
+                render_fleet_table(reports, Console())
+            return 0
+        report = await _status(connect, timeout, selection)
         if json_out:
             typer.echo(json.dumps(report, indent=2))
         else:
-            from rich.console import Console
-
             render_table(report, Console())
             hazard = (report.get("destination") or {}).get("hazard")
             if hazard:

@@ -140,6 +140,8 @@ class MessageBuilder:
             M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self.autopilot_version,
         }
         self._cache: dict[int, Any | None] = {}
+        self._building: int | None = None  # the message id being built
+        self._last_ms: dict[int, int] = {}  # time_boot_ms last sent, per message id
 
     def known(self, msg_id: int) -> bool:
         return msg_id in self._builders
@@ -150,12 +152,21 @@ class MessageBuilder:
     def build(self, msg_id: int) -> Any | None:
         if msg_id not in self._cache:
             builder = self._builders.get(msg_id)
+            self._building = msg_id
             self._cache[msg_id] = builder() if builder is not None else None
+            self._building = None
         return self._cache[msg_id]
 
     # -- helpers ---------------------------------------------------------------------------
     def _boot_ms(self) -> int:
-        return int(self.ap.sim_time * 1000) & 0xFFFFFFFF
+        """Simulated boot time; never the same twice for one message: at a very low --speedup
+        simulated time may not move between two sends, and a running PX4's clock always does
+        (a repeated time_boot_ms is how rtlctl tells a second source)."""
+        ms = int(self.ap.sim_time * 1000)
+        if self._building is not None:
+            ms = max(ms, self._last_ms.get(self._building, -1) + 1)
+            self._last_ms[self._building] = ms
+        return ms & 0xFFFFFFFF
 
     def _boot_us(self) -> int:
         return int(self.ap.sim_time * 1e6)
