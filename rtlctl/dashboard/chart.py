@@ -56,12 +56,17 @@ class ProfileChart:
         self._d_max = self._a_max = 0.0
         self._now: tuple[int, int] | None = None  # the cell of '◆'
         self._lines: list[str] = []
+        self._origin = "home" if plan.destination is None or plan.destination.is_home else "dest"
 
     def lines(self, flown: tuple[tuple[float, float], ...]) -> list[str]:
         if (flown is self._drawn or flown == self._drawn) and self._lines:
             return self._lines
         n = len(self._drawn)
-        grows = n <= len(flown) and (n == 0 or flown[n - 1] == self._drawn[-1])
+        # The monitor's track only appends, or thins itself (every other point dropped): two
+        # probes tell which without comparing the whole track.
+        grows = n <= len(flown) and (
+            n == 0 or (flown[n - 1] == self._drawn[-1] and flown[n // 2] == self._drawn[n // 2])
+        )
         new = flown[n:] if grows else flown
         if not grows:
             self._d_max = self._a_max = 0.0
@@ -89,7 +94,7 @@ class ProfileChart:
             self._now = (_row(a, sy, rows), _col(d, sx, width))
             grid[self._now[0]][self._now[1]] = "◆"
         self._drawn = flown
-        self._lines = _frame(grid, x_max, y_max, width)
+        self._lines = _frame(grid, x_max, y_max, width, self._origin)
         return self._lines
 
 
