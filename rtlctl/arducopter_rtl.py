@@ -30,6 +30,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import ClassVar
 
+from rtlctl.destination import Candidate, DestinationKind, GeoPoint, metre_metric, pick_closest
 from rtlctl.returnlogic import (
     MC_ALT_ACCEPTANCE_M,
     Airframe,
@@ -44,7 +45,6 @@ from rtlctl.returnlogic import (
     Rule,
     Speeds,
     first_phase,
-    haversine_m,
     next_phase,
 )
 from rtlctl.waypoints import RallyPoint
@@ -266,6 +266,10 @@ class Destination:
     rally_index: int | None  # None: home
     reason: str
 
+    @property
+    def kind(self) -> DestinationKind:
+        return DestinationKind.HOME if self.rally_index is None else DestinationKind.RALLY
+
 
 def choose_destination(
     lat_deg: float,
@@ -276,29 +280,29 @@ def choose_destination(
     limit_km: float = 0.3,
     include_home: bool = True,
 ) -> Destination:
-    """AP_Rally 4.6: the nearest rally point, unless none is closer than RALLY_LIMIT_KM (when
-    that is > 0) or, with RALLY_INCL_HOME, home is closer than it. `home` is (lat, lon, alt
-    AMSL); distances are horizontal, from the vehicle's current position."""
+    """AP_Rally 4.6: the nearest rally point (any frame: ArduPilot reads them all), unless none
+    is within RALLY_LIMIT_KM (when that is > 0) or, with RALLY_INCL_HOME, home is at least as
+    close. `home` is (lat, lon, alt AMSL); distances are horizontal, from the vehicle's current
+    position. The nearest-candidate step is rtlctl.destination's, shared with PX4's rule."""
     hlat, hlon, halt = home
     home_dest = Destination(hlat, hlon, 0.0, None, "home (no rally point)")
-    best: tuple[float, int] | None = None
-    for i, point in enumerate(rally_points):
-        d = haversine_m(lat_deg, lon_deg, point.lat_deg, point.lon_deg)
-        if best is None or d < best[0]:
-            best = (d, i)
-    if best is None:
+    here = GeoPoint(lat_deg, lon_deg, halt)
+    candidates = [
+        Candidate(DestinationKind.RALLY, i, GeoPoint(p.lat_deg, p.lon_deg, p.alt_amsl_m(halt)))
+        for i, p in enumerate(rally_points)
+    ]
+    best, dist = pick_closest(here, candidates, metre_metric)
+    if best is None or best.index is None:
         return home_dest
-    dist, index = best
     if limit_km > 0 and dist > limit_km * 1000.0:
-        return replace(home_dest, reason=f"home (every rally point beyond RALLY_LIMIT_KM "
-                                         f"{limit_km:g} km)")
-    home_dist = haversine_m(lat_deg, lon_deg, hlat, hlon)
-    if include_home and home_dist <= dist:
+        return replace(
+            home_dest, reason=f"home (every rally point beyond RALLY_LIMIT_KM {limit_km:g} km)"
+        )
+    if include_home and metre_metric(lat_deg, lon_deg, hlat, hlon) <= dist:
         return replace(home_dest, reason="home (closer than the nearest rally point)")
-    point = rally_points[index]
     return Destination(
-        point.lat_deg, point.lon_deg, point.alt_amsl_m(halt) - halt, index,
-        f"rally point {index + 1} ({dist:.0f} m away)",
+        best.point.lat_deg, best.point.lon_deg, best.point.alt_amsl_m - halt, best.index,
+        f"{best.label} ({dist:.0f} m away)",
     )
 
 

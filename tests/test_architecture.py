@@ -93,7 +93,7 @@ def test_return_logic_is_pure() -> None:
     assert _imports(PKG / "waypoints.py") <= allowed
     assert _imports(PKG / "destination.py") <= allowed | pure_siblings
     assert _imports(PKG / "snapshot.py") <= allowed
-    pure_data = {"rtlctl.returnlogic", "rtlctl.waypoints"}
+    pure_data = {"rtlctl.returnlogic", "rtlctl.waypoints", "rtlctl.destination"}
     assert _imports(PKG / "arducopter_rtl.py") <= allowed | pure_data
 
 
