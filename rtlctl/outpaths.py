@@ -66,7 +66,7 @@ def ensure_writable(path: str | Path, what: str, example: str) -> None:
         os.close(fd)
     except OSError as exc:
         raise UsageError(
-            f"{what} {name}: cannot write in folder {folder} ({_problem(exc)}); give another path"
+            f"{what} {name}: folder {folder} is not writable ({_problem(exc)}); give another path"
         ) from None
     finally:
         if probe is not None:

@@ -55,6 +55,7 @@ _VEHICLE_MAY_IMPORT = (
     "rtlctl.mavmodes",
     "rtlctl.selection",  # the pure fleet rules the adapter applies while discovering vehicles
     "rtlctl.duplicates",
+    "rtlctl.plaindata",  # quick_init: frozen dataclasses built at telemetry rates
 )
 
 
@@ -94,7 +95,8 @@ def test_return_logic_is_pure() -> None:
     assert _imports(PKG / "returnlogic.py") <= allowed | {"rtlctl.destination"}
     assert _imports(PKG / "waypoints.py") <= allowed
     assert _imports(PKG / "destination.py") <= allowed | pure_siblings
-    assert _imports(PKG / "snapshot.py") <= allowed
+    assert _imports(PKG / "snapshot.py") <= allowed | {"rtlctl.plaindata"}
+    assert _imports(PKG / "plaindata.py") <= allowed
     pure_data = {"rtlctl.returnlogic", "rtlctl.waypoints", "rtlctl.destination"}
     assert _imports(PKG / "arducopter_rtl.py") <= allowed | pure_data
 
