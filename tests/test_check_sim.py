@@ -234,7 +234,7 @@ def test_junit_unwritable_exit_2_before_connecting(tmp_path: Path) -> None:
     cases = [(Path("/proc/r.xml"), "not writable")] if Path("/proc/self").exists() else []
     for target, words in [*cases,  # /proc: not writable even for root
                           (tmp_path / "none" / "r.xml", "does not exist"),
-                          (tmp_path, "is a folder")]:
+                          (tmp_path, "is a directory")]:
         # No vehicle on port 9: exit 2 (not 3) shows the path was checked before connecting.
         proc = rtlctl("check", str(path), "--junit", str(target), "--connect",
                       "udpin://127.0.0.1:9", "--timeout", "0.5")
