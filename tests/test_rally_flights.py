@@ -79,8 +79,7 @@ def test_two_rally_points_returns_to_the_closer_one(sim_factory, vehicle: str) -
     assert proc.returncode == 0, proc.stderr
     summary = summary_of(proc.stdout)
     assert summary["destination"] == "rally point 2"
-    tolerance = 1.0 if vehicle != "fw" else 10.0  # NAV_FW_ALT_RAD: PX4's own acceptance
-    assert summary["cruise_alt_m"] + 20 == pytest.approx(planned, abs=tolerance)
+    assert summary["cruise_alt_m"] + 20 == pytest.approx(planned, abs=1.0)  # median in RETURN
     acc = sim.param("NAV_ACC_RAD")
     if vehicle == "fw":
         radius = sim.param("RTL_LOITER_RAD")
@@ -128,6 +127,8 @@ def test_mission_landing_rtl_type_1_flies_it_as_planned(sim_factory) -> None:
     )
     proc = rtlctl("return", "--yes", "--watch", "--json", "--connect", sim.connect_url, timeout=300)
     assert proc.returncode == 0, proc.stderr
+    summary = summary_of(proc.stdout)
+    assert summary["destination"] == "the mission landing" and summary["warnings"] == []
     st = sim.state()
     assert math.hypot(st["n"] - dest["north_m"], st["e"] - dest["east_m"]) <= (
         sim.param("NAV_ACC_RAD") + 1

@@ -13,14 +13,14 @@ from collections.abc import Awaitable, Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from rtlctl.autopilots import FAMILIES, PX4, Autopilot, Command, IntEncoding, describe, require
+from rtlctl.autopilots.neutral import is_neutral, native_settings
 from rtlctl.errors import ExitCode, LinkLostError, RefusedError, RtlctlError, UsageError
-from rtlctl.paramcodec import ParamType, encoding_for
+from rtlctl.paramcodec import C_CAST, PX4_BYTEWISE, ParamType
 from rtlctl.params.batch import BatchParams
 from rtlctl.params.catalogue import (
     Release,
     known_names,
-    release_text,
-    return_related_names,
     spec_for,
 )
 from rtlctl.params.formats import Profile, read_profile
@@ -37,20 +37,26 @@ from rtlctl.params.validate import (
     Target,
     consistency_warnings,
     format_value,
+    parse_number,
     resolve_against_vehicle,
     validate_offline,
     values_match,
 )
+from rtlctl.selection import Selection
 from rtlctl.vehicle import Vehicle, VehicleInfo, connect
 
-# Named options → PX4 names (the seed page's seven).
+# Named options → neutral profile keys (translated per autopilot) or PX4's own names.
 NAMED_OPTIONS: dict[str, str] = {
-    "--return-alt": "RTL_RETURN_ALT",
-    "--descend-alt": "RTL_DESCEND_ALT",
-    "--land-delay": "RTL_LAND_DELAY",
+    "--return-alt": "return_alt_m",
+    "--descend-alt": "descend_alt_m",
+    "--land-delay": "land_delay_s",
     "--min-dist": "RTL_MIN_DIST",
     "--cone-angle": "RTL_CONE_ANG",
     "--loiter-radius": "NAV_LOITER_RAD",
+    "--final-alt": "final_alt_m",
+    "--climb-min": "climb_min_m",
+    "--cone-slope": "cone_slope",
+    "--rtl-speed": "speed_m_s",
 }
 RC_OVERRIDE = "COM_RC_OVERRIDE"
 
@@ -65,6 +71,7 @@ class SetRequest:
     strict: bool = False
     connect_url: str = ""
     timeout_s: float = 10.0
+    selection: Selection | None = None  # --sysid (one vehicle); fleets: params.fleet
 
 
 @dataclass
@@ -84,11 +91,21 @@ def parse_set_option(raw: str) -> tuple[str, str]:
     return name.strip(), value.strip()
 
 
-def collect_settings(req: SetRequest, profile: Profile | None) -> list[Setting]:
-    """The file's settings, then the options, which replace the file's value for that name."""
+def collect_settings(req: SetRequest, profile: Profile | None,
+                     autopilot: Autopilot | None = PX4, release: Release | None = None,
+                     label: str = "") -> list[Setting]:
+    """The file's settings, then the options, which replace the file's value for that name —
+    both in `autopilot`'s own parameters (neutral keys translated; None: as written)."""
+    family = autopilot.family if autopilot is not None else None
+
+    def native(settings: list[Setting]) -> list[Setting]:
+        if autopilot is None:
+            return settings
+        return native_settings(settings, autopilot, label or autopilot.family, release)
+
     merged: dict[str, Setting] = {}
     if profile is not None:
-        for s in profile.settings():
+        for s in native(profile.raw_settings(family)):
             merged[s.name] = s
     from_options: dict[str, str] = {}
 
@@ -103,16 +120,32 @@ def collect_settings(req: SetRequest, profile: Profile | None) -> list[Setting]:
     for option, name in NAMED_OPTIONS.items():
         value = req.named.get(option)
         if value is not None:
-            put(Setting(name, value, option))
+            put(native([Setting(name, value, option)])[0])
     for raw in req.sets:
         name, value = parse_set_option(raw)
-        put(Setting(name, value, "--set"))
+        put(native([Setting(name, value, "--set")])[0])
     if req.rc_override is not None and RC_OVERRIDE in from_options:
         raise UsageError(
             f"--{'' if req.rc_override else 'no-'}rc-override: {RC_OVERRIDE} is also given by "
             f"{from_options[RC_OVERRIDE]}; give it once"
         )
     return list(merged.values())
+
+
+def precheck_offline(settings: Sequence[Setting]) -> None:
+    """Before connecting (the autopilot is not known yet): every number parses, and a name one
+    family's catalogue knows is valid there — so bad input is exit 2 without a vehicle."""
+    native: dict[str, list[Setting]] = {}
+    for s in settings:
+        if is_neutral(s.name):
+            parse_number(s)
+            continue
+        owner = next((f for f in FAMILIES if f.catalogue.is_known(s.name)), PX4)
+        native.setdefault(owner.family, []).append(s)
+    for f in FAMILIES:
+        if native.get(f.family):
+            validate_offline(native[f.family], None, f.catalogue,
+                             c_cast=f.encoding is IntEncoding.C_CAST)
 
 
 def release_of(info: VehicleInfo | None) -> Release | None:
@@ -167,18 +200,47 @@ async def run_set_params(
     profile = read_profile(req.profile_path) if req.profile_path else None
     if profile is not None:
         ctx.warnings.extend(profile.warnings)
-    ctx.settings = collect_settings(req, profile)
+    ctx.settings = collect_settings(req, profile, None)
     if not ctx.settings and req.rc_override is None:
         raise UsageError(
             "nothing to set: give a PROFILE file, a named option (e.g. --return-alt 40) or "
             "--set NAME=VALUE"
         )
-    targets = validate_offline(ctx.settings)
+    precheck_offline(ctx.settings)
 
     if vehicle is not None:
-        return await _set_params_on(vehicle, req, ctx, confirm, profile, targets)
-    async with connect(req.connect_url, req.timeout_s) as connected:
-        return await _set_params_on(connected, req, ctx, confirm, profile, targets)
+        return await _set_params_on(vehicle, req, ctx, confirm, profile)
+    async with connect(req.connect_url, req.timeout_s, req.selection) as connected:
+        return await _set_params_on(connected, req, ctx, confirm, profile)
+
+
+def profile_targets(profile: Profile, info: VehicleInfo, autopilot: Autopilot
+                    ) -> tuple[list[Setting], list[Target]]:
+    """A profile's settings for this vehicle, in its own parameters, validated for it."""
+    release = release_of(info)
+    settings = native_settings(profile.raw_settings(autopilot.family), autopilot,
+                               describe(info), release)
+    targets = validate_offline(settings, release, autopilot.catalogue,
+                               c_cast=autopilot.encoding is IntEncoding.C_CAST)
+    return settings, targets
+
+
+def resolve_for(autopilot: Autopilot, info: VehicleInfo, targets: Sequence[Target],
+                settings: Sequence[Setting], current: Mapping[str, WireValue]
+                ) -> tuple[list[Target], list[str]]:
+    """`resolve_against_vehicle` in this autopilot's catalogue, encoding and widths."""
+    return resolve_against_vehicle(
+        targets, {s.name: s for s in settings}, {n: v.type for n, v in current.items()},
+        release_of(info), autopilot.catalogue,
+        c_cast=autopilot.encoding is IntEncoding.C_CAST,
+        vehicle_bits={n: v.int_bits for n, v in current.items()})
+
+
+def batch_for(vehicle: Vehicle, autopilot: Autopilot) -> BatchParams:
+    """The pipelined transport in the vehicle's own integer encoding."""
+    if autopilot.encoding is IntEncoding.C_CAST:
+        return BatchParams(vehicle, encoding=C_CAST, sync_name="SYSID_THISMAV")
+    return BatchParams(vehicle, encoding=PX4_BYTEWISE)
 
 
 async def _set_params_on(
@@ -187,20 +249,31 @@ async def _set_params_on(
     ctx: Context,
     confirm: Callable[[Plan, Context], Awaitable[bool]],
     profile: Profile | None,
-    targets: list[Target],
 ) -> UploadReport:
     ctx.info = info = await vehicle.info(exact_type=False)  # no 1 s heartbeat wait
+    autopilot = require(info, Command.SET_PARAMS)
+    cat = autopilot.catalogue
+    c_cast = autopilot.encoding is IntEncoding.C_CAST
+    label = describe(info)
     release = release_of(info)
+    # Everything in this autopilot's own parameters, validated before the first read.
+    ctx.settings = collect_settings(req, profile, autopilot, release, label)
+    if req.rc_override is not None and autopilot is not PX4:
+        raise UsageError(
+            f"--rc-override sets PX4's COM_RC_OVERRIDE; {label} has no such parameter (on "
+            "ArduCopter the pilot takes over by switching modes); nothing was sent"
+        )
+    targets = validate_offline(ctx.settings, release, cat, c_cast=c_cast)
     if profile is not None and profile.vehicle and info.vehicle_type != profile.vehicle:
         ctx.warnings.append(
             f"{os.path.basename(profile.path)} is for vehicle '{profile.vehicle}', this "
             f"vehicle is '{info.vehicle_type}'"
         )
-    with BatchParams(vehicle, encoding=encoding_for(info.autopilot)) as batch:
+    with batch_for(vehicle, autopilot) as batch:
         names = [t.name for t in targets]
         if req.rc_override is not None and RC_OVERRIDE not in names:
             names.append(RC_OVERRIDE)
-        extra = [n for n in ("RTL_RETURN_ALT", "RTL_DESCEND_ALT", "RTL_LAND_DELAY")
+        extra = [n for n in _warning_inputs(autopilot)
                  if n not in names]  # for the consistency warnings
         current, missing = await read_current(batch, [*names, *extra], req.timeout_s)
         missing = [m for m in missing if m in names]
@@ -209,17 +282,21 @@ async def _set_params_on(
         if rc_setting is not None:
             by_name[RC_OVERRIDE] = rc_setting
         vehicle_types = {n: v.type for n, v in current.items()}
-        present, absent = resolve_against_vehicle(targets, by_name, vehicle_types, release)
-        rel_text = release_text(release) if release else "unknown release"
+        present, absent = resolve_against_vehicle(
+            targets, by_name, vehicle_types, release, cat, c_cast=c_cast,
+            vehicle_bits={n: v.int_bits for n, v in current.items()})
         for name in absent:
             origin = by_name[name].origin
-            if req.strict:
+            if req.strict or autopilot is not PX4:
+                # Off PX4 a missing parameter is never skipped: the field report's ArduCopter
+                # was told "nothing was written" (exit 0) while its return altitude stayed.
                 raise RefusedError(
-                    f"{origin}: this autopilot (PX4 {rel_text}) has no {name}; nothing was "
-                    "written — remove it from the profile, or drop --strict to skip it"
+                    f"{origin}: this autopilot ({label}) has no {name}; nothing was "
+                    "written — remove it from the profile"
+                    + (", or drop --strict to skip it" if autopilot is PX4 else "")
                 )
             ctx.warnings.append(
-                f"{origin}: this autopilot (PX4 {rel_text}) has no {name}; skipped "
+                f"{origin}: this autopilot ({label}) has no {name}; skipped "
                 "(--strict makes this an error)"
             )
         plan = make_plan(present + [_absent_target(n, targets) for n in absent], current)
@@ -228,12 +305,36 @@ async def _set_params_on(
         final.update({t.name: t.value for t in present})
         vtype = info.vehicle_type if info.vehicle_type != "other" else (
             profile.vehicle if profile is not None else None)
-        ctx.warnings.extend(consistency_warnings(final, vtype, release))
+        if autopilot is PX4:
+            ctx.warnings.extend(consistency_warnings(final, vtype, release))
+        else:
+            ctx.warnings.extend(arducopter_warnings(final))
         if req.dry_run:
             return dry_run_report(plan, ctx.warnings)
         if plan.writes and not await confirm(plan, ctx):
             raise RefusedError("cancelled at the confirmation; nothing was written")
         return await execute(plan, batch, patience_s=req.timeout_s, warnings=ctx.warnings)
+
+
+def _warning_inputs(autopilot: Autopilot) -> tuple[str, ...]:
+    if autopilot is PX4:
+        return ("RTL_RETURN_ALT", "RTL_DESCEND_ALT", "RTL_LAND_DELAY")
+    return ()
+
+
+def arducopter_warnings(final: Mapping[str, float]) -> list[str]:
+    """Combinations ArduCopter stores without a word but that rarely mean what the crew wants."""
+    out: list[str] = []
+    for name, scale in (("RTL_ALT_FINAL", 100.0), ("RTL_ALT_FINAL_M", 1.0)):
+        v = final.get(name)
+        if v is not None and float(v) > 0:
+            out.append(f"{name} {format_value(None, float(v))}: the vehicle ends the return "
+                       f"hovering {float(v) / scale:g} m over home and never lands by itself")
+    slope = final.get("RTL_CONE_SLOPE")
+    if slope is not None and 0 < float(slope) < 0.5:
+        out.append(f"RTL_CONE_SLOPE {format_value(None, float(slope))} is below 0.5, which "
+                   "ArduCopter treats as no cone at all")
+    return out
 
 
 def _absent_target(name: str, targets: Sequence[Target]) -> Target:
@@ -266,6 +367,11 @@ class ParamRow:
     unit: str
     default: int | float | None
     description: str
+    int_bits: int = 32
+
+    @property
+    def type_name(self) -> str:
+        return f"INT{self.int_bits}" if self.type is ParamType.INT32 else self.type.value
 
     def as_json(self) -> dict[str, Any]:
         conv: Callable[[float], int | float] = (
@@ -273,7 +379,7 @@ class ParamRow:
         )
         return {
             "name": self.name,
-            "type": self.type.value,
+            "type": self.type_name,
             "value": conv(self.value),
             "unit": self.unit,
             "default": None if self.default is None else conv(self.default),
@@ -282,27 +388,31 @@ class ParamRow:
 
 
 async def run_get_params(
-    connect_url: str, timeout_s: float, all_params: bool
+    connect_url: str, timeout_s: float, all_params: bool, selection: Selection | None = None
 ) -> tuple[VehicleInfo, list[ParamRow], list[str]]:
-    async with connect(connect_url, timeout_s) as vehicle:
+    async with connect(connect_url, timeout_s, selection) as vehicle:
         info = await vehicle.info(exact_type=False)
+        autopilot = require(info, Command.GET_PARAMS)
+        cat = autopilot.catalogue
         release = release_of(info)
-        with BatchParams(vehicle, encoding=encoding_for(info.autopilot)) as batch:
+        with batch_for(vehicle, autopilot) as batch:
             if all_params:
                 values = await batch.list_all()
                 names = sorted(values)
                 missing: list[str] = []
             else:
-                names = list(return_related_names(release))
+                names = list(cat.return_related_names(release))
                 values, missing = await read_current(batch, names, timeout_s)
     rows = []
     for n in names:
         if n not in values:
             continue
         v = values[n]
-        spec = spec_for(n, release)
+        spec = cat.spec_for(n, release)
+        bits = spec.int_bits if spec is not None else v.int_bits
         rows.append(ParamRow(n, v.type, v.value, spec.unit if spec else "",
-                             spec.default if spec else None, spec.description if spec else ""))
+                             spec.default if spec else None, spec.description if spec else "",
+                             bits))
     return info, rows, missing
 
 
@@ -345,22 +455,29 @@ def diff_rows(targets: Sequence[Target], current: Mapping[str, WireValue]) -> li
 
 
 async def run_diff(
-    profile_path: str, connect_url: str, timeout_s: float
+    profile_path: str, connect_url: str, timeout_s: float, selection: Selection | None = None
 ) -> tuple[VehicleInfo, list[DiffRow], list[str]]:
     profile = read_profile(profile_path)
-    settings = profile.settings()
-    targets = validate_offline(settings)
+    precheck_offline(profile.raw_settings(None))
+    async with connect(connect_url, timeout_s, selection) as vehicle:
+        return await diff_on(vehicle, profile, timeout_s)
+
+
+async def diff_on(
+    vehicle: Vehicle, profile: Profile, timeout_s: float
+) -> tuple[VehicleInfo, list[DiffRow], list[str]]:
+    """The diff against one connected vehicle (`diff --all` runs it on each)."""
     warnings = list(profile.warnings)
-    async with connect(connect_url, timeout_s) as vehicle:
-        info = await vehicle.info(exact_type=False)
-        release = release_of(info)
-        with BatchParams(vehicle, encoding=encoding_for(info.autopilot)) as batch:
-            current, _ = await read_current(batch, [t.name for t in targets], timeout_s)
+    info = await vehicle.info(exact_type=False)
+    autopilot = require(info, Command.DIFF)
+    settings, targets = profile_targets(profile, info, autopilot)
+    with batch_for(vehicle, autopilot) as batch:
+        current, _ = await read_current(batch, [t.name for t in targets], timeout_s)
     by_name = {s.name: s for s in settings}
-    present, absent = resolve_against_vehicle(
-        targets, by_name, {n: v.type for n, v in current.items()}, release)
+    present, absent = resolve_for(autopilot, info, targets, settings, current)
     for name in absent:
-        warnings.append(f"{by_name[name].origin}: this autopilot has no {name}")
+        warnings.append(f"{by_name[name].origin}: this autopilot ({describe(info)}) has no "
+                        f"{name}")
     rows = diff_rows(present + [t for t in targets if t.name in absent], current)
     return info, rows, warnings
 
