@@ -12,10 +12,10 @@ import typer
 from rtlctl.cli import app
 from rtlctl.cli.options import DEFAULT_CONNECT, AllOpt, ConnectOpt, JsonOpt, SysidOpt, YesOpt
 from rtlctl.cli.runner import run_command
-from rtlctl.errors import RtlctlError
+from rtlctl.errors import RtlctlError, UsageError
 from rtlctl.inputs import MAX_DURATION_S, number_option
 from rtlctl.planning import RULE_NAMES, parse_rule
-from rtlctl.selection import Selection
+from rtlctl.selection import Selection, is_fleet
 
 WatchTimeoutOpt = Annotated[
     float,
@@ -89,6 +89,24 @@ def return_cmd(
     connect: ConnectOpt = DEFAULT_CONNECT,
     sysid: SysidOpt = None,
     all_vehicles: AllOpt = False,
+    skip_unready: Annotated[
+        bool,
+        typer.Option(
+            "--skip-unready",
+            help="With --all: return the vehicles that can, naming those that cannot (on the "
+            "ground, no fix or home), instead of refusing the whole command.",
+        ),
+    ] = False,
+    separation: Annotated[
+        float | None,
+        typer.Option(
+            "--separation",
+            help="With --all: stack the vehicles' return and hold altitudes at least M metres "
+            "apart, hold them over home, land them one at a time lowest first, then restore "
+            "every parameter changed (see `plan --all --separation M`).",
+            callback=number_option("--separation", 0.5, 100.0, "m"),
+        ),
+    ] = None,
 ) -> None:
     """Trigger Return (after checking the vehicle can fly it) and optionally watch it live.
 
@@ -97,6 +115,11 @@ def return_cmd(
     other than 0/3, RTL_TYPE 2 with no mission) unless --accept-unsafe-destination or
     --fallback force. The watch measures against the destination PX4 picks (home, a rally
     point, the mission landing). Ctrl-C stops watching, never the vehicle.
+
+    With --all (or several --sysid) every selected vehicle returns: if any cannot, nothing is
+    sent to any of them (exit 4, each named) unless --skip-unready; one table shows them all
+    (JSON lines carry "sysid"); the exit code is the most serious vehicle's (130, 7, 6, 5, 8, 4,
+    9, 3, 2, 1), 0 when all landed or hold as configured. --separation M deconflicts them.
 
     Exit codes: 0 landed at its destination or at home (or holding/circling there when
     RTL_LAND_DELAY is -1; without --watch: Return engaged), 2 bad input, 3 no vehicle, 4 refused
@@ -123,6 +146,14 @@ def return_cmd(
             )
             check_request(req, sys.stdin.isatty())
             selection = Selection.of(sysid, all_vehicles)
+            if is_fleet(selection) or separation is not None:
+                from rtlctl.fleetreturn import return_fleet
+
+                return await return_fleet(
+                    req, selection, skip_unready=skip_unready, separation_m=separation
+                )
+            if skip_unready:
+                raise UsageError("--skip-unready is for --all (or several --sysid)")
             async with connect_vehicle(connect, timeout, selection) as vehicle:
                 return await run_return(req, vehicle)
         except RtlctlError as exc:
@@ -144,7 +175,9 @@ def watch_cmd(
 ) -> None:
     """Attach to a flight: follow a return under way, or wait for one to start, to its end.
 
-    Sends nothing to the vehicle. Exit codes as for `return --watch`.
+    Sends nothing to the vehicle. With --all (or several --sysid): every selected vehicle, in
+    one table (JSON lines carry "sysid"), exit code the most serious vehicle's. Exit codes as
+    for `return --watch`.
     """
     from rtlctl.returning import ReturnRequest, check_request, run_watch
     from rtlctl.vehicle import connect as connect_vehicle
@@ -162,6 +195,10 @@ def watch_cmd(
             )
             check_request(req, True)
             selection = Selection.of(sysid, all_vehicles)
+            if is_fleet(selection):
+                from rtlctl.fleetreturn import watch_fleet
+
+                return await watch_fleet(req, selection)
             async with connect_vehicle(connect, timeout, selection) as vehicle:
                 return await run_watch(req, vehicle)
         except RtlctlError as exc:
