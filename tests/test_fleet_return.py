@@ -106,3 +106,37 @@ def test_ten_vehicles_come_home_stacked_with_separation_5(sim_factory: SimFactor
     assert all(b - a >= 5 - 1e-6 for a, b in itertools.pairwise(levels))
     landed = [r["sysid"] for r in stacked["records"] if r.get("event") == "landed"]
     assert landed == [s["sysid"] for s in schedule["slots"]]  # one at a time, lowest first
+
+
+def _commands(sim: SimProcess) -> list[str]:
+    """Mode changes, Land and parameter writes the sim logged (MAVSDK's discovery aside)."""
+    return [ln for ln in sim.log_lines()
+            if "DO_SET_MODE" in ln or "NAV_LAND" in ln or "param_set" in ln]
+
+
+@pytest.mark.flight
+def test_a_vehicle_that_cannot_return_refuses_all_unless_skipped(sim_factory: SimFactory) -> None:
+    sim = sim_factory(speedup=20, extra_args=[
+        "--fleet", "3", "--start", "80,0,20", "--start", "0,0,0", "--start", "-60,20,25"])
+    # plan --all --separation: read-only, the one on the ground left out of the stack
+    planned = rtlctl("plan", "--all", "--separation", "5", "--json", "--connect",
+                     sim.connect_url)
+    assert planned.returncode == 0, planned.stderr
+    schedule = json.loads(planned.stdout)
+    assert [s["sysid"] for s in schedule["slots"]] == [1, 3] or \
+        sorted(s["sysid"] for s in schedule["slots"]) == [1, 3]
+    assert list(schedule["not_returning"]) == ["2"]
+    # one cannot return: nothing is sent to any vehicle, exit 4 naming it
+    refused = rtlctl("return", "--watch", "--all", "--yes", "--connect", sim.connect_url)
+    lines = refused.stderr.strip().splitlines()
+    assert refused.returncode == 4 and len(lines) == 1 and "Traceback" not in refused.stderr
+    assert "sysid 2" in lines[0] and "--skip-unready" in lines[0]
+    assert _commands(sim) == []
+    # --skip-unready: the others come home, the skipped one is named and does not count
+    done = rtlctl("return", "--watch", "--all", "--yes", "--json", "--skip-unready",
+                  "--connect", sim.connect_url)
+    summary = json.loads(done.stdout.splitlines()[-1])
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert {v["sysid"]: (v["exit_code"], v["skipped"]) for v in summary["vehicles"]} == {
+        1: (0, False), 2: (4, True), 3: (0, False)}
+    assert not [ln for ln in _commands(sim) if ln.startswith("@2 ")]

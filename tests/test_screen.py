@@ -121,3 +121,27 @@ def test_incremental_chart_draws_what_the_whole_chart_draws(
     chart = ProfileChart(plan)
     for flown in profiles:
         assert chart.lines(flown) == profile_chart(plan, flown)
+
+
+def test_fleet_table_reads_at_20_rows_in_80_columns() -> None:
+    from rtlctl.dashboard.fleet import FleetRow, FleetTable
+    from rtlctl.monitor import Summary
+
+    plan = _plan()
+    rows = []
+    for sysid in range(1, 21):
+        monitor = Monitor(MonitorConfig(plan, HOME), 0.0)
+        state = None
+        for s in list(synthetic_mc_return(plan, north0=100, up0=10))[: 10 * sysid]:
+            state = monitor.update(s)
+        summary: Summary | None = monitor.summary() if sysid == 20 else None
+        rows.append(FleetRow(sysid, state, summary))
+    rows[4] = FleetRow(5, note="skipped: the vehicle is on the ground")
+    lines = FleetTable("rtlctl return --all · 20 vehicles").lines(rows, "footer")
+    assert len(lines) <= 24 and {line_width(line) for line in lines} == {80}
+    text = [plain(line) for line in lines]
+    assert text[1].split() == ["│", "id", "phase", "alt/target", "m", "dist", "ETA", "bat",
+                               "link", "status", "│"]
+    assert any("│ 5 " in t and "skipped:" in t for t in text)
+    assert any(t.startswith("│ 20 ") for t in text)
+    assert "RETURN" in text[3] and "/30.0" in text[3]

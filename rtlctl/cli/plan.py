@@ -21,7 +21,8 @@ from rtlctl.cli.options import (
 )
 from rtlctl.cli.runner import echo_lines, run_command
 from rtlctl.destination import GeoPoint
-from rtlctl.errors import UsageError
+from rtlctl.errors import ExitCode, UsageError
+from rtlctl.inputs import number_option
 from rtlctl.planning import (
     Places,
     PlanReport,
@@ -185,6 +186,37 @@ def show(report: PlanReport, as_json: bool, fallback: bool) -> None:
         echo_lines(render(report, fallback=fallback))
 
 
+async def _separation_schedule(
+    url: str,
+    timeout_s: float,
+    rule: Rule | None,
+    selection: Selection,
+    separation_m: float,
+    as_json: bool,
+) -> int:
+    """`plan --all --separation M`: the stack, read-only; exit 4 when it cannot be met."""
+    from rtlctl.fleetreturn import schedule_for, schedule_lines, schedule_record
+    from rtlctl.fleetwatch import unready
+    from rtlctl.returning import ReturnRequest
+    from rtlctl.vehicle.fleet import connect_fleet
+
+    req = ReturnRequest(connect_url=url, timeout_s=timeout_s, rule=rule)
+    async with connect_fleet(url, timeout_s, selection) as fleet:
+        vehicles = list(fleet)
+        waiting = await unready(vehicles, timeout_s)
+        airborne = [v for v in vehicles if v.sysid not in waiting]
+        schedule = await schedule_for(airborne, req, separation_m)
+    if as_json:
+        record = schedule_record(schedule) | {
+            "not_returning": {str(s): why for s, why in sorted(waiting.items())}
+        }
+        echo_lines([json.dumps(record, allow_nan=False)])
+    else:
+        echo_lines(schedule_lines(schedule))
+        echo_lines([f"  not in the stack: sysid {s}: {why}" for s, why in sorted(waiting.items())])
+    return 0 if schedule.ok else int(ExitCode.REFUSED)
+
+
 @app.command("plan")
 def plan_command(
     rule: Annotated[
@@ -246,6 +278,16 @@ def plan_command(
     as_json: JsonOpt = False,
     sysid: SysidOpt = None,
     all_vehicles: AllOpt = False,
+    separation: Annotated[
+        float | None,
+        typer.Option(
+            "--separation",
+            help="With --all: the deconflicted schedule `return --all --separation M` would "
+            "fly — each vehicle's return and hold altitudes, stacked at least M metres apart, "
+            "the parameters it would upload, the landing order (read-only).",
+            callback=number_option("--separation", 0.5, 100.0, "m"),
+        ),
+    ] = None,
 ) -> None:
     """The return the vehicle would fly if Return started now: altitude and rule, phases, time.
 
@@ -263,6 +305,11 @@ def plan_command(
       rtlctl plan --from 150,0,20 --profile examples/profiles/default.yaml --rule px4-1.16
       rtlctl plan --from 400,0,60 --vehicle vtol --in-fw --rule px4-1.15
       rtlctl plan --from 150,0,20 --rally rally.plan --rule px4-1.16
+
+    \b
+    With --all --separation M: the deconflicted schedule of `return --all --separation M`
+    (each vehicle's stacked return and hold altitude, the parameters it would upload, the
+    landing order); exit 4 when the stack cannot be met.
 
     \b
     Exit codes: 0 shown; 2 bad option or profile; 3 no vehicle;
@@ -283,8 +330,13 @@ def plan_command(
                     "rtlctl reads the vehicle's own rally points and mission)"
                 )
             selection = Selection.of(sysid, all_vehicles)
+            if separation is not None:
+                return await _separation_schedule(connect, timeout, chosen, selection, separation,
+                                                  as_json)
             report = await online_report(connect, timeout, chosen, profile, selection)
         else:
+            if separation is not None:
+                raise UsageError("--separation plans a fleet online: drop --from, add --all")
             report = offline_report(from_, chosen, profile, vehicle, in_fw, rally, mission, home)
         show(report, as_json, fallback)
         return 0

@@ -18,7 +18,7 @@ from rtlctl.returnlogic import Phase
 from rtlctl.screen import BoxedFrames, Line, Span, fit
 
 # sysid, phase, alt/target, distance, ETA, battery, link, status (= 76 with the gaps)
-_COLS = (4, 9, 13, 7, 6, 5, 9, 17)
+_COLS = (4, 9, 13, 7, 6, 5, 9, 16)
 _HEADER = ("id", "phase", "alt/target m", "dist", "ETA", "bat", "link", "status")
 _INNER_W = WIDTH - 4
 
