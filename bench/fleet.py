@@ -2,6 +2,7 @@
 
     python bench/fleet.py set-params [--runs N] [--vehicles 20] [--latency MS ...]
     python bench/fleet.py sim [--vehicles N ...] [--seconds S]
+    python bench/fleet.py watch [--vehicles N ...] [--seconds S] [--rounds R]
     python bench/fleet.py all            # every section
 
 Sections register in SECTIONS (name → function(args) returning result lines), so another
@@ -21,6 +22,10 @@ is CPU-bound (rtlctl's CPU per vehicle is reported beside it); at 50 ms one-way,
 link, it is bound by round trips, which the concurrent uploads share.
 
 sim: CPU of `rtlctl sim --fleet N` for 1, 5 and 20 hovering vehicles.
+
+watch: rtlctl's CPU per vehicle-minute watching 1, 5 and 20 vehicles return (`watch --all`:
+each vehicle's watch loop, one fleet table) against bare MAVSDK position subscriptions at the
+same rate (bench/fleet_watch.py).
 """
 
 from __future__ import annotations
@@ -206,9 +211,17 @@ def bench_sim(args: argparse.Namespace) -> list[str]:
     return lines
 
 
+def bench_watch(args: argparse.Namespace) -> list[str]:
+    """CPU per vehicle-minute of `watch --all` for 1, 5, 20 vehicles (bench/fleet_watch.py)."""
+    import fleet_watch
+
+    return fleet_watch.run(args)
+
+
 SECTIONS: dict[str, Callable[[argparse.Namespace], list[str]]] = {
     "set-params": bench_set_params,
     "sim": bench_sim,
+    "watch": bench_watch,
 }
 
 
@@ -226,6 +239,10 @@ def main() -> None:
     sm.add_argument("--vehicles", type=int, action="append", help="fleet sizes (repeatable)")
     sm.add_argument("--seconds", type=float, default=15.0)
     sm.add_argument("--speedup", type=float, default=1.0)
+    sw = sub.add_parser("watch", help="CPU per vehicle-minute watching 1, 5, 20 vehicles")
+    sw.add_argument("--vehicles", type=int, action="append", help="fleet sizes (repeatable)")
+    sw.add_argument("--seconds", type=float, default=20.0)
+    sw.add_argument("--rounds", type=int, default=1)
     sub.add_parser("all", help="every section with its defaults")
     args = ap.parse_args()
     if args.section == "all":
