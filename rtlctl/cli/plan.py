@@ -312,7 +312,7 @@ def plan_command(
     landing order); exit 4 when the stack cannot be met.
 
     \b
-    Exit codes: 0 shown; 2 bad option or profile; 3 no vehicle;
+    Exit codes: 0 shown; 2 bad option, profile, rally or mission file; 3 no vehicle;
     4 no position or home yet (wait for GPS, or plan offline with --from).
     """
 
