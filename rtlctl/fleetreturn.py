@@ -26,7 +26,7 @@ import json
 import sys
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 from rtlctl.errors import ExitCode, RefusedError, RtlctlError
@@ -70,7 +70,8 @@ async def return_fleet(
             code, results = await run_fleet(req, vehicles, skip_unready=skip_unready)
             report(results, code, as_json=req.as_json)
             return int(code)
-        return await _deconflicted(req, vehicles, separation_m, skip_unready)
+        # The landings wait for every vehicle to hold: a deconflicted return is always watched.
+        return await _deconflicted(replace(req, watch=True), vehicles, separation_m, skip_unready)
 
 
 # --------------------------------------------------------------------------- the stack

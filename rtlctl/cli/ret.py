@@ -103,7 +103,7 @@ def return_cmd(
             "--separation",
             help="With --all: stack the vehicles' return and hold altitudes at least M metres "
             "apart, hold them over home, land them one at a time lowest first, then restore "
-            "every parameter changed (see `plan --all --separation M`).",
+            "every parameter changed; implies --watch (see `plan --all --separation M`).",
             callback=number_option("--separation", 0.5, 100.0, "m"),
         ),
     ] = None,
