@@ -12,16 +12,23 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
+from rtlctl.autopilots import PX4, Autopilot, Command, autopilot_for, describe, require
 from rtlctl.checklist.params_check import ParamRow
 from rtlctl.checklist.return_checks import ModeListing, ReturnSupport, judge_return_support
 from rtlctl.errors import RefusedError
 from rtlctl.paramcodec import encoding_for
 from rtlctl.params.batch import BatchParams
 from rtlctl.params.formats import read_profile
-from rtlctl.params.session import diff_rows, read_current, release_of
+from rtlctl.params.session import (
+    batch_for,
+    diff_rows,
+    profile_targets,
+    read_current,
+    resolve_for,
+)
 from rtlctl.params.upload import execute, make_plan
-from rtlctl.params.validate import format_value, resolve_against_vehicle, validate_offline
-from rtlctl.planning import PLAN_PARAM_NAMES, VehicleFacts
+from rtlctl.params.validate import format_value
+from rtlctl.planning import VehicleFacts
 from rtlctl.returnlogic import Airframe
 from rtlctl.snapshot import Snapshot, VtolState
 from rtlctl.vehicle import Vehicle, VehicleInfo
@@ -48,8 +55,11 @@ async def read_plan_params(
     vehicle: Vehicle, info: VehicleInfo, timeout_s: float
 ) -> dict[str, float]:
     """The plan's parameters as the vehicle holds them; names it lacks are simply absent."""
-    with BatchParams(vehicle, encoding=encoding_for(info.autopilot)) as batch:
-        current, _missing = await read_current(batch, list(PLAN_PARAM_NAMES), timeout_s)
+    family = autopilot_for(info.autopilot)
+    names = facts_from_info(info).plan_param_names
+    with (batch_for(vehicle, family) if family is not None
+          else BatchParams(vehicle, encoding=encoding_for(info.autopilot))) as batch:
+        current, _missing = await read_current(batch, list(names), timeout_s)
     return {n: float(v.value) for n, v in current.items()}
 
 
@@ -61,22 +71,25 @@ def return_support(facts: VehicleFacts, plan_params: dict[str, float]) -> Return
     - Anything else: not known.
     Offboard: every PX4 release accepts Offboard setpoints (the fallback's transport).
     """
-    has_rtl_param = "RTL_RETURN_ALT" in plan_params
-    if facts.autopilot == "PX4":
+    family = autopilot_for(facts.autopilot)
+    if family is not None and family.return_param_names:
         offboard: bool | None = True
-        offboard_basis = "PX4 accepts Offboard setpoints"
-        if not has_rtl_param:
+        offboard_basis = family.setpoints_basis
+        have = [n for n in family.return_param_names if n in plan_params]
+        name = family.firmware(facts.airframe.value)
+        if not have:
             return ReturnSupport(
                 False,
-                "the vehicle has no RTL_RETURN_ALT: a PX4 build without Return",
+                f"the vehicle has no {family.return_param_names[0]}: a {name} build without "
+                f"{family.return_mode_name}",
                 offboard,
                 offboard_basis,
             )
         if facts.release_text is not None:
             return ReturnSupport(
-                True, f"PX4 {facts.release_text} with RTL_RETURN_ALT", offboard, offboard_basis
+                True, f"{facts.label} with {have[0]}", offboard, offboard_basis
             )
-        return ReturnSupport(None, "PX4 of unknown release", offboard, offboard_basis)
+        return ReturnSupport(None, f"{name} of unknown release", offboard, offboard_basis)
     return ReturnSupport(
         None,
         f"{facts.autopilot} autopilot: rtlctl cannot tell without trying",
@@ -109,6 +122,9 @@ class VehicleProbe:
     def snapshot(self) -> Snapshot:
         return self._vehicle.snapshot()
 
+    def _autopilot(self) -> Autopilot:
+        return require(self._info, Command.CHECK)
+
     async def facts(self) -> VehicleFacts:
         return facts_from_info(self._info, self._vehicle.snapshot())
 
@@ -139,16 +155,11 @@ class VehicleProbe:
 
     async def compare_profile(self, profile: Path) -> list[ParamRow]:
         """The `rtlctl diff` comparison, on this connection."""
-        prof = read_profile(str(profile))
-        settings = prof.settings()
-        targets = validate_offline(settings)
-        release = release_of(self._info)
-        with BatchParams(self._vehicle, encoding=encoding_for(self._info.autopilot)) as batch:
+        autopilot = self._autopilot()
+        settings, targets = profile_targets(read_profile(str(profile)), self._info, autopilot)
+        with batch_for(self._vehicle, autopilot) as batch:
             current, _ = await read_current(batch, [t.name for t in targets], self._timeout_s)
-        by_name = {s.name: s for s in settings}
-        present, absent = resolve_against_vehicle(
-            targets, by_name, {n: v.type for n, v in current.items()}, release
-        )
+        present, absent = resolve_for(autopilot, self._info, targets, settings, current)
         rows = diff_rows(present + [t for t in targets if t.name in absent], current)
         return [
             ParamRow(
@@ -162,17 +173,15 @@ class VehicleProbe:
 
     async def apply_profile(self, profile: Path) -> str:
         """set-params' all-or-nothing upload of the profile (no prompt: the checklist asked)."""
-        prof = read_profile(str(profile))
-        settings = prof.settings()
-        targets = validate_offline(settings)
-        release = release_of(self._info)
+        autopilot = self._autopilot()
+        settings, targets = profile_targets(read_profile(str(profile)), self._info, autopilot)
         label = os.path.basename(profile)
-        with BatchParams(self._vehicle, encoding=encoding_for(self._info.autopilot)) as batch:
+        with batch_for(self._vehicle, autopilot) as batch:
             current, _ = await read_current(batch, [t.name for t in targets], self._timeout_s)
-            by_name = {s.name: s for s in settings}
-            present, absent = resolve_against_vehicle(
-                targets, by_name, {n: v.type for n, v in current.items()}, release
-            )
+            present, absent = resolve_for(autopilot, self._info, targets, settings, current)
+            if absent and autopilot is not PX4:  # never "skipped" off PX4 (see set-params)
+                raise RefusedError(f"applying {label} refused: {describe(self._info)} has no "
+                                   f"{', '.join(absent)}; nothing was written")
             plan = make_plan(present + [t for t in targets if t.name in absent], current)
             report = await execute(plan, batch, patience_s=self._timeout_s)
         self._params = None  # the plan's parameters may have changed
@@ -190,7 +199,9 @@ class StoredPlaces:
     notes: tuple[str, ...] = ()
 
 
-async def read_stored_places(vehicle: Vehicle, rtl_type: int, timeout_s: float) -> StoredPlaces:
+async def read_stored_places(
+    vehicle: Vehicle, rtl_type: int, timeout_s: float, *, limit_s: float = 10.0
+) -> StoredPlaces:
     """Download only what this RTL_TYPE reads (rally points unless 2/4, the mission unless 0).
 
     A vehicle that cannot answer (no mission protocol, link trouble) gets a note, not a failure:
@@ -203,7 +214,7 @@ async def read_stored_places(vehicle: Vehicle, rtl_type: int, timeout_s: float) 
     rally: tuple[RallyPoint, ...] = ()
     mission: Mission | None = None
     notes: list[str] = []
-    limit = min(timeout_s, 10.0)
+    limit = min(timeout_s, limit_s)
     if needs_rally_points(rtl_type):
         try:
             rally = await with_deadline(

@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from rtlctl import dashboard
+from rtlctl.autopilots import Command, require
 from rtlctl.errors import ExitCode, LinkLostError, RefusedError, RtlctlError, UsageError
 from rtlctl.fallback import OffboardReturn
 from rtlctl.fallback.setup import fallback_warnings, params_source
@@ -49,6 +50,9 @@ from rtlctl.watch import (
 )
 
 TELEMETRY_WAIT_S = 3.0  # MAVSDK asks for HOME_POSITION every 2 s until one arrives
+# At most this long per download (rally points, mission) before Return is sent: enough for a
+# healthy link (one round trip per item), short enough that a bad one does not delay Return.
+PRESEND_READ_S = 3.0
 _AIRFRAME_LABEL = {"mc": "multicopter", "fw": "fixed-wing", "vtol": "VTOL"}
 
 
@@ -121,8 +125,7 @@ def start_of(snap: Snapshot) -> Start:
 
 def vehicle_label(facts: VehicleFacts, sysid: int | None = None) -> str:
     parts = [_AIRFRAME_LABEL.get(facts.airframe.value, facts.airframe.value)]
-    release = facts.release_text
-    parts.append(f"{facts.autopilot} {release}" if release else facts.autopilot)
+    parts.append(facts.label)
     if sysid is not None:
         parts.append(f"system {sysid}")
     return " · ".join(parts)
@@ -218,7 +221,10 @@ async def read_destinations(
             rtl_type = round(float((await vehicle.get_param("RTL_TYPE")).value))
         except RtlctlError:
             rtl_type = None
-        stored = await read_stored_places(vehicle, rtl_type or 0, req.timeout_s)
+        # Bounded: Return is never held up long for this (a lost read is a note, not a refusal).
+        stored = await read_stored_places(
+            vehicle, rtl_type or 0, req.timeout_s, limit_s=PRESEND_READ_S
+        )
     if req.rally_file is not None:
         from dataclasses import replace
 
@@ -275,6 +281,7 @@ async def run_return(
     """Everything after connecting. Returns the exit code; raises RtlctlError for refusals."""
     printer = Printer(req.as_json)
     info = await vehicle.info()
+    require(info, Command.FALLBACK if req.fallback is FallbackChoice.FORCE else Command.RETURN)
     await vehicle.wait_for_telemetry(min(req.timeout_s, TELEMETRY_WAIT_S))
     snap: Snapshot = vehicle.snapshot()
     why = return_refusal(snap)
@@ -285,6 +292,8 @@ async def run_return(
     sysid = getattr(info, "sysid", None)
     label = vehicle_label(facts, sysid)
     stored, rtl_type = await read_destinations(vehicle, facts, snap, req)
+    for note in stored.notes:  # the destination could not be checked: say so, do not hold up
+        printer.note(f"warning: {note}")
     hazard = destination_hazard(snap, facts, req.rule, stored, rtl_type)
     if hazard is not None:
         if req.fallback is FallbackChoice.FORCE:
@@ -330,6 +339,7 @@ async def run_return(
                 use_fallback = reason != ""
             values, report, native = await planned()
             if use_fallback:
+                require(info, Command.FALLBACK)
                 plan = report.fallback_plan
                 ctx = dashboard.Context(
                     plan,
@@ -345,7 +355,7 @@ async def run_return(
                         f"the fallback flies to {plan.destination.label}, where PX4's Return "
                         f"would go: {plan.destination.reason}"
                     )
-                warnings = fallback_warnings(values)
+                warnings = fallback_warnings(values, plan.rule)
                 for warning in warnings:
                     printer.note(warning)
                 fallback = make_fallback(
@@ -476,6 +486,7 @@ async def run_watch(req: ReturnRequest, vehicle: Any, *, output: Output | None =
     subscribed first, so the autopilot's first RTL message is not missed)."""
     printer = Printer(req.as_json)
     info = await vehicle.info()
+    require(info, Command.WATCH)
     await vehicle.wait_for_telemetry(min(req.timeout_s, TELEMETRY_WAIT_S))
     with interrupt_event() as stop:
         feed = await TextFeed.open(vehicle)

@@ -52,6 +52,9 @@ _VEHICLE_MAY_IMPORT = (
     "rtlctl.waypoints",
     "rtlctl.paramcodec",
     "rtlctl.inputs",
+    "rtlctl.mavmodes",
+    "rtlctl.selection",  # the pure fleet rules the adapter applies while discovering vehicles
+    "rtlctl.duplicates",
 )
 
 
@@ -92,7 +95,7 @@ def test_return_logic_is_pure() -> None:
     assert _imports(PKG / "waypoints.py") <= allowed
     assert _imports(PKG / "destination.py") <= allowed | pure_siblings
     assert _imports(PKG / "snapshot.py") <= allowed
-    pure_data = {"rtlctl.returnlogic", "rtlctl.waypoints"}
+    pure_data = {"rtlctl.returnlogic", "rtlctl.waypoints", "rtlctl.destination"}
     assert _imports(PKG / "arducopter_rtl.py") <= allowed | pure_data
 
 

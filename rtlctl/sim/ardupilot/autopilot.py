@@ -135,6 +135,8 @@ class ArduReturnDriver(ReturnDriver):
 
 
 class ArduCopterAutopilot(Autopilot):
+    land_detect_s = 0.0  # landed at touchdown; _detect_landing below times the disarm
+
     def __init__(
         self,
         cfg: SimConfig,
