@@ -17,6 +17,7 @@ from rtlctl import arducopter_rtl
 from rtlctl.autopilots import autopilot_for
 from rtlctl.destination import (
     Destination,
+    DestinationKind,
     GeoPoint,
     ReturnPath,
     choose_destination,
@@ -377,42 +378,73 @@ def _arducopter_report(
     choice: RuleChoice,
     places: Places | None = None,
 ) -> PlanReport:
-    """ArduCopter's RTL (rtlctl.arducopter_rtl), from the stopping point; the fallback flies
-    the same plan in GUIDED, so both are one plan. Planned to home: when AP_Rally would pick a
-    rally point instead, the report says so in a note (its geometry is not planned yet)."""
+    """ArduCopter's RTL (rtlctl.arducopter_rtl), from the stopping point, to home or the rally
+    point AP_Rally picks; the fallback flies the same plan in GUIDED, so both are one plan.
+    Altitudes stay above home, as ArduCopter measures them (a rally point's altitude enters the
+    rule as the destination altitude), so the destination's `up_m` is 0."""
     names = facts.plan_param_names if facts is not None else PLAN_PARAM_NAMES
     sources = merge_param_values(vehicle_params, profile_params, names)
     params = arducopter_rtl.ArduCopterParams.from_ardupilot(sources.values)
-    origin = start.distance_m
+    dest = _ardupilot_destination(places, sources.values)
+    goal_n, goal_e = (0.0, 0.0) if dest is None else (dest.north_m, dest.east_m)
+    distance = start.distance_m if dest is None else dest.distance_m
+    origin = distance
     if start.north_m is not None and start.east_m is not None:
         sn, se = arducopter_rtl.stopping_point(start.north_m, start.east_m,
                                                *start.velocity_ne_m_s, params.accel_m_s2)
-        origin = math.hypot(sn, se)
-    plan = arducopter_rtl.plan_return(distance_m=start.distance_m, altitude_m=start.altitude_m,
-                                      params=params, origin_distance_m=origin)
+        origin = math.hypot(sn - goal_n, se - goal_e)
+    plan = arducopter_rtl.plan_return(
+        distance_m=distance, altitude_m=start.altitude_m, params=params,
+        origin_distance_m=origin, destination_alt_m=0.0 if dest is None else dest.notes_alt_m)
+    if dest is not None:
+        plan = replace(plan, destination=dest.destination)
     notes: list[str] = []
     core = (("RTL_ALT", "RTL_ALT_M"), ("RTL_CONE_SLOPE",), ("RTL_CLIMB_MIN", "RTL_CLIMB_MIN_M"),
             ("RTL_ALT_FINAL", "RTL_ALT_FINAL_M"), ("RTL_LOIT_TIME",))
     missing = [n[0] for n in core if not any(x in sources.values for x in n)]
     if missing:
         notes.append(f"not given, using ArduCopter defaults: {', '.join(missing)}")
-    if places is not None and places.rally_points:
-        v = sources.values
-        dest = arducopter_rtl.choose_destination(
-            places.vehicle.lat_deg, places.vehicle.lon_deg,
-            (places.home.lat_deg, places.home.lon_deg, places.home.alt_amsl_m),
-            places.rally_points, limit_km=float(v.get("RALLY_LIMIT_KM", 0.3)),
-            include_home=round(v.get("RALLY_INCL_HOME", 1)) != 0)
-        if dest.rally_index is not None:
-            notes.append(
-                f"WARNING: ArduCopter's RTL goes to {dest.reason}, not home (AP_Rally): this "
-                "plan is to home and rtlctl does not plan ArduCopter rally returns yet; expect "
-                "a different path, altitude and landing place")
     speeds = Speeds(climb_m_s=params.climb_speed_m_s, cruise_m_s=params.return_speed_m_s,
                     descent_m_s=params.descent_speed_m_s, land_m_s=params.land_speed_m_s)
     return PlanReport(start=start, facts=facts, rule_choice=choice, plan=plan,
                       fallback_rule_choice=choice, fallback_plan=plan, params=sources,
                       speeds=speeds, offline=facts is None, notes=tuple(notes))
+
+
+@dataclass(frozen=True)
+class _ApDestination:
+    destination: Destination  # as the monitor, dashboard and fallback read it
+    north_m: float
+    east_m: float
+    distance_m: float
+    notes_alt_m: float  # the rally point's altitude above home (the rule's destination altitude)
+
+
+def _ardupilot_destination(
+    places: Places | None, values: Mapping[str, float]
+) -> _ApDestination | None:
+    """AP_Rally's pick (arducopter_rtl.choose_destination: RALLY_LIMIT_KM, RALLY_INCL_HOME);
+    None for home."""
+    if places is None or not places.rally_points:
+        return None
+    home, vehicle = places.home, places.vehicle
+    pick = arducopter_rtl.choose_destination(
+        vehicle.lat_deg, vehicle.lon_deg, (home.lat_deg, home.lon_deg, home.alt_amsl_m),
+        places.rally_points, limit_km=float(values.get("RALLY_LIMIT_KM", 0.3)),
+        include_home=round(values.get("RALLY_INCL_HOME", 1)) != 0)
+    if pick.rally_index is None:
+        return None
+    north, east = ned_from(home.lat_deg, home.lon_deg, pick.lat_deg, pick.lon_deg)
+    distance = haversine_m(vehicle.lat_deg, vehicle.lon_deg, pick.lat_deg, pick.lon_deg)
+    dest = Destination(
+        kind=DestinationKind.RALLY, index=pick.rally_index,
+        point=GeoPoint(pick.lat_deg, pick.lon_deg, home.alt_amsl_m),  # lands at ground level
+        north_m=north, east_m=east, up_m=0.0, distance_m=distance,
+        home_distance_m=haversine_m(vehicle.lat_deg, vehicle.lon_deg, home.lat_deg,
+                                    home.lon_deg),
+        reason=f"ArduCopter's AP_Rally: {pick.reason}, not home",
+    )
+    return _ApDestination(dest, north, east, distance, pick.alt_m)
 
 
 def start_from_snapshot(snap: Snapshot) -> Start:

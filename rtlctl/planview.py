@@ -117,7 +117,7 @@ def render(report: PlanReport, *, fallback: bool = False) -> list[str]:
         where += f" (N {start.north_m:.1f} m, E {start.east_m:.1f} m)"
     head = f"{plan.return_alt_m:.1f} m above home — {plan.return_altitude.case.value}"
     dest = plan.destination
-    if dest is not None and not dest.is_home:
+    if dest is not None and not dest.is_home and plan.rule.is_px4:  # ArduCopter: above home
         above_home = plan.return_alt_m + plan.destination_up_m
         head = (
             f"{plan.return_alt_m:.1f} m above {dest.label} ({above_home:.1f} m above home) — "

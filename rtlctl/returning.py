@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from rtlctl import dashboard
-from rtlctl.autopilots import Command, require
+from rtlctl.autopilots import Command, autopilot_for, require
 from rtlctl.errors import ExitCode, LinkLostError, RefusedError, RtlctlError, UsageError
 from rtlctl.fallback import OffboardReturn
 from rtlctl.fallback.setup import fallback_warnings, params_source
@@ -219,6 +219,8 @@ async def read_destinations(
         except RtlctlError:
             rtl_type = None
         stored = await read_stored_places(vehicle, rtl_type or 0, req.timeout_s)
+    elif autopilot_for(facts.autopilot) is not None:  # ArduCopter: AP_Rally's rally points
+        stored = await read_stored_places(vehicle, 0, req.timeout_s)
     if req.rally_file is not None:
         from dataclasses import replace
 

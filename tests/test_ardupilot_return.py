@@ -212,3 +212,20 @@ def test_check_steps_work_unchanged_and_name_the_autopilot(
     assert report["vehicle"]["firmware"] == "ArduCopter 4.6.3"
     text = rtlctl("check", str(checklist), "--connect", sim.connect_url)
     assert "ArduCopter 4.6.3" in text.stdout.splitlines()[0]
+
+
+def test_return_to_the_rally_point_ap_rally_picks(sim_factory: SimFactory, tmp_path: Path) -> None:
+    """AP_Rally: the nearest rally point within RALLY_LIMIT_KM, closer than home — planned,
+    flown and landed there (exit 0)."""
+    sim = sim_factory(autopilot="ardupilot", start=(150.0, 0.0, 20.0), speedup=30)
+    rally = tmp_path / "rally.yaml"
+    rally.write_text("points:\n  - {north_m: 120, east_m: 40, up_m: 25}\n")
+    uploaded = rtlctl("rally", "set", str(rally), "--yes", "--connect", sim.connect_url)
+    assert uploaded.returncode == 0, uploaded.stderr
+    plan = rtlctl("plan", "--json", "--connect", sim.connect_url)
+    assert plan.returncode == 0, plan.stderr
+    doc = json.loads(plan.stdout)
+    assert doc["plan"]["return_altitude_m"] == pytest.approx(25.0)
+    result = rtlctl("return", "--watch", "--yes", "--connect", sim.connect_url)
+    assert result.returncode == 0, result.stdout[-1500:] + result.stderr
+    assert "landed 0.0 m from rally point 1" in result.stdout, result.stdout[-800:]

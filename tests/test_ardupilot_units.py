@@ -99,14 +99,23 @@ def test_plan_names_the_rule_and_the_branch() -> None:
                      rule_override=Rule.PX4_1_16)
 
 
-def test_a_nearer_rally_point_is_said_not_hidden() -> None:
+def test_ap_rally_picks_the_nearer_rally_point_as_the_destination() -> None:
     from rtlctl.destination import GeoPoint
 
     home = GeoPoint(47.0, 8.0, 500.0)
     vehicle = GeoPoint(47.002, 8.0, 520.0)  # ~222 m north
-    rally = (RallyPoint(47.0019, 8.0, 10.0),)
+    rally = (RallyPoint(47.0019, 8.0, 30.0),)  # ~211 m north, 30 m above home
     report = build_report(start=Start(222.0, 20.0, 222.0, 0.0), facts=AP_FACTS,
                           airframe=Airframe.MC, in_fixed_wing=False, vehicle_params={},
                           profile_params=None, rule_override=None,
                           places=Places(home, vehicle, rally))
-    assert any("rally point 1" in n and "not home" in n for n in report.notes), report.notes
+    dest = report.plan.destination
+    assert dest is not None and dest.label == "rally point 1" and dest.up_m == 0.0
+    assert dest.distance_m == pytest.approx(11.1, abs=0.5)
+    assert report.plan.return_alt_m == pytest.approx(30.0)  # the rally point's altitude
+    far = (RallyPoint(47.01, 8.0, 30.0),)  # beyond RALLY_LIMIT_KM 0.3 from the vehicle
+    report = build_report(start=Start(222.0, 20.0, 222.0, 0.0), facts=AP_FACTS,
+                          airframe=Airframe.MC, in_fixed_wing=False, vehicle_params={},
+                          profile_params=None, rule_override=None,
+                          places=Places(home, vehicle, far))
+    assert report.plan.destination is None  # home
