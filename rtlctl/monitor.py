@@ -454,6 +454,7 @@ class Monitor:
 
     # -- endings ------------------------------------------------------------------------------
     def _judge(self, snap: Snapshot, prog: Progress) -> None:
+        self._last_velocity = snap.velocity_ned_m_s
         cfg, plan = self.config, self.plan
         if cfg.fallback:
             # rtlctl is flying: the fallback decides every ending (it is still disarming, or
@@ -511,6 +512,8 @@ class Monitor:
                 "the vehicle stays there until the pilot takes it",
             )
 
+    _last_velocity: tuple[float, float, float] | None = None
+
     def _holding_at_end(self, prog: Progress) -> bool:
         """A return that never lands has reached where it stays: PX4's endless hold or circle,
         or ArduCopter's hover at RTL_ALT_FINAL once its final descent arrived there."""
@@ -521,8 +524,14 @@ class Monitor:
             return True
         last = plan.steps[-1]
         # ArduCopter's final descent ends within 0.2 m of RTL_ALT_FINAL (descent_run)
-        return self.phase is last.phase and (
-            abs(prog.altitude_m - last.target_alt_m) <= min(plan.alt_acceptance_m, 0.4))
+        at_final = abs(prog.altitude_m - last.target_alt_m) <= min(plan.alt_acceptance_m, 0.4)
+        if self.phase is last.phase:
+            return at_final
+        # Watching from the middle (`rtlctl watch`, a slow start): already hovering there.
+        v = self._last_velocity
+        still = v is not None and abs(v[2]) < 0.3 and math.hypot(v[0], v[1]) < 0.5
+        return (not plan.rule.is_px4 and self.phase is not Phase.IDLE and at_final and still
+                and prog.distance_m <= plan.arrival_radius_m)
 
     def _landed(self, prog: Progress, snap: Snapshot | None = None) -> None:
         if self.phase is not Phase.LANDED:

@@ -119,7 +119,8 @@ async def test_return_flies_the_planned_altitude_and_lands(
     sim_factory: SimFactory, tmp_path: Path, name: str
 ) -> None:
     start, values = FLIGHTS[name]
-    sim = sim_factory(autopilot="ardupilot", start=start, speedup=30)
+    # speedup 10: at 30 a loaded machine may start watching after most of the flight is over
+    sim = sim_factory(autopilot="ardupilot", start=start, speedup=10)
     record = tmp_path / "flight.csv"
     out = Recorder()
     req = ReturnRequest(connect_url=sim.connect_url, watch=True, yes=True, as_json=True,
@@ -139,7 +140,7 @@ async def test_return_flies_the_planned_altitude_and_lands(
     peak = max(float(r["alt_rel_m"]) for r in rows)
     cruise = [float(r["alt_rel_m"]) for r in rows
               if r["phase"] == "RETURN" and float(r["distance_m"]) > 1.0]
-    assert abs(peak - planned) <= 1.0, (planned, peak)
+    assert abs(peak - planned) <= 1.0, (planned, peak, code)
     if cruise:
         assert abs(statistics.median(cruise) - planned) <= 1.0, (planned, cruise)
     assert code == 0 and records[-1]["event"] == "summary", records[-1]
@@ -158,7 +159,7 @@ def test_the_flights_cover_every_branch() -> None:
 
 
 def test_rtl_alt_final_5_ends_holding_at_5_m_exit_0(sim_factory: SimFactory) -> None:
-    sim = sim_factory(autopilot="ardupilot", start=(120.0, 0.0, 20.0), speedup=30)
+    sim = sim_factory(autopilot="ardupilot", start=(120.0, 0.0, 20.0), speedup=10)
     set_result = rtlctl("set-params", "--final-alt", "5", "--yes", "--connect", sim.connect_url)
     assert set_result.returncode == 0, set_result.stderr
     result = rtlctl("return", "--watch", "--yes", "--connect", sim.connect_url)
@@ -173,7 +174,7 @@ def test_forced_fallback_flies_guided_lands_at_home_and_never_brakes(
     until GUIDED: the fallback must end landed (or in LOITER), never in BRAKE."""
     ports = [free_udp_port(), free_udp_port()]
     sim = sim_factory(autopilot="ardupilot", gcs_ports=ports, start=(120.0, 30.0, 18.0),
-                      speedup=30)
+                      speedup=10)
     result = rtlctl("return", "--watch", "--fallback", "force", "--yes", "--json",
                     "--connect", sim.connect_url)
     assert result.returncode == 0, result.stdout[-2000:] + result.stderr
@@ -217,7 +218,7 @@ def test_check_steps_work_unchanged_and_name_the_autopilot(
 def test_return_to_the_rally_point_ap_rally_picks(sim_factory: SimFactory, tmp_path: Path) -> None:
     """AP_Rally: the nearest rally point within RALLY_LIMIT_KM, closer than home — planned,
     flown and landed there (exit 0)."""
-    sim = sim_factory(autopilot="ardupilot", start=(150.0, 0.0, 20.0), speedup=30)
+    sim = sim_factory(autopilot="ardupilot", start=(150.0, 0.0, 20.0), speedup=10)
     rally = tmp_path / "rally.yaml"
     rally.write_text("points:\n  - {north_m: 120, east_m: 40, up_m: 25}\n")
     uploaded = rtlctl("rally", "set", str(rally), "--yes", "--connect", sim.connect_url)

@@ -270,3 +270,31 @@ def test_ideal_multicopter_flight_passes_the_planned_phases_in_order(
     assert [order.index(p) for p in seen] == sorted(order.index(p) for p in seen)
     assert seen[-1] is Phase.LANDED
     assert states[-1].outcome is not None and states[-1].outcome.code is ExitCode.OK
+
+
+def _arducopter_plan(final_alt_m: float) -> Plan:
+    from rtlctl.arducopter_rtl import ArduCopterParams, plan_return
+
+    params = ArduCopterParams(final_alt_m=final_alt_m)
+    return plan_return(distance_m=100.0, altitude_m=20.0, params=params)
+
+
+def test_arducopter_rtl_alt_final_ends_holding_at_it_exit_0() -> None:
+    plan = _arducopter_plan(5.0)
+    snaps = [snap(0.0, 100.0, 0.0, 20.0), snap(10.0, 0.0, 0.0, 20.0),
+             *[snap(16.0 + i, 0.0, 0.0, 20.0 - 3 * i) for i in range(5)],
+             snap(21.0, 0.0, 0.0, 5.1), snap(22.0, 0.0, 0.0, 5.0)]
+    _, states = run(plan, snaps)
+    outcome = states[-1].outcome
+    assert outcome is not None and outcome.code is ExitCode.OK
+    assert "holding at 5 m" in outcome.reason and "RTL_ALT_FINAL" in outcome.reason
+
+
+def test_arducopter_watch_attached_while_already_hovering_at_the_end() -> None:
+    """`rtlctl watch` (or a slow start) first sees the vehicle hovering at RTL_ALT_FINAL over
+    home: that is the end, not a climb that never comes."""
+    plan = _arducopter_plan(5.0)
+    _, states = run(plan, [snap(0.0, 0.0, 0.0, 5.0), snap(1.0, 0.0, 0.0, 5.0)])
+    outcome = states[-1].outcome
+    assert outcome is not None and outcome.code is ExitCode.OK
+    assert "holding at 5 m" in outcome.reason
