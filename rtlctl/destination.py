@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import StrEnum
 
 from rtlctl.returnlogic import (
@@ -176,6 +176,7 @@ class Destination:
     hazard: str | None = None  # PX4 cannot use this destination: what and how to fix it
     mission_items: tuple[int, ...] = ()  # mission-path returns: the items flown, in order
     landing_items: tuple[int, ...] = ()  # a mission landing: the landing sequence's items
+    approach_m: float = 0.0  # a mission landing: from its first waypoint to the touchdown point
     notes: tuple[str, ...] = field(default_factory=tuple)
 
     @property
@@ -201,13 +202,6 @@ class Destination:
     @property
     def follows_mission(self) -> bool:
         return self.path in (ReturnPath.MISSION_FORWARD, ReturnPath.MISSION_REVERSE)
-
-
-def home_destination(
-    vehicle: GeoPoint, home: GeoPoint, reason: str = "home (no rally points or mission landing)"
-) -> Destination:
-    """Home as the destination: what every return was before rally points."""
-    return _make(Candidate(DestinationKind.HOME, None, home), vehicle, home, reason)
 
 
 def _make(
@@ -343,14 +337,8 @@ def choose_destination(
     else:
         dest = _from_1_14(rule, rtl_type, vehicle, home, rally_points, mission, vtol_in_hover)
     if hazard is not None:
-        return _with(dest, hazard=hazard, path=ReturnPath.HOVER)
+        return replace(dest, hazard=hazard, path=ReturnPath.HOVER)
     return dest
-
-
-def _with(dest: Destination, **changes: object) -> Destination:
-    from dataclasses import replace
-
-    return replace(dest, **changes)  # type: ignore[arg-type]
 
 
 def _before_1_14(
@@ -450,9 +438,11 @@ def _finish(
 ) -> Destination:
     path = ReturnPath.DIRECT
     landing_items: tuple[int, ...] = ()
+    approach = 0.0
     if best.kind is DestinationKind.MISSION_LAND and mission is not None:
         path = ReturnPath.MISSION_LANDING
         landing_items = landing_sequence(mission)
+        approach = approach_length_m(mission, landing_items)
     return _make(
         best,
         vehicle,
@@ -461,8 +451,18 @@ def _finish(
         path=path,
         rtl_type=rtl_type,
         landing_items=landing_items,
+        approach_m=approach,
         notes=notes,
     )
+
+
+def approach_length_m(mission: Mission, landing_items: Sequence[int]) -> float:
+    """How far the landing sequence starts from where it touches down (its first and last
+    waypoints): the monitor expects the descent to begin that far out, not at the point."""
+    if len(landing_items) < 2:
+        return 0.0
+    first, last = mission.items[landing_items[0]], mission.items[landing_items[-1]]
+    return haversine_m(first.lat_deg, first.lon_deg, last.lat_deg, last.lon_deg)
 
 
 def landing_sequence(mission: Mission) -> tuple[int, ...]:
@@ -543,6 +543,8 @@ def _mission_path(
             rtl_type=rtl_type,
             mission_items=seq,
             landing_items=landing_sequence(mission),
+            approach_m=approach_length_m(mission, landing_sequence(mission)),
+            notes=(_from_item(current),),
         )
     home_c = Candidate(DestinationKind.HOME, None, home)
     if not items:
@@ -568,6 +570,14 @@ def _mission_path(
         path=ReturnPath.MISSION_REVERSE,
         rtl_type=rtl_type,
         mission_items=seq,
+        notes=(_from_item(current),),
+    )
+
+
+def _from_item(current: int) -> str:
+    return (
+        f"the mission path is predicted from mission item {current}; PX4 goes on from the item "
+        "it is flying when Return starts"
     )
 
 

@@ -11,9 +11,18 @@ import typer
 
 from rtlctl.autopilots import describe
 from rtlctl.cli import app
-from rtlctl.cli.options import DEFAULT_CONNECT, ConnectOpt, JsonOpt, TimeoutOpt, YesOpt
+from rtlctl.cli.options import (
+    DEFAULT_CONNECT,
+    AllOpt,
+    ConnectOpt,
+    JsonOpt,
+    SysidOpt,
+    TimeoutOpt,
+    YesOpt,
+)
 from rtlctl.cli.runner import run_command
 from rtlctl.errors import ExitCode, RtlctlError, UsageError
+from rtlctl.selection import Selection, is_fleet
 
 # The workflows (MAVSDK, YAML, rich) load when a command runs, not for `rtlctl --help`.
 if TYPE_CHECKING:
@@ -165,13 +174,22 @@ def set_params(
     json_out: JsonOpt = False,
     connect: ConnectOpt = DEFAULT_CONNECT,
     timeout: TimeoutOpt = 10.0,
+    sysid: SysidOpt = None,
+    all_vehicles: AllOpt = False,
 ) -> None:
     """Validate, upload and read back Return parameters, all or nothing, on PX4 or
     ArduCopter. Options and neutral profile keys (return_alt_m, …) are in metres and seconds and
     are translated to the autopilot's own parameters and units.
 
-    Exit codes: 0 written and verified (or nothing to change), 2 bad input (nothing sent),
-    3 no vehicle, 4 refused/cancelled (every value as it was), 7 link lost (report says which
+    With --all (or several --sysid) every selected vehicle gets the same profile, all at once,
+    each all or nothing on its own; the report names each vehicle's result and the exit code
+    is 0 only when every vehicle applied, else the most serious vehicle's code.
+
+    Example, a fleet: rtlctl set-params examples/profiles/default.yaml --all --yes
+
+    Exit codes: 0 written and verified (or nothing to change), 2 bad input, or several
+    vehicles and no --sysid/--all (nothing sent), 3 no vehicle (or two sources claim one
+    system id), 4 refused/cancelled (every value as it was), 7 link lost (report says which
     parameters are known written, known unchanged, unknown), 9 autopilot not supported.
     """
     from rich.console import Console
@@ -206,9 +224,16 @@ def set_params(
                     "stdin is not a terminal, so set-params cannot ask for confirmation; pass "
                     "--yes to write without asking (or --dry-run to only show the change)"
                 )
+            req.selection = Selection.of(sysid, all_vehicles)
+            if is_fleet(req.selection):
+                from rtlctl.cli.params_fleet import set_params_fleet
+
+                return await set_params_fleet(req, yes=yes, json_out=json_out)
             report = await run_set_params(
                 req, ctx, _confirm_with_table(confirm, out, err, shown, quiet=json_out and yes))
         except RtlctlError as exc:
+            if is_fleet(req.selection):
+                raise  # the fleet path reported it (one document for the fleet)
             if json_out:
                 _print_json(_set_json(connect, ctx, None, exc))
             elif not shown and exc.exit_code is not ExitCode.USAGE:
@@ -281,6 +306,9 @@ def get_params(
                          "extension, else yaml.")] = None,
     connect: ConnectOpt = DEFAULT_CONNECT,
     timeout: TimeoutOpt = 10.0,
+    sysid: Annotated[int | None, typer.Option(
+        "--sysid", metavar="N", help="The vehicle with MAVLink system id N, when several "
+        "answer (here --all means every parameter, so one vehicle at a time).")] = None,
 ) -> None:
     """Read the Return parameters: name, value, unit, default, what it does. The exported file
     round-trips through `rtlctl set-params`.
@@ -302,7 +330,8 @@ def get_params(
             from rtlctl.outpaths import ensure_writable
 
             ensure_writable(output, "-o", "field.params")
-        info, rows, missing = await run_get_params(connect, timeout, all_params)
+        selection = Selection.of([sysid] if sysid is not None else ())
+        info, rows, missing = await run_get_params(connect, timeout, all_params, selection)
         if file_format is not None:
             text = dump(file_format, [ExportRow(r.name, r.type, r.value, r.unit, r.description,
                                                 r.int_bits) for r in rows],
@@ -356,16 +385,26 @@ def diff(
     json_out: JsonOpt = False,
     connect: ConnectOpt = DEFAULT_CONNECT,
     timeout: TimeoutOpt = 10.0,
+    sysid: SysidOpt = None,
+    all_vehicles: AllOpt = False,
 ) -> None:
     """What differs between the vehicle and PROFILE. Exit 1 if anything differs, 0 if not
-    (a parameter the autopilot lacks is reported as missing with a warning, not a difference)."""
+    (a parameter the autopilot lacks is reported as missing with a warning, not a difference).
+
+    With --all (or several --sysid): one line per vehicle (same, or what differs); exit 1 if
+    any vehicle differs; --json has one document per vehicle."""
 
     from rich.console import Console
 
     from rtlctl.params.session import exit_code_for_diff, run_diff
 
     async def body() -> int:
-        info, rows, warnings = await run_diff(profile, connect, timeout)
+        selection = Selection.of(sysid, all_vehicles)
+        if is_fleet(selection):
+            from rtlctl.cli.params_fleet import diff_fleet
+
+            return await diff_fleet(profile, connect, timeout, selection, json_out=json_out)
+        info, rows, warnings = await run_diff(profile, connect, timeout, selection)
         code = exit_code_for_diff(rows)
         if json_out:
             _print_json({"schema": SCHEMA_VERSION, "command": "diff",

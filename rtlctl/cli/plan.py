@@ -11,7 +11,14 @@ from typing import Annotated
 import typer
 
 from rtlctl.cli import app
-from rtlctl.cli.options import DEFAULT_CONNECT, ConnectOpt, JsonOpt, TimeoutOpt
+from rtlctl.cli.options import (
+    DEFAULT_CONNECT,
+    AllOpt,
+    ConnectOpt,
+    JsonOpt,
+    SysidOpt,
+    TimeoutOpt,
+)
 from rtlctl.cli.runner import echo_lines, run_command
 from rtlctl.destination import GeoPoint
 from rtlctl.errors import UsageError
@@ -28,6 +35,7 @@ from rtlctl.planning import (
 )
 from rtlctl.planview import render
 from rtlctl.returnlogic import Airframe, Rule, offset_deg
+from rtlctl.selection import Selection
 from rtlctl.waypoints import RallyPoint
 
 # Offline, when neither --home nor a .plan's plannedHomePosition says where home is and the
@@ -62,7 +70,7 @@ def offline_places(
     home = parse_home(home_text) if home_text else None
     if home is None:
         for path in (p for p in (rally, mission) if p is not None and p.endswith(".plan")):
-            planned = read_rally_file_home(path)
+            planned = planned_home_of(path)
             if planned is not None:
                 home = planned
                 break
@@ -94,7 +102,7 @@ def offline_places(
     )
 
 
-def read_rally_file_home(path: str) -> tuple[float, float, float] | None:
+def planned_home_of(path: str) -> tuple[float, float, float] | None:
     """A QGC .plan's mission.plannedHomePosition, if it has one."""
     import json as _json
     from pathlib import Path
@@ -142,7 +150,11 @@ def offline_report(
 
 
 async def online_report(
-    url: str, timeout_s: float, rule: Rule | None, profile: str | None
+    url: str,
+    timeout_s: float,
+    rule: Rule | None,
+    profile: str | None,
+    selection: Selection | None = None,
 ) -> PlanReport:
     from rtlctl.autopilots import Command, require
     from rtlctl.gather import facts_from_info, read_plan_params, read_stored_places
@@ -151,7 +163,7 @@ async def online_report(
     from rtlctl.vehicle import connect
 
     values = profile_values(profile)[0] if profile else None
-    async with connect(url, timeout_s) as vehicle:
+    async with connect(url, timeout_s, selection) as vehicle:
         info = await vehicle.info()
         require(info, Command.PLAN)
         await vehicle.wait_for_telemetry(timeout_s=min(timeout_s, 3.0))
@@ -232,6 +244,8 @@ def plan_command(
     connect: ConnectOpt = DEFAULT_CONNECT,
     timeout: TimeoutOpt = 10.0,
     as_json: JsonOpt = False,
+    sysid: SysidOpt = None,
+    all_vehicles: AllOpt = False,
 ) -> None:
     """The return the vehicle would fly if Return started now: altitude and rule, phases, time.
 
@@ -251,7 +265,7 @@ def plan_command(
       rtlctl plan --from 150,0,20 --rally rally.plan --rule px4-1.16
 
     \b
-    Exit codes: 0 shown; 2 bad option or profile; 3 no vehicle;
+    Exit codes: 0 shown; 2 bad option, profile, rally or mission file; 3 no vehicle;
     4 no position or home yet (wait for GPS, or plan offline with --from).
     """
 
@@ -268,7 +282,8 @@ def plan_command(
                     "--rally/--mission/--home are for offline plans; add --from N,E,UP (online, "
                     "rtlctl reads the vehicle's own rally points and mission)"
                 )
-            report = await online_report(connect, timeout, chosen, profile)
+            selection = Selection.of(sysid, all_vehicles)
+            report = await online_report(connect, timeout, chosen, profile, selection)
         else:
             report = offline_report(from_, chosen, profile, vehicle, in_fw, rally, mission, home)
         show(report, as_json, fallback)

@@ -42,6 +42,7 @@ from rtlctl.params.validate import (
     validate_offline,
     values_match,
 )
+from rtlctl.selection import Selection
 from rtlctl.vehicle import Vehicle, VehicleInfo, connect
 
 # Named options → neutral profile keys (translated per autopilot) or PX4's own names.
@@ -70,6 +71,7 @@ class SetRequest:
     strict: bool = False
     connect_url: str = ""
     timeout_s: float = 10.0
+    selection: Selection | None = None  # --sysid (one vehicle); fleets: params.fleet
 
 
 @dataclass
@@ -208,7 +210,7 @@ async def run_set_params(
 
     if vehicle is not None:
         return await _set_params_on(vehicle, req, ctx, confirm, profile)
-    async with connect(req.connect_url, req.timeout_s) as connected:
+    async with connect(req.connect_url, req.timeout_s, req.selection) as connected:
         return await _set_params_on(connected, req, ctx, confirm, profile)
 
 
@@ -386,9 +388,9 @@ class ParamRow:
 
 
 async def run_get_params(
-    connect_url: str, timeout_s: float, all_params: bool
+    connect_url: str, timeout_s: float, all_params: bool, selection: Selection | None = None
 ) -> tuple[VehicleInfo, list[ParamRow], list[str]]:
-    async with connect(connect_url, timeout_s) as vehicle:
+    async with connect(connect_url, timeout_s, selection) as vehicle:
         info = await vehicle.info(exact_type=False)
         autopilot = require(info, Command.GET_PARAMS)
         cat = autopilot.catalogue
@@ -453,17 +455,24 @@ def diff_rows(targets: Sequence[Target], current: Mapping[str, WireValue]) -> li
 
 
 async def run_diff(
-    profile_path: str, connect_url: str, timeout_s: float
+    profile_path: str, connect_url: str, timeout_s: float, selection: Selection | None = None
 ) -> tuple[VehicleInfo, list[DiffRow], list[str]]:
     profile = read_profile(profile_path)
     precheck_offline(profile.raw_settings(None))
+    async with connect(connect_url, timeout_s, selection) as vehicle:
+        return await diff_on(vehicle, profile, timeout_s)
+
+
+async def diff_on(
+    vehicle: Vehicle, profile: Profile, timeout_s: float
+) -> tuple[VehicleInfo, list[DiffRow], list[str]]:
+    """The diff against one connected vehicle (`diff --all` runs it on each)."""
     warnings = list(profile.warnings)
-    async with connect(connect_url, timeout_s) as vehicle:
-        info = await vehicle.info(exact_type=False)
-        autopilot = require(info, Command.DIFF)
-        settings, targets = profile_targets(profile, info, autopilot)
-        with batch_for(vehicle, autopilot) as batch:
-            current, _ = await read_current(batch, [t.name for t in targets], timeout_s)
+    info = await vehicle.info(exact_type=False)
+    autopilot = require(info, Command.DIFF)
+    settings, targets = profile_targets(profile, info, autopilot)
+    with batch_for(vehicle, autopilot) as batch:
+        current, _ = await read_current(batch, [t.name for t in targets], timeout_s)
     by_name = {s.name: s for s in settings}
     present, absent = resolve_for(autopilot, info, targets, settings, current)
     for name in absent:
