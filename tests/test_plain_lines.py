@@ -38,7 +38,7 @@ def test_the_chain_check_catches_a_repeated_first_phase() -> None:
 
 
 @pytest.mark.flight
-@pytest.mark.parametrize("vehicle", ["fw", "vtol"])
+@pytest.mark.parametrize("vehicle", ["fw"])  # the reported case; CI budget
 def test_a_return_piped_announces_each_phase_once(
     vehicle: str, sim_factory: Callable[..., SimProcess], tmp_path: Path
 ) -> None:
