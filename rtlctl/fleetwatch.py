@@ -142,12 +142,14 @@ class FleetBoard:
         self.messages: deque[str] = deque(maxlen=MESSAGES_SHOWN)
         self.frames = 0
         self._table = FleetTable(title)
+        # The terminal as it is now: while the fleet runs, sys.stdout tags vehicles' lines.
+        self._file = console.file
         self._screen: InPlace | None = None
         self._drawn_s: float | None = None
         self._dirty = False
 
     def start(self) -> None:
-        self._screen = InPlace(self.console)
+        self._screen = InPlace(self.console, self._file)
         self.draw(force=True)
 
     def note(self, sysid: int, note: str) -> None:

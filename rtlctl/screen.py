@@ -190,9 +190,9 @@ class InPlace:
     never has to climb above the top of the screen.
     """
 
-    def __init__(self, console: Console) -> None:
+    def __init__(self, console: Console, file: IO[str] | None = None) -> None:
         self.console = console
-        self._file: IO[str] = console.file
+        self._file: IO[str] = file if file is not None else console.file
         self._codes = StyleCodes(console)
         self._height = 0
         self._cursor_hidden = False
