@@ -62,7 +62,9 @@ def test_mc_falls_back_and_lands_at_home_at_the_intended_altitude(
     sim_factory: Callable[..., SimProcess], cone: int, start: tuple[float, float, float],
     ret: float, intended: float,
 ) -> None:
-    sim = sim_factory(vehicle="mc", start=start, no_rtl=True, speedup=SPEEDUP)
+    d0 = math.hypot(start[0], start[1])
+    # an 8.6 m return has a 3.6 m leg home: slow enough that the sampler sees it on a busy machine
+    sim = sim_factory(vehicle="mc", start=start, no_rtl=True, speedup=SPEEDUP if d0 > 15 else 4)
     set_sim_params(sim, RTL_CONE_ANG=cone, RTL_RETURN_ALT=ret, RTL_LAND_DELAY=0.5)
     rec = Recorder(sim, period_s=0.02)
     rec.start()
@@ -74,7 +76,6 @@ def test_mc_falls_back_and_lands_at_home_at_the_intended_altitude(
     final = sim.state()
     assert result.ending == "landed" and final["landed"]
     assert final["distance_to_home"] <= plan.params.acc_rad_m + 1.0
-    d0 = math.hypot(start[0], start[1])
     flying = [s for s in rec.samples if s["mode"] == "OFFBOARD"]
     # it reaches the return altitude over the start, before heading home ...
     assert any(abs(s["up"] - intended) <= 1.0 and s["distance_to_home"] >= d0 - 2.0

@@ -19,9 +19,12 @@ G = 9.81
 # airspeed to about a third of it in about a second, then flies on as a multicopter.
 BACK_TRANSITION_DECEL_M_S2 = 7.0
 BACK_TRANSITION_END_FRACTION = 0.33  # of trim airspeed
-# Fixed-wing altitude hold: vertical speed per metre of altitude error. The SIH plane climbs
-# gently (about 0.3 m/s a few metres below its target), the SIH VTOL in FW steeply.
+# Fixed-wing altitude hold: vertical speed per metre of altitude error. The SIH plane closes the
+# last few metres gently (about 0.3 m/s 3–6 m below its target), the SIH VTOL in FW steeply; far
+# from the target both climb or sink as fast as they may.
 FW_ALT_GAIN = {"fw": 0.07, "vtol": 0.25}
+FW_ALT_NEAR_M = 5.0
+FW_ALT_FAR_GAIN = 0.25
 
 
 class VtolState(IntEnum):
@@ -261,9 +264,15 @@ class FlightModel:
         elif t.kind is TargetKind.LAND:
             want_u = -min(sink_max, 1.5)
         else:
-            gain = FW_ALT_GAIN.get(self.vehicle, 0.25)
-            want_u = _clamp(gain * (t.up - s.up), -sink_max, climb_max)
+            want_u = _clamp(self._fw_vertical_speed(t.up - s.up), -sink_max, climb_max)
         s.vu = _toward(s.vu, want_u, 1.5 * dt)
+
+    def _fw_vertical_speed(self, error_m: float) -> float:
+        near = FW_ALT_GAIN.get(self.vehicle, FW_ALT_FAR_GAIN)
+        if abs(error_m) <= FW_ALT_NEAR_M:
+            return near * error_m
+        beyond = abs(error_m) - FW_ALT_NEAR_M
+        return math.copysign(near * FW_ALT_NEAR_M + FW_ALT_FAR_GAIN * beyond, error_m)
 
     def _orbit_course(self, cn: float, ce: float, radius: float, v: float) -> tuple[float, float]:
         """Vector-field course to a circle of |radius| around (cn, ce); + radius = clockwise."""
