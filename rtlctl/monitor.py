@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 
 from rtlctl.errors import ExitCode
+from rtlctl.plaindata import quick_init
 from rtlctl.returnlogic import (
     Airframe,
     Ending,
@@ -99,6 +100,7 @@ class MonitorConfig:
         return self.plan.destination.label if self.elsewhere and self.plan.destination else "home"
 
 
+@quick_init
 @dataclass(frozen=True)
 class MonitorState:
     """Everything the dashboard shows, as plain numbers (rendering lives in dashboard.py)."""
@@ -224,12 +226,14 @@ class Monitor:
         self.phase_since_s = start_s
         self._started = False
         self._texts: deque[tuple[float, str]] = deque(maxlen=TEXTS_KEPT)
+        self._texts_frozen: tuple[tuple[float, str], ...] | None = ()
+        self._ne: tuple[float, float] | None = None  # this sample's (north, east) from home
         self._texts_total = 0
         self._track = _Track()
         self._cruise: list[float] = []
         self._peak: float | None = None
         self._path_m = 0.0
-        self._last_pos: GeoPoint | None = None
+        self._last_ne: tuple[float, float] | None = None
         self._last_distance: float | None = None
         self._landing_distance: float | None = None
         self._landing_home_distance: float | None = None
@@ -245,6 +249,7 @@ class Monitor:
         """A STATUSTEXT from the vehicle, or an event of rtlctl's own (the fallback's)."""
         self._texts.append((time_s - self.start_s, text))
         self._texts_total += 1
+        self._texts_frozen = None
 
     def end(self, outcome: Outcome) -> None:
         """An ending decided outside the monitor (Ctrl-C, the fallback's own ending)."""
@@ -264,6 +269,12 @@ class Monitor:
         previous_phase = self.phase
 
         prog = progress_of(snap, cfg.home, now - self.phase_since_s, self.plan.destination_up_m)
+        pos = snap.position
+        self._ne = (
+            None
+            if pos is None
+            else ned_from(cfg.home.lat_deg, cfg.home.lon_deg, pos.lat_deg, pos.lon_deg)
+        )
         if self._outcome is None:
             if link_lost:
                 age = link_age if link_age is not None else now - self.start_s
@@ -328,6 +339,8 @@ class Monitor:
             # Over home and already sinking below the return altitude: it arrived while we were
             # not looking (a link loss, a coarse sample). The machine wants arrival at altitude.
             altitude = self.plan.return_alt_m
+        if elapsed == prog.time_in_phase_s and altitude == prog.altitude_m:
+            return prog
         return Progress(
             prog.distance_m,
             altitude,
@@ -345,9 +358,14 @@ class Monitor:
         below = prog.altitude_m < step.target_alt_m - 2 * self.plan.alt_acceptance_m
         return prog.landed or (sinking and below)
 
+    def _approach_m(self) -> float:
+        """A mission landing descends along its landing sequence, this far from touchdown."""
+        dest = self.plan.destination
+        return 0.0 if dest is None else dest.approach_m
+
     def _left_cruise(self, snap: Snapshot, prog: Progress) -> bool:
         plan = self.plan
-        near = plan.arrival_radius_m
+        near = max(plan.arrival_radius_m, self._approach_m() + plan.params.acc_rad_m)
         if plan.fixed_wing_return and plan.airframe is not Airframe.MC:
             near = max(near, plan.params.loiter_radius_m)
         sinking = snap.velocity_ned_m_s is not None and snap.velocity_ned_m_s[2] > 0.3
@@ -364,10 +382,13 @@ class Monitor:
         self._peak = alt if self._peak is None else max(self._peak, alt)
         if self.phase is Phase.RETURN:
             self._cruise.append(alt)
-        if snap.position is not None:
-            if self._last_pos is not None:
-                self._path_m += distance_to(self._last_pos, snap.position)
-            self._last_pos = snap.position
+        ne = self._ne
+        if ne is not None:
+            # Steps of a metre or so on the plane tangent at home: the great circle would
+            # differ in the ninth digit.
+            if self._last_ne is not None:
+                self._path_m += math.hypot(ne[0] - self._last_ne[0], ne[1] - self._last_ne[1])
+            self._last_ne = ne
         self._track.add(prog.distance_m, alt)
 
     # -- conformance --------------------------------------------------------------------------
@@ -378,10 +399,12 @@ class Monitor:
         now = snap.time_s
         vel = snap.velocity_ned_m_s
         outbound = self.phase in (Phase.CLIMB, Phase.RETURN)
-        far = prog.distance_m > plan.arrival_radius_m + 5.0
+        far = prog.distance_m > max(plan.arrival_radius_m + 5.0, self._approach_m() + 10.0)
 
         off = prog.altitude_m - plan.return_alt_m
         cruising = self.phase is Phase.RETURN and now - self.phase_since_s > grace
+        if self._approach_m() > 0:  # a mission landing flies its own altitudes near the end
+            cruising = cruising and prog.distance_m > self._approach_m() + 10.0
         self._flag(
             Warn.OFF_ALTITUDE,
             cruising and abs(off) > cfg.cruise_tolerance_m,
@@ -402,10 +425,8 @@ class Monitor:
             lambda: f"descending at {sink:.1f} m/s {prog.distance_m:.0f} m before {cfg.where}",
         )
         away = False
-        if vel is not None and snap.position is not None and outbound and far:
-            north, east = ned_from(
-                cfg.home.lat_deg, cfg.home.lon_deg, snap.position.lat_deg, snap.position.lon_deg
-            )
+        if vel is not None and self._ne is not None and outbound and far:
+            north, east = self._ne
             radial = (vel[0] * north + vel[1] * east) / max(math.hypot(north, east), 1e-6)
             away = radial > 0.5 and (fw or self.phase is Phase.RETURN)
         homeward = outbound and far and self._heading_home(snap)
@@ -454,6 +475,7 @@ class Monitor:
 
     # -- endings ------------------------------------------------------------------------------
     def _judge(self, snap: Snapshot, prog: Progress) -> None:
+        self._last_velocity = snap.velocity_ned_m_s
         cfg, plan = self.config, self.plan
         if cfg.fallback:
             # rtlctl is flying: the fallback decides every ending (it is still disarming, or
@@ -511,6 +533,8 @@ class Monitor:
                 "the vehicle stays there until the pilot takes it",
             )
 
+    _last_velocity: tuple[float, float, float] | None = None
+
     def _holding_at_end(self, prog: Progress) -> bool:
         """A return that never lands has reached where it stays: PX4's endless hold or circle,
         or ArduCopter's hover at RTL_ALT_FINAL once its final descent arrived there."""
@@ -521,8 +545,14 @@ class Monitor:
             return True
         last = plan.steps[-1]
         # ArduCopter's final descent ends within 0.2 m of RTL_ALT_FINAL (descent_run)
-        return self.phase is last.phase and (
-            abs(prog.altitude_m - last.target_alt_m) <= min(plan.alt_acceptance_m, 0.4))
+        at_final = abs(prog.altitude_m - last.target_alt_m) <= min(plan.alt_acceptance_m, 0.4)
+        if self.phase is last.phase:
+            return at_final
+        # Watching from the middle (`rtlctl watch`, a slow start): already hovering there.
+        v = self._last_velocity
+        still = v is not None and abs(v[2]) < 0.3 and math.hypot(v[0], v[1]) < 0.5
+        return (not plan.rule.is_px4 and self.phase is not Phase.IDLE and at_final and still
+                and prog.distance_m <= plan.arrival_radius_m)
 
     def _landed(self, prog: Progress, snap: Snapshot | None = None) -> None:
         if self.phase is not Phase.LANDED:
@@ -582,12 +612,18 @@ class Monitor:
             link_lost=link_lost,
             link_age_s=snap.heartbeat_age_s,
             warnings=tuple(self._warnings.items()),
-            texts=tuple(self._texts),
+            texts=self._frozen_texts(),
             texts_total=self._texts_total,
             profile=self._track.frozen,
             outcome=self._outcome,
             fallback=self.config.fallback,
         )
+
+    def _frozen_texts(self) -> tuple[tuple[float, str], ...]:
+        """The kept texts as a tuple, copied only when one was added (not per sample)."""
+        if self._texts_frozen is None:
+            self._texts_frozen = tuple(self._texts)
+        return self._texts_frozen
 
     def _eta(
         self, distance: float | None, altitude: float | None, ground: float | None, snap: Snapshot
@@ -616,12 +652,9 @@ class Monitor:
 
     def _closing_speed(self, distance: float, snap: Snapshot) -> float | None:
         vel = snap.velocity_ned_m_s
-        if vel is None or snap.position is None:
+        if vel is None or self._ne is None:
             return None
-        home = self.config.home
-        north, east = ned_from(
-            home.lat_deg, home.lon_deg, snap.position.lat_deg, snap.position.lon_deg
-        )
+        north, east = self._ne
         norm = math.hypot(north, east)
         if norm < 1e-6:
             return None

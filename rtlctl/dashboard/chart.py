@@ -1,7 +1,7 @@
 """The altitude-against-distance profile as text rows: the plan dotted, the flight over it.
 
-The planned path is drawn once per plan and scale (it never changes while watching); only the
-flown points are laid over it per frame.
+The planned path is drawn once per plan and scale (it never changes while watching); while
+watching, `ProfileChart` lays only the points flown since the last frame over it.
 """
 
 from __future__ import annotations
@@ -39,6 +39,63 @@ def profile_chart(
         grid[_row(a, sy, rows)][_col(d, sx, width)] = "◆"
     origin = "home" if plan.destination is None or plan.destination.is_home else "dest"
     return _frame(grid, x_max, y_max, width, origin)
+
+
+class ProfileChart:
+    """`profile_chart` kept up to date point by point: the flown track only ever grows (or is
+    thinned, which redraws it), so each frame draws the points that are new since the last one
+    instead of the whole track — the same rows, for a fraction of the work."""
+
+    def __init__(self, plan: Plan, width: int = WIDTH - 12, rows: int = CHART_ROWS) -> None:
+        self.plan, self.width, self.rows = plan, width, rows
+        self._plan_x = max(plan.distance_m, 1.0)
+        self._plan_y = _plan_top(plan)
+        self._grid: list[list[str]] = []
+        self._scale: tuple[float, float] | None = None
+        self._drawn: tuple[tuple[float, float], ...] = ()
+        self._d_max = self._a_max = 0.0
+        self._now: tuple[int, int] | None = None  # the cell of '◆'
+        self._lines: list[str] = []
+        self._origin = "home" if plan.destination is None or plan.destination.is_home else "dest"
+
+    def lines(self, flown: tuple[tuple[float, float], ...]) -> list[str]:
+        if (flown is self._drawn or flown == self._drawn) and self._lines:
+            return self._lines
+        n = len(self._drawn)
+        # The monitor's track only appends, or thins itself (every other point dropped): two
+        # probes tell which without comparing the whole track.
+        grows = n <= len(flown) and (
+            n == 0 or (flown[n - 1] == self._drawn[-1] and flown[n // 2] == self._drawn[n // 2])
+        )
+        new = flown[n:] if grows else flown
+        if not grows:
+            self._d_max = self._a_max = 0.0
+        for d, a in new:
+            self._d_max = max(self._d_max, d)
+            self._a_max = max(self._a_max, a)
+        x_max = max(self._plan_x, self._d_max) * 1.05
+        y_max = max(self._plan_y, self._a_max) * 1.1
+        if not grows or (x_max, y_max) != self._scale:
+            self._scale = (x_max, y_max)
+            self._grid = [
+                list(row) for row in _planned_grid(self.plan, self.width, self.rows, x_max, y_max)
+            ]
+            self._now = None
+            new = flown
+        sx = (self.width - 1) / x_max
+        sy = (self.rows - 1) / y_max
+        grid, rows, width = self._grid, self.rows, self.width
+        if self._now is not None:
+            grid[self._now[0]][self._now[1]] = "•"
+        for d, a in new:
+            grid[_row(a, sy, rows)][_col(d, sx, width)] = "•"
+        if flown:
+            d, a = flown[-1]
+            self._now = (_row(a, sy, rows), _col(d, sx, width))
+            grid[self._now[0]][self._now[1]] = "◆"
+        self._drawn = flown
+        self._lines = _frame(grid, x_max, y_max, width, self._origin)
+        return self._lines
 
 
 def _col(d: float, sx: float, width: int) -> int:
