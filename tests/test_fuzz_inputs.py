@@ -34,7 +34,7 @@ from fuzz_strategies import (
     rally_plan,
     rally_yaml,
 )
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from rtlctl.errors import UsageError
@@ -202,6 +202,7 @@ def test_poisoned_rally_files_send_nothing(kind: str, hover: SimProcess, work: P
 
 @fuzz(350)
 @given(url=connect_url(), via_env=st.booleans())
+@example(url="serial:///127.0.0.1 0", via_env=False)  # once accepted: whitespace reached MAVSDK
 def test_urls_are_accepted_or_refused_in_one_line(url: str, via_env: bool) -> None:
     try:
         validate_connection_url(url)

@@ -43,6 +43,8 @@ def test_accepted_urls_pass_unchanged(url: str) -> None:
         ("serial://dev/ttyUSB0", "serial:///dev/ttyUSB0:57600"),
         ("serial:///dev/ttyUSB0:fast", "serial:///dev/ttyUSB0:57600"),
         ("", "udpin://127.0.0.1:14540"),
+        ("serial:///127.0.0.1 0", "remove it"),  # found by the fuzz test: MAVSDK refuses it late
+        ("udpout://my host:14550", "remove it"),
     ],
 )
 def test_malformed_urls_name_a_fix_and_the_accepted_forms(url: str, fix: str) -> None:

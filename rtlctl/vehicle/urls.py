@@ -47,6 +47,8 @@ def validate_connection_url(url: str) -> str:
         raise _bad(url, "it is empty", "udpin://127.0.0.1:14540")
     if ascii_int(url) is not None:
         raise _bad(url, "a bare port is not a URL", f"udpin://127.0.0.1:{url}")
+    if re.search(r"\s", url):  # MAVSDK refuses these only at connect time, with a bare code
+        raise _bad(url, "it contains whitespace, which no MAVSDK URL has; remove it")
     ipv6 = _IPV6_RE.match(url)
     if ipv6:
         scheme = url.split("://", 1)[0]
