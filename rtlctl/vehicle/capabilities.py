@@ -145,6 +145,10 @@ async def available_modes(vehicle: Vehicle, timeout_s: float = 3.0) -> list[Avai
     handle = direct.subscribe_message("AVAILABLE_MODES", collector.on_message)  # before asking
     try:
         result = await asyncio.wait_for(_request(direct, vehicle.sysid, 0), timeout_s)
+        while result is None and not collector.modes:  # every ack lost: not a denial, ask again
+            result = await asyncio.wait_for(
+                _request(direct, vehicle.sysid, 0), max(deadline - time.monotonic(), 0.0)
+            )
         if result != MAV_RESULT_ACCEPTED and not collector.modes:
             return None
         while True:
