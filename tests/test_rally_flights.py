@@ -94,10 +94,13 @@ def test_two_rally_points_returns_to_the_closer_one(sim_factory, vehicle: str) -
             return len(track) > 200
 
         wait_until(lapped, 120, interval_s=0.05)
-        cn = sum(n for n, _ in track) / len(track)
-        ce = sum(e for _, e in track) / len(track)
+        # The loiter centre is the middle of the laps' extent, not the samples' centroid: a
+        # loaded machine samples unevenly (a stalled poll skips part of a lap), which pulls a
+        # centroid off centre, while every lap still passes through its extremes.
+        cn = (max(n for n, _ in track) + min(n for n, _ in track)) / 2
+        ce = (max(e for _, e in track) + min(e for _, e in track)) / 2
         assert all(abs(math.hypot(n - near[0], e - near[1]) - radius) < 20 for n, e in track)
-        # the loiter centre (the centroid of many sampled laps) is the rally point
+        # the loiter centre (the middle of many sampled laps) is the rally point
         assert math.hypot(cn - near[0], ce - near[1]) <= acc + 1.0
     else:
         st = sim.state()
