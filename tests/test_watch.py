@@ -165,7 +165,9 @@ def _cli(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
 
 @pytest.mark.flight
 async def test_watch_attaches_to_a_return_under_way(sim_factory: SimFactory) -> None:
-    sim = sim_factory(vehicle="mc", start=(200, 0, 30), speedup=6)
+    # speedup 4, not 6: `rtlctl watch` must start and find the vehicle before it lands, and a
+    # process start on a busy 2-core machine takes seconds (the sim has no pause to wait on)
+    sim = sim_factory(vehicle="mc", start=(200, 0, 30), speedup=4)
     async with connect(sim.connect_url, timeout_s=15) as vehicle:
         await vehicle.return_to_launch()
     result = await asyncio.to_thread(_cli, "watch", "--json", "--connect", sim.connect_url)
