@@ -44,6 +44,10 @@ from rtlctl.watch import interrupt_event
 LAND_RATE_FLOOR_M_S = 0.3  # the slowest landing rtlctl waits for before calling it stuck
 LAND_MARGIN_S = 60.0
 RESTORE_RETRY_S = 1.0
+# A fallback (offboard) vehicle holding over home with RTL_LAND_DELAY -1 would hold until
+# Ctrl-C; after this long (vehicle clock) it is handed to the autopilot's Hold, counts as
+# holding, and lands in its turn like the others.
+FALLBACK_HOLD_S = 3.0
 
 
 async def watch_fleet(req: ReturnRequest, selection: Selection) -> int:
@@ -71,7 +75,8 @@ async def return_fleet(
             report(results, code, as_json=req.as_json)
             return int(code)
         # The landings wait for every vehicle to hold: a deconflicted return is always watched.
-        return await _deconflicted(replace(req, watch=True), vehicles, separation_m, skip_unready)
+        held = replace(req, watch=True, fallback_hold_s=FALLBACK_HOLD_S)
+        return await _deconflicted(held, vehicles, separation_m, skip_unready)
 
 
 # --------------------------------------------------------------------------- the stack

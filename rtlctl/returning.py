@@ -81,6 +81,9 @@ class ReturnRequest:
     yes: bool = False
     accept_unsafe_destination: bool = False  # send Return even to a destination PX4 cannot use
     rally_file: str | None = None  # rally points for an autopilot that cannot store them
+    # The fallback's endless hold (RTL_LAND_DELAY -1) handed to the autopilot's Hold after this
+    # many seconds, so that a fleet supervisor can land it in turn (return --all --separation).
+    fallback_hold_s: float | None = None
 
 
 # --------------------------------------------------------------------------- pure checks
@@ -141,6 +144,7 @@ def make_fallback(
     values: dict[str, float],
     link_timeout_s: float,
     home: GeoPoint | None = None,
+    stop_when_holding_s: float | None = None,
 ) -> FlyingReturn:
     """rtlctl's OffboardReturn for this plan, fed the parameters already read. `home`: where it
     flies to and lands (the destination PX4 would pick; default the vehicle's home)."""
@@ -152,6 +156,7 @@ def make_fallback(
         params_source=params_source(values, plan.rule),
         vehicle_params=values,
         link_timeout_s=link_timeout_s,
+        stop_when_holding_s=stop_when_holding_s,
     )
 
 
@@ -361,7 +366,8 @@ async def run_return(
                 for warning in warnings:
                     printer.note(warning)
                 fallback = make_fallback(
-                    vehicle, plan, vehicle.snapshot(), values, req.timeout_s, home=target
+                    vehicle, plan, vehicle.snapshot(), values, req.timeout_s, home=target,
+                    stop_when_holding_s=req.fallback_hold_s,
                 )
                 return await _watch_and_report(
                     req,

@@ -6,6 +6,7 @@ Parameters and vehicle states are read from the sim's own control lines, not thr
 
 from __future__ import annotations
 
+import itertools
 import json
 import signal
 import subprocess
@@ -139,3 +140,29 @@ def test_ctrl_c_while_the_stack_holds_names_them_and_restores_all_but_land_delay
     assert holding and all("keeps RTL_LAND_DELAY -1" in restored[s] for s in holding)
     assert all(p == before[s][n] for s, ps in after.items() for n, p in ps.items()
                if n not in changed[s])
+
+
+@pytest.mark.flight
+def test_fallback_vehicles_fly_the_stack_and_land_one_at_a_time(sim_factory: SimFactory) -> None:
+    sim = sim_factory(speedup=20, no_rtl=True, extra_args=["--fleet", "3", *STARTS])
+    before = params(sim)
+    done = rtlctl("return", "--all", "--separation", "5", "--yes", "--json",
+                  "--connect", sim.connect_url)
+    assert done.returncode == 0, done.stderr[-2000:]
+    records = [json.loads(line) for line in done.stdout.splitlines() if line.startswith("{")]
+    schedule = next(r for r in records if r.get("event") == "schedule")
+    order = [s["sysid"] for s in schedule["slots"]]
+    # each flew the offboard fallback to its hold and was handed to Hold, not landed by it
+    ends = {r["sysid"]: r for r in records if r.get("event") == "summary"}
+    assert sorted(ends) == [1, 2, 3]
+    assert all(e["fallback"] and e["final_phase"] == "HOLD" for e in ends.values()), ends
+    stacked = sorted(ends[s]["planned_return_alt_m"] for s in order)
+    assert all(b - a >= 5 - 1e-6 for a, b in itertools.pairwise(stacked))
+    # then rtlctl landed them lowest first, each after the one before had landed and disarmed
+    assert [r["sysid"] for r in records if r.get("event") == "landed"] == order
+    lands = [int(ln.split()[0][1:]) for ln in sim.log_lines()
+             if "NAV_LAND" in ln and ln.startswith("@")]
+    assert list(dict.fromkeys(lands)) == order, lands
+    final = states(sim)
+    assert all(not s["armed"] and s["landed"] for s in final.values()), final
+    assert params(sim) == before
