@@ -337,7 +337,7 @@ async def run_return(
             use_fallback = req.fallback is FallbackChoice.FORCE
             reason = "--fallback force"
             if not use_fallback:
-                reason = await _trigger(vehicle, req)
+                reason = await _trigger(vehicle, req, getattr(info, "autopilot", ""))
                 use_fallback = reason != ""
             values, report, native = await planned()
             if use_fallback:
@@ -400,12 +400,45 @@ async def run_return(
             await feed.aclose()
 
 
-async def _trigger(vehicle: Any, req: ReturnRequest) -> str:
+NO_SUCH_MODE_WAIT_S = 1.5  # how long the "No such mode" STATUSTEXT may trail the FAILED ack
+
+
+async def _says_no_such_mode(vehicle: Any, custom_mode: int, wait_s: float) -> bool:
+    """ArduPilot answers a mode it was built without with FAILED (as for any other refusal) and
+    the STATUSTEXT "No such mode N": that text is the only sign Return does not exist there."""
+    wanted = f"no such mode {custom_mode}"
+    texts = vehicle.status_texts(backlog=True)
+    deadline = time.monotonic() + wait_s
+    try:
+        while (left_s := deadline - time.monotonic()) > 0:
+            try:
+                text = await asyncio.wait_for(anext(texts), left_s)
+            except (TimeoutError, StopAsyncIteration):
+                return False
+            if text.strip().lower() == wanted:
+                return True
+        return False
+    finally:
+        await texts.aclose()
+
+
+async def _trigger(vehicle: Any, req: ReturnRequest, autopilot_name: str = "") -> str:
     """Send Return and confirm the mode. '' when engaged; else why the fallback should fly."""
     try:
         await vehicle.return_to_launch()
     except RefusedError as exc:
         result = getattr(exc, "result", "")
+        family = autopilot_for(autopilot_name)
+        number = family.return_custom_mode if family is not None else None
+        if (result == "FAILED" and number is not None and req.fallback is not FallbackChoice.FORCE
+                and await _says_no_such_mode(vehicle, number, NO_SUCH_MODE_WAIT_S)):
+            name = family.return_mode_name if family is not None else "Return"
+            if req.fallback is FallbackChoice.AUTO:
+                return f"the autopilot has no {name} (it said 'No such mode {number}')"
+            raise RefusedError(
+                f"{exc.message} The autopilot has no {name} ('No such mode {number}'); "
+                "--fallback auto lets rtlctl fly it"
+            ) from None
         if result == "UNSUPPORTED" and req.fallback is FallbackChoice.AUTO:
             return "the autopilot has no Return (UNSUPPORTED)"
         if req.fallback is FallbackChoice.NEVER and result == "UNSUPPORTED":

@@ -230,3 +230,32 @@ def test_return_to_the_rally_point_ap_rally_picks(sim_factory: SimFactory, tmp_p
     result = rtlctl("return", "--watch", "--yes", "--connect", sim.connect_url)
     assert result.returncode == 0, result.stdout[-1500:] + result.stderr
     assert "landed 0.0 m from rally point 1" in result.stdout, result.stdout[-800:]
+
+
+def test_no_rtl_copter_falls_back_to_guided_lands_at_home_and_never_brakes(
+    sim_factory: SimFactory,
+) -> None:
+    """An ArduCopter built without RTL refuses mode 6 ("No such mode"): the automatic fallback
+    (no --fallback force) must notice, fly the plan in GUIDED, land at home and never BRAKE."""
+    sim = sim_factory(autopilot="ardupilot", no_rtl=True, start=(120.0, 30.0, 18.0), speedup=10)
+    result = rtlctl("return", "--watch", "--yes", "--json", "--connect", sim.connect_url)
+    assert result.returncode == 0, result.stdout[-2000:] + result.stderr
+    summary = [json.loads(ln) for ln in result.stdout.splitlines() if ln.startswith("{")][-1]
+    assert summary["event"] == "summary" and "landed" in json.dumps(summary), summary
+    modes = [ln for ln in sim.log_lines() if ln.startswith("mode ")]
+    assert "mode GUIDED" in modes and "mode BRAKE" not in modes, modes
+    assert "mode RTL" not in modes, modes
+    assert any("disarmed" in ln for ln in sim.log_lines())
+
+
+def test_no_rtl_copter_with_fallback_never_refuses_naming_the_missing_rtl(
+    sim_factory: SimFactory,
+) -> None:
+    sim = sim_factory(autopilot="ardupilot", no_rtl=True, start=(120.0, 30.0, 18.0), speedup=10)
+    result = rtlctl("return", "--watch", "--yes", "--fallback", "never",
+                    "--connect", sim.connect_url)
+    assert result.returncode == 4, result.stdout[-1000:] + result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "No such mode 6" in lines[0] and "--fallback auto" in lines[0]
+    modes = [ln for ln in sim.log_lines() if ln.startswith("mode ")]
+    assert "mode GUIDED" not in modes and "mode BRAKE" not in modes, modes
