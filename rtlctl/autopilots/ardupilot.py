@@ -52,7 +52,8 @@ ARDUPILOT = Autopilot(
     encoding=IntEncoding.C_CAST,
     supported={"mc": frozenset({Command.STATUS, Command.SET_PARAMS, Command.GET_PARAMS,
                                 Command.DIFF, Command.PLAN, Command.RETURN, Command.WATCH,
-                                Command.FALLBACK, Command.CHECK})},
+                                Command.FALLBACK, Command.CHECK, Command.RALLY_SET,
+                                Command.RALLY_GET, Command.RALLY_CLEAR})},
     firmware_names={"mc": "ArduCopter", "fw": "ArduPlane", "vtol": "ArduPlane",
                     "other": "ArduPilot"},
     return_mode_name="RTL",
@@ -68,6 +69,7 @@ ARDUPILOT = Autopilot(
     hold_mode_name="LOITER",
     return_param_names=("RTL_ALT", "RTL_ALT_M"),
     setpoints_basis="ArduCopter flies setpoints in GUIDED",
+    rally_whole_m_above_home=True,
 )
 
 

@@ -30,6 +30,9 @@ class Command(StrEnum):
     WATCH = "watch"
     CHECK = "check"
     FALLBACK = "fallback"
+    RALLY_SET = "rally set"
+    RALLY_GET = "rally get"
+    RALLY_CLEAR = "rally clear"
 
 
 class IntEncoding(StrEnum):
@@ -85,6 +88,10 @@ class Autopilot:
     setpoints_basis: str = ""
     firmware_names: Mapping[str, str] = field(default_factory=dict)  # "mc" → "ArduCopter"
     return_mode_name: str = "Return"
+    # AP_Rally keeps a point's altitude as an int16 of whole metres (MissionItemProtocol_Rally
+    # truncates MISSION_ITEM_INT.z) and, before its alt-frame flags, above home only: a point
+    # it cannot store exactly is refused before sending. False: stored as sent (PX4's float)
+    rally_whole_m_above_home: bool = False
 
     def firmware(self, vehicle_type: str) -> str:
         """The firmware's own name for this vehicle: "PX4", "ArduCopter", "ArduPlane"."""

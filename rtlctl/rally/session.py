@@ -14,12 +14,14 @@ from collections.abc import Awaitable, Callable, Sequence
 from dataclasses import dataclass, field
 from typing import TypeVar
 
+from rtlctl.autopilots import Command, describe, require
 from rtlctl.errors import LinkLostError, RefusedError, UsageError
 from rtlctl.params.session import release_of
 from rtlctl.rally.files import Home, RallyFile, read_rally_file
 from rtlctl.rally.upload import BUSY_RESULTS, RallyReport, Result, execute
 from rtlctl.rally.validate import (
     RALLY_CAPACITY,
+    check_whole_metres_above_home,
     mismatch,
     point_warnings,
     resolve_points,
@@ -151,9 +153,12 @@ async def run_rally_set(
     assert ctx.file is not None
     async with connect(connect_url, timeout_s) as vehicle:
         ctx.info = await vehicle.info()
+        autopilot = require(ctx.info, Command.RALLY_SET)
         ctx.home = await vehicle_home(vehicle)
         resolved = resolve_points(ctx.file.specs, ctx.home)
         ctx.requested, ctx.origins = resolved.points, resolved.origins
+        if autopilot.rally_whole_m_above_home:
+            check_whole_metres_above_home(ctx.requested, ctx.origins, describe(ctx.info))
         ctx.warnings.extend(resolved.notes)
         ctx.warnings.extend(point_warnings(resolved.points, ctx.home, release_of(ctx.info),
                                            resolved.origins))
@@ -181,6 +186,7 @@ async def run_rally_get(
 ) -> tuple[RallyPoint, ...]:
     async with connect(connect_url, timeout_s) as vehicle:
         ctx.info = await vehicle.info()
+        require(ctx.info, Command.RALLY_GET)
         ctx.home = await vehicle_home(vehicle)
         points = await VehicleRallyIO(vehicle, timeout_s).download()
     ctx.previous = points
@@ -194,6 +200,7 @@ async def run_rally_clear(
 ) -> RallyReport:
     async with connect(connect_url, timeout_s) as vehicle:
         ctx.info = await vehicle.info()
+        require(ctx.info, Command.RALLY_CLEAR)
         ctx.home = await vehicle_home(vehicle)
         io = VehicleRallyIO(vehicle, timeout_s)
         ctx.previous = previous = await io.download()

@@ -15,7 +15,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from rtlctl.errors import UsageError
+from rtlctl.errors import UnsupportedAutopilotError, UsageError
 from rtlctl.rally.files import Home, PointSpec
 from rtlctl.returnlogic import haversine_m, offset_deg
 from rtlctl.waypoints import Frame, RallyPoint
@@ -135,3 +135,30 @@ def mismatch(sent: Sequence[RallyPoint], stored: Sequence[RallyPoint]) -> str | 
         if not abs(a.alt_m - b.alt_m) <= ALT_TOL_M:
             return f"rally point {i + 1}: altitude {b.alt_m:g} m stored, {a.alt_m:g} m sent"
     return None
+
+
+INT16_MAX_M = 32767  # AP_Rally's RallyLocation.alt is an int16 of metres
+
+
+def check_whole_metres_above_home(points: Sequence[RallyPoint], origins: Sequence[str],
+                                  firmware: str) -> None:
+    """ArduCopter (AP_Rally) truncates a rally altitude to whole metres and, on the releases
+    rtlctl knows, reads it above home only (MissionItemProtocol_Rally refuses frame 0 with
+    UNSUPPORTED_FRAME): refuse what it would store differently, before anything is sent, rather
+    than let the read-back find it. AMSL → exit 9 (cannot be done there); 25.4 m → exit 2."""
+    for i, point in enumerate(points):
+        name = origins[i] if i < len(origins) else f"rally point {i + 1}"
+        if point.frame not in (Frame.GLOBAL_RELATIVE_ALT, Frame.GLOBAL_RELATIVE_ALT_INT):
+            raise UnsupportedAutopilotError(
+                f"{name}: altitude above sea level (frame {int(point.frame)}) — {firmware} "
+                "stores rally altitudes above home only (AP_Rally); nothing was sent — give it "
+                "as alt_m above home (frame: home) or up_m")
+        if abs(point.alt_m) > INT16_MAX_M:
+            raise UsageError(
+                f"{name}: {point.alt_m:g} m above home — {firmware} stores rally altitudes as "
+                f"whole metres within ±{INT16_MAX_M} (AP_Rally); nothing was sent")
+        if point.alt_m != round(point.alt_m):
+            raise UsageError(
+                f"{name}: {point.alt_m:g} m above home — {firmware} stores rally altitudes in "
+                f"whole metres (AP_Rally truncates the rest); use {math.floor(point.alt_m):g} "
+                f"or {math.ceil(point.alt_m):g}; nothing was sent")
