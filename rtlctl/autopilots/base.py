@@ -101,6 +101,14 @@ class Autopilot:
         name = self.firmware(vehicle_type)
         return f"{name} {release}" if release else f"{name} (release unknown)"
 
+    def own_mode_name(self, custom_mode: int) -> str | None:
+        """The autopilot's own name for HEARTBEAT.custom_mode (ArduCopter's LOITER, not rtlctl's
+        HOLD), what its pilots and its ground stations call it; None when rtlctl's names are the
+        autopilot's (PX4)."""
+        if not self.mode_names:
+            return None
+        return self.mode_names.get(int(custom_mode), f"mode {int(custom_mode)}")
+
     def supports(self, vehicle_type: str, command: Command) -> bool:
         if command is Command.STATUS:
             return True

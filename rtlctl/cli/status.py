@@ -43,8 +43,14 @@ def build_report(
     snap: Snapshot,
     params: dict[str, dict[str, Any]],
     missing: list[str],
+    custom_mode: int | None = None,
 ) -> dict[str, Any]:
-    """The --json document (schema in the README); the table renders the same dict."""
+    """The --json document (schema in the README); the table renders the same dict. The mode
+    is the autopilot's own name when it has its own (ArduCopter: LOITER, GUIDED), else rtlctl's
+    (PX4's), so it reads as the vehicle's own ground station shows it."""
+    family = autopilot_for(info.autopilot)
+    own_mode = (family.own_mode_name(custom_mode)
+                if family is not None and custom_mode is not None else None)
     distance = None
     if snap.position is not None and snap.home is not None:
         distance = haversine_m(
@@ -64,7 +70,7 @@ def build_report(
         },
         "state": {
             "connected": snap.connected,
-            "mode": snap.flight_mode.value,
+            "mode": own_mode if own_mode is not None else snap.flight_mode.value,
             "armed": snap.armed,
             "in_air": snap.in_air,
             "landed_state": snap.landed_state.value,
@@ -203,7 +209,8 @@ async def _report_of(vehicle: Any, timeout_s: float) -> dict[str, Any]:
     info = await vehicle.info()
     params, missing = await _read_params(vehicle, status_params(info.autopilot))
     await telemetry
-    report = build_report(vehicle.url, info, vehicle.snapshot(), params, missing)
+    custom_mode = vehicle.custom_mode() if hasattr(vehicle, "custom_mode") else None
+    report = build_report(vehicle.url, info, vehicle.snapshot(), params, missing, custom_mode)
     report["destination"] = await _destination(vehicle, info, timeout_s)
     return report
 

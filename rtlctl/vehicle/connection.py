@@ -163,6 +163,12 @@ class Vehicle:
     async def return_to_launch(self) -> None:
         await actions.run_action(self._action, "Return", "return_to_launch")
 
+    def custom_mode(self) -> int | None:
+        """The last HEARTBEAT.custom_mode as sent (None before one): for the autopilot's own mode
+        name where rtlctl's FlightMode is a translation (ArduCopter)."""
+        hb = self._telemetry.heartbeat
+        return hb.custom_mode if hb is not None else None
+
     def _hold_mode(self) -> tuple[str, int] | None:
         hb = self._telemetry.heartbeat
         return hold_mode_for(hb.autopilot) if hb is not None else None

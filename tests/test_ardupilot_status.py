@@ -1,0 +1,60 @@
+"""`status` on ArduCopter names the mode as ArduCopter (and Mission Planner) does — LOITER, not
+rtlctl's PX4-style HOLD; GUIDED, not OFFBOARD — in the table and in --json; PX4 unchanged."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from rtlctl.autopilots import ARDUPILOT, PX4
+from tests.conftest import SimProcess, free_udp_port, wait_until
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil
+
+SimFactory = Callable[..., SimProcess]
+REPO = Path(__file__).resolve().parent.parent
+MAV_CMD_DO_SET_MODE = 176
+
+
+def rtlctl(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "rtlctl", *args], cwd=REPO,
+                          capture_output=True, text=True, timeout=120)
+
+
+def test_own_mode_names_are_arducopters_and_px4_keeps_rtlctls() -> None:
+    assert ARDUPILOT.own_mode_name(5) == "LOITER" and ARDUPILOT.own_mode_name(4) == "GUIDED"
+    assert ARDUPILOT.own_mode_name(99) == "mode 99"
+    assert PX4.own_mode_name(0x04030000) is None  # PX4: rtlctl's names are PX4's own
+
+
+@pytest.mark.flight
+def test_status_shows_arducopter_mode_names_in_text_and_json(sim_factory: SimFactory) -> None:
+    ports = [free_udp_port(), free_udp_port()]
+    sim = sim_factory(autopilot="ardupilot", gcs_ports=ports, start=(30.0, 0.0, 15.0),
+                      speedup=10)
+    doc = json.loads(rtlctl("status", "--json", "--connect", sim.connect_url).stdout)
+    assert doc["state"]["mode"] == "LOITER", doc["state"]
+    m: Any = mavutil.mavlink_connection(f"udpin:127.0.0.1:{ports[1]}", source_system=250,
+                                        source_component=190)
+    try:
+        assert m.wait_heartbeat(timeout=10) is not None
+        m.mav.command_long_send(1, 1, MAV_CMD_DO_SET_MODE, 0,
+                                mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 0, 0, 0,
+                                0, 0)
+        wait_until(lambda: sim.state()["mode"] == "GUIDED", 10, what="GUIDED")
+    finally:
+        m.close()
+    doc = json.loads(rtlctl("status", "--json", "--connect", sim.connect_url).stdout)
+    assert doc["state"]["mode"] == "GUIDED", doc["state"]
+    text = rtlctl("status", "--connect", sim.connect_url)
+    assert text.returncode == 0, text.stderr
+    mode_rows = [ln for ln in text.stdout.splitlines() if " mode " in f" {ln} "]
+    assert any("GUIDED" in ln for ln in mode_rows) and "OFFBOARD" not in text.stdout, mode_rows
