@@ -30,6 +30,9 @@ class Command(StrEnum):
     WATCH = "watch"
     CHECK = "check"
     FALLBACK = "fallback"
+    RALLY_SET = "rally set"
+    RALLY_GET = "rally get"
+    RALLY_CLEAR = "rally clear"
 
 
 class IntEncoding(StrEnum):
@@ -85,6 +88,10 @@ class Autopilot:
     setpoints_basis: str = ""
     firmware_names: Mapping[str, str] = field(default_factory=dict)  # "mc" → "ArduCopter"
     return_mode_name: str = "Return"
+    # AP_Rally keeps a point's altitude as an int16 of whole metres (MissionItemProtocol_Rally
+    # truncates MISSION_ITEM_INT.z) and, before its alt-frame flags, above home only: a point
+    # it cannot store exactly is refused before sending. False: stored as sent (PX4's float)
+    rally_whole_m_above_home: bool = False
 
     def firmware(self, vehicle_type: str) -> str:
         """The firmware's own name for this vehicle: "PX4", "ArduCopter", "ArduPlane"."""
@@ -93,6 +100,14 @@ class Autopilot:
     def label(self, vehicle_type: str, release: str | None) -> str:
         name = self.firmware(vehicle_type)
         return f"{name} {release}" if release else f"{name} (release unknown)"
+
+    def own_mode_name(self, custom_mode: int) -> str | None:
+        """The autopilot's own name for HEARTBEAT.custom_mode (ArduCopter's LOITER, not rtlctl's
+        HOLD), what its pilots and its ground stations call it; None when rtlctl's names are the
+        autopilot's (PX4)."""
+        if not self.mode_names:
+            return None
+        return self.mode_names.get(int(custom_mode), f"mode {int(custom_mode)}")
 
     def supports(self, vehicle_type: str, command: Command) -> bool:
         if command is Command.STATUS:
