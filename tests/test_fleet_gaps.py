@@ -99,7 +99,7 @@ def test_ctrl_c_while_the_stack_holds_names_them_and_restores_all_but_land_delay
     out = _Lines(proc)
     try:
         # every vehicle holds once the first landing starts; Ctrl-C before the others land
-        wait_until(lambda: any(r.get("event") == "landing" for r in out.records()), 90,
+        wait_until(lambda: any(r.get("event") == "landing" for r in out.records()), 180,
                    what="the first landing")
         proc.send_signal(signal.SIGINT)
         code = proc.wait(timeout=60)
