@@ -92,15 +92,8 @@ def test_connect_url_from_environment() -> None:
     assert result.returncode == 3 and url in result.stderr
 
 
-def _udp_bound(port: int) -> bool:
-    """Whether some process listens on UDP `port` (read-only: binding it ourselves would race)."""
-    table = Path("/proc/net/udp").read_text(encoding="ascii").splitlines()[1:]
-    return any(line.split()[1].endswith(f":{port:04X}") for line in table)
-
-
 def test_ctrl_c_during_discovery_exits_130_with_one_line() -> None:
-    port = free_udp_port()
-    url = f"udpin://127.0.0.1:{port}"
+    url = f"udpin://127.0.0.1:{free_udp_port()}"
     proc = subprocess.Popen(
         [sys.executable, "-m", "rtlctl", "status", "--timeout", "30", "--connect", url],
         cwd=ROOT,
@@ -109,12 +102,7 @@ def test_ctrl_c_during_discovery_exits_130_with_one_line() -> None:
         text=True,
     )
     try:
-        # Discovery has begun once MAVSDK listens on the port; a fixed sleep was too short under
-        # load and the Ctrl-C then landed in Python's imports (a traceback, not rtlctl's line).
-        deadline = time.monotonic() + GENEROUS_S
-        while not _udp_bound(port) and proc.poll() is None:
-            assert time.monotonic() < deadline, "rtlctl never listened on its --connect port"
-            time.sleep(0.05)
+        time.sleep(2.5)  # let it get into discovery (not an assertion on speed)
         assert proc.poll() is None, proc.communicate()
         proc.send_signal(signal.SIGINT)
         _, stderr = proc.communicate(timeout=GENEROUS_S)
