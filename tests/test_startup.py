@@ -36,3 +36,27 @@ def test_light_submodules_of_the_adapter_do_not_load_mavsdk() -> None:
 def test_the_adapter_still_loads_its_names_on_use() -> None:
     loaded = set(_loaded_after("from rtlctl.vehicle import connect, VehicleInfo"))
     assert "mavsdk" in loaded and "rtlctl.vehicle.connection" in loaded
+
+
+def test_ctrl_c_while_the_cli_is_still_loading_is_one_line_exit_130() -> None:
+    """A Ctrl-C that lands in the imports (a slow machine takes seconds) is the usual one line.
+
+    The interrupt is raised by an import hook at the moment `rtlctl.cli` loads, so the test
+    hits that window every time instead of racing a signal against the interpreter.
+    """
+    probe = (
+        "import builtins, sys\n"
+        "real = builtins.__import__\n"
+        "def hook(name, *a, **k):\n"
+        "    if name == 'rtlctl.cli':\n"
+        "        raise KeyboardInterrupt\n"
+        "    return real(name, *a, **k)\n"
+        "builtins.__import__ = hook\n"
+        "sys.argv = ['rtlctl', '--help']\n"
+        "from rtlctl.__main__ import run\n"
+        "run()\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", probe], cwd=REPO, capture_output=True,
+                          text=True, timeout=60)
+    assert proc.returncode == 130, proc.stderr
+    assert proc.stderr.strip().splitlines() == ["rtlctl: interrupted (Ctrl-C)."]
