@@ -211,7 +211,7 @@ def test_urls_are_accepted_or_refused_in_one_line(url: str, via_env: bool) -> No
         COUNTS["urls_accepted"] += 1
         assert re.fullmatch(r"[a-z_]+://\S+", url.strip()), url
         return
-    if via_env:
+    if via_env and url:  # an empty variable is an unset one (click): the default URL applies
         run = run_inproc(["status"], env={"RTLCTL_CONNECT": url})
     else:
         run = run_inproc(["status", "--connect", url])

@@ -20,7 +20,7 @@ _NET_RE = re.compile(r"^(udpin|udpout|tcpin|tcpout)://(?P<host>[^:/]*)(?::(?P<po
 _IPV6_RE = re.compile(r"^(udpin|udpout|tcpin|tcpout)://\[[^\]]*\](?::(?P<port>[^:/]*))?$")
 _IPV4_RE = re.compile(r"^[0-9]{1,3}(\.[0-9]{1,3}){3}$", re.ASCII)
 _SERIAL_RE = re.compile(
-    r"^(serial|serial_flowcontrol)://(?P<path>/[^:]+|COM[0-9]+)(?::(?P<baud>[^:]*))?$"
+    r"^(serial|serial_flowcontrol)://(?P<path>/[^:\s]+|COM[0-9]+)(?::(?P<baud>[^:]*))?$"
 )
 
 
