@@ -53,7 +53,11 @@ def test_watch_all_follows_a_fleet_return_to_touchdown(sim_factory: SimFactory) 
     assert sorted(v["sysid"] for v in summary["vehicles"]) == [1, 2, 3]
     assert all(v["exit_code"] == 0 for v in summary["vehicles"]), summary
     assert {r["sysid"] for r in records[:-1]} == {1, 2, 3}
-    final = states(sim)
+    # watch ends on touchdown; the sim's land detector disarms a few (sim) seconds later
+    final = wait_until(
+        lambda: (f := states(sim)) and all(not s["armed"] and s["landed"] for s in f.values())
+        and f, 30.0, what="all three disarmed on the ground",
+    )
     assert all(not s["armed"] and s["landed"] for s in final.values()), final
     # watch sent nothing: no mode change, Land or parameter write after the trigger's own
     assert not [ln for ln in sim.log_lines()[mark:]
