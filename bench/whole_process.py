@@ -6,13 +6,17 @@ against `rtlctl sim` at speedup 1 (PX4's 1 Hz HEARTBEAT), alternating runs, medi
 
 set-params alternates between two profiles so every run really writes all seven values; the
 script sends the same seven PARAM_SETs each run (PX4 echoes a set even when nothing changes).
-The first heartbeat costs up to 1 s for every client alike, which is why the ratio is the
-figure to compare (target ≤ 1.2).
+A client that waits for the 1 Hz HEARTBEAT pays a uniformly random 0–1 s for it; each run
+therefore starts after a random pause (seeded), so that no client is lucky or unlucky with the
+heartbeat's phase run after run (runs of fixed length otherwise lock onto one phase). rtlctl
+asks for the HEARTBEAT instead of waiting for it. The ratio of the medians is the figure to
+compare (target ≤ 1.2).
 """
 
 from __future__ import annotations
 
 import argparse
+import random
 import socket
 import statistics
 import subprocess
@@ -81,8 +85,10 @@ def _run(argv: list[str]) -> float:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--runs", type=int, default=10)
+    ap.add_argument("--runs", type=int, default=20)
+    ap.add_argument("--seed", type=int, default=1)
     args = ap.parse_args()
+    rng = random.Random(args.seed)
     port = _free_port()
     sim = subprocess.Popen([sys.executable, "-m", "rtlctl", "sim", "--gcs-port", str(port)],
                            cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
@@ -100,13 +106,17 @@ def main() -> int:
                                                "rtlctl status": []}
             for i in range(args.runs + 1):  # the first round warms caches and is dropped
                 values = VALUES_A if i % 2 else VALUES_B
-                times = {
-                    "minimal pymavlink": _run([str(script), str(port),
-                                               *(f"{k}={v:g}" for k, v in values.items())]),
-                    "rtlctl set-params": _run(["-m", "rtlctl", "set-params",
-                                               str(profiles[i % 2]), "--yes", "-c", url]),
-                    "rtlctl status": _run(["-m", "rtlctl", "status", "--json", "-c", url]),
+                argvs = {
+                    "minimal pymavlink": [str(script), str(port),
+                                          *(f"{k}={v:g}" for k, v in values.items())],
+                    "rtlctl set-params": ["-m", "rtlctl", "set-params", str(profiles[i % 2]),
+                                          "--yes", "-c", url],
+                    "rtlctl status": ["-m", "rtlctl", "status", "--json", "-c", url],
                 }
+                times = {}
+                for name, argv in argvs.items():
+                    time.sleep(rng.random())  # a random heartbeat phase for every client
+                    times[name] = _run(argv)
                 if i:
                     for name, t in times.items():
                         samples[name].append(t)
@@ -114,9 +124,11 @@ def main() -> int:
         sim.terminate()
         sim.wait(timeout=10)
     base = statistics.median(samples["minimal pymavlink"])
+    base_mean = statistics.fmean(samples["minimal pymavlink"])
     for name, values_s in samples.items():
-        med = statistics.median(values_s)
-        print(f"{name:20s} median {med:5.2f} s  (min {min(values_s):.2f})  ratio {med / base:4.2f}")
+        med, mean = statistics.median(values_s), statistics.fmean(values_s)
+        print(f"{name:20s} median {med:5.2f} s  mean {mean:5.2f} s  (min {min(values_s):.2f})  "
+              f"ratio {med / base:4.2f} (of means {mean / base_mean:4.2f})")
     return 0
 
 

@@ -36,7 +36,13 @@ from rtlctl.monitor import distance_to
 from rtlctl.paramcodec import ParamType
 from rtlctl.params.catalogue import spec_for
 from rtlctl.params.validate import values_match
-from rtlctl.returning import ReturnRequest, plan_report, read_destinations, read_values
+from rtlctl.returning import (
+    TELEMETRY_WAIT_S,
+    ReturnRequest,
+    plan_report,
+    read_destinations,
+    read_values,
+)
 from rtlctl.selection import Selection
 from rtlctl.separation import Returner, Schedule, stack
 from rtlctl.watch import interrupt_event
@@ -85,6 +91,7 @@ async def return_fleet(
 async def returner_of(vehicle: Any, req: ReturnRequest) -> tuple[Returner, dict[str, float]]:
     """What the schedule needs from one vehicle (read-only), and every parameter it has."""
     info = await vehicle.info()
+    await vehicle.wait_for_telemetry(min(req.timeout_s, TELEMETRY_WAIT_S))  # no-op when here
     snap = vehicle.snapshot()
     facts = facts_from_info(info, snap)
     stored, _rtl_type = await read_destinations(vehicle, facts, snap, req)

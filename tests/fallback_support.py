@@ -129,7 +129,8 @@ async def ready(vehicle: Vehicle, timeout_s: float = 10.0) -> None:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         s = vehicle.snapshot()
-        if s.position is not None and s.home is not None and s.in_air and s.armed:
+        if (s.position is not None and s.home is not None and s.in_air and s.armed
+                and s.gps_fix_type >= 3):
             return
         await asyncio.sleep(0.05)
     raise AssertionError(f"vehicle never ready: {vehicle.snapshot()}")

@@ -23,8 +23,9 @@ PROFILE = REPO / "examples" / "profiles" / "default.yaml"
 CHECKLIST = Path(__file__).resolve().parent / "data" / "fleet-preflight.yaml"
 DEFAULT = {"RTL_RETURN_ALT": 40.0, "RTL_DESCEND_ALT": 15.0, "RTL_LAND_DELAY": 2.0}
 BOOT = {"RTL_RETURN_ALT": 30.0, "RTL_DESCEND_ALT": 10.0, "RTL_LAND_DELAY": 0.0}
-# What MAVSDK itself asks every autopilot it discovers (AUTOPILOT_VERSION, HOME_POSITION, the
-# EXTENDED_SYS_STATE rate): read-only requests that rtlctl does not send and cannot suppress.
+# Read-only requests made while connecting: MAVSDK's own (AUTOPILOT_VERSION, HOME_POSITION, the
+# EXTENDED_SYS_STATE rate) and rtlctl's (HEARTBEAT and a PX4's clock messages, asked for
+# instead of waited for).
 MAVSDK_DISCOVERY = {"MAV_CMD_REQUEST_MESSAGE", "MAV_CMD_SET_MESSAGE_INTERVAL"}
 
 SimFactory = Callable[..., SimProcess]

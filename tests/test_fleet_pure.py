@@ -71,7 +71,10 @@ def test_one_source_is_never_a_duplicate_even_across_one_reboot(
 ) -> None:
     ordered = sorted(times)
     watch = SourceWatch(1)
-    _feed(watch, ordered + [0] + [t + 1 for t in sorted(times)[:5]])  # one reboot: clock resets
+    # One reboot: the clock resets and climbs again, but never back past the clock it left
+    # within one listen window (that would take as long as the old clock had run, plus a boot).
+    after = [t + 1 for t in ordered[:5] if not ordered or t + 1 < ordered[-1]]
+    _feed(watch, [*ordered, 0, *after])
     for k in range(5):
         watch.heartbeat(k * 1.0 + reboot_at * 1e-6)
     assert watch.cause() is None
@@ -232,3 +235,60 @@ def test_identical_changes_share_one_table() -> None:
 
 def test_every_exit_code_is_ranked() -> None:
     assert set(SEVERITY) == set(ExitCode)
+
+
+@given(st.integers(1000, 10**7), st.integers(1, 10**6), st.booleans())
+def test_two_interleaved_clocks_are_a_verdict_within_three_messages(
+    start_ms: int, offset_ms: int, b_first: bool
+) -> None:
+    """A B A (or B A B): the clock steps back and then climbs past where it stepped from."""
+    low, high = start_ms, start_ms + offset_ms
+    # whichever source is heard first, the merged stream steps back once and climbs past
+    order = [high, low, high + 100] if b_first else [low - 1, high, low, high + 100]
+    watch = SourceWatch(1)
+    _feed(watch, order)
+    assert watch.cause() is not None
+
+
+@given(st.lists(st.integers(0, 10**7), min_size=3, max_size=30, unique=True), st.booleans())
+def test_a_loop_doubling_every_message_is_a_verdict_within_five_messages(
+    times: list[int], first_copy_missed: bool
+) -> None:
+    a, b, c = sorted(times)[:3]
+    watch = SourceWatch(1)
+    _feed(watch, [a, b, b, c, c] if first_copy_missed else [a, a, b, b])
+    assert watch.cause() is not None and watch.judged()
+
+
+@given(st.lists(st.integers(0, 10**7), min_size=5, max_size=60, unique=True))
+def test_one_clean_clock_is_judged_after_five_on_a_stream_and_eight_in_all(
+    times: list[int],
+) -> None:
+    ordered = sorted(times)
+    watch = SourceWatch(1)
+    _feed(watch, ordered[:4])
+    for t in ordered[:4]:
+        watch.clock_sample("GLOBAL_POSITION_INT", t)
+    assert not watch.judged()  # eight in all, but no stream has five
+    watch.clock_sample("ATTITUDE", ordered[4])
+    assert watch.judged() and watch.cause() is None
+
+
+def test_a_step_back_keeps_the_clock_unjudged_until_explained() -> None:
+    watch = SourceWatch(1)
+    _feed(watch, [5000, 5100, 5200, 5300, 5400, 40, 140])  # a reboot, or a second source
+    for t in range(8):
+        watch.clock_sample("GLOBAL_POSITION_INT", 5000 + t)
+    assert not watch.judged() and watch.cause() is None
+    watch.clock_sample("ATTITUDE", 5500)  # back above where it stepped from: two clocks
+    assert watch.cause() is not None and watch.judged()
+
+
+def test_one_repeat_is_not_a_verdict() -> None:
+    """ArduPilot stamps the millisecond a message leaves: a requested and a streamed ATTITUDE
+    may share one."""
+    watch = SourceWatch(1)
+    _feed(watch, [1000, 1000, 1100, 1200, 1300, 1400])
+    for t in range(4):
+        watch.clock_sample("GLOBAL_POSITION_INT", 1000 + t)
+    assert watch.cause() is None and watch.judged()

@@ -24,8 +24,26 @@ def _loaded_after(code: str) -> list[str]:
 
 
 def test_registering_every_command_loads_no_workflow_library() -> None:
-    loaded = set(_loaded_after("import rtlctl.cli"))
+    loaded = set(_loaded_after("from rtlctl.cli import app"))
     assert sorted(m for m in HEAVY if m in loaded) == []
+
+
+def test_a_command_line_loads_only_its_own_command_module() -> None:
+    loaded = set(_loaded_after("from rtlctl.cli import load_commands\n"
+                               "load_commands('set-params')"))
+    modules = {m for m in loaded if m.startswith("rtlctl.cli.")}
+    assert "rtlctl.cli.params" in modules
+    assert not modules & {"rtlctl.cli.status", "rtlctl.cli.demo", "rtlctl.cli.plan",
+                          "rtlctl.cli.check", "rtlctl.cli.ret", "rtlctl.cli.sim"}, modules
+
+
+def test_the_command_map_names_the_module_that_registers_each_command() -> None:
+    from rtlctl.cli import COMMAND_MODULES, _registered_name, app
+
+    registered = {_registered_name(c): c.callback.__module__ for c in app.registered_commands}
+    registered |= {str(g.name): g.typer_instance.registered_commands[0].callback.__module__
+                   for g in app.registered_groups}
+    assert {name: f"rtlctl.cli.{mod}" for name, mod in COMMAND_MODULES.items()} == registered
 
 
 def test_light_submodules_of_the_adapter_do_not_load_mavsdk() -> None:

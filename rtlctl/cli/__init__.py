@@ -1,4 +1,5 @@
-"""The typer app. Each command lives in its own module and only parses, calls and renders."""
+"""The rtlctl CLI: each command lives in its own module and only parses, calls and renders;
+a command line loads only the module of the command it runs (COMMAND_MODULES)."""
 
 from __future__ import annotations
 
@@ -7,52 +8,43 @@ from typing import Any
 
 import typer
 
-app = typer.Typer(
-    name="rtlctl",
-    help=(
-        "Upload and verify PX4 Return-mode (RTL) parameters, trigger Return and watch it live, "
-        "and fly the return offboard when the autopilot cannot.\n\n"
-        "Exit codes: 0 ok, 1 differences/check failed, 2 bad input, 3 no vehicle, "
-        "4 refused, 5 pilot took over, 6 mode change/failsafe, 7 link lost, 8 timeout, "
-        "130 interrupted."
-    ),
-    no_args_is_help=True,
-    add_completion=False,
-    pretty_exceptions_enable=False,
-    rich_markup_mode=None,
-)
+from rtlctl.cli.root import app as _app
+
+# Which module registers each command: `rtlctl set-params` imports rtlctl.cli.params and no
+# other command's module (their imports are a third of the start-up before connecting).
+# tests/test_startup.py checks this map against what the modules register.
+COMMAND_MODULES: dict[str, str] = {
+    "check": "check",
+    "demo": "demo",
+    "set-params": "params",
+    "get-params": "params",
+    "diff": "params",
+    "plan": "plan",
+    "plot": "plot",
+    "rally": "rally",
+    "return": "ret",
+    "watch": "ret",
+    "sim": "sim",
+    "status": "status",
+}
 
 
+def load_commands(name: str | None = None) -> typer.Typer:
+    """Register the command `name` (every command when it is None or unknown) on the app."""
+    import importlib
 
-def _version(value: bool) -> None:
-    if value:
-        from rtlctl import __version__
-
-        typer.echo(f"rtlctl {__version__}")
-        raise typer.Exit()
-
-
-@app.callback()
-def _root(
-    version: bool = typer.Option(
-        False, "--version", callback=_version, is_eager=True, help="Print the version and exit."
-    ),
-) -> None:
-    """Keeps `rtlctl` a command group whatever commands are registered."""
+    module = COMMAND_MODULES.get(name or "")
+    for mod in [module] if module else sorted(set(COMMAND_MODULES.values())):
+        importlib.import_module(f"rtlctl.cli.{mod}")
+    return _app
 
 
-# Importing a command module registers its commands on `app`.
-from rtlctl.cli import (  # noqa: E402, F401
-    check,
-    demo,
-    params,
-    plan,
-    plot,
-    rally,
-    ret,
-    sim,
-    status,
-)
+def __getattr__(name: str) -> Any:
+    """`from rtlctl.cli import app` gives the app with every command registered."""
+    if name == "app":
+        return load_commands()
+    raise AttributeError(name)
+
 
 # Click's usage-error class, wherever this typer takes click from (vendored in newer releases).
 _UsageError: type[Exception] = next(
@@ -80,10 +72,11 @@ def _click_command(name: str | None = None) -> Any:
     only that one: typer turns every parameter of every command into a pydantic adapter,
     about 0.3 s for all of them, which `rtlctl status` would otherwise pay before it connects.
     """
+    app = load_commands(name)
     commands = [c for c in app.registered_commands if _registered_name(c) == name]
     groups = [g for g in app.registered_groups if name is not None and g.name == name]
     if not (commands or groups):
-        return typer.main.get_command(app)  # --help, --version, or an unknown name
+        return typer.main.get_command(load_commands())  # --help, --version, an unknown name
     only = typer.Typer(
         name=app.info.name,
         help=app.info.help,

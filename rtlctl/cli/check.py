@@ -8,7 +8,6 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from rtlctl.cli import app
 from rtlctl.cli.options import (
     DEFAULT_CONNECT,
     AllOpt,
@@ -18,6 +17,7 @@ from rtlctl.cli.options import (
     TimeoutOpt,
     YesOpt,
 )
+from rtlctl.cli.root import app
 from rtlctl.cli.runner import echo_lines, run_command
 from rtlctl.selection import Selection, is_fleet
 

@@ -7,8 +7,8 @@ from typing import Annotated
 
 import typer
 
-from rtlctl.cli import app
 from rtlctl.cli.options import JsonOpt
+from rtlctl.cli.root import app
 from rtlctl.cli.runner import run_command
 from rtlctl.demo import DEFAULT_PROFILE, DEFAULT_SPEEDUP, DemoRequest, run_demo
 

@@ -10,7 +10,6 @@ from typing import TYPE_CHECKING, Annotated, Any
 import typer
 
 from rtlctl.autopilots import describe
-from rtlctl.cli import app
 from rtlctl.cli.options import (
     DEFAULT_CONNECT,
     AllOpt,
@@ -20,6 +19,7 @@ from rtlctl.cli.options import (
     TimeoutOpt,
     YesOpt,
 )
+from rtlctl.cli.root import app
 from rtlctl.cli.runner import run_command
 from rtlctl.errors import ExitCode, RtlctlError, UsageError
 from rtlctl.selection import Selection, is_fleet

@@ -10,7 +10,6 @@ from typing import Annotated
 
 import typer
 
-from rtlctl.cli import app
 from rtlctl.cli.options import (
     DEFAULT_CONNECT,
     AllOpt,
@@ -19,6 +18,7 @@ from rtlctl.cli.options import (
     SysidOpt,
     TimeoutOpt,
 )
+from rtlctl.cli.root import app
 from rtlctl.cli.runner import echo_lines, run_command
 from rtlctl.destination import GeoPoint
 from rtlctl.errors import ExitCode, UsageError

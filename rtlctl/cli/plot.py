@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from rtlctl.cli import app
+from rtlctl.cli.root import app
 from rtlctl.cli.runner import run_command
 from rtlctl.errors import UsageError
 from rtlctl.outpaths import ensure_writable

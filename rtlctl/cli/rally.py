@@ -9,8 +9,8 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from rtlctl.cli import app
 from rtlctl.cli.options import DEFAULT_CONNECT, ConnectOpt, JsonOpt, TimeoutOpt, YesOpt
+from rtlctl.cli.root import app
 from rtlctl.cli.runner import run_command
 from rtlctl.errors import RtlctlError, UsageError
 from rtlctl.returnlogic import haversine_m

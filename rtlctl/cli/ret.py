@@ -9,8 +9,8 @@ from typing import Annotated
 
 import typer
 
-from rtlctl.cli import app
 from rtlctl.cli.options import DEFAULT_CONNECT, AllOpt, ConnectOpt, JsonOpt, SysidOpt, YesOpt
+from rtlctl.cli.root import app
 from rtlctl.cli.runner import run_command
 from rtlctl.errors import RtlctlError, UsageError
 from rtlctl.inputs import MAX_DURATION_S, number_option

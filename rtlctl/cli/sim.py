@@ -10,7 +10,7 @@ from typing import Annotated, Any
 
 import typer
 
-from rtlctl.cli import app
+from rtlctl.cli.root import app
 from rtlctl.errors import ExitCode
 
 

@@ -13,8 +13,8 @@ from typing import TYPE_CHECKING, Any
 import typer
 
 from rtlctl.autopilots import autopilot_for, describe
-from rtlctl.cli import app
 from rtlctl.cli.options import DEFAULT_CONNECT, AllOpt, ConnectOpt, JsonOpt, SysidOpt, TimeoutOpt
+from rtlctl.cli.root import app
 from rtlctl.cli.runner import run_command
 from rtlctl.returnlogic import RETURN_PARAM_NAMES, haversine_m
 from rtlctl.selection import Selection, is_fleet

@@ -34,6 +34,7 @@ from rtlctl.sim.telemetry import StreamSchedule
 
 M = mavlink
 WALL_TICK_S = 0.02  # physics runs at least this often in wall time
+LOOP_REPEAT_S = 0.05  # one ask heard through both routes of a loop arrives within this
 _print_lock = threading.Lock()
 
 
@@ -55,6 +56,7 @@ class Simulator:
         self.crashed: str | None = None  # why the emulated autopilot died (it stops answering)
         self._heartbeat_mode_changes = 0
         self.links: list[GcsLink] = []
+        self._asked_at: dict[tuple[Any, int], float] = {}  # (destination, msg id) → wall time
         self.schedules: list[StreamSchedule] = []
         self._pending_texts: list[Any] = []
         self._current: int | None = None  # index of the link whose message is being handled
@@ -281,6 +283,24 @@ class Simulator:
         idx = self._current
         if idx is None or not self.builder.known(msg_id):
             return False
+        # Two links to one port are a routing loop: the ask comes in through both routes, and a
+        # real autopilot answers it once (PX4 sends only fresh data), the loop copying the
+        # answer. Answering each copy afresh would hide the loop behind two rising clocks.
+        dest = self.links[idx].dest
+        twins = [i for i, link in enumerate(self.links) if link.dest == dest]
+        if len(twins) > 1:
+            now = time.monotonic()
+            last = self._asked_at.get((dest, msg_id))
+            self._asked_at[(dest, msg_id)] = now
+            if last is not None and now - last < LOOP_REPEAT_S:
+                return True
+            self.builder.new_tick()
+            msg = self.builder.build(msg_id)
+            if msg is None:
+                return False
+            for i in twins:
+                self._reply(i, msg)
+            return True
         self.builder.new_tick()
         msg = self.builder.build(msg_id)
         if msg is None:

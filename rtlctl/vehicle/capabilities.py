@@ -24,8 +24,8 @@ from mavsdk.plugins.mavlink_direct import MavlinkDirect, MavlinkDirectError, Mav
 
 from rtlctl.vehicle._threads import call_blocking
 from rtlctl.vehicle.connection import Vehicle
+from rtlctl.vehicle.requests import AUTOPILOT_COMPONENT, MAV_CMD_REQUEST_MESSAGE, command_long
 
-MAV_CMD_REQUEST_MESSAGE = 512
 MSG_ID_AVAILABLE_MODES = 435
 MAV_RESULT_ACCEPTED = 0
 # MAV_STANDARD_MODE 5: SAFE_RECOVERY since MAVLink's Dec 2024 renumbering (PX4 1.16), and
@@ -35,7 +35,6 @@ PROPERTY_NOT_USER_SELECTABLE = 2
 PX4_RTL_CUSTOM_MODE = (4 << 16) | (5 << 24)  # AUTO.RTL
 PX4_OFFBOARD_MAIN_MODE = 6
 _MAVSDK_AUTOPILOT_PX4 = 1
-_AUTOPILOT_COMPONENT = 1
 
 
 @dataclass(frozen=True)
@@ -100,7 +99,7 @@ class _Collector:
         self.changed = asyncio.Event()
 
     def on_message(self, message: MavlinkMessage, _user: Any) -> None:  # MAVSDK thread
-        if message.system_id != self.sysid or message.component_id != _AUTOPILOT_COMPONENT:
+        if message.system_id != self.sysid or message.component_id != AUTOPILOT_COMPONENT:
             return
         mode = parse_available_mode(message.fields_json)
         if mode is not None:
@@ -120,13 +119,7 @@ class _Collector:
 
 async def _request(direct: MavlinkDirect, sysid: int, mode_index: int) -> int | None:
     """REQUEST_MESSAGE(AVAILABLE_MODES, mode_index) → the ack's MAV_RESULT, None if no ack."""
-    fields = {
-        "target_system": sysid, "target_component": _AUTOPILOT_COMPONENT,
-        "command": MAV_CMD_REQUEST_MESSAGE, "confirmation": 0,
-        "param1": float(MSG_ID_AVAILABLE_MODES), "param2": float(mode_index),
-        "param3": 0.0, "param4": 0.0, "param5": 0.0, "param6": 0.0, "param7": 0.0,
-    }
-    message = MavlinkMessage("COMMAND_LONG", 0, 0, sysid, _AUTOPILOT_COMPONENT, json.dumps(fields))
+    message = command_long(sysid, MAV_CMD_REQUEST_MESSAGE, MSG_ID_AVAILABLE_MODES, mode_index)
     try:
         ack = await call_blocking(direct.send_command, message)
         return int(json.loads(ack.fields_json)["result"])

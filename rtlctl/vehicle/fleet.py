@@ -2,10 +2,29 @@
 
 One MAVSDK instance hears every system on the connection (`subscribe_on_new_system`,
 `get_systems`); each `Vehicle` wraps one `System` with its own plugins, so a fleet costs what its
-vehicles cost — no thread or polling loop per vehicle. Opening a link listens for a settle window
-(one HEARTBEAT period, since every vehicle sends one per second) so that the choice between
-"one vehicle", "several: say which" and "these" is made on everyone who answered, and so that
-two sources claiming one system id are caught (rtlctl.duplicates) before anything is sent.
+vehicles cost — no thread or polling loop per vehicle.
+
+Opening a link listens until the choice between "one vehicle", "several: say which" and "these"
+can be made on everyone who answered, and until two sources claiming one system id would have
+been caught (rtlctl.duplicates) — before anything but read-only requests is sent. How long that
+takes is decided by what was heard, not by a fixed wait:
+
+- MAVSDK lists a system on its first message from component 1; PX4 streams dozens of messages,
+  ATTITUDE and GLOBAL_POSITION_INT several times a second, so every streaming vehicle on the
+  link is heard within a fraction of a second, long before its next 1 Hz HEARTBEAT. The
+  HEARTBEAT (which autopilot, which vehicle type) is asked for at once with
+  MAV_CMD_REQUEST_MESSAGE instead of waited for.
+- A system is judged when its boot clock has been heard often enough (`SourceWatch.judged`) and
+  its HEARTBEAT has come; a PX4 is asked for its clock messages a few times (PROBED_MESSAGES)
+  rather than waited for; the listen ends when every system that could be chosen is judged and
+  at least QUIET_S has passed since the link opened, so that a second vehicle streaming like the
+  first has been heard too.
+- Thin evidence falls back to the full heartbeat period: a system that streams no boot clock, or
+  whose HEARTBEAT never answers the request, is judged after MIN_LISTEN_S of its own and SETTLE_S
+  from the link opening, as is every `--all` (the whole fleet is the point there).
+
+The blind spot of the short listen: a second vehicle that sends nothing but its 1 Hz HEARTBEAT
+can be missed by a command without --sysid/--all; with --all it cannot.
 """
 
 from __future__ import annotations
@@ -32,12 +51,23 @@ from rtlctl.vehicle.connection import (
     _no_vehicle,
     _silence_and_configure,
 )
+from rtlctl.vehicle.requests import request_message
 from rtlctl.vehicle.sockbuf import enlarge_receive_buffer
 from rtlctl.vehicle.urls import validate_connection_url
 
 SETTLE_S = 1.1  # from opening the link: every vehicle present has sent a HEARTBEAT by then
-MIN_LISTEN_S = 0.6  # per system, for the duplicate check (about 6 boot-clock samples at 10 Hz)
-_POLL_S = 0.05
+MIN_LISTEN_S = 0.6  # per system, when its boot clock is too sparse to judge by samples
+QUIET_S = 0.25  # from opening the link: any other streaming vehicle has been heard by then
+_POLL_S = 0.02
+MSG_ID_HEARTBEAT = 0
+# Asked of a PX4 a few times, PROBE_GAP_S apart, instead of waiting for CLOCK_STREAMS at their
+# rates: PX4 answers from the same uORB subscription that feeds the stream (so one PX4's clock
+# never repeats), and a second source answers every ask too. Not asked of ArduPilot, which
+# stamps the millisecond a message leaves (an asked and a streamed one can share it).
+PROBED_MESSAGES = (30, 33)  # ATTITUDE, GLOBAL_POSITION_INT
+PROBE_ROUNDS = 8
+PROBE_GAP_S = 0.015
+MAV_AUTOPILOT_PX4 = 12
 
 
 class DuplicateSourceError(NoVehicleError):
@@ -47,11 +77,21 @@ class DuplicateSourceError(NoVehicleError):
 class Fleet:
     """The vehicles chosen on one link, in system-id order (or the order of --sysid)."""
 
-    def __init__(self, url: str, mavsdk: Mavsdk, vehicles: list[Vehicle], heard: tuple[int, ...]):
+    def __init__(
+        self,
+        url: str,
+        mavsdk: Mavsdk,
+        vehicles: list[Vehicle],
+        heard: tuple[int, ...],
+        listened_s: float = 0.0,
+        on_evidence: bool = False,
+    ):
         self.url = url
         self.mavsdk = mavsdk
         self.vehicles = vehicles
         self.heard = heard  # every autopilot system id that answered, ascending
+        self.listened_s = listened_s  # from opening the link to the choice
+        self.on_evidence = on_evidence  # the listen ended on what was heard, not its full length
 
     def __iter__(self) -> Iterator[Vehicle]:
         return iter(self.vehicles)
@@ -75,6 +115,7 @@ class _Discovery:
         self.found_at: dict[int, float] = {}
         self.watches: dict[int, SourceWatch] = {}
         self._clock_handles: list[tuple[Any, Any]] = []
+        self._probes: dict[int, tuple[int, float]] = {}  # sysid → (rounds asked, last ask)
         self.changed = asyncio.Event()
         loop = asyncio.get_running_loop()
 
@@ -106,6 +147,32 @@ class _Discovery:
             for stream in CLOCK_STREAMS:
                 handle = direct.subscribe_message(stream, _clock_cb(watch, stream, sysid))
                 self._clock_handles.append((direct, handle))
+            if vehicle._telemetry.heartbeat is None:
+                request_message(direct, sysid, MSG_ID_HEARTBEAT)  # not wait 1 s
+        now = time.monotonic()
+        for sysid, vehicle in self.vehicles.items():
+            telemetry = vehicle._telemetry
+            if not telemetry.rates_decided and telemetry.heartbeat is not None:
+                telemetry.request_streams()  # ArduPilot streams nothing until asked
+            self._probe(sysid, vehicle, now)
+
+    def _probe(self, sysid: int, vehicle: Vehicle, now: float) -> None:
+        hb = vehicle._telemetry.heartbeat
+        if hb is None or hb.autopilot != MAV_AUTOPILOT_PX4 or self.watches[sysid].judged():
+            return
+        rounds, last_s = self._probes.get(sysid, (0, 0.0))
+        if rounds >= PROBE_ROUNDS or now - last_s < PROBE_GAP_S:
+            return
+        for msg_id in PROBED_MESSAGES:
+            request_message(vehicle._telemetry.direct, sysid, msg_id)
+        self._probes[sysid] = (rounds + 1, now)
+
+    def judged(self, sysid: int, now: float, opened_s: float) -> bool:
+        """Heard long enough that `duplicate_cause` means something, and its type is known."""
+        listened_s = now - self.found_at[sysid]
+        if self.vehicles[sysid]._telemetry.heartbeat is not None and self.watches[sysid].judged():
+            return True
+        return listened_s >= MIN_LISTEN_S and now - opened_s >= SETTLE_S
 
     def stop_watching(self) -> None:
         """Release the settle-window subscriptions (the vehicles' own stay)."""
@@ -138,20 +205,24 @@ def _clock_cb(watch: SourceWatch, stream: str, sysid: int) -> Callable[[Any, Any
 
 async def _settle(
     discovery: _Discovery, selection: Selection, opened_s: float, timeout_s: float
-) -> None:
-    """Listen until everyone present has answered and been heard long enough to judge; for
-    --sysid also until those ids answered (bounded by --timeout)."""
+) -> bool:
+    """Listen until every system that could be chosen is judged (see the module docstring); for
+    --sysid also until those ids answered, for --all a whole heartbeat period (bounded by
+    --timeout)."""
     deadline_s = opened_s + max(timeout_s, SETTLE_S)
     while True:
         await discovery.refresh()
         now = time.monotonic()
         heard = set(discovery.vehicles)
-        listened = all(now - t >= MIN_LISTEN_S for t in discovery.found_at.values())
         wanted = set(selection.sysids) <= heard
-        if heard and listened and wanted and now - opened_s >= SETTLE_S:
-            return
+        candidates = (set(selection.sysids) & heard) if selection.sysids else heard
+        judged = all(discovery.judged(s, now, opened_s) for s in candidates)
+        waited_s = now - opened_s
+        long_enough = waited_s >= (SETTLE_S if selection.all else QUIET_S)
+        if heard and wanted and judged and long_enough:
+            return waited_s < SETTLE_S
         if now >= deadline_s:
-            return
+            return False
         discovery.changed.clear()
         with contextlib.suppress(asyncio.TimeoutError):
             await asyncio.wait_for(discovery.changed.wait(), _POLL_S)
@@ -165,8 +236,9 @@ async def connect_fleet(
 
     Raises UsageError (exit 2) for a malformed URL or several vehicles without --sysid/--all,
     NoVehicleError (exit 3) when nobody (or a wanted --sysid) answers within `timeout_s`, and
-    DuplicateSourceError (exit 3) when a chosen system id is claimed by two sources. Nothing is
-    sent to any vehicle before this returns. Always shuts MAVSDK down on the way out.
+    DuplicateSourceError (exit 3) when a chosen system id is claimed by two sources. Nothing but
+    read-only requests (REQUEST_MESSAGE, and MAVSDK's own) is sent to any vehicle before this
+    returns. Always shuts MAVSDK down on the way out.
     """
     selection = selection or Selection()
     url = validate_connection_url(url)
@@ -186,7 +258,8 @@ async def connect_fleet(
         opened_s = time.monotonic()
         enlarge_receive_buffer(url)
         discovery = _Discovery(url, mavsdk)
-        await _settle(discovery, selection, opened_s, timeout_s)
+        on_evidence = await _settle(discovery, selection, opened_s, timeout_s)
+        listened_s = time.monotonic() - opened_s
         discovery.stop_watching()
         if not discovery.vehicles:
             raise _no_vehicle(url, timeout_s)
@@ -200,7 +273,8 @@ async def connect_fleet(
             if sysid not in chosen:
                 discovery.vehicles[sysid].close()
         reserve_threads(len(chosen))
-        yield Fleet(url, mavsdk, [discovery.vehicles[s] for s in chosen], heard)
+        yield Fleet(url, mavsdk, [discovery.vehicles[s] for s in chosen], heard, listened_s,
+                    on_evidence)
     finally:
         if discovery is not None:
             discovery.stop_watching()

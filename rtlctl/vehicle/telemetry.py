@@ -21,14 +21,23 @@ import time
 from collections.abc import AsyncIterator, Callable
 from typing import Any
 
-from mavsdk.plugins.mavlink_direct import MavlinkDirect, MavlinkMessage
+from mavsdk.plugins.mavlink_direct import MavlinkDirect
 from mavsdk.plugins.telemetry import Telemetry
 
 from rtlctl.mavmodes import MAV_AUTOPILOT_ARDUPILOTMEGA, flight_mode_for, stream_rates_for
 from rtlctl.snapshot import FlightMode, GeoPoint, LandedState, Snapshot, VtolState
 from rtlctl.vehicle.decode import MAV_AUTOPILOT_PX4, mavsdk_flight_mode, px4_flight_mode
+from rtlctl.vehicle.requests import (
+    MAV_CMD_SET_MESSAGE_INTERVAL,
+    command_long,
+    request_message,
+    send,
+)
 
-MAV_CMD_SET_MESSAGE_INTERVAL = 511
+# The slow streams a snapshot needs, and the message that fills each: asked for once when
+# missing, so a command need not wait out HOME_POSITION's 0.5 Hz or GPS_RAW_INT's 2 Hz.
+_ASK_FOR = {"home": 242, "battery": 147, "gps_info": 24, "raw_gps": 24, "landed_state": 245,
+            "in_air": 245, "vtol_state": 245}
 STREAM_RETRY_S = 1.0  # ask again for streams that have not started (a lost request)
 _MAVSDK_ARDUPILOT = 2  # mavsdk Autopilot enum
 LINK_WINDOW_S = 10.0  # heartbeat-loss estimate window
@@ -147,25 +156,44 @@ class TelemetryCache:
                 self.direct.subscribe_message("HEARTBEAT", self._on_heartbeat),
             )
         )
-        # An autopilot that streams nothing until asked (ArduPilot): ask now, and again while
-        # wait_for still misses a stream.
+        # An autopilot that streams nothing until asked (ArduPilot): ask as soon as it is known
+        # to be one, and again while wait_for still misses a stream.
         self._stream_rates: dict[int, float] = {}
-        with contextlib.suppress(Exception):
-            if int(raw_system.autopilot_type()) == _MAVSDK_ARDUPILOT:
-                self._stream_rates = stream_rates_for(MAV_AUTOPILOT_ARDUPILOTMEGA)
+        self._rates_decided = False
         self.request_streams()
 
-    def request_streams(self) -> None:
+    @property
+    def rates_decided(self) -> bool:
+        """Whether the autopilot is known, so that the streams it needs were asked for."""
+        return self._rates_decided
+
+    def _decide_stream_rates(self) -> None:
+        """Which autopilot this is comes with its first HEARTBEAT, which may follow the first
+        message that made MAVSDK list the system (PX4 streams at 10 Hz or more, beats at 1 Hz)."""
+        if self._rates_decided:
+            return
+        hb = self._heartbeat
+        if hb is not None:
+            mav_autopilot = hb.autopilot
+        else:
+            try:
+                if int(self._system.autopilot_type()) != _MAVSDK_ARDUPILOT:
+                    return  # unknown yet, or not ArduPilot: decided once a heartbeat says
+            except Exception:
+                return
+            mav_autopilot = MAV_AUTOPILOT_ARDUPILOTMEGA
+        self._stream_rates = stream_rates_for(mav_autopilot)
+        self._rates_decided = True
+
+    def request_streams(self) -> bool:
         """SET_MESSAGE_INTERVAL for each stream the autopilot needs asking for; fire and forget
-        (MavlinkDirect queues the datagram): what arrives is what counts."""
+        (MavlinkDirect queues the datagram): what arrives is what counts. False while the
+        autopilot is still unknown (nothing asked yet)."""
+        self._decide_stream_rates()
         for msg_id, hz in self._stream_rates.items():
-            fields = {"target_system": self._sysid, "target_component": 1,
-                      "command": MAV_CMD_SET_MESSAGE_INTERVAL, "confirmation": 0,
-                      "param1": float(msg_id), "param2": 1e6 / hz, "param3": 0.0,
-                      "param4": 0.0, "param5": 0.0, "param6": 0.0, "param7": 0.0}
-            with contextlib.suppress(Exception):
-                self.direct.send_message(MavlinkMessage(
-                    "COMMAND_LONG", 0, 0, self._sysid, 1, json.dumps(fields)))
+            send(self.direct, command_long(self._sysid, MAV_CMD_SET_MESSAGE_INTERVAL, msg_id,
+                                           1e6 / hz))
+        return self._rates_decided
 
     # -- callbacks (MAVSDK threads) ---------------------------------------------------------
     def _store_cb(self, name: str) -> Callable[[Any, Any], None]:
@@ -334,18 +362,29 @@ class TelemetryCache:
         self._mode = (key, mode)
         return mode
 
+    def request_messages(self, names: tuple[str, ...]) -> None:
+        """REQUEST_MESSAGE, once each, for the messages behind the named streams not heard yet
+        (a read: PX4 and ArduPilot answer at once). Fire and forget; the stream comes anyway."""
+        wanted = {_ASK_FOR[n] for n in names if n in _ASK_FOR and not self.has(n)}
+        for msg_id in sorted(wanted):
+            request_message(self.direct, self._sysid, msg_id)
+
     async def wait_for(self, names: tuple[str, ...], timeout_s: float) -> bool:
         """Wait (bounded) until every named stream delivered once; True if they all did."""
         deadline = time.monotonic() + timeout_s
         next_ask = time.monotonic() + STREAM_RETRY_S
+        if not all(self.has(n) for n in names):
+            self.request_messages(names)
         while not all(self.has(n) for n in names):
             now = time.monotonic()
             if now >= deadline:
                 return False
-            if self._stream_rates and now >= next_ask:
-                self.request_streams()
+            if now >= next_ask:
+                if self._stream_rates or not self._rates_decided:
+                    self.request_streams()
+                self.request_messages(names)
                 next_ask = now + STREAM_RETRY_S
-            await asyncio.sleep(0.05)
+            await asyncio.sleep(0.02)
         return True
 
     async def status_texts(self, *, backlog: bool = False) -> AsyncIterator[str]:
