@@ -492,6 +492,11 @@ class Monitor:
             self._landed(prog, snap)
             return
         mode = snap.flight_mode
+        if cfg.attached and prog.landed and self.phase is Phase.IDLE and mode is FlightMode.RETURN:
+            # Attached after the touchdown: on the ground in Return is how PX4's return ends
+            # (it switches to Hold next), not a return waiting to start.
+            self._landed(prog, snap)
+            return
         if mode in PILOT_MODES:
             self._outcome = Outcome(
                 ExitCode.PILOT_TOOK_OVER,

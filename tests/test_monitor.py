@@ -123,6 +123,17 @@ def test_mode_flip_after_touchdown_is_still_a_landing() -> None:
     assert states[-1].phase is Phase.LANDED
 
 
+def test_watch_attached_after_the_touchdown_ends_landed_not_mode_changed() -> None:
+    """`rtlctl watch` that first hears the vehicle on the ground at home in Return (PX4 is about
+    to switch to Hold): the return has ended with a landing, exit 0 — not exit 6 on the Hold."""
+    plan = mc_plan(north=0.5, up=0.0)
+    ground = [snap(0.0, 0.5, 0, 0, landed=LandedState.ON_GROUND),
+              snap(0.2, 0.5, 0, 0, landed=LandedState.ON_GROUND, mode=FlightMode.HOLD)]
+    _, states = run(plan, ground, attached=True)
+    outcome = states[-1].outcome
+    assert outcome is not None and outcome.code is ExitCode.OK and "landed" in outcome.reason
+
+
 def test_landing_far_from_home_is_not_success() -> None:
     plan = mc_plan()
     snaps = [snap(0, 100, 0, 30), snap(1, 60, 0, 30, vel=(-5, 0, 0)),
