@@ -264,12 +264,12 @@ class Vehicle:
         self._telemetry.close()
 
 
-def _silence_and_configure() -> Configuration:
+def quiet_configuration() -> Configuration:
     logsink.install()
     return Configuration.create_with_component_type(ComponentType.GROUND_STATION)
 
 
-def _no_vehicle(url: str, timeout_s: float) -> NoVehicleError:
+def no_vehicle_error(url: str, timeout_s: float) -> NoVehicleError:
     return NoVehicleError(
         f"no vehicle heard on {url} within {timeout_s:g} s: check that it is powered and sending "
         "MAVLink to that port, or pass the right --connect URL (e.g. udpin://0.0.0.0:14550 for a "
@@ -277,7 +277,7 @@ def _no_vehicle(url: str, timeout_s: float) -> NoVehicleError:
     )
 
 
-def _cannot_open(url: str, reason: str) -> UsageError | NoVehicleError:
+def cannot_open(url: str, reason: str) -> UsageError | NoVehicleError:
     """MAVSDK could not open the link: a malformed URL is exit 2; a port another program holds,
     an address not on this machine or a missing device means no vehicle can be heard (exit 3)."""
     if reason == "CONNECTION_URL_INVALID":
@@ -328,7 +328,7 @@ async def connect(
         yield fleet.vehicles[0]
 
 
-def _forwarding_off() -> Any:
+def forwarding_off() -> Any:
     from mavsdk.asyncio import ForwardingOption
 
     return ForwardingOption.OFF

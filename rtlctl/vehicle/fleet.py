@@ -46,10 +46,10 @@ from rtlctl.selection import Selection, choose
 from rtlctl.vehicle._threads import call_blocking, install_default_executor, reserve_threads
 from rtlctl.vehicle.connection import (
     Vehicle,
-    _cannot_open,
-    _forwarding_off,
-    _no_vehicle,
-    _silence_and_configure,
+    cannot_open,
+    forwarding_off,
+    no_vehicle_error,
+    quiet_configuration,
 )
 from rtlctl.vehicle.requests import request_message
 from rtlctl.vehicle.sockbuf import enlarge_receive_buffer
@@ -244,17 +244,17 @@ async def connect_fleet(
     url = validate_connection_url(url)
     loop = asyncio.get_running_loop()
     install_default_executor(loop)
-    mavsdk = Mavsdk(_silence_and_configure())
+    mavsdk = Mavsdk(quiet_configuration())
     discovery: _Discovery | None = None
     try:
         try:
             await call_blocking(
                 mavsdk._mavsdk.add_any_connection_with_handle_and_forwarding,
                 url,
-                _forwarding_off(),
+                forwarding_off(),
             )
         except (MavsdkConnectionError, ConnectionError) as exc:
-            raise _cannot_open(url, str(exc).rsplit(":", 1)[-1].strip()) from None
+            raise cannot_open(url, str(exc).rsplit(":", 1)[-1].strip()) from None
         opened_s = time.monotonic()
         enlarge_receive_buffer(url)
         discovery = _Discovery(url, mavsdk)
@@ -262,7 +262,7 @@ async def connect_fleet(
         listened_s = time.monotonic() - opened_s
         discovery.stop_watching()
         if not discovery.vehicles:
-            raise _no_vehicle(url, timeout_s)
+            raise no_vehicle_error(url, timeout_s)
         heard = tuple(sorted(discovery.vehicles))
         chosen = choose(selection, heard, url)
         for sysid in chosen:
