@@ -169,7 +169,9 @@ async def test_accepted_actions_send_px4_the_right_command(
     for name, args, command, params in expected:
         before = len(fake.commands)
         await getattr(vehicle, name)(*args)
-        sent = list(fake.commands)[before:]
+        # REQUEST_MESSAGE / SET_MESSAGE_INTERVAL are reads (connecting asks for the HEARTBEAT
+        # and a PX4's clock messages; an answer may still be on its way): not the action's.
+        sent = [(c, p) for c, p in list(fake.commands)[before:] if c not in (511, 512)]
         assert [c for c, _ in sent] == [command], (name, sent)
         got = _given(sent[0][1])
         assert got.keys() == params.keys(), (name, got)
