@@ -271,6 +271,16 @@ def start_sim(
     return proc
 
 
+@pytest.fixture(autouse=True)
+def _sigint_as_a_shell_gives_it() -> Iterator[None]:
+    """Every test starts with SIGINT at Python's own handler, so the programs it starts get
+    SIGINT at its default, like a shell's foreground job. An ignored SIGINT is inherited across
+    exec: anything in a worker that left it ignored (a simulator run in-process used to) made
+    every later Ctrl-C test on that worker fail, two at once in one CI run."""
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+
+
 @pytest.fixture
 def sim_factory() -> Iterator[Callable[..., SimProcess]]:
     """Start `rtlctl sim` subprocesses (kwargs as `sim_args`); all are stopped at teardown."""

@@ -322,3 +322,42 @@ def test_autopilot_version_acks_and_message_interval_on_the_wire(sim: SimProcess
         assert seen["GPS_RAW_INT"] == 0
     finally:
         conn.close()
+
+
+_SIM_IN_PROCESS = """
+import os, signal, subprocess, sys, threading, time
+from rtlctl.cli import main
+
+def stop_when_running() -> None:
+    deadline = time.monotonic() + 60
+    while signal.getsignal(signal.SIGTERM) in (signal.SIG_DFL, None):
+        if time.monotonic() > deadline:
+            os._exit(9)
+        time.sleep(0.05)
+    time.sleep(0.3)
+    os.kill(os.getpid(), signal.SIGTERM)
+
+threading.Thread(target=stop_when_running, daemon=True).start()
+try:
+    main(["sim", "--gcs-port", sys.argv[1]])
+except SystemExit as exc:
+    code = exc.code
+child = subprocess.run([sys.executable, "-c",
+                        "import signal; print(signal.getsignal(signal.SIGINT))"],
+                       capture_output=True, text=True).stdout.strip()
+print(code, signal.getsignal(signal.SIGINT) is signal.default_int_handler,
+      signal.getsignal(signal.SIGTERM) is signal.SIG_DFL, child)
+"""
+
+
+def test_a_sim_run_in_process_puts_the_signal_handlers_back() -> None:
+    """Ended in-process, the sim leaves SIGINT/SIGTERM as they were: an ignored SIGINT left
+    behind would be inherited by every program the process starts afterwards."""
+    from tests.conftest import free_udp_port
+
+    proc = subprocess.run(
+        [sys.executable, "-c", _SIM_IN_PROCESS, str(free_udp_port())],
+        capture_output=True, text=True, cwd=str(REPO), timeout=90, stdin=subprocess.DEVNULL,
+    )
+    last = proc.stdout.strip().splitlines()[-1]
+    assert last == "0 True True <built-in function default_int_handler>", (last, proc.stderr)

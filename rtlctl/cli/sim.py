@@ -204,6 +204,7 @@ def sim_command(
     # Set both handlers explicitly: a shell script's background job (`rtlctl sim &`) inherits
     # SIGINT *ignored*, and Python then never raises KeyboardInterrupt, so one `kill -INT` (or
     # Ctrl-C after `fg`) left the sim running.
+    previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     sim.start()
@@ -217,4 +218,8 @@ def sim_command(
     finally:
         signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not abort the stop
         sim.stop()
+        # Put back what the process had: run in-process (tests, scripts), an ignored SIGINT
+        # left behind is inherited by every program the process starts afterwards.
+        for sig, handler in previous.items():
+            signal.signal(sig, handler if handler is not None else signal.SIG_DFL)
     raise typer.Exit(0)
