@@ -79,11 +79,14 @@ class SourceWatch:
         alongside would have shown by now. Never while a step back or repeat is unexplained
         (a reboot, then, stays unjudged and the listen falls back to its full length)."""
         clocks = list(self.clocks.values())
-        if not clocks or any(c.pending for c in clocks) or self.cause() is not None:
-            return bool(clocks) and self.cause() is not None
-        return max(c.samples for c in clocks) >= MIN_STREAM_SAMPLES and (
-            sum(c.samples for c in clocks) >= MIN_CLOCK_SAMPLES
-        )
+        if not clocks:
+            return False
+        if self.cause() is not None:
+            return True  # a verdict: nothing more to hear
+        if any(c.pending for c in clocks):
+            return False
+        samples = [c.samples for c in clocks]
+        return max(samples) >= MIN_STREAM_SAMPLES and sum(samples) >= MIN_CLOCK_SAMPLES
 
     def heartbeat(self, time_s: float) -> None:
         self.heartbeat_times_s.append(time_s)

@@ -6,7 +6,6 @@ to touchdown, and RTL_ALT_FINAL 5 ending as "holding at 5 m" (exit 0)."""
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import csv
 import io
 import json
@@ -14,8 +13,7 @@ import os
 import statistics
 import subprocess
 import sys
-import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -27,39 +25,15 @@ from rtlctl.returning import ReturnRequest, run_return
 from rtlctl.vehicle import connect
 from rtlctl.watch import LineOutput
 from tests.conftest import SimProcess, free_udp_port
+from tests.pymavlink_gcs import gcs, read_param
 
 os.environ.setdefault("MAVLINK20", "1")
-from pymavlink import mavutil
 
 pytestmark = pytest.mark.flight
 
 SimFactory = Callable[..., SimProcess]
 REPO = Path(__file__).resolve().parent.parent
 INT32 = 6
-
-
-@contextlib.contextmanager
-def pymavlink_gcs(port: int) -> Iterator[Any]:
-    m: Any = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=250,
-                                        source_component=190)
-    try:
-        assert m.wait_heartbeat(timeout=10) is not None
-        yield m
-    finally:
-        m.close()
-
-
-def read_param(m: Any, name: str, timeout_s: float = 5.0) -> tuple[float, int] | None:
-    """PARAM_REQUEST_READ → (the float field as it travelled, its MAV_PARAM_TYPE)."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        m.mav.param_request_read_send(1, 1, name.encode(), -1)
-        msg = m.recv_match(type="PARAM_VALUE", blocking=True, timeout=0.5)
-        while msg is not None and msg.param_id != name:
-            msg = m.recv_match(type="PARAM_VALUE", blocking=True, timeout=0.5)
-        if msg is not None:
-            return float(msg.param_value), int(msg.param_type)
-    return None
 
 
 def rtlctl(*args: str) -> subprocess.CompletedProcess[str]:
@@ -75,7 +49,7 @@ def test_examples_profile_read_back_by_pymavlink_in_ardupilot_units(
     result = rtlctl("set-params", str(REPO / "examples/profiles/default.yaml"), "--yes",
                     "--connect", sim.connect_url)
     assert result.returncode == 0, result.stderr
-    with pymavlink_gcs(ports[1]) as m:
+    with gcs(ports[1]) as m:
         assert read_param(m, "RTL_ALT") == (4000.0, INT32)  # 40 m, C-cast: not 5.6e-42
         assert read_param(m, "RTL_LOIT_TIME") == (2000.0, INT32)  # 2 s
         assert read_param(m, "RTL_CONE_SLOPE") == (3.0, 9)
@@ -182,7 +156,7 @@ def test_forced_fallback_flies_guided_lands_at_home_and_never_brakes(
     assert summary["event"] == "summary" and "landed" in json.dumps(summary)
     modes = [ln for ln in sim.log_lines() if ln.startswith("mode ")]
     assert "mode GUIDED" in modes and "mode BRAKE" not in modes, modes
-    with pymavlink_gcs(ports[1]) as m:  # an independent look at the vehicle afterwards
+    with gcs(ports[1]) as m:  # an independent look at the vehicle afterwards
         hb = m.recv_match(type="HEARTBEAT", blocking=True, timeout=5)
         assert hb is not None and hb.custom_mode != 17  # not BRAKE
         assert not hb.base_mode & 128  # disarmed: landed

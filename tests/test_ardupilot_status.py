@@ -9,12 +9,12 @@ import subprocess
 import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 import pytest
 
 from rtlctl.autopilots import ARDUPILOT, PX4
 from tests.conftest import SimProcess, free_udp_port, wait_until
+from tests.pymavlink_gcs import gcs
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
@@ -42,16 +42,11 @@ def test_status_shows_arducopter_mode_names_in_text_and_json(sim_factory: SimFac
                       speedup=10)
     doc = json.loads(rtlctl("status", "--json", "--connect", sim.connect_url).stdout)
     assert doc["state"]["mode"] == "LOITER", doc["state"]
-    m: Any = mavutil.mavlink_connection(f"udpin:127.0.0.1:{ports[1]}", source_system=250,
-                                        source_component=190)
-    try:
-        assert m.wait_heartbeat(timeout=10) is not None
+    with gcs(ports[1]) as m:
         m.mav.command_long_send(1, 1, MAV_CMD_DO_SET_MODE, 0,
                                 mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 0, 0, 0,
                                 0, 0)
         wait_until(lambda: sim.state()["mode"] == "GUIDED", 10, what="GUIDED")
-    finally:
-        m.close()
     doc = json.loads(rtlctl("status", "--json", "--connect", sim.connect_url).stdout)
     assert doc["state"]["mode"] == "GUIDED", doc["state"]
     text = rtlctl("status", "--connect", sim.connect_url)

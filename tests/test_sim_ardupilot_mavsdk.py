@@ -9,12 +9,11 @@ until asked, the SITL crash, BRAKE after hold(), and RTL flown at the pure rule'
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import math
 import os
 import struct
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from typing import Any
 
 import pytest
@@ -23,6 +22,7 @@ from mavsdk.asyncio.plugins.offboard import PositionNedYaw
 from rtlctl.arducopter_rtl import ArduCopterParams, target_altitude
 from tests.conftest import SimProcess, free_udp_port, wait_until
 from tests.mavsdk_client import Client, mavsdk_client
+from tests.pymavlink_gcs import gcs, read_param
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
@@ -41,34 +41,6 @@ def ardu_sim(sim_factory: SimFactory, **kw: Any) -> tuple[SimProcess, int]:
     ports = [free_udp_port(), free_udp_port()]
     kw.setdefault("speedup", 20)
     return sim_factory(autopilot="ardupilot", gcs_ports=ports, **kw), ports[1]
-
-
-@contextlib.contextmanager
-def gcs(port: int) -> Iterator[Any]:
-    """pymavlink as an independent ground station on 127.0.0.1:`port`."""
-    m: Any = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=250,
-                                        source_component=190)
-    try:
-        assert m.wait_heartbeat(timeout=10) is not None
-        yield m
-    finally:
-        m.close()
-
-
-def read_param(m: Any, name: str, timeout_s: float = 5.0) -> tuple[float, int] | None:
-    """PARAM_REQUEST_READ → (the float field as sent, the type); None if never answered.
-    Echoes of earlier writes (sent to every link) are drained first."""
-    while m.recv_match(blocking=False) is not None:
-        pass
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        m.mav.param_request_read_send(1, 1, name.encode(), -1)
-        msg = m.recv_match(type="PARAM_VALUE", blocking=True, timeout=0.5)
-        while msg is not None and msg.param_id != name:
-            msg = m.recv_match(type="PARAM_VALUE", blocking=True, timeout=0.5)
-        if msg is not None:
-            return float(msg.param_value), int(msg.param_type)
-    return None
 
 
 def collect(m: Any, seconds: float) -> list[Any]:

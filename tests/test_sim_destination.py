@@ -14,23 +14,11 @@ from rtlctl.destination import DestinationKind, ReturnPath
 from rtlctl.returnlogic import MC_ALT_ACCEPTANCE_M, Phase
 from rtlctl.sim.autopilot import Autopilot
 from rtlctl.sim.commands import Command, CommandHandler
-from rtlctl.sim.config import SimConfig
-from rtlctl.sim.params import ParamStore
 from rtlctl.waypoints import MavCmd, MissionItem, RallyPoint
+from tests.sim_inprocess import in_process_px4
 
 NAN = math.nan
 MAV_CMD_DO_SET_MODE = 176
-
-
-def _vehicle(vehicle: str, release: str, start: tuple[float, float, float], **params: float):
-    cfg = SimConfig(vehicle=vehicle, start=start, px4_version=release)
-    store = ParamStore(vehicle, 1, None, release)
-    for name, value in params.items():
-        store.set(name, value)
-    texts: list[str] = []
-    ap = Autopilot(cfg, store, log=lambda _line: None, say=lambda text, _sev: texts.append(text))
-    handler = CommandHandler(ap, send_message=lambda _m: True, set_interval=lambda _m, _i: True)
-    return ap, handler, texts
 
 
 def rally_at(ap: Autopilot, north_m: float, east_m: float, up_m: float = 0.0, frame: int = 3):
@@ -75,7 +63,7 @@ def landed(ap: Autopilot) -> bool:
 
 @pytest.mark.parametrize("release", ["1.11", "1.16"])
 def test_mc_lands_at_the_closer_rally_point_at_the_planned_altitude(release: str) -> None:
-    ap, handler, _ = _vehicle(
+    ap, handler, _store, _ = in_process_px4(
         "mc",
         release,
         (150.0, 0.0, 15.0),
@@ -98,7 +86,7 @@ def test_mc_lands_at_the_closer_rally_point_at_the_planned_altitude(release: str
 
 
 def test_fw_loiters_over_the_closer_rally_point() -> None:
-    ap, handler, _ = _vehicle("fw", "1.16", (1500.0, 0.0, 90.0), RTL_TYPE=0)
+    ap, handler, _store, _ = in_process_px4("fw", "1.16", (1500.0, 0.0, 90.0), RTL_TYPE=0)
     ap.missions.set_rally((rally_at(ap, 500, 0, up_m=10.0), rally_at(ap, -800, 0)))
     radius = float(ap.params.get("RTL_LOITER_RAD"))
 
@@ -123,7 +111,7 @@ def test_fw_loiters_over_the_closer_rally_point() -> None:
 
 
 def test_vtol_returns_to_the_closer_rally_point_and_lands() -> None:
-    ap, handler, _ = _vehicle("vtol", "1.16", (200.0, 0.0, 30.0), RTL_LAND_DELAY=0.0)
+    ap, handler, _store, _ = in_process_px4("vtol", "1.16", (200.0, 0.0, 30.0), RTL_LAND_DELAY=0.0)
     ap.missions.set_rally((rally_at(ap, 120, 60), rally_at(ap, -300, 0)))
     track = fly(ap, handler, landed)
     dest = ap.ret.px4_destination
@@ -134,7 +122,7 @@ def test_vtol_returns_to_the_closer_rally_point_and_lands() -> None:
 
 @pytest.mark.parametrize(("release", "expected"), [("1.11", "rally"), ("1.16", "home")])
 def test_rally_point_within_10_m_of_home(release: str, expected: str) -> None:
-    ap, handler, _ = _vehicle("mc", release, (150.0, 0.0, 20.0), RTL_LAND_DELAY=0.0)
+    ap, handler, _store, _ = in_process_px4("mc", release, (150.0, 0.0, 20.0), RTL_LAND_DELAY=0.0)
     ap.missions.set_rally((rally_at(ap, 6, 0),))
     track = fly(ap, handler, landed)
     assert ap.ret.px4_destination is not None and ap.ret.px4_destination.kind.value == expected
@@ -146,7 +134,7 @@ def test_rally_point_within_10_m_of_home(release: str, expected: str) -> None:
 def test_degree_metric_picks_differently(release: str, index: int) -> None:
     """Rally 1 is 100 m north of the vehicle, rally 2 80 m east: at 47° N raw degrees (v1.11)
     call the northern one closer."""
-    ap, handler, _ = _vehicle("mc", release, (600.0, 600.0, 20.0), RTL_LAND_DELAY=0.0)
+    ap, handler, _store, _ = in_process_px4("mc", release, (600.0, 600.0, 20.0), RTL_LAND_DELAY=0.0)
     ap.missions.set_rally((rally_at(ap, 700, 600), rally_at(ap, 600, 680)))
     track = fly(ap, handler, landed)
     assert ap.ret.px4_destination is not None and ap.ret.px4_destination.index == index
@@ -168,7 +156,8 @@ def test_rtl_types_0_1_3_with_a_mission_landing(
 ) -> None:
     """One mission landing (land item 500 m east of home), RTL_TYPE 0, 1 and 3 (no single start
     gives three different answers: RTL_TYPE 3's closest-of-all is always one of the others')."""
-    ap, handler, _ = _vehicle("mc", "1.16", (*start, 30.0), RTL_TYPE=rtl_type, RTL_LAND_DELAY=0.0)
+    ap, handler, _store, _ = in_process_px4("mc", "1.16", (*start, 30.0), RTL_TYPE=rtl_type,
+                                            RTL_LAND_DELAY=0.0)
     ap.missions.set_mission(landing_items(ap, 0, 500))
     track = fly(ap, handler, landed, max_s=900)
     dest = ap.ret.px4_destination
@@ -182,7 +171,7 @@ def test_rtl_types_0_1_3_with_a_mission_landing(
 
 
 def test_frame_6_rally_point_hovers_in_place() -> None:
-    ap, handler, texts = _vehicle("mc", "1.16", (150.0, 0.0, 20.0))
+    ap, handler, _store, texts = in_process_px4("mc", "1.16", (150.0, 0.0, 20.0))
     ap.missions.set_rally((rally_at(ap, 90, 0, frame=6),))
 
     def a_while(a: Autopilot) -> bool:
@@ -197,7 +186,7 @@ def test_frame_6_rally_point_hovers_in_place() -> None:
 
 
 def test_rtl_type_2_without_mission_hovers_in_place() -> None:
-    ap, handler, _ = _vehicle("mc", "1.16", (150.0, 0.0, 20.0), RTL_TYPE=2)
+    ap, handler, _store, _ = in_process_px4("mc", "1.16", (150.0, 0.0, 20.0), RTL_TYPE=2)
     track = fly(ap, handler, lambda a: a.sim_time > 20)
     assert ap.ret.px4_destination is not None and ap.ret.px4_destination.path is ReturnPath.HOVER
     _, n, _e, up, _ = track[-1]
@@ -205,7 +194,7 @@ def test_rtl_type_2_without_mission_hovers_in_place() -> None:
 
 
 def test_rtl_type_2_flies_the_rest_of_the_mission_and_lands_on_its_landing() -> None:
-    ap, handler, _ = _vehicle("mc", "1.16", (150.0, 0.0, 30.0), RTL_TYPE=2)
+    ap, handler, _store, _ = in_process_px4("mc", "1.16", (150.0, 0.0, 30.0), RTL_TYPE=2)
     ap.missions.set_mission(landing_items(ap, 0, 400))
     track = fly(ap, handler, landed, max_s=900)
     dest = ap.ret.px4_destination

@@ -21,25 +21,13 @@ from rtlctl.returnlogic import (
 )
 from rtlctl.sim.autopilot import Autopilot
 from rtlctl.sim.commands import Command, CommandHandler
-from rtlctl.sim.config import SimConfig
-from rtlctl.sim.params import ParamStore
 from tests.conftest import wait_until
 from tests.mavsdk_client import mavsdk_client
+from tests.sim_inprocess import in_process_px4
 
 NAN = math.nan
 RELEASES = ("1.11", "1.13", "1.15", "1.16")
 MAV_CMD_DO_SET_MODE = 176
-
-
-def _vehicle(vehicle: str, release: str, start: tuple[float, float, float], **params: float):
-    cfg = SimConfig(vehicle=vehicle, start=start, px4_version=release)
-    store = ParamStore(vehicle, 1, None, release)
-    for name, value in params.items():
-        store.set(name, value)
-    texts: list[str] = []
-    ap = Autopilot(cfg, store, log=lambda _line: None, say=lambda text, _sev: texts.append(text))
-    handler = CommandHandler(ap, send_message=lambda _m: True, set_interval=lambda _m, _i: True)
-    return ap, handler, store, texts
 
 
 def _fly_return(ap: Autopilot, handler: CommandHandler, max_s: float = 400.0):
@@ -76,7 +64,7 @@ MC_PARAMS = {
 def test_mc_return_altitude_matrix(
     release: str, cone: int, where: str, distance_m: float, above: str, alt_m: float
 ) -> None:
-    ap, handler, store, _texts = _vehicle(
+    ap, handler, store, _texts = in_process_px4(
         "mc", release, (distance_m, 0.0, alt_m), RTL_CONE_ANG=cone, **MC_PARAMS
     )
     d = ap.distance_to_home_m()
@@ -99,7 +87,7 @@ def test_mc_return_altitude_matrix(
 @pytest.mark.parametrize("release", ["1.11", "1.16"])
 @pytest.mark.parametrize("alt_m", [40.0, 120.0])
 def test_fw_return_altitude(release: str, alt_m: float) -> None:
-    ap, handler, _store, _texts = _vehicle(
+    ap, handler, _store, _texts = in_process_px4(
         "fw", release, (500.0, 0.0, alt_m), RTL_RETURN_ALT=80.0, RTL_DESCEND_ALT=200.0
     )
     expected = max(alt_m, 80.0)
@@ -111,10 +99,12 @@ def test_fw_return_altitude(release: str, alt_m: float) -> None:
 
 
 def test_statustext_wording_per_release() -> None:
-    ap, handler, _store, texts = _vehicle("mc", "1.16", (150.0, 0.0, 19.5), RTL_RETURN_ALT=45.0)
+    ap, handler, _store, texts = in_process_px4("mc", "1.16", (150.0, 0.0, 19.5),
+                                                RTL_RETURN_ALT=45.0)
     _fly_return(ap, handler, max_s=5)
     assert texts[0] == "RTL: start return at 533 m (45 m above destination)"  # as recorded
-    ap, handler, _store, texts = _vehicle("mc", "1.11", (150.0, 0.0, 19.5), RTL_RETURN_ALT=45.0)
+    ap, handler, _store, texts = in_process_px4("mc", "1.11", (150.0, 0.0, 19.5),
+                                                RTL_RETURN_ALT=45.0)
     _fly_return(ap, handler, max_s=5)
     assert texts[0] == "RTL: climb to 533 m (45 m above home)"
 
@@ -153,7 +143,7 @@ async def test_mavsdk_flight_flies_the_return_altitude(
 def _offboard_vehicle(**params: float):
     from rtlctl.sim.offboard import Setpoint, SetpointKind
 
-    ap, handler, _store, _texts = _vehicle("mc", "1.16", (0.0, 0.0, 10.0), **params)
+    ap, handler, _store, _texts = in_process_px4("mc", "1.16", (0.0, 0.0, 10.0), **params)
     hover = Setpoint(SetpointKind.POSITION, 0.0, 0.0, 10.0)
 
     def stream(from_s: float, to_s: float, rate_hz: float) -> None:
