@@ -534,6 +534,7 @@ def _mission_path(
             f"RTL_TYPE {rtl_type}: follows the mission from item {current} to its landing at "
             f"item {land} ({len(seq)} waypoints), not a straight return"
         )
+        landing_items = landing_sequence(mission)
         return _make(
             landing,
             vehicle,
@@ -542,8 +543,8 @@ def _mission_path(
             path=ReturnPath.MISSION_FORWARD,
             rtl_type=rtl_type,
             mission_items=seq,
-            landing_items=landing_sequence(mission),
-            approach_m=approach_length_m(mission, landing_sequence(mission)),
+            landing_items=landing_items,
+            approach_m=approach_length_m(mission, landing_items),
             notes=(_from_item(current),),
         )
     home_c = Candidate(DestinationKind.HOME, None, home)

@@ -20,11 +20,8 @@ COPTER_MODES: dict[int, str] = {
     21: "SMART_RTL", 22: "FLOWHOLD", 23: "FOLLOW", 24: "ZIGZAG", 25: "SYSTEMID",
     26: "AUTOROTATE", 27: "AUTO_RTL", 28: "TURTLE",
 }
-COPTER_GUIDED = 4
 COPTER_LOITER = 5
 COPTER_RTL = 6
-COPTER_LAND = 9
-COPTER_BRAKE = 17
 
 # Copter mode → rtlctl's mode: RTL is Return, LOITER holds, GUIDED takes setpoints (the
 # fallback's Offboard), BRAKE is only "other" (arming is refused there until GUIDED).

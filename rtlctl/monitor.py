@@ -90,9 +90,7 @@ class MonitorConfig:
     @property
     def elsewhere(self) -> bool:
         """The destination is not home (a rally point or the mission landing)."""
-        return self.real_home is not None and not (
-            self.plan.destination is None or self.plan.destination.is_home
-        )
+        return self.real_home is not None and not self.plan.returns_home
 
     @property
     def where(self) -> str:

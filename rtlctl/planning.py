@@ -594,7 +594,7 @@ def _over(plan: Plan, over_home: bool) -> str:
     """Where a step happens: "home", "destination" (a rally point, the mission landing), "start"."""
     if not over_home:
         return "start"
-    return "home" if plan.destination is None or plan.destination.is_home else "destination"
+    return "home" if plan.returns_home else "destination"
 
 
 def plan_to_dict(plan: Plan, choice: RuleChoice) -> dict[str, Any]:

@@ -86,8 +86,7 @@ def wrap(label: str, text: str, width: int = 80) -> list[str]:
 
 def phase_table(plan: Plan) -> list[str]:
     lines = [f"  {'phase':<11}{'over':<7}{'target alt':>11}{'horizontal':>12}  time"]
-    dest = plan.destination
-    there = "home" if dest is None or dest.is_home else "dest"
+    there = "home" if plan.returns_home else "dest"
     for s in plan.steps:
         over = there if s.over_home else "start"
         lines.append(

@@ -357,7 +357,7 @@ async def run_return(
                 )
                 printer.note(f"offboard fallback: {reason}")
                 target = destination_target(report, plan, snap)
-                if plan.destination is not None and not plan.destination.is_home:
+                if plan.destination is not None and not plan.returns_home:
                     printer.note(
                         f"the fallback flies to {plan.destination.label}, where PX4's Return "
                         f"would go: {plan.destination.reason}"

@@ -402,6 +402,11 @@ class Plan:
         return self.return_altitude.altitude_m
 
     @property
+    def returns_home(self) -> bool:
+        """Return goes home (no destination chosen, or home itself)."""
+        return self.destination is None or self.destination.is_home
+
+    @property
     def destination_up_m(self) -> float:
         """The destination's altitude above home: add it to a target to get metres above home."""
         return 0.0 if self.destination is None else self.destination.up_m

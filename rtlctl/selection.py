@@ -29,14 +29,6 @@ class Selection:
             raise UsageError("--sysid and --all: give one of them (--all takes every vehicle)")
         return cls(ids, all_)
 
-    @property
-    def explicit(self) -> bool:
-        return bool(self.sysids) or self.all
-
-    def describe(self) -> str:
-        if self.all:
-            return "--all"
-        return " ".join(f"--sysid {s}" for s in self.sysids) or "no --sysid/--all"
 
 
 def is_fleet(selection: Selection | None) -> bool:

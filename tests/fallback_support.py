@@ -3,7 +3,6 @@ record the sim's own `state` (sim time, position, mode) while it flies, compare 
 
 from __future__ import annotations
 
-import asyncio
 import itertools
 import math
 import threading
@@ -18,6 +17,7 @@ from rtlctl.gather import facts_from_info
 from rtlctl.returning import plan_report, read_values
 from rtlctl.returnlogic import Plan, Rule
 from rtlctl.vehicle import ParamType, Vehicle, connect
+from tests.conftest import until_snapshot
 
 
 @dataclass
@@ -126,14 +126,13 @@ async def plan_here(vehicle: Vehicle, rule: Rule | None) -> FallbackSetup:
 
 
 async def ready(vehicle: Vehicle, timeout_s: float = 10.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        s = vehicle.snapshot()
-        if (s.position is not None and s.home is not None and s.in_air and s.armed
-                and s.gps_fix_type >= 3):
-            return
-        await asyncio.sleep(0.05)
-    raise AssertionError(f"vehicle never ready: {vehicle.snapshot()}")
+    await until_snapshot(
+        vehicle,
+        lambda s: (s.position is not None and s.home is not None and s.in_air and s.armed
+                   and s.gps_fix_type >= 3),
+        timeout_s,
+        "the vehicle ready (flying, position, home, 3D fix)",
+    )
 
 
 async def fly_fallback(

@@ -29,11 +29,6 @@ class Identity(Protocol):
     def release(self) -> str | None: ...
 
 
-def family_by_mav(mav_autopilot: int) -> Autopilot | None:
-    """The family of a HEARTBEAT.autopilot number; None for any other."""
-    return next((a for a in FAMILIES if a.mav_autopilot == mav_autopilot), None)
-
-
 def autopilot_for(name: str) -> Autopilot | None:
     """The family named by VehicleInfo.autopilot ("PX4", "ArduPilot"); None for any other."""
     return _BY_NAME.get(name)
@@ -75,6 +70,5 @@ __all__ = [
     "IntEncoding",
     "autopilot_for",
     "describe",
-    "family_by_mav",
     "require",
 ]

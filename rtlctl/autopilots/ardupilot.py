@@ -10,12 +10,9 @@ from rtlctl.arducopter_rtl import ArduCopterParams
 from rtlctl.autopilots.ardupilot_params import ARDUPILOT_CATALOGUE
 from rtlctl.autopilots.base import Autopilot, Command, IntEncoding, NativeParam
 from rtlctl.mavmodes import (
-    ARDUPILOT_STREAM_RATES_HZ,
-    COPTER_LOITER,
     COPTER_MODES,
     COPTER_RTL,
     MAV_AUTOPILOT_ARDUPILOTMEGA,
-    copter_flight_mode,
 )
 from rtlctl.returnlogic import Rule, release_from_version
 
@@ -61,17 +58,10 @@ ARDUPILOT = Autopilot(
     neutral=ARDUPILOT_NEUTRAL,
     rule_for=copter_rule,
     plan_param_names=PLAN_PARAM_NAMES,
-    flight_mode=copter_flight_mode,
-    stream_rates_hz=ARDUPILOT_STREAM_RATES_HZ,
     return_custom_mode=COPTER_RTL,
     mode_names=COPTER_MODES,
-    hold_custom_mode=COPTER_LOITER,
-    hold_mode_name="LOITER",
     return_param_names=("RTL_ALT", "RTL_ALT_M"),
     setpoints_basis="ArduCopter flies setpoints in GUIDED",
     rally_whole_m_above_home=True,
 )
 
-
-def copter_mode_name(custom_mode: int) -> str:
-    return COPTER_MODES.get(int(custom_mode), f"mode {int(custom_mode)}")

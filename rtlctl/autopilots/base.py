@@ -15,7 +15,6 @@ from enum import StrEnum
 
 from rtlctl.params.catalogue import Catalogue
 from rtlctl.returnlogic import Rule
-from rtlctl.snapshot import FlightMode
 
 
 class Command(StrEnum):
@@ -70,19 +69,9 @@ class Autopilot:
     rule_for: Callable[[int], Rule | None] = lambda _version: None
     # the parameters a plan of this family's rule reads (its own names)
     plan_param_names: tuple[str, ...] = ()
-    # HEARTBEAT.custom_mode → rtlctl's FlightMode; None: decoded elsewhere (PX4's main/sub)
-    flight_mode: Callable[[int], FlightMode] | None = None
-    # message id → Hz to request with SET_MESSAGE_INTERVAL after connecting: an autopilot that
-    # streams nothing until asked (ArduPilot) needs it; PX4 streams on its own (empty)
-    stream_rates_hz: Mapping[int, float] = field(default_factory=dict)
     # HEARTBEAT.custom_mode of its Return; its own name for the mode numbers
     return_custom_mode: int | None = None
     mode_names: Mapping[int, str] = field(default_factory=dict)
-    # custom_mode for "hold here" and for "the pilot flies, position held" when MAVSDK's own
-    # calls would be wrong (ArduPilot: hold() sends BRAKE, after which arming is refused until
-    # GUIDED); None: MAVSDK's hold() and PX4's Position mode
-    hold_custom_mode: int | None = None
-    hold_mode_name: str = "Hold"
     # the parameter every build with Return has (any one of them); and how setpoints are flown
     return_param_names: tuple[str, ...] = ()
     setpoints_basis: str = ""

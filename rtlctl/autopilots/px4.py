@@ -3,10 +3,9 @@
 from __future__ import annotations
 
 from rtlctl.autopilots.base import ALL_COMMANDS, Autopilot, IntEncoding, NativeParam
+from rtlctl.mavmodes import MAV_AUTOPILOT_PX4
 from rtlctl.params.catalogue import PX4_CATALOGUE
 from rtlctl.returnlogic import rule_for_version
-
-MAV_AUTOPILOT_PX4 = 12
 
 PX4_NEUTRAL: dict[str, tuple[NativeParam, ...]] = {
     "return_alt_m": (NativeParam("RTL_RETURN_ALT", 1, "m"),),

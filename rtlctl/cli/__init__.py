@@ -9,6 +9,7 @@ from typing import Any
 import typer
 
 from rtlctl.cli.root import app as _app
+from rtlctl.cli.root import new_app
 
 # Which module registers each command: `rtlctl set-params` imports rtlctl.cli.params and no
 # other command's module (their imports are a third of the start-up before connecting).
@@ -77,14 +78,7 @@ def _click_command(name: str | None = None) -> Any:
     groups = [g for g in app.registered_groups if name is not None and g.name == name]
     if not (commands or groups):
         return typer.main.get_command(load_commands())  # --help, --version, an unknown name
-    only = typer.Typer(
-        name=app.info.name,
-        help=app.info.help,
-        no_args_is_help=True,
-        add_completion=False,
-        pretty_exceptions_enable=False,
-        rich_markup_mode=None,
-    )
+    only = new_app()
     only.registered_callback = app.registered_callback
     only.registered_commands = commands
     only.registered_groups = groups

@@ -4,21 +4,30 @@ from __future__ import annotations
 
 import typer
 
-app = typer.Typer(
-    name="rtlctl",
-    help=(
-        "Upload and verify PX4 Return-mode (RTL) parameters, trigger Return and watch it live, "
-        "and fly the return offboard when the autopilot cannot.\n\n"
-        "Exit codes: 0 ok, 1 differences/check failed, 2 bad input, 3 no vehicle, "
-        "4 refused, 5 pilot took over, 6 mode change/failsafe, 7 link lost, 8 timeout, "
-        "9 unsupported by this autopilot, "
-        "130 interrupted."
-    ),
-    no_args_is_help=True,
-    add_completion=False,
-    pretty_exceptions_enable=False,
-    rich_markup_mode=None,
+HELP = (
+    "Upload and verify PX4 Return-mode (RTL) parameters, trigger Return and watch it live, "
+    "and fly the return offboard when the autopilot cannot.\n\n"
+    "Exit codes: 0 ok, 1 differences/check failed, 2 bad input, 3 no vehicle, "
+    "4 refused, 5 pilot took over, 6 mode change/failsafe, 7 link lost, 8 timeout, "
+    "9 unsupported by this autopilot, "
+    "130 interrupted."
 )
+
+
+def new_app() -> typer.Typer:
+    """The rtlctl app as a command line meets it (also built around one command, see
+    cli/__init__.py), so every build has the same help and settings."""
+    return typer.Typer(
+        name="rtlctl",
+        help=HELP,
+        no_args_is_help=True,
+        add_completion=False,
+        pretty_exceptions_enable=False,
+        rich_markup_mode=None,
+    )
+
+
+app = new_app()
 
 
 

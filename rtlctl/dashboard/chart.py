@@ -37,7 +37,7 @@ def profile_chart(
     if flown:
         d, a = flown[-1]
         grid[_row(a, sy, rows)][_col(d, sx, width)] = "◆"
-    origin = "home" if plan.destination is None or plan.destination.is_home else "dest"
+    origin = "home" if plan.returns_home else "dest"
     return _frame(grid, x_max, y_max, width, origin)
 
 
@@ -56,7 +56,7 @@ class ProfileChart:
         self._d_max = self._a_max = 0.0
         self._now: tuple[int, int] | None = None  # the cell of '◆'
         self._lines: list[str] = []
-        self._origin = "home" if plan.destination is None or plan.destination.is_home else "dest"
+        self._origin = "home" if plan.returns_home else "dest"
 
     def lines(self, flown: tuple[tuple[float, float], ...]) -> list[str]:
         if (flown is self._drawn or flown == self._drawn) and self._lines:

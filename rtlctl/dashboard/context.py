@@ -33,13 +33,13 @@ def phase_chain(plan: Plan, current: Phase) -> str:
 def target_label(plan: Plan) -> str:
     """Where the return goes, as the dashboard shows it: "Home" or "→ rally 2"."""
     dest = plan.destination
-    return "Home" if dest is None or dest.is_home else f"→ {dest.short_label}"
+    return "Home" if dest is None or plan.returns_home else f"→ {dest.short_label}"
 
 
 def destination_word(plan: Plan) -> str:
     """The destination in a sentence: "home", "rally point 2", "the mission landing"."""
     dest = plan.destination
-    return "home" if dest is None or dest.is_home else dest.label
+    return "home" if dest is None or plan.returns_home else dest.label
 
 
 def plan_text(ctx: Context) -> str:

@@ -79,7 +79,7 @@ class LiveView:
 
     def frame(self, state: MonitorState) -> list[Line] | None:
         """The framed lines for `state`, or None when they would look exactly like the last."""
-        lines = self._panel.lines(self._lines(state), self._border(state))
+        lines = self.lines(state)
         return lines if self._panel.changed else None
 
     def lines(self, state: MonitorState) -> list[Line]:

@@ -250,7 +250,7 @@ async def _set_params_on(
     confirm: Callable[[Plan, Context], Awaitable[bool]],
     profile: Profile | None,
 ) -> UploadReport:
-    ctx.info = info = await vehicle.info(exact_type=False)  # no 1 s heartbeat wait
+    ctx.info = info = await vehicle.info()
     autopilot = require(info, Command.SET_PARAMS)
     cat = autopilot.catalogue
     c_cast = autopilot.encoding is IntEncoding.C_CAST
@@ -391,7 +391,7 @@ async def run_get_params(
     connect_url: str, timeout_s: float, all_params: bool, selection: Selection | None = None
 ) -> tuple[VehicleInfo, list[ParamRow], list[str]]:
     async with connect(connect_url, timeout_s, selection) as vehicle:
-        info = await vehicle.info(exact_type=False)
+        info = await vehicle.info()
         autopilot = require(info, Command.GET_PARAMS)
         cat = autopilot.catalogue
         release = release_of(info)
@@ -468,7 +468,7 @@ async def diff_on(
 ) -> tuple[VehicleInfo, list[DiffRow], list[str]]:
     """The diff against one connected vehicle (`diff --all` runs it on each)."""
     warnings = list(profile.warnings)
-    info = await vehicle.info(exact_type=False)
+    info = await vehicle.info()
     autopilot = require(info, Command.DIFF)
     settings, targets = profile_targets(profile, info, autopilot)
     with batch_for(vehicle, autopilot) as batch:

@@ -205,17 +205,19 @@ class FleetSimulator:
         try:
             while not self._stop.is_set():
                 # A crashed vehicle (ArduPilot persona) only drains its sockets: its schedule
-                # no longer advances, so it must not set the pace.
-                live = [sim.next_wakeup() for sim in self.vehicles if sim.crashed is None]
-                wake = min(live, default=time.monotonic() + 0.2)
+                # no longer advances, so it must not set the pace. A vehicle's wake-up changes
+                # only when it is serviced: asked once per pass.
+                wakes = [None if sim.crashed is not None else sim.next_wakeup()
+                         for sim in self.vehicles]
+                wake = min((w for w in wakes if w is not None), default=time.monotonic() + 0.2)
                 events = sel.select(max(0.0, min(wake - time.monotonic(), 0.05)))
                 readable: dict[int, list[int]] = {}
                 for key, _mask in events:
                     sim, idx = key.data
                     readable.setdefault(id(sim), []).append(int(idx))
                 now = time.monotonic()
-                for sim in self.vehicles:
-                    due = sim.crashed is None and sim.next_wakeup() <= now
+                for sim, sim_wake in zip(self.vehicles, wakes, strict=True):
+                    due = sim_wake is not None and sim_wake <= now
                     if id(sim) in readable or due:
                         sim.service(readable.get(id(sim), []))
         except Exception as exc:  # keep one line, never a silent dead fleet

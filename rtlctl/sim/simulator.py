@@ -57,6 +57,7 @@ class Simulator:
         self._heartbeat_mode_changes = 0
         self.links: list[GcsLink] = []
         self._asked_at: dict[tuple[Any, int], float] = {}  # (destination, msg id) → wall time
+        self._twins: list[list[int]] = []
         self.schedules: list[StreamSchedule] = []
         self._pending_texts: list[Any] = []
         self._current: int | None = None  # index of the link whose message is being handled
@@ -113,6 +114,9 @@ class Simulator:
             )
             self.links.append(link)
             self.schedules.append(self.persona.make_schedule(now))
+        # each link, and the others to the same port (a routing loop: answers go both ways)
+        self._twins = [[j for j, other in enumerate(self.links) if other.dest == link.dest]
+                       for link in self.links]
         self.ap.wall = 0.0
         self._heartbeat_mode_changes = self.ap.mode_changes
 
@@ -286,26 +290,20 @@ class Simulator:
         # Two links to one port are a routing loop: the ask comes in through both routes, and a
         # real autopilot answers it once (PX4 sends only fresh data), the loop copying the
         # answer. Answering each copy afresh would hide the loop behind two rising clocks.
-        dest = self.links[idx].dest
-        twins = [i for i, link in enumerate(self.links) if link.dest == dest]
+        twins = self._twins[idx]
         if len(twins) > 1:
             now = time.monotonic()
-            last = self._asked_at.get((dest, msg_id))
-            self._asked_at[(dest, msg_id)] = now
+            key = (self.links[idx].dest, msg_id)
+            last = self._asked_at.get(key)
+            self._asked_at[key] = now
             if last is not None and now - last < LOOP_REPEAT_S:
                 return True
-            self.builder.new_tick()
-            msg = self.builder.build(msg_id)
-            if msg is None:
-                return False
-            for i in twins:
-                self._reply(i, msg)
-            return True
         self.builder.new_tick()
         msg = self.builder.build(msg_id)
         if msg is None:
             return False
-        self._reply(idx, msg)
+        for i in twins:
+            self._reply(i, msg)
         return True
 
     def _send_available_modes(self, mode_index: int) -> bool:

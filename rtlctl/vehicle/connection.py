@@ -81,20 +81,15 @@ class Vehicle:
         self._closed = False
 
     # -- identity -----------------------------------------------------------------------------
-    async def info(
-        self, wait_s: float = INFO_WAIT_S, *, exact_type: bool = True
-    ) -> VehicleInfo:
+    async def info(self, wait_s: float = INFO_WAIT_S) -> VehicleInfo:
         """Who this is; waits (bounded) for AUTOPILOT_VERSION and a raw HEARTBEAT.
 
-        The discovery heartbeat is gone by the time the raw subscription exists, so the raw one
-        costs up to a second (PX4 sends 1 Hz). `exact_type=False` skips that wait when MAVSDK's
-        own reading of the first heartbeat is unambiguous (multicopter or fixed-wing; a VTOL is
-        GENERIC to MAVSDK and still waits): `mav_type` is then None.
+        Connecting asked for the HEARTBEAT and listened until it came (vehicle/fleet.py), so
+        the wait here is for AUTOPILOT_VERSION, which MAVSDK asks for on discovery.
         """
         deadline = time.monotonic() + wait_s
         version: Any = None
         raw = self.system._system
-        type_known = not exact_type and int(raw.vehicle_type()) in _MAVSDK_VEHICLE
         while True:
             if version is None:
                 try:
@@ -102,9 +97,7 @@ class Vehicle:
                 except InfoError:
                     version = None
             hb = self._telemetry.heartbeat
-            if (version is not None and (hb is not None or type_known)) or (
-                time.monotonic() >= deadline
-            ):
+            if (version is not None and hb is not None) or time.monotonic() >= deadline:
                 break
             await asyncio.sleep(0.005 if version is None else 0.02)
         if hb is not None:

@@ -8,13 +8,12 @@ from __future__ import annotations
 
 from typing import Literal
 
+from rtlctl.mavmodes import MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_AUTOPILOT_PX4
 from rtlctl.snapshot import FlightMode
 
 VehicleType = Literal["mc", "fw", "vtol", "other"]
 AutopilotName = Literal["PX4", "ArduPilot", "other"]
 
-MAV_AUTOPILOT_ARDUPILOTMEGA = 3
-MAV_AUTOPILOT_PX4 = 12
 
 _MC_TYPES = {2, 3, 4, 13, 14, 15, 29, 35}  # quad, coax, heli, hexa, octo, tri, dodeca, deca
 _FW_TYPES = {1, 16}  # fixed wing, flapping wing

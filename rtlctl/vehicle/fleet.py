@@ -42,6 +42,7 @@ from mavsdk.exceptions import ConnectionError as MavsdkConnectionError
 
 from rtlctl.duplicates import CLOCK_STREAMS, SourceWatch, duplicate_message
 from rtlctl.errors import NoVehicleError
+from rtlctl.mavmodes import MAV_AUTOPILOT_PX4
 from rtlctl.selection import Selection, choose
 from rtlctl.vehicle._threads import call_blocking, install_default_executor, reserve_threads
 from rtlctl.vehicle.connection import (
@@ -67,7 +68,6 @@ MSG_ID_HEARTBEAT = 0
 PROBED_MESSAGES = (30, 33)  # ATTITUDE, GLOBAL_POSITION_INT
 PROBE_ROUNDS = 8
 PROBE_GAP_S = 0.015
-MAV_AUTOPILOT_PX4 = 12
 
 
 class DuplicateSourceError(NoVehicleError):

@@ -30,10 +30,10 @@ from mavsdk.plugins.mavlink_direct import MavlinkDirect
 from mavsdk.plugins.offboard import Offboard, OffboardError, PositionGlobalYaw
 
 from rtlctl.errors import LinkLostError, RefusedError
-from rtlctl.mavmodes import flight_mode_for
+from rtlctl.mavmodes import MAV_AUTOPILOT_PX4, flight_mode_for
 from rtlctl.snapshot import FlightMode
 from rtlctl.vehicle._threads import call_blocking
-from rtlctl.vehicle.decode import MAV_AUTOPILOT_PX4, px4_flight_mode
+from rtlctl.vehicle.decode import px4_flight_mode
 
 if TYPE_CHECKING:
     from rtlctl.vehicle.connection import Vehicle
