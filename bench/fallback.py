@@ -22,7 +22,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from rtlctl.errors import PilotTookOverError  # noqa: E402
+from rtlctl.base.errors import PilotTookOverError  # noqa: E402
 from rtlctl.vehicle import connect  # noqa: E402
 from tests.conftest import SimProcess, start_sim  # noqa: E402
 from tests.fallback_support import fly_fallback  # noqa: E402

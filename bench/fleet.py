@@ -41,9 +41,9 @@ import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+from rtlctl.base.selection import Selection
 from rtlctl.params.fleet import PlannedChange, run_set_params_fleet
 from rtlctl.params.session import SetRequest
-from rtlctl.selection import Selection
 from rtlctl.vehicle.fleet import connect_fleet
 
 REPO = Path(__file__).resolve().parents[1]

@@ -8,7 +8,7 @@ over the same window after every vehicle is being watched:
 
 - baseline: one Mavsdk, each system's `Telemetry.subscribe_position` at 10 Hz and nothing else;
 - watch: what `rtlctl watch --all` runs — the Fleet adapter, each vehicle's watch loop (monitor
-  at 10 Hz) and the one fleet table (rtlctl.dashboard.fleet at 2 Hz, into an 80×24 terminal
+  at 10 Hz) and the one fleet table (rtlctl.ui.dashboard.fleet at 2 Hz, into an 80×24 terminal
   kept in memory).
 
 The children alternate (baseline, watch, for each fleet size) so machine load hits both sides.
@@ -95,11 +95,11 @@ async def baseline(url: str, n: int, seconds: float) -> dict[str, float]:
 async def watch_all(url: str, n: int, seconds: float) -> dict[str, float]:
     from rich.console import Console
 
-    from rtlctl.fleetwatch import run_fleet
-    from rtlctl.returning import ReturnRequest
-    from rtlctl.selection import Selection
+    from rtlctl.base.selection import Selection
+    from rtlctl.flows.fleetwatch import run_fleet
+    from rtlctl.flows.returning import ReturnRequest
+    from rtlctl.flows.watch import interrupt_event
     from rtlctl.vehicle.fleet import connect_fleet
-    from rtlctl.watch import interrupt_event
 
     console = Console(file=io.StringIO(), force_terminal=True, width=80, height=24)
     req = ReturnRequest(connect_url=url, timeout_s=15, watch=True, yes=True)

@@ -43,9 +43,9 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink import mavutil
 
-from rtlctl.autopilots import ARDUPILOT, PX4, Autopilot
-from rtlctl.paramcodec import ParamType
-from rtlctl.params.catalogue import ParamSpec
+from rtlctl.base.paramcodec import ParamType
+from rtlctl.core.autopilots import ARDUPILOT, PX4, Autopilot
+from rtlctl.core.catalogue import ParamSpec
 from rtlctl.params.session import batch_for, read_current
 from rtlctl.params.upload import execute, make_plan
 from rtlctl.params.validate import Target

@@ -40,12 +40,12 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as M
 
+from rtlctl.base.waypoints import RallyPoint
+from rtlctl.core.returnlogic import offset_deg
 from rtlctl.rally.session import VehicleRallyIO
 from rtlctl.rally.upload import execute
 from rtlctl.rally.validate import mismatch
-from rtlctl.returnlogic import offset_deg
 from rtlctl.vehicle import connect
-from rtlctl.waypoints import RallyPoint
 
 HOME = (47.397742, 8.545594)
 RESEND_S = 0.5

@@ -85,15 +85,15 @@ async def baseline(url: str, seconds: float) -> dict[str, float]:
 async def watch_loop(url: str, seconds: float) -> dict[str, float]:
     from rich.console import Console
 
-    from rtlctl import dashboard
-    from rtlctl.gather import facts_from_info
-    from rtlctl.monitor import Monitor, MonitorConfig
-    from rtlctl.planning import build_report
-    from rtlctl.record import Recorder
-    from rtlctl.returning import read_values, start_of, vehicle_label
-    from rtlctl.snapshot import FlightMode
+    from rtlctl.base.snapshot import FlightMode
+    from rtlctl.core.monitor import Monitor, MonitorConfig
+    from rtlctl.core.planning import build_report
+    from rtlctl.flows.gather import facts_from_info
+    from rtlctl.flows.returning import read_values, start_of, vehicle_label
+    from rtlctl.flows.watch import LiveOutput, wait_for_mode, watch
+    from rtlctl.ui import dashboard
+    from rtlctl.ui.record import Recorder
     from rtlctl.vehicle import connect
-    from rtlctl.watch import LiveOutput, wait_for_mode, watch
 
     async with connect(url, 15) as vehicle:
         info = await vehicle.info()

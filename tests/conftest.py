@@ -30,7 +30,7 @@ from typing import Any, TypeVar
 
 import pytest
 
-from rtlctl.snapshot import Snapshot
+from rtlctl.base.snapshot import Snapshot
 
 T = TypeVar("T")
 

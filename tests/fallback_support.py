@@ -11,11 +11,11 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from rtlctl.core.returnlogic import Plan, Rule
 from rtlctl.fallback import OffboardReturn, params_source
 from rtlctl.fallback.executor import FallbackResult
-from rtlctl.gather import facts_from_info
-from rtlctl.returning import plan_report, read_values
-from rtlctl.returnlogic import Plan, Rule
+from rtlctl.flows.gather import facts_from_info
+from rtlctl.flows.returning import plan_report, read_values
 from rtlctl.vehicle import ParamType, Vehicle, connect
 from tests.conftest import until_snapshot
 

@@ -11,8 +11,8 @@ import math
 from collections.abc import Iterator
 from dataclasses import replace
 
-from rtlctl.returnlogic import Airframe, Plan, ReturnParams, Rule, offset_deg, plan_return
-from rtlctl.snapshot import FlightMode, GeoPoint, LandedState, Snapshot, VtolState
+from rtlctl.base.snapshot import FlightMode, GeoPoint, LandedState, Snapshot, VtolState
+from rtlctl.core.returnlogic import Airframe, Plan, ReturnParams, Rule, offset_deg, plan_return
 from tests.datafiles import flight_file
 
 HOME = GeoPoint(47.397742, 8.545594, 488.0)
@@ -118,7 +118,7 @@ def replay(name: str) -> tuple[Plan, list[Snapshot]]:
         )
     first = snaps[0]
     assert first.position is not None and first.alt_rel_m is not None
-    from rtlctl.monitor import distance_to
+    from rtlctl.core.monitor import distance_to
 
     plan = plan_return(
         distance_m=distance_to(HOME, first.position),

@@ -1,14 +1,20 @@
-"""The layering the README promises, checked on the source so it cannot silently rot."""
+"""The house's rules, checked on the source so they cannot silently rot.
+
+The layers themselves are import-linter's contracts in pyproject.toml (`lint-imports`); this
+file keeps only what import-linter cannot say: no circle between two files, no loose module,
+the return logic's purity down to the standard library, and the linters' verdicts.
+"""
 
 from __future__ import annotations
 
 import ast
+import re
+import shutil
 import subprocess
 import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-PKG = ROOT / "rtlctl"
+from import_graph import PKG, ROOT, cycles, graph
 
 
 def _imports(path: Path) -> set[str]:
@@ -26,79 +32,63 @@ def _modules() -> list[Path]:
     return sorted(PKG.rglob("*.py"))
 
 
-def test_only_the_adapter_imports_mavsdk() -> None:
-    offenders = [
-        str(p.relative_to(ROOT))
-        for p in _modules()
-        if "vehicle" not in p.relative_to(PKG).parts[:1]
-        and any(n == "mavsdk" or n.startswith("mavsdk.") for n in _imports(p))
-    ]
-    assert offenders == []
+def test_the_layer_contracts_hold() -> None:
+    lint = shutil.which("lint-imports", path=str(Path(sys.executable).parent))
+    assert lint is not None, "import-linter is missing: pip install -e '.[test]'"
+    result = subprocess.run([lint], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert "0 broken" in result.stdout, result.stdout
 
 
-def test_simulator_never_imports_the_cli_or_mavsdk() -> None:
-    offenders = [
-        str(p.relative_to(ROOT))
-        for p in (PKG / "sim").rglob("*.py")
-        if any(n.startswith(("rtlctl.cli", "mavsdk", "rtlctl.vehicle")) for n in _imports(p))
-    ]
-    assert offenders == []
+def test_no_circle_between_two_files() -> None:
+    """Function-level imports count; `if TYPE_CHECKING:` imports do not (they never run)."""
+    assert cycles(graph()) == []
 
 
-# The plain modules below the adapter: what rtlctl/vehicle may import from the rest of rtlctl.
-_VEHICLE_MAY_IMPORT = (
-    "rtlctl.snapshot",
-    "rtlctl.errors",
-    "rtlctl.waypoints",
-    "rtlctl.paramcodec",
-    "rtlctl.inputs",
-    "rtlctl.mavmodes",
-    "rtlctl.selection",  # the pure fleet rules the adapter applies while discovering vehicles
-    "rtlctl.duplicates",
-    "rtlctl.plaindata",  # quick_init: frozen dataclasses built at telemetry rates
-)
-
-
-def test_the_adapter_imports_nothing_above_it() -> None:
-    """rtlctl/vehicle is the bottom layer: params/, fallback/, the monitor... build on it, never
-    the other way round (TYPE_CHECKING imports included: a type is a dependency too)."""
-    offenders = {
-        str(p.relative_to(ROOT)): sorted(bad)
-        for p in (PKG / "vehicle").rglob("*.py")
-        if (bad := {
-            n for n in _imports(p)
-            if n.startswith("rtlctl")
-            and not n.startswith("rtlctl.vehicle")
-            and n not in _VEHICLE_MAY_IMPORT
-        })
-    }
-    assert offenders == {}
-
-
-def test_plain_modules_stay_plain() -> None:
-    """What the adapter imports must not pull the rest of rtlctl in behind it: of rtlctl, these
-    modules import only each other."""
-    for name in _VEHICLE_MAY_IMPORT:
-        path = PKG / f"{name.split('.')[-1]}.py"
-        bad = {
-            n for n in _imports(path)
-            if n.startswith("rtlctl") and n not in _VEHICLE_MAY_IMPORT
-        }
-        assert bad == set(), (name, bad)
+def test_rtlctl_top_holds_only_the_entry_points() -> None:
+    loose = sorted(p.name for p in PKG.glob("*.py") if p.name not in ("__init__.py", "__main__.py"))
+    assert loose == []
 
 
 def test_return_logic_is_pure() -> None:
+    """The core the simulator, `plan` and the fallback share: the standard library and each
+    other only, so a sim flight can never disagree with a plan."""
     allowed = {"__future__", "math", "collections.abc", "dataclasses", "enum", "typing"}
-    pure_siblings = {
-        "rtlctl.returnlogic", "rtlctl.waypoints", "rtlctl.destination", "rtlctl.snapshot"
-    }
-    assert _imports(PKG / "returnlogic.py") <= allowed | {"rtlctl.destination"}
-    assert _imports(PKG / "waypoints.py") <= allowed
-    assert _imports(PKG / "destination.py") <= allowed | pure_siblings
-    assert _imports(PKG / "snapshot.py") <= allowed | {"rtlctl.plaindata"}
-    assert _imports(PKG / "plaindata.py") <= allowed
-    pure_data = {"rtlctl.returnlogic", "rtlctl.waypoints", "rtlctl.destination"}
-    assert _imports(PKG / "arducopter_rtl.py") <= allowed | pure_data
+    core = PKG / "core"
+    base = PKG / "base"
+    pure = {"rtlctl.core.returnlogic", "rtlctl.base.waypoints", "rtlctl.core.destination",
+            "rtlctl.base.snapshot"}
+    assert _imports(core / "returnlogic.py") <= allowed | {"rtlctl.core.destination"}
+    assert _imports(base / "waypoints.py") <= allowed
+    assert _imports(core / "destination.py") <= allowed | pure
+    assert _imports(base / "snapshot.py") <= allowed | {"rtlctl.base.plaindata"}
+    assert _imports(base / "plaindata.py") <= allowed
+    assert _imports(core / "arducopter_rtl.py") <= allowed | pure - {"rtlctl.base.snapshot"}
+
+
+def test_mavsdk_private_attributes_only_inside_vehicle() -> None:
+    private = re.compile(r"\._(system|mavsdk)\b")
+    offenders = [
+        f"{p.relative_to(ROOT)}:{n}"
+        for p in _modules()
+        if p.relative_to(PKG).parts[0] != "vehicle"
+        for n, line in enumerate(p.read_text().splitlines(), 1)
+        if private.search(line)
+    ]
+    assert offenders == []
+
+
+def test_autopilot_names_are_compared_only_in_autopilots() -> None:
+    """A difference between autopilots lives in core/autopilots (one module per family)."""
+    compare = re.compile(r"""[!=]=\s*["'](PX4|ArduPilot|ArduCopter)["']""")
+    offenders = [
+        f"{p.relative_to(ROOT)}:{n}"
+        for p in _modules()
+        if "autopilots" not in p.relative_to(PKG).parts
+        for n, line in enumerate(p.read_text().splitlines(), 1)
+        if compare.search(line)
+    ]
+    assert offenders == []
 
 
 def test_ruff_clean() -> None:

@@ -12,7 +12,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from rtlctl.arducopter_rtl import (
+from rtlctl.base.waypoints import Frame, RallyPoint
+from rtlctl.core.arducopter_rtl import (
     RTL_ALT_MIN_M,
     ArduCopterParams,
     choose_destination,
@@ -25,7 +26,7 @@ from rtlctl.arducopter_rtl import (
     target_altitude,
     travel_s,
 )
-from rtlctl.returnlogic import (
+from rtlctl.core.returnlogic import (
     PX4_RULES,
     AltitudeCase,
     Ending,
@@ -37,7 +38,6 @@ from rtlctl.returnlogic import (
     offset_deg,
     return_altitude,
 )
-from rtlctl.waypoints import Frame, RallyPoint
 
 DEFAULTS = ArduCopterParams()
 

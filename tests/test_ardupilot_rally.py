@@ -12,10 +12,10 @@ from pathlib import Path
 
 import pytest
 
-from rtlctl.autopilots import ARDUPILOT, PX4, Command
-from rtlctl.errors import ExitCode, UnsupportedAutopilotError, UsageError
+from rtlctl.base.errors import ExitCode, UnsupportedAutopilotError, UsageError
+from rtlctl.base.waypoints import Frame, RallyPoint
+from rtlctl.core.autopilots import ARDUPILOT, PX4, Command
 from rtlctl.rally.validate import check_whole_metres_above_home
-from rtlctl.waypoints import Frame, RallyPoint
 from tests.conftest import SimProcess
 
 SimFactory = Callable[..., SimProcess]

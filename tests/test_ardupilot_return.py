@@ -19,11 +19,11 @@ from typing import Any
 
 import pytest
 
+from rtlctl.flows.returning import ReturnRequest, run_return
+from rtlctl.flows.watch import LineOutput
 from rtlctl.params.session import Context, SetRequest, run_set_params
 from rtlctl.params.upload import Plan as UploadPlan
-from rtlctl.returning import ReturnRequest, run_return
 from rtlctl.vehicle import connect
-from rtlctl.watch import LineOutput
 from tests.conftest import SimProcess, free_udp_port
 from tests.pymavlink_gcs import gcs, read_param
 
@@ -122,7 +122,7 @@ async def test_return_flies_the_planned_altitude_and_lands(
 
 
 def test_the_flights_cover_every_branch() -> None:
-    from rtlctl.arducopter_rtl import ArduCopterParams, target_altitude
+    from rtlctl.core.arducopter_rtl import ArduCopterParams, target_altitude
 
     cases = set()
     for start, values in FLIGHTS.values():

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from rtlctl.autopilots import ARDUPILOT, PX4
+from rtlctl.core.autopilots import ARDUPILOT, PX4
 from tests.conftest import SimProcess, free_udp_port, wait_until
 from tests.pymavlink_gcs import gcs
 

@@ -9,13 +9,13 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from rtlctl.autopilots import ARDUPILOT, PX4, Command, describe, require
-from rtlctl.autopilots.neutral import native_settings
-from rtlctl.errors import UsageError
+from rtlctl.base.errors import UsageError
+from rtlctl.base.waypoints import RallyPoint
+from rtlctl.core.autopilots import ARDUPILOT, PX4, Command, describe, require
+from rtlctl.core.autopilots.neutral import native_settings
+from rtlctl.core.planning import Places, Start, VehicleFacts, build_report
+from rtlctl.core.returnlogic import Airframe, Rule, version_for_release
 from rtlctl.params.validate import Setting, validate_offline
-from rtlctl.planning import Places, Start, VehicleFacts, build_report
-from rtlctl.returnlogic import Airframe, Rule, version_for_release
-from rtlctl.waypoints import RallyPoint
 
 
 def ap(settings: list[Setting], release: tuple[int, int] | None = (4, 6)) -> list[Setting]:
@@ -100,7 +100,7 @@ def test_plan_names_the_rule_and_the_branch() -> None:
 
 
 def test_ap_rally_picks_the_nearer_rally_point_as_the_destination() -> None:
-    from rtlctl.destination import GeoPoint
+    from rtlctl.core.destination import GeoPoint
 
     home = GeoPoint(47.0, 8.0, 500.0)
     vehicle = GeoPoint(47.002, 8.0, 520.0)  # ~222 m north

@@ -9,8 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from rtlctl.autopilots import ARDUPILOT, PX4, Command, describe, require
-from rtlctl.errors import ExitCode, UnsupportedAutopilotError
+from rtlctl.base.errors import ExitCode, UnsupportedAutopilotError
+from rtlctl.core.autopilots import ARDUPILOT, PX4, Command, describe, require
 from tests.fake_px4 import fake_px4, free_udp_port
 
 ROOT = Path(__file__).resolve().parents[1]

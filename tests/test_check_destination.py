@@ -7,12 +7,12 @@ from pathlib import Path
 
 import pytest
 
+from rtlctl.base.errors import UsageError
+from rtlctl.base.waypoints import MavCmd, Mission, MissionItem, RallyPoint
 from rtlctl.checklist import Status
 from rtlctl.checklist.model import DestinationStep
-from rtlctl.destination import DestinationKind
-from rtlctl.errors import UsageError
-from rtlctl.returnlogic import offset_deg
-from rtlctl.waypoints import MavCmd, Mission, MissionItem, RallyPoint
+from rtlctl.core.destination import DestinationKind
+from rtlctl.core.returnlogic import offset_deg
 from tests.test_check_runner import HOME, FakeProbe, checklist, run
 
 

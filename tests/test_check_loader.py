@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 
+from rtlctl.base.snapshot import FlightMode
 from rtlctl.checklist import ChecklistError, load_checklist, parse_checklist
 from rtlctl.checklist.model import (
     ArmedStep,
@@ -23,8 +24,7 @@ from rtlctl.checklist.model import (
     ReturnAvailableStep,
     WaitStep,
 )
-from rtlctl.returnlogic import Rule
-from rtlctl.snapshot import FlightMode
+from rtlctl.core.returnlogic import Rule
 
 REPO = Path(__file__).resolve().parent.parent
 EXAMPLES = REPO / "examples" / "checklists"

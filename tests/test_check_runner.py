@@ -10,15 +10,15 @@ from pathlib import Path
 
 import pytest
 
+from rtlctl.base.errors import RefusedError
+from rtlctl.base.snapshot import FlightMode, GeoPoint, LandedState, Snapshot, VtolState
 from rtlctl.checklist import RunOptions, Status, parse_checklist, run_checklist
 from rtlctl.checklist.junit import junit_xml, write_junit
 from rtlctl.checklist.params_check import ParamRow
 from rtlctl.checklist.render import step_line, verdict_line
 from rtlctl.checklist.return_checks import ReturnSupport
-from rtlctl.errors import RefusedError
-from rtlctl.planning import VehicleFacts, report_from_offset
-from rtlctl.returnlogic import Airframe, offset_deg, version_for_release
-from rtlctl.snapshot import FlightMode, GeoPoint, LandedState, Snapshot, VtolState
+from rtlctl.core.planning import VehicleFacts, report_from_offset
+from rtlctl.core.returnlogic import Airframe, offset_deg, version_for_release
 
 HOME = GeoPoint(47.397742, 8.545594, 488.0)
 REPO = Path(__file__).resolve().parent.parent

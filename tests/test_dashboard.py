@@ -8,7 +8,9 @@ from dataclasses import replace
 from replay_support import HOME, replay, snap, synthetic_mc_return
 from rich.console import Console
 
-from rtlctl.dashboard import (
+from rtlctl.core.monitor import Monitor, MonitorConfig, MonitorState
+from rtlctl.core.returnlogic import Phase, ReturnParams, Rule, plan_return
+from rtlctl.ui.dashboard import (
     FALLBACK_BANNER,
     Context,
     LineEmitter,
@@ -17,8 +19,6 @@ from rtlctl.dashboard import (
     summary_lines,
     summary_record,
 )
-from rtlctl.monitor import Monitor, MonitorConfig, MonitorState
-from rtlctl.returnlogic import Phase, ReturnParams, Rule, plan_return
 
 TERMINAL_ROWS = 24  # the README's promise: the Live view fits 80×24, at one height
 

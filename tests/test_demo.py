@@ -39,7 +39,7 @@ def test_demo_with_a_missing_profile_is_a_usage_error(tmp_path: Path) -> None:
 
 
 def test_demo_says_which_clock_each_time_is() -> None:
-    from rtlctl.demo import clock_note
+    from rtlctl.flows.demo import clock_note
 
     assert "wall-clock" in clock_note(4.0) and "4× faster" in clock_note(4.0)
     assert "all real seconds" in clock_note(1.0)

@@ -8,7 +8,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rtlctl.destination import (
+from rtlctl.base.waypoints import Frame, MavCmd, Mission, MissionItem, RallyPoint
+from rtlctl.core.destination import (
     DestinationKind,
     GeoPoint,
     ReturnPath,
@@ -17,7 +18,7 @@ from rtlctl.destination import (
     raw_degree_metric,
     scaled_degree_metric,
 )
-from rtlctl.returnlogic import (
+from rtlctl.core.returnlogic import (
     Airframe,
     Ending,
     Phase,
@@ -26,7 +27,6 @@ from rtlctl.returnlogic import (
     haversine_m,
     offset_deg,
 )
-from rtlctl.waypoints import Frame, MavCmd, Mission, MissionItem, RallyPoint
 
 HOME = GeoPoint(47.397742, 8.545594, 488.0)
 NEW = (Rule.PX4_1_15, Rule.PX4_1_16)

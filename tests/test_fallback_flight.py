@@ -15,11 +15,11 @@ from typing import Any
 
 import pytest
 
-from rtlctl.errors import LinkLostError, PilotTookOverError, RefusedError
+from rtlctl.base.errors import LinkLostError, PilotTookOverError, RefusedError
+from rtlctl.base.snapshot import VtolState
+from rtlctl.core.returnlogic import Phase, Rule
 from rtlctl.fallback import fallback_warnings
-from rtlctl.returning import read_values
-from rtlctl.returnlogic import Phase, Rule
-from rtlctl.snapshot import VtolState
+from rtlctl.flows.returning import read_values
 from rtlctl.vehicle import connect
 from tests.conftest import SimProcess, until_snapshot, wait_until
 from tests.fallback_support import Recorder, fly_fallback, plan_here, profile_of, ready

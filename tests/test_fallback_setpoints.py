@@ -12,20 +12,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rtlctl.errors import ModeChangedError, PilotTookOverError, RefusedError
-from rtlctl.fallback.safety import (
-    LinkLossAction,
-    battery_critical,
-    link_loss_warnings,
-    mode_verdict,
-    refusal,
-    sticks_moved,
-    sticks_take_over,
-)
-from rtlctl.fallback.setpoints import Track
-from rtlctl.fallback.setup import params_source
-from rtlctl.planning import SEED_FOR_FALLBACK, Start, VehicleFacts, build_report, choose_rule
-from rtlctl.returnlogic import (
+from rtlctl.base.errors import ModeChangedError, PilotTookOverError, RefusedError
+from rtlctl.base.snapshot import FlightMode, GeoPoint, LandedState, Snapshot, VtolState
+from rtlctl.core.planning import SEED_FOR_FALLBACK, Start, VehicleFacts, build_report, choose_rule
+from rtlctl.core.returnlogic import (
     CONE_ANGLES_DEG,
     PX4_RULES,
     Airframe,
@@ -38,7 +28,17 @@ from rtlctl.returnlogic import (
     plan_return,
     version_for_release,
 )
-from rtlctl.snapshot import FlightMode, GeoPoint, LandedState, Snapshot, VtolState
+from rtlctl.fallback.safety import (
+    LinkLossAction,
+    battery_critical,
+    link_loss_warnings,
+    mode_verdict,
+    refusal,
+    sticks_moved,
+    sticks_take_over,
+)
+from rtlctl.fallback.setpoints import Track
+from rtlctl.fallback.setup import params_source
 
 HOME = GeoPoint(47.397742, 8.545594, 488.0)
 PARAMS = ReturnParams(

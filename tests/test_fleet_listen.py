@@ -13,7 +13,7 @@ from typing import Any
 
 import pytest
 
-from rtlctl.selection import Selection
+from rtlctl.base.selection import Selection
 from rtlctl.vehicle.fleet import SETTLE_S, connect_fleet
 from tests.conftest import SimProcess
 

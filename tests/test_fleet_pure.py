@@ -9,10 +9,10 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from rtlctl.duplicates import SourceWatch, duplicate_message
-from rtlctl.errors import ExitCode, NoVehicleError, RefusedError, UsageError
-from rtlctl.fleetrun import SEVERITY, most_serious, run_per_vehicle
-from rtlctl.selection import Selection, choose, is_fleet
+from rtlctl.base.duplicates import SourceWatch, duplicate_message
+from rtlctl.base.errors import ExitCode, NoVehicleError, RefusedError, UsageError
+from rtlctl.base.fleetrun import SEVERITY, most_serious, run_per_vehicle
+from rtlctl.base.selection import Selection, choose, is_fleet
 from rtlctl.sim.config import SimConfig
 from rtlctl.sim.fleet import (
     home_offset_m,
@@ -221,7 +221,7 @@ def test_the_fleet_is_asked_once_after_every_vehicle_planned_or_left() -> None:
 
 def test_identical_changes_share_one_table() -> None:
     from rtlctl.cli.params_fleet import same_changes
-    from rtlctl.params.catalogue import ParamType
+    from rtlctl.core.catalogue import ParamType
     from rtlctl.params.session import Context
     from rtlctl.params.upload import Plan, PlanRow
 

@@ -6,8 +6,8 @@ import asyncio
 import io
 import json
 
-from rtlctl.errors import ExitCode
-from rtlctl.fleetwatch import (
+from rtlctl.base.errors import ExitCode
+from rtlctl.flows.fleetwatch import (
     CURRENT_SYSID,
     TaggedStream,
     VehicleResult,

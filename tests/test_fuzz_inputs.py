@@ -37,7 +37,7 @@ from fuzz_strategies import (
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
-from rtlctl.errors import UsageError
+from rtlctl.base.errors import UsageError
 from rtlctl.vehicle.urls import validate_connection_url
 
 SCALE = float(os.environ.get("RTLCTL_FUZZ_SCALE", "1"))

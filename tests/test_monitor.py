@@ -9,9 +9,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from replay_support import HOME, replay, snap, synthetic_mc_return
 
-from rtlctl.errors import ExitCode
-from rtlctl.monitor import Monitor, MonitorConfig, MonitorState, Warn
-from rtlctl.returnlogic import (
+from rtlctl.base.errors import ExitCode
+from rtlctl.base.snapshot import FlightMode, LandedState, Snapshot
+from rtlctl.core.monitor import Monitor, MonitorConfig, MonitorState, Warn
+from rtlctl.core.returnlogic import (
     PX4_RULES,
     Airframe,
     Phase,
@@ -20,7 +21,6 @@ from rtlctl.returnlogic import (
     Rule,
     plan_return,
 )
-from rtlctl.snapshot import FlightMode, LandedState, Snapshot
 
 
 def run(
@@ -284,7 +284,7 @@ def test_ideal_multicopter_flight_passes_the_planned_phases_in_order(
 
 
 def _arducopter_plan(final_alt_m: float) -> Plan:
-    from rtlctl.arducopter_rtl import ArduCopterParams, plan_return
+    from rtlctl.core.arducopter_rtl import ArduCopterParams, plan_return
 
     params = ArduCopterParams(final_alt_m=final_alt_m)
     return plan_return(distance_m=100.0, altitude_m=20.0, params=params)

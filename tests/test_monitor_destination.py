@@ -7,13 +7,13 @@ import math
 
 from replay_support import HOME, snap
 
-from rtlctl import dashboard
-from rtlctl.destination import GeoPoint, choose_destination, plan_to_destination
-from rtlctl.errors import ExitCode
-from rtlctl.monitor import Monitor, MonitorConfig, MonitorState, Warn
-from rtlctl.returnlogic import Phase, Plan, ReturnParams, Rule, offset_deg
-from rtlctl.snapshot import LandedState, Snapshot
-from rtlctl.waypoints import RallyPoint
+from rtlctl.base.errors import ExitCode
+from rtlctl.base.snapshot import LandedState, Snapshot
+from rtlctl.base.waypoints import RallyPoint
+from rtlctl.core.destination import GeoPoint, choose_destination, plan_to_destination
+from rtlctl.core.monitor import Monitor, MonitorConfig, MonitorState, Warn
+from rtlctl.core.returnlogic import Phase, Plan, ReturnParams, Rule, offset_deg
+from rtlctl.ui import dashboard
 
 PARAMS = ReturnParams.from_px4(
     {

@@ -18,8 +18,8 @@ import pytest
 from cli_inproc import COMMAND_LOG, REPO, run_inproc
 from conftest import SimProcess, start_sim
 
-from rtlctl.errors import UsageError
-from rtlctl.outpaths import ensure_writable
+from rtlctl.base.errors import UsageError
+from rtlctl.base.outpaths import ensure_writable
 
 PROFILE = str(REPO / "examples" / "profiles" / "default.yaml")
 CHECKLIST = str(REPO / "examples" / "checklists" / "preflight.yaml")

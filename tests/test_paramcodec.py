@@ -9,7 +9,7 @@ import struct
 from hypothesis import given
 from hypothesis import strategies as st
 
-from rtlctl.paramcodec import (
+from rtlctl.base.paramcodec import (
     C_CAST,
     MAV_PARAM_TYPE_INT32,
     MAV_PARAM_TYPE_REAL32,

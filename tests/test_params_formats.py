@@ -9,8 +9,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rtlctl.errors import UsageError
-from rtlctl.paramcodec import ParamType
+from rtlctl.base.errors import UsageError
+from rtlctl.base.paramcodec import ParamType
 from rtlctl.params.formats import (
     ExportRow,
     detect_format,

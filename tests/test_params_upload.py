@@ -15,9 +15,9 @@ from dataclasses import dataclass, field
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rtlctl.errors import ExitCode
-from rtlctl.paramcodec import ParamType
-from rtlctl.params.catalogue import spec_for
+from rtlctl.base.errors import ExitCode
+from rtlctl.base.paramcodec import ParamType
+from rtlctl.core.catalogue import spec_for
 from rtlctl.params.upload import (
     Outcome,
     Result,

@@ -8,9 +8,9 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from rtlctl.errors import UsageError
-from rtlctl.paramcodec import ParamType
-from rtlctl.params.catalogue import SEED_SEVEN, boot_value, spec_for
+from rtlctl.base.errors import UsageError
+from rtlctl.base.paramcodec import ParamType
+from rtlctl.core.catalogue import SEED_SEVEN, boot_value, spec_for
 from rtlctl.params.validate import (
     Setting,
     consistency_warnings,

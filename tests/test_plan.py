@@ -11,15 +11,14 @@ from typing import Any
 
 import pytest
 
-from rtlctl.planning import (
+from rtlctl.core.planning import (
     VehicleFacts,
     build_report,
     profile_points,
     report_to_dict,
     start_from_offset,
 )
-from rtlctl.planview import render
-from rtlctl.returnlogic import (
+from rtlctl.core.returnlogic import (
     Airframe,
     ReturnParams,
     Rule,
@@ -27,6 +26,7 @@ from rtlctl.returnlogic import (
     return_altitude,
     version_for_release,
 )
+from rtlctl.ui.planview import render
 
 REPO = Path(__file__).resolve().parent.parent
 DEFAULT_PROFILE = REPO / "examples" / "profiles" / "default.yaml"
@@ -257,8 +257,8 @@ def test_check_plan_plot_help_teaches(command: str) -> None:
 def _snapshot(**changes: object) -> Any:
     from dataclasses import replace
 
-    from rtlctl.returnlogic import offset_deg
-    from rtlctl.snapshot import FlightMode, GeoPoint, LandedState, Snapshot, VtolState
+    from rtlctl.base.snapshot import FlightMode, GeoPoint, LandedState, Snapshot, VtolState
+    from rtlctl.core.returnlogic import offset_deg
 
     home = GeoPoint(47.397742, 8.545594, 488.0)
     lat, lon = offset_deg(home.lat_deg, home.lon_deg, 150.0, 0.0)
@@ -274,8 +274,8 @@ def _snapshot(**changes: object) -> Any:
 
 def test_online_plan_on_the_ground_says_return_would_do_nothing() -> None:
     """px4-reference.md §2/§8: landed, PX4 accepts Return and does nothing; plan says so."""
-    from rtlctl.planning import ON_GROUND_NOTE, report_from_snapshot
-    from rtlctl.snapshot import LandedState
+    from rtlctl.base.snapshot import LandedState
+    from rtlctl.core.planning import ON_GROUND_NOTE, report_from_snapshot
 
     facts = VehicleFacts("PX4", version_for_release(1, 16, 0), Airframe.MC)
     flying = report_from_snapshot(_snapshot(), facts, {})

@@ -11,7 +11,7 @@ from typing import Any
 
 import pytest
 
-from rtlctl.returnlogic import offset_deg
+from rtlctl.core.returnlogic import offset_deg
 
 HOME = (47.397742, 8.545594, 488.0)
 

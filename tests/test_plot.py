@@ -1,4 +1,4 @@
-"""`rtlctl plot`: a synthetic recording (written by rtlctl.record) drawn against its plan."""
+"""`rtlctl plot`: a synthetic recording (written by rtlctl.ui.record) drawn against its plan."""
 
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ from typing import Any
 
 import pytest
 
-from rtlctl.plot import planned_from_recording, read_recording, return_start
-from rtlctl.record import COLUMNS, Recorder
+from rtlctl.ui.plot import planned_from_recording, read_recording, return_start
+from rtlctl.ui.record import COLUMNS, Recorder
 from tests.datafiles import flight_file
 
 REPO = Path(__file__).resolve().parent.parent

@@ -11,7 +11,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rtlctl.errors import ExitCode, LinkLostError, RefusedError, UsageError
+from rtlctl.base.errors import ExitCode, LinkLostError, RefusedError, UsageError
+from rtlctl.base.waypoints import Frame, RallyPoint
 from rtlctl.rally.files import (
     load_mission,
     load_rally_points,
@@ -22,7 +23,6 @@ from rtlctl.rally.files import (
 from rtlctl.rally.upload import Result, execute
 from rtlctl.rally.validate import mismatch, point_warnings, resolve_points
 from rtlctl.vehicle.mission import MissionRefusedError
-from rtlctl.waypoints import Frame, RallyPoint
 
 HOME = (47.397742, 8.545594, 488.0)
 

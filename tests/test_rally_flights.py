@@ -16,7 +16,7 @@ from typing import Any
 
 import pytest
 
-from rtlctl.returnlogic import offset_deg
+from rtlctl.core.returnlogic import offset_deg
 from tests.conftest import SimProcess, wait_until
 from tests.mission_raw_gcs import RawGcs, rally_item
 

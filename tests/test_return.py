@@ -24,11 +24,11 @@ from typing import Any
 
 import pytest
 
-from rtlctl.errors import RefusedError
-from rtlctl.returning import ReturnRequest, run_return
-from rtlctl.returnlogic import ReturnParams, Rule, plan_return, rule_for_release
+from rtlctl.base.errors import RefusedError
+from rtlctl.core.returnlogic import ReturnParams, Rule, plan_return, rule_for_release
+from rtlctl.flows.returning import ReturnRequest, run_return
+from rtlctl.flows.watch import LineOutput
 from rtlctl.vehicle import connect
-from rtlctl.watch import LineOutput
 from tests.conftest import until_snapshot
 
 SimFactory = Callable[..., Any]
@@ -383,7 +383,7 @@ class _NeverEngages:
     def __init__(self) -> None:
         from replay_support import snap as make_snap
 
-        from rtlctl.snapshot import FlightMode
+        from rtlctl.base.snapshot import FlightMode
 
         self._snap = make_snap(0.0, 50, 0, 20, mode=FlightMode.HOLD)
         self.sent = 0
@@ -398,8 +398,8 @@ class _NeverEngages:
 @pytest.mark.parametrize("choice", ["auto", "never"])
 async def test_return_accepted_but_never_engaged(choice: str, monkeypatch: Any) -> None:
     """auto: the mode never engaging hands over to the fallback; never: exit 4 naming why."""
-    from rtlctl import returning
-    from rtlctl.errors import RefusedError
+    from rtlctl.base.errors import RefusedError
+    from rtlctl.flows import returning
 
     monkeypatch.setattr(returning, "ENGAGE_WAIT_S", 0.0)
     vehicle = _NeverEngages()

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from rtlctl.returnlogic import (
+from rtlctl.core.returnlogic import (
     CONE_ANGLES_DEG,
     PX4_RULES,
     Airframe,

@@ -1,4 +1,4 @@
-"""rtlctl.screen (frames in place without rich's layout) and the incremental profile chart."""
+"""rtlctl.ui.screen (frames in place without rich's layout) and the incremental profile chart."""
 
 from __future__ import annotations
 
@@ -9,11 +9,11 @@ from hypothesis import strategies as st
 from replay_support import HOME, synthetic_mc_return
 from rich.console import Console
 
-from rtlctl.dashboard import Context, LiveView, profile_chart
-from rtlctl.dashboard.chart import ProfileChart
-from rtlctl.monitor import Monitor, MonitorConfig
-from rtlctl.returnlogic import ReturnParams, Rule, plan_return
-from rtlctl.screen import (
+from rtlctl.core.monitor import Monitor, MonitorConfig
+from rtlctl.core.returnlogic import ReturnParams, Rule, plan_return
+from rtlctl.ui.dashboard import Context, LiveView, profile_chart
+from rtlctl.ui.dashboard.chart import ProfileChart
+from rtlctl.ui.screen import (
     BoxedFrames,
     InPlace,
     fit,
@@ -124,8 +124,8 @@ def test_incremental_chart_draws_what_the_whole_chart_draws(
 
 
 def test_fleet_table_reads_at_20_rows_in_80_columns() -> None:
-    from rtlctl.dashboard.fleet import FleetRow, FleetTable
-    from rtlctl.monitor import Summary
+    from rtlctl.core.monitor import Summary
+    from rtlctl.ui.dashboard.fleet import FleetRow, FleetTable
 
     plan = _plan()
     rows = []

@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rtlctl.returnlogic import (
+from rtlctl.core.returnlogic import (
     CONE_ANGLES_DEG,
     PX4_RULES,
     Airframe,
@@ -17,7 +17,7 @@ from rtlctl.returnlogic import (
     plan_return,
     return_altitude,
 )
-from rtlctl.separation import Returner, Schedule, own_return_alt_m, stack
+from rtlctl.core.separation import Returner, Schedule, own_return_alt_m, stack
 
 QUAD = ReturnParams(
     return_alt_m=30, descend_alt_m=10, land_delay_s=0, min_dist_m=10, cone_angle_deg=45,

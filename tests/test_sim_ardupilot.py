@@ -1,5 +1,5 @@
 """`rtlctl sim --autopilot ardupilot` in-process: the parameter store's C-cast rules and RTL
-flights against the pure rule (`rtlctl.arducopter_rtl`), without sockets, in simulated time.
+flights against the pure rule (`rtlctl.core.arducopter_rtl`), without sockets, in simulated time.
 The same behaviour through MAVSDK over UDP is in test_sim_ardupilot_mavsdk.py."""
 
 from __future__ import annotations
@@ -11,8 +11,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from rtlctl.arducopter_rtl import ArduCopterParams, target_altitude
-from rtlctl.returnlogic import Phase
+from rtlctl.core.arducopter_rtl import ArduCopterParams, target_altitude
+from rtlctl.core.returnlogic import Phase
 from rtlctl.sim.ardupilot.autopilot import ArduCopterAutopilot
 from rtlctl.sim.ardupilot.commands import ArduCommandHandler
 from rtlctl.sim.ardupilot.modes import CopterMode
@@ -202,8 +202,8 @@ def test_rtl_flies_the_pure_rules_altitude_and_lands(
 
 
 def test_rtl_goes_to_the_nearest_rally_point_and_lands_there() -> None:
-    from rtlctl.returnlogic import offset_deg
-    from rtlctl.waypoints import RallyPoint
+    from rtlctl.base.waypoints import RallyPoint
+    from rtlctl.core.returnlogic import offset_deg
 
     ap, handler, _ = _vehicle((200, 0, 20))
     lat, lon = offset_deg(ap.lat0, ap.lon0, 150.0, 40.0)

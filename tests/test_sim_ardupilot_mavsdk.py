@@ -19,7 +19,7 @@ from typing import Any
 import pytest
 from mavsdk.asyncio.plugins.offboard import PositionNedYaw
 
-from rtlctl.arducopter_rtl import ArduCopterParams, target_altitude
+from rtlctl.core.arducopter_rtl import ArduCopterParams, target_altitude
 from tests.conftest import SimProcess, free_udp_port, wait_until
 from tests.mavsdk_client import Client, mavsdk_client
 from tests.pymavlink_gcs import gcs, read_param
@@ -271,7 +271,7 @@ async def test_rtl_alt_final_hovers_at_5_m(sim_factory: SimFactory) -> None:
 
 
 async def test_rtl_returns_to_the_nearest_rally_point(sim_factory: SimFactory) -> None:
-    from rtlctl.returnlogic import offset_deg
+    from rtlctl.core.returnlogic import offset_deg
     from rtlctl.sim.config import DEFAULT_HOME
 
     sim, _ = ardu_sim(sim_factory, start=(200, 0, 20))

@@ -10,11 +10,11 @@ import math
 
 import pytest
 
-from rtlctl.destination import DestinationKind, ReturnPath
-from rtlctl.returnlogic import MC_ALT_ACCEPTANCE_M, Phase
+from rtlctl.base.waypoints import MavCmd, MissionItem, RallyPoint
+from rtlctl.core.destination import DestinationKind, ReturnPath
+from rtlctl.core.returnlogic import MC_ALT_ACCEPTANCE_M, Phase
 from rtlctl.sim.autopilot import Autopilot
 from rtlctl.sim.commands import Command, CommandHandler
-from rtlctl.waypoints import MavCmd, MissionItem, RallyPoint
 from tests.sim_inprocess import in_process_px4
 
 NAN = math.nan

@@ -8,7 +8,7 @@ import pytest
 from mavsdk.asyncio.plugins.action import ActionError
 from mavsdk.asyncio.plugins.offboard import PositionGlobalYaw, PositionNedYaw, VelocityNedYaw
 
-from rtlctl.returnlogic import haversine_m, offset_deg
+from rtlctl.core.returnlogic import haversine_m, offset_deg
 from rtlctl.sim.config import DEFAULT_HOME
 from tests.conftest import SimProcess, wait_until
 from tests.mavsdk_client import Client, mavsdk_client

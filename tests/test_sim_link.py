@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 from mavsdk.asyncio.plugins.param import ParamError
 
-from rtlctl.paramcodec import ParamType
+from rtlctl.base.paramcodec import ParamType
 from rtlctl.sim.params import PARAM_SPECS
 from tests.conftest import SimProcess
 from tests.mavsdk_client import mavsdk_client

@@ -12,7 +12,7 @@ import time
 
 import pytest
 
-from rtlctl.returnlogic import (
+from rtlctl.core.returnlogic import (
     FW_ALT_ACCEPTANCE_M,
     MC_ALT_ACCEPTANCE_M,
     Phase,

@@ -9,8 +9,8 @@ from typing import Any
 
 import pytest
 
-from rtlctl.errors import ExitCode, NoVehicleError, RefusedError, UsageError
-from rtlctl.snapshot import FlightMode, LandedState
+from rtlctl.base.errors import ExitCode, NoVehicleError, RefusedError, UsageError
+from rtlctl.base.snapshot import FlightMode, LandedState
 from rtlctl.vehicle import UnknownParamError, Vehicle, connect
 from rtlctl.vehicle.actions import CommandRefusedError
 from rtlctl.vehicle.params import ParamWrongTypeError

@@ -9,11 +9,11 @@ from collections.abc import Callable
 
 import pytest
 
+from rtlctl.base.errors import LinkLostError, RefusedError
+from rtlctl.base.waypoints import Frame, MavCmd, Mission, MissionItem, RallyPoint
 from rtlctl.cli.runner import run_async
-from rtlctl.errors import LinkLostError, RefusedError
 from rtlctl.vehicle import connect
 from rtlctl.vehicle import mission as vm
-from rtlctl.waypoints import Frame, MavCmd, Mission, MissionItem, RallyPoint
 from tests.conftest import SimProcess
 from tests.mission_raw_gcs import RawGcs
 

@@ -7,8 +7,8 @@ from typing import Any
 
 import pytest
 
-from rtlctl.errors import ExitCode
-from rtlctl.snapshot import FlightMode
+from rtlctl.base.errors import ExitCode
+from rtlctl.base.snapshot import FlightMode
 from rtlctl.vehicle import connect
 from rtlctl.vehicle.actions import CommandRefusedError
 from tests.conftest import until_snapshot, wait_until

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from rtlctl.errors import ExitCode, UsageError
-from rtlctl.snapshot import FlightMode
+from rtlctl.base.errors import ExitCode, UsageError
+from rtlctl.base.snapshot import FlightMode
 from rtlctl.vehicle.decode import (
     flight_sw_version_from_parts,
     px4_flight_mode,

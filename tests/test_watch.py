@@ -16,15 +16,15 @@ import pytest
 from replay_support import HOME, snap, synthetic_mc_return
 from rich.console import Console
 
-from rtlctl.dashboard import FALLBACK_BANNER, Context
-from rtlctl.errors import ExitCode, PilotTookOverError
-from rtlctl.monitor import Monitor, MonitorConfig
-from rtlctl.returning import ReturnRequest, run_return
-from rtlctl.returnlogic import Phase, Plan, ReturnParams, Rule, plan_return
-from rtlctl.screen import strip_ansi
-from rtlctl.snapshot import FlightMode, Snapshot
+from rtlctl.base.errors import ExitCode, PilotTookOverError
+from rtlctl.base.snapshot import FlightMode, Snapshot
+from rtlctl.core.monitor import Monitor, MonitorConfig
+from rtlctl.core.returnlogic import Phase, Plan, ReturnParams, Rule, plan_return
+from rtlctl.flows.returning import ReturnRequest, run_return
+from rtlctl.flows.watch import INTERRUPTED_NATIVE, LineOutput, LiveOutput, watch
+from rtlctl.ui.dashboard import FALLBACK_BANNER, Context
+from rtlctl.ui.screen import strip_ansi
 from rtlctl.vehicle import connect
-from rtlctl.watch import INTERRUPTED_NATIVE, LineOutput, LiveOutput, watch
 
 SimFactory = Callable[..., Any]
 REPO = Path(__file__).resolve().parent.parent
@@ -265,7 +265,7 @@ async def test_texts_sent_before_watching_starts_are_shown() -> None:
     """PX4 says "RTL: start return ..." as Return engages, before the watch loop starts."""
     plan = _plan()
     vehicle = QueueVehicle(list(synthetic_mc_return(plan, north0=100, up0=10)))
-    from rtlctl.watch import TextFeed
+    from rtlctl.flows.watch import TextFeed
 
     feed = await TextFeed.open(vehicle)
     vehicle.say("RTL: start return at 518 m (30 m above destination)")  # before watch()

@@ -13,9 +13,9 @@ import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 from pathlib import Path
 
+from rtlctl.base.errors import UsageError
+from rtlctl.base.outpaths import ensure_writable
 from rtlctl.checklist.result import CheckReport, Status
-from rtlctl.errors import UsageError
-from rtlctl.outpaths import ensure_writable
 
 
 def junit_xml(report: CheckReport) -> str:

@@ -17,6 +17,16 @@ from typing import Any
 
 import yaml
 
+from rtlctl.base.errors import UsageError
+from rtlctl.base.inputs import (
+    MAX_DISTANCE_M,
+    MAX_DURATION_S,
+    as_number,
+    compose_yaml,
+    read_text_file,
+    user_path,
+)
+from rtlctl.base.snapshot import FlightMode
 from rtlctl.checklist.model import (
     STEP_TYPES,
     ArmedStep,
@@ -33,18 +43,8 @@ from rtlctl.checklist.model import (
     ReturnAvailableStep,
     Step,
 )
-from rtlctl.destination import DestinationKind
-from rtlctl.errors import UsageError
-from rtlctl.inputs import (
-    MAX_DISTANCE_M,
-    MAX_DURATION_S,
-    as_number,
-    compose_yaml,
-    read_text_file,
-    user_path,
-)
-from rtlctl.returnlogic import PX4_RULES, Rule
-from rtlctl.snapshot import FlightMode
+from rtlctl.core.destination import DestinationKind
+from rtlctl.core.returnlogic import PX4_RULES, Rule
 
 TOP_KEYS = ("name", "description", "stop_on_fail", "steps")
 MODE_ALIASES: dict[str, FlightMode] = {

@@ -10,9 +10,9 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 from pathlib import Path
 
-from rtlctl.destination import DestinationKind
-from rtlctl.returnlogic import Rule
-from rtlctl.snapshot import FlightMode
+from rtlctl.base.snapshot import FlightMode
+from rtlctl.core.destination import DestinationKind
+from rtlctl.core.returnlogic import Rule
 
 
 class GpsFix(StrEnum):

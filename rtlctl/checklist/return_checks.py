@@ -1,20 +1,21 @@
 """Steps about the return itself: the planned return altitude and whether anyone can fly it.
 
-The altitude comes from `rtlctl.planning` (the code `rtlctl plan` runs), so a checklist and `plan`
-can never disagree. Whether Return is available is judged from what the vehicle says about itself,
-without sending it anything that could change it (see `ReturnSupport`): first its list of
-available modes (MAVLink standard modes, PX4 >= 1.15), the only evidence that tells a build
-without Return from a normal PX4; then, where that is not supported, identity and parameters.
+The altitude comes from `rtlctl.core.planning` (the code `rtlctl plan` runs), so a checklist and
+`plan` can never disagree. Whether Return is available is judged from what the vehicle says
+about itself, without sending it anything that could change it (see `ReturnSupport`): first its
+list of available modes (MAVLink standard modes, PX4 >= 1.15), the only evidence that tells a
+build without Return from a normal PX4; then, where that is not supported, identity and
+parameters.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+from rtlctl.base.snapshot import Snapshot
 from rtlctl.checklist.model import DestinationStep, ReturnAltitudeStep, ReturnAvailableStep
 from rtlctl.checklist.result import Outcome, outcome
-from rtlctl.planning import PlanReport, destination_to_dict
-from rtlctl.snapshot import Snapshot
+from rtlctl.core.planning import PlanReport, destination_to_dict
 
 EVIDENCE_MODES = "available_modes"  # the autopilot's AVAILABLE_MODES list
 EVIDENCE_IDENTITY = "identity_and_params"  # release and RTL parameters (the older heuristic)

@@ -15,6 +15,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
+from rtlctl.base.errors import RtlctlError
+from rtlctl.base.snapshot import Snapshot
+from rtlctl.base.waypoints import Mission, RallyPoint
 from rtlctl.checklist.model import (
     ArmedStep,
     BatteryStep,
@@ -47,11 +50,8 @@ from rtlctl.checklist.state_checks import (
     check_link,
     check_mode,
 )
-from rtlctl.errors import RtlctlError
-from rtlctl.planning import PlanReport, VehicleFacts, report_from_offset, report_from_snapshot
-from rtlctl.returnlogic import Rule
-from rtlctl.snapshot import Snapshot
-from rtlctl.waypoints import Mission, RallyPoint
+from rtlctl.core.planning import PlanReport, VehicleFacts, report_from_offset, report_from_snapshot
+from rtlctl.core.returnlogic import Rule
 
 
 class Probe(Protocol):

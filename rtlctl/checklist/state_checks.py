@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from rtlctl.base.snapshot import Snapshot, fix_name
 from rtlctl.checklist.model import (
     ArmedStep,
     BatteryStep,
@@ -17,8 +18,7 @@ from rtlctl.checklist.model import (
     ModeStep,
 )
 from rtlctl.checklist.result import Outcome, outcome
-from rtlctl.returnlogic import haversine_m
-from rtlctl.snapshot import Snapshot, fix_name
+from rtlctl.core.returnlogic import haversine_m
 
 
 def _g(x: float) -> str:

@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
+from rtlctl.base.selection import Selection, is_fleet
 from rtlctl.cli.options import (
     DEFAULT_CONNECT,
     AllOpt,
@@ -19,7 +20,6 @@ from rtlctl.cli.options import (
 )
 from rtlctl.cli.root import app
 from rtlctl.cli.runner import echo_lines, run_command
-from rtlctl.selection import Selection, is_fleet
 
 if TYPE_CHECKING:  # the checklist machinery loads when `check` runs, not for `--help`
     from rtlctl.checklist import CheckReport
@@ -86,8 +86,8 @@ def check_command(
         cl = load_checklist(checklist)  # a bad file stops here, before connecting (exit 2)
         if junit is not None:
             check_writable(junit)
-        from rtlctl.autopilots import Command, describe, require
-        from rtlctl.gather import VehicleProbe
+        from rtlctl.core.autopilots import Command, describe, require
+        from rtlctl.flows.gather import VehicleProbe
         from rtlctl.vehicle import connect as connect_vehicle
 
         def live(result: StepResult) -> None:

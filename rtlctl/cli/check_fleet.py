@@ -6,16 +6,16 @@ import json
 import sys
 from collections.abc import Sequence
 
+from rtlctl.base.errors import ExitCode, RtlctlError
+from rtlctl.base.fleetrun import VehicleOutcome, most_serious
+from rtlctl.base.selection import Selection, id_list
 from rtlctl.checklist import CheckReport
-from rtlctl.checklist.fleet import fleet_passed, run_checklist_fleet
 from rtlctl.checklist.junit import junit_fleet_xml, write_junit
 from rtlctl.checklist.model import Checklist
 from rtlctl.checklist.render import step_line, verdict_line
 from rtlctl.checklist.runner import Ask
 from rtlctl.cli.runner import echo_lines
-from rtlctl.errors import ExitCode, RtlctlError
-from rtlctl.fleetrun import VehicleOutcome, most_serious
-from rtlctl.selection import Selection, id_list
+from rtlctl.flows.check_fleet import fleet_passed, run_checklist_fleet
 
 
 def vehicle_block(sysid: int, report: CheckReport) -> list[str]:

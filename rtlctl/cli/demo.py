@@ -10,7 +10,7 @@ import typer
 from rtlctl.cli.options import JsonOpt
 from rtlctl.cli.root import app
 from rtlctl.cli.runner import run_command
-from rtlctl.demo import DEFAULT_PROFILE, DEFAULT_SPEEDUP, DemoRequest, run_demo
+from rtlctl.flows.demo import DEFAULT_PROFILE, DEFAULT_SPEEDUP, DemoRequest, run_demo
 
 
 @app.command("demo")

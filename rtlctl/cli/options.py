@@ -6,7 +6,7 @@ from typing import Annotated
 
 import typer
 
-from rtlctl.inputs import MAX_DURATION_S, number_option
+from rtlctl.base.inputs import MAX_DURATION_S, number_option
 
 DEFAULT_CONNECT = "udpin://127.0.0.1:14540"
 

@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from rtlctl.autopilots import describe
+from rtlctl.base.errors import ExitCode, RtlctlError, UsageError
+from rtlctl.base.selection import Selection, is_fleet
 from rtlctl.cli.options import (
     DEFAULT_CONNECT,
     AllOpt,
@@ -19,117 +19,31 @@ from rtlctl.cli.options import (
     TimeoutOpt,
     YesOpt,
 )
+from rtlctl.cli.params_output import (
+    SCHEMA_VERSION,
+    plan_table,
+    print_json,
+    report_table,
+    set_json,
+    vehicle_json,
+    warn,
+)
 from rtlctl.cli.root import app
 from rtlctl.cli.runner import run_command
-from rtlctl.errors import ExitCode, RtlctlError, UsageError
-from rtlctl.selection import Selection, is_fleet
+from rtlctl.core.autopilots import describe
 
 # The workflows (MAVSDK, YAML, rich) load when a command runs, not for `rtlctl --help`.
 if TYPE_CHECKING:
     from rich.console import Console
-    from rich.table import Table
 
     from rtlctl.params.formats import Format
     from rtlctl.params.session import Context, DiffRow, ParamRow
-    from rtlctl.params.upload import Plan, UploadReport
-    from rtlctl.vehicle import VehicleInfo
-
-SCHEMA_VERSION = 1
-
+    from rtlctl.params.upload import Plan
 
 def _fail(message: str, code: ExitCode) -> RtlctlError:
     err = RtlctlError(message)
     err.exit_code = code
     return err
-
-
-def _vehicle_json(url: str, info: VehicleInfo | None) -> dict[str, Any] | None:
-    if info is None:
-        return None
-    return {"connect": url, "sysid": info.sysid, "type": info.vehicle_type,
-            "autopilot": info.autopilot, "release": info.release}
-
-
-def _print_json(doc: dict[str, Any]) -> None:
-    sys.stdout.write(json.dumps(doc, indent=2) + "\n")
-    sys.stdout.flush()
-
-
-def _warn(lines: list[str], console: Console) -> None:
-    for w in lines:
-        console.print(f"warning: {w}", highlight=False, markup=False, soft_wrap=True)
-
-
-# ---------------------------------------------------------------- set-params
-
-
-def _plan_table(plan: Plan, title: str) -> Table:
-    from rich.table import Table
-
-    from rtlctl.params.validate import format_value
-
-    table = Table(title=title, title_justify="left")
-    for col in ("parameter", "current", "", "new", "unit", "note"):
-        table.add_column(col, justify="right" if col in ("current", "new") else "left")
-    for r in plan.rows:
-        note = {"write": "change", "keep": "already set", "skip": "not on this autopilot"}[r.action]
-        table.add_row(r.name, format_value(r.type, r.old), "→", format_value(r.type, r.new),
-                      r.unit, note)
-    return table
-
-
-def _report_table(report: UploadReport) -> Table:
-    from rich.table import Table
-
-    from rtlctl.params.validate import format_value
-
-    table = Table(title_justify="left")
-    for col in ("parameter", "old", "new", "now", "unit", "outcome"):
-        table.add_column(col, justify="right" if col in ("old", "new", "now") else "left")
-    for r in report.rows:
-        table.add_row(r.name, format_value(r.type, r.old), format_value(r.type, r.new),
-                      format_value(r.type, r.final), r.unit, r.outcome.value)
-    return table
-
-
-def _set_json(url: str, ctx: Context, report: UploadReport | None,
-              error: RtlctlError | None) -> dict[str, Any]:
-    from rtlctl.params.upload import Outcome
-    from rtlctl.params.validate import format_value
-
-    if report is not None:
-        return {
-            "schema": SCHEMA_VERSION, "command": "set-params", "ok": report.ok,
-            "exit_code": int(report.exit_code), "result": report.result.value,
-            "message": report.message, "vehicle": _vehicle_json(url, ctx.info),
-            "warnings": report.warnings, "elapsed_s": round(report.elapsed_s, 4),
-            "params": [r.as_json() for r in report.rows],
-        }
-    assert error is not None
-    # Stopped before writing anything: every parameter is at its old value (or unknown old).
-    params: list[dict[str, Any]] = []
-    if ctx.plan is not None:
-        for p in ctx.plan.rows:
-            old = None if p.old is None else json.loads(format_value(p.type, p.old))
-            params.append({"name": p.name, "type": p.type.value, "unit": p.unit, "old": old,
-                           "new": json.loads(format_value(p.type, p.new)), "final": old,
-                           "outcome": Outcome.NOT_WRITTEN.value if p.old is not None
-                           else Outcome.SKIPPED.value, "detail": "nothing was written"})
-    else:
-        for s in ctx.settings:
-            params.append({"name": s.name, "type": None, "unit": "", "old": None,
-                           "new": s.raw if isinstance(s.raw, int | float | str) else None,
-                           "final": None, "outcome": Outcome.NOT_WRITTEN.value,
-                           "detail": "nothing was written"})
-    result = {ExitCode.USAGE: "invalid", ExitCode.NO_VEHICLE: "no-vehicle",
-              ExitCode.REFUSED: "refused", ExitCode.LINK_LOST: "link-lost"}.get(
-                  error.exit_code, "error")
-    return {
-        "schema": SCHEMA_VERSION, "command": "set-params", "ok": False,
-        "exit_code": int(error.exit_code), "result": result, "message": error.message,
-        "vehicle": _vehicle_json(url, ctx.info), "warnings": ctx.warnings, "elapsed_s": 0.0,
-        "params": params,
-    }
 
 
 @app.command("set-params")
@@ -235,20 +149,20 @@ def set_params(
             if is_fleet(req.selection):
                 raise  # the fleet path reported it (one document for the fleet)
             if json_out:
-                _print_json(_set_json(connect, ctx, None, exc))
+                print_json(set_json(connect, ctx, None, exc))
             elif not shown and exc.exit_code is not ExitCode.USAGE:
-                _warn(ctx.warnings, err)  # bad input: its one line is all stderr says
+                warn(ctx.warnings, err)  # bad input: its one line is all stderr says
             raise
         if json_out:
-            _print_json(_set_json(connect, ctx, report, None))
+            print_json(set_json(connect, ctx, report, None))
         else:
             if not shown:
-                _warn(report.warnings, err)
+                warn(report.warnings, err)
             if report.result.value == "dry-run":
                 if ctx.plan is not None:
-                    out.print(_plan_table(ctx.plan, "dry run — nothing written"))
+                    out.print(plan_table(ctx.plan, "dry run — nothing written"))
             else:
-                out.print(_report_table(report))
+                out.print(report_table(report))
             out.print(report.message, markup=False)
         if not report.ok:
             raise _fail(report.message, report.exit_code)
@@ -263,9 +177,9 @@ def _confirm_with_table(confirm: Any, out: Console, err: Console, shown: list[bo
 
     async def inner(plan: Plan, ctx: Context) -> bool:
         if not quiet:
-            _warn(ctx.warnings, err)
+            warn(ctx.warnings, err)
             shown.append(True)
-            out.print(_plan_table(plan, "change"))
+            out.print(plan_table(plan, "change"))
         return bool(await confirm(plan, ctx))
 
     return inner
@@ -321,13 +235,14 @@ def get_params(
 
     from rich.console import Console
 
-    from rtlctl.params.formats import ExportRow, dump, write_atomically
+    from rtlctl.base.outpaths import write_atomically
+    from rtlctl.params.formats import ExportRow, dump
     from rtlctl.params.session import run_get_params
 
     async def body() -> int:
         file_format = _format_for(output, fmt) if (output or fmt) else None
         if output is not None:
-            from rtlctl.outpaths import ensure_writable
+            from rtlctl.base.outpaths import ensure_writable
 
             ensure_writable(output, "-o", "field.params")
         selection = Selection.of([sysid] if sysid is not None else ())
@@ -346,8 +261,8 @@ def get_params(
             elif not json_out:
                 sys.stdout.write(text)
         if json_out:
-            _print_json({"schema": SCHEMA_VERSION, "command": "get-params",
-                         "vehicle": _vehicle_json(connect, info),
+            print_json({"schema": SCHEMA_VERSION, "command": "get-params",
+                         "vehicle": vehicle_json(connect, info),
                          "params": [r.as_json() for r in rows], "missing": missing,
                          "output": output})
         elif file_format is None:
@@ -407,12 +322,12 @@ def diff(
         info, rows, warnings = await run_diff(profile, connect, timeout, selection)
         code = exit_code_for_diff(rows)
         if json_out:
-            _print_json({"schema": SCHEMA_VERSION, "command": "diff",
-                         "vehicle": _vehicle_json(connect, info), "profile": profile,
+            print_json({"schema": SCHEMA_VERSION, "command": "diff",
+                         "vehicle": vehicle_json(connect, info), "profile": profile,
                          "differs": code is ExitCode.DIFFERS, "warnings": warnings,
                          "params": [r.as_json() for r in rows]})
         else:
-            _warn(warnings, Console(stderr=True, highlight=False))
+            warn(warnings, Console(stderr=True, highlight=False))
             _render_diff(rows)
         return int(code)
 

@@ -11,13 +11,13 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from rtlctl.errors import ExitCode, RtlctlError
-from rtlctl.fleetrun import most_serious, run_per_vehicle
+from rtlctl.base.errors import ExitCode, RtlctlError
+from rtlctl.base.fleetrun import most_serious, run_per_vehicle
+from rtlctl.base.selection import Selection, id_list
 from rtlctl.params.fleet import PlannedChange, VehicleSet, check_offline, run_set_params_fleet
 from rtlctl.params.session import SetRequest
 from rtlctl.params.upload import Outcome, Plan
 from rtlctl.params.validate import format_value
-from rtlctl.selection import Selection, id_list
 
 SCHEMA_VERSION = 1
 
@@ -55,12 +55,12 @@ def same_changes(planned: Sequence[PlannedChange]) -> list[tuple[list[int], Plan
 
 
 def fleet_json(url: str, results: Sequence[VehicleSet]) -> dict[str, Any]:
-    from rtlctl.cli.params import _set_json
+    from rtlctl.cli.params_output import set_json
 
     code = most_serious(_code(v) for v in results)
     vehicles = []
     for v in results:
-        doc = _set_json(url, v.ctx, v.report, v.error)
+        doc = set_json(url, v.ctx, v.report, v.error)
         vehicles.append({"sysid": v.sysid, **doc})
     return {
         "schema": SCHEMA_VERSION, "command": "set-params", "fleet": True,
@@ -90,7 +90,7 @@ def _summary_table(results: Sequence[VehicleSet]) -> Table:
 
 
 async def set_params_fleet(req: SetRequest, *, yes: bool, json_out: bool) -> int:
-    from rtlctl.cli.params import _plan_table, _report_table, _warn
+    from rtlctl.cli.params_output import plan_table, report_table, warn
     from rtlctl.vehicle.fleet import connect_fleet
 
     out = Console(stderr=json_out, highlight=False)
@@ -99,8 +99,8 @@ async def set_params_fleet(req: SetRequest, *, yes: bool, json_out: bool) -> int
     async def confirm_all(planned: Sequence[PlannedChange]) -> bool:
         if not (json_out and yes):
             for sysids, plan, warnings in same_changes(planned):
-                _warn([f"sysid {id_list(sysids)}: {w}" for w in warnings], err)
-                out.print(_plan_table(plan, f"sysid {id_list(sysids)}: change"))
+                warn([f"sysid {id_list(sysids)}: {w}" for w in warnings], err)
+                out.print(plan_table(plan, f"sysid {id_list(sysids)}: change"))
         if yes:
             return True
         n = sum(len(plan.writes) for _s, plan, _c in planned)
@@ -126,7 +126,7 @@ async def set_params_fleet(req: SetRequest, *, yes: bool, json_out: bool) -> int
         for v in results:
             if v.report is not None and _code(v) is not ExitCode.OK:
                 out.print(f"sysid {v.sysid}:", markup=False)
-                out.print(_report_table(v.report))
+                out.print(report_table(v.report))
         out.print(_summary_table(results))
     if code is not ExitCode.OK:
         error = RtlctlError(summary(results))
@@ -141,7 +141,7 @@ async def diff_fleet(
     profile_path: str, url: str, timeout_s: float, selection: Selection, *, json_out: bool
 ) -> int:
     """`diff --all`: the profile against every selected vehicle at once."""
-    from rtlctl.cli.params import _vehicle_json
+    from rtlctl.cli.params_output import vehicle_json
     from rtlctl.params.formats import read_profile
     from rtlctl.params.session import diff_on, exit_code_for_diff, precheck_offline
     from rtlctl.vehicle.fleet import connect_fleet
@@ -162,7 +162,7 @@ async def diff_fleet(
                                  "exit_code": int(o.exit_code)})
                 continue
             info, rows, warnings = o.value
-            vehicles.append({"sysid": o.sysid, "vehicle": _vehicle_json(url, info),
+            vehicles.append({"sysid": o.sysid, "vehicle": vehicle_json(url, info),
                              "differs": exit_code_for_diff(rows) is ExitCode.DIFFERS,
                              "warnings": warnings, "params": [r.as_json() for r in rows]})
         doc = {"schema": SCHEMA_VERSION, "command": "diff", "fleet": True, "profile": profile_path,

@@ -10,6 +10,10 @@ from typing import Annotated
 
 import typer
 
+from rtlctl.base.errors import ExitCode, UsageError
+from rtlctl.base.inputs import number_option
+from rtlctl.base.selection import Selection
+from rtlctl.base.waypoints import RallyPoint
 from rtlctl.cli.options import (
     DEFAULT_CONNECT,
     AllOpt,
@@ -20,10 +24,8 @@ from rtlctl.cli.options import (
 )
 from rtlctl.cli.root import app
 from rtlctl.cli.runner import echo_lines, run_command
-from rtlctl.destination import GeoPoint
-from rtlctl.errors import ExitCode, UsageError
-from rtlctl.inputs import number_option
-from rtlctl.planning import (
+from rtlctl.core.destination import GeoPoint
+from rtlctl.core.planning import (
     Places,
     PlanReport,
     build_report,
@@ -34,10 +36,8 @@ from rtlctl.planning import (
     report_to_dict,
     start_from_offset,
 )
-from rtlctl.planview import render
-from rtlctl.returnlogic import Airframe, Rule, offset_deg
-from rtlctl.selection import Selection
-from rtlctl.waypoints import RallyPoint
+from rtlctl.core.returnlogic import Airframe, Rule, offset_deg
+from rtlctl.ui.planview import render
 
 # Offline, when neither --home nor a .plan's plannedHomePosition says where home is and the
 # files give points only from home, any home gives the same plan; PX4 SITL's is as good as any.
@@ -66,7 +66,8 @@ def offline_places(
     """Home, the vehicle and the files' rally points and mission, for an offline plan."""
     if rally is None and mission is None:
         return None
-    from rtlctl.rally.files import load_mission, load_rally_points, read_rally_file
+    from rtlctl.rally.files import load_mission, read_rally_file
+    from rtlctl.rally.validate import load_rally_points
 
     home = parse_home(home_text) if home_text else None
     if home is None:
@@ -157,10 +158,10 @@ async def online_report(
     profile: str | None,
     selection: Selection | None = None,
 ) -> PlanReport:
-    from rtlctl.autopilots import Command, require
-    from rtlctl.gather import facts_from_info, read_plan_params, read_stored_places
+    from rtlctl.core.autopilots import Command, require
+    from rtlctl.core.planning import rtl_type_of
+    from rtlctl.flows.gather import facts_from_info, read_plan_params, read_stored_places
     from rtlctl.params.formats import profile_values
-    from rtlctl.planning import rtl_type_of
     from rtlctl.vehicle import connect
 
     values = profile_values(profile)[0] if profile else None
@@ -195,9 +196,9 @@ async def _separation_schedule(
     as_json: bool,
 ) -> int:
     """`plan --all --separation M`: the stack, read-only; exit 4 when it cannot be met."""
-    from rtlctl.fleetreturn import schedule_for, schedule_lines, schedule_record
-    from rtlctl.fleetwatch import unready
-    from rtlctl.returning import ReturnRequest
+    from rtlctl.flows.fleetreturn import schedule_for, schedule_lines, schedule_record
+    from rtlctl.flows.fleetwatch import unready
+    from rtlctl.flows.returning import ReturnRequest
     from rtlctl.vehicle.fleet import connect_fleet
 
     req = ReturnRequest(connect_url=url, timeout_s=timeout_s, rule=rule)

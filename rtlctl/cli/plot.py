@@ -7,13 +7,13 @@ from typing import Annotated
 
 import typer
 
+from rtlctl.base.errors import UsageError
+from rtlctl.base.outpaths import ensure_writable
 from rtlctl.cli.root import app
 from rtlctl.cli.runner import run_command
-from rtlctl.errors import UsageError
-from rtlctl.outpaths import ensure_writable
-from rtlctl.planning import parse_airframe, parse_rule, profile_points, return_params_for
-from rtlctl.plot import Recording
-from rtlctl.returnlogic import Airframe, Plan, Rule, plan_return
+from rtlctl.core.planning import parse_airframe, parse_rule, profile_points, return_params_for
+from rtlctl.core.returnlogic import Airframe, Plan, Rule, plan_return
+from rtlctl.ui.plot import Recording
 
 
 @app.command("plot")
@@ -53,7 +53,7 @@ def plot_command(
     """
 
     async def body() -> int:
-        from rtlctl import plot as plotting
+        from rtlctl.ui import plot as plotting
 
         out = Path(output) if output else Path(recording).with_suffix(".png")
         if out.suffix.lower() != ".png":

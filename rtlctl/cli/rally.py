@@ -9,12 +9,12 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
+from rtlctl.base.errors import RtlctlError, UsageError
+from rtlctl.base.waypoints import Frame, RallyPoint
 from rtlctl.cli.options import DEFAULT_CONNECT, ConnectOpt, JsonOpt, TimeoutOpt, YesOpt
 from rtlctl.cli.root import app
 from rtlctl.cli.runner import run_command
-from rtlctl.errors import RtlctlError, UsageError
-from rtlctl.returnlogic import haversine_m
-from rtlctl.waypoints import Frame, RallyPoint
+from rtlctl.core.returnlogic import haversine_m
 
 # The rally workflows (MAVSDK, YAML, rich) load when a command runs, not for `rtlctl --help`.
 if TYPE_CHECKING:
@@ -276,7 +276,7 @@ def rally_get(
     async def body() -> int:
         kind = _kind_for(output, fmt) if (output or fmt) else None
         if output is not None:
-            from rtlctl.outpaths import ensure_writable
+            from rtlctl.base.outpaths import ensure_writable
 
             ensure_writable(output, "-o", "field.plan")
         ctx = RallyContext()

@@ -1,4 +1,4 @@
-"""`rtlctl return` and `rtlctl watch`: parse, connect, hand over to rtlctl.returning."""
+"""`rtlctl return` and `rtlctl watch`: parse, connect, hand over to rtlctl.flows.returning."""
 
 from __future__ import annotations
 
@@ -9,13 +9,13 @@ from typing import Annotated
 
 import typer
 
+from rtlctl.base.errors import RtlctlError, UsageError
+from rtlctl.base.inputs import MAX_DURATION_S, number_option
+from rtlctl.base.selection import Selection, is_fleet
 from rtlctl.cli.options import DEFAULT_CONNECT, AllOpt, ConnectOpt, JsonOpt, SysidOpt, YesOpt
 from rtlctl.cli.root import app
 from rtlctl.cli.runner import run_command
-from rtlctl.errors import RtlctlError, UsageError
-from rtlctl.inputs import MAX_DURATION_S, number_option
-from rtlctl.planning import RULE_NAMES, parse_rule
-from rtlctl.selection import Selection, is_fleet
+from rtlctl.core.planning import RULE_NAMES, parse_rule
 
 WatchTimeoutOpt = Annotated[
     float,
@@ -127,7 +127,7 @@ def return_cmd(
     failsafe (or Return hovering in place), 7 link lost longer than --timeout, 8 the return did
     not end in time, 130 Ctrl-C (the vehicle continues).
     """
-    from rtlctl.returning import ReturnRequest, check_request, parse_fallback, run_return
+    from rtlctl.flows.returning import ReturnRequest, check_request, parse_fallback, run_return
     from rtlctl.vehicle import connect as connect_vehicle
 
     async def body() -> int:
@@ -147,7 +147,7 @@ def return_cmd(
             check_request(req, sys.stdin.isatty())
             selection = Selection.of(sysid, all_vehicles)
             if is_fleet(selection) or separation is not None:
-                from rtlctl.fleetreturn import return_fleet
+                from rtlctl.flows.fleetreturn import return_fleet
 
                 return await return_fleet(
                     req, selection, skip_unready=skip_unready, separation_m=separation
@@ -179,7 +179,7 @@ def watch_cmd(
     one table (JSON lines carry "sysid"), exit code the most serious vehicle's. Exit codes as
     for `return --watch`.
     """
-    from rtlctl.returning import ReturnRequest, check_request, run_watch
+    from rtlctl.flows.returning import ReturnRequest, check_request, run_watch
     from rtlctl.vehicle import connect as connect_vehicle
 
     async def body() -> int:
@@ -196,7 +196,7 @@ def watch_cmd(
             check_request(req, True)
             selection = Selection.of(sysid, all_vehicles)
             if is_fleet(selection):
-                from rtlctl.fleetreturn import watch_fleet
+                from rtlctl.flows.fleetreturn import watch_fleet
 
                 return await watch_fleet(req, selection)
             async with connect_vehicle(connect, timeout, selection) as vehicle:

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, NoReturn, TypeVar
 
 import typer
 
-from rtlctl.errors import ExitCode, RtlctlError
+from rtlctl.base.errors import ExitCode, RtlctlError
 
 if TYPE_CHECKING:
     import asyncio

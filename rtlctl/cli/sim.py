@@ -10,8 +10,8 @@ from typing import Annotated, Any
 
 import typer
 
+from rtlctl.base.errors import ExitCode
 from rtlctl.cli.root import app
-from rtlctl.errors import ExitCode
 
 
 def _stdin_loop(sim: Any, done: threading.Event) -> None:

@@ -12,13 +12,13 @@ from typing import TYPE_CHECKING, Any
 
 import typer
 
-from rtlctl.autopilots import autopilot_for, describe
+from rtlctl.base.selection import Selection, is_fleet
+from rtlctl.base.snapshot import GeoPoint, Snapshot, fix_name
 from rtlctl.cli.options import DEFAULT_CONNECT, AllOpt, ConnectOpt, JsonOpt, SysidOpt, TimeoutOpt
 from rtlctl.cli.root import app
 from rtlctl.cli.runner import run_command
-from rtlctl.returnlogic import RETURN_PARAM_NAMES, haversine_m
-from rtlctl.selection import Selection, is_fleet
-from rtlctl.snapshot import GeoPoint, Snapshot, fix_name
+from rtlctl.core.autopilots import autopilot_for, describe
+from rtlctl.core.returnlogic import RETURN_PARAM_NAMES, haversine_m
 
 if TYPE_CHECKING:  # rich loads when a table is drawn, not for `rtlctl --help`
     from rich.console import Console
@@ -174,10 +174,10 @@ async def _destination(vehicle: Any, info: Any, timeout_s: float) -> dict[str, A
     """RTL_TYPE, what it reads on the vehicle and whether PX4 can use it (issue 10 item 7)."""
     if info.autopilot != "PX4":
         return None
-    from rtlctl.destination import stored_hazard
-    from rtlctl.gather import read_stored_places
-    from rtlctl.planning import needs_mission, needs_rally_points
-    from rtlctl.returnlogic import Rule, rule_for_version
+    from rtlctl.core.destination import stored_hazard
+    from rtlctl.core.planning import needs_mission, needs_rally_points
+    from rtlctl.core.returnlogic import Rule, rule_for_version
+    from rtlctl.flows.gather import read_stored_places
 
     values, _missing = await vehicle.read_params(("RTL_TYPE",))
     if "RTL_TYPE" not in values:

@@ -27,12 +27,23 @@ from dataclasses import dataclass
 from enum import Enum
 from typing import TYPE_CHECKING
 
-from rtlctl.errors import (
+from rtlctl.base.errors import (
     LinkLostError,
     ModeChangedError,
     PilotTookOverError,
     RefusedError,
     RtlctlError,
+)
+from rtlctl.base.snapshot import FlightMode, GeoPoint, LandedState, Snapshot, VtolState
+from rtlctl.core.returnlogic import (
+    Airframe,
+    Ending,
+    Phase,
+    Plan,
+    Progress,
+    first_phase,
+    ned_from,
+    next_phase,
 )
 from rtlctl.fallback.safety import (
     PILOT_MODES,
@@ -45,17 +56,6 @@ from rtlctl.fallback.safety import (
 )
 from rtlctl.fallback.setpoints import DEFAULT_LEAD_S, Track
 from rtlctl.fallback.setup import loss_action_from
-from rtlctl.returnlogic import (
-    Airframe,
-    Ending,
-    Phase,
-    Plan,
-    Progress,
-    first_phase,
-    ned_from,
-    next_phase,
-)
-from rtlctl.snapshot import FlightMode, GeoPoint, LandedState, Snapshot, VtolState
 
 if TYPE_CHECKING:
     from rtlctl.vehicle.connection import Vehicle

@@ -21,8 +21,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import StrEnum
 
-from rtlctl.errors import ModeChangedError, PilotTookOverError, RefusedError, RtlctlError
-from rtlctl.snapshot import FlightMode, Snapshot
+from rtlctl.base.errors import ModeChangedError, PilotTookOverError, RefusedError, RtlctlError
+from rtlctl.base.snapshot import FlightMode, Snapshot
 
 PILOT_MODES = frozenset({FlightMode.POSCTL, FlightMode.ALTCTL, FlightMode.MANUAL})
 STICK_OVERRIDE_FRACTION = 0.3  # PX4's COM_RC_STICK_OV default: 30 % of full deflection

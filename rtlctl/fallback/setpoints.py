@@ -17,8 +17,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from rtlctl.returnlogic import Phase, Plan, haversine_m, ned_from, offset_deg
-from rtlctl.snapshot import GeoPoint
+from rtlctl.base.snapshot import GeoPoint
+from rtlctl.core.returnlogic import Phase, Plan, haversine_m, ned_from, offset_deg
 
 DEFAULT_LEAD_S = 2.0  # carrot distance in seconds of cruise
 MIN_LEAD_M = 3.0

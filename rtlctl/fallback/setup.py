@@ -9,8 +9,8 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 
+from rtlctl.core.returnlogic import ReturnParams, Rule
 from rtlctl.fallback.safety import LinkLossAction, link_loss_warnings
-from rtlctl.returnlogic import ReturnParams, Rule
 
 
 def params_source(values: Mapping[str, float], rule: Rule) -> str:

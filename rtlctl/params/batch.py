@@ -16,7 +16,8 @@ late duplicates of an earlier batch — from being counted at all.
 The judging (`judge_write` and its helpers), the round-trip estimator (`RttEstimator`) and the
 `Ledger` are pure. `BatchParams` drives them over `rtlctl.vehicle.param_batch.ParamMessages`
 (the raw messages; no MAVSDK here) and encodes values with the autopilot's encoding
-(rtlctl.paramcodec: PX4 packs INT32 bytewise into the float field, px4-reference.md §3). A value
+(rtlctl.base.paramcodec: PX4 packs INT32 bytewise into the float field, px4-reference.md §3).
+A value
 the raw messages cannot carry (an INT32 whose bit pattern is a NaN/inf float, as negative ones
 are), and every value when mavlink_direct is unusable, goes through the typed param plugin.
 
@@ -36,8 +37,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from enum import Enum
 
-from rtlctl.errors import RtlctlError
-from rtlctl.paramcodec import PX4_BYTEWISE, Bytewise, ParamEncoding, ParamType, to_float32
+from rtlctl.base.errors import RtlctlError
+from rtlctl.base.paramcodec import PX4_BYTEWISE, Bytewise, ParamEncoding, ParamType, to_float32
 from rtlctl.params.upload import WireValue, WriteResult
 from rtlctl.vehicle import ParamValue, Vehicle
 from rtlctl.vehicle.param_batch import ParamMessages, RawParamValue

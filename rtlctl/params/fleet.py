@@ -12,8 +12,8 @@ import asyncio
 from collections.abc import Awaitable, Callable, Sequence
 from dataclasses import dataclass, field, replace
 
-from rtlctl.errors import RtlctlError, UsageError
-from rtlctl.fleetrun import run_per_vehicle
+from rtlctl.base.errors import RtlctlError, UsageError
+from rtlctl.base.fleetrun import run_per_vehicle
 from rtlctl.params.formats import read_profile
 from rtlctl.params.session import (
     Context,

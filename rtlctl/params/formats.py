@@ -7,9 +7,7 @@ one step: a crash or a full disk never leaves a half-written profile behind.
 
 from __future__ import annotations
 
-import contextlib
 import os
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -17,10 +15,11 @@ from typing import Literal
 
 import yaml
 
-from rtlctl.errors import UsageError
-from rtlctl.inputs import ascii_int, compose_yaml, read_text_file
-from rtlctl.paramcodec import ParamType
-from rtlctl.params.validate import Setting, Value, format_value, validate_offline
+from rtlctl.base.errors import UsageError
+from rtlctl.base.inputs import ascii_int, compose_yaml, read_text_file
+from rtlctl.base.paramcodec import ParamType
+from rtlctl.core.settings import Setting, Value
+from rtlctl.params.validate import format_value, validate_offline
 
 Format = Literal["yaml", "qgc", "mavproxy", "missionplanner"]
 FORMATS: tuple[Format, ...] = ("yaml", "qgc", "mavproxy", "missionplanner")
@@ -72,8 +71,8 @@ class Profile:
         raw = self.raw_settings(autopilot)
         if autopilot is None:
             return raw
-        from rtlctl.autopilots import autopilot_for
-        from rtlctl.autopilots.neutral import native_settings
+        from rtlctl.core.autopilots import autopilot_for
+        from rtlctl.core.autopilots.neutral import native_settings
 
         family = autopilot_for(autopilot)
         if family is None:
@@ -368,29 +367,3 @@ def dump(fmt: Format, rows: Sequence[ExportRow], *, header: str, vehicle: str | 
     if fmt == "missionplanner":
         return dump_missionplanner(rows, header=header)
     return dump_mavproxy(rows, header=header)
-
-
-def write_atomically(path: str, text: str) -> None:
-    """Write the whole file or nothing: temp file in the same directory, fsync, os.replace."""
-    target = Path(path)
-    directory = target.parent if str(target.parent) else Path(".")
-    if not directory.is_dir():
-        raise UsageError(f"cannot write {path}: directory {directory} does not exist")
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=directory)
-    except OSError as exc:
-        raise UsageError(f"cannot write {path}: {exc.strerror}; check the directory") from None
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, target)
-    except OSError as exc:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise UsageError(f"cannot write {path}: {exc.strerror}; nothing was written") from None
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise

@@ -13,16 +13,18 @@ from collections.abc import Awaitable, Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from rtlctl.autopilots import FAMILIES, PX4, Autopilot, Command, IntEncoding, describe, require
-from rtlctl.autopilots.neutral import is_neutral, native_settings
-from rtlctl.errors import ExitCode, LinkLostError, RefusedError, RtlctlError, UsageError
-from rtlctl.paramcodec import C_CAST, PX4_BYTEWISE, ParamType
-from rtlctl.params.batch import BatchParams
-from rtlctl.params.catalogue import (
+from rtlctl.base.errors import ExitCode, LinkLostError, RefusedError, RtlctlError, UsageError
+from rtlctl.base.paramcodec import C_CAST, PX4_BYTEWISE, ParamType
+from rtlctl.base.selection import Selection
+from rtlctl.core.autopilots import FAMILIES, PX4, Autopilot, Command, IntEncoding, describe, require
+from rtlctl.core.autopilots.neutral import is_neutral, native_settings
+from rtlctl.core.catalogue import (
     Release,
     known_names,
     spec_for,
 )
+from rtlctl.core.settings import Setting, Target
+from rtlctl.params.batch import BatchParams
 from rtlctl.params.formats import Profile, read_profile
 from rtlctl.params.upload import (
     Plan,
@@ -33,8 +35,6 @@ from rtlctl.params.upload import (
     make_plan,
 )
 from rtlctl.params.validate import (
-    Setting,
-    Target,
     consistency_warnings,
     format_value,
     parse_number,
@@ -42,7 +42,6 @@ from rtlctl.params.validate import (
     validate_offline,
     values_match,
 )
-from rtlctl.selection import Selection
 from rtlctl.vehicle import Vehicle, VehicleInfo, connect
 
 # Named options → neutral profile keys (translated per autopilot) or PX4's own names.

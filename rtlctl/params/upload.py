@@ -17,9 +17,10 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Protocol
 
-from rtlctl.errors import ExitCode
-from rtlctl.paramcodec import ParamType
-from rtlctl.params.validate import Target, Value, format_value, values_match
+from rtlctl.base.errors import ExitCode
+from rtlctl.base.paramcodec import ParamType
+from rtlctl.core.settings import Target, Value
+from rtlctl.params.validate import format_value, values_match
 
 
 @dataclass(frozen=True)

@@ -11,17 +11,17 @@ import difflib
 import math
 import re
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass
 
-from rtlctl.errors import UsageError
-from rtlctl.paramcodec import ParamType, float32_text, to_float32
-from rtlctl.params.catalogue import (
+from rtlctl.base.errors import UsageError
+from rtlctl.base.paramcodec import ParamType, float32_text, to_float32
+from rtlctl.core.catalogue import (
     PX4_CATALOGUE,
     Catalogue,
     ParamSpec,
     Release,
     release_text,
 )
+from rtlctl.core.settings import Setting, Target, Value
 
 MAX_NAME_LEN = 16  # MAVLink param_id is char[16]
 INT32_MIN = -(2**31)
@@ -34,28 +34,6 @@ _NOT_FINITE = re.compile(r"^[+-]?\.?(nan|inf|infinity)$", re.IGNORECASE)
 _WITH_UNIT = re.compile(r"^[+-]?[0-9.]*[0-9][0-9.]*\s*[A-Za-z/%°]+$", re.ASCII)
 _NAME = re.compile(r"^[A-Za-z0-9_]+$")
 
-Value = int | float
-
-
-@dataclass(frozen=True)
-class Setting:
-    """One requested value as the user wrote it, with where it came from (for messages)."""
-
-    name: str
-    raw: object  # str from files/options, int/float/bool/None from YAML
-    origin: str  # "--return-alt", "--set", "profile.yaml line 4"
-    declared_type: ParamType | None = None  # QGC .params carries a type column
-
-
-@dataclass(frozen=True)
-class Target:
-    """A validated value. `spec` is None for a parameter rtlctl has no metadata for."""
-
-    name: str
-    type: ParamType | None  # None only until resolved against the vehicle
-    value: Value
-    origin: str
-    spec: ParamSpec | None
 
 
 def values_match(ptype: ParamType, a: Value, b: Value) -> bool:

@@ -31,11 +31,11 @@ from typing import Any, Literal
 
 import yaml
 
-from rtlctl.errors import UsageError
-from rtlctl.inputs import as_number, compose_yaml, load_yaml, loads_json, read_text_file
-from rtlctl.params.formats import write_atomically
-from rtlctl.returnlogic import haversine_m, ned_from
-from rtlctl.waypoints import Frame, MavCmd, Mission, MissionItem, RallyPoint
+from rtlctl.base.errors import UsageError
+from rtlctl.base.inputs import as_number, compose_yaml, load_yaml, loads_json, read_text_file
+from rtlctl.base.outpaths import write_atomically
+from rtlctl.base.waypoints import Frame, MavCmd, Mission, MissionItem, RallyPoint
+from rtlctl.core.returnlogic import haversine_m, ned_from
 
 FORMAT_TAG = "rtlctl-rally/1"
 FileKind = Literal["yaml", "plan"]
@@ -268,17 +268,6 @@ def _parse_plan_rally(text: str, path: str) -> tuple[list[PointSpec], Home | Non
                                                                 strict=True))
         specs.append(PointSpec(origin, alt, Frame.GLOBAL_RELATIVE_ALT, lat_deg=lat, lon_deg=lon))
     return specs, _planned_home(data)
-
-
-def load_rally_points(path: str, home: Home | None) -> tuple[RallyPoint, ...]:
-    """Read and validate a rally file into the points rtlctl would upload (frames 0/3).
-
-    `home` resolves points given from home; None is fine when the file has only lat/lon points.
-    Raises UsageError (exit 2) for every problem.
-    """
-    from rtlctl.rally.validate import resolve_points
-
-    return resolve_points(read_rally_file(path).specs, home).points
 
 
 # ---------------------------------------------------------------- missions

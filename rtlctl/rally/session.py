@@ -14,8 +14,9 @@ from collections.abc import Awaitable, Callable, Sequence
 from dataclasses import dataclass, field
 from typing import TypeVar
 
-from rtlctl.autopilots import Command, describe, require
-from rtlctl.errors import LinkLostError, RefusedError, UsageError
+from rtlctl.base.errors import LinkLostError, RefusedError, UsageError
+from rtlctl.base.waypoints import MissionType, RallyPoint
+from rtlctl.core.autopilots import Command, describe, require
 from rtlctl.params.session import release_of
 from rtlctl.rally.files import Home, RallyFile, read_rally_file
 from rtlctl.rally.upload import BUSY_RESULTS, RallyReport, Result, execute
@@ -29,7 +30,6 @@ from rtlctl.rally.validate import (
 )
 from rtlctl.vehicle import Vehicle, VehicleInfo, connect
 from rtlctl.vehicle import mission as vmission
-from rtlctl.waypoints import MissionType, RallyPoint
 
 T = TypeVar("T")
 HOME_WAIT_S = 2.0

@@ -19,9 +19,9 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Protocol
 
-from rtlctl.errors import ExitCode, LinkLostError, RefusedError
+from rtlctl.base.errors import ExitCode, LinkLostError, RefusedError
+from rtlctl.base.waypoints import RallyPoint
 from rtlctl.rally.validate import mismatch
-from rtlctl.waypoints import RallyPoint
 
 BUSY_RETRIES = 4  # uploads started again after an answer in BUSY_RESULTS
 # Answers that mean "a transfer got in the way", not "no": PX4 acks a repeated MISSION_COUNT

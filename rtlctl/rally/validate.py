@@ -15,10 +15,10 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from rtlctl.errors import UnsupportedAutopilotError, UsageError
-from rtlctl.rally.files import Home, PointSpec
-from rtlctl.returnlogic import haversine_m, offset_deg
-from rtlctl.waypoints import Frame, RallyPoint
+from rtlctl.base.errors import UnsupportedAutopilotError, UsageError
+from rtlctl.base.waypoints import Frame, RallyPoint
+from rtlctl.core.returnlogic import haversine_m, offset_deg
+from rtlctl.rally.files import Home, PointSpec, read_rally_file
 
 RALLY_CAPACITY = 32
 NEAR_HOME_M = 10.0  # PX4 v1.14+: MAX_DIST_FROM_HOME_FOR_LAND_APPROACHES — such points are ignored
@@ -162,3 +162,12 @@ def check_whole_metres_above_home(points: Sequence[RallyPoint], origins: Sequenc
                 f"{name}: {point.alt_m:g} m above home — {firmware} stores rally altitudes in "
                 f"whole metres (AP_Rally truncates the rest); use {math.floor(point.alt_m):g} "
                 f"or {math.ceil(point.alt_m):g}; nothing was sent")
+
+
+def load_rally_points(path: str, home: Home | None) -> tuple[RallyPoint, ...]:
+    """Read and validate a rally file into the points rtlctl would upload (frames 0/3).
+
+    `home` resolves points given from home; None is fine when the file has only lat/lon points.
+    Raises UsageError (exit 2) for every problem.
+    """
+    return resolve_points(read_rally_file(path).specs, home).points

@@ -11,8 +11,8 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from rtlctl.paramcodec import ParamType
-from rtlctl.returnlogic import RETURN_PARAM_NAMES, Phase, haversine_m, ned_from, offset_deg
+from rtlctl.base.paramcodec import ParamType
+from rtlctl.core.returnlogic import RETURN_PARAM_NAMES, Phase, haversine_m, ned_from, offset_deg
 from rtlctl.sim.config import SimConfig
 from rtlctl.sim.missions import MissionStore
 from rtlctl.sim.model import FlightModel, Target, TargetKind, VtolState

@@ -7,8 +7,14 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from rtlctl.inputs import decimal
-from rtlctl.returnlogic import Airframe, Rule, parse_release, rule_for_release, version_for_release
+from rtlctl.base.inputs import decimal
+from rtlctl.core.returnlogic import (
+    Airframe,
+    Rule,
+    parse_release,
+    rule_for_release,
+    version_for_release,
+)
 
 VEHICLES = ("mc", "fw", "vtol")
 VTOL_MODES = ("mc", "fw")

@@ -22,7 +22,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from rtlctl.waypoints import (
+from rtlctl.base.waypoints import (
     MavCmd,
     Mission,
     MissionItem,

@@ -17,9 +17,9 @@ from dataclasses import dataclass
 from enum import StrEnum
 from pathlib import Path
 
-from rtlctl.errors import UsageError
-from rtlctl.inputs import loads_json, read_text_file
-from rtlctl.paramcodec import PX4_BYTEWISE, ParamType
+from rtlctl.base.errors import UsageError
+from rtlctl.base.inputs import loads_json, read_text_file
+from rtlctl.base.paramcodec import PX4_BYTEWISE, ParamType
 
 
 @dataclass(frozen=True)

@@ -29,26 +29,3 @@ class Personality:
     make_builder: Callable[[Autopilot, ParamStore], MessageBuilder]
     make_schedule: Callable[[float], StreamSchedule]
     make_commands: Callable[..., CommandHandler]
-
-
-def _px4(cfg: SimConfig) -> Personality:
-    def autopilot(c: SimConfig, p: ParamStore, log: Log, say: Say) -> Autopilot:
-        return Autopilot(c, p, log=log, say=say)
-
-    return Personality(
-        label=f"PX4 {cfg.px4_version}",
-        heartbeat_on_mode_change=False,
-        make_params=lambda c: ParamStore(c.vehicle, c.sysid, c.params_file, c.px4_version),
-        make_autopilot=autopilot,
-        make_builder=MessageBuilder,
-        make_schedule=StreamSchedule,
-        make_commands=CommandHandler,
-    )
-
-
-def personality_for(cfg: SimConfig) -> Personality:
-    if cfg.autopilot == "ardupilot":
-        from rtlctl.sim.ardupilot.personality import arducopter
-
-        return arducopter(cfg)
-    return _px4(cfg)

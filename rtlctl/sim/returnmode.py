@@ -1,6 +1,6 @@
 """PX4's Return, driven by the pure module: the sim only flies what `returnlogic` decides.
 
-The destination (home, a rally point, the mission landing: `rtlctl.destination`), the return
+The destination (home, a rally point, the mission landing: `rtlctl.core.destination`), the return
 altitude and the plan are computed once, at activation, as PX4's navigator does; each step feeds
 the vehicle's progress towards the destination to `next_phase` and flies the phase it names. No
 rule is written here: only how to fly each phase (a mission landing flies its landing sequence;
@@ -14,14 +14,14 @@ import math
 from collections import deque
 from typing import TYPE_CHECKING
 
-from rtlctl.destination import (
+from rtlctl.core.destination import (
     Destination,
     GeoPoint,
     ReturnPath,
     choose_destination,
     plan_to_destination,
 )
-from rtlctl.returnlogic import (
+from rtlctl.core.returnlogic import (
     Airframe,
     Phase,
     Plan,

@@ -28,7 +28,7 @@ from rtlctl.sim.link import GcsLink
 from rtlctl.sim.missions import MissionServer
 from rtlctl.sim.offboard import Setpoint, SetpointKind, wants_position, wants_velocity, yaw_of
 from rtlctl.sim.params import SetOutcome
-from rtlctl.sim.personality import personality_for
+from rtlctl.sim.personalities import personality_for
 from rtlctl.sim.standard_modes import available_modes
 from rtlctl.sim.telemetry import StreamSchedule
 

@@ -2,7 +2,7 @@
 
 Use `async with connect(url, timeout_s) as vehicle:` (several vehicles on one link:
 `async with connect_fleet(url, timeout_s, selection) as fleet:`); everything it returns is plain
-rtlctl data (Snapshot, VehicleInfo, ParamValue) and every failure an rtlctl.errors class.
+rtlctl data (Snapshot, VehicleInfo, ParamValue) and every failure an rtlctl.base.errors class.
 
 The names are loaded on first use (PEP 562): importing a light submodule (`urls`, `_threads`)
 must not load MAVSDK, or `rtlctl --help` pays for it.
@@ -14,20 +14,20 @@ import importlib
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from rtlctl.paramcodec import ParamType
-    from rtlctl.vehicle.connection import Vehicle, VehicleInfo, connect
-    from rtlctl.vehicle.fleet import DuplicateSourceError, Fleet, connect_fleet
+    from rtlctl.base.paramcodec import ParamType
+    from rtlctl.vehicle.connection import Vehicle, VehicleInfo
+    from rtlctl.vehicle.fleet import DuplicateSourceError, Fleet, connect, connect_fleet
     from rtlctl.vehicle.params import ParamValue, UnknownParamError
     from rtlctl.vehicle.urls import ACCEPTED_FORMS, validate_connection_url
 
 _WHERE = {
     "Vehicle": "connection",
     "VehicleInfo": "connection",
-    "connect": "connection",
+    "connect": "fleet",
     "Fleet": "fleet",
     "connect_fleet": "fleet",
     "DuplicateSourceError": "fleet",
-    "ParamType": "rtlctl.paramcodec",
+    "ParamType": "rtlctl.base.paramcodec",
     "ParamValue": "params",
     "UnknownParamError": "params",
     "ACCEPTED_FORMS": "urls",

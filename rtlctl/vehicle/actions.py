@@ -15,8 +15,8 @@ from typing import Any
 from mavsdk.plugins.action import Action, ActionError
 from mavsdk.plugins.mavlink_direct import MavlinkDirect, MavlinkDirectError, MavlinkMessage
 
-from rtlctl.errors import LinkLostError, RefusedError
-from rtlctl.snapshot import FlightMode
+from rtlctl.base.errors import LinkLostError, RefusedError
+from rtlctl.base.snapshot import FlightMode
 from rtlctl.vehicle._threads import call_blocking
 from rtlctl.vehicle.decode import PX4_MODE_NUMBERS
 

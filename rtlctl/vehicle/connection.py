@@ -12,7 +12,6 @@ import asyncio
 import math
 import time
 from collections.abc import AsyncIterator
-from contextlib import asynccontextmanager
 from dataclasses import dataclass
 from typing import Any
 
@@ -21,11 +20,10 @@ from mavsdk.plugins.action import Action
 from mavsdk.plugins.info import Info, InfoError
 from mavsdk.plugins.param import Param
 
-from rtlctl.errors import NoVehicleError, RefusedError, UsageError
-from rtlctl.mavmodes import hold_mode_for
-from rtlctl.paramcodec import ParamType
-from rtlctl.selection import Selection, id_list
-from rtlctl.snapshot import FlightMode, Snapshot
+from rtlctl.base.errors import NoVehicleError, RefusedError, UsageError
+from rtlctl.base.mavmodes import hold_mode_for
+from rtlctl.base.paramcodec import ParamType
+from rtlctl.base.snapshot import FlightMode, Snapshot
 from rtlctl.vehicle import actions, logsink
 from rtlctl.vehicle import params as params_mod
 from rtlctl.vehicle.decode import (
@@ -296,29 +294,6 @@ def cannot_open(url: str, reason: str) -> UsageError | NoVehicleError:
             "another --connect URL"
         )
     return NoVehicleError(f"cannot open {url} ({reason}): {hint}")
-
-
-@asynccontextmanager
-async def connect(
-    url: str, timeout_s: float = 10.0, selection: Selection | None = None
-) -> AsyncIterator[Vehicle]:
-    """Connect to the one autopilot on `url` (or the one `selection` names among several);
-    always shuts MAVSDK down on the way out. A fleet is `rtlctl.vehicle.fleet.connect_fleet`.
-
-    Raises UsageError (exit 2) for a malformed URL before anything is opened, or when several
-    vehicles answer (or are selected) for this one-vehicle command; NoVehicleError (exit 3) when
-    no autopilot (or not the selected one) is heard within `timeout_s`, or two sources claim its
-    system id.
-    """
-    from rtlctl.vehicle.fleet import connect_fleet
-
-    async with connect_fleet(url, timeout_s, selection) as fleet:
-        if len(fleet.vehicles) != 1:
-            raise UsageError(
-                f"this command works on one vehicle at a time and {len(fleet.vehicles)} are "
-                f"selected (system ids {id_list(fleet.sysids)}): pick one with --sysid N"
-            )
-        yield fleet.vehicles[0]
 
 
 def forwarding_off() -> Any:

@@ -8,8 +8,8 @@ from __future__ import annotations
 
 from typing import Literal
 
-from rtlctl.mavmodes import MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_AUTOPILOT_PX4
-from rtlctl.snapshot import FlightMode
+from rtlctl.base.mavmodes import MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_AUTOPILOT_PX4
+from rtlctl.base.snapshot import FlightMode
 
 VehicleType = Literal["mc", "fw", "vtol", "other"]
 AutopilotName = Literal["PX4", "ArduPilot", "other"]

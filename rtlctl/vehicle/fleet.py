@@ -6,7 +6,7 @@ vehicles cost — no thread or polling loop per vehicle.
 
 Opening a link listens until the choice between "one vehicle", "several: say which" and "these"
 can be made on everyone who answered, and until two sources claiming one system id would have
-been caught (rtlctl.duplicates) — before anything but read-only requests is sent. How long that
+been caught (rtlctl.base.duplicates) — before anything but read-only requests is sent. How long that
 takes is decided by what was heard, not by a fixed wait:
 
 - MAVSDK lists a system on its first message from component 1; PX4 streams dozens of messages,
@@ -40,10 +40,10 @@ from typing import Any
 from mavsdk.asyncio import Mavsdk
 from mavsdk.exceptions import ConnectionError as MavsdkConnectionError
 
-from rtlctl.duplicates import CLOCK_STREAMS, SourceWatch, duplicate_message
-from rtlctl.errors import NoVehicleError
-from rtlctl.mavmodes import MAV_AUTOPILOT_PX4
-from rtlctl.selection import Selection, choose
+from rtlctl.base.duplicates import CLOCK_STREAMS, SourceWatch, duplicate_message
+from rtlctl.base.errors import NoVehicleError, UsageError
+from rtlctl.base.mavmodes import MAV_AUTOPILOT_PX4
+from rtlctl.base.selection import Selection, choose, id_list
 from rtlctl.vehicle._threads import call_blocking, install_default_executor, reserve_threads
 from rtlctl.vehicle.connection import (
     Vehicle,
@@ -281,3 +281,24 @@ async def connect_fleet(
             for vehicle in discovery.vehicles.values():
                 vehicle.close()
         mavsdk.destroy()
+
+
+@asynccontextmanager
+async def connect(
+    url: str, timeout_s: float = 10.0, selection: Selection | None = None
+) -> AsyncIterator[Vehicle]:
+    """Connect to the one autopilot on `url` (or the one `selection` names among several);
+    always shuts MAVSDK down on the way out. A fleet is `connect_fleet` above.
+
+    Raises UsageError (exit 2) for a malformed URL before anything is opened, or when several
+    vehicles answer (or are selected) for this one-vehicle command; NoVehicleError (exit 3) when
+    no autopilot (or not the selected one) is heard within `timeout_s`, or two sources claim its
+    system id.
+    """
+    async with connect_fleet(url, timeout_s, selection) as fleet:
+        if len(fleet.vehicles) != 1:
+            raise UsageError(
+                f"this command works on one vehicle at a time and {len(fleet.vehicles)} are "
+                f"selected (system ids {id_list(fleet.sysids)}): pick one with --sysid N"
+            )
+        yield fleet.vehicles[0]

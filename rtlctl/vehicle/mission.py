@@ -25,9 +25,9 @@ from mavsdk.plugins.mavlink_direct import MavlinkDirect, MavlinkDirectError, Mav
 from mavsdk.plugins.mission_raw import MissionItem as RawItem
 from mavsdk.plugins.mission_raw import MissionRaw, MissionRawError
 
-from rtlctl.errors import LinkLostError, RefusedError
+from rtlctl.base.errors import LinkLostError, RefusedError
+from rtlctl.base.waypoints import MavCmd, Mission, MissionItem, MissionType, RallyPoint
 from rtlctl.vehicle._threads import call_blocking
-from rtlctl.waypoints import MavCmd, Mission, MissionItem, MissionType, RallyPoint
 
 if TYPE_CHECKING:
     from rtlctl.vehicle.connection import Vehicle

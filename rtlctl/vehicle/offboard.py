@@ -29,9 +29,9 @@ from typing import TYPE_CHECKING, Any, Protocol
 from mavsdk.plugins.mavlink_direct import MavlinkDirect
 from mavsdk.plugins.offboard import Offboard, OffboardError, PositionGlobalYaw
 
-from rtlctl.errors import LinkLostError, RefusedError
-from rtlctl.mavmodes import MAV_AUTOPILOT_PX4, flight_mode_for
-from rtlctl.snapshot import FlightMode
+from rtlctl.base.errors import LinkLostError, RefusedError
+from rtlctl.base.mavmodes import MAV_AUTOPILOT_PX4, flight_mode_for
+from rtlctl.base.snapshot import FlightMode
 from rtlctl.vehicle._threads import call_blocking
 from rtlctl.vehicle.decode import px4_flight_mode
 

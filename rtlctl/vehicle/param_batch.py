@@ -4,7 +4,7 @@ out, PARAM_VALUE in — the transport under rtlctl.params.batch's pipelined read
 Only I/O lives here: building the messages, the subscription, and the hop from MAVSDK's thread
 to the event loop (one wake-up per burst of answers). What the answers mean (which request they
 answer, whether a write is verified or refused, when to resend) and how a typed value travels
-in the float field (rtlctl.paramcodec) are decided above, on plain `RawParamValue`s.
+in the float field (rtlctl.base.paramcodec) are decided above, on plain `RawParamValue`s.
 
 mavlink_direct takes and gives fields as JSON, so a float field whose bits are a NaN or an
 infinity (PX4's bytewise INT32 of a negative number, for one) cannot be sent: `send_write`

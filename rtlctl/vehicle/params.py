@@ -18,8 +18,8 @@ from typing import Any
 from mavsdk.plugins.mavlink_direct import MavlinkMessage
 from mavsdk.plugins.param import Param, ParamError
 
-from rtlctl.errors import LinkLostError, RefusedError, RtlctlError, TimeoutError_, UsageError
-from rtlctl.paramcodec import ParamType, shortest_float32
+from rtlctl.base.errors import LinkLostError, RefusedError, RtlctlError, TimeoutError_, UsageError
+from rtlctl.base.paramcodec import ParamType, shortest_float32
 from rtlctl.vehicle._threads import call_blocking
 
 MAX_NAME_LEN = 16

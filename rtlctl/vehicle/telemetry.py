@@ -24,13 +24,13 @@ from typing import Any
 from mavsdk.plugins.mavlink_direct import MavlinkDirect
 from mavsdk.plugins.telemetry import Telemetry
 
-from rtlctl.mavmodes import (
+from rtlctl.base.mavmodes import (
     MAV_AUTOPILOT_ARDUPILOTMEGA,
     MAV_AUTOPILOT_PX4,
     flight_mode_for,
     stream_rates_for,
 )
-from rtlctl.snapshot import FlightMode, GeoPoint, LandedState, Snapshot, VtolState
+from rtlctl.base.snapshot import FlightMode, GeoPoint, LandedState, Snapshot, VtolState
 from rtlctl.vehicle.decode import mavsdk_flight_mode, px4_flight_mode
 from rtlctl.vehicle.requests import (
     MAV_CMD_SET_MESSAGE_INTERVAL,

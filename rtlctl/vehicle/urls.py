@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import re
 
-from rtlctl.errors import UsageError
-from rtlctl.inputs import ascii_int
+from rtlctl.base.errors import UsageError
+from rtlctl.base.inputs import ascii_int
 
 ACCEPTED_FORMS = (
     "udpin://HOST:PORT, udpout://HOST:PORT, tcpin://HOST:PORT, tcpout://HOST:PORT, "

@@ -4,7 +4,7 @@ The shared `Autopilot` keeps the geometry, home, GPS, battery and the flight mod
 replaces what ArduCopter decides differently from PX4 (ardupilot-reference.md): mode numbers and
 their entry rules ("Mode change to RTL failed: requires position"), arming refused in RTL, LAND,
 BRAKE and AUTO, the mode kept after a disarm, GUIDED flying the last position or velocity target
-(velocity targets time out after GUID_TIMEOUT), and RTL flown with `rtlctl.arducopter_rtl`.
+(velocity targets time out after GUID_TIMEOUT), and RTL flown with `rtlctl.core.arducopter_rtl`.
 """
 
 from __future__ import annotations
@@ -12,7 +12,8 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 
-from rtlctl.arducopter_rtl import (
+from rtlctl.base.paramcodec import ParamType
+from rtlctl.core.arducopter_rtl import (
     ArduCopterParams,
     Destination,
     choose_destination,
@@ -21,8 +22,7 @@ from rtlctl.arducopter_rtl import (
     stopping_point,
     submode_name,
 )
-from rtlctl.paramcodec import ParamType
-from rtlctl.returnlogic import Phase, Progress, haversine_m
+from rtlctl.core.returnlogic import Phase, Progress, haversine_m
 from rtlctl.sim.ardupilot.modes import CopterMode
 from rtlctl.sim.autopilot import (
     LANDED_IN_AIR,

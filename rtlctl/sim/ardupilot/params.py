@@ -19,7 +19,7 @@ from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from enum import IntEnum
 
-from rtlctl.paramcodec import ParamType, to_float32
+from rtlctl.base.paramcodec import ParamType, to_float32
 from rtlctl.sim.params import ParamStore, SetOutcome
 
 

@@ -1,0 +1,391 @@
+"""The watch loop: snapshots from the adapter → monitor → dashboard and recorder, until an ending.
+
+The shell around the pure monitor. It owns the clocks and the I/O: it samples the vehicle at a
+fixed rate (the latest state, never a backlog), feeds PX4's STATUSTEXT lines in as they arrive,
+asks the offboard fallback for its phase when rtlctl is the one flying, and stops on the
+monitor's ending, on the fallback's ending, or on Ctrl-C — which stops watching and never
+commands the vehicle.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import gc
+import signal
+import sys
+import time
+from collections.abc import AsyncIterator, Callable, Sequence
+from typing import Any, Protocol, TextIO
+
+from rich.console import Console
+
+from rtlctl.base.errors import ExitCode, RtlctlError
+from rtlctl.base.snapshot import FlightMode, Snapshot
+from rtlctl.core.monitor import Monitor, MonitorState, Outcome, Summary
+from rtlctl.core.returnlogic import Phase
+from rtlctl.ui import dashboard
+from rtlctl.ui.record import Recorder, sample
+from rtlctl.ui.screen import InPlace
+
+RATE_HZ = 10.0  # sampling rate: every sample is monitored and recorded
+# Live redraws no more often than this, except on an event (phase, link, warning, message,
+# ending): every second sample at RATE_HZ, i.e. 5 Hz (the issue's minimum), with room for a
+# late sample so that the rate does not drop to every third one.
+RENDER_MIN_INTERVAL_S = 0.15
+ENGAGE_WAIT_S = 4.0  # PX4 sends HEARTBEAT at 1 Hz: a mode change shows within about a second
+
+
+class WatchedVehicle(Protocol):
+    """What the loop needs from rtlctl.vehicle.Vehicle (a Protocol so tests can pass fakes)."""
+
+    def snapshot(self) -> Snapshot: ...
+
+    def snapshots(self, rate_hz: float) -> AsyncIterator[Snapshot]: ...
+
+    def status_texts(self, *, backlog: bool = False) -> AsyncIterator[str]: ...
+
+
+class FlyingReturn(Protocol):
+    """The offboard fallback as the watch loop sees it (rtlctl.fallback's OffboardReturn)."""
+
+    @property
+    def phase(self) -> Phase: ...
+
+    async def run(self) -> object: ...
+
+
+# --------------------------------------------------------------------------- outputs
+
+
+class Output(Protocol):
+    def start(self, ctx: dashboard.Context) -> None: ...
+
+    def update(self, state: MonitorState) -> None: ...
+
+    def finish(self, summary: Summary) -> None: ...
+
+
+class LiveOutput:
+    """The live dashboard, redrawn in place at RENDER_HZ and at once on every event.
+
+    Samples arrive at RATE_HZ (for the recorder and the monitor); redrawing each one would spend
+    the watch loop's CPU on frames nobody can read, so a frame is drawn when a phase, the link,
+    a warning, a message or the ending changed, else at most every `min_interval_s`, and never
+    when it would look the same as the last one. Frames are drawn by rtlctl.ui.screen (no layout
+    work per frame), the final summary by rich.
+    """
+
+    def __init__(
+        self,
+        console: Console | None = None,
+        *,
+        min_interval_s: float = RENDER_MIN_INTERVAL_S,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.console = console or Console()
+        self.min_interval_s = min_interval_s
+        self.clock = clock
+        self.frames = 0  # frames drawn (the bench and the tests count them)
+        self._screen: InPlace | None = None
+        self._view: dashboard.LiveView | None = None
+        self._drawn_s: float | None = None
+        self._events: tuple[object, ...] | None = None
+        self._pending: MonitorState | None = None
+
+    def start(self, ctx: dashboard.Context) -> None:
+        self._view = dashboard.LiveView(ctx)
+        self._screen = InPlace(self.console)
+
+    def update(self, state: MonitorState) -> None:
+        if self._screen is None or self._view is None:
+            return
+        events = (
+            state.phase,
+            state.link_lost,
+            state.texts_total,
+            tuple(kind for kind, _ in state.warnings),
+            state.outcome,
+        )
+        now = self.clock()
+        due = self._drawn_s is None or now - self._drawn_s >= self.min_interval_s
+        if events == self._events and not due:
+            self._pending = state
+            return
+        self._events = events
+        self._draw(state, now)
+
+    def _draw(self, state: MonitorState, now: float) -> None:
+        assert self._screen is not None and self._view is not None
+        self._pending = None
+        self._drawn_s = now
+        frame = self._view.frame(state)
+        if frame is not None:
+            self._screen.draw(frame)
+            self.frames += 1
+
+    def finish(self, summary: Summary) -> None:
+        if self._screen is not None:
+            if self._pending is not None:
+                self._draw(self._pending, self.clock())  # the last state, not one 0.1 s older
+            self._screen.close()
+            self._screen = None
+        self.console.print(dashboard.summary_renderable(summary))
+
+
+class LineOutput:
+    """Not a terminal, or --json: a line per phase change, every 5 s, per message; a summary."""
+
+    def __init__(self, *, as_json: bool, stream: TextIO | None = None) -> None:
+        self.as_json = as_json
+        self.stream = stream or sys.stdout
+        self._emitter = dashboard.LineEmitter(as_json=as_json)
+
+    def _write(self, lines: Sequence[str]) -> None:
+        if lines:
+            self.stream.write("".join(line + "\n" for line in lines))
+            self.stream.flush()
+
+    def start(self, ctx: dashboard.Context) -> None:
+        self._emitter.plan = ctx.plan
+        if self.as_json:
+            self._write([dashboard.json_line(dashboard.plan_record(ctx))])
+        else:
+            self._write(dashboard.plan_lines(ctx))
+
+    def update(self, state: MonitorState) -> None:
+        self._write(self._emitter.lines(state))
+
+    def finish(self, summary: Summary) -> None:
+        if self.as_json:
+            self._write([dashboard.json_line(dashboard.summary_record(summary))])
+        else:
+            self._write(dashboard.summary_lines(summary))
+
+
+def choose_output(as_json: bool, console: Console | None = None) -> Output:
+    if as_json or not (console or Console()).is_terminal:
+        return LineOutput(as_json=as_json)
+    return LiveOutput(console)
+
+
+# --------------------------------------------------------------------------- Ctrl-C
+
+
+# One Ctrl-C event per loop, shared by the workflows running on it: [event, users, installed].
+_SHARED_INTERRUPT: dict[asyncio.AbstractEventLoop, list[Any]] = {}
+
+
+@contextlib.contextmanager
+def interrupt_event() -> Any:
+    """Ctrl-C sets an event instead of raising, so watching ends with a summary and exit 130.
+
+    Only possible on the main thread's loop; elsewhere KeyboardInterrupt keeps its usual path
+    (run_command turns it into exit 130 with the same message). Workflows running side by side
+    on one loop (a fleet) share one event: one Ctrl-C stops every one of them.
+    """
+    loop = asyncio.get_running_loop()
+    shared = _SHARED_INTERRUPT.get(loop)
+    if shared is None:
+        installed = False
+        event = asyncio.Event()
+        with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
+            loop.add_signal_handler(signal.SIGINT, event.set)
+            installed = True
+        shared = _SHARED_INTERRUPT[loop] = [event, 0, installed]
+    shared[1] += 1
+    try:
+        yield shared[0]
+    finally:
+        shared[1] -= 1
+        if shared[1] <= 0:
+            _SHARED_INTERRUPT.pop(loop, None)
+            if shared[2]:
+                loop.remove_signal_handler(signal.SIGINT)
+
+
+INTERRUPTED_NATIVE = (
+    "stopped watching (Ctrl-C); the vehicle continues its return on its own — rtlctl sent "
+    "nothing; `rtlctl watch` attaches again"
+)
+INTERRUPTED_FALLBACK = (
+    "stopped (Ctrl-C): rtlctl no longer flies the return; the fallback handed the vehicle to "
+    "Hold — take control or trigger Return"
+)
+
+
+# --------------------------------------------------------------------------- the loop
+
+
+class TextFeed:
+    """PX4's STATUSTEXT from the moment the feed is opened, kept until a monitor takes them.
+
+    Opened before Return is sent: PX4 says "RTL: start return at ..." as the mode engages, before
+    the watch loop starts — the line the crew most wants to see, and lost otherwise.
+    """
+
+    def __init__(
+        self, vehicle: WatchedVehicle, clock: Callable[[], float] = time.monotonic
+    ) -> None:
+        self._clock = clock
+        self._kept: list[tuple[float, str]] = []
+        self._monitor: Monitor | None = None
+        self._task = asyncio.create_task(self._pump(vehicle))
+
+    @classmethod
+    async def open(cls, vehicle: WatchedVehicle) -> TextFeed:
+        feed = cls(vehicle)
+        await asyncio.sleep(0)  # the subscription is in place before anything is sent
+        return feed
+
+    async def _pump(self, vehicle: WatchedVehicle) -> None:
+        async for text in vehicle.status_texts():
+            now = self._clock()
+            if self._monitor is not None:
+                self._monitor.add_text(text, now)
+            else:
+                self._kept.append((now, text))
+
+    def attach(self, monitor: Monitor) -> None:
+        for time_s, text in self._kept:
+            monitor.add_text(text, max(time_s, monitor.start_s))
+        self._kept.clear()
+        self._monitor = monitor
+
+    async def aclose(self) -> None:
+        if not self._task.done():
+            self._task.cancel()
+        with contextlib.suppress(asyncio.CancelledError, Exception):
+            await self._task
+
+
+def _fallback_outcome(task: asyncio.Task[object], phase: Phase) -> Outcome:
+    """The fallback's own ending: its error (exit 4–7), or its result's message (exit 0)."""
+    exc = task.exception()
+    if isinstance(exc, RtlctlError):
+        return Outcome(exc.exit_code, exc.message)
+    if exc is not None:
+        return Outcome(ExitCode.MODE_CHANGED, f"the offboard fallback failed: {exc!r}")
+    message = getattr(task.result(), "message", "")
+    return Outcome(ExitCode.OK, message or f"the fallback completed the return ({phase.value})")
+
+
+def _interrupted_reason(fallback: Any, seen: int) -> str:
+    """What Ctrl-C left the vehicle doing, from the events the fallback logged while stopping:
+    the final line must not claim Hold when the vehicle refused it."""
+    events = [str(e) for e in getattr(fallback, "events", ())][seen:]
+    if any("Hold refused" in e for e in events):
+        return (
+            "stopped (Ctrl-C): rtlctl no longer flies the return and the vehicle REFUSED Hold — "
+            "take control now"
+        )
+    if any("before Offboard engaged" in e for e in events):
+        return (
+            "stopped (Ctrl-C) before Offboard engaged: the vehicle is as it was — take control "
+            "or trigger Return"
+        )
+    return INTERRUPTED_FALLBACK
+
+
+def _drain_events(fallback: Any, seen: int, monitor: Monitor, now_s: float) -> int:
+    """Show the fallback's new events (a growing list of strings, "FALLBACK: ...") as messages."""
+    events = getattr(fallback, "events", None)
+    if events is None:
+        return seen
+    items = list(events)
+    for text in items[seen:]:
+        monitor.add_text(str(text), now_s)
+    return len(items)
+
+
+def settle_heap() -> None:
+    """Move everything alive now (the imported modules, MAVSDK's bindings, the plan) out of the
+    garbage collector's sight before the long loop starts.
+
+    The loop and MAVSDK's callbacks allocate small objects all the time; every so often that
+    triggers a full collection, which walks every object of the process — tens of milliseconds
+    each with rich, typer and MAVSDK's bindings loaded, more than the loop itself costs. None of
+    those objects will ever be garbage, so they need not be walked (gc.freeze, Python ≥ 3.7).
+    """
+    gc.freeze()
+
+
+async def watch(
+    vehicle: WatchedVehicle,
+    monitor: Monitor,
+    ctx: dashboard.Context,
+    output: Output,
+    *,
+    recorder: Recorder | None = None,
+    fallback: FlyingReturn | None = None,
+    rate_hz: float = RATE_HZ,
+    stop: asyncio.Event | None = None,
+    feed: TextFeed | None = None,
+) -> Summary:
+    """Watch until an ending; returns the summary (its outcome carries the exit code).
+
+    `feed`: STATUSTEXT subscribed earlier (before Return was sent); watch closes it.
+    """
+    if feed is None:
+        feed = TextFeed(vehicle)
+    feed.attach(monitor)
+    flying: asyncio.Task[object] | None = None
+    if fallback is not None:
+        flying = asyncio.create_task(fallback.run())
+    # The recording stays relative to home (as shared/flights) whatever the destination.
+    home = monitor.config.real_home or monitor.config.home
+    dest_up = monitor.plan.destination_up_m
+    planned = monitor.plan.return_alt_m + dest_up
+    events_seen = 0
+    settle_heap()
+    output.start(ctx)
+    stream = vehicle.snapshots(rate_hz)
+    try:
+        async for snap in stream:
+            external = fallback.phase if fallback is not None else None
+            if fallback is not None:
+                events_seen = _drain_events(fallback, events_seen, monitor, snap.time_s)
+            state = monitor.update(snap, external_phase=external)
+            if recorder is not None:
+                recorder.write(
+                    sample(state, home, planned, dest_up, elsewhere=monitor.config.elsewhere)
+                )
+            output.update(state)
+            if flying is not None and flying.done():
+                monitor.end(_fallback_outcome(flying, fallback.phase if fallback else state.phase))
+            if stop is not None and stop.is_set():
+                reason = INTERRUPTED_FALLBACK if fallback is not None else INTERRUPTED_NATIVE
+                monitor.end(Outcome(ExitCode.INTERRUPTED, reason))
+            if monitor.outcome is not None:
+                break
+    finally:
+        aclose = getattr(stream, "aclose", None)
+        if aclose is not None:
+            with contextlib.suppress(Exception):
+                await aclose()
+        if flying is not None and not flying.done():
+            flying.cancel()
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await flying
+        await feed.aclose()
+    final = monitor.outcome
+    if fallback is not None and final is not None and final.code is ExitCode.INTERRUPTED:
+        final = Outcome(ExitCode.INTERRUPTED, _interrupted_reason(fallback, events_seen))
+    summary = monitor.summary(final)
+    output.finish(summary)
+    return summary
+
+
+async def wait_for_mode(
+    vehicle: WatchedVehicle, modes: frozenset[FlightMode], timeout_s: float
+) -> Snapshot | None:
+    """The first snapshot whose mode is one of `modes` within `timeout_s`, else None."""
+    loop = asyncio.get_running_loop()
+    deadline = loop.time() + timeout_s
+    while True:
+        snap = vehicle.snapshot()
+        if snap.flight_mode in modes:
+            return snap
+        if loop.time() >= deadline:
+            return None
+        await asyncio.sleep(0.05)
