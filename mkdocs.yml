@@ -1,0 +1,49 @@
+site_name: rtlctl
+site_description: Upload and verify Return (RTL) parameters, trigger Return and watch it live, fly it offboard when the autopilot cannot.
+docs_dir: docs
+strict: true
+
+theme:
+  name: material
+  features:
+    - navigation.sections
+    - navigation.top
+    - content.code.copy
+
+markdown_extensions:
+  - tables
+  - admonition
+  - toc:
+      permalink: true
+
+validation:
+  omitted_files: warn
+  absolute_links: warn
+  unrecognized_links: warn
+  anchors: warn
+
+nav:
+  - Home: index.md
+  - Commands:
+      - Overview and shared options: commands/index.md
+      - status: commands/status.md
+      - set-params: commands/set-params.md
+      - get-params: commands/get-params.md
+      - diff: commands/diff.md
+      - rally: commands/rally.md
+      - plan: commands/plan.md
+      - return: commands/return.md
+      - watch: commands/watch.md
+      - check: commands/check.md
+      - plot: commands/plot.md
+      - demo: commands/demo.md
+      - sim: commands/sim.md
+  - Guides:
+      - Fleets: fleets.md
+      - The offboard fallback: fallback.md
+      - PX4 notes: px4.md
+      - ArduCopter notes: ardupilot.md
+  - Reference:
+      - Exit codes and errors: exit-codes.md
+      - Architecture: architecture.md
+      - Performance: performance.md
