@@ -8,6 +8,7 @@ from parsing --help text, so a new option fails here until its page names it.
 
 from __future__ import annotations
 
+import os
 import re
 import subprocess
 import sys
@@ -147,10 +148,26 @@ def test_every_docs_page_is_in_the_nav() -> None:
 @pytest.mark.timeout(600)
 def test_mkdocs_build_strict(tmp_path: Path) -> None:
     site = tmp_path / "site"
+    # Not -q: mkdocs counts warnings for --strict only when it logs them.
+    env = {**os.environ, "NO_MKDOCS_2_WARNING": "1"}
     result = subprocess.run(
-        [sys.executable, "-m", "mkdocs", "build", "--strict", "-q",
-         "-f", str(ROOT / "mkdocs.yml"), "-d", str(site)],
-        cwd=ROOT, capture_output=True, text=True, timeout=540, check=False,
+        [
+            sys.executable,
+            "-m",
+            "mkdocs",
+            "build",
+            "--strict",
+            "-f",
+            str(ROOT / "mkdocs.yml"),
+            "-d",
+            str(site),
+        ],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=540,
+        check=False,
     )
     assert result.returncode == 0, f"mkdocs build --strict failed:\n{result.stdout}{result.stderr}"
     assert (site / "index.html").is_file()
