@@ -119,6 +119,15 @@ def test_readme_is_short_and_keeps_the_quick_start() -> None:
     assert QUICK_START[1] in ci_run
 
 
+def test_the_quick_start_demo_finds_its_default_profile() -> None:
+    """`rtlctl demo` with no option (Quick start command 1) needs examples/profiles/default.yaml
+    from the clone; the move to flows/ once pointed it at rtlctl/examples (exit 2)."""
+    from rtlctl.flows.demo import DEFAULT_PROFILE
+
+    assert DEFAULT_PROFILE == ROOT / "examples" / "profiles" / "default.yaml"
+    assert DEFAULT_PROFILE.is_file()
+
+
 def test_readme_links_into_docs_exist() -> None:
     text = README.read_text(encoding="utf-8")
     targets = re.findall(r"\]\((docs/[^)#\s]+)", text)

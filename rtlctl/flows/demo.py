@@ -24,7 +24,7 @@ if TYPE_CHECKING:
     from rtlctl.flows.watch import Output
     from rtlctl.vehicle import Vehicle
 
-DEFAULT_PROFILE = Path(__file__).resolve().parent.parent / "examples" / "profiles" / "default.yaml"
+DEFAULT_PROFILE = Path(__file__).resolve().parents[2] / "examples" / "profiles" / "default.yaml"
 DEFAULT_SPEEDUP = 4.0
 TAKEOFF_ALT_M = 20.0
 OUT_NORTH_M = 120.0
