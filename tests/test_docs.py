@@ -57,13 +57,18 @@ def _page_for(path: tuple[str, ...]) -> Path:
     return COMMAND_PAGES / f"{path[0] if path else 'index'}.md"
 
 
+def _options(command: Any) -> list[Any]:
+    """The options --help shows (not arguments, not hidden ones; --help itself is click's)."""
+    return [
+        p
+        for p in command.params
+        if p.param_type_name == "option" and not getattr(p, "hidden", False)
+    ]
+
+
 def _option_names(command: Any) -> list[str]:
     """What --help shows for each option: every spelling (`--yes`, `-y`, `--no-rc-override`)."""
-    names: list[str] = []
-    for param in command.params:
-        if param.param_type_name == "option" and not getattr(param, "hidden", False):
-            names += [*param.opts, *param.secondary_opts]
-    return names
+    return [name for p in _options(command) for name in (*p.opts, *p.secondary_opts)]
 
 
 def _named(option: str, text: str) -> bool:
@@ -71,15 +76,20 @@ def _named(option: str, text: str) -> bool:
     return re.search(rf"(?<![\w-]){re.escape(option)}(?![\w-])", text) is not None
 
 
-def _missing_options() -> dict[Path, list[str]]:
-    missing: dict[Path, list[str]] = {}
+def _missing_options() -> dict[Path, list[tuple[str, list[str], str]]]:
+    """Per page: (command, the spellings it does not name, a table row ready to paste)."""
+    missing: dict[Path, list[tuple[str, list[str], str]]] = {}
     for path, command in _commands():
         page = _page_for(path)
         text = page.read_text(encoding="utf-8") if page.is_file() else ""
-        for option in _option_names(command):
-            if not _named(option, text):
+        for option in _options(command):
+            names = [*option.opts, *option.secondary_opts]
+            absent = [name for name in names if not _named(name, text)]
+            if absent:
+                spelled = ", ".join(f"`{name}`" for name in names)
+                row = f"| {spelled} | {' '.join((option.help or '').split())} |"
                 where = " ".join(("rtlctl", *path))
-                missing.setdefault(page, []).append(f"{option} ({where})")
+                missing.setdefault(page, []).append((where, absent, row))
     return missing
 
 
@@ -91,11 +101,13 @@ def test_every_command_has_its_page() -> None:
 
 def test_every_option_of_every_command_is_named_on_its_page() -> None:
     missing = _missing_options()
-    report = "\n".join(
-        f"  {page.relative_to(ROOT)}: {', '.join(options)}"
-        for page, options in sorted(missing.items())
-    )
-    assert not missing, f"options not named on their command's page:\n{report}"
+    lines: list[str] = []
+    for page, entries in sorted(missing.items()):
+        names = ", ".join(f"{name} ({where})" for where, absent, _ in entries for name in absent)
+        lines += [f"  {page.relative_to(ROOT)}: {names}", *(f"    {row}" for *_, row in entries)]
+    if missing:
+        report = "\n".join(lines)
+        pytest.fail(f"options not named on their command's page (rows to paste):\n{report}")
 
 
 def test_the_option_check_sees_subcommands_and_the_sim() -> None:
