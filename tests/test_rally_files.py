@@ -15,13 +15,12 @@ from rtlctl.base.errors import ExitCode, LinkLostError, RefusedError, UsageError
 from rtlctl.base.waypoints import Frame, RallyPoint
 from rtlctl.rally.files import (
     load_mission,
-    load_rally_points,
     plan_json,
     rally_yaml,
     read_rally_file,
 )
 from rtlctl.rally.upload import Result, execute
-from rtlctl.rally.validate import mismatch, point_warnings, resolve_points
+from rtlctl.rally.validate import load_rally_points, mismatch, point_warnings, resolve_points
 from rtlctl.vehicle.mission import MissionRefusedError
 
 HOME = (47.397742, 8.545594, 488.0)
