@@ -161,15 +161,15 @@ class StyleCodes:
 
     def __init__(self, console: Console) -> None:
         name = console.color_system
-        self._system = COLOR_SYSTEMS.get(name) if name is not None else None
+        self._color_system = COLOR_SYSTEMS.get(name) if name is not None else None
         self._open: dict[str, str] = {}
 
     def open(self, style: str) -> str:
         code = self._open.get(style)
         if code is None:
             code = ""
-            if self._system is not None and style:
-                rendered = Style.parse(style).render("\0", color_system=self._system)
+            if self._color_system is not None and style:
+                rendered = Style.parse(style).render("\0", color_system=self._color_system)
                 code = rendered.split("\0", 1)[0]
             self._open[style] = code
         return code
