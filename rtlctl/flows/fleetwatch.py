@@ -30,9 +30,9 @@ import json
 import sys
 import time
 from collections import deque
-from collections.abc import Awaitable, Callable, Iterator, Sequence
+from collections.abc import Awaitable, Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, replace
-from typing import Any, TextIO
+from typing import TYPE_CHECKING, Any, TextIO
 
 from rich.console import Console
 
@@ -53,6 +53,9 @@ from rtlctl.flows.watch import LineOutput, Output
 from rtlctl.ui import dashboard
 from rtlctl.ui.dashboard.fleet import FleetRow, FleetTable
 from rtlctl.ui.screen import InPlace
+
+if TYPE_CHECKING:
+    from rtlctl.vehicle import Vehicle
 
 TABLE_INTERVAL_S = 0.5  # the fleet table is redrawn at 2 Hz ...
 TABLE_EVENT_INTERVAL_S = 0.2  # ... and sooner on a phase change or an ending, at most 5 Hz
@@ -198,7 +201,7 @@ class FleetBoard:
             self._screen = None
 
 
-def _counts(rows: Any) -> str:
+def _counts(rows: Iterable[FleetRow]) -> str:
     rows = list(rows)
     ended = sum(1 for r in rows if r.summary is not None)
     ok = sum(1 for r in rows if r.summary is not None and r.summary.outcome.code is ExitCode.OK)
@@ -276,13 +279,10 @@ def summary_lines(results: Sequence[VehicleResult], code: ExitCode) -> list[str]
 # --------------------------------------------------------------------------- the supervisor
 
 
-Workflow = Callable[[ReturnRequest, Any, Output], Awaitable[int]]
-
-
-async def unready(vehicles: Sequence[Any], timeout_s: float) -> dict[int, str]:
+async def unready(vehicles: Sequence[Vehicle], timeout_s: float) -> dict[int, str]:
     """Each vehicle that cannot return now, with why (rtlctl.flows.returning's pre-checks)."""
 
-    async def why(vehicle: Any) -> str | None:
+    async def why(vehicle: Vehicle) -> str | None:
         await vehicle.wait_for_telemetry(min(timeout_s, TELEMETRY_WAIT_S))
         return return_refusal(vehicle.snapshot())
 
@@ -300,13 +300,13 @@ def refusal_message(reasons: dict[int, str], total: int) -> str:
 
 async def run_fleet(
     req: ReturnRequest,
-    vehicles: Sequence[Any],
+    vehicles: Sequence[Vehicle],
     *,
     attach: bool = False,
     skip_unready: bool = False,
     console: Console | None = None,
     confirm: Confirm = ask,
-    before_trigger: Callable[[Sequence[Any]], Awaitable[None]] | None = None,
+    before_trigger: Callable[[Sequence[Vehicle]], Awaitable[None]] | None = None,
 ) -> tuple[ExitCode, list[VehicleResult]]:
     """`return` (or, with `attach`, `watch`) on every vehicle; the fleet's exit code and each
     vehicle's result. Raises RefusedError (exit 4, nothing sent) when a vehicle is not ready."""
@@ -339,7 +339,7 @@ async def run_fleet(
             board.note(sysid, f"skipped: {why}")
     keepers: dict[int, SummaryKeeper] = {}
 
-    async def one(vehicle: Any) -> VehicleResult:
+    async def one(vehicle: Vehicle) -> VehicleResult:
         CURRENT_SYSID.set(vehicle.sysid)
         output: Output
         if board is not None:

@@ -18,7 +18,7 @@ from collections.abc import Awaitable, Callable, Sequence
 from dataclasses import dataclass
 from enum import StrEnum
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from rtlctl.base.errors import ExitCode, LinkLostError, RefusedError, RtlctlError, UsageError
 from rtlctl.base.snapshot import FlightMode, GeoPoint, Snapshot
@@ -48,6 +48,9 @@ from rtlctl.flows.watch import (
 )
 from rtlctl.ui import dashboard
 from rtlctl.ui.record import Recorder, check_path
+
+if TYPE_CHECKING:
+    from rtlctl.vehicle import Vehicle, VehicleInfo
 
 TELEMETRY_WAIT_S = 3.0  # MAVSDK asks for HOME_POSITION every 2 s until one arrives
 # At most this long per download (rally points, mission) before Return is sent: enough for a
@@ -138,7 +141,7 @@ def vehicle_label(facts: VehicleFacts, sysid: int | None = None) -> str:
 
 
 def make_fallback(
-    vehicle: Any,
+    vehicle: Vehicle,
     plan: Plan,
     snap: Snapshot,
     values: dict[str, float],
@@ -180,7 +183,7 @@ class Printer:
             sys.stdout.flush()
 
 
-async def read_values(vehicle: Any) -> dict[str, float]:
+async def read_values(vehicle: Vehicle) -> dict[str, float]:
     """Every parameter as a number: the plan's and the fallback's (COM_RC_OVERRIDE,
     COM_OBL_RC_ACT, BAT_CRIT_THR...) in one list request; empty when the vehicle lists none."""
     try:
@@ -214,7 +217,7 @@ def plan_report(
 
 
 async def read_destinations(
-    vehicle: Any, facts: VehicleFacts, snap: Snapshot, req: ReturnRequest
+    vehicle: Vehicle, facts: VehicleFacts, snap: Snapshot, req: ReturnRequest
 ) -> tuple[StoredPlaces, int | None]:
     """RTL_TYPE and what it reads (rally points, mission), before anything is sent: the unsafe
     destinations of issue 10 item 7 must be found first. `--rally FILE` replaces the vehicle's
@@ -280,7 +283,7 @@ async def ask(question: str) -> bool:
 
 async def run_return(
     req: ReturnRequest,
-    vehicle: Any,
+    vehicle: Vehicle,
     *,
     output: Output | None = None,
     confirm: Confirm = ask,
@@ -296,7 +299,7 @@ async def run_return(
         raise RefusedError(f"Return not sent: {why}")
     assert snap.home is not None
     facts = facts_from_info(info, snap)
-    sysid = getattr(info, "sysid", None)
+    sysid = info.sysid
     label = vehicle_label(facts, sysid)
     stored, rtl_type = await read_destinations(vehicle, facts, snap, req)
     for note in stored.notes:  # the destination could not be checked: say so, do not hold up
@@ -342,7 +345,7 @@ async def run_return(
             use_fallback = req.fallback is FallbackChoice.FORCE
             reason = "--fallback force"
             if not use_fallback:
-                reason = await _trigger(vehicle, req, getattr(info, "autopilot", ""))
+                reason = await _trigger(vehicle, req, info.autopilot)
                 use_fallback = reason != ""
             values, report, native = await planned()
             if use_fallback:
@@ -409,7 +412,7 @@ async def run_return(
 NO_SUCH_MODE_WAIT_S = 1.5  # how long the "No such mode" STATUSTEXT may trail the FAILED ack
 
 
-async def _says_no_such_mode(vehicle: Any, custom_mode: int, wait_s: float) -> bool:
+async def _says_no_such_mode(vehicle: Vehicle, custom_mode: int, wait_s: float) -> bool:
     """ArduPilot answers a mode it was built without with FAILED (as for any other refusal) and
     the STATUSTEXT "No such mode N": that text is the only sign Return does not exist there."""
     wanted = f"no such mode {custom_mode}"
@@ -428,7 +431,7 @@ async def _says_no_such_mode(vehicle: Any, custom_mode: int, wait_s: float) -> b
         await texts.aclose()
 
 
-async def _trigger(vehicle: Any, req: ReturnRequest, autopilot_name: str = "") -> str:
+async def _trigger(vehicle: Vehicle, req: ReturnRequest, autopilot_name: str = "") -> str:
     """Send Return and confirm the mode. '' when engaged; else why the fallback should fly."""
     try:
         await vehicle.return_to_launch()
@@ -466,7 +469,7 @@ async def _trigger(vehicle: Any, req: ReturnRequest, autopilot_name: str = "") -
 
 async def _watch_and_report(
     req: ReturnRequest,
-    vehicle: Any,
+    vehicle: Vehicle,
     ctx: dashboard.Context,
     home: GeoPoint,
     *,
@@ -522,7 +525,7 @@ def _finish(summary: Summary) -> int:
     return int(code)
 
 
-async def run_watch(req: ReturnRequest, vehicle: Any, *, output: Output | None = None) -> int:
+async def run_watch(req: ReturnRequest, vehicle: Vehicle, *, output: Output | None = None) -> int:
     """Attach to a flight: follow a return under way, or wait for one to start (the texts are
     subscribed first, so the autopilot's first RTL message is not missed)."""
     printer = Printer(req.as_json)
@@ -539,8 +542,8 @@ async def run_watch(req: ReturnRequest, vehicle: Any, *, output: Output | None =
 
 async def _attach(
     req: ReturnRequest,
-    vehicle: Any,
-    info: Any,
+    vehicle: Vehicle,
+    info: VehicleInfo,
     stop: asyncio.Event,
     feed: TextFeed,
     printer: Printer,
@@ -553,10 +556,11 @@ async def _attach(
             f"waiting for the vehicle to enter Return (mode {snap.flight_mode.value}); "
             "Ctrl-C stops waiting"
         )
-        snap = await _wait_return(vehicle, req.timeout_s, stop)
-        if snap is None:
+        returning = await _wait_return(vehicle, req.timeout_s, stop)
+        if returning is None:
             printer.note("stopped waiting (Ctrl-C); nothing was sent")
             return int(ExitCode.INTERRUPTED)
+        snap = returning
     if snap.position is None or snap.home is None:
         raise RefusedError(
             "cannot follow the return: the vehicle reports no position or home; wait for "
@@ -565,7 +569,7 @@ async def _attach(
     facts = facts_from_info(info, snap)
     stored, _rtl_type = await read_destinations(vehicle, facts, snap, req)
     report = plan_report(snap, facts, await read_values(vehicle), req.rule, stored)
-    label = vehicle_label(facts, getattr(info, "sysid", None))
+    label = vehicle_label(facts, info.sysid)
     ctx = dashboard.Context(report.plan, label, report.rule_choice.source, attached=attached)
     target = destination_target(report, report.plan, snap)
     return await _watch_and_report(
@@ -573,7 +577,9 @@ async def _attach(
     )
 
 
-async def _wait_return(vehicle: Any, link_timeout_s: float, stop: asyncio.Event) -> Snapshot | None:
+async def _wait_return(
+    vehicle: Vehicle, link_timeout_s: float, stop: asyncio.Event
+) -> Snapshot | None:
     while not stop.is_set():
         snap: Snapshot = vehicle.snapshot()
         if snap.flight_mode is FlightMode.RETURN and snap.position is not None:

@@ -15,8 +15,8 @@ import gc
 import signal
 import sys
 import time
-from collections.abc import AsyncIterator, Callable, Sequence
-from typing import Any, Protocol, TextIO
+from collections.abc import Callable, Iterator, Sequence
+from typing import TYPE_CHECKING, Any, Protocol, TextIO
 
 from rich.console import Console
 
@@ -28,22 +28,15 @@ from rtlctl.ui import dashboard
 from rtlctl.ui.record import Recorder, sample
 from rtlctl.ui.screen import InPlace
 
+if TYPE_CHECKING:
+    from rtlctl.vehicle import Vehicle
+
 RATE_HZ = 10.0  # sampling rate: every sample is monitored and recorded
 # Live redraws no more often than this, except on an event (phase, link, warning, message,
 # ending): every second sample at RATE_HZ, i.e. 5 Hz (the issue's minimum), with room for a
 # late sample so that the rate does not drop to every third one.
 RENDER_MIN_INTERVAL_S = 0.15
 ENGAGE_WAIT_S = 4.0  # PX4 sends HEARTBEAT at 1 Hz: a mode change shows within about a second
-
-
-class WatchedVehicle(Protocol):
-    """What the loop needs from rtlctl.vehicle.Vehicle (a Protocol so tests can pass fakes)."""
-
-    def snapshot(self) -> Snapshot: ...
-
-    def snapshots(self, rate_hz: float) -> AsyncIterator[Snapshot]: ...
-
-    def status_texts(self, *, backlog: bool = False) -> AsyncIterator[str]: ...
 
 
 class FlyingReturn(Protocol):
@@ -177,7 +170,7 @@ _SHARED_INTERRUPT: dict[asyncio.AbstractEventLoop, list[Any]] = {}
 
 
 @contextlib.contextmanager
-def interrupt_event() -> Any:
+def interrupt_event() -> Iterator[asyncio.Event]:
     """Ctrl-C sets an event instead of raising, so watching ends with a summary and exit 130.
 
     Only possible on the main thread's loop; elsewhere KeyboardInterrupt keeps its usual path
@@ -225,7 +218,7 @@ class TextFeed:
     """
 
     def __init__(
-        self, vehicle: WatchedVehicle, clock: Callable[[], float] = time.monotonic
+        self, vehicle: Vehicle, clock: Callable[[], float] = time.monotonic
     ) -> None:
         self._clock = clock
         self._kept: list[tuple[float, str]] = []
@@ -233,12 +226,12 @@ class TextFeed:
         self._task = asyncio.create_task(self._pump(vehicle))
 
     @classmethod
-    async def open(cls, vehicle: WatchedVehicle) -> TextFeed:
+    async def open(cls, vehicle: Vehicle) -> TextFeed:
         feed = cls(vehicle)
         await asyncio.sleep(0)  # the subscription is in place before anything is sent
         return feed
 
-    async def _pump(self, vehicle: WatchedVehicle) -> None:
+    async def _pump(self, vehicle: Vehicle) -> None:
         async for text in vehicle.status_texts():
             now = self._clock()
             if self._monitor is not None:
@@ -270,7 +263,7 @@ def _fallback_outcome(task: asyncio.Task[object], phase: Phase) -> Outcome:
     return Outcome(ExitCode.OK, message or f"the fallback completed the return ({phase.value})")
 
 
-def _interrupted_reason(fallback: Any, seen: int) -> str:
+def _interrupted_reason(fallback: FlyingReturn, seen: int) -> str:
     """What Ctrl-C left the vehicle doing, from the events the fallback logged while stopping:
     the final line must not claim Hold when the vehicle refused it."""
     events = [str(e) for e in getattr(fallback, "events", ())][seen:]
@@ -287,7 +280,7 @@ def _interrupted_reason(fallback: Any, seen: int) -> str:
     return INTERRUPTED_FALLBACK
 
 
-def _drain_events(fallback: Any, seen: int, monitor: Monitor, now_s: float) -> int:
+def _drain_events(fallback: FlyingReturn, seen: int, monitor: Monitor, now_s: float) -> int:
     """Show the fallback's new events (a growing list of strings, "FALLBACK: ...") as messages."""
     events = getattr(fallback, "events", None)
     if events is None:
@@ -311,7 +304,7 @@ def settle_heap() -> None:
 
 
 async def watch(
-    vehicle: WatchedVehicle,
+    vehicle: Vehicle,
     monitor: Monitor,
     ctx: dashboard.Context,
     output: Output,
@@ -377,7 +370,7 @@ async def watch(
 
 
 async def wait_for_mode(
-    vehicle: WatchedVehicle, modes: frozenset[FlightMode], timeout_s: float
+    vehicle: Vehicle, modes: frozenset[FlightMode], timeout_s: float
 ) -> Snapshot | None:
     """The first snapshot whose mode is one of `modes` within `timeout_s`, else None."""
     loop = asyncio.get_running_loop()

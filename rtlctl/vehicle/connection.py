@@ -11,7 +11,7 @@ from __future__ import annotations
 import asyncio
 import math
 import time
-from collections.abc import AsyncIterator
+from collections.abc import AsyncGenerator
 from dataclasses import dataclass
 from typing import Any
 
@@ -135,7 +135,7 @@ class Vehicle:
             ("heartbeat", "position", "home", "battery", "gps_info", "landed_state"), timeout_s
         )
 
-    async def snapshots(self, rate_hz: float) -> AsyncIterator[Snapshot]:
+    async def snapshots(self, rate_hz: float) -> AsyncGenerator[Snapshot, None]:
         """The latest snapshot every 1/rate_hz s (never a backlog: a slow reader skips states)."""
         period = 1.0 / max(rate_hz, 0.01)
         next_t = time.monotonic()
@@ -146,7 +146,7 @@ class Vehicle:
             if time.monotonic() - next_t > period:
                 next_t = time.monotonic()
 
-    def status_texts(self, *, backlog: bool = False) -> AsyncIterator[str]:
+    def status_texts(self, *, backlog: bool = False) -> AsyncGenerator[str, None]:
         """STATUSTEXT lines from now on (with backlog=True also those kept since connecting)."""
         return self._telemetry.status_texts(backlog=backlog)
 

@@ -18,7 +18,7 @@ import contextlib
 import json
 import math
 import time
-from collections.abc import AsyncIterator, Callable
+from collections.abc import AsyncGenerator, Callable
 from typing import Any
 
 from mavsdk.plugins.mavlink_direct import MavlinkDirect
@@ -392,7 +392,7 @@ class TelemetryCache:
             await asyncio.sleep(0.02)
         return True
 
-    async def status_texts(self, *, backlog: bool = False) -> AsyncIterator[str]:
+    async def status_texts(self, *, backlog: bool = False) -> AsyncGenerator[str, None]:
         """STATUSTEXT lines from now on (or also the kept backlog), one async iterator each."""
         queue: asyncio.Queue[str] = asyncio.Queue(maxsize=0)
         if backlog:
