@@ -10,19 +10,22 @@ from __future__ import annotations
 import asyncio
 import dataclasses
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import TYPE_CHECKING
 
 from rtlctl.base.fleetrun import VehicleOutcome, run_per_vehicle
 from rtlctl.checklist.model import Checklist
 from rtlctl.checklist.result import CheckReport
 from rtlctl.checklist.runner import Ask, RunOptions, run_checklist
 
+if TYPE_CHECKING:
+    from rtlctl.vehicle import Vehicle
+
 TELEMETRY_WARMUP_S = 3.0
 
 
 async def run_checklist_fleet(
     checklist: Checklist,
-    vehicles: Sequence[Any],
+    vehicles: Sequence[Vehicle],
     *,
     timeout_s: float,
     assume_yes: bool,
@@ -36,7 +39,7 @@ async def run_checklist_fleet(
 
     ask_lock = asyncio.Lock()
 
-    async def one(vehicle: Any) -> CheckReport:
+    async def one(vehicle: Vehicle) -> CheckReport:
         async def ask_for_vehicle(question: str) -> bool:
             assert ask is not None
             async with ask_lock:

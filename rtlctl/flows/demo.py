@@ -21,6 +21,7 @@ from rtlctl.base.snapshot import GeoPoint
 from rtlctl.core.returnlogic import offset_deg
 
 if TYPE_CHECKING:
+    from rtlctl.base.snapshot import Snapshot
     from rtlctl.flows.watch import Output
     from rtlctl.vehicle import Vehicle
 
@@ -80,7 +81,8 @@ def _say(req: DemoRequest, text: str) -> None:
 
 
 async def _until(
-    vehicle: Any, done: Callable[[Any], bool], what: str, timeout_s: float = STEP_TIMEOUT_S
+    vehicle: Vehicle, done: Callable[[Snapshot], bool], what: str,
+    timeout_s: float = STEP_TIMEOUT_S,
 ) -> None:
     deadline = time.monotonic() + timeout_s
     async for snap in vehicle.snapshots(10):

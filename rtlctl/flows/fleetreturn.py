@@ -27,7 +27,7 @@ import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from rtlctl.base.errors import ExitCode, RefusedError, RtlctlError
 from rtlctl.base.paramcodec import ParamType
@@ -46,6 +46,9 @@ from rtlctl.flows.returning import (
 )
 from rtlctl.flows.watch import interrupt_event
 from rtlctl.params.validate import values_match
+
+if TYPE_CHECKING:
+    from rtlctl.vehicle import Vehicle
 
 LAND_RATE_FLOOR_M_S = 0.3  # the slowest landing rtlctl waits for before calling it stuck
 LAND_MARGIN_S = 60.0
@@ -88,7 +91,7 @@ async def return_fleet(
 # --------------------------------------------------------------------------- the stack
 
 
-async def returner_of(vehicle: Any, req: ReturnRequest) -> tuple[Returner, dict[str, float]]:
+async def returner_of(vehicle: Vehicle, req: ReturnRequest) -> tuple[Returner, dict[str, float]]:
     """What the schedule needs from one vehicle (read-only), and every parameter it has."""
     info = await vehicle.info()
     await vehicle.wait_for_telemetry(min(req.timeout_s, TELEMETRY_WAIT_S))  # no-op when here
@@ -113,7 +116,7 @@ async def returner_of(vehicle: Any, req: ReturnRequest) -> tuple[Returner, dict[
 
 
 async def schedule_for(
-    vehicles: Sequence[Any], req: ReturnRequest, separation_m: float
+    vehicles: Sequence[Vehicle], req: ReturnRequest, separation_m: float
 ) -> Schedule:
     read = await asyncio.gather(*(returner_of(v, req) for v in vehicles))
     return stack([r for r, _ in read], separation_m)
@@ -170,7 +173,7 @@ def _typed(name: str, value: float) -> float | int:
     return round(value) if _type_of(name) is ParamType.INT32 else float(value)
 
 
-async def _write_verified(vehicle: Any, values: dict[str, float | int]) -> list[str]:
+async def _write_verified(vehicle: Vehicle, values: dict[str, float | int]) -> list[str]:
     """Write and read back; the names that did not read back as written."""
     for name, value in values.items():
         with contextlib.suppress(RtlctlError):  # judged by the read-back below
@@ -182,7 +185,7 @@ async def _write_verified(vehicle: Any, values: dict[str, float | int]) -> list[
     ]
 
 
-async def upload(vehicle: Any, changes: Sequence[tuple[str, float]], record: Changed) -> None:
+async def upload(vehicle: Vehicle, changes: Sequence[tuple[str, float]], record: Changed) -> None:
     names = tuple(n for n, _ in changes)
     before, missing = await vehicle.read_params(names)
     if missing:
@@ -198,7 +201,11 @@ async def upload(vehicle: Any, changes: Sequence[tuple[str, float]], record: Cha
 
 
 async def restore(
-    vehicle: Any, record: Changed, *, keep: frozenset[str] = frozenset(), timeout_s: float = 10.0
+    vehicle: Vehicle,
+    record: Changed,
+    *,
+    keep: frozenset[str] = frozenset(),
+    timeout_s: float = 10.0,
 ) -> list[str]:
     """Put back what was changed (except `keep`), retrying while the link is down; the names
     still not restored."""
@@ -229,7 +236,7 @@ def _say(as_json: bool, text: str, **record: Any) -> None:
         sys.stderr.flush()
 
 
-def where(vehicle: Any) -> str:
+def where(vehicle: Vehicle) -> str:
     snap = vehicle.snapshot()
     alt = "?" if snap.alt_rel_m is None else f"{snap.alt_rel_m:.0f} m"
     dist = "?"
@@ -240,7 +247,7 @@ def where(vehicle: Any) -> str:
 
 
 async def land_in_turn(
-    vehicles: dict[int, Any], schedule: Schedule, stop: asyncio.Event, as_json: bool
+    vehicles: dict[int, Vehicle], schedule: Schedule, stop: asyncio.Event, as_json: bool
 ) -> list[VehicleResult]:
     """Land the holding vehicles one at a time, lowest first, each once the one before has
     landed and disarmed."""
@@ -281,13 +288,13 @@ async def land_in_turn(
 
 
 async def _deconflicted(
-    req: ReturnRequest, vehicles: list[Any], separation_m: float, skip_unready: bool
+    req: ReturnRequest, vehicles: list[Vehicle], separation_m: float, skip_unready: bool
 ) -> int:
     by_id = {v.sysid: v for v in vehicles}
     records: dict[int, Changed] = {}
     schedule: Schedule | None = None
 
-    async def prepare(chosen: Sequence[Any]) -> None:
+    async def prepare(chosen: Sequence[Vehicle]) -> None:
         nonlocal schedule
         schedule = await schedule_for(chosen, req, separation_m)
         if req.as_json:
@@ -344,7 +351,7 @@ async def _deconflicted(
 
 
 async def _restore_all(
-    req: ReturnRequest, by_id: dict[int, Any], records: dict[int, Changed]
+    req: ReturnRequest, by_id: dict[int, Vehicle], records: dict[int, Changed]
 ) -> None:
     async def one(sysid: int, record: Changed) -> str:
         vehicle = by_id[sysid]
