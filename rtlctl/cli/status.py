@@ -23,6 +23,8 @@ from rtlctl.core.returnlogic import RETURN_PARAM_NAMES, haversine_m
 if TYPE_CHECKING:  # rich loads when a table is drawn, not for `rtlctl --help`
     from rich.console import Console
 
+    from rtlctl.vehicle import Vehicle, VehicleInfo
+
 TELEMETRY_WAIT_S = 2.0
 STATUS_PARAMS: tuple[str, ...] = (*RETURN_PARAM_NAMES, "COM_RC_OVERRIDE")
 SCHEMA_VERSION = 1
@@ -39,7 +41,7 @@ def _round(v: float | None, nd: int = 1) -> float | None:
 
 def build_report(
     url: str,
-    info: Any,
+    info: VehicleInfo,
     snap: Snapshot,
     params: dict[str, dict[str, Any]],
     missing: list[str],
@@ -163,14 +165,16 @@ def status_params(autopilot: str) -> tuple[str, ...]:
     return family.catalogue.return_related_names(None)
 
 
-async def _read_params(vehicle: Any, names: tuple[str, ...] = STATUS_PARAMS
+async def _read_params(vehicle: Vehicle, names: tuple[str, ...] = STATUS_PARAMS
                        ) -> tuple[dict[str, dict[str, Any]], list[str]]:
     values, missing = await vehicle.read_params(names)
     params = {n: {"value": p.value, "type": p.type} for n, p in values.items()}
     return params, missing
 
 
-async def _destination(vehicle: Any, info: Any, timeout_s: float) -> dict[str, Any] | None:
+async def _destination(
+    vehicle: Vehicle, info: VehicleInfo, timeout_s: float
+) -> dict[str, Any] | None:
     """RTL_TYPE, what it reads on the vehicle and whether PX4 can use it (issue 10 item 7)."""
     if info.autopilot != "PX4":
         return None
@@ -201,7 +205,7 @@ async def _destination(vehicle: Any, info: Any, timeout_s: float) -> dict[str, A
     }
 
 
-async def _report_of(vehicle: Any, timeout_s: float) -> dict[str, Any]:
+async def _report_of(vehicle: Vehicle, timeout_s: float) -> dict[str, Any]:
     """One vehicle's --json document (the fleet table renders a list of them)."""
     import asyncio
 
@@ -209,7 +213,7 @@ async def _report_of(vehicle: Any, timeout_s: float) -> dict[str, Any]:
     info = await vehicle.info()
     params, missing = await _read_params(vehicle, status_params(info.autopilot))
     await telemetry
-    custom_mode = vehicle.custom_mode() if hasattr(vehicle, "custom_mode") else None
+    custom_mode = vehicle.custom_mode()
     report = build_report(vehicle.url, info, vehicle.snapshot(), params, missing, custom_mode)
     report["destination"] = await _destination(vehicle, info, timeout_s)
     return report
