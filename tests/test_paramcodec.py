@@ -15,19 +15,23 @@ from rtlctl.base.paramcodec import (
     MAV_PARAM_TYPE_REAL32,
     PX4_BYTEWISE,
     ParamType,
-    encoding_for,
+    encoding_named,
     float32_text,
     shortest_float32,
     to_float32,
 )
+from rtlctl.core.autopilots import ARDUPILOT, PX4, param_encoding_for
 
 INT32 = st.integers(min_value=-(2**31), max_value=2**31 - 1)
 FLOAT32 = st.floats(width=32, allow_nan=False, allow_infinity=False)
 
 
 def test_px4_is_bytewise_and_others_cast() -> None:
-    assert encoding_for("PX4") is PX4_BYTEWISE
-    assert encoding_for("ArduPilot") is C_CAST
+    assert PX4.param_encoding is PX4_BYTEWISE is encoding_named("bytewise")
+    assert ARDUPILOT.param_encoding is C_CAST is encoding_named("c-cast")
+    assert param_encoding_for("PX4") is PX4_BYTEWISE
+    assert param_encoding_for("ArduPilot") is C_CAST
+    assert param_encoding_for("other") is C_CAST  # MAVLink's own for an unknown autopilot
     assert PX4_BYTEWISE.encode(1, ParamType.INT32) == struct.unpack("<f", b"\x01\0\0\0")[0]
     assert C_CAST.encode(1, ParamType.INT32) == 1.0
     assert math.isnan(PX4_BYTEWISE.encode(-1, ParamType.INT32))  # 0xFFFFFFFF is a NaN

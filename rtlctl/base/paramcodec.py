@@ -3,8 +3,9 @@
 MAVLink carries every parameter value in one float32 field. PX4 puts an INT32's four bytes there
 as they are ("bytewise", px4-reference.md §3), so INT32 1 travels as the float 1.4e-45; other
 autopilots convert the integer to a float ("C cast": 1 travels as 1.0). Sending an INT32 the
-wrong way writes a different number, so the encoding is chosen from the autopilot, once, in
-`encoding_for`. Each encoding is an `encode(value, type)` / `decode(raw, type)` pair.
+wrong way writes a different number, so the encoding is chosen by the autopilot's family, once
+(rtlctl.core.autopilots' `Autopilot.param_encoding`). Each encoding is an `encode(value, type)`
+/ `decode(raw, type)` pair.
 
 Plain data and pure functions: the simulator, the vehicle adapter and the parameter workflows
 all share this one definition (the simulator to speak PX4's encoding, the others to read it).
@@ -118,6 +119,10 @@ PX4_BYTEWISE = Bytewise()
 C_CAST = CCast()
 
 
-def encoding_for(autopilot: str) -> ParamEncoding:
-    """The encoding an autopilot (VehicleInfo.autopilot: "PX4", "ArduPilot", ...) speaks."""
-    return PX4_BYTEWISE if autopilot == "PX4" else C_CAST
+ENCODINGS: dict[str, ParamEncoding] = {e.name: e for e in (PX4_BYTEWISE, C_CAST)}
+
+
+def encoding_named(name: str) -> ParamEncoding:
+    """The encoding an autopilot family chooses, by its name ("bytewise", "c-cast"): the family
+    (rtlctl.core.autopilots) says which, this module only knows how each one works."""
+    return ENCODINGS[name]

@@ -17,8 +17,8 @@ from rtlctl.base.snapshot import GeoPoint, Snapshot, fix_name
 from rtlctl.cli.options import DEFAULT_CONNECT, AllOpt, ConnectOpt, JsonOpt, SysidOpt, TimeoutOpt
 from rtlctl.cli.root import app
 from rtlctl.cli.runner import run_command
-from rtlctl.core.autopilots import autopilot_for, describe
-from rtlctl.core.returnlogic import RETURN_PARAM_NAMES, haversine_m
+from rtlctl.core.autopilots import PX4, autopilot_for, describe
+from rtlctl.core.returnlogic import haversine_m
 
 if TYPE_CHECKING:  # rich loads when a table is drawn, not for `rtlctl --help`
     from rich.console import Console
@@ -26,7 +26,7 @@ if TYPE_CHECKING:  # rich loads when a table is drawn, not for `rtlctl --help`
     from rtlctl.vehicle import Vehicle, VehicleInfo
 
 TELEMETRY_WAIT_S = 2.0
-STATUS_PARAMS: tuple[str, ...] = (*RETURN_PARAM_NAMES, "COM_RC_OVERRIDE")
+STATUS_PARAMS: tuple[str, ...] = PX4.status_param_names  # also for an unknown autopilot
 SCHEMA_VERSION = 1
 
 def _point(p: GeoPoint | None) -> dict[str, float] | None:
@@ -160,9 +160,7 @@ def render_table(report: dict[str, Any], console: Console) -> None:
 def status_params(autopilot: str) -> tuple[str, ...]:
     """The Return parameters of this autopilot family, by its own names."""
     family = autopilot_for(autopilot)
-    if family is None or family.family == "PX4":
-        return STATUS_PARAMS
-    return family.catalogue.return_related_names(None)
+    return STATUS_PARAMS if family is None else family.status_params()
 
 
 async def _read_params(vehicle: Vehicle, names: tuple[str, ...] = STATUS_PARAMS
@@ -176,17 +174,19 @@ async def _destination(
     vehicle: Vehicle, info: VehicleInfo, timeout_s: float
 ) -> dict[str, Any] | None:
     """RTL_TYPE, what it reads on the vehicle and whether PX4 can use it (issue 10 item 7)."""
-    if info.autopilot != "PX4":
+    family = autopilot_for(info.autopilot)
+    if family is None or family.destination_param is None:
         return None
     from rtlctl.core.destination import stored_hazard
     from rtlctl.core.planning import needs_mission, needs_rally_points
     from rtlctl.core.returnlogic import Rule, rule_for_version
     from rtlctl.flows.gather import read_stored_places
 
-    values, _missing = await vehicle.read_params(("RTL_TYPE",))
-    if "RTL_TYPE" not in values:
+    name = family.destination_param  # PX4's RTL_TYPE
+    values, _missing = await vehicle.read_params((name,))
+    if name not in values:
         return None
-    rtl_type = round(float(values["RTL_TYPE"].value))
+    rtl_type = round(float(values[name].value))
     stored = await read_stored_places(vehicle, rtl_type, timeout_s)
     rule = rule_for_version(info.flight_sw_version or 0) or Rule.PX4_1_16
     mission = stored.mission

@@ -137,6 +137,12 @@ class VehicleFacts:
         return None if family is None else family.rule_for(self.flight_sw_version)
 
     @property
+    def flies_px4_rules(self) -> bool:
+        """PX4's Return rules (the ones rtlctl's PX4 plan models) are this autopilot's own."""
+        family = autopilot_for(self.autopilot)
+        return family is not None and family.flies_px4_rules
+
+    @property
     def plan_param_names(self) -> tuple[str, ...]:
         family = autopilot_for(self.autopilot)
         return family.plan_param_names if family is not None and family.plan_param_names else (
@@ -351,7 +357,7 @@ def build_report(
     missing = [n for n in ReturnParams.PX4_NAMES if n not in sources.values]
     if missing:
         notes.append(f"not given, using {choice.rule.value} defaults: {', '.join(missing)}")
-    if facts is not None and facts.autopilot != "PX4":
+    if facts is not None and not facts.flies_px4_rules:
         notes.append(f"autopilot is {facts.autopilot}, not PX4: the prediction assumes PX4 rules")
     if dest is not None:
         notes += dest.notes
@@ -498,7 +504,7 @@ def report_from_snapshot(
         # px4-reference.md §2/§8: on the ground PX4 accepts Return and does nothing (so does
         # ArduCopter, ardupilot-reference.md).
         report = replace(report, notes=(ON_GROUND_NOTE.replace("PX4", facts.label)
-                                        if facts.autopilot != "PX4" else ON_GROUND_NOTE,
+                                        if not facts.flies_px4_rules else ON_GROUND_NOTE,
                                         *report.notes))
     return report
 

@@ -13,12 +13,19 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from rtlctl.base.errors import RefusedError
-from rtlctl.base.paramcodec import encoding_for
 from rtlctl.base.snapshot import Snapshot, VtolState
 from rtlctl.base.waypoints import Mission, RallyPoint
 from rtlctl.checklist.params_check import ParamRow
 from rtlctl.checklist.return_checks import ModeListing, ReturnSupport, judge_return_support
-from rtlctl.core.autopilots import PX4, Autopilot, Command, autopilot_for, describe, require
+from rtlctl.core.autopilots import (
+    PX4,
+    Autopilot,
+    Command,
+    autopilot_for,
+    describe,
+    param_encoding_for,
+    require,
+)
 from rtlctl.core.planning import VehicleFacts
 from rtlctl.core.returnlogic import Airframe
 from rtlctl.params.batch import BatchParams
@@ -58,7 +65,7 @@ async def read_plan_params(
     family = autopilot_for(info.autopilot)
     names = facts_from_info(info).plan_param_names
     with (batch_for(vehicle, family) if family is not None
-          else BatchParams(vehicle, encoding=encoding_for(info.autopilot))) as batch:
+          else BatchParams(vehicle, encoding=param_encoding_for(info.autopilot))) as batch:
         current, _missing = await read_current(batch, list(names), timeout_s)
     return {n: float(v.value) for n, v in current.items()}
 
@@ -109,6 +116,11 @@ def mode_listing(modes: list[AvailableMode] | None, px4: bool) -> ModeListing | 
     )
 
 
+def _px4_custom_modes(info: VehicleInfo) -> bool:
+    family = autopilot_for(info.autopilot)
+    return family is not None and family.px4_custom_modes
+
+
 class VehicleProbe:
     """`checklist.runner.Probe` over one connected vehicle; caches what does not change."""
 
@@ -138,7 +150,8 @@ class VehicleProbe:
         if self._stored is None:
             from rtlctl.core.planning import rtl_type_of
 
-            if self._info.autopilot != "PX4":
+            family = autopilot_for(self._info.autopilot)
+            if family is None or family.destination_param is None:
                 self._stored = StoredPlaces()
             else:
                 rtl_type = rtl_type_of(await self.plan_params())
@@ -150,7 +163,7 @@ class VehicleProbe:
         heuristic = return_support(await self.facts(), await self.plan_params())
         modes = await available_modes(self._vehicle, min(self._timeout_s, MODES_TIMEOUT_S))
         return judge_return_support(
-            mode_listing(modes, self._info.autopilot == "PX4"), heuristic
+            mode_listing(modes, _px4_custom_modes(self._info)), heuristic
         )
 
     async def compare_profile(self, profile: Path) -> list[ParamRow]:

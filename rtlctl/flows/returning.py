@@ -224,16 +224,17 @@ async def read_destinations(
     rally points (an autopilot that cannot store them)."""
     rtl_type: int | None = None
     stored = StoredPlaces()
-    if facts.autopilot == "PX4":
+    family = autopilot_for(facts.autopilot)
+    if family is not None and family.destination_param is not None:  # PX4's RTL_TYPE
         try:
-            rtl_type = round(float((await vehicle.get_param("RTL_TYPE")).value))
+            rtl_type = round(float((await vehicle.get_param(family.destination_param)).value))
         except RtlctlError:
             rtl_type = None
         # Bounded: Return is never held up long for this (a lost read is a note, not a refusal).
         stored = await read_stored_places(
             vehicle, rtl_type or 0, req.timeout_s, limit_s=PRESEND_READ_S
         )
-    elif autopilot_for(facts.autopilot) is not None:  # ArduCopter: AP_Rally's rally points
+    elif family is not None:  # ArduCopter: AP_Rally's rally points
         stored = await read_stored_places(vehicle, 0, req.timeout_s, limit_s=PRESEND_READ_S)
     if req.rally_file is not None:
         from dataclasses import replace

@@ -10,6 +10,7 @@ from __future__ import annotations
 from typing import Protocol
 
 from rtlctl.base.errors import UnsupportedAutopilotError
+from rtlctl.base.paramcodec import C_CAST, ParamEncoding
 from rtlctl.core.autopilots.ardupilot import ARDUPILOT
 from rtlctl.core.autopilots.base import Autopilot, Command, IntEncoding
 from rtlctl.core.autopilots.px4 import PX4
@@ -32,6 +33,13 @@ class Identity(Protocol):
 def autopilot_for(name: str) -> Autopilot | None:
     """The family named by VehicleInfo.autopilot ("PX4", "ArduPilot"); None for any other."""
     return _BY_NAME.get(name)
+
+
+def param_encoding_for(name: str) -> ParamEncoding:
+    """How `name`'s integers travel: its family's encoding; MAVLink's own (the C cast) for an
+    autopilot rtlctl does not know."""
+    family = autopilot_for(name)
+    return family.param_encoding if family is not None else C_CAST
 
 
 def describe(info: Identity) -> str:
@@ -70,5 +78,6 @@ __all__ = [
     "IntEncoding",
     "autopilot_for",
     "describe",
+    "param_encoding_for",
     "require",
 ]

@@ -13,6 +13,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from enum import StrEnum
 
+from rtlctl.base.paramcodec import ParamEncoding, encoding_named
 from rtlctl.core.catalogue import Catalogue
 from rtlctl.core.returnlogic import Rule
 
@@ -81,6 +82,27 @@ class Autopilot:
     # truncates MISSION_ITEM_INT.z) and, before its alt-frame flags, above home only: a point
     # it cannot store exactly is refused before sending. False: stored as sent (PX4's float)
     rally_whole_m_above_home: bool = False
+    # The parameter that chooses where Return goes, and so which stored places (rally points,
+    # the mission) are read before it is sent (PX4's RTL_TYPE); None: the family has no such
+    # choice and its rally points are read as they are (ArduCopter's AP_Rally)
+    destination_param: str | None = None
+    # HEARTBEAT / AVAILABLE_MODES custom_mode in PX4's layout (main mode << 16 | sub << 24),
+    # so Return and Offboard can be told from a mode list
+    px4_custom_modes: bool = False
+    # The return rules rtlctl's PX4 plan models are this family's own (else the plan says it
+    # assumes PX4's, and PX4's behaviour is named by this family's label)
+    flies_px4_rules: bool = False
+    # what `rtlctl status` reads; empty: the catalogue's return-related names
+    status_param_names: tuple[str, ...] = ()
+
+    @property
+    def param_encoding(self) -> ParamEncoding:
+        """The codec of this family's integer encoding (base/paramcodec cannot know families)."""
+        return encoding_named(self.encoding)
+
+    def status_params(self) -> tuple[str, ...]:
+        """The Return parameters `status` shows, by this family's own names."""
+        return self.status_param_names or self.catalogue.return_related_names(None)
 
     def firmware(self, vehicle_type: str) -> str:
         """The firmware's own name for this vehicle: "PX4", "ArduCopter", "ArduPlane"."""

@@ -5,7 +5,7 @@ from __future__ import annotations
 from rtlctl.base.mavmodes import MAV_AUTOPILOT_PX4
 from rtlctl.core.autopilots.base import ALL_COMMANDS, Autopilot, IntEncoding, NativeParam
 from rtlctl.core.catalogue import PX4_CATALOGUE
-from rtlctl.core.returnlogic import rule_for_version
+from rtlctl.core.returnlogic import RETURN_PARAM_NAMES, rule_for_version
 
 PX4_NEUTRAL: dict[str, tuple[NativeParam, ...]] = {
     "return_alt_m": (NativeParam("RTL_RETURN_ALT", 1, "m"),),
@@ -24,4 +24,8 @@ PX4 = Autopilot(
     rule_for=rule_for_version,
     return_param_names=("RTL_RETURN_ALT",),
     setpoints_basis="PX4 accepts Offboard setpoints",
+    destination_param="RTL_TYPE",
+    px4_custom_modes=True,
+    flies_px4_rules=True,
+    status_param_names=(*RETURN_PARAM_NAMES, "COM_RC_OVERRIDE"),
 )
