@@ -18,7 +18,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
-from collections.abc import Callable, Sequence
+from collections.abc import Awaitable, Callable, Sequence
 from typing import TYPE_CHECKING, Any, TypeVar
 
 from mavsdk.plugins.mavlink_direct import MavlinkDirect, MavlinkDirectError, MavlinkMessage
@@ -251,7 +251,7 @@ async def clear_mission(vehicle: Vehicle) -> None:
     await _call(vehicle, "clearing the mission", lambda p: p.clear_mission())
 
 
-async def with_deadline(coro: Any, timeout_s: float, what: str) -> Any:
+async def with_deadline(coro: Awaitable[T], timeout_s: float, what: str) -> T:
     """Bound a transfer: past `timeout_s` it is a lost link (exit 7), whatever MAVSDK waits."""
     try:
         return await asyncio.wait_for(coro, timeout_s)

@@ -15,7 +15,7 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
-from mavsdk.plugins.mavlink_direct import MavlinkMessage
+from mavsdk.plugins.mavlink_direct import MavlinkDirect, MavlinkMessage
 from mavsdk.plugins.param import Param, ParamError
 
 from rtlctl.base.errors import LinkLostError, RefusedError, RtlctlError, TimeoutError_, UsageError
@@ -143,7 +143,7 @@ _INT_PARAM_TYPES = {1, 2, 3, 4, 5, 6}  # UINT8..INT32 (PX4 uses INT32 = 6)
 
 
 async def probe_params(
-    direct: Any, sysid: int, names: tuple[str, ...], timeout_s: float = PROBE_TIMEOUT_S
+    direct: MavlinkDirect, sysid: int, names: tuple[str, ...], timeout_s: float = PROBE_TIMEOUT_S
 ) -> dict[str, ParamType]:
     """Which of `names` the vehicle has, and their types, in one pipelined burst.
 
@@ -201,7 +201,7 @@ async def probe_params(
 
 
 async def read_params(
-    plugin: Param, direct: Any, sysid: int, names: tuple[str, ...]
+    plugin: Param, direct: MavlinkDirect, sysid: int, names: tuple[str, ...]
 ) -> tuple[dict[str, ParamValue], list[str]]:
     """The named parameters the vehicle has (typed), and the names it lacks — fast either way."""
     types = await probe_params(direct, sysid, names)

@@ -7,7 +7,7 @@ import contextlib
 import json
 from typing import Any
 
-from mavsdk.plugins.mavlink_direct import MavlinkMessage
+from mavsdk.plugins.mavlink_direct import MavlinkDirect, MavlinkMessage
 
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_CMD_REQUEST_MESSAGE = 512
@@ -25,11 +25,11 @@ def command_long(sysid: int, command: int, *params: float) -> MavlinkMessage:
     return MavlinkMessage("COMMAND_LONG", 0, 0, sysid, AUTOPILOT_COMPONENT, json.dumps(fields))
 
 
-def send(direct: Any, message: MavlinkMessage) -> None:
+def send(direct: MavlinkDirect, message: MavlinkMessage) -> None:
     """Fire and forget (MavlinkDirect queues the datagram): what arrives is what counts."""
     with contextlib.suppress(Exception):
         direct.send_message(message)
 
 
-def request_message(direct: Any, sysid: int, msg_id: int, param2: float = 0.0) -> None:
+def request_message(direct: MavlinkDirect, sysid: int, msg_id: int, param2: float = 0.0) -> None:
     send(direct, command_long(sysid, MAV_CMD_REQUEST_MESSAGE, msg_id, param2))
