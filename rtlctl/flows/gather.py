@@ -18,7 +18,6 @@ from rtlctl.base.waypoints import Mission, RallyPoint
 from rtlctl.checklist.params_check import ParamRow
 from rtlctl.checklist.return_checks import ModeListing, ReturnSupport, judge_return_support
 from rtlctl.core.autopilots import (
-    PX4,
     Autopilot,
     Command,
     autopilot_for,
@@ -192,7 +191,7 @@ class VehicleProbe:
         with batch_for(self._vehicle, autopilot) as batch:
             current, _ = await read_current(batch, [t.name for t in targets], self._timeout_s)
             present, absent = resolve_for(autopilot, self._info, targets, settings, current)
-            if absent and autopilot is not PX4:  # never "skipped" off PX4 (see set-params)
+            if absent and not autopilot.skips_missing_params:  # never "skipped" (see set-params)
                 raise RefusedError(f"applying {label} refused: {describe(self._info)} has no "
                                    f"{', '.join(absent)}; nothing was written")
             plan = make_plan(present + [t for t in targets if t.name in absent], current)

@@ -257,7 +257,7 @@ async def _set_params_on(
     release = release_of(info)
     # Everything in this autopilot's own parameters, validated before the first read.
     ctx.settings = collect_settings(req, profile, autopilot, release, label)
-    if req.rc_override is not None and autopilot is not PX4:
+    if req.rc_override is not None and autopilot.rc_override_param is None:
         raise UsageError(
             f"--rc-override sets PX4's COM_RC_OVERRIDE; {label} has no such parameter (on "
             "ArduCopter the pilot takes over by switching modes); nothing was sent"
@@ -286,13 +286,13 @@ async def _set_params_on(
             vehicle_bits={n: v.int_bits for n, v in current.items()})
         for name in absent:
             origin = by_name[name].origin
-            if req.strict or autopilot is not PX4:
+            if req.strict or not autopilot.skips_missing_params:
                 # Off PX4 a missing parameter is never skipped: the field report's ArduCopter
                 # was told "nothing was written" (exit 0) while its return altitude stayed.
                 raise RefusedError(
                     f"{origin}: this autopilot ({label}) has no {name}; nothing was "
                     "written — remove it from the profile"
-                    + (", or drop --strict to skip it" if autopilot is PX4 else "")
+                    + (", or drop --strict to skip it" if autopilot.skips_missing_params else "")
                 )
             ctx.warnings.append(
                 f"{origin}: this autopilot ({label}) has no {name}; skipped "

@@ -94,6 +94,12 @@ class Autopilot:
     flies_px4_rules: bool = False
     # what `rtlctl status` reads; empty: the catalogue's return-related names
     status_param_names: tuple[str, ...] = ()
+    # A profile parameter this release lacks may be skipped with a warning (PX4 renames them
+    # across releases; --strict refuses); False: refused, never skipped (the ArduCopter told
+    # "nothing was written", exit 0, while its return altitude stayed)
+    skips_missing_params: bool = False
+    # the parameter `set-params --rc-override` writes; None: the family has none
+    rc_override_param: str | None = None
 
     @property
     def param_encoding(self) -> ParamEncoding:

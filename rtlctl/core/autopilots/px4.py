@@ -28,4 +28,6 @@ PX4 = Autopilot(
     px4_custom_modes=True,
     flies_px4_rules=True,
     status_param_names=(*RETURN_PARAM_NAMES, "COM_RC_OVERRIDE"),
+    skips_missing_params=True,
+    rc_override_param="COM_RC_OVERRIDE",
 )
