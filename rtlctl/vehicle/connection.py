@@ -56,6 +56,10 @@ class VehicleInfo:
 class Vehicle:
     """A connected autopilot. Create it with `connect()`, never directly.
 
+    The one seam between rtlctl and a vehicle: every flow (return, watch, their fleet forms,
+    status, check, demo, the fallback) takes a `Vehicle` and uses only its public methods; a
+    flow that needs more of MAVSDK gets a typed method here (docs/vehicle-seam.md).
+
     Sibling modules inside `rtlctl/vehicle/` only (param_batch.py, offboard.py) may use the raw
     MAVSDK objects `vehicle.mavsdk` (mavsdk.asyncio.Mavsdk) and `vehicle.system`
     (mavsdk.asyncio.System) to build their own plugins, e.g. `OffboardAsync(vehicle.system)` or
