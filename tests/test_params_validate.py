@@ -10,10 +10,11 @@ from hypothesis import strategies as st
 
 from rtlctl.base.errors import UsageError
 from rtlctl.base.paramcodec import ParamType
+from rtlctl.core.autopilots import ARDUPILOT, PX4
+from rtlctl.core.autopilots.px4 import consistency_warnings
 from rtlctl.core.catalogue import SEED_SEVEN, boot_value, spec_for
 from rtlctl.params.validate import (
     Setting,
-    consistency_warnings,
     float32_text,
     resolve_against_vehicle,
     to_float32,
@@ -143,6 +144,17 @@ def test_consistency_warnings() -> None:
     w = consistency_warnings({"RTL_LAND_DELAY": -1.0}, "mc")
     assert "never lands" in w[0]
     assert consistency_warnings({"RTL_LAND_DELAY": -1.0}, "fw") == []
+
+
+def test_each_family_warns_in_its_own_parameters() -> None:
+    """set-params asks the vehicle's family for its warnings (no "is PX4?" in params/)."""
+    assert PX4.profile_warnings({"RTL_LAND_DELAY": -1.0}, "mc", None) == consistency_warnings(
+        {"RTL_LAND_DELAY": -1.0}, "mc")
+    assert "RTL_LAND_DELAY" in PX4.warning_param_names
+    w = ARDUPILOT.profile_warnings({"RTL_ALT_FINAL": 200.0, "RTL_CONE_SLOPE": 0.3}, "mc", None)
+    assert any("RTL_ALT_FINAL 200" in x and "hovering 2 m" in x for x in w), w
+    assert any("RTL_CONE_SLOPE 0.3 is below 0.5" in x for x in w), w
+    assert ARDUPILOT.profile_warnings({"RTL_LAND_DELAY": -1.0}, "mc", None) == []
 
 
 def test_catalogue_matches_reference() -> None:

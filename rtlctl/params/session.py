@@ -35,7 +35,6 @@ from rtlctl.params.upload import (
     make_plan,
 )
 from rtlctl.params.validate import (
-    consistency_warnings,
     format_value,
     parse_number,
     resolve_against_vehicle,
@@ -272,7 +271,7 @@ async def _set_params_on(
         names = [t.name for t in targets]
         if req.rc_override is not None and RC_OVERRIDE not in names:
             names.append(RC_OVERRIDE)
-        extra = [n for n in _warning_inputs(autopilot)
+        extra = [n for n in autopilot.warning_param_names
                  if n not in names]  # for the consistency warnings
         current, missing = await read_current(batch, [*names, *extra], req.timeout_s)
         missing = [m for m in missing if m in names]
@@ -304,36 +303,12 @@ async def _set_params_on(
         final.update({t.name: t.value for t in present})
         vtype = info.vehicle_type if info.vehicle_type != "other" else (
             profile.vehicle if profile is not None else None)
-        if autopilot is PX4:
-            ctx.warnings.extend(consistency_warnings(final, vtype, release))
-        else:
-            ctx.warnings.extend(arducopter_warnings(final))
+        ctx.warnings.extend(autopilot.profile_warnings(final, vtype, release))
         if req.dry_run:
             return dry_run_report(plan, ctx.warnings)
         if plan.writes and not await confirm(plan, ctx):
             raise RefusedError("cancelled at the confirmation; nothing was written")
         return await execute(plan, batch, patience_s=req.timeout_s, warnings=ctx.warnings)
-
-
-def _warning_inputs(autopilot: Autopilot) -> tuple[str, ...]:
-    if autopilot is PX4:
-        return ("RTL_RETURN_ALT", "RTL_DESCEND_ALT", "RTL_LAND_DELAY")
-    return ()
-
-
-def arducopter_warnings(final: Mapping[str, float]) -> list[str]:
-    """Combinations ArduCopter stores without a word but that rarely mean what the crew wants."""
-    out: list[str] = []
-    for name, scale in (("RTL_ALT_FINAL", 100.0), ("RTL_ALT_FINAL_M", 1.0)):
-        v = final.get(name)
-        if v is not None and float(v) > 0:
-            out.append(f"{name} {format_value(None, float(v))}: the vehicle ends the return "
-                       f"hovering {float(v) / scale:g} m over home and never lands by itself")
-    slope = final.get("RTL_CONE_SLOPE")
-    if slope is not None and 0 < float(slope) < 0.5:
-        out.append(f"RTL_CONE_SLOPE {format_value(None, float(slope))} is below 0.5, which "
-                   "ArduCopter treats as no cone at all")
-    return out
 
 
 def _absent_target(name: str, targets: Sequence[Target]) -> Target:

@@ -19,7 +19,6 @@ from rtlctl.core.catalogue import (
     Catalogue,
     ParamSpec,
     Release,
-    release_text,
 )
 from rtlctl.core.settings import Setting, Target, Value
 
@@ -272,39 +271,4 @@ def resolve_against_vehicle(
             _check_range(s, spec, typed, rel, cat)
         present.append(Target(t.name, vtype, typed, t.origin, spec))
     return present, missing
-
-
-def consistency_warnings(
-    final: Mapping[str, Value], vehicle_type: str | None, release: Release | None = None
-) -> list[str]:
-    """Combinations PX4 accepts but that rarely mean what the crew wants."""
-    warnings: list[str] = []
-    rel = PX4_CATALOGUE.clamp_release(release)
-    ret = final.get("RTL_RETURN_ALT")
-    des = final.get("RTL_DESCEND_ALT")
-    if ret is not None and des is not None and float(des) > float(ret):
-        if rel >= (1, 12):
-            effect = (
-                f"PX4 {release_text(rel)} descends to min(descend, return altitude), so "
-                "the descend altitude has no effect"
-            )
-        else:
-            effect = "PX4 up to 1.11 never returns below the descend altitude, so it climbs to it"
-        warnings.append(
-            f"RTL_DESCEND_ALT {float32_text(float(des))} m is above RTL_RETURN_ALT "
-            f"{float32_text(float(ret))} m: {effect}"
-        )
-    delay = final.get("RTL_LAND_DELAY")
-    if delay is not None and float(delay) < 0 and vehicle_type in ("mc", "vtol"):
-        what = "multicopter" if vehicle_type == "mc" else "VTOL (landing as multicopter)"
-        warnings.append(
-            f"RTL_LAND_DELAY {float32_text(float(delay))} on a {what}: it hovers over home "
-            "until the battery runs out and never lands by itself"
-        )
-    cone = final.get("RTL_CONE_ANG")
-    if cone is not None and int(cone) == 90 and vehicle_type in ("mc", "vtol"):
-        warnings.append(
-            "RTL_CONE_ANG 90: a multicopter returns at its current altitude however low it is"
-        )
-    return warnings
 

@@ -6,15 +6,20 @@ with exit 9 before a byte is sent. ArduPlane and the other vehicles are not supp
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 from rtlctl.base.mavmodes import (
     COPTER_MODES,
     COPTER_RTL,
     MAV_AUTOPILOT_ARDUPILOTMEGA,
 )
+from rtlctl.base.paramcodec import float32_text
 from rtlctl.core.arducopter_rtl import ArduCopterParams
 from rtlctl.core.autopilots.ardupilot_params import ARDUPILOT_CATALOGUE
 from rtlctl.core.autopilots.base import Autopilot, Command, IntEncoding, NativeParam
+from rtlctl.core.catalogue import Release
 from rtlctl.core.returnlogic import Rule, release_from_version
+from rtlctl.core.settings import Value
 
 # 4.7's metre names first: the vehicle's release decides which one it has.
 ARDUPILOT_NEUTRAL: dict[str, tuple[NativeParam, ...]] = {
@@ -43,6 +48,23 @@ def copter_rule(flight_sw_version: int) -> Rule | None:
     return Rule.ARDUCOPTER_4_6 if release is not None and release[0] == 4 else None
 
 
+def copter_warnings(
+    final: Mapping[str, Value], _vehicle_type: str | None = None, _release: Release | None = None
+) -> list[str]:
+    """Combinations ArduCopter stores without a word but that rarely mean what the crew wants."""
+    out: list[str] = []
+    for name, scale in (("RTL_ALT_FINAL", 100.0), ("RTL_ALT_FINAL_M", 1.0)):
+        v = final.get(name)
+        if v is not None and float(v) > 0:
+            out.append(f"{name} {float32_text(float(v))}: the vehicle ends the return "
+                       f"hovering {float(v) / scale:g} m over home and never lands by itself")
+    slope = final.get("RTL_CONE_SLOPE")
+    if slope is not None and 0 < float(slope) < 0.5:
+        out.append(f"RTL_CONE_SLOPE {float32_text(float(slope))} is below 0.5, which "
+                   "ArduCopter treats as no cone at all")
+    return out
+
+
 ARDUPILOT = Autopilot(
     family="ArduPilot",
     mav_autopilot=MAV_AUTOPILOT_ARDUPILOTMEGA,
@@ -63,5 +85,6 @@ ARDUPILOT = Autopilot(
     return_param_names=("RTL_ALT", "RTL_ALT_M"),
     setpoints_basis="ArduCopter flies setpoints in GUIDED",
     rally_whole_m_above_home=True,
+    profile_warnings=copter_warnings,
 )
 

@@ -14,8 +14,9 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 
 from rtlctl.base.paramcodec import ParamEncoding, encoding_named
-from rtlctl.core.catalogue import Catalogue
+from rtlctl.core.catalogue import Catalogue, Release
 from rtlctl.core.returnlogic import Rule
+from rtlctl.core.settings import Value
 
 
 class Command(StrEnum):
@@ -33,6 +34,9 @@ class Command(StrEnum):
     RALLY_SET = "rally set"
     RALLY_GET = "rally get"
     RALLY_CLEAR = "rally clear"
+
+
+ProfileWarnings = Callable[[Mapping[str, Value], str | None, Release | None], list[str]]
 
 
 class IntEncoding(StrEnum):
@@ -100,6 +104,11 @@ class Autopilot:
     skips_missing_params: bool = False
     # the parameter `set-params --rc-override` writes; None: the family has none
     rc_override_param: str | None = None
+    # Combinations this family stores without a word but that rarely mean what the crew wants,
+    # from the values after an upload (vehicle type, release), and the parameters they read
+    # besides the profile's own
+    profile_warnings: ProfileWarnings = lambda _final, _vehicle_type, _release: []
+    warning_param_names: tuple[str, ...] = ()
 
     @property
     def param_encoding(self) -> ParamEncoding:
