@@ -8,11 +8,11 @@ from __future__ import annotations
 
 from typing import Literal
 
+from rtlctl.base.mavmodes import MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_AUTOPILOT_PX4
 from rtlctl.base.snapshot import FlightMode
-from rtlctl.core.autopilots import FAMILIES
 
 VehicleType = Literal["mc", "fw", "vtol", "other"]
-AutopilotName = str  # a family's name ("PX4", "ArduPilot"), or "other"
+AutopilotName = Literal["PX4", "ArduPilot", "other"]
 
 
 _MC_TYPES = {2, 3, 4, 13, 14, 15, 29, 35}  # quad, coax, heli, hexa, octo, tri, dodeca, deca
@@ -87,9 +87,11 @@ def vehicle_type_from_mav_type(mav_type: int | None) -> VehicleType | None:
 
 
 def autopilot_name(mav_autopilot: int) -> AutopilotName:
-    """The family (rtlctl.core.autopilots) that sends this HEARTBEAT.autopilot; "other" for an
-    autopilot rtlctl does not know."""
-    return next((f.family for f in FAMILIES if f.mav_autopilot == mav_autopilot), "other")
+    if mav_autopilot == MAV_AUTOPILOT_PX4:
+        return "PX4"
+    if mav_autopilot == MAV_AUTOPILOT_ARDUPILOTMEGA:
+        return "ArduPilot"
+    return "other"
 
 
 # MAVSDK's FlightSoftwareVersionType → MAVLink FIRMWARE_VERSION_TYPE (the version's last byte)
