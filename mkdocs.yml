@@ -46,4 +46,5 @@ nav:
   - Reference:
       - Exit codes and errors: exit-codes.md
       - Architecture: architecture.md
+      - The vehicle seam and autopilot families: vehicle-seam.md
       - Performance: performance.md
