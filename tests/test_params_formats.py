@@ -10,13 +10,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from rtlctl.base.errors import UsageError
+from rtlctl.base.outpaths import write_atomically
 from rtlctl.base.paramcodec import ParamType
 from rtlctl.params.formats import (
     ExportRow,
     detect_format,
     dump,
     read_profile,
-    write_atomically,
 )
 from rtlctl.params.validate import to_float32, validate_offline, values_match
 

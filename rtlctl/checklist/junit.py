@@ -6,15 +6,11 @@ report, and an interrupted run leaves the previous report intact.
 
 from __future__ import annotations
 
-import contextlib
-import os
-import tempfile
 import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 from pathlib import Path
 
-from rtlctl.base.errors import UsageError
-from rtlctl.base.outpaths import ensure_writable
+from rtlctl.base.outpaths import ensure_writable, write_atomically
 from rtlctl.checklist.result import CheckReport, Status
 
 
@@ -78,14 +74,6 @@ def _suite(report: CheckReport, name: str | None = None) -> ET.Element:
     return suite
 
 
-def _umask_mode() -> int:
-    """The mode `open()` would give a new file: mkstemp's 0600 would hide the report from the CI
-    agent or the crew member who files it."""
-    mask = os.umask(0)
-    os.umask(mask)
-    return 0o666 & ~mask
-
-
 def check_writable(path: str | Path) -> None:
     """Before connecting: a report that cannot be written must not cost the crew a whole run."""
     ensure_writable(path, "--junit", "report.xml")
@@ -94,22 +82,5 @@ def check_writable(path: str | Path) -> None:
 def write_junit(path: str | Path, report: CheckReport | str) -> None:
     """Write one report's XML (or XML already made, e.g. junit_fleet_xml) atomically."""
     text = report if isinstance(report, str) else junit_xml(report)
-    target = Path(path)
-    check_writable(target)
-    folder = target.parent if str(target.parent) else Path(".")
-    tmp: str | None = None
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=folder)
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fchmod(fh.fileno(), _umask_mode())
-            os.fsync(fh.fileno())
-        os.replace(tmp, target)
-    except OSError as exc:
-        if tmp is not None:
-            with contextlib.suppress(OSError):
-                os.unlink(tmp)
-        raise UsageError(
-            f"--junit {path}: cannot write it ({exc.strerror or exc}); check the path"
-        ) from None
+    check_writable(path)
+    write_atomically(path, text, what="--junit")

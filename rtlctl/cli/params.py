@@ -254,7 +254,7 @@ def get_params(
                                f"({info.vehicle_type}), sysid {info.sysid}",
                         vehicle=info.vehicle_type)
             if output is not None:
-                write_atomically(output, text)
+                write_atomically(output, text, what="-o")
                 if not json_out:
                     Console(stderr=True).print(f"wrote {len(rows)} parameters to {output}",
                                                markup=False, highlight=False)

@@ -409,149 +409,19 @@ class BatchParams:
         alive (a "canary" name, asked again with each resend, answered after the last send):
         PX4 never answers for a name it lacks.
         """
-        loop = self._loop
-        stats = self._stats
-        ledger = self._ledger
-        by_name = {j.name: j for j in jobs}
-        unsendable: list[str] = []
-        last_progress = loop.time()
-        last_alive = 0.0
-        canary: list[str] = []
-
-        def send(job: Job, t: float, with_set: bool) -> bool:
-            ok = True
-            if with_set:
-                assert job.want is not None
-                ok = self._send_write(job.want)
-                if ok:
-                    job.slots.append(True)
-                    job.seqs.append(ledger.seq)
-            if ok:
-                ok = self._send_read(job.name)
-                if ok:
-                    job.slots.append(False)
-                    job.seqs.append(ledger.seq)
-            if ok:
-                job.rounds += 1
-                job.silent_rounds += 1
-                if job.rounds == 1:
-                    job.first_sent = t
-                job.last_sent = t
-                backoff = 1.3 ** (job.silent_rounds - 1)
-                job.next_due = t + min(_MAX_RTO_S, stats.rto_s * backoff)
-            return ok
-
-        open_count = len(jobs)
-        sleeping_until = math.inf  # the coroutine's wake-up; answers wake it only if needed
-
-        def finish(job: Job) -> bool:
-            nonlocal open_count
-            job.done = True
-            open_count -= 1
-            return open_count == 0  # wake the coroutine only for the last one
-
-        def listener(value: WireValue, resolved: int, t: float) -> bool:
-            """Takes one fresh answer; True if the coroutine must wake for it."""
-            nonlocal last_progress, last_alive
-            if canary and value.name == canary[0]:
-                last_alive = t
-            job = by_name.get(value.name)
-            if job is None or job.done:
-                return False
-            last_progress = last_alive = t
-            if job.rounds == 1 and not job.got:
-                stats.sample(t - job.first_sent)
-            job.silent_rounds = 0
-            job.lbs.append(job.lower_bound(resolved, ledger.progress))
-            job.got.append(value)
-            if job.want is None:
-                if max_read_tries is not None and not canary:
-                    canary.append(job.name)
-                return finish(job)
-            job.matches.append(_same(value, job.want))
-            if not job.refusal_seen and proves_refusal(job.slots, job.matches, job.lbs):
-                job.refusal_seen = True
-            job.verdict = judge_write(job.slots, job.matches, job.lbs, job.refusal_seen,
-                                      job.contradictions)
-            if job.verdict in (Verdict.VERIFIED, Verdict.REFUSED):
-                return finish(job)
-            if job.matches[-1] or job.verdict is Verdict.NOT_TAKEN:
-                # Give the partner answer (echo → read answer) a moment, then resend.
-                job.next_due = t + stats.grace_s
-            else:  # another value, but a later PARAM_SET may still land: wait for it
-                job.next_due = max(job.next_due, t + stats.grace_s)
-            return job.next_due < sleeping_until
-
-        def resend(job: Job, t: float) -> None:
-            """Send what can still tell us something: the read alone once the vehicle
-            reported the new value, proved a refusal or may still apply an earlier set (more
-            answers settle it, see `settled`); the set again when nothing came back or the
-            vehicle settled at another value without proving a refusal (a lost PARAM_SET)."""
-            if job.want is None or job.refusal_seen or (job.matches and (
-                    job.matches[-1] or not settled(job.slots, job.lbs))):
-                send(job, t, with_set=False)
-                return
-            if job.verdict is Verdict.NOT_TAKEN:
-                job.contradictions += 1
-                job.verdict = Verdict.PENDING
-            send(job, t, with_set=True)
-
-        ledger.owner = self
+        run = _Run(self, jobs, patience_s, max_read_tries)
+        self._ledger.owner = self
         self._drain()  # answers already here belong to earlier requests: account them first
-        ledger.begin(frozenset(by_name))
-        sync = None if ledger.in_step() else ledger.sync_name()
-        if sync is not None:
-            ledger.add_to_batch(sync)
-
-        def send_marker() -> None:
-            """A read sent ahead of a resend round: its answer shows how far the vehicle got,
-            which places the answers behind it (see `Job.lower_bound`) — the sync name while
-            earlier batches may still be answered, else a parameter already done."""
-            name = sync if sync is not None and not ledger.in_step() else next(
-                (j.name for j in jobs if j.done and j.got), None)
-            if name is not None:
-                self._send_read(name)
-
-        self._listener = listener
+        run.begin()
+        self._listener = run.on_answer
         try:
-            now = loop.time()
-            if sync is not None:
-                self._send_read(sync)
-            for job in jobs:
-                if not send(job, now, with_set=job.want is not None):
-                    finish(job)
-                    unsendable.append(job.name)
-            while True:
-                now = loop.time()
-                open_jobs = [j for j in jobs if not j.done]
-                if not open_jobs or now - last_progress >= patience_s:
-                    break
-                due = []
-                for job in open_jobs:
-                    if job.next_due > now:
-                        continue
-                    if (job.want is None and max_read_tries is not None
-                            and job.rounds >= max_read_tries and last_alive > job.last_sent):
-                        finish(job)  # the vehicle answers others, not this one
-                        continue
-                    due.append(job)
-                if due:
-                    send_marker()
-                    for job in due:
-                        resend(job, now)
-                    if canary:
-                        self._send_read(canary[0])
-                open_jobs = [j for j in open_jobs if not j.done]
-                if not open_jobs:
-                    break
-                deadline = min(min(j.next_due for j in open_jobs), last_progress + patience_s)
-                sleeping_until = max(deadline, now + 0.0002)
-                await self._sleep_until(sleeping_until)
-                sleeping_until = math.inf
+            run.send_first()
+            while await run.step():
+                pass
         finally:
             self._listener = None
             self._ledger.end()
-        return unsendable
+        return run.unsendable
 
     # -- ParamTransport -----------------------------------------------------------------
     async def read(self, names: Sequence[str], *, patience_s: float) -> dict[str, WireValue]:
@@ -608,6 +478,181 @@ class BatchParams:
         except RtlctlError:
             return await self._typed_read(value.name)
         return value  # MAVSDK checked the echo's value and type
+
+
+class _Run:
+    """One `BatchParams._run`, as named steps: begin (put the batch in step), send_first (the
+    burst), then `step` until every job is done or the patience is spent — each step resends
+    what is due and sleeps until the next due time or an answer that matters.
+
+    The state lives here, shared by the coroutine and `on_answer` (called for every fresh
+    answer as it arrives, on the same loop), as PX4's navigator shares its state between modes.
+    """
+
+    def __init__(self, batch: BatchParams, jobs: list[Job], patience_s: float,
+                 max_read_tries: int | None) -> None:
+        self._batch = batch
+        self._loop = batch._loop
+        self._stats = batch._stats
+        self._ledger = batch._ledger
+        self._jobs = jobs
+        self._by_name = {j.name: j for j in jobs}
+        self._patience_s = patience_s
+        self._max_read_tries = max_read_tries
+        self.unsendable: list[str] = []
+        self._last_progress = self._loop.time()
+        self._last_alive = 0.0
+        self._canary: str | None = None  # a read answered: asked again to prove the link alive
+        self._open_count = len(jobs)
+        self._sleeping_until = math.inf  # the coroutine's wake-up; answers wake it if needed
+        self._sync: str | None = None
+
+    # -- the steps ------------------------------------------------------------------------
+    def begin(self) -> None:
+        """Open the batch; while answers to earlier batches may still come, read a sync name
+        first so the batch is in step as soon as it is answered (see `Ledger.sync_name`)."""
+        ledger = self._ledger
+        ledger.begin(frozenset(self._by_name))
+        self._sync = None if ledger.in_step() else ledger.sync_name()
+        if self._sync is not None:
+            ledger.add_to_batch(self._sync)
+
+    def send_first(self) -> None:
+        """The burst: the sync read, then every job's requests at once."""
+        now = self._loop.time()
+        if self._sync is not None:
+            self._batch._send_read(self._sync)
+        for job in self._jobs:
+            if not self._send(job, now, with_set=job.want is not None):
+                self._finish(job)
+                self.unsendable.append(job.name)
+
+    async def step(self) -> bool:
+        """Resend what is due, then sleep; False once every job is done or patience ran out."""
+        now = self._loop.time()
+        open_jobs = [j for j in self._jobs if not j.done]
+        if not open_jobs or now - self._last_progress >= self._patience_s:
+            return False
+        due = self._due(open_jobs, now)
+        if due:
+            self._send_marker()
+            for job in due:
+                self._resend(job, now)
+            if self._canary is not None:
+                self._batch._send_read(self._canary)
+        open_jobs = [j for j in open_jobs if not j.done]
+        if not open_jobs:
+            return False
+        deadline = min(min(j.next_due for j in open_jobs),
+                       self._last_progress + self._patience_s)
+        self._sleeping_until = max(deadline, now + 0.0002)
+        await self._batch._sleep_until(self._sleeping_until)
+        self._sleeping_until = math.inf
+        return True
+
+    def _due(self, open_jobs: list[Job], now: float) -> list[Job]:
+        """The jobs to resend now; a read the vehicle evidently will not answer is finished."""
+        due = []
+        for job in open_jobs:
+            if job.next_due > now:
+                continue
+            if (job.want is None and self._max_read_tries is not None
+                    and job.rounds >= self._max_read_tries and self._last_alive > job.last_sent):
+                self._finish(job)  # the vehicle answers others, not this one
+                continue
+            due.append(job)
+        return due
+
+    # -- answers --------------------------------------------------------------------------
+    def on_answer(self, value: WireValue, resolved: int, t: float) -> bool:
+        """Takes one fresh answer; True if the coroutine must wake for it."""
+        if self._canary is not None and value.name == self._canary:
+            self._last_alive = t
+        job = self._by_name.get(value.name)
+        if job is None or job.done:
+            return False
+        self._last_progress = self._last_alive = t
+        if job.rounds == 1 and not job.got:
+            self._stats.sample(t - job.first_sent)
+        job.silent_rounds = 0
+        job.lbs.append(job.lower_bound(resolved, self._ledger.progress))
+        job.got.append(value)
+        if job.want is None:
+            if self._max_read_tries is not None and self._canary is None:
+                self._canary = job.name
+            return self._finish(job)
+        return self._judge(job, value, job.want, t)
+
+    def _judge(self, job: Job, value: WireValue, want: WireValue, t: float) -> bool:
+        """A write's answer: its verdict, or when to look again (True: wake the coroutine)."""
+        job.matches.append(_same(value, want))
+        if not job.refusal_seen and proves_refusal(job.slots, job.matches, job.lbs):
+            job.refusal_seen = True
+        job.verdict = judge_write(job.slots, job.matches, job.lbs, job.refusal_seen,
+                                  job.contradictions)
+        if job.verdict in (Verdict.VERIFIED, Verdict.REFUSED):
+            return self._finish(job)
+        grace_s = self._stats.grace_s
+        if job.matches[-1] or job.verdict is Verdict.NOT_TAKEN:
+            # Give the partner answer (echo → read answer) a moment, then resend.
+            job.next_due = t + grace_s
+        else:  # another value, but a later PARAM_SET may still land: wait for it
+            job.next_due = max(job.next_due, t + grace_s)
+        return job.next_due < self._sleeping_until
+
+    def _finish(self, job: Job) -> bool:
+        job.done = True
+        self._open_count -= 1
+        return self._open_count == 0  # wake the coroutine only for the last one
+
+    # -- sending --------------------------------------------------------------------------
+    def _send(self, job: Job, t: float, with_set: bool) -> bool:
+        ledger = self._ledger
+        ok = True
+        if with_set:
+            assert job.want is not None
+            ok = self._batch._send_write(job.want)
+            if ok:
+                job.slots.append(True)
+                job.seqs.append(ledger.seq)
+        if ok:
+            ok = self._batch._send_read(job.name)
+            if ok:
+                job.slots.append(False)
+                job.seqs.append(ledger.seq)
+        if ok:
+            job.rounds += 1
+            job.silent_rounds += 1
+            if job.rounds == 1:
+                job.first_sent = t
+            job.last_sent = t
+            backoff = 1.3 ** (job.silent_rounds - 1)
+            job.next_due = t + min(_MAX_RTO_S, self._stats.rto_s * backoff)
+        return ok
+
+    def _resend(self, job: Job, t: float) -> None:
+        """Send what can still tell us something: the read alone once the vehicle reported
+        the new value, proved a refusal or may still apply an earlier set (more answers settle
+        it, see `settled`); the set again when nothing came back or the vehicle settled at
+        another value without proving a refusal (a lost PARAM_SET)."""
+        if job.want is None or job.refusal_seen or (job.matches and (
+                job.matches[-1] or not settled(job.slots, job.lbs))):
+            self._send(job, t, with_set=False)
+            return
+        if job.verdict is Verdict.NOT_TAKEN:
+            job.contradictions += 1
+            job.verdict = Verdict.PENDING
+        self._send(job, t, with_set=True)
+
+    def _send_marker(self) -> None:
+        """A read sent ahead of a resend round: its answer shows how far the vehicle got,
+        which places the answers behind it (see `Job.lower_bound`) — the sync name while
+        earlier batches may still be answered, else a parameter already done."""
+        sync = self._sync
+        name = sync if sync is not None and not self._ledger.in_step() else next(
+            (j.name for j in self._jobs if j.done and j.got), None)
+        if name is not None:
+            self._batch._send_read(name)
 
 
 def _resolve(fut: asyncio.Future[None]) -> None:

@@ -419,7 +419,7 @@ def write_rally_file(path: str, points: Sequence[RallyPoint], home: Home | None,
     """Atomically: the whole file or nothing."""
     text = (plan_json(points, home, existing_plan(path) if Path(path).is_file() else None)
             if kind == "plan" else rally_yaml(points, home, source))
-    write_atomically(path, text)
+    write_atomically(path, text, what="-o")
 
 
 def local_of(p: RallyPoint, home: Home) -> tuple[float, float]:

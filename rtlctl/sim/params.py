@@ -11,7 +11,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 from collections.abc import Mapping
 from dataclasses import dataclass
 from enum import StrEnum
@@ -19,6 +18,7 @@ from pathlib import Path
 
 from rtlctl.base.errors import UsageError
 from rtlctl.base.inputs import loads_json, read_text_file
+from rtlctl.base.outpaths import write_atomically
 from rtlctl.base.paramcodec import PX4_BYTEWISE, ParamType
 
 
@@ -149,6 +149,8 @@ class ParamStore:
             self._values["MAV_SYS_ID"] = float(sysid)  # --sysid wins over a stored value
             try:  # fail at startup (exit 2), not on the first PARAM_SET in flight
                 self._save(path)
+            except UsageError as exc:
+                raise ValueError(exc.message) from None
             except OSError as exc:
                 raise ValueError(
                     f"--params-file {path}: cannot write it ({exc.strerror or exc}): "
@@ -229,8 +231,9 @@ class ParamStore:
             try:
                 self._save(self._path)
                 self.save_error = None
-            except OSError as exc:  # keep flying; the simulator logs it
-                self.save_error = f"cannot save --params-file {self._path}: {exc}"
+            except (OSError, UsageError) as exc:  # keep flying; the simulator logs it
+                why = exc.message if isinstance(exc, UsageError) else str(exc)
+                self.save_error = f"cannot save --params-file {self._path}: {why}"
 
     # -- persistence -----------------------------------------------------------------------
     def _load(self, path: Path) -> None:
@@ -260,11 +263,4 @@ class ParamStore:
             else:
                 data[name] = v if math.isfinite(v) else None
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=str(path.parent), prefix=".params-", suffix=".json")
-        try:
-            with os.fdopen(fd, "w", encoding="utf-8") as fh:
-                json.dump(data, fh, indent=1, sort_keys=True)
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        write_atomically(path, json.dumps(data, indent=1, sort_keys=True), what="--params-file")

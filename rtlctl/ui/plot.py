@@ -9,13 +9,10 @@ extra, imported only here and only when drawing.
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import io
 import json
 import math
-import os
-import tempfile
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,6 +20,7 @@ from typing import Any
 
 from rtlctl.base.errors import UsageError
 from rtlctl.base.inputs import as_number, loads_json, read_text_file
+from rtlctl.base.outpaths import write_atomically
 
 RETURN_MODES = {"RETURN", "RTL", "AUTO.RTL"}
 ACTIVE_PHASES = {"CLIMB", "RETURN", "TRANSITION", "DESCEND", "HOLD", "LAND", "CIRCLING"}
@@ -158,25 +156,16 @@ def planned_from_recording(rec: Recording, start: int) -> list[tuple[float, floa
     return points
 
 
-def _atomic_save(fig: Any, out: Path) -> None:
-    folder = out.parent if str(out.parent) else Path(".")
-    if not folder.is_dir():
-        raise UsageError(f"-o {out}: folder {folder} does not exist; create it first")
-    tmp: str | None = None
+def _save(fig: Any, out: Path) -> None:
+    """Render to bytes (the format from the extension), then the one atomic writer: a plot is a
+    file like any other rtlctl writes (mode from the umask, symlinks written through)."""
+    image = io.BytesIO()
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{out.stem}.", suffix=out.suffix or ".png", dir=folder)
-        mask = os.umask(0)
-        os.umask(mask)
-        os.fchmod(fd, 0o666 & ~mask)  # as open() would: mkstemp's 0600 hides it from the crew
-        os.close(fd)
-        fig.savefig(tmp, dpi=110)
-        os.replace(tmp, out)
+        fig.savefig(image, dpi=110, format=out.suffix[1:] or "png")
     except (OSError, ValueError) as exc:
-        if tmp is not None:
-            with contextlib.suppress(OSError):
-                os.unlink(tmp)
         why = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
         raise UsageError(f"-o {out}: cannot write the image ({why}); check the path") from None
+    write_atomically(out, image.getvalue(), what="-o")
 
 
 def load_matplotlib() -> Any:
@@ -277,7 +266,7 @@ def draw(
         ax_track.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=3, fontsize="small")
         fig.suptitle(title or rec.path.name)
         fig.tight_layout()
-        _atomic_save(fig, out_path)
+        _save(fig, out_path)
     finally:
         plt.close(fig)
     return out_path

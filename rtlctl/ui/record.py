@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from rtlctl.base.errors import UsageError
-from rtlctl.base.outpaths import ensure_writable
+from rtlctl.base.outpaths import ensure_writable, open_stream
 from rtlctl.base.snapshot import GeoPoint
 from rtlctl.core.monitor import MonitorState
 from rtlctl.core.returnlogic import ned_from
@@ -118,18 +118,21 @@ def check_path(path: Path) -> None:
 
 
 class Recorder:
-    """Writes samples as CSV (header first) or JSON lines, chosen by the file's extension."""
+    """Writes samples as CSV (header first) or JSON lines, chosen by the file's extension.
+
+    Streamed into the file under its own name, not temp + rename as every other output: the
+    record is the flight's evidence and must be there, up to the last flushed line, if rtlctl
+    or the laptop dies mid-flight — a temporary file would leave the flight hidden under a
+    dot-name and the old file (or none) in its place. It follows the same creation rules
+    (base/outpaths.open_stream): mode from the umask, an existing file keeps its mode, a
+    symlink is written through to its target.
+    """
 
     def __init__(self, path: Path) -> None:
         check_path(path)
         self.path = path
         self._csv = path.suffix.lower() in CSV_SUFFIXES
-        try:
-            self._file: TextIO = path.open("w", encoding="utf-8", newline="")
-        except OSError as exc:
-            raise UsageError(
-                f"--record {path}: cannot write it ({exc.strerror}); pick another path"
-            ) from None
+        self._file: TextIO = open_stream(path, what="--record")
         self._writer: Any = None
         if self._csv:
             self._writer = csv.writer(self._file)
