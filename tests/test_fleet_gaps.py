@@ -38,16 +38,46 @@ def params(sim: SimProcess) -> dict[int, dict[str, float]]:
     return {k: dict(s["params"]) for k, s in states(sim).items()}
 
 
+def _all_ok(reply: str) -> bool:
+    return all(str(r).startswith("ok") for r in json.loads(reply).values())
+
+
 @pytest.mark.flight
-def test_watch_all_follows_a_fleet_return_to_touchdown(sim_factory: SimFactory) -> None:
+def test_watch_all_follows_a_fleet_return_to_touchdown(
+    sim_factory: SimFactory, tmp_path: Path
+) -> None:
     sim = sim_factory(speedup=20, extra_args=["--fleet", "3", *STARTS])
+    # The sim's clock stands still until the watch has attached: at speedup 20 the return is
+    # over in a few seconds, less than a process start on a loaded machine takes, and a watch
+    # that came too late waited for a Return that had already ended (issue 16 §7).
+    assert _all_ok(sim.send("@* pause"))
     triggered = rtlctl("return", "--all", "--yes", "--connect", sim.connect_url)
     assert triggered.returncode == 0, triggered.stderr[-2000:]
     mark = sim.mark()
-    watched = rtlctl("watch", "--all", "--json", "--connect", sim.connect_url)
-    assert watched.returncode == 0, watched.stderr[-2000:]
-    records = [json.loads(line) for line in watched.stdout.splitlines()]
+    with (tmp_path / "watch.err").open("w+") as err:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "rtlctl", "watch", "--all", "--json", "--connect",
+             sim.connect_url],
+            stdout=subprocess.PIPE, stderr=err, stdin=subprocess.DEVNULL, text=True,
+            cwd=str(REPO),
+        )
+        out = _Lines(proc)
+        try:
+            wait_until(lambda: {r.get("sysid") for r in out.records()} >= {1, 2, 3}, 120,
+                       what="the watch attached to all three")
+            assert _all_ok(sim.send("@* resume"))
+            code = proc.wait(timeout=180)
+            out.join()
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait(timeout=10)
+        err.seek(0)
+        stderr = err.read()
+    assert code == 0, stderr[-2000:]
+    records = out.records()
     assert records and all("sysid" in r for r in records[:-1])
+    assert all(r["attached"] for r in records if r.get("event") == "start")
     summary = records[-1]
     assert summary["event"] == "fleet_summary" and summary["exit_code"] == 0
     assert sorted(v["sysid"] for v in summary["vehicles"]) == [1, 2, 3]
@@ -56,7 +86,7 @@ def test_watch_all_follows_a_fleet_return_to_touchdown(sim_factory: SimFactory) 
     # watch ends on touchdown; the sim's land detector disarms a few (sim) seconds later
     final = wait_until(
         lambda: (f := states(sim)) and all(not s["armed"] and s["landed"] for s in f.values())
-        and f, 30.0, what="all three disarmed on the ground",
+        and f, 120.0, what="all three disarmed on the ground",
     )
     assert all(not s["armed"] and s["landed"] for s in final.values()), final
     # watch sent nothing: no mode change, Land or parameter write after the trigger's own
@@ -105,6 +135,9 @@ def test_ctrl_c_while_the_stack_holds_names_them_and_restores_all_but_land_delay
         # every vehicle holds once the first landing starts; Ctrl-C before the others land
         wait_until(lambda: any(r.get("event") == "landing" for r in out.records()), 180,
                    what="the first landing")
+        # the clock stands still from here: the others still hold however late a loaded machine
+        # delivers and handles the Ctrl-C
+        assert _all_ok(sim.send("@* pause"))
         proc.send_signal(signal.SIGINT)
         code = proc.wait(timeout=60)
         out.join()

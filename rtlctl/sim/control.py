@@ -21,7 +21,8 @@ if TYPE_CHECKING:
 HELP = (
     "commands: sticks | cut-link SECONDS | battery-critical | battery PERCENT | "
     "gps FIX SATS HDOP | refuse-next-param [NAME] | lie-next-param [NAME] [STORED] | "
-    "clear-home | no-land | state | param NAME [VALUE] | stats | help | " + MISSION_HELP
+    "clear-home | no-land | pause | resume | state | param NAME [VALUE] | stats | help | "
+    + MISSION_HELP
 )
 
 
@@ -86,6 +87,10 @@ def run_control(sim: Simulator, line: str) -> str:
             lie(name, stored)
             kept = "its old value" if stored is None else f"{stored:g}"
             return f"ok lie-next-param {name or 'any'} (keeps {kept})"
+        if cmd in ("pause", "resume"):  # a test waits on an event, not on a race with the clock
+            sim.paused = cmd == "pause"
+            sim.log(f"clock {'paused' if sim.paused else 'resumed'}")
+            return f"ok {cmd}"
         if cmd == "clear-home":
             ap.home.valid = False
             return "ok clear-home"

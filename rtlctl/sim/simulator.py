@@ -68,6 +68,10 @@ class Simulator:
         self._sim_debt = 0.0
         self._last_phys = self._wall0
         self._link_cut = False
+        # `pause` (a control line): simulated time stands still — no motion, no phase timer, no
+        # land detector — while the links, commands and telemetry go on, so a test can start a
+        # process and wait for it to attach without racing a return at speedup 20
+        self.paused = False
         self.phys_dt = 0.02 if cfg.speedup <= 25 else 0.05
         self.commands = self.persona.make_commands(
             self.ap,
@@ -232,6 +236,8 @@ class Simulator:
         if elapsed < WALL_TICK_S * 0.5:
             return
         self._last_phys = now
+        if self.paused:
+            return
         self._sim_debt += min(elapsed, 0.5) * self.cfg.speedup
         steps = 0
         while self._sim_debt >= self.phys_dt and steps < 5000:
