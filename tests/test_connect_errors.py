@@ -14,7 +14,10 @@ import textwrap
 import time
 from pathlib import Path
 
+from tests.conftest import wait_until
 from tests.fake_px4 import fake_px4, free_udp_port
+
+MAV_CMD_DO_SET_MODE = 176  # what MAVSDK sends for return_to_launch (mavsdk4-notes.md)
 
 ROOT = Path(__file__).resolve().parents[1]
 GENEROUS_S = 60
@@ -92,8 +95,20 @@ def test_connect_url_from_environment() -> None:
     assert result.returncode == 3 and url in result.stderr
 
 
+def _udp_bound(port: int) -> bool:
+    """Whether some process has bound 127.0.0.1:`port` (Linux's /proc/net/udp): MAVSDK listening
+    there means the command is past its imports and waiting for a vehicle."""
+    want = f"0100007F:{port:04X}"
+    try:
+        table = Path("/proc/net/udp").read_text()
+    except OSError:
+        return False
+    return any(line.split()[1] == want for line in table.splitlines()[1:] if line.split())
+
+
 def test_ctrl_c_during_discovery_exits_130_with_one_line() -> None:
-    url = f"udpin://127.0.0.1:{free_udp_port()}"
+    port = free_udp_port()
+    url = f"udpin://127.0.0.1:{port}"
     proc = subprocess.Popen(
         [sys.executable, "-m", "rtlctl", "status", "--timeout", "30", "--connect", url],
         cwd=ROOT,
@@ -102,7 +117,11 @@ def test_ctrl_c_during_discovery_exits_130_with_one_line() -> None:
         text=True,
     )
     try:
-        time.sleep(2.5)  # let it get into discovery (not an assertion on speed)
+        if Path("/proc/net/udp").exists():  # an event: MAVSDK bound the port, discovery is on
+            wait_until(lambda: _udp_bound(port) or proc.poll() is not None, GENEROUS_S,
+                       what="rtlctl listening for a vehicle")
+        else:
+            time.sleep(2.5)  # no way to see it: let it get into discovery
         assert proc.poll() is None, proc.communicate()
         proc.send_signal(signal.SIGINT)
         _, stderr = proc.communicate(timeout=GENEROUS_S)
@@ -177,7 +196,7 @@ def test_ctrl_c_with_a_call_in_flight_exits_130() -> None:
             sys.exit(getattr(exc, "exit_code", 1))
         """
     )
-    with fake_px4(port, answer_commands=False):
+    with fake_px4(port, answer_commands=False) as fake:
         proc = subprocess.Popen(
             [sys.executable, "-c", script, f"udpin://127.0.0.1:{port}"],
             cwd=ROOT,
@@ -188,7 +207,8 @@ def test_ctrl_c_with_a_call_in_flight_exits_130() -> None:
         try:
             assert proc.stdout is not None
             assert proc.stdout.readline().strip() == "connected"
-            time.sleep(0.5)
+            wait_until(lambda: any(c == MAV_CMD_DO_SET_MODE for c, _p in list(fake.commands)),
+                       GENEROUS_S, what="the Return call in flight")
             proc.send_signal(signal.SIGINT)
             _, stderr = proc.communicate(timeout=GENEROUS_S)
         finally:

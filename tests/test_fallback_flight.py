@@ -126,7 +126,7 @@ def test_vtol_in_fw_returns_transitions_and_lands(sim_factory: Callable[..., Sim
         async with connect(sim.connect_url, timeout_s=10) as vehicle:
             await ready(vehicle)
             await vehicle.transition_to_fixedwing()
-            deadline = time.monotonic() + 10
+            deadline = time.monotonic() + 60  # generous: a loaded machine runs the sim late
             while vehicle.snapshot().vtol_state is not VtolState.FW:
                 assert time.monotonic() < deadline, "never reached FW"
                 await asyncio.sleep(0.05)

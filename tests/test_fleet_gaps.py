@@ -133,8 +133,10 @@ def test_ctrl_c_while_the_stack_holds_names_them_and_restores_all_but_land_delay
     out = _Lines(proc)
     try:
         # every vehicle holds once the first landing starts; Ctrl-C before the others land
-        wait_until(lambda: any(r.get("event") == "landing" for r in out.records()), 180,
-                   what="the first landing")
+        wait_until(lambda: any(r.get("event") == "landing" for r in out.records())
+                   or proc.poll() is not None, 180, what="the first landing")
+        assert proc.poll() is None, (proc.returncode, out.lines[-20:],
+                                     proc.stderr.read()[-2000:] if proc.stderr else "")
         # the clock stands still from here: the others still hold however late a loaded machine
         # delivers and handles the Ctrl-C
         assert _all_ok(sim.send("@* pause"))

@@ -11,6 +11,7 @@ import os
 import struct
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -18,7 +19,7 @@ from typing import Any
 
 import pytest
 
-from tests.conftest import SimProcess, free_udp_port
+from tests.conftest import SimProcess, free_udp_port, wait_until
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
@@ -164,7 +165,7 @@ def test_link_cut_mid_upload_is_reported_honestly(sim_factory: SimFactory) -> No
     doc = json.loads(out)
     assert doc["result"] == "link-lost" and not doc["ok"]
     assert "unknown" in doc["message"] and "known written" in doc["message"]
-    time.sleep(8.5)  # wait for the link to come back, then check every claim
+    sim.wait_for(r"^link restored", 60, since=mark)  # the link is back: check every claim
     now = sim_values(sim)
     for p in doc["params"]:
         if p["outcome"] == "written":
@@ -259,6 +260,29 @@ def test_get_params_table_and_json(sim: SimProcess) -> None:
     assert r.returncode == 0 and "RTL_DESCEND_ALT" in r.stdout
 
 
+class _Stream:
+    """A pipe read on a thread as it comes, prompts without a newline included."""
+
+    def __init__(self, pipe: Any) -> None:
+        self._pipe = pipe
+        self._chunks: list[str] = []
+        self._lock = threading.Lock()
+        self._thread = threading.Thread(target=self._read, daemon=True)
+        self._thread.start()
+
+    def _read(self) -> None:
+        while chunk := self._pipe.read(1):
+            with self._lock:
+                self._chunks.append(chunk)
+
+    def text(self) -> str:
+        with self._lock:
+            return "".join(self._chunks)
+
+    def join(self) -> None:
+        self._thread.join(timeout=30)
+
+
 @pytest.mark.parametrize(("answer", "code"), [("n", 4), ("y", 0)])
 def test_confirmation_on_a_terminal(sim: SimProcess, answer: str, code: int) -> None:
     import pty
@@ -271,10 +295,13 @@ def test_confirmation_on_a_terminal(sim: SimProcess, answer: str, code: int) -> 
              "--connect", sim.connect_url],
             stdin=terminal, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
             cwd=str(REPO))
-        sim.wait_for(r"REQUEST_MESSAGE", 20)
-        time.sleep(2.0)  # let it read the current values and ask
+        asked = _Stream(proc.stderr)
+        wait_until(lambda: "to the vehicle?" in asked.text() or proc.poll() is not None, 120,
+                   what="the confirmation question")
         os.write(controller, f"{answer}\n".encode())
-        out, err = proc.communicate(timeout=60)
+        proc.wait(timeout=60)
+        asked.join()
+        out, err = proc.stdout.read() if proc.stdout else "", asked.text()
     finally:
         os.close(controller)
         os.close(terminal)

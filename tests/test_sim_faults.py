@@ -189,7 +189,7 @@ def test_cli_ctrl_c_exits_0_and_bad_option_exits_2() -> None:
     assert proc.stdout is not None
     first = proc.stdout.readline()
     assert "connect with --connect udpin://127.0.0.1:" in first
-    time.sleep(0.2)
+    # no wait: the sim sets its SIGINT handler before it prints that line
     proc.send_signal(signal.SIGINT)
     _out, err = proc.communicate(timeout=10)
     assert proc.returncode == 0, err

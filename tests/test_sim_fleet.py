@@ -112,8 +112,6 @@ def test_the_header_peek_agrees_with_the_parser() -> None:
 
 
 def test_a_crashed_vehicle_goes_quiet_and_the_others_carry_on() -> None:
-    import time
-
     from tests.conftest import wait_until
 
     cfgs = vehicle_configs(SimConfig(gcs_ports=(free_udp_port(),), autopilot="ardupilot",
@@ -121,10 +119,16 @@ def test_a_crashed_vehicle_goes_quiet_and_the_others_carry_on() -> None:
     with FleetSimulator(cfgs, log=lambda _l: None) as fleet:
         first, second = fleet.vehicles
         first.crash("test")
-        time.sleep(0.3)  # let a pass of the loop run
+
+        def sent(sysid: int) -> int:
+            return sum(json.loads(fleet.control(f"@{sysid} stats"))["sent"].values())
+
+        def a_pass_of_the_loop() -> None:  # vehicle 2 sent more: the loop went round since
+            base = sent(2)
+            wait_until(lambda: sent(2) > base, 60, what="vehicle 2 still streaming")
+
+        a_pass_of_the_loop()  # what vehicle 1 was sending when it crashed is out
         sent_first = json.loads(fleet.control("@1 stats"))["sent"]
-        base = sum(json.loads(fleet.control("@2 stats"))["sent"].values())
-        wait_until(lambda: sum(json.loads(fleet.control("@2 stats"))["sent"].values()) > base,
-                   10, what="vehicle 2 still streaming")
+        a_pass_of_the_loop()
         assert json.loads(fleet.control("@1 stats"))["sent"] == sent_first
     assert second.crashed is None

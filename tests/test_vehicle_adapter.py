@@ -75,7 +75,7 @@ async def test_snapshots_iterator_and_mode_follow_heartbeat(
 async def test_status_texts_arrive_in_order(vehicle: Vehicle, fake: FakePx4) -> None:
     texts = vehicle.status_texts()
     reader = asyncio.ensure_future(texts.__anext__())
-    await asyncio.sleep(0.2)
+    await asyncio.sleep(0)  # one turn of the loop: the reader's queue is in place (no timing)
     fake.say("RTL: climb to 30 m")
     assert await asyncio.wait_for(reader, 10) == "RTL: climb to 30 m"
     fake.say("RTL: return at 30 m")
