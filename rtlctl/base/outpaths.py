@@ -1,11 +1,16 @@
-"""Proving an output path writable before anything goes to the vehicle.
+"""Every file rtlctl writes: proved writable first, then written by the one writer.
 
 Exit 2 promises "nothing was sent": a `--record` folder typo found after Return was sent left
 the vehicle returning and unwatched. So every output (`--record`, `--junit`, `-o`) is checked
 first, by really trying — permissions alone do not tell (root, read-only mounts, /proc) —
 without creating anything that stays or truncating a file that exists: an existing file is
 opened for appending and closed, and a probe file is created and removed beside the target
-(atomic writers put their temporary file there).
+(the writer puts its temporary file there; beside a symlink's target for a symlink).
+
+Then `write_atomically` writes every whole file (profiles, rally files, JUnit, plots, the
+sim's parameter store) and `open_stream` opens the one file written as it grows (a recording),
+under one set of rules: a new file gets the mode the umask gives, a replaced file keeps its
+mode, a symlink is written through to its target and stays a link.
 """
 
 from __future__ import annotations
