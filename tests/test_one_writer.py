@@ -189,3 +189,14 @@ def test_cli_output_files(sim: SimProcess, tmp_path: Path, args: tuple[str, ...]
         masks["mask"] = mask
 
     _check_rules(tmp_path, name, lambda p: _cli(sim, masks["mask"], *args)(p), set_mask)
+
+
+def test_a_device_or_folder_is_never_renamed_over(tmp_path: Path) -> None:
+    from rtlctl.base.errors import UsageError
+    from rtlctl.base.outpaths import write_atomically
+
+    (tmp_path / "d").mkdir()
+    with pytest.raises(UsageError, match="not a regular file"):
+        write_atomically(tmp_path / "d", "x", what="-o")
+    assert (tmp_path / "d").is_dir() and list((tmp_path / "d").iterdir()) == []
+    _no_leftovers(tmp_path, "d")

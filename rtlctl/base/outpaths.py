@@ -111,14 +111,18 @@ def _replace(target: str, data: bytes) -> None:
     """Temp file beside `target`, the data, fsync, os.replace, fsync of the folder: a reader
     (or a crash) sees the old file or the new one, never half of one."""
     try:
-        keep_mode: int | None = stat.S_IMODE(os.stat(target).st_mode)
+        st = os.stat(target)
     except FileNotFoundError:
-        keep_mode = None
+        keep_mode: int | None = None
+    else:
+        if not stat.S_ISREG(st.st_mode):  # renaming over /dev/null or a folder is no write
+            raise OSError(errno.EINVAL, "not a regular file", target)
+        keep_mode = stat.S_IMODE(st.st_mode)  # a replaced file keeps the mode it had
     fd, tmp = _new_sibling(target)
     try:
         with os.fdopen(fd, "wb") as fh:
             if keep_mode is not None:
-                os.fchmod(fh.fileno(), keep_mode)  # a replaced file keeps the mode it had
+                os.fchmod(fh.fileno(), keep_mode)
             fh.write(data)
             fh.flush()
             os.fsync(fh.fileno())
