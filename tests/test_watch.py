@@ -158,21 +158,28 @@ async def test_live_dashboard_captured_during_a_real_return(sim_factory: SimFact
     assert len(heights) == 1 and max(heights) <= 24, heights
 
 
-def _cli(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "rtlctl", *args], cwd=REPO, capture_output=True,
-                          text=True, stdin=subprocess.DEVNULL, timeout=timeout)
-
-
 @pytest.mark.flight
 async def test_watch_attaches_to_a_return_under_way(sim_factory: SimFactory) -> None:
-    # speedup 4, not 6: `rtlctl watch` must start and find the vehicle before it lands, and a
-    # process start on a busy 2-core machine takes seconds (the sim has no pause to wait on)
     sim = sim_factory(vehicle="mc", start=(200, 0, 30), speedup=4)
+    # The sim's clock stands still until the watch has attached: a process start on a busy
+    # 2-core machine takes seconds, and a watch that came after touchdown waited for ever.
+    assert sim.send("pause").startswith("ok")
     async with connect(sim.connect_url, timeout_s=15) as vehicle:
         await vehicle.return_to_launch()
-    result = await asyncio.to_thread(_cli, "watch", "--json", "--connect", sim.connect_url)
-    records = [json.loads(x) for x in result.stdout.splitlines()]
-    assert result.returncode == 0, result.stderr
+    proc = subprocess.Popen([sys.executable, "-m", "rtlctl", "watch", "--json", "--connect",
+                             sim.connect_url], cwd=REPO, text=True, stdin=subprocess.DEVNULL,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        assert proc.stdout is not None
+        first = await asyncio.wait_for(asyncio.to_thread(proc.stdout.readline), 120)
+        assert sim.send("resume").startswith("ok")
+        rest, err = await asyncio.to_thread(proc.communicate, timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    records = [json.loads(x) for x in (first + rest).splitlines()]
+    assert proc.returncode == 0, err
     assert records[0]["event"] == "start" and records[0]["attached"] is True
     assert records[-1]["final_phase"] == "LANDED"
     sent = [ln for ln in sim.log_lines() if "DO_SET_MODE" in ln or "RETURN_TO_LAUNCH" in ln]
