@@ -200,3 +200,19 @@ def test_a_device_or_folder_is_never_renamed_over(tmp_path: Path) -> None:
         write_atomically(tmp_path / "d", "x", what="-o")
     assert (tmp_path / "d").is_dir() and list((tmp_path / "d").iterdir()) == []
     _no_leftovers(tmp_path, "d")
+
+
+def test_no_other_writer_in_rtlctl() -> None:
+    """One of each: files are created only in base/outpaths.py (issue 16 §5)."""
+    import re
+
+    writes = re.compile(r"mkstemp|NamedTemporaryFile|os\.replace|os\.rename|\.write_text\(|"
+                        r"\.write_bytes\(|open\([^)]*[\"'][wax]b?\+?[\"']|os\.O_CREAT")
+    offenders = [
+        f"{path.relative_to(REPO)}:{n}"
+        for path in sorted((REPO / "rtlctl").rglob("*.py"))
+        if path != REPO / "rtlctl" / "base" / "outpaths.py"
+        for n, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1)
+        if writes.search(line)
+    ]
+    assert offenders == []
