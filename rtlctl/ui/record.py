@@ -123,9 +123,9 @@ class Recorder:
     Streamed into the file under its own name, not temp + rename as every other output: the
     record is the flight's evidence and must be there, up to the last flushed line, if rtlctl
     crashes or is killed mid-flight — a temporary file would leave the flight hidden under a
-    dot-name and the old file (or none) in its place — and it can be followed while it grows. It follows the same creation rules
-    (base/outpaths.open_stream): mode from the umask, an existing file keeps its mode, a
-    symlink is written through to its target.
+    dot-name and the old file (or none) in its place — and it can be followed while it grows.
+    It follows the same creation rules (base/outpaths.open_stream): mode from the umask, an
+    existing file keeps its mode, a symlink is written through to its target.
     """
 
     def __init__(self, path: Path) -> None:
