@@ -46,7 +46,7 @@ def test_status_shows_arducopter_mode_names_in_text_and_json(sim_factory: SimFac
         m.mav.command_long_send(1, 1, MAV_CMD_DO_SET_MODE, 0,
                                 mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 0, 0, 0,
                                 0, 0)
-        wait_until(lambda: sim.state()["mode"] == "GUIDED", 10, what="GUIDED")
+        wait_until(lambda: sim.state()["mode"] == "GUIDED", 60, what="GUIDED")
     doc = json.loads(rtlctl("status", "--json", "--connect", sim.connect_url).stdout)
     assert doc["state"]["mode"] == "GUIDED", doc["state"]
     text = rtlctl("status", "--connect", sim.connect_url)

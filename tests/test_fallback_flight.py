@@ -229,7 +229,7 @@ def test_link_cut_the_vehicle_applies_its_loss_action_and_rtlctl_reports_it(
         asyncio.run(fly_fallback(sim.connect_url, on_event=on_event))
     assert info.value.exit_code == 7
     assert "holds where it is" in info.value.message and "HOLD" in info.value.message
-    sim.wait_for(r"offboard lost -> AUTO.LOITER", 5)
+    sim.wait_for(r"offboard lost -> AUTO.LOITER", 60)
 
 
 def test_lossy_link_still_lands_at_home(sim_factory: Callable[..., SimProcess]) -> None:

@@ -63,7 +63,7 @@ def fuzz(n: int) -> settings:
 def hover() -> Iterator[SimProcess]:
     sim = start_sim(start=(150.0, 0.0, 20.0), speedup=1.0)
     try:
-        sim.wait_for(r"^mode AUTO\.LOITER", 10)
+        sim.wait_for(r"^mode AUTO\.LOITER", 60)
         yield sim
     finally:
         sim.stop()

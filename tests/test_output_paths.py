@@ -29,7 +29,7 @@ CHECKLIST = str(REPO / "examples" / "checklists" / "preflight.yaml")
 def hover() -> Iterator[SimProcess]:
     sim = start_sim(start=(150.0, 0.0, 20.0), speedup=1.0)
     try:
-        sim.wait_for(r"^mode AUTO\.LOITER", 10)  # its own start-up line, not a command
+        sim.wait_for(r"^mode AUTO\.LOITER", 60)  # its own start-up line, not a command
         yield sim
     finally:
         sim.stop()

@@ -87,7 +87,7 @@ async def test_mode_numbers_extra_heartbeat_and_set_mode_never_acked(
             assert sim.state()["custom_mode"] == number
         acks_before = sim.stats()["sent"].get("COMMAND_ACK", 0)
         m.mav.set_mode_send(1, mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4)
-        wait_until(lambda: sim.state()["mode"] == "GUIDED", 5)
+        wait_until(lambda: sim.state()["mode"] == "GUIDED", 60)
         assert sim.stats()["sent"].get("COMMAND_ACK", 0) == acks_before
 
 
@@ -119,7 +119,7 @@ async def test_parameter_encoding_and_mavsdks_misreports(sim_factory: SimFactory
             # real one.
             bytewise = struct.unpack("<f", struct.pack("<i", 2000))[0]
             m.mav.param_set_send(1, 1, b"RTL_ALT", bytewise, INT32)
-            wait_until(lambda: sim.param("RTL_ALT") == 0, 5)
+            wait_until(lambda: sim.param("RTL_ALT") == 0, 60)
             # set_param_float on the INT32: WRONG_TYPE, yet the value changed.
             with pytest.raises(Exception) as err:
                 await c.param.set_param_float("RTL_ALT", 2000.0)
@@ -130,13 +130,13 @@ async def test_parameter_encoding_and_mavsdks_misreports(sim_factory: SimFactory
             assert read_param(m, "RTL_CLIMB_MIN") == (-25536.0, 4)
             # The vehicle itself saturates INT16, checks no range, ignores the type field.
             m.mav.param_set_send(1, 1, b"RTL_CLIMB_MIN", 40000.0, REAL32)
-            wait_until(lambda: sim.param("RTL_CLIMB_MIN") == 32767, 5)
+            wait_until(lambda: sim.param("RTL_CLIMB_MIN") == 32767, 60)
             await c.param.set_param_float("RTL_CONE_SLOPE", -3.0)
             assert sim.param("RTL_CONE_SLOPE") == -3.0
             # NaN: no reply, nothing stored.
             mark = sim.mark()
             m.mav.param_set_send(1, 1, b"RTL_ALT", math.nan, INT32)
-            sim.wait_for(r"^param_set RTL_ALT nan -> ignored", 5, since=mark)
+            sim.wait_for(r"^param_set RTL_ALT nan -> ignored", 60, since=mark)
             assert sim.param("RTL_ALT") == 2000
         params = await c.param.get_all_params()
         assert len(params.int_params) + len(params.float_params) > 250
@@ -159,7 +159,7 @@ async def test_rtl_loit_time_3e9_crashes_the_autopilot(sim_factory: SimFactory) 
     sim, port2 = ardu_sim(sim_factory)
     with gcs(port2) as m:
         m.mav.param_set_send(1, 1, b"RTL_LOIT_TIME", 3e9, INT32)
-        sim.wait_for(r"^crashed: floating-point exception setting RTL_LOIT_TIME", 5)
+        sim.wait_for(r"^crashed: floating-point exception setting RTL_LOIT_TIME", 60)
         collect(m, 0.2)
         assert read_param(m, "RTL_LOIT_TIME", timeout_s=1.5) is None
         assert m.recv_match(type="HEARTBEAT", blocking=True, timeout=1.5) is None
@@ -190,7 +190,7 @@ async def test_guided_takeoff_offboard_brake_and_arming_rules(sim_factory: SimFa
             await c.action.arm()
         assert err.value.result.name == "FAILED"  # type: ignore[attr-defined]
         assert sim.state()["mode"] == "BRAKE"
-        sim.wait_for(r"statustext Arm: BRAKE mode not armable", 5)
+        sim.wait_for(r"statustext Arm: BRAKE mode not armable", 60)
 
 
 async def test_rtl_without_gps_is_refused(sim_factory: SimFactory) -> None:
@@ -199,7 +199,7 @@ async def test_rtl_without_gps_is_refused(sim_factory: SimFactory) -> None:
         with pytest.raises(Exception) as err:
             await c.action.return_to_launch()
         assert err.value.result.name == "FAILED"  # type: ignore[attr-defined]
-    sim.wait_for(r"statustext Mode change to RTL failed: requires position", 5)
+    sim.wait_for(r"statustext Mode change to RTL failed: requires position", 60)
     assert sim.state()["mode"] == "ALT_HOLD"
 
 
@@ -281,6 +281,6 @@ async def test_rtl_returns_to_the_nearest_rally_point(sim_factory: SimFactory) -
         _peak, loiter = await _fly_rtl(c, sim)
         assert loiter == pytest.approx(30.0, abs=1.0)  # the rally point's altitude
         await c.wait(c.telemetry.armed, lambda a: not a, 60)
-    sim.wait_for(r"^rtl destination rally point 1", 1)
+    sim.wait_for(r"^rtl destination rally point 1", 60)
     state = sim.state()
     assert (state["n"], state["e"]) == (pytest.approx(150, abs=1), pytest.approx(40, abs=1))

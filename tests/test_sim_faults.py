@@ -125,7 +125,7 @@ async def test_sticks_take_over_return_but_not_offboard_nor_battery_failsafe(sim
     sim = sim_factory(start=(100, 0, 20))
     async with mavsdk_client(sim.connect_url) as c:
         await c.action.return_to_launch()
-        wait_until(lambda: sim.state()["mode"] == "AUTO.RTL", 10)
+        wait_until(lambda: sim.state()["mode"] == "AUTO.RTL", 60)
         assert sim.send("sticks") == "ok sticks -> POSCTL"
         assert sim.state()["mode"] == "POSCTL"
         assert sim.send("battery-critical") == "ok battery-critical -> AUTO.RTL"

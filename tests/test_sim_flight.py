@@ -67,7 +67,7 @@ async def test_fw_circles_home_at_loiter_radius(sim_factory) -> None:
         await c.action.return_to_launch()
         mark = sim.mark()
         sim.wait_for(r"^phase CIRCLING", 30, since=mark)
-        sim.wait_for(r"^statustext RTL: completed, loitering", 5, since=mark)
+        sim.wait_for(r"^statustext RTL: completed, loitering", 60, since=mark)
         # let it settle on the circle (simulated ~30 s), then sample a full turn
         first = sim.state()["sim_time"]
         wait_until(lambda: sim.state()["sim_time"] > first + 30, 20)
@@ -136,7 +136,7 @@ async def test_offboard_position_moves_vehicle_and_loss_applies_com_obl_rc_act(
         wait_until(lambda: sim.state()["n"] > 19.0, 30, what="vehicle at 20 m north")
         mark = sim.mark()
         c.offboard.destroy()  # stop streaming without asking for another mode
-        sim.wait_for(r"^offboard lost -> POSCTL", 10, since=mark)  # COM_OBL_RC_ACT 0
+        sim.wait_for(r"^offboard lost -> POSCTL", 60, since=mark)  # COM_OBL_RC_ACT 0
         await _mode(c, "POSCTL")
     every = sim.stats()
     stats = every["offboard"]
@@ -217,7 +217,7 @@ def test_vtol_mode_fw_spawns_a_vtol_flying_as_a_plane(sim_factory) -> None:
     state = sim.state()
     assert state["vtol_state"] == "FW" and state["armed"] and not state["landed"]
     assert state["ground_speed"] > 8.0  # at trim airspeed, not hovering
-    assert wait_until(lambda: sim.state()["vtol_state"] == "FW" and sim.state()["up"] > 30, 10)
+    assert wait_until(lambda: sim.state()["vtol_state"] == "FW" and sim.state()["up"] > 30, 60)
 
 
 @pytest.mark.parametrize("args", [

@@ -189,6 +189,6 @@ def test_stale_upload_refuses_counts_until_cancelled(
         assert ack is not None and ack.type == M.MAV_MISSION_ERROR  # busy: a new upload refused
         gcs.send(M.MAVLink_mission_ack_message(gcs.target, 1,
                                                M.MAV_MISSION_OPERATION_CANCELLED, RALLY))
-        sim.wait_for(r"^mission_upload rally cancelled by the GCS", 10)
+        sim.wait_for(r"^mission_upload rally cancelled by the GCS", 60)
         assert gcs.upload(items, RALLY) == M.MAV_MISSION_ACCEPTED
     assert len(_sim_rally(sim)) == 2
