@@ -159,7 +159,7 @@ def write_atomically(path: str | os.PathLike[str], data: str | bytes, *, what: s
         _replace(target, payload)
     except OSError as exc:
         raise UsageError(
-            f"{head}: cannot write it ({_problem(exc)}); nothing was written — give another path"
+            f"{head}: cannot write it ({_problem(exc)}); nothing was written; give another path"
         ) from None
 
 
