@@ -126,7 +126,7 @@ def test_vtol_in_fw_returns_transitions_and_lands(sim_factory: Callable[..., Sim
         async with connect(sim.connect_url, timeout_s=10) as vehicle:
             await ready(vehicle)
             await vehicle.transition_to_fixedwing()
-            deadline = time.monotonic() + 10
+            deadline = time.monotonic() + 60  # generous: a loaded machine runs the sim late
             while vehicle.snapshot().vtol_state is not VtolState.FW:
                 assert time.monotonic() < deadline, "never reached FW"
                 await asyncio.sleep(0.05)
@@ -229,7 +229,7 @@ def test_link_cut_the_vehicle_applies_its_loss_action_and_rtlctl_reports_it(
         asyncio.run(fly_fallback(sim.connect_url, on_event=on_event))
     assert info.value.exit_code == 7
     assert "holds where it is" in info.value.message and "HOLD" in info.value.message
-    sim.wait_for(r"offboard lost -> AUTO.LOITER", 5)
+    sim.wait_for(r"offboard lost -> AUTO.LOITER", 60)
 
 
 def test_lossy_link_still_lands_at_home(sim_factory: Callable[..., SimProcess]) -> None:

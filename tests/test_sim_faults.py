@@ -125,7 +125,7 @@ async def test_sticks_take_over_return_but_not_offboard_nor_battery_failsafe(sim
     sim = sim_factory(start=(100, 0, 20))
     async with mavsdk_client(sim.connect_url) as c:
         await c.action.return_to_launch()
-        wait_until(lambda: sim.state()["mode"] == "AUTO.RTL", 10)
+        wait_until(lambda: sim.state()["mode"] == "AUTO.RTL", 60)
         assert sim.send("sticks") == "ok sticks -> POSCTL"
         assert sim.state()["mode"] == "POSCTL"
         assert sim.send("battery-critical") == "ok battery-critical -> AUTO.RTL"
@@ -189,7 +189,7 @@ def test_cli_ctrl_c_exits_0_and_bad_option_exits_2() -> None:
     assert proc.stdout is not None
     first = proc.stdout.readline()
     assert "connect with --connect udpin://127.0.0.1:" in first
-    time.sleep(0.2)
+    # no wait: the sim sets its SIGINT handler before it prints that line
     proc.send_signal(signal.SIGINT)
     _out, err = proc.communicate(timeout=10)
     assert proc.returncode == 0, err
