@@ -24,6 +24,7 @@ from rtlctl.cli.options import (
 )
 from rtlctl.cli.root import app
 from rtlctl.cli.runner import echo_lines, run_command
+from rtlctl.cli.terrain_options import TerrainMarginOpt, TerrainOpt, terrain_check
 from rtlctl.core.destination import GeoPoint
 from rtlctl.core.planning import (
     Places,
@@ -37,7 +38,9 @@ from rtlctl.core.planning import (
     start_from_offset,
 )
 from rtlctl.core.returnlogic import Airframe, Rule, offset_deg
+from rtlctl.core.terrain import TerrainReport, terrain_to_dict
 from rtlctl.ui.planview import render
+from rtlctl.ui.terrainview import terrain_lines
 
 # Offline, when neither --home nor a .plan's plannedHomePosition says where home is and the
 # files give points only from home, any home gives the same plan; PX4 SITL's is as good as any.
@@ -62,9 +65,11 @@ def offline_places(
     rally: str | None,
     mission: str | None,
     home_text: str | None,
+    terrain: bool = False,
 ) -> Places | None:
-    """Home, the vehicle and the files' rally points and mission, for an offline plan."""
-    if rally is None and mission is None:
+    """Home, the vehicle and the files' rally points and mission, for an offline plan (and, for
+    --terrain, where home is on the map)."""
+    if rally is None and mission is None and not (terrain and home_text):
         return None
     from rtlctl.rally.files import load_mission, read_rally_file
     from rtlctl.rally.validate import load_rally_points
@@ -131,6 +136,7 @@ def offline_report(
     rally: str | None = None,
     mission: str | None = None,
     home: str | None = None,
+    terrain: bool = False,
 ) -> PlanReport:
     from rtlctl.params.formats import profile_values
 
@@ -147,7 +153,7 @@ def offline_report(
         vehicle_params=None,
         profile_params=values,
         rule_override=rule,
-        places=offline_places((north, east, up), rally, mission, home),
+        places=offline_places((north, east, up), rally, mission, home, terrain),
     )
 
 
@@ -179,12 +185,18 @@ async def online_report(
         return replace(report, notes=(*report.notes, *stored.notes))
 
 
-def show(report: PlanReport, as_json: bool, fallback: bool) -> None:
+def show(report: PlanReport, as_json: bool, fallback: bool,
+         terrain: TerrainReport | None = None) -> None:
     if as_json:
-        sys.stdout.write(json.dumps(report_to_dict(report), indent=2) + "\n")
+        doc = report_to_dict(report)
+        if terrain is not None:
+            doc["terrain"] = terrain_to_dict(terrain)
+        sys.stdout.write(json.dumps(doc, indent=2) + "\n")
         sys.stdout.flush()
     else:
         echo_lines(render(report, fallback=fallback))
+        if terrain is not None:
+            echo_lines(terrain_lines(terrain, report))
 
 
 async def _separation_schedule(
@@ -274,6 +286,8 @@ def plan_command(
             ".plan's planned home).",
         ),
     ] = None,
+    terrain: TerrainOpt = None,
+    terrain_margin: TerrainMarginOpt = None,
     connect: ConnectOpt = DEFAULT_CONNECT,
     timeout: TimeoutOpt = 10.0,
     as_json: JsonOpt = False,
@@ -313,7 +327,12 @@ def plan_command(
     landing order); exit 4 when the stack cannot be met.
 
     \b
-    Exit codes: 0 shown; 2 bad option, profile, rally or mission file; 3 no vehicle;
+    With --terrain FILE (GeoTIFF in any CRS, SRTM .hgt, several files or a directory of
+    tiles): the least clearance over the ground along the return, where, and the smallest
+    return altitude that clears terrain + --terrain-margin (offline, say --home).
+
+    \b
+    Exit codes: 0 shown; 2 bad option, profile, rally, mission or DEM file; 3 no vehicle;
     4 no position or home yet (wait for GPS, or plan offline with --from).
     """
 
@@ -338,8 +357,9 @@ def plan_command(
         else:
             if separation is not None:
                 raise UsageError("--separation plans a fleet online: drop --from, add --all")
-            report = offline_report(from_, chosen, profile, vehicle, in_fw, rally, mission, home)
-        show(report, as_json, fallback)
+            report = offline_report(from_, chosen, profile, vehicle, in_fw, rally, mission, home,
+                                    terrain is not None)
+        show(report, as_json, fallback, terrain_check(report, terrain, terrain_margin))
         return 0
 
     run_command(body)

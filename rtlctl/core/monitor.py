@@ -20,6 +20,7 @@ from enum import StrEnum
 from rtlctl.base.errors import ExitCode
 from rtlctl.base.plaindata import quick_init
 from rtlctl.base.snapshot import FlightMode, GeoPoint, LandedState, Snapshot, VtolState
+from rtlctl.core.terrain import GroundWatch
 from rtlctl.core.returnlogic import (
     Airframe,
     Ending,
@@ -56,6 +57,7 @@ class Warn(StrEnum):
     DESCENDING_EARLY = "descending-before-home"
     HEADING_AWAY = "heading-away"
     HEADING_HOME = "heading-home-not-destination"  # PX4 1.16 sometimes ignores its rally point
+    TERRAIN = "terrain-clearance"  # --terrain: closer to the DEM's ground than the margin
 
 # Velocity within this of the bearing to home (and off the destination's) is "heading home".
 HEADING_HOME_CONE_DEG = 25.0
@@ -78,6 +80,7 @@ class MonitorConfig:
     deadline_s: float | None = None  # ground seconds from the start; past it → exit 8
     fallback: bool = False  # rtlctl flies (phase from the fallback, no mode judgement)
     attached: bool = False  # `rtlctl watch`: the plan was made mid-flight, not at the start
+    terrain: GroundWatch | None = None  # --terrain: warn when the clearance drops below margin
 
     @property
     def cruise_tolerance_m(self) -> float:
@@ -444,6 +447,21 @@ class Monitor:
             now,
             grace,
             lambda: f"heading away from {cfg.where} ({prog.distance_m:.0f} m out)",
+        )
+
+        self._terrain_flag(snap, now)
+
+    def _terrain_flag(self, snap: Snapshot, now_s: float) -> None:
+        """Closer to the DEM's ground than the margin, on the way (not while landing)."""
+        watch, pos = self.config.terrain, snap.position
+        if watch is None or pos is None:
+            return
+        clearance = watch.clearance_m(pos.lat_deg, pos.lon_deg, pos.alt_amsl_m)
+        low = clearance is not None and clearance < watch.margin_m
+        self._flag(
+            Warn.TERRAIN, low and self.phase in (Phase.CLIMB, Phase.RETURN), now_s, 0.0,
+            lambda: f"{clearance:.0f} m over the ground, below the {watch.margin_m:g} m "
+            "terrain margin",
         )
 
     def _heading_home(self, snap: Snapshot) -> bool:

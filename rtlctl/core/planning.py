@@ -238,6 +238,7 @@ class PlanReport:
     speeds: Speeds
     offline: bool
     notes: tuple[str, ...] = field(default_factory=tuple)
+    places: Places | None = None  # where home and the vehicle are (the terrain check's path)
 
     @property
     def destination(self) -> Destination | None:
@@ -366,6 +367,7 @@ def build_report(
         speeds=speeds,
         offline=facts is None,
         notes=tuple(notes),
+        places=places,
     )
 
 
@@ -407,7 +409,7 @@ def _arducopter_report(
                     descent_m_s=params.descent_speed_m_s, land_m_s=params.land_speed_m_s)
     return PlanReport(start=start, facts=facts, rule_choice=choice, plan=plan,
                       fallback_rule_choice=choice, fallback_plan=plan, params=sources,
-                      speeds=speeds, offline=facts is None, notes=tuple(notes))
+                      speeds=speeds, offline=facts is None, notes=tuple(notes), places=places)
 
 
 @dataclass(frozen=True)

@@ -14,6 +14,10 @@ from rtlctl.core.returnlogic import Plan
 from rtlctl.ui.dashboard.context import WIDTH
 
 CHART_ROWS = 7
+GROUND = "▒"
+
+# (distance from the destination, ground above it): core.terrain's profile; () without --terrain
+Ground = tuple[tuple[float, float], ...]
 
 
 def profile_chart(
@@ -21,15 +25,17 @@ def profile_chart(
     flown: tuple[tuple[float, float], ...],
     width: int = WIDTH - 12,
     rows: int = CHART_ROWS,
+    ground: Ground = (),
 ) -> list[str]:
     """Altitude (up) against distance from the destination (at the left: home, or "dest" for a
     rally point or the mission landing, altitudes then above it) as text rows.
 
-    '·' the planned path, '•' the path flown so far, '◆' where the vehicle is now.
+    '·' the planned path, '•' the path flown so far, '◆' where the vehicle is now, '▒' the
+    ground (with --terrain).
     """
     x_max = max(plan.distance_m, max((d for d, _ in flown), default=0.0), 1.0) * 1.05
-    y_max = max(_plan_top(plan), max((a for _, a in flown), default=0.0)) * 1.1
-    grid = [list(row) for row in _planned_grid(plan, width, rows, x_max, y_max)]
+    y_max = max(_plan_top(plan, ground), max((a for _, a in flown), default=0.0)) * 1.1
+    grid = [list(row) for row in _planned_grid(plan, width, rows, x_max, y_max, ground)]
     sx = (width - 1) / x_max
     sy = (rows - 1) / y_max
     for d, a in flown:
@@ -46,10 +52,11 @@ class ProfileChart:
     thinned, which redraws it), so each frame draws the points that are new since the last one
     instead of the whole track — the same rows, for a fraction of the work."""
 
-    def __init__(self, plan: Plan, width: int = WIDTH - 12, rows: int = CHART_ROWS) -> None:
-        self.plan, self.width, self.rows = plan, width, rows
+    def __init__(self, plan: Plan, width: int = WIDTH - 12, rows: int = CHART_ROWS,
+                 ground: Ground = ()) -> None:
+        self.plan, self.width, self.rows, self.ground = plan, width, rows, ground
         self._plan_x = max(plan.distance_m, 1.0)
-        self._plan_y = _plan_top(plan)
+        self._plan_y = _plan_top(plan, ground)
         self._grid: list[list[str]] = []
         self._scale: tuple[float, float] | None = None
         self._drawn: tuple[tuple[float, float], ...] = ()
@@ -78,7 +85,8 @@ class ProfileChart:
         if not grows or (x_max, y_max) != self._scale:
             self._scale = (x_max, y_max)
             self._grid = [
-                list(row) for row in _planned_grid(self.plan, self.width, self.rows, x_max, y_max)
+                list(row) for row in _planned_grid(self.plan, self.width, self.rows, x_max, y_max,
+                                                   self.ground)
             ]
             self._now = None
             new = flown
@@ -107,15 +115,22 @@ def _row(a: float, sy: float, rows: int) -> int:
 
 
 @functools.lru_cache(maxsize=8)
-def _plan_top(plan: Plan) -> float:
-    return max([plan.return_alt_m, *(a for _, a in profile_points(plan)), 1.0])
+def _plan_top(plan: Plan, ground: Ground = ()) -> float:
+    return max([plan.return_alt_m, *(a for _, a in profile_points(plan)),
+                *(g for _, g in ground), 1.0])
 
 
 @functools.lru_cache(maxsize=8)
-def _planned_grid(plan: Plan, width: int, rows: int, x_max: float, y_max: float) -> tuple[str, ...]:
+def _planned_grid(
+    plan: Plan, width: int, rows: int, x_max: float, y_max: float, ground: Ground = ()
+) -> tuple[str, ...]:
     """The planned path drawn once per plan and scale: it never changes while watching."""
     grid = [[" "] * width for _ in range(rows)]
     sx, sy = (width - 1) / x_max, (rows - 1) / y_max
+    for d, g in ground:  # the highest ground per column, filled down to the chart's floor
+        col = _col(d, sx, width)
+        for r in range(_row(g, sy, rows), rows):
+            grid[r][col] = GROUND
     steps = max(2, 2 * width)
     for (d0, a0), (d1, a1) in itertools.pairwise(profile_points(plan)):
         for i in range(steps + 1):

@@ -1,0 +1,56 @@
+"""`--terrain FILE`, `--terrain-margin M`, `--accept-terrain`: one definition for every command."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+import typer
+
+from rtlctl.base.inputs import MAX_DISTANCE_M, number_option
+from rtlctl.core.planning import PlanReport
+from rtlctl.core.terrain import DEFAULT_MARGIN_M, TerrainReport
+
+TerrainOpt = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--terrain",
+        metavar="FILE",
+        help="Check the return path against this elevation model: a GeoTIFF in any CRS, an "
+        "SRTM .hgt tile, or a directory of tiles; repeat for several files.",
+    ),
+]
+TerrainMarginOpt = Annotated[
+    float | None,
+    typer.Option(
+        "--terrain-margin",
+        metavar="M",
+        callback=number_option("--terrain-margin", 0.0, MAX_DISTANCE_M, "m"),
+        help=f"With --terrain: the clearance over the ground the return must keep, metres "
+        f"(default {DEFAULT_MARGIN_M:g}).",
+    ),
+]
+AcceptTerrainOpt = Annotated[
+    bool,
+    typer.Option(
+        "--accept-terrain",
+        help="With --terrain: send Return even when the path clears the ground by less than "
+        "the margin.",
+    ),
+]
+
+
+def terrain_check(
+    report: PlanReport, terrain: list[str] | None, margin_m: float | None
+) -> TerrainReport | None:
+    """The terrain check of `report`'s plan when --terrain was given (exit 2 on a bad DEM)."""
+    if not terrain:
+        if margin_m is not None:
+            from rtlctl.base.errors import UsageError
+
+            raise UsageError("--terrain-margin needs --terrain FILE (the elevation model)")
+        return None
+    from rtlctl.base.dem import open_dem
+    from rtlctl.flows.terrain import terrain_for
+
+    return terrain_for(report, open_dem(terrain), DEFAULT_MARGIN_M if margin_m is None
+                       else margin_m)
