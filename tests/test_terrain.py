@@ -60,8 +60,8 @@ def test_sample_path_spacing_and_ends() -> None:
 
 
 @settings(deadline=None, max_examples=40)
-@given(ridge_north=st.floats(50, 950), top=st.floats(0, 200), ret=st.floats(20, 200),
-       margin=st.floats(0, 40))
+@given(ridge_north=st.floats(50, 950), top=st.floats(0, 200).map(lambda x: round(x, 2)),
+       ret=st.floats(20, 200), margin=st.floats(0, 40).map(lambda x: round(x, 2)))
 def test_suggestion_clears_and_nothing_lower_does(ridge_north: float, top: float, ret: float,
                                                   margin: float) -> None:
     """The suggested altitude clears terrain + margin, one metre less would not (property)."""

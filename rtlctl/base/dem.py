@@ -57,19 +57,31 @@ class Tile:
     height: int
     nodata: float | None
     resolution_m: float
-    geographic: bool
+    lonlat: bool  # the file is in WGS84 longitude/latitude: no transformation needed
+    inverse: Affine  # map coordinates → (col, row)
 
     def pixels(self, lats: FloatArray, lons: FloatArray) -> tuple[FloatArray, FloatArray]:
         """(row, col) of each point, fractional; outside the file when < 0 or >= its size."""
-        if self.geographic and self.crs.to_epsg() == 4326:
+        if self.lonlat:
             xs, ys = lons, lats
         else:
             tx, ty = warp_transform(WGS84, self.crs, lons.tolist(), lats.tolist())
             xs, ys = np.asarray(tx, dtype=np.float64), np.asarray(ty, dtype=np.float64)
-        inv = ~self.transform
+        inv = self.inverse
         cols = inv.a * xs + inv.b * ys + inv.c
         rows = inv.d * xs + inv.e * ys + inv.f
         return np.asarray(rows, dtype=np.float64), np.asarray(cols, dtype=np.float64)
+
+    def pixel(self, lat: float, lon: float) -> tuple[int, int]:
+        """The (row, col) of the pixel holding one point."""
+        if self.lonlat:
+            x, y = lon, lat
+        else:
+            tx, ty = warp_transform(WGS84, self.crs, [lon], [lat])
+            x, y = tx[0], ty[0]
+        inv = self.inverse
+        return (math.floor(inv.d * x + inv.e * y + inv.f),
+                math.floor(inv.a * x + inv.b * y + inv.c))
 
     def inside(self, rows: FloatArray, cols: FloatArray) -> BoolArray:
         ok = (rows >= 0) & (rows < self.height) & (cols >= 0) & (cols < self.width)
@@ -107,10 +119,20 @@ class ElevationSampler:
         return ground, ~covered
 
     def ground_m(self, lat: float, lon: float) -> float | None:
-        """One point's ground; None outside the cover or over a hole."""
-        ground, outside = self.heights_m([lat], [lon])
-        value = float(ground[0])
-        return None if outside[0] or math.isnan(value) else value
+        """One point's ground; None outside the cover or over a hole. Plain Python for one
+        point: the sim asks every physics step."""
+        for tile, grids in zip(self.tiles, self.grids, strict=True):
+            row, col = tile.pixel(lat, lon)
+            if not (0 <= row < tile.height and 0 <= col < tile.width):
+                continue
+            for g in grids:
+                h, w = g.heights.shape
+                r, c = row - g.row0, col - g.col0
+                if 0 <= r < h and 0 <= c < w:
+                    value = float(g.heights[r, c])
+                    if not math.isnan(value):
+                        return value
+        return None
 
 
 @dataclass(frozen=True)
@@ -126,15 +148,16 @@ class Dem:
         return min(t.resolution_m for t in self.tiles)
 
     def sampler_for(self, lats: Sequence[float] | FloatArray,
-                    lons: Sequence[float] | FloatArray) -> ElevationSampler:
-        """A sampler holding just the windows that cover these points (in path order)."""
+                    lons: Sequence[float] | FloatArray, pad_px: int = 0) -> ElevationSampler:
+        """A sampler holding just the windows that cover these points (in path order), and
+        `pad_px` pixels around them."""
         la = np.asarray(lats, dtype=np.float64)
         lo = np.asarray(lons, dtype=np.float64)
         grids = []
         for tile in self.tiles:
             rows, cols = tile.pixels(la, lo)
             inside = tile.inside(rows, cols)
-            grids.append(tuple(_read_chunks(tile, rows[inside], cols[inside])))
+            grids.append(tuple(_read_chunks(tile, rows[inside], cols[inside], pad_px)))
         return ElevationSampler(self.tiles, tuple(grids), self.resolution_m)
 
     def whole(self) -> ElevationSampler:
@@ -143,7 +166,7 @@ class Dem:
         return ElevationSampler(self.tiles, grids, self.resolution_m)
 
 
-def _read_chunks(tile: Tile, rows: FloatArray, cols: FloatArray) -> Iterable[Grid]:
+def _read_chunks(tile: Tile, rows: FloatArray, cols: FloatArray, pad: int = 0) -> Iterable[Grid]:
     if rows.size == 0:
         return []
     r = np.floor(rows).astype(np.int64)
@@ -152,8 +175,10 @@ def _read_chunks(tile: Tile, rows: FloatArray, cols: FloatArray) -> Iterable[Gri
     with rasterio.open(tile.path) as ds:
         for i in range(0, r.size, CHUNK):
             rr, cc = r[i:i + CHUNK], c[i:i + CHUNK]
-            r0, c0 = int(rr.min()), int(cc.min())
-            win = Window(c0, r0, int(cc.max()) - c0 + 1, int(rr.max()) - r0 + 1)
+            r0, c0 = max(0, int(rr.min()) - pad), max(0, int(cc.min()) - pad)
+            r1 = min(tile.height, int(rr.max()) + pad + 1)
+            c1 = min(tile.width, int(cc.max()) + pad + 1)
+            win = Window(c0, r0, c1 - c0, r1 - r0)
             out.append(_read(tile, win, ds))
     return out
 
@@ -223,7 +248,11 @@ def _tile_of(ds: rasterio.DatasetReader, path: Path, option: str) -> Tile:
         )
     return Tile(str(path), ds.crs, ds.transform, ds.width, ds.height,
                 None if ds.nodata is None else float(ds.nodata),
-                _resolution_m(ds), bool(ds.crs.is_geographic))
+                _resolution_m(ds), _is_lonlat(ds.crs), ~ds.transform)
+
+
+def _is_lonlat(crs: CRS) -> bool:
+    return bool(crs.is_geographic and crs.to_epsg() == 4326)
 
 
 def _resolution_m(ds: rasterio.DatasetReader) -> float:

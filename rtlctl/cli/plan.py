@@ -6,7 +6,7 @@ import json
 import math
 import sys
 from dataclasses import replace
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
@@ -38,9 +38,10 @@ from rtlctl.core.planning import (
     start_from_offset,
 )
 from rtlctl.core.returnlogic import Airframe, Rule, offset_deg
-from rtlctl.core.terrain import TerrainReport, terrain_to_dict
 from rtlctl.ui.planview import render
-from rtlctl.ui.terrainview import terrain_lines
+
+if TYPE_CHECKING:
+    from rtlctl.core.terrain import TerrainReport
 
 # Offline, when neither --home nor a .plan's plannedHomePosition says where home is and the
 # files give points only from home, any home gives the same plan; PX4 SITL's is as good as any.
@@ -190,12 +191,16 @@ def show(report: PlanReport, as_json: bool, fallback: bool,
     if as_json:
         doc = report_to_dict(report)
         if terrain is not None:
+            from rtlctl.core.terrain import terrain_to_dict
+
             doc["terrain"] = terrain_to_dict(terrain)
         sys.stdout.write(json.dumps(doc, indent=2) + "\n")
         sys.stdout.flush()
     else:
         echo_lines(render(report, fallback=fallback))
         if terrain is not None:
+            from rtlctl.ui.terrainview import terrain_lines
+
             echo_lines(terrain_lines(terrain, report))
 
 

@@ -15,6 +15,12 @@ from rtlctl.base.selection import Selection, is_fleet
 from rtlctl.cli.options import DEFAULT_CONNECT, AllOpt, ConnectOpt, JsonOpt, SysidOpt, YesOpt
 from rtlctl.cli.root import app
 from rtlctl.cli.runner import run_command
+from rtlctl.cli.terrain_options import (
+    AcceptTerrainOpt,
+    TerrainMarginOpt,
+    TerrainOpt,
+    request_fields,
+)
 from rtlctl.core.planning import RULE_NAMES, parse_rule
 
 WatchTimeoutOpt = Annotated[
@@ -86,6 +92,9 @@ def return_cmd(
             "autopilot that cannot store them; the fallback flies to the closest.",
         ),
     ] = None,
+    terrain: TerrainOpt = None,
+    terrain_margin: TerrainMarginOpt = None,
+    accept_terrain: AcceptTerrainOpt = False,
     connect: ConnectOpt = DEFAULT_CONNECT,
     sysid: SysidOpt = None,
     all_vehicles: AllOpt = False,
@@ -123,7 +132,8 @@ def return_cmd(
 
     Exit codes: 0 landed at its destination or at home (or holding/circling there when
     RTL_LAND_DELAY is -1; without --watch: Return engaged), 2 bad input, 3 no vehicle, 4 refused
-    (nothing sent; also an unsafe destination), 5 the pilot took over, 6 another mode change or
+    (nothing sent; also an unsafe destination, or --terrain: a path that clears the ground by
+    less than --terrain-margin, unless --accept-terrain), 5 the pilot took over, 6 another mode change or
     failsafe (or Return hovering in place), 7 link lost longer than --timeout, 8 the return did
     not end in time, 130 Ctrl-C (the vehicle continues).
     """
@@ -143,10 +153,13 @@ def return_cmd(
                 yes=yes,
                 accept_unsafe_destination=accept_unsafe_destination,
                 rally_file=rally,
+                **request_fields(terrain, terrain_margin, accept_terrain),
             )
             check_request(req, sys.stdin.isatty())
             selection = Selection.of(sysid, all_vehicles)
             if is_fleet(selection) or separation is not None:
+                if terrain:
+                    raise UsageError("--terrain checks one vehicle's return; drop --all/--sysid")
                 from rtlctl.flows.fleetreturn import return_fleet
 
                 return await return_fleet(
@@ -169,6 +182,8 @@ def watch_cmd(
     timeout: WatchTimeoutOpt = 10.0,
     record: RecordOpt = None,
     json_out: JsonOpt = False,
+    terrain: TerrainOpt = None,
+    terrain_margin: TerrainMarginOpt = None,
     connect: ConnectOpt = DEFAULT_CONNECT,
     sysid: SysidOpt = None,
     all_vehicles: AllOpt = False,
@@ -192,10 +207,13 @@ def watch_cmd(
                 record=record,
                 as_json=json_out,
                 yes=True,
+                **request_fields(terrain, terrain_margin),
             )
             check_request(req, True)
             selection = Selection.of(sysid, all_vehicles)
             if is_fleet(selection):
+                if terrain:
+                    raise UsageError("--terrain watches one vehicle's return; drop --all/--sysid")
                 from rtlctl.flows.fleetreturn import watch_fleet
 
                 return await watch_fleet(req, selection)

@@ -136,6 +136,14 @@ def sim_command(
             "across restarts (default: every start boots with the airframe's defaults).",
         ),
     ] = None,
+    terrain: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--terrain", metavar="FILE",
+            help="The ground is this elevation model (GeoTIFF, SRTM .hgt, a directory of "
+            "tiles): home sits on it, landings end on it, flying into it is a terrain collision.",
+        ),
+    ] = None,
 ) -> None:
     """Run a simulated PX4 (or, with --autopilot ardupilot, ArduCopter) on 127.0.0.1 until
     Ctrl-C.
@@ -159,6 +167,10 @@ def sim_command(
 
     A fleet: rtlctl sim --fleet 10 --spread random:300 --seed 4, then rtlctl status --all.
 
+    Terrain: rtlctl sim --terrain dem.tif --start 1000,0,40 — the DEM is the ground; a vehicle
+    that flies into it logs "terrain collision", stops and disarms (PX4's "Critical failure
+    detected: lockdown").
+
     Exit codes: 0 stopped by Ctrl-C (or SIGTERM); 2 bad option, --params-file or port.
     """
     from rtlctl.sim import SimConfig, Simulator
@@ -170,9 +182,16 @@ def sim_command(
         starts = [parse_triple(s, "--start") for s in start or []]
         if fleet == 1 and spread is None and len(starts) > 1:
             raise ValueError("--start given more than once: that needs --fleet N")
+        ground = None
+        if terrain:
+            from rtlctl.sim.terrain import home_on_ground, open_ground
+
+            ground = open_ground(terrain)
+        home_at = parse_triple(home, "--home") if home else DEFAULT_HOME
         cfg = SimConfig(
             vehicle=vehicle,
-            home=parse_triple(home, "--home") if home else DEFAULT_HOME,
+            home=home_at if ground is None else home_on_ground(home_at, ground),
+            ground=ground,
             start=starts[0] if starts else None,
             vtol_mode=vtol_mode.strip().lower(),
             no_rtl=no_rtl,

@@ -2,13 +2,17 @@
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
+from rtlctl.base.errors import UsageError
 from rtlctl.base.inputs import MAX_DISTANCE_M, number_option
-from rtlctl.core.planning import PlanReport
-from rtlctl.core.terrain import DEFAULT_MARGIN_M, TerrainReport
+from rtlctl.core.groundwatch import DEFAULT_MARGIN_M
+
+if TYPE_CHECKING:
+    from rtlctl.core.planning import PlanReport
+    from rtlctl.core.terrain import TerrainReport
 
 TerrainOpt = Annotated[
     list[str] | None,
@@ -44,13 +48,30 @@ def terrain_check(
 ) -> TerrainReport | None:
     """The terrain check of `report`'s plan when --terrain was given (exit 2 on a bad DEM)."""
     if not terrain:
-        if margin_m is not None:
-            from rtlctl.base.errors import UsageError
-
-            raise UsageError("--terrain-margin needs --terrain FILE (the elevation model)")
+        _no_terrain(margin_m, False)
         return None
     from rtlctl.base.dem import open_dem
     from rtlctl.flows.terrain import terrain_for
 
     return terrain_for(report, open_dem(terrain), DEFAULT_MARGIN_M if margin_m is None
                        else margin_m)
+
+
+def _no_terrain(margin_m: float | None, accept: bool) -> None:
+    if margin_m is not None or accept:
+        what = "--terrain-margin" if margin_m is not None else "--accept-terrain"
+        raise UsageError(f"{what} needs --terrain FILE (the elevation model to check against)")
+
+
+def request_fields(
+    terrain: list[str] | None, margin_m: float | None, accept: bool = False
+) -> dict[str, Any]:
+    """ReturnRequest's terrain fields; the DEM opened (headers only) before anything connects,
+    so a bad file is exit 2 with nothing sent."""
+    if not terrain:
+        _no_terrain(margin_m, accept)
+        return {}
+    from rtlctl.base.dem import open_dem
+
+    return {"terrain": open_dem(terrain), "accept_terrain": accept,
+            "terrain_margin_m": DEFAULT_MARGIN_M if margin_m is None else margin_m}

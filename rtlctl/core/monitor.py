@@ -20,7 +20,7 @@ from enum import StrEnum
 from rtlctl.base.errors import ExitCode
 from rtlctl.base.plaindata import quick_init
 from rtlctl.base.snapshot import FlightMode, GeoPoint, LandedState, Snapshot, VtolState
-from rtlctl.core.terrain import GroundWatch
+from rtlctl.core.groundwatch import GroundWatch
 from rtlctl.core.returnlogic import (
     Airframe,
     Ending,

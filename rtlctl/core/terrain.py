@@ -22,13 +22,14 @@ import numpy.typing as npt
 
 from rtlctl.base.errors import UsageError
 from rtlctl.base.snapshot import GeoPoint
+from rtlctl.core.groundwatch import DEFAULT_MARGIN_M as DEFAULT_MARGIN_M
+from rtlctl.core.groundwatch import GroundWatch as GroundWatch
 from rtlctl.core.planning import PlanReport
 from rtlctl.core.returnlogic import EARTH_RADIUS_M, haversine_m, ned_from
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
 
-DEFAULT_MARGIN_M = 15.0
 HOME_GROUND_TOLERANCE_M = 10.0  # home's altitude and the DEM's ground differ more: name it
 PROFILE_POINTS = 400  # the ground profile kept for charts (highest ground per bucket)
 
@@ -38,22 +39,6 @@ class Sampler(Protocol):
 
     def heights_m(self, lats: Sequence[float] | FloatArray,
                   lons: Sequence[float] | FloatArray) -> tuple[FloatArray, BoolArray]: ...
-
-
-class PointSampler(Protocol):
-    def ground_m(self, lat: float, lon: float) -> float | None: ...
-
-
-@dataclass(frozen=True)
-class GroundWatch:
-    """In flight: the vehicle's clearance over the DEM's ground (the monitor's terrain warning)."""
-
-    sampler: PointSampler
-    margin_m: float
-
-    def clearance_m(self, lat_deg: float, lon_deg: float, alt_amsl_m: float) -> float | None:
-        ground = self.sampler.ground_m(lat_deg, lon_deg)
-        return None if ground is None else alt_amsl_m - ground
 
 
 @dataclass(frozen=True)

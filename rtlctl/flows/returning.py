@@ -18,7 +18,7 @@ from collections.abc import Awaitable, Callable, Sequence
 from dataclasses import dataclass
 from enum import StrEnum
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from rtlctl.base.errors import ExitCode, LinkLostError, RefusedError, RtlctlError, UsageError
 from rtlctl.base.snapshot import FlightMode, GeoPoint, Snapshot
@@ -48,6 +48,10 @@ from rtlctl.flows.watch import (
 )
 from rtlctl.ui import dashboard
 from rtlctl.ui.record import Recorder, check_path
+
+if TYPE_CHECKING:
+    from rtlctl.base.dem import Dem
+    from rtlctl.flows.terrain import TerrainCheck
 
 TELEMETRY_WAIT_S = 3.0  # MAVSDK asks for HOME_POSITION every 2 s until one arrives
 # At most this long per download (rally points, mission) before Return is sent: enough for a
@@ -84,6 +88,9 @@ class ReturnRequest:
     # The fallback's endless hold (RTL_LAND_DELAY -1) handed to the autopilot's Hold after this
     # many seconds, so that a fleet supervisor can land it in turn (return --all --separation).
     fallback_hold_s: float | None = None
+    terrain: Dem | None = None  # --terrain: refuse a path that clears the ground by < margin
+    terrain_margin_m: float = 15.0  # core.terrain.DEFAULT_MARGIN_M
+    accept_terrain: bool = False  # --accept-terrain: send anyway, with the warning
 
 
 # --------------------------------------------------------------------------- pure checks
@@ -316,11 +323,18 @@ async def run_return(
     # trigger with --yes: nothing the plan adds is worth delaying Return. The plan still starts
     # from `snap`, the state in which Return was decided.
     values_task = asyncio.create_task(read_values(vehicle))
+    terrain: TerrainCheck | None = None
+    if req.terrain is not None:  # the gate needs the return altitude: read before sending
+        from rtlctl.flows.terrain import terrain_gate
+
+        terrain = terrain_gate(plan_report(snap, facts, await values_task, req.rule, stored),
+                               req.terrain, req.terrain_margin_m, req.accept_terrain, printer.note)
 
     async def planned() -> tuple[dict[str, float], PlanReport, dashboard.Context]:
         values = await values_task
         report = plan_report(snap, facts, values, req.rule, stored)
-        return values, report, dashboard.Context(report.plan, label, report.rule_choice.source)
+        ctx = dashboard.Context(report.plan, label, report.rule_choice.source)
+        return values, report, _with_ground(ctx, terrain)
 
     if not req.yes:
         values, report, native = await planned()
@@ -348,13 +362,13 @@ async def run_return(
             if use_fallback:
                 require(info, Command.FALLBACK)
                 plan = report.fallback_plan
-                ctx = dashboard.Context(
+                ctx = _with_ground(dashboard.Context(
                     plan,
                     label,
                     report.fallback_rule_choice.source,
                     fallback=True,
                     fallback_reason=reason,
-                )
+                ), terrain)
                 printer.note(f"offboard fallback: {reason}")
                 target = destination_target(report, plan, snap)
                 if plan.destination is not None and not plan.returns_home:
@@ -404,6 +418,14 @@ async def run_return(
             if not values_task.done():
                 values_task.cancel()
             await feed.aclose()
+
+
+def _with_ground(ctx: dashboard.Context, terrain: TerrainCheck | None) -> dashboard.Context:
+    if terrain is None:
+        return ctx
+    from rtlctl.flows.terrain import with_ground
+
+    return with_ground(ctx, terrain)
 
 
 NO_SUCH_MODE_WAIT_S = 1.5  # how long the "No such mode" STATUSTEXT may trail the FAILED ack
@@ -491,6 +513,7 @@ async def _watch_and_report(
         deadline_s=None if fallback is not None and endless else deadline_for(ctx.plan),
         fallback=fallback is not None,
         attached=ctx.attached,
+        terrain=ctx.terrain,
     )
     monitor = Monitor(config, start_s)
     for text in texts:
@@ -567,6 +590,10 @@ async def _attach(
     report = plan_report(snap, facts, await read_values(vehicle), req.rule, stored)
     label = vehicle_label(facts, getattr(info, "sysid", None))
     ctx = dashboard.Context(report.plan, label, report.rule_choice.source, attached=attached)
+    if req.terrain is not None:
+        from rtlctl.flows.terrain import check_for_flight, with_ground
+
+        ctx = with_ground(ctx, check_for_flight(report, req.terrain, req.terrain_margin_m))
     target = destination_target(report, report.plan, snap)
     return await _watch_and_report(
         req, vehicle, ctx, target, real_home=snap.home, output=output, stop=stop, feed=feed

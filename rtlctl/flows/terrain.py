@@ -7,15 +7,35 @@ and the pure check (core/terrain). `plan`, `return`, `watch`, `check` and `set-p
 
 from __future__ import annotations
 
-from rtlctl.base.dem import Dem, open_dem
-from rtlctl.base.errors import UsageError
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+
+from typing import TYPE_CHECKING
+
+from rtlctl.base.errors import RefusedError, UsageError
 from rtlctl.core.planning import PlanReport, profile_points
-from rtlctl.core.terrain import TerrainReport, check_clearance, follows_terrain, sample_path
+from rtlctl.core.terrain import (
+    GroundWatch,
+    TerrainReport,
+    check_clearance,
+    follows_terrain,
+    refusal_text,
+    return_param_name,
+    sample_path,
+    terrain_notes,
+)
+from rtlctl.ui.dashboard.context import Context
+
+if TYPE_CHECKING:
+    from rtlctl.base.dem import Dem
 
 
 def terrain_for(report: PlanReport, dem: Dem | str, margin_m: float) -> TerrainReport:
     """The clearance of `report`'s plan over `dem` (a Dem, or the path to open)."""
     if isinstance(dem, str):
+        from rtlctl.base.dem import open_dem
+
         dem = open_dem(dem)
     places = report.places
     if places is None:
@@ -33,3 +53,54 @@ def terrain_for(report: PlanReport, dem: Dem | str, margin_m: float) -> TerrainR
         return_alt_m=plan.return_alt_m, margin_m=margin_m, spacing_m=dem.resolution_m,
         follows_terrain=follows_terrain(report),
     )
+
+
+WATCH_PAD_M = 60.0  # in flight the vehicle strays from the planned line: read this much beside it
+
+
+@dataclass(frozen=True)
+class TerrainCheck:
+    """The check before Return is sent and the ground the watch measures against."""
+
+    report: TerrainReport
+    watch: GroundWatch
+
+
+def check_for_flight(report: PlanReport, dem: Dem, margin_m: float) -> TerrainCheck:
+    """`terrain_for`, plus a sampler wide enough to follow the vehicle along the path."""
+    result = terrain_for(report, dem, margin_m)
+    assert report.places is not None  # terrain_for refused otherwise
+    plan, places = report.plan, report.places
+    dest = plan.destination.point if plan.destination is not None else places.home
+    samples = sample_path(profile_points(plan), places.vehicle, dest, dem.resolution_m)
+    pad = min(256, math.ceil(WATCH_PAD_M / dem.resolution_m))
+    wide = dem.sampler_for(samples.lats, samples.lons, pad_px=pad)
+    return TerrainCheck(result, GroundWatch(wide, margin_m))
+
+
+def terrain_gate(
+    report: PlanReport, dem: Dem, margin_m: float, accept: bool, note: Callable[[str], None]
+) -> TerrainCheck:
+    """`return --terrain`: refuse (exit 4, nothing sent) a path that clears the ground by less
+    than the margin, unless --accept-terrain; say the clearance either way."""
+    check = check_for_flight(report, dem, margin_m)
+    t = check.report
+    for text in terrain_notes(t):
+        note(f"warning: {text}")
+    if t.clears:
+        note(f"terrain: the return clears the ground by {t.min_clearance_m:.1f} m "
+             f"(margin {t.margin_m:g} m)")
+    elif accept:
+        note(f"warning: {refusal_text(t, return_param_name(report))}; sending Return anyway "
+             "(--accept-terrain)")
+    else:
+        raise RefusedError(f"Return not sent: {refusal_text(t, return_param_name(report))}")
+    return check
+
+
+def with_ground(ctx: Context, check: TerrainCheck | None) -> Context:
+    """The dashboard's context with the ground under the profile and the in-flight watch."""
+    if check is None:
+        return ctx
+    ground = () if check.report.follows_terrain else check.report.profile
+    return replace(ctx, ground=ground, terrain=check.watch)

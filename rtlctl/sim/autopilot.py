@@ -71,6 +71,7 @@ class Home:
 
 
 class Autopilot:
+    crash_text = "Critical failure detected: lockdown"  # PX4's failure detector
     land_detect_s = LAND_DETECT_S  # 0: "landed" at touchdown (a personality with its own)
     def __init__(
         self,
@@ -88,6 +89,8 @@ class Autopilot:
         self.sim_time = 0.0
         self.wall = 0.0
         self.lat0, self.lon0, self.alt0 = cfg.home
+        if cfg.ground is not None:
+            self.model.floor = cfg.ground.floor_for(self.lat0, self.lon0, self.alt0)
         self.gps = Gps(0, 0, 99.99) if cfg.no_gps else Gps()
         self.home = Home(valid=not cfg.no_gps)
         self.mode = Mode.HOLD
@@ -373,6 +376,8 @@ class Autopilot:
             self.ret.step()
         self.model.target = self._target()
         self.model.step(dt)
+        if self.model.collided:
+            self._terrain_collision()
         self._detect_landing()
         if self.mode is Mode.TAKEOFF:
             self._check_takeoff_done()
@@ -419,7 +424,20 @@ class Autopilot:
             loiter_radius_m=radius,
         )
 
-    def _check_takeoff_done(self) -> None:
+    def _terrain_collision(self) -> None:
+        """`sim --terrain`: the vehicle flew into the DEM's ground. It stops there; PX4's
+        failure detector locks the motors down and the vehicle disarms (a crash as PX4 reports
+        it: the STATUSTEXT, then disarmed)."""
+        self.model.collided = False
+        s = self.model.state
+        lat, lon, alt = self.global_position()
+        self.log(f"terrain collision at N {s.n:.0f} m, E {s.e:.0f} m ({lat:.6f}, {lon:.6f}), "
+                 f"{alt:.1f} m AMSL, {s.up:.1f} m above home: the vehicle hit the ground")
+        s.on_ground = True
+        self.say(self.crash_text, SEV_CRITICAL)
+        self.disarm()
+
+
         if not self.armed:
             return
         s = self.model.state

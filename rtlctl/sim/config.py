@@ -6,6 +6,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from rtlctl.base.inputs import decimal
 from rtlctl.core.returnlogic import (
@@ -15,6 +16,9 @@ from rtlctl.core.returnlogic import (
     rule_for_release,
     version_for_release,
 )
+
+if TYPE_CHECKING:
+    from rtlctl.sim.terrain import SimGround
 
 VEHICLES = ("mc", "fw", "vtol")
 VTOL_MODES = ("mc", "fw")
@@ -47,6 +51,8 @@ class SimConfig:
     px4_version: str = "1.16"  # PX4 only
     params_file: Path | None = None
     autopilot: str = "px4"  # "ardupilot": ArduCopter 4.6.3 (multicopter only)
+    # `--terrain FILE`: the DEM is the ground (rtlctl.sim.terrain.open_ground)
+    ground: SimGround | None = field(default=None, repr=False)
     # Where log lines go (one line each, no newline); default prints to stdout.
     log: Callable[[str], None] | None = field(default=None, repr=False)
 

@@ -10,7 +10,7 @@ NED origin's frame, with `up` positive.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from enum import Enum, IntEnum
 
@@ -102,6 +102,9 @@ class FlightModel:
         if vehicle == "vtol":
             self.state.vtol_state = VtolState.MC
         self.target = Target()
+        # `sim --terrain`: the ground under (n, e) above home's altitude (None: flat at home's)
+        self.floor: Callable[[float, float], float] | None = None
+        self.collided = False  # flew into the ground (not a landing): the autopilot handles it
 
     # -- queries ---------------------------------------------------------------------------
     @property
@@ -152,13 +155,14 @@ class FlightModel:
     def step(self, dt: float) -> None:
         s = self.state
         t = self.target
+        floor = 0.0 if self.floor is None else self.floor(s.n, s.e)
         if t.kind is TargetKind.IDLE:
             s.vn = s.ve = 0.0
-            if s.up > 0:  # power off in the air: it falls
+            if s.up > floor:  # power off in the air: it falls
                 s.vu -= G * dt
-                s.up = max(0.0, s.up + s.vu * dt)
-            if s.up <= 0:
-                s.up, s.vu, s.on_ground = 0.0, 0.0, True
+                s.up = max(floor, s.up + s.vu * dt)
+            if s.up <= floor:
+                s.up, s.vu, s.on_ground = floor, 0.0, True
             return
         if s.vtol_state is VtolState.TRANSITION_TO_FW or s.vtol_state is VtolState.TRANSITION_TO_MC:
             self._step_transition(dt)
@@ -169,14 +173,30 @@ class FlightModel:
         s.n += s.vn * dt
         s.e += s.ve * dt
         s.up += s.vu * dt
-        if s.up <= 0.0:
-            s.up = 0.0
+        if self.floor is not None:
+            floor = self.floor(s.n, s.e)
+            self._terrain_contact(floor, t)
+        if s.up <= floor:
+            s.up = floor
             if s.vu <= 0.0:
                 s.vu = 0.0
-                if t.kind is TargetKind.LAND or (t.kind is TargetKind.POSITION and t.up <= 0.0):
+                if t.kind is TargetKind.LAND or (t.kind is TargetKind.POSITION and t.up <= floor):
                     s.on_ground = True
-        elif s.up > 0.05:
+        elif s.up > floor + 0.05:
             s.on_ground = False
+
+    def _terrain_contact(self, floor: float, t: Target) -> None:
+        """Reaching the DEM's ground anywhere but in a landing (or a take-off from it) is a
+        collision: the autopilot stops the vehicle as PX4's failure detector would."""
+        s = self.state
+        if s.up > floor or s.on_ground:
+            return
+        landing = t.kind in (TargetKind.LAND, TargetKind.TAKEOFF) or (
+            t.kind is TargetKind.POSITION and t.up <= floor + 1.0
+            and math.hypot(t.n - s.n, t.e - s.e) < 3.0)
+        if not landing:
+            self.collided = True
+            s.vn = s.ve = s.vu = 0.0
 
     # -- multicopter -----------------------------------------------------------------------
     def _step_copter(self, dt: float) -> None:

@@ -136,6 +136,7 @@ class ArduReturnDriver(ReturnDriver):
 
 class ArduCopterAutopilot(Autopilot):
     land_detect_s = 0.0  # landed at touchdown; _detect_landing below times the disarm
+    crash_text = "Crash: Disarming"  # ArduCopter's crash check
 
     def __init__(
         self,
@@ -269,6 +270,8 @@ class ArduCopterAutopilot(Autopilot):
             self.ret.step()
         self.model.target = self._target()
         self.model.step(dt)
+        if self.model.collided:
+            self._terrain_collision()
         self._detect_landing()
         if self.takeoff_active:
             self._check_takeoff_done()

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from rtlctl.core.returnlogic import Phase, Plan
+from rtlctl.core.groundwatch import GroundWatch
 
 WIDTH = 80  # the Live view fits an 80×24 terminal
 FALLBACK_BANNER = "FALLBACK — rtlctl is flying"
@@ -20,6 +21,8 @@ class Context:
     fallback: bool = False
     attached: bool = False  # `rtlctl watch`: plan made mid-flight
     fallback_reason: str = ""  # why rtlctl flies (UNSUPPORTED, never engaged, --fallback force)
+    ground: tuple[tuple[float, float], ...] = ()  # --terrain: (to destination, ground above it)
+    terrain: GroundWatch | None = None  # --terrain: the in-flight clearance warning
 
 
 def phase_chain(plan: Plan, current: Phase) -> str:

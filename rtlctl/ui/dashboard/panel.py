@@ -70,7 +70,7 @@ class LiveView:
             self._subtitle = ("native PX4 Return", "dim")
         self._plan_line: Line = ((fit(f"Plan  {plan_text(ctx)}", _INNER_W), ""),)
         self._chain: dict[Phase, Line] = {}
-        self._chart = ProfileChart(ctx.plan)
+        self._chart = ProfileChart(ctx.plan, ground=ctx.ground)
         self._chart_rows: list[str] = []
         self._chart_lines: list[Line] = []
         self._panel = BoxedFrames(width=WIDTH, title=self._title, subtitle=self._subtitle)

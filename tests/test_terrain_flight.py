@@ -1,0 +1,77 @@
+"""`--terrain` end to end: plan and return against `rtlctl sim --terrain` over real UDP.
+
+The sim starts 800 m north of home at 20 m; a ridge 400 m north rises 70 m above home, so the
+default RTL_RETURN_ALT 60 flies into it, and the suggested altitude clears it.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from tests import dem_files
+from tests.test_return import Cli, commands_sent
+
+pytestmark = [pytest.mark.flight, pytest.mark.timeout(300)]
+
+START = (800, 0, 20)
+
+
+def ridge_dem(tmp_path: Path) -> Path:
+    return dem_files.geotiff(tmp_path / "ridge.tif", dem_files.ridge(400, 558), north_m=1200)
+
+
+def terrain_sim(sim_factory: Any, dem: Path, **kwargs: Any) -> Any:
+    return sim_factory(vehicle="mc", start=START, speedup=20,
+                       extra_args=["--terrain", str(dem)], **kwargs)
+
+
+def online_plan(sim: Any, dem: Path) -> dict[str, Any]:
+    out = subprocess.run(
+        [sys.executable, "-m", "rtlctl", "plan", "--json", "--connect", sim.connect_url,
+         "--terrain", str(dem)], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    return dict(json.loads(out.stdout))
+
+
+def test_return_into_the_ridge_is_refused_then_collides(sim_factory: Any, tmp_path: Path) -> None:
+    dem = ridge_dem(tmp_path)
+    sim = terrain_sim(sim_factory, dem)
+    terrain = online_plan(sim, dem)["terrain"]
+    assert not terrain["clears"] and terrain["min_clearance_m"] < 0
+    assert terrain["suggested_return_alt_m"] == 85
+    refused = Cli("return", "--yes", "--json", "--connect", sim.connect_url, "--terrain",
+                  str(dem))
+    code, err = refused.finish(120)
+    assert code == 4 and err.count("\n") == 1, err
+    assert "85 m clears it" in err and "RTL_RETURN_ALT" in err and "--accept-terrain" in err
+    assert commands_sent(sim) == []
+    anyway = Cli("return", "--yes", "--json", "--watch", "--connect", sim.connect_url,
+                 "--terrain", str(dem), "--accept-terrain", "--timeout", "20")
+    code, err = anyway.finish(240)
+    sim.wait_for(r"terrain collision", 30)
+    sim.wait_for(r"statustext Critical failure detected: lockdown", 30)
+    sim.wait_for(r"^disarmed", 30)
+    assert code != 0
+    assert any(r.get("event") == "warning" and "terrain" in json.dumps(r)
+               for r in anyway.records()), anyway.lines[-10:]
+    state = sim.state()
+    assert state["armed"] is False
+
+
+def test_the_suggested_altitude_clears_and_lands(sim_factory: Any, tmp_path: Path) -> None:
+    dem = ridge_dem(tmp_path)
+    sim = terrain_sim(sim_factory, dem)
+    suggested = online_plan(sim, dem)["terrain"]["suggested_return_alt_m"]
+    assert "RTL_RETURN_ALT" in sim.send(f"param RTL_RETURN_ALT {suggested:g}")
+    assert online_plan(sim, dem)["terrain"]["clears"]
+    cli = Cli("return", "--yes", "--json", "--watch", "--connect", sim.connect_url,
+              "--terrain", str(dem))
+    code, err = cli.finish(240)
+    assert code == 0, err
+    assert not any("terrain collision" in ln for ln in sim.log_lines())
