@@ -133,9 +133,9 @@ def return_cmd(
     Exit codes: 0 landed at its destination or at home (or holding/circling there when
     RTL_LAND_DELAY is -1; without --watch: Return engaged), 2 bad input, 3 no vehicle, 4 refused
     (nothing sent; also an unsafe destination, or --terrain: a path that clears the ground by
-    less than --terrain-margin, unless --accept-terrain), 5 the pilot took over, 6 another mode change or
-    failsafe (or Return hovering in place), 7 link lost longer than --timeout, 8 the return did
-    not end in time, 130 Ctrl-C (the vehicle continues).
+    less than --terrain-margin, unless --accept-terrain), 5 the pilot took over, 6 another
+    mode change or failsafe (or Return hovering in place), 7 link lost longer than --timeout,
+    8 the return did not end in time, 130 Ctrl-C (the vehicle continues).
     """
     from rtlctl.flows.returning import ReturnRequest, check_request, parse_fallback, run_return
     from rtlctl.vehicle import connect as connect_vehicle

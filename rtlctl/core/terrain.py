@@ -12,6 +12,7 @@ landing spot. No I/O: the sampler is handed in (rtlctl.base.dem reads the files)
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -61,7 +62,7 @@ def sample_path(
     spacing = max(spacing_m, 0.05)
     d_parts: list[FloatArray] = []
     a_parts: list[FloatArray] = []
-    for (d0, a0), (d1, a1) in zip(corners, corners[1:], strict=False):
+    for (d0, a0), (d1, a1) in itertools.pairwise(corners):
         if abs(d1 - d0) < 1e-6:
             continue
         n = math.ceil(abs(d1 - d0) / spacing) + 1

@@ -437,7 +437,7 @@ class Autopilot:
         self.say(self.crash_text, SEV_CRITICAL)
         self.disarm()
 
-
+    def _check_takeoff_done(self) -> None:
         if not self.armed:
             return
         s = self.model.state

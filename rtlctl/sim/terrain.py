@@ -11,19 +11,16 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 from rtlctl.base.errors import UsageError
+from rtlctl.core.groundwatch import PointSampler
 from rtlctl.core.returnlogic import offset_deg
 
 # The ground under (north, east) from home, metres above home's altitude.
 Floor = Callable[[float, float], float]
 
 
-class _Sampler:
-    def ground_m(self, lat: float, lon: float) -> float | None: ...
-
-
 @dataclass(frozen=True)
 class SimGround:
-    sampler: _Sampler
+    sampler: PointSampler
     source: str
 
     def floor_for(self, lat0: float, lon0: float, alt0: float) -> Floor:

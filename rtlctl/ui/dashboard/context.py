@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from rtlctl.core.returnlogic import Phase, Plan
 from rtlctl.core.groundwatch import GroundWatch
+from rtlctl.core.returnlogic import Phase, Plan
 
 WIDTH = 80  # the Live view fits an 80×24 terminal
 FALLBACK_BANNER = "FALLBACK — rtlctl is flying"
