@@ -187,8 +187,9 @@ def _read(tile: Tile, win: Window, ds: rasterio.DatasetReader | None = None) -> 
     if ds is None:
         with rasterio.open(tile.path) as opened:
             return _read(tile, win, opened)
-    data = ds.read(1, window=win, masked=True)
-    heights = np.ma.filled(data.astype(np.float32), np.nan)
+    heights = ds.read(1, window=win).astype(np.float32)
+    if tile.nodata is not None:
+        heights[heights == np.float32(tile.nodata)] = np.nan
     return Grid(int(win.row_off), int(win.col_off), heights)
 
 

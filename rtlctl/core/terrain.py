@@ -186,16 +186,13 @@ def check_clearance(
 def _profile(dist: FloatArray, above: FloatArray) -> tuple[tuple[float, float], ...]:
     """The highest ground per bucket: a chart never hides a ridge between its columns."""
     n = dist.size
-    if n <= PROFILE_POINTS:
-        return tuple((float(x), float(y)) for x, y in zip(dist, above, strict=True)
-                     if not math.isnan(y))
-    out = []
-    for part_d, part_a in zip(np.array_split(dist, PROFILE_POINTS),
-                              np.array_split(above, PROFILE_POINTS), strict=True):
-        if np.isnan(part_a).all():
-            continue
-        out.append((float(np.mean(part_d)), float(np.nanmax(part_a))))
-    return tuple(out)
+    if n > PROFILE_POINTS:
+        edges = np.linspace(0, n, PROFILE_POINTS + 1).astype(np.int64)[:-1]
+        filled = np.where(np.isnan(above), -np.inf, above)
+        dist = np.add.reduceat(dist, edges) / np.diff(np.append(edges, n))
+        above = np.maximum.reduceat(filled, edges)
+    return tuple((float(x), float(y)) for x, y in zip(dist, above, strict=True)
+                 if math.isfinite(y))
 
 
 def refusal_text(report: TerrainReport, param: str = "RTL_RETURN_ALT") -> str:
