@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import statistics
 import sys
 import tempfile
 import time
@@ -32,11 +31,11 @@ from rasterio.windows import Window
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from rtlctl.base.dem import open_dem  # noqa: E402
-from rtlctl.base.snapshot import GeoPoint  # noqa: E402
-from rtlctl.core.planning import Places, build_report, start_from_offset  # noqa: E402
-from rtlctl.core.returnlogic import Airframe, Rule, offset_deg  # noqa: E402
-from rtlctl.flows.terrain import terrain_for  # noqa: E402
+from rtlctl.base.dem import open_dem
+from rtlctl.base.snapshot import GeoPoint
+from rtlctl.core.planning import Places, build_report, start_from_offset
+from rtlctl.core.returnlogic import Airframe, Rule, offset_deg
+from rtlctl.flows.terrain import terrain_for
 
 HOME = (47.397742, 8.545594, 488.0)
 SIDE_M = 3800
