@@ -25,7 +25,7 @@ from rtlctl.base.errors import UsageError
 from rtlctl.base.snapshot import GeoPoint
 from rtlctl.core.groundwatch import DEFAULT_MARGIN_M as DEFAULT_MARGIN_M
 from rtlctl.core.groundwatch import GroundWatch as GroundWatch
-from rtlctl.core.planning import PlanReport
+from rtlctl.core.planning import PlanReport, profile_points
 from rtlctl.core.returnlogic import EARTH_RADIUS_M, haversine_m, ned_from
 
 FloatArray = npt.NDArray[np.float64]
@@ -260,3 +260,38 @@ def return_param_name(report: PlanReport) -> str:
     if report.plan.rule.is_px4:
         return "RTL_RETURN_ALT"
     return "RTL_ALT_M" if "RTL_ALT_M" in report.params.values else "RTL_ALT (in cm)"
+
+
+def plan_samples(report: PlanReport, spacing_m: float) -> PathSamples:
+    """The samples of `report`'s planned path (to its destination), `spacing_m` apart."""
+    places = report.places
+    if places is None:
+        raise UsageError(
+            "--terrain needs to know where home is: add --home LAT,LON,ALT_AMSL to the offline "
+            "plan (or use a .plan with a planned home position)"
+        )
+    plan = report.plan
+    dest = plan.destination.point if plan.destination is not None else places.home
+    return sample_path(profile_points(plan), places.vehicle, dest, spacing_m)
+
+
+def query_points(report: PlanReport, samples: PathSamples) -> tuple[FloatArray, FloatArray]:
+    """What the sampler must cover: the path and home (whose ground is compared)."""
+    assert report.places is not None
+    home = report.places.home
+    return np.append(samples.lats, home.lat_deg), np.append(samples.lons, home.lon_deg)
+
+
+def plan_clearance(
+    report: PlanReport, samples: PathSamples, sampler: Sampler, margin_m: float,
+    spacing_m: float,
+) -> TerrainReport:
+    """`check_clearance` for a plan: its destination, cruise altitude and altitude reference."""
+    assert report.places is not None
+    plan, home = report.plan, report.places.home
+    dest = plan.destination.point if plan.destination is not None else home
+    return check_clearance(
+        samples, sampler, home=home, destination_amsl_m=dest.alt_amsl_m,
+        return_alt_m=plan.return_alt_m, margin_m=margin_m, spacing_m=spacing_m,
+        follows_terrain=follows_terrain(report),
+    )

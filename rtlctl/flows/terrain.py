@@ -12,16 +12,16 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
-from rtlctl.base.errors import RefusedError, UsageError
-from rtlctl.core.planning import PlanReport, profile_points
+from rtlctl.base.errors import RefusedError
+from rtlctl.core.planning import PlanReport
 from rtlctl.core.terrain import (
     GroundWatch,
     TerrainReport,
-    check_clearance,
-    follows_terrain,
+    plan_clearance,
+    plan_samples,
+    query_points,
     refusal_text,
     return_param_name,
-    sample_path,
     terrain_notes,
 )
 from rtlctl.ui.dashboard.context import Context
@@ -36,22 +36,9 @@ def terrain_for(report: PlanReport, dem: Dem | str, margin_m: float) -> TerrainR
         from rtlctl.base.dem import open_dem
 
         dem = open_dem(dem)
-    places = report.places
-    if places is None:
-        raise UsageError(
-            "--terrain needs to know where home is: add --home LAT,LON,ALT_AMSL to the offline "
-            "plan (or use a .plan with a planned home position)"
-        )
-    plan = report.plan
-    dest = plan.destination.point if plan.destination is not None else places.home
-    samples = sample_path(profile_points(plan), places.vehicle, dest, dem.resolution_m)
-    sampler = dem.sampler_for([*samples.lats, places.home.lat_deg],
-                              [*samples.lons, places.home.lon_deg])
-    return check_clearance(
-        samples, sampler, home=places.home, destination_amsl_m=dest.alt_amsl_m,
-        return_alt_m=plan.return_alt_m, margin_m=margin_m, spacing_m=dem.resolution_m,
-        follows_terrain=follows_terrain(report),
-    )
+    samples = plan_samples(report, dem.resolution_m)
+    sampler = dem.sampler_for(*query_points(report, samples))
+    return plan_clearance(report, samples, sampler, margin_m, dem.resolution_m)
 
 
 WATCH_PAD_M = 60.0  # in flight the vehicle strays from the planned line: read this much beside it
@@ -67,13 +54,10 @@ class TerrainCheck:
 
 def check_for_flight(report: PlanReport, dem: Dem, margin_m: float) -> TerrainCheck:
     """`terrain_for`, plus a sampler wide enough to follow the vehicle along the path."""
-    result = terrain_for(report, dem, margin_m)
-    assert report.places is not None  # terrain_for refused otherwise
-    plan, places = report.plan, report.places
-    dest = plan.destination.point if plan.destination is not None else places.home
-    samples = sample_path(profile_points(plan), places.vehicle, dest, dem.resolution_m)
+    samples = plan_samples(report, dem.resolution_m)
     pad = min(256, math.ceil(WATCH_PAD_M / dem.resolution_m))
-    wide = dem.sampler_for(samples.lats, samples.lons, pad_px=pad)
+    wide = dem.sampler_for(*query_points(report, samples), pad_px=pad)
+    result = plan_clearance(report, samples, wide, margin_m, dem.resolution_m)
     return TerrainCheck(result, GroundWatch(wide, margin_m))
 
 
