@@ -75,3 +75,36 @@ def test_the_suggested_altitude_clears_and_lands(sim_factory: Any, tmp_path: Pat
     code, err = cli.finish(240)
     assert code == 0, err
     assert not any("terrain collision" in ln for ln in sim.log_lines())
+
+
+CHECKLIST = """name: Terrain
+steps:
+  - name: Return over the ridge
+    terrain_clearance: {margin_m: 15, from: [800, 0, 20]}
+"""
+
+
+def test_check_step_terrain_clearance(sim_factory: Any, tmp_path: Path) -> None:
+    """On the ground at home, a return planned from 800 m out fails over the ridge, then passes
+    with RTL_RETURN_ALT at the suggested altitude; without --terrain the checklist is exit 2."""
+    dem = ridge_dem(tmp_path)
+    checklist = tmp_path / "terrain.yaml"
+    checklist.write_text(CHECKLIST)
+    sim = sim_factory(vehicle="mc", speedup=20, extra_args=["--terrain", str(dem)])
+
+    def check(*extra: str) -> tuple[int, dict[str, Any], str]:
+        out = subprocess.run(
+            [sys.executable, "-m", "rtlctl", "check", str(checklist), "--yes", "--json",
+             "--connect", sim.connect_url, *extra], capture_output=True, text=True, timeout=120)
+        return out.returncode, json.loads(out.stdout) if out.stdout.strip() else {}, out.stderr
+
+    code, _, err = check()
+    assert code == 2 and "--terrain FILE" in err and err.count("\n") == 1
+    code, report, err = check("--terrain", str(dem))
+    assert code == 1, err
+    step = report["steps"][0]
+    assert step["type"] == "terrain_clearance" and step["status"] == "fail"
+    assert "85 m clears it" in step["message"]
+    assert "RTL_RETURN_ALT" in sim.send("param RTL_RETURN_ALT 85")
+    code, report, err = check("--terrain", str(dem))
+    assert code == 0, (err, report["steps"][0])

@@ -291,6 +291,11 @@ FIELDS: dict[str, dict[str, _Field]] = {
         "rule": _Field(_rule),
         "from": _Field(_offset, attr="start_offset"),
     },
+    "terrain_clearance": {
+        "margin_m": _Field(_METRES),
+        "rule": _Field(_rule),
+        "from": _Field(_offset, attr="start_offset"),
+    },
     "link": {"max_heartbeat_age_s": _Field(_SECONDS_POS), "max_loss_percent": _Field(_PERCENT)},
     "mode": {"expected": _Field(_modes, required=True)},
     "armed": {"expected": _Field(_bool, required=True)},
@@ -314,6 +319,7 @@ SHORTHAND: dict[str, str] = {
     "wait": "seconds",
     "return_available": "allow_fallback",
     "destination": "expect",
+    "terrain_clearance": "margin_m",
 }
 
 # At least one of these must be given (a step that checks nothing would always pass).

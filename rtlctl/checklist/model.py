@@ -9,10 +9,14 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from enum import StrEnum
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from rtlctl.base.snapshot import FlightMode
 from rtlctl.core.destination import DestinationKind
 from rtlctl.core.returnlogic import Rule
+
+if TYPE_CHECKING:
+    from rtlctl.base.dem import Dem
 
 
 class GpsFix(StrEnum):
@@ -89,6 +93,17 @@ class DestinationStep(Step):
 
 
 @dataclass(frozen=True, kw_only=True)
+class TerrainClearanceStep(Step):
+    """The planned return against the elevation model `check --terrain FILE` gives: fails when
+    it clears the ground by less than `margin_m` (issue 18)."""
+
+    margin_m: float = 15.0  # core.groundwatch.DEFAULT_MARGIN_M
+    rule: Rule | None = None
+    start_offset: tuple[float, float, float] | None = None
+    dem: Dem | None = None  # set by `check --terrain` before the run
+
+
+@dataclass(frozen=True, kw_only=True)
 class ReturnAvailableStep(Step):
     allow_fallback: bool = True  # false: the autopilot's own Return is required
 
@@ -143,6 +158,7 @@ STEP_TYPES: dict[str, type[Step]] = {
     "return_altitude": ReturnAltitudeStep,
     "return_available": ReturnAvailableStep,
     "destination": DestinationStep,
+    "terrain_clearance": TerrainClearanceStep,
     "link": LinkStep,
     "mode": ModeStep,
     "armed": ArmedStep,

@@ -32,6 +32,7 @@ from rtlctl.checklist.model import (
     ReturnAltitudeStep,
     ReturnAvailableStep,
     Step,
+    TerrainClearanceStep,
     WaitStep,
 )
 from rtlctl.checklist.params_check import ParamRow, check_params
@@ -50,6 +51,7 @@ from rtlctl.checklist.state_checks import (
     check_link,
     check_mode,
 )
+from rtlctl.checklist.terrain_check import check_terrain_clearance
 from rtlctl.core.planning import PlanReport, VehicleFacts, report_from_offset, report_from_snapshot
 from rtlctl.core.returnlogic import Rule
 
@@ -121,6 +123,12 @@ async def evaluate(step: Step, probe: Probe) -> Outcome:
         except RtlctlError as exc:
             return check_destination(step, None, exc.message)
         return check_destination(step, report)
+    if isinstance(step, TerrainClearanceStep):
+        try:
+            report = await _destination_report(probe, step.start_offset, step.rule)
+        except RtlctlError as exc:
+            return check_terrain_clearance(step, None, exc.message)
+        return check_terrain_clearance(step, report)
     if isinstance(step, ReturnAltitudeStep):
         snap = probe.snapshot()
         facts = await probe.facts()

@@ -20,9 +20,11 @@ from rtlctl.cli.options import (
 )
 from rtlctl.cli.root import app
 from rtlctl.cli.runner import echo_lines, run_command
+from rtlctl.cli.terrain_options import TerrainOpt
 
 if TYPE_CHECKING:  # the checklist machinery loads when `check` runs, not for `--help`
     from rtlctl.checklist import CheckReport
+    from rtlctl.checklist.model import Checklist
 
 TELEMETRY_WARMUP_S = 3.0  # position, home, battery and GPS arrive within a second or two
 
@@ -49,6 +51,7 @@ def check_command(
     as_json: JsonOpt = False,
     sysid: SysidOpt = None,
     all_vehicles: AllOpt = False,
+    terrain: TerrainOpt = None,
 ) -> None:
     """Run every step of a checklist; ✔ pass, ✘ fail, ! warning or skipped.
 
@@ -65,7 +68,8 @@ def check_command(
 
     \b
     Step types: gps, home, battery, params, return_altitude, return_available,
-    destination, link, mode, armed, confirm, wait (examples/checklists/, README).
+    destination, terrain_clearance (needs --terrain FILE), link, mode, armed, confirm, wait
+    (examples/checklists/, README).
 
     \b
     Fleet (--all, or several --sysid): every vehicle runs the checklist at once; each
@@ -84,6 +88,7 @@ def check_command(
 
     async def body() -> int:
         cl = load_checklist(checklist)  # a bad file stops here, before connecting (exit 2)
+        cl = checklist_terrain(cl, terrain)
         if junit is not None:
             check_writable(junit)
         from rtlctl.core.autopilots import Command, describe, require
@@ -117,6 +122,17 @@ def check_command(
         return 0 if report.passed else 1
 
     run_command(body)
+
+
+def checklist_terrain(cl: Checklist, terrain: list[str] | None) -> Checklist:
+    """`--terrain FILE` opened (exit 2 on a bad file) into the checklist's terrain steps."""
+    from rtlctl.checklist.terrain_check import with_dem
+
+    if not terrain:
+        return with_dem(cl, None)
+    from rtlctl.base.dem import open_dem
+
+    return with_dem(cl, open_dem(terrain))
 
 
 def finish(report: CheckReport, as_json: bool, junit: str | None) -> None:

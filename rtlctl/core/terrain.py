@@ -195,14 +195,19 @@ def _profile(dist: FloatArray, above: FloatArray) -> tuple[tuple[float, float], 
                  if math.isfinite(y))
 
 
-def refusal_text(report: TerrainReport, param: str = "RTL_RETURN_ALT") -> str:
-    """Why `return --terrain` refuses, what altitude clears, and how to send anyway."""
+def shortfall_text(report: TerrainReport, param: str = "RTL_RETURN_ALT") -> str:
+    """Where the return comes too close to the ground, and the altitude that clears it."""
+    fix = (f"keep {param} ≥ {report.margin_m:g} m" if report.follows_terrain else
+           f"a return altitude of {report.suggested_return_alt_m:.0f} m clears it (set {param})")
     return (
         f"the return clears terrain by {report.min_clearance_m:.1f} m, less than the "
-        f"{report.margin_m:g} m margin, over {report.ridge_text}; a return altitude of "
-        f"{report.suggested_return_alt_m:.0f} m clears it (set {param}), or add "
-        "--accept-terrain to send Return anyway"
+        f"{report.margin_m:g} m margin, over {report.ridge_text}; {fix}"
     )
+
+
+def refusal_text(report: TerrainReport, param: str = "RTL_RETURN_ALT") -> str:
+    """Why `return --terrain` refuses, what altitude clears, and how to send anyway."""
+    return f"{shortfall_text(report, param)}, or add --accept-terrain to send Return anyway"
 
 
 def terrain_notes(report: TerrainReport) -> list[str]:
