@@ -108,3 +108,27 @@ def test_check_step_terrain_clearance(sim_factory: Any, tmp_path: Path) -> None:
     assert "RTL_RETURN_ALT" in sim.send("param RTL_RETURN_ALT 85")
     code, report, err = check("--terrain", str(dem))
     assert code == 0, (err, report["steps"][0])
+
+
+def test_set_params_dry_run_terrain(sim_factory: Any, tmp_path: Path) -> None:
+    """The dry run's values checked over the ridge: 85 m clears, the vehicle's own does not;
+    --terrain without --dry-run is exit 2 with nothing written."""
+    dem = ridge_dem(tmp_path)
+    sim = terrain_sim(sim_factory, dem)
+
+    def dry(*extra: str) -> tuple[int, dict[str, Any], str]:
+        out = subprocess.run(
+            [sys.executable, "-m", "rtlctl", "set-params", "--json", "--connect",
+             sim.connect_url, "--terrain", str(dem), *extra],
+            capture_output=True, text=True, timeout=120)
+        return out.returncode, json.loads(out.stdout) if out.stdout.strip() else {}, out.stderr
+
+    code, doc, err = dry("--dry-run", "--return-alt", "85")
+    assert code == 0, err
+    assert doc["terrain"]["checked"] and doc["terrain"]["clears"], doc["terrain"]
+    code, doc, err = dry("--dry-run", "--return-alt", "40")
+    assert code == 0, err
+    assert doc["terrain"]["clears"] is False and doc["terrain"]["suggested_return_alt_m"] == 85
+    code, _doc, err = dry("--yes", "--return-alt", "85")
+    assert code == 2 and "add --dry-run" in err
+    assert not any(ln.startswith("param_set") for ln in sim.log_lines())

@@ -30,6 +30,12 @@ from rtlctl.cli.params_output import (
 )
 from rtlctl.cli.root import app
 from rtlctl.cli.runner import run_command
+from rtlctl.cli.terrain_options import (
+    TerrainMarginOpt,
+    TerrainOpt,
+    check_dry_run_terrain,
+    dry_run_terrain,
+)
 from rtlctl.core.autopilots import describe
 
 # The workflows (MAVSDK, YAML, rich) load when a command runs, not for `rtlctl --help`.
@@ -90,6 +96,8 @@ def set_params(
     timeout: TimeoutOpt = 10.0,
     sysid: SysidOpt = None,
     all_vehicles: AllOpt = False,
+    terrain: TerrainOpt = None,
+    terrain_margin: TerrainMarginOpt = None,
 ) -> None:
     """Validate, upload and read back Return parameters, all or nothing, on PX4 or
     ArduCopter. Options and neutral profile keys (return_alt_m, …) are in metres and seconds and
@@ -100,6 +108,9 @@ def set_params(
     is 0 only when every vehicle applied, else the most serious vehicle's code.
 
     Example, a fleet: rtlctl set-params examples/profiles/default.yaml --all --yes
+
+    With --dry-run --terrain FILE: the return from where the vehicle flies now, with the
+    values the dry run would write, checked against the elevation model.
 
     Exit codes: 0 written and verified (or nothing to change), 2 bad input, or several
     vehicles and no --sysid/--all (nothing sent), 3 no vehicle (or two sources claim one
@@ -139,6 +150,7 @@ def set_params(
                     "--yes to write without asking (or --dry-run to only show the change)"
                 )
             req.selection = Selection.of(sysid, all_vehicles)
+            dem = check_dry_run_terrain(terrain, terrain_margin, dry_run, req.selection)
             if is_fleet(req.selection):
                 from rtlctl.cli.params_fleet import set_params_fleet
 
@@ -153,9 +165,14 @@ def set_params(
             elif not shown and exc.exit_code is not ExitCode.USAGE:
                 warn(ctx.warnings, err)  # bad input: its one line is all stderr says
             raise
+        terrain_doc, terrain_lines = await dry_run_terrain(
+            dem, terrain_margin, ctx.plan, connect, timeout, req.selection)
         if json_out:
-            print_json(set_json(connect, ctx, report, None))
+            doc = set_json(connect, ctx, report, None)
+            print_json(doc if terrain_doc is None else {**doc, "terrain": terrain_doc})
         else:
+            for line in terrain_lines:
+                out.print(line, markup=False)
             if not shown:
                 warn(report.warnings, err)
             if report.result.value == "dry-run":

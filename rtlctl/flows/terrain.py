@@ -28,6 +28,7 @@ from rtlctl.ui.dashboard.context import Context
 
 if TYPE_CHECKING:
     from rtlctl.base.dem import Dem
+    from rtlctl.base.selection import Selection
 
 
 def terrain_for(report: PlanReport, dem: Dem | str, margin_m: float) -> TerrainReport:
@@ -87,3 +88,27 @@ def with_ground(ctx: Context, check: TerrainCheck | None) -> Context:
         return ctx
     ground = () if check.report.follows_terrain else check.report.profile
     return replace(ctx, ground=ground, terrain=check.watch)
+
+
+async def terrain_with_values(
+    url: str, timeout_s: float, selection: Selection | None, new_values: dict[str, float],
+    dem: Dem, margin_m: float,
+) -> TerrainReport | None:
+    """`set-params --dry-run --terrain`: the return from where the vehicle is now, with the
+    values the dry run would write; None when it is on the ground (no return to check)."""
+    from rtlctl.core.planning import report_from_snapshot, rtl_type_of
+    from rtlctl.flows.gather import facts_from_info, read_plan_params, read_stored_places
+    from rtlctl.vehicle import connect
+
+    async with connect(url, timeout_s, selection) as vehicle:
+        info = await vehicle.info()
+        await vehicle.wait_for_telemetry(timeout_s=min(timeout_s, 3.0))
+        params = await read_plan_params(vehicle, info, timeout_s)
+        values = {**params, **new_values}
+        stored = await read_stored_places(vehicle, rtl_type_of(values), timeout_s)
+        snap = vehicle.snapshot()
+    if snap.on_ground or not (snap.in_air or snap.armed):
+        return None
+    report = report_from_snapshot(snap, facts_from_info(info, snap), values,
+                                  rally_points=stored.rally_points, mission=stored.mission)
+    return terrain_for(report, dem, margin_m)
