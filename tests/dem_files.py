@@ -35,6 +35,15 @@ def ridge(north_m: float, top_amsl_m: float, width_m: float = 60.0) -> Heights:
     return heights
 
 
+def tent(north_m: float, rise_m: float, per_m: float) -> Heights:
+    """A ridge `north_m` north of home, `rise_m` above home, its flanks `per_m` steep: gentle
+    enough for a terrain-following copter to climb over."""
+    def heights(north: npt.NDArray[np.float64], east: npt.NDArray[np.float64]) -> npt.NDArray[
+            np.float64]:
+        return HOME[2] + np.maximum(0.0, rise_m - per_m * np.abs(north - north_m)) + 0 * east
+    return heights
+
+
 def slope(per_m: float) -> Heights:
     """Rising `per_m` metres per metre northwards from home's altitude at home."""
     def heights(north: npt.NDArray[np.float64], east: npt.NDArray[np.float64]) -> npt.NDArray[

@@ -132,3 +132,23 @@ def test_set_params_dry_run_terrain(sim_factory: Any, tmp_path: Path) -> None:
     code, _doc, err = dry("--yes", "--return-alt", "85")
     assert code == 2 and "add --dry-run" in err
     assert not any(ln.startswith("param_set") for ln in sim.log_lines())
+
+
+def test_arducopter_terrain_following_clears_the_ridge(sim_factory: Any, tmp_path: Path) -> None:
+    """ArduCopter over `sim --terrain`: RTL_ALT_TYPE 0 (30 m above home) flies into a 70 m
+    ridge, as the plan says; RTL_ALT_TYPE 1 keeps 30 m above the DEM and lands at home."""
+    dem = dem_files.geotiff(tmp_path / "tent.tif", dem_files.tent(400, 70, 0.12), north_m=1200)
+    sim = sim_factory(vehicle="mc", autopilot="ardupilot", start=START, speedup=20,
+                      extra_args=["--terrain", str(dem)])
+    sim.send("param RTL_ALT 3000")
+    above_home = online_plan(sim, dem)["terrain"]
+    assert not above_home["follows_terrain"] and not above_home["clears"]
+    sim.send("param RTL_ALT_TYPE 1")
+    following = online_plan(sim, dem)["terrain"]
+    assert following["follows_terrain"] and following["clears"], following
+    assert following["min_clearance_m"] == pytest.approx(30, abs=0.5)
+    cli = Cli("return", "--yes", "--json", "--watch", "--connect", sim.connect_url,
+              "--terrain", str(dem))
+    code, err = cli.finish(240)
+    assert code == 0, (err, cli.lines[-5:])
+    assert not any("terrain collision" in ln for ln in sim.log_lines())

@@ -39,6 +39,7 @@ def check_terrain_clearance(
         why = why_not or "cannot plan the return"
         return outcome([why], {"min_clearance_m": None}, expected, "—", exp_txt)
     from rtlctl.core.terrain import (
+        in_terrain_frame,
         plan_clearance,
         plan_samples,
         query_points,
@@ -50,6 +51,10 @@ def check_terrain_clearance(
 
     dem = step.dem
     try:
+        v = report.places.vehicle if report.places is not None else None
+        if v is not None:
+            ground = dem.sampler_for([v.lat_deg], [v.lon_deg]).ground_m(v.lat_deg, v.lon_deg)
+            report = in_terrain_frame(report, ground)
         samples = plan_samples(report, dem.resolution_m)
         sampler = dem.sampler_for(*query_points(report, samples))
         t = plan_clearance(report, samples, sampler, step.margin_m, dem.resolution_m)

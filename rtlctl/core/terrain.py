@@ -300,3 +300,22 @@ def plan_clearance(
         return_alt_m=plan.return_alt_m, margin_m=margin_m, spacing_m=spacing_m,
         follows_terrain=follows_terrain(report),
     )
+
+
+def in_terrain_frame(report: PlanReport, vehicle_ground_amsl_m: float | None) -> PlanReport:
+    """RTL_ALT_TYPE 1: ArduCopter measures the start altitude above the terrain under the
+    vehicle (its terrain database; the DEM here), not above home — the plan made again so."""
+    places = report.places
+    if not follows_terrain(report) or places is None or vehicle_ground_amsl_m is None:
+        return report
+    from dataclasses import replace
+
+    from rtlctl.core.planning import build_report
+
+    agl = places.vehicle.alt_amsl_m - vehicle_ground_amsl_m
+    return build_report(
+        start=replace(report.start, altitude_m=agl), facts=report.facts,
+        airframe=report.plan.airframe, in_fixed_wing=False,
+        vehicle_params=report.params.values, profile_params=None,
+        rule_override=report.plan.rule, places=places,
+    )

@@ -17,6 +17,8 @@ from rtlctl.core.planning import PlanReport
 from rtlctl.core.terrain import (
     GroundWatch,
     TerrainReport,
+    follows_terrain,
+    in_terrain_frame,
     plan_clearance,
     plan_samples,
     query_points,
@@ -37,9 +39,19 @@ def terrain_for(report: PlanReport, dem: Dem | str, margin_m: float) -> TerrainR
         from rtlctl.base.dem import open_dem
 
         dem = open_dem(dem)
+    report = terrain_frame(report, dem)
     samples = plan_samples(report, dem.resolution_m)
     sampler = dem.sampler_for(*query_points(report, samples))
     return plan_clearance(report, samples, sampler, margin_m, dem.resolution_m)
+
+
+def terrain_frame(report: PlanReport, dem: Dem) -> PlanReport:
+    """The plan as ArduCopter makes it with RTL_ALT_TYPE 1 (start altitude above the DEM)."""
+    if not follows_terrain(report) or report.places is None:
+        return report
+    v = report.places.vehicle
+    ground = dem.sampler_for([v.lat_deg], [v.lon_deg]).ground_m(v.lat_deg, v.lon_deg)
+    return in_terrain_frame(report, ground)
 
 
 WATCH_PAD_M = 60.0  # in flight the vehicle strays from the planned line: read this much beside it
@@ -55,6 +67,7 @@ class TerrainCheck:
 
 def check_for_flight(report: PlanReport, dem: Dem, margin_m: float) -> TerrainCheck:
     """`terrain_for`, plus a sampler wide enough to follow the vehicle along the path."""
+    report = terrain_frame(report, dem)
     samples = plan_samples(report, dem.resolution_m)
     pad = min(256, math.ceil(WATCH_PAD_M / dem.resolution_m))
     wide = dem.sampler_for(*query_points(report, samples), pad_px=pad)

@@ -61,9 +61,10 @@ class ArduReturnDriver(ReturnDriver):
         dn, de, _ = ap.to_local(dest.lat_deg, dest.lon_deg, ap.alt0)
         s = ap.model.state
         sn, se = stopping_point(s.n, s.e, s.vn, s.ve, params.accel_m_s2)
+        self.rule_params = params
         self.plan = plan_return(
             distance_m=haversine_m(lat, lon, dest.lat_deg, dest.lon_deg),
-            altitude_m=ap.alt_above_home_m(),
+            altitude_m=self._altitude_m(),
             params=params,
             origin_distance_m=math.hypot(sn - dn, se - de),
             destination_alt_m=dest.alt_m,
@@ -93,7 +94,7 @@ class ArduReturnDriver(ReturnDriver):
         for _ in range(6):
             progress = Progress(
                 distance_m=self.distance_to_destination_m(),
-                altitude_m=ap.alt_above_home_m(),
+                altitude_m=self._altitude_m(),
                 time_in_phase_s=ap.sim_time - self.phase_started_s,
                 landed=ap.landed,
             )
@@ -101,6 +102,20 @@ class ArduReturnDriver(ReturnDriver):
             if new is self.phase:
                 break
             self._enter(new)
+
+    def _ground_up(self) -> float | None:
+        """RTL_ALT_TYPE 1 over `sim --terrain`: the ground under the vehicle, which ArduCopter's
+        terrain database (here the DEM) gives; None: altitudes are above home."""
+        floor = self.ap.model.floor
+        if floor is None or self.rule_params.alt_type != 1:
+            return None
+        s = self.ap.model.state
+        return floor(s.n, s.e)
+
+    def _altitude_m(self) -> float:
+        """The altitude RTL measures: above home, or above the terrain (RTL_ALT_TYPE 1)."""
+        ground = self._ground_up()
+        return self.ap.alt_above_home_m() if ground is None else self.ap.model.state.up - ground
 
     def _enter(self, phase: Phase) -> None:
         self.phase = phase
@@ -116,7 +131,10 @@ class ArduReturnDriver(ReturnDriver):
             return Target(TargetKind.IDLE)
         params = self.rule_params
         dn, de = self.dest
-        home_up = ap.home.up  # altitudes are above home, wherever the destination is
+        ground = self._ground_up()
+        # Altitudes are above home, wherever the destination is (above the terrain under the
+        # vehicle with RTL_ALT_TYPE 1, the target following it as it flies).
+        home_up = ap.home.up if ground is None else ground
         ret_up = home_up + plan.return_alt_m
         phase = self.phase
         if phase is Phase.CLIMB:
