@@ -27,7 +27,7 @@ def test_plan_text_names_the_ridge_and_draws_the_ground(ridge: Path) -> None:
     assert run.code == 0 and run.traceback is None, run.stderr
     out = run.stdout
     assert "Terrain:" in out and "10.0 m over the ground" in out and "DOES NOT CLEAR" in out
-    assert "65 m above the destination clears" in out and "RTL_RETURN_ALT" in out
+    assert "65 m above the destination clears" in out and "RTL_RETURN_ALT 65" in out
     assert "▒" in out  # the ground under the profile
     assert max(len(line) for line in out.splitlines()) <= 80
 

@@ -49,7 +49,7 @@ def test_return_into_the_ridge_is_refused_then_collides(sim_factory: Any, tmp_pa
                   str(dem))
     code, err = refused.finish(120)
     assert code == 4 and err.count("\n") == 1, err
-    assert "85 m clears it" in err and "RTL_RETURN_ALT" in err and "--accept-terrain" in err
+    assert "85 m clears it (set RTL_RETURN_ALT 85)" in err and "--accept-terrain" in err
     assert commands_sent(sim) == []
     anyway = Cli("return", "--yes", "--json", "--watch", "--connect", sim.connect_url,
                  "--terrain", str(dem), "--accept-terrain", "--timeout", "20")

@@ -43,8 +43,8 @@ def check_terrain_clearance(
         plan_clearance,
         plan_samples,
         query_points,
-        return_param_name,
         shortfall_text,
+        suggested_setting,
         terrain_notes,
         terrain_to_dict,
     )
@@ -60,7 +60,7 @@ def check_terrain_clearance(
         t = plan_clearance(report, samples, sampler, step.margin_m, dem.resolution_m)
     except RtlctlError as exc:
         return outcome([exc.message], {"min_clearance_m": None}, expected, "—", exp_txt)
-    fails = [] if t.clears else [shortfall_text(t, return_param_name(report))]
+    fails = [] if t.clears else [shortfall_text(t, suggested_setting(report, t))]
     m_txt = (f"{t.min_clearance_m:.1f} m over {t.ridge_text}; "
              f"{t.suggested_return_alt_m:.0f} m clears")
     return outcome(fails, terrain_to_dict(t), expected, m_txt, exp_txt,

@@ -195,19 +195,25 @@ def _profile(dist: FloatArray, above: FloatArray) -> tuple[tuple[float, float], 
                  if math.isfinite(y))
 
 
-def shortfall_text(report: TerrainReport, param: str = "RTL_RETURN_ALT") -> str:
-    """Where the return comes too close to the ground, and the altitude that clears it."""
-    fix = (f"keep {param} ≥ {report.margin_m:g} m" if report.follows_terrain else
-           f"a return altitude of {report.suggested_return_alt_m:.0f} m clears it (set {param})")
+def shortfall_text(report: TerrainReport, setting: str) -> str:
+    """Where the return comes too close to the ground, and the altitude that clears it
+    (`setting`: that altitude as the parameter to set, `return_setting`)."""
+    fix = (f"a return altitude of {report.margin_m:g} m above the ground clears it (set "
+           f"{setting})" if report.follows_terrain else
+           f"a return altitude of {report.suggested_return_alt_m:.0f} m clears it (set {setting})")
     return (
         f"the return clears terrain by {report.min_clearance_m:.1f} m, less than the "
         f"{report.margin_m:g} m margin, over {report.ridge_text}; {fix}"
     )
 
 
-def refusal_text(report: TerrainReport, param: str = "RTL_RETURN_ALT") -> str:
+def refusal_text(report: TerrainReport, setting: str) -> str:
     """Why `return --terrain` refuses, what altitude clears, and how to send anyway."""
-    return f"{shortfall_text(report, param)}, or add --accept-terrain to send Return anyway"
+    return f"{shortfall_text(report, setting)}, or add --accept-terrain to send Return anyway"
+
+
+def suggested_setting(report: PlanReport, t: TerrainReport) -> str:
+    return return_setting(report, t.margin_m if t.follows_terrain else t.suggested_return_alt_m)
 
 
 def terrain_notes(report: TerrainReport) -> list[str]:
@@ -260,11 +266,13 @@ def follows_terrain(report: PlanReport) -> bool:
     return not report.plan.rule.is_px4 and math.isfinite(alt_type) and round(alt_type) == 1
 
 
-def return_param_name(report: PlanReport) -> str:
-    """The parameter the suggestion is for, as the autopilot names it."""
+def return_setting(report: PlanReport, alt_m: float) -> str:
+    """A return altitude as the parameter setting the autopilot takes, in its own unit."""
     if report.plan.rule.is_px4:
-        return "RTL_RETURN_ALT"
-    return "RTL_ALT_M" if "RTL_ALT_M" in report.params.values else "RTL_ALT (in cm)"
+        return f"RTL_RETURN_ALT {alt_m:.0f}"
+    if "RTL_ALT_M" in report.params.values:
+        return f"RTL_ALT_M {alt_m:.0f}"
+    return f"RTL_ALT {alt_m * 100:.0f} (cm)"
 
 
 def plan_samples(report: PlanReport, spacing_m: float) -> PathSamples:

@@ -23,7 +23,7 @@ from rtlctl.core.terrain import (
     plan_samples,
     query_points,
     refusal_text,
-    return_param_name,
+    suggested_setting,
     terrain_notes,
 )
 from rtlctl.ui.dashboard.context import Context
@@ -88,10 +88,10 @@ def terrain_gate(
         note(f"terrain: the return clears the ground by {t.min_clearance_m:.1f} m "
              f"(margin {t.margin_m:g} m)")
     elif accept:
-        note(f"warning: {refusal_text(t, return_param_name(report))}; sending Return anyway "
+        note(f"warning: {refusal_text(t, suggested_setting(report, t))}; sending Return anyway "
              "(--accept-terrain)")
     else:
-        raise RefusedError(f"Return not sent: {refusal_text(t, return_param_name(report))}")
+        raise RefusedError(f"Return not sent: {refusal_text(t, suggested_setting(report, t))}")
     return check
 
 

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from rtlctl.core.planning import PlanReport
-from rtlctl.core.terrain import TerrainReport, return_param_name, terrain_notes
+from rtlctl.core.terrain import TerrainReport, suggested_setting, terrain_notes
 from rtlctl.ui.dashboard.chart import profile_chart
 from rtlctl.ui.planview import wrap
 
@@ -17,12 +17,12 @@ def clearance_text(t: TerrainReport) -> str:
     )
 
 
-def suggestion_text(t: TerrainReport, param: str) -> str:
+def suggestion_text(t: TerrainReport, setting: str) -> str:
     if t.follows_terrain:
-        return f"the altitude is kept above the ground: {param} ≥ {t.margin_m:g} m clears it"
+        return f"the altitude is kept above the ground: {setting} or more clears it"
     return (
         f"{t.suggested_return_alt_m:.0f} m above the destination clears terrain + "
-        f"{t.margin_m:g} m (the plan flies {t.return_alt_m:.1f} m; set {param})"
+        f"{t.margin_m:g} m (the plan flies {t.return_alt_m:.1f} m; set {setting})"
     )
 
 
@@ -31,7 +31,7 @@ def terrain_lines(t: TerrainReport, report: PlanReport) -> list[str]:
     lines = [
         "",
         *wrap("Terrain:", clearance_text(t)),
-        *wrap("Clears with:", suggestion_text(t, return_param_name(report))),
+        *wrap("Clears with:", suggestion_text(t, suggested_setting(report, t))),
         *wrap("Sampled:", f"{t.samples} points, every {t.spacing_m:.2f} m (the DEM's pixel)"),
     ]
     for note in terrain_notes(t):
