@@ -61,7 +61,8 @@ def test_a_directory_of_tiles(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("case", ["no_home", "margin_alone", "not_a_dem", "outside",
-                                  "accept_alone", "bad_margin"])
+                                  "accept_alone", "bad_margin", "sim_inside", "sim_missing",
+                                  "set_params_no_dry_run"])
 def test_usage_errors_are_one_line_exit_2(case: str, ridge: Path, tmp_path: Path) -> None:
     junk = tmp_path / "junk.tif"
     junk.write_text("hello\n")
@@ -74,6 +75,11 @@ def test_usage_errors_are_one_line_exit_2(case: str, ridge: Path, tmp_path: Path
         "accept_alone": (["return", "--yes", "--accept-terrain"], "needs --terrain"),
         "bad_margin": ([*PLAN, "--terrain", str(ridge), "--terrain-margin", "-3"],
                        "--terrain-margin"),
+        "sim_inside": (["sim", "--terrain", str(ridge), "--start", "600,0,10"],
+                       "inside the terrain"),
+        "sim_missing": (["sim", "--terrain", str(tmp_path / "none.tif")], "no such file"),
+        "set_params_no_dry_run": (["set-params", "--return-alt", "80", "--yes", "--terrain",
+                                   str(ridge)], "add --dry-run"),
     }[case]
     run = run_inproc(args)
     assert run.code == 2 and run.is_one_line_error(), (run.code, run.stderr, run.traceback)

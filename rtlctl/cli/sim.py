@@ -184,13 +184,16 @@ def sim_command(
             raise ValueError("--start given more than once: that needs --fleet N")
         ground = None
         if terrain:
-            from rtlctl.sim.terrain import home_on_ground, open_ground
+            from rtlctl.sim.terrain import check_starts, home_on_ground, open_ground
 
             ground = open_ground(terrain)
         home_at = parse_triple(home, "--home") if home else DEFAULT_HOME
+        if ground is not None:
+            home_at = home_on_ground(home_at, ground)
+            check_starts(starts, home_at, ground)
         cfg = SimConfig(
             vehicle=vehicle,
-            home=home_at if ground is None else home_on_ground(home_at, ground),
+            home=home_at,
             ground=ground,
             start=starts[0] if starts else None,
             vtol_mode=vtol_mode.strip().lower(),

@@ -56,3 +56,18 @@ def home_on_ground(
             "DEM's data; give a DEM that covers home (or --home inside it)"
         )
     return home[0], home[1], g
+
+
+def check_starts(
+    starts: Sequence[tuple[float, float, float]], home: tuple[float, float, float],
+    ground: SimGround,
+) -> None:
+    """An airborne start must be above the DEM's ground (ValueError, exit 2, otherwise)."""
+    floor_m = ground.floor_for(*home)
+    for north, east, up in starts:
+        floor = floor_m(north, east)
+        if up > 0 and up <= floor:
+            raise ValueError(
+                f"--start {north:g},{east:g},{up:g}: {up:g} m above home is inside the terrain "
+                f"there (the DEM's ground is {floor:.1f} m above home); start higher"
+            )
