@@ -15,6 +15,7 @@ from typing import Any
 import pytest
 
 from tests import dem_files
+from tests.conftest import wait_until
 from tests.test_return import Cli, commands_sent
 
 pytestmark = [pytest.mark.flight, pytest.mark.timeout(300)]
@@ -152,3 +153,19 @@ def test_arducopter_terrain_following_clears_the_ridge(sim_factory: Any, tmp_pat
     code, err = cli.finish(240)
     assert code == 0, (err, cli.lines[-5:])
     assert not any("terrain collision" in ln for ln in sim.log_lines())
+
+
+def test_watch_terrain_warns_before_the_collision(sim_factory: Any, tmp_path: Path) -> None:
+    """`watch --terrain` follows a failsafe Return into the ridge: the terrain-clearance
+    warning shows before the ground is hit."""
+    dem = ridge_dem(tmp_path)
+    sim = terrain_sim(sim_factory, dem)
+    cli = Cli("watch", "--json", "--connect", sim.connect_url, "--terrain", str(dem),
+              "--timeout", "20")
+    wait_until(lambda: cli.lines, 60, what="watch waiting for Return")  # its first note
+    sim.send("battery-critical")  # PX4's failsafe Return, straight at the ridge
+    code, _err = cli.finish(240)
+    sim.wait_for(r"terrain collision", 30)
+    warnings = [r for r in cli.records() if r.get("event") == "warning"]
+    assert any("terrain margin" in json.dumps(r) for r in warnings), cli.lines[-10:]
+    assert code != 0
