@@ -176,3 +176,47 @@ def test_bad_dem_is_a_usage_error(case: str, tmp_path: Path) -> None:
              "outside": "leaves the elevation model's cover"}[case]
     with pytest.raises(UsageError, match=words):
         terrain_for(report_from(1000, 20, 60), open_dem(str(path)), 15.0)
+
+
+class RidgeGround:
+    """PointSampler: home's altitude, 30 m higher between 40 and 60 m north of home."""
+
+    def ground_m(self, lat: float, lon: float) -> float | None:
+        north = math.radians(lat - HOME[0]) * 6_371_000.0
+        return HOME[2] + (30.0 if 40 <= north <= 60 else 0.0)
+
+
+def test_monitor_warns_while_clearance_is_below_margin() -> None:
+    """The in-flight warning: on while over the ridge (30 m return, 0 m over it), off after."""
+    from replay_support import synthetic_mc_return
+
+    from rtlctl.core.groundwatch import GroundWatch
+    from rtlctl.core.monitor import Monitor, MonitorConfig, Warn
+    from rtlctl.core.returnlogic import ReturnParams, plan_return
+
+    plan = plan_return(distance_m=100, altitude_m=10, rule=Rule.PX4_1_16, params=ReturnParams.
+                       from_px4({"RTL_RETURN_ALT": 30, "RTL_LAND_DELAY": 0, "NAV_ACC_RAD": 2},
+                                base=ReturnParams.px4_defaults(Rule.PX4_1_16)))
+    monitor = Monitor(MonitorConfig(plan=plan, home=HOME_POINT,
+                                    terrain=GroundWatch(RidgeGround(), 15.0)), 0.0)
+    flags = []
+    for s in synthetic_mc_return(plan, north0=100, up0=10):
+        state = monitor.update(s)
+        flags.append(any(kind is Warn.TERRAIN for kind, _ in state.warnings))
+        if state.outcome is not None:
+            break
+    assert any(flags) and not flags[-1]
+    first = flags.index(True)
+    assert not any(flags[:first]) and not all(flags[first:])
+
+
+def test_profile_chart_draws_the_ground() -> None:
+    from rtlctl.ui.dashboard.chart import GROUND, profile_chart
+
+    report = report_from(1000, 20, 60)
+    ground = ((600.0, 50.0), (610.0, 50.0), (0.0, 0.0), (1000.0, 0.0))
+    lines = profile_chart(report.plan, (), width=60, rows=8, ground=ground)
+    assert GROUND in "".join(lines)
+    column = [line[7 + round(600 * 59 / (1000 * 1.05))] for line in lines[:-1]]
+    assert column.count(GROUND) >= 5  # a 50 m ridge under a 60 m path fills most of the rows
+    assert GROUND not in "".join(profile_chart(report.plan, (), width=60, rows=8))
