@@ -152,7 +152,8 @@ def test_arducopter_terrain_following(tmp_path: Path) -> None:
     assert not terrain_for(flat, dem, 15.0).clears  # RTL_ALT_TYPE 0: the PX4 check
 
 
-@pytest.mark.parametrize("case", ["text", "rgb", "feet", "missing", "empty_dir", "outside"])
+@pytest.mark.parametrize("case", ["text", "rgb", "feet", "vertical_feet", "missing", "empty_dir",
+                                  "outside"])
 def test_bad_dem_is_a_usage_error(case: str, tmp_path: Path) -> None:
     path = tmp_path / "x.tif"
     if case == "text":
@@ -166,12 +167,20 @@ def test_bad_dem_is_a_usage_error(case: str, tmp_path: Path) -> None:
             dst.write(np.zeros((3, 4, 4), dtype="uint8"))
     elif case == "feet":
         dem_files.geotiff(path, dem_files.slope(0.0), units="ft")
+    elif case == "vertical_feet":  # NAVD88 (ftUS) as the vertical CRS
+        import rasterio
+
+        with rasterio.open(path, "w", driver="GTiff", width=4, height=4, count=1,
+                           dtype="float32", crs=rasterio.crs.CRS.from_string("EPSG:4326+6360"),
+                           transform=rasterio.transform.from_origin(8, 48, 0.1, 0.1)) as dst:
+            dst.write(np.zeros((1, 4, 4), dtype="float32"))
     elif case == "empty_dir":
         path = tmp_path / "tiles"
         path.mkdir()
     elif case == "outside":
         dem_files.geotiff(path, dem_files.slope(0.0), north_m=500)
     words = {"text": "not an elevation model", "rgb": "band", "feet": "not metres",
+             "vertical_feet": "foot.*not metres",
              "missing": "no such file", "empty_dir": "no elevation tiles",
              "outside": "leaves the elevation model's cover"}[case]
     with pytest.raises(UsageError, match=words):

@@ -247,9 +247,28 @@ def _tile_of(ds: rasterio.DatasetReader, path: Path, option: str) -> Tile:
             f"{option} {path}: heights are in {ds.units[0]!r}, not metres; convert the DEM to "
             "metres (e.g. gdal_calc.py -A IN --calc='A*0.3048' --outfile OUT)"
         )
+    vertical = _vertical_unit(ds.crs)
+    if vertical is not None:
+        raise UsageError(
+            f"{option} {path}: its vertical CRS measures heights in {vertical}, not metres; "
+            "convert the DEM to metres"
+        )
     return Tile(str(path), ds.crs, ds.transform, ds.width, ds.height,
                 None if ds.nodata is None else float(ds.nodata),
                 _resolution_m(ds), _is_lonlat(ds.crs), ~ds.transform)
+
+
+def _vertical_unit(crs: CRS) -> str | None:
+    """A compound CRS's vertical unit when it is not the metre (NAVD88 in US feet...)."""
+    wkt = crs.to_wkt()
+    at = max(wkt.find("VERT_CS"), wkt.find("VERTCRS"))
+    if at < 0:
+        return None
+    vertical = wkt[at:].lower()
+    for unit in ("us survey foot", "foot", "feet"):
+        if unit in vertical:
+            return unit
+    return None
 
 
 def _is_lonlat(crs: CRS) -> bool:

@@ -356,6 +356,8 @@ def plan_command(
                 )
             selection = Selection.of(sysid, all_vehicles)
             if separation is not None:
+                if terrain:
+                    raise UsageError("--terrain checks one vehicle's return; drop --separation")
                 return await _separation_schedule(connect, timeout, chosen, selection, separation,
                                                   as_json)
             report = await online_report(connect, timeout, chosen, profile, selection)
