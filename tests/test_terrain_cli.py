@@ -84,3 +84,21 @@ def test_usage_errors_are_one_line_exit_2(case: str, ridge: Path, tmp_path: Path
     run = run_inproc(args)
     assert run.code == 2 and run.is_one_line_error(), (run.code, run.stderr, run.traceback)
     assert words in run.stderr
+
+
+def test_checklist_terrain_step_loads_and_names_a_bad_field(tmp_path: Path) -> None:
+    from rtlctl.checklist import load_checklist
+    from rtlctl.checklist.model import TerrainClearanceStep
+
+    good = tmp_path / "good.yaml"
+    good.write_text("name: T\nsteps:\n  - terrain_clearance: {margin_m: 20, from: [800, 0, 20]}\n"
+                    "  - terrain_clearance\n")
+    steps = load_checklist(good).steps
+    assert all(isinstance(s, TerrainClearanceStep) for s in steps)
+    assert steps[0].margin_m == 20 and steps[0].start_offset == (800, 0, 20)
+    assert steps[1].margin_m == 15
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: T\nsteps:\n  - terrain_clearance: {margin: 20}\n")
+    run = run_inproc(["check", str(bad), "--yes", "--terrain", "x.tif"])
+    assert run.code == 2 and run.is_one_line_error() and "line 3" in run.stderr, run.stderr
+    assert "margin_m" in run.stderr

@@ -201,7 +201,8 @@ def show(report: PlanReport, as_json: bool, fallback: bool,
         if terrain is not None:
             from rtlctl.ui.terrainview import terrain_lines
 
-            echo_lines(terrain_lines(terrain, report))
+            flown = replace(report, plan=report.fallback_plan) if fallback else report
+            echo_lines(terrain_lines(terrain, flown))
 
 
 async def _separation_schedule(
@@ -366,7 +367,8 @@ def plan_command(
                 raise UsageError("--separation plans a fleet online: drop --from, add --all")
             report = offline_report(from_, chosen, profile, vehicle, in_fw, rally, mission, home,
                                     terrain is not None)
-        show(report, as_json, fallback, terrain_check(report, terrain, terrain_margin))
+        flown = replace(report, plan=report.fallback_plan) if fallback else report
+        show(report, as_json, fallback, terrain_check(flown, terrain, terrain_margin))
         return 0
 
     run_command(body)
