@@ -26,12 +26,13 @@ HOME_POINT = GeoPoint(*HOME)
 
 
 def report_from(north_m: float, up_m: float, return_alt_m: float = 60.0,
-                rule: Rule = Rule.PX4_1_16, profile: dict[str, float] | None = None):
+                rule: Rule = Rule.PX4_1_16, profile: dict[str, float] | None = None,
+                airframe: Airframe = Airframe.MC):
     lat, lon = offset_deg(HOME[0], HOME[1], north_m, 0.0)
     places = Places(HOME_POINT, GeoPoint(lat, lon, HOME[2] + up_m))
     facts = None if rule.is_px4 else VehicleFacts("ArduPilot", version_for_release(4, 6, 3))
     return build_report(
-        start=start_from_offset(north_m, 0.0, up_m), facts=facts, airframe=Airframe.MC,
+        start=start_from_offset(north_m, 0.0, up_m), facts=facts, airframe=airframe,
         in_fixed_wing=False, vehicle_params=None,
         profile_params={"RTL_RETURN_ALT": return_alt_m, **(profile or {})},
         rule_override=rule, places=places,
@@ -229,3 +230,25 @@ def test_profile_chart_draws_the_ground() -> None:
     column = [line[7 + round(600 * 59 / (1000 * 1.05))] for line in lines[:-1]]
     assert column.count(GROUND) >= 5  # a 50 m ridge under a 60 m path fills most of the rows
     assert GROUND not in "".join(profile_chart(report.plan, (), width=60, rows=8))
+
+
+def test_plane_circle_over_home_is_checked(tmp_path: Path) -> None:
+    """A plane cruising high over flat ground still circles home at RTL_DESCEND_ALT: a hill
+    under the circle fails the check and names the descent altitude that clears it."""
+    def hill_ring(north, east):
+        r = np.hypot(north, east)
+        return HOME[2] + np.where((r > 60) & (r < 100), 40.0, 0.0)
+
+    dem = open_dem(str(dem_files.geotiff(tmp_path / "ring.tif", hill_ring)))
+    plane = report_from(1000, 100, 100, airframe=Airframe.FW,
+                        profile={"RTL_DESCEND_ALT": 30, "RTL_LAND_DELAY": -1})
+    t = terrain_for(plane, dem, 15.0)
+    assert t.min_clearance_m >= 15 and t.loiter_clearance_m == pytest.approx(-10, abs=0.01)
+    assert not t.clears and t.suggested_descend_alt_m == 55
+    from rtlctl.core.terrain import shortfall_text
+
+    assert "RTL_DESCEND_ALT 55" in shortfall_text(t, "RTL_RETURN_ALT 100")
+    from rtlctl.ui.terrainview import terrain_lines
+
+    assert any("Circle:" in line for line in terrain_lines(t, plane))
+    assert terrain_for(report_from(1000, 20, 60), dem, 15.0).loiter_clearance_m is None

@@ -26,7 +26,7 @@ from rtlctl.base.snapshot import GeoPoint
 from rtlctl.core.groundwatch import DEFAULT_MARGIN_M as DEFAULT_MARGIN_M
 from rtlctl.core.groundwatch import GroundWatch as GroundWatch
 from rtlctl.core.planning import PlanReport, profile_points
-from rtlctl.core.returnlogic import EARTH_RADIUS_M, haversine_m, ned_from
+from rtlctl.core.returnlogic import EARTH_RADIUS_M, Airframe, Phase, haversine_m, ned_from
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -104,6 +104,13 @@ class TerrainReport:
     home_alt_amsl_m: float
     follows_terrain: bool = False
     profile: tuple[tuple[float, float], ...] = ()  # (to destination, ground above destination)
+    # A fixed-wing's circle over the destination at RTL_DESCEND_ALT (None: no circle)
+    loiter_clearance_m: float | None = None
+    suggested_descend_alt_m: float | None = None
+
+    @property
+    def loiter_clears(self) -> bool:
+        return self.loiter_clearance_m is None or self.loiter_clearance_m >= self.margin_m
 
     @property
     def home_mismatch_m(self) -> float | None:
@@ -201,6 +208,8 @@ def shortfall_text(report: TerrainReport, setting: str) -> str:
     fix = (f"a return altitude of {report.margin_m:g} m above the ground clears it (set "
            f"{setting})" if report.follows_terrain else
            f"a return altitude of {report.suggested_return_alt_m:.0f} m clears it (set {setting})")
+    if report.min_clearance_m >= report.margin_m and not report.loiter_clears:
+        return loiter_text(report)
     return (
         f"the return clears terrain by {report.min_clearance_m:.1f} m, less than the "
         f"{report.margin_m:g} m margin, over {report.ridge_text}; {fix}"
@@ -216,9 +225,20 @@ def suggested_setting(report: PlanReport, t: TerrainReport) -> str:
     return return_setting(report, t.margin_m if t.follows_terrain else t.suggested_return_alt_m)
 
 
+def loiter_text(report: TerrainReport) -> str:
+    assert report.loiter_clearance_m is not None
+    return (
+        f"the circle over the destination clears terrain by {report.loiter_clearance_m:.1f} m, "
+        f"less than the {report.margin_m:g} m margin; RTL_DESCEND_ALT "
+        f"{report.suggested_descend_alt_m:.0f} clears it"
+    )
+
+
 def terrain_notes(report: TerrainReport) -> list[str]:
     """The warnings that go with a terrain check (a wrong DEM or home, holes in the data)."""
     notes = []
+    if not report.loiter_clears and report.min_clearance_m < report.margin_m:
+        notes.append(loiter_text(report))
     mismatch = report.home_mismatch_m
     if mismatch is not None and report.home_ground_amsl_m is not None:
         notes.append(
@@ -255,6 +275,9 @@ def terrain_to_dict(report: TerrainReport) -> dict[str, object]:
         "home_ground_amsl_m": None if report.home_ground_amsl_m is None
         else round(report.home_ground_amsl_m, 2),
         "home_alt_amsl_m": round(report.home_alt_amsl_m, 2),
+        "loiter_clearance_m": None if report.loiter_clearance_m is None
+        else round(report.loiter_clearance_m, 2),
+        "suggested_descend_alt_m": report.suggested_descend_alt_m,
         "notes": terrain_notes(report),
     }
 
@@ -288,11 +311,32 @@ def plan_samples(report: PlanReport, spacing_m: float) -> PathSamples:
     return sample_path(profile_points(plan), places.vehicle, dest, spacing_m)
 
 
+def loiter_samples(report: PlanReport, spacing_m: float) -> PathSamples | None:
+    """A plane's circle over the destination at its hold altitude (PX4 descends and circles
+    there at the loiter radius); None for every other return."""
+    plan, places = report.plan, report.places
+    if places is None or plan.airframe is not Airframe.FW or Phase.CIRCLING not in plan.phases:
+        return None
+    dest = plan.destination.point if plan.destination is not None else places.home
+    radius = plan.params.loiter_radius_m
+    n = max(16, math.ceil(2 * math.pi * radius / max(spacing_m, 0.05)))
+    angle = np.linspace(0.0, 2 * math.pi, n, endpoint=False)
+    lats = dest.lat_deg + np.degrees(radius * np.cos(angle) / EARTH_RADIUS_M)
+    lons = dest.lon_deg + np.degrees(radius * np.sin(angle) / (
+        EARTH_RADIUS_M * math.cos(math.radians(dest.lat_deg))))
+    return PathSamples(lats, lons, np.full(n, radius), np.full(n, plan.hold_alt_m), radius)
+
+
 def query_points(report: PlanReport, samples: PathSamples) -> tuple[FloatArray, FloatArray]:
-    """What the sampler must cover: the path and home (whose ground is compared)."""
+    """What the sampler must cover: the path, a plane's circle and home (whose ground is
+    compared)."""
     assert report.places is not None
     home = report.places.home
-    return np.append(samples.lats, home.lat_deg), np.append(samples.lons, home.lon_deg)
+    circle = loiter_samples(report, 1.0)  # spacing: only its cover matters here
+    lats, lons = samples.lats, samples.lons
+    if circle is not None:
+        lats, lons = np.append(lats, circle.lats), np.append(lons, circle.lons)
+    return np.append(lats, home.lat_deg), np.append(lons, home.lon_deg)
 
 
 def plan_clearance(
@@ -303,11 +347,23 @@ def plan_clearance(
     assert report.places is not None
     plan, home = report.plan, report.places.home
     dest = plan.destination.point if plan.destination is not None else home
-    return check_clearance(
+    result = check_clearance(
         samples, sampler, home=home, destination_amsl_m=dest.alt_amsl_m,
         return_alt_m=plan.return_alt_m, margin_m=margin_m, spacing_m=spacing_m,
         follows_terrain=follows_terrain(report),
     )
+    circle = loiter_samples(report, spacing_m)
+    if circle is None:
+        return result
+    ground, _outside = sampler.heights_m(circle.lats, circle.lons)
+    above = ground[~np.isnan(ground)] - dest.alt_amsl_m
+    if above.size == 0:
+        return result
+    from dataclasses import replace
+
+    low = float(plan.hold_alt_m - np.max(above))
+    return replace(result, loiter_clearance_m=low, clears=result.clears and low >= margin_m,
+                   suggested_descend_alt_m=float(math.ceil(np.max(above) + margin_m)))
 
 
 def in_terrain_frame(report: PlanReport, vehicle_ground_amsl_m: float | None) -> PlanReport:

@@ -9,7 +9,7 @@ from rtlctl.ui.planview import wrap
 
 
 def clearance_text(t: TerrainReport) -> str:
-    verdict = "clears" if t.clears else "DOES NOT CLEAR"
+    verdict = "clears" if t.min_clearance_m >= t.margin_m else "DOES NOT CLEAR"
     what = "above the ground (follows terrain)" if t.follows_terrain else "over the ground"
     return (
         f"{t.min_clearance_m:.1f} m {what} at its lowest, {t.at_distance_m:.0f} m from the "
@@ -26,12 +26,23 @@ def suggestion_text(t: TerrainReport, setting: str) -> str:
     )
 
 
+def circle_text(t: TerrainReport) -> str:
+    assert t.loiter_clearance_m is not None
+    verdict = "clears" if t.loiter_clears else "DOES NOT CLEAR"
+    return (
+        f"the circle over the destination (at the descent altitude) is {t.loiter_clearance_m:.1f}"
+        f" m over the ground at its lowest; {verdict} the margin (RTL_DESCEND_ALT "
+        f"{t.suggested_descend_alt_m:.0f} clears it)"
+    )
+
+
 def terrain_lines(t: TerrainReport, report: PlanReport) -> list[str]:
     """The lines `plan --terrain` adds under the plan, the chart with the ground last."""
     lines = [
         "",
         *wrap("Terrain:", clearance_text(t)),
         *wrap("Clears with:", suggestion_text(t, suggested_setting(report, t))),
+        *(wrap("Circle:", circle_text(t)) if t.loiter_clearance_m is not None else []),
         *wrap("Sampled:", f"{t.samples} points, every {t.spacing_m:.2f} m (the DEM's pixel)"),
     ]
     for note in terrain_notes(t):
