@@ -6,7 +6,7 @@ import json
 import math
 import sys
 from dataclasses import replace
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
@@ -24,6 +24,7 @@ from rtlctl.cli.options import (
 )
 from rtlctl.cli.root import app
 from rtlctl.cli.runner import echo_lines, run_command
+from rtlctl.cli.terrain_options import TerrainMarginOpt, TerrainOpt, terrain_check
 from rtlctl.core.destination import GeoPoint
 from rtlctl.core.planning import (
     Places,
@@ -38,6 +39,9 @@ from rtlctl.core.planning import (
 )
 from rtlctl.core.returnlogic import Airframe, Rule, offset_deg
 from rtlctl.ui.planview import render
+
+if TYPE_CHECKING:
+    from rtlctl.core.terrain import TerrainReport
 
 # Offline, when neither --home nor a .plan's plannedHomePosition says where home is and the
 # files give points only from home, any home gives the same plan; PX4 SITL's is as good as any.
@@ -62,9 +66,11 @@ def offline_places(
     rally: str | None,
     mission: str | None,
     home_text: str | None,
+    terrain: bool = False,
 ) -> Places | None:
-    """Home, the vehicle and the files' rally points and mission, for an offline plan."""
-    if rally is None and mission is None:
+    """Home, the vehicle and the files' rally points and mission, for an offline plan (and, for
+    --terrain, where home is on the map)."""
+    if rally is None and mission is None and not (terrain and home_text):
         return None
     from rtlctl.rally.files import load_mission, read_rally_file
     from rtlctl.rally.validate import load_rally_points
@@ -131,6 +137,7 @@ def offline_report(
     rally: str | None = None,
     mission: str | None = None,
     home: str | None = None,
+    terrain: bool = False,
 ) -> PlanReport:
     from rtlctl.params.formats import profile_values
 
@@ -147,7 +154,7 @@ def offline_report(
         vehicle_params=None,
         profile_params=values,
         rule_override=rule,
-        places=offline_places((north, east, up), rally, mission, home),
+        places=offline_places((north, east, up), rally, mission, home, terrain),
     )
 
 
@@ -179,12 +186,23 @@ async def online_report(
         return replace(report, notes=(*report.notes, *stored.notes))
 
 
-def show(report: PlanReport, as_json: bool, fallback: bool) -> None:
+def show(report: PlanReport, as_json: bool, fallback: bool,
+         terrain: TerrainReport | None = None) -> None:
     if as_json:
-        sys.stdout.write(json.dumps(report_to_dict(report), indent=2) + "\n")
+        doc = report_to_dict(report)
+        if terrain is not None:
+            from rtlctl.core.terrain import terrain_to_dict
+
+            doc["terrain"] = terrain_to_dict(terrain)
+        sys.stdout.write(json.dumps(doc, indent=2) + "\n")
         sys.stdout.flush()
     else:
         echo_lines(render(report, fallback=fallback))
+        if terrain is not None:
+            from rtlctl.ui.terrainview import terrain_lines
+
+            flown = replace(report, plan=report.fallback_plan) if fallback else report
+            echo_lines(terrain_lines(terrain, flown))
 
 
 async def _separation_schedule(
@@ -274,6 +292,8 @@ def plan_command(
             ".plan's planned home).",
         ),
     ] = None,
+    terrain: TerrainOpt = None,
+    terrain_margin: TerrainMarginOpt = None,
     connect: ConnectOpt = DEFAULT_CONNECT,
     timeout: TimeoutOpt = 10.0,
     as_json: JsonOpt = False,
@@ -313,7 +333,12 @@ def plan_command(
     landing order); exit 4 when the stack cannot be met.
 
     \b
-    Exit codes: 0 shown; 2 bad option, profile, rally or mission file; 3 no vehicle;
+    With --terrain FILE (GeoTIFF in any CRS, SRTM .hgt, several files or a directory of
+    tiles): the least clearance over the ground along the return, where, and the smallest
+    return altitude that clears terrain + --terrain-margin (offline, say --home).
+
+    \b
+    Exit codes: 0 shown; 2 bad option, profile, rally, mission or DEM file; 3 no vehicle;
     4 no position or home yet (wait for GPS, or plan offline with --from).
     """
 
@@ -332,14 +357,18 @@ def plan_command(
                 )
             selection = Selection.of(sysid, all_vehicles)
             if separation is not None:
+                if terrain:
+                    raise UsageError("--terrain checks one vehicle's return; drop --separation")
                 return await _separation_schedule(connect, timeout, chosen, selection, separation,
                                                   as_json)
             report = await online_report(connect, timeout, chosen, profile, selection)
         else:
             if separation is not None:
                 raise UsageError("--separation plans a fleet online: drop --from, add --all")
-            report = offline_report(from_, chosen, profile, vehicle, in_fw, rally, mission, home)
-        show(report, as_json, fallback)
+            report = offline_report(from_, chosen, profile, vehicle, in_fw, rally, mission, home,
+                                    terrain is not None)
+        flown = replace(report, plan=report.fallback_plan) if fallback else report
+        show(report, as_json, fallback, terrain_check(flown, terrain, terrain_margin))
         return 0
 
     run_command(body)
