@@ -43,8 +43,10 @@ nav:
       - The offboard fallback: fallback.md
       - PX4 notes: px4.md
       - ArduCopter notes: ardupilot.md
+      - Terrain under the return: terrain.md
   - Reference:
       - Exit codes and errors: exit-codes.md
+      - Output files: output-files.md
       - Architecture: architecture.md
       - The vehicle seam and autopilot families: vehicle-seam.md
       - Performance: performance.md
