@@ -2,20 +2,47 @@
 
 The CLI is imported inside `run()` so that a Ctrl-C while it is still loading (a slow machine
 takes a second or more) is the same one line and exit 130 as a Ctrl-C later, never a traceback.
+The process's streams are made safe first (rtlctl/cli/streams.py): a closed, full, broken or
+non-UTF-8 stdout costs the output, never the command, and ends in one documented exit code.
 """
 
 from __future__ import annotations
 
 import sys
 
+_STARTING = "rtlctl: interrupted (Ctrl-C) while starting; nothing was sent to the vehicle.\n"
+
 
 def run() -> None:
+    code: object = 0
     try:
+        from rtlctl.cli import streams
+
+        streams.install()
         from rtlctl.cli import main
     except KeyboardInterrupt:
-        sys.stderr.write("rtlctl: interrupted (Ctrl-C).\n")
+        _quietly(_STARTING)
         sys.exit(130)
-    main()
+    try:
+        main()
+    except SystemExit as exc:
+        code = exc.code
+    except KeyboardInterrupt:  # after the command's own handling: it had finished its work
+        _quietly("rtlctl: interrupted (Ctrl-C) while finishing; the command was complete.\n")
+        code = 130
+    try:
+        final = streams.exit_code(code if isinstance(code, int) else (0 if code is None else 1))
+    except KeyboardInterrupt:
+        final = 130
+    sys.exit(final)
+
+
+def _quietly(line: str) -> None:
+    try:
+        sys.stderr.write(line)
+        sys.stderr.flush()
+    except (OSError, ValueError, AttributeError):
+        pass
 
 
 if __name__ == "__main__":

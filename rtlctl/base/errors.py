@@ -21,6 +21,9 @@ class ExitCode(IntEnum):
     LINK_LOST = 7  # the link dropped and did not come back within --timeout
     TIMEOUT = 8  # the operation did not finish within --timeout
     UNSUPPORTED = 9  # rtlctl cannot do this command right on this autopilot; nothing was sent
+    RECORD_INCOMPLETE = 10  # the return succeeded (touchdown) but --record stopped early
+    OUTPUT_ERROR = 74  # EX_IOERR: stdout could not be written (closed, disk full, broken pipe
+    #                    before the work); stderr says whether the work itself was done
     INTERRUPTED = 130  # Ctrl-C: rtlctl stopped; the vehicle was not told anything
 
 
@@ -62,6 +65,12 @@ class TimeoutError_(RtlctlError):
     """Named with a trailing underscore so it never shadows the builtin `TimeoutError`."""
 
     exit_code = ExitCode.TIMEOUT
+
+
+class OutputError(RtlctlError):
+    """stdout cannot be written: the result could not be shown (EX_IOERR)."""
+
+    exit_code = ExitCode.OUTPUT_ERROR
 
 
 class UnsupportedAutopilotError(RtlctlError):

@@ -10,6 +10,7 @@ import typer
 
 from rtlctl.cli.root import app as _app
 from rtlctl.cli.root import new_app
+from rtlctl.cli.runner import REPORTED
 
 # Which module registers each command: `rtlctl set-params` imports rtlctl.cli.params and no
 # other command's module (their imports are a third of the start-up before connecting).
@@ -85,6 +86,9 @@ def _click_command(name: str | None = None) -> Any:
     return typer.main.get_command(only)
 
 
+_INTERRUPTED = "rtlctl: interrupted (Ctrl-C); nothing was sent to the vehicle."
+
+
 def main(argv: list[str] | None = None) -> None:
     """Entry point: click's usage errors become one line too, like every other rtlctl error.
 
@@ -109,8 +113,10 @@ def main(argv: list[str] | None = None) -> None:
         typer.echo(f"rtlctl: {message} (see '{where} --help')", err=True)
         sys.exit(2)
     except typer.Exit as exc:
-        sys.exit(exc.exit_code)
+        code = exc.exit_code
     except (typer.Abort, KeyboardInterrupt):
-        typer.echo("rtlctl: interrupted (Ctrl-C).", err=True)
+        typer.echo(_INTERRUPTED, err=True)
         sys.exit(130)
+    if code == 130 and not REPORTED:  # typer turns a Ctrl-C into a silent 130
+        typer.echo(_INTERRUPTED, err=True)
     sys.exit(code if isinstance(code, int) else 0)

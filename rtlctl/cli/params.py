@@ -30,6 +30,7 @@ from rtlctl.cli.params_output import (
 )
 from rtlctl.cli.root import app
 from rtlctl.cli.runner import run_command
+from rtlctl.cli.streams import require_output
 from rtlctl.core.autopilots import describe
 
 # The workflows (MAVSDK, YAML, rich) load when a command runs, not for `rtlctl --help`.
@@ -166,9 +167,11 @@ def set_params(
             out.print(report.message, markup=False)
         if not report.ok:
             raise _fail(report.message, report.exit_code)
+        if ctx.interrupted:
+            raise KeyboardInterrupt
         return 0
 
-    run_command(body)
+    run_command(body, interrupted_message=ctx.interrupted_message)
 
 
 def _confirm_with_table(confirm: Any, out: Console, err: Console, shown: list[bool],
@@ -180,6 +183,7 @@ def _confirm_with_table(confirm: Any, out: Console, err: Console, shown: list[bo
             warn(ctx.warnings, err)
             shown.append(True)
             out.print(plan_table(plan, "change"))
+        require_output("nothing was written")
         return bool(await confirm(plan, ctx))
 
     return inner

@@ -63,16 +63,29 @@ def fail(message: str, code: ExitCode) -> NoReturn:
 def run_command(
     coro_factory: Callable[[], Awaitable[int | None]],
     *,
-    interrupted_message: str = "interrupted (Ctrl-C): rtlctl stopped; it sent nothing more.",
+    interrupted_message: str | Callable[[], str] = (
+        "interrupted (Ctrl-C): rtlctl stopped; it sent nothing more."),
 ) -> NoReturn:
-    """Run a command body; map errors to one line on stderr and the documented exit code."""
+    """Run a command body; map errors to one line on stderr and the documented exit code.
+
+    `interrupted_message`: the line for a Ctrl-C, or what tells it when it depends on how far
+    the command got ("nothing was written" / "the change was complete before the interrupt").
+    """
+    REPORTED.append(True)  # whatever ends the body, it says so itself (main() need not)
     try:
         code = run_async(coro_factory)
     except RtlctlError as exc:
         fail(exc.message, exc.exit_code)
     except KeyboardInterrupt:
-        fail(interrupted_message, ExitCode.INTERRUPTED)
+        message = interrupted_message if isinstance(interrupted_message, str) else (
+            interrupted_message())
+        fail(message, ExitCode.INTERRUPTED)
     raise typer.Exit(int(code or 0))
+
+
+# Set once a command body runs under run_command: a 130 after that was reported by it; a 130
+# before it is typer's own silent one (a Ctrl-C while typer still builds the command).
+REPORTED: list[bool] = []
 
 
 def echo_lines(lines: Iterable[str]) -> None:

@@ -143,6 +143,8 @@ def sim_command(
     It prints how to connect, then a line per mode, phase, command and parameter write.
     Type fault hooks on its stdin (one reply line each): sticks, cut-link SECONDS,
     battery-critical, battery PERCENT, gps FIX SATS HDOP, refuse-next-param [NAME],
+    hold-next-param [NAME] (that PARAM_SET and every parameter message after it wait for
+    release-params),
     clear-home, state, param NAME [VALUE], stats. With --fleet, prefix a line with @ID for
     one vehicle (`@3 sticks`) or @* for all; without a prefix it goes to the first vehicle.
     Fleet log lines start with @ID.

@@ -12,7 +12,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import gc
-import signal
 import sys
 import time
 from collections.abc import AsyncIterator, Callable, Sequence
@@ -21,6 +20,7 @@ from typing import Any, Protocol, TextIO
 from rich.console import Console
 
 from rtlctl.base.errors import ExitCode, RtlctlError
+from rtlctl.base.interrupts import interrupt_event as interrupt_event
 from rtlctl.base.snapshot import FlightMode, Snapshot
 from rtlctl.core.monitor import Monitor, MonitorState, Outcome, Summary
 from rtlctl.core.returnlogic import Phase
@@ -170,38 +170,6 @@ def choose_output(as_json: bool, console: Console | None = None) -> Output:
 
 
 # --------------------------------------------------------------------------- Ctrl-C
-
-
-# One Ctrl-C event per loop, shared by the workflows running on it: [event, users, installed].
-_SHARED_INTERRUPT: dict[asyncio.AbstractEventLoop, list[Any]] = {}
-
-
-@contextlib.contextmanager
-def interrupt_event() -> Any:
-    """Ctrl-C sets an event instead of raising, so watching ends with a summary and exit 130.
-
-    Only possible on the main thread's loop; elsewhere KeyboardInterrupt keeps its usual path
-    (run_command turns it into exit 130 with the same message). Workflows running side by side
-    on one loop (a fleet) share one event: one Ctrl-C stops every one of them.
-    """
-    loop = asyncio.get_running_loop()
-    shared = _SHARED_INTERRUPT.get(loop)
-    if shared is None:
-        installed = False
-        event = asyncio.Event()
-        with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
-            loop.add_signal_handler(signal.SIGINT, event.set)
-            installed = True
-        shared = _SHARED_INTERRUPT[loop] = [event, 0, installed]
-    shared[1] += 1
-    try:
-        yield shared[0]
-    finally:
-        shared[1] -= 1
-        if shared[1] <= 0:
-            _SHARED_INTERRUPT.pop(loop, None)
-            if shared[2]:
-                loop.remove_signal_handler(signal.SIGINT)
 
 
 INTERRUPTED_NATIVE = (

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from rtlctl.base.errors import ExitCode, LinkLostError, RefusedError, RtlctlError, UsageError
+from rtlctl.base.interrupts import interrupt_event
 from rtlctl.base.paramcodec import C_CAST, PX4_BYTEWISE, ParamType
 from rtlctl.base.selection import Selection
 from rtlctl.core.autopilots import FAMILIES, PX4, Autopilot, Command, IntEncoding, describe, require
@@ -28,10 +29,11 @@ from rtlctl.params.batch import BatchParams
 from rtlctl.params.formats import Profile, read_profile
 from rtlctl.params.upload import (
     Plan,
+    Result,
     UploadReport,
     WireValue,
     dry_run_report,
-    execute,
+    execute_or_roll_back,
     make_plan,
 )
 from rtlctl.params.validate import (
@@ -81,6 +83,15 @@ class Context:
     info: VehicleInfo | None = None
     plan: Plan | None = None
     warnings: list[str] = field(default_factory=list)
+    stage: str = "checking"  # "writing" once the first PARAM_SET may leave, then "done"
+    interrupted: bool = False  # a Ctrl-C came as the upload was already over
+
+    def interrupted_message(self) -> str:
+        """The one true line for a Ctrl-C outside the write (which rolls back on its own)."""
+        if self.stage == "done":
+            return ("interrupted (Ctrl-C) after the upload: the change was complete before the "
+                    "interrupt (see `rtlctl get-params`)")
+        return "interrupted (Ctrl-C): nothing was written"
 
 
 def parse_set_option(raw: str) -> tuple[str, str]:
@@ -312,7 +323,13 @@ async def _set_params_on(
             return dry_run_report(plan, ctx.warnings)
         if plan.writes and not await confirm(plan, ctx):
             raise RefusedError("cancelled at the confirmation; nothing was written")
-        return await execute(plan, batch, patience_s=req.timeout_s, warnings=ctx.warnings)
+        ctx.stage = "writing"
+        with interrupt_event() as interrupted:
+            report = await execute_or_roll_back(plan, batch, patience_s=req.timeout_s,
+                                                interrupted=interrupted, warnings=ctx.warnings)
+        ctx.stage = "done"
+        ctx.interrupted = interrupted.is_set() and report.result is not Result.INTERRUPTED
+        return report
 
 
 def _warning_inputs(autopilot: Autopilot) -> tuple[str, ...]:

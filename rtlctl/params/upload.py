@@ -11,6 +11,8 @@ so every decision here is tested against in-memory vehicles without a network.
 
 from __future__ import annotations
 
+import asyncio
+import contextlib
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -82,6 +84,7 @@ class Result(StrEnum):
     ROLLED_BACK = "rolled-back"
     ROLLBACK_INCOMPLETE = "rollback-incomplete"
     LINK_LOST = "link-lost"
+    INTERRUPTED = "interrupted"  # Ctrl-C during the write: every changed value put back
 
 
 @dataclass(frozen=True)
@@ -272,6 +275,69 @@ async def execute(
         f"the vehicle did not take {cause}, and restoring {', '.join(incomplete)} "
         "was not confirmed; check them with `rtlctl get-params` before flight",
     )
+
+
+async def execute_or_roll_back(
+    plan: Plan, transport: ParamTransport, *, patience_s: float, interrupted: asyncio.Event,
+    warnings: Sequence[str] = (),
+) -> UploadReport:
+    """`execute`, unless Ctrl-C (`interrupted`) comes before it is over: then nothing more of
+    the new values is sent, and every parameter it was changing is written back to its old
+    value and read back — an interrupted upload is never left half-applied."""
+    work = asyncio.ensure_future(
+        execute(plan, transport, patience_s=patience_s, warnings=warnings))
+    stop = asyncio.ensure_future(interrupted.wait())
+    try:
+        await asyncio.wait({work, stop}, return_when=asyncio.FIRST_COMPLETED)
+    finally:
+        stop.cancel()
+    if work.done():
+        return work.result()
+    work.cancel()
+    with contextlib.suppress(asyncio.CancelledError):
+        await work
+    return await roll_back_interrupted(plan, transport, patience_s=patience_s,
+                                       warnings=warnings)
+
+
+async def roll_back_interrupted(
+    plan: Plan, transport: ParamTransport, *, patience_s: float, warnings: Sequence[str] = (),
+) -> UploadReport:
+    """Put every parameter of the plan's writes back to its old value and say how many the
+    vehicle confirmed: "rolled back N of N"."""
+    started = time.monotonic()
+    rows = _base_rows(plan)
+    restore = [r for r in plan.writes if r.old is not None]
+    undo = await transport.write([WireValue(r.name, r.type, r.old) for r in restore
+                                  if r.old is not None], patience_s=patience_s)
+    got = dict(undo.readback)
+    missing = [r.name for r in restore if r.name not in got]
+    if missing:
+        got.update(await transport.read(missing, patience_s=patience_s))
+    failed: list[str] = []
+    for r in restore:
+        assert r.old is not None
+        back = got.get(r.name)
+        ok = back is not None and values_match(r.type, back.value, r.old)
+        rows[r.name] = RowReport(
+            r.name, r.type, r.unit, r.old, r.new,
+            Outcome.ROLLED_BACK if ok else Outcome.RESTORE_FAILED,
+            final=None if back is None else back.value,
+            detail="interrupted: restored to the old value and read back" if ok
+            else "interrupted: restore not confirmed")
+        if not ok:
+            failed.append(r.name)
+    n = len(restore)
+    message = (f"interrupted (Ctrl-C) during the write: rolled back {n - len(failed)} of {n} "
+               "parameter(s) to their old values and read them back")
+    if failed:
+        message += (f"; not confirmed: {', '.join(failed)} — check them with "
+                    "`rtlctl get-params` before flight")
+    else:
+        message += "; the vehicle is as it was"
+    return UploadReport(Result.INTERRUPTED, ExitCode.INTERRUPTED, message,
+                        [rows[r.name] for r in plan.rows], list(warnings),
+                        time.monotonic() - started)
 
 
 @dataclass(frozen=True)

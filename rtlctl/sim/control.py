@@ -21,7 +21,8 @@ if TYPE_CHECKING:
 HELP = (
     "commands: sticks | cut-link SECONDS | battery-critical | battery PERCENT | "
     "gps FIX SATS HDOP | refuse-next-param [NAME] | lie-next-param [NAME] [STORED] | "
-    "clear-home | no-land | state | param NAME [VALUE] | stats | help | " + MISSION_HELP
+    "hold-next-param [NAME] | release-params | clear-home | no-land | state | "
+    "param NAME [VALUE] | stats | help | " + MISSION_HELP
 )
 
 
@@ -74,6 +75,12 @@ def run_control(sim: Simulator, line: str) -> str:
             name = args[0] if args else None
             sim.params.refuse_next(name)
             return f"ok refuse-next-param {name or 'any'}"
+        if cmd == "hold-next-param":  # the next PARAM_SET and all after it wait for release
+            hold_name = args[0] if args and args[0] not in ("*", "any") else None
+            sim.hold_next_param(hold_name)
+            return f"ok hold-next-param {hold_name or 'any'}"
+        if cmd == "release-params":
+            return f"ok release-params {sim.release_params()}"
         if cmd == "no-land":
             ap.land_available = False  # a firmware without Land: NAV_LAND / AUTO.LAND refused
             return "ok no-land"

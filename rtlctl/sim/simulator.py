@@ -68,6 +68,9 @@ class Simulator:
         self._sim_debt = 0.0
         self._last_phys = self._wall0
         self._link_cut = False
+        # hold-next-param: the PARAM_SET to start holding at ("" any), then what is held
+        self._hold_at: str | None = None
+        self._held: list[tuple[int, Any]] | None = None
         self.phys_dt = 0.02 if cfg.speedup <= 25 else 0.05
         self.commands = self.persona.make_commands(
             self.ap,
@@ -326,10 +329,38 @@ class Simulator:
         target = getattr(msg, "target_system", 0)
         return target in (0, self.cfg.sysid)
 
+    # -- hold-next-param: a write whose echo waits until told (a Ctrl-C between two writes)
+    def hold_next_param(self, name: str | None) -> None:
+        self._hold_at = name or ""
+
+    def release_params(self) -> int:
+        """Handle, in their order, the parameter messages held since the hold began."""
+        held, self._held, self._hold_at = self._held or [], None, None
+        for idx, msg in held:
+            self._handle(idx, msg)
+        if held:
+            self.log(f"param_hold released {len(held)} message(s)")
+        return len(held)
+
+    def _holds(self, idx: int, msg: Any, kind: str) -> bool:
+        if not kind.startswith("PARAM_"):
+            return False
+        if self._held is None and kind == "PARAM_SET" and self._hold_at in ("", str(msg.param_id)):
+            self._held = []
+            self.log(f"param_hold {msg.param_id}: held until release-params")
+        if self._held is None:
+            return False
+        if kind == "PARAM_SET" and self._held:
+            self.log(f"param_hold queued {msg.param_id}")
+        self._held.append((idx, msg))
+        return True
+
     def _handle(self, idx: int, msg: Any) -> None:
         kind = msg.get_type()
         if not self._for_us(msg):
             return  # MAVSDK with udpin sends to every endpoint it heard: filter on target
+        if self._hold_at is not None and self._holds(idx, msg, kind):
+            return
         if kind in ("COMMAND_LONG", "COMMAND_INT"):
             if msg.target_component not in (0, 1):
                 return
