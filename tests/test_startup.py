@@ -77,4 +77,5 @@ def test_ctrl_c_while_the_cli_is_still_loading_is_one_line_exit_130() -> None:
     proc = subprocess.run([sys.executable, "-c", probe], cwd=REPO, capture_output=True,
                           text=True, timeout=60)
     assert proc.returncode == 130, proc.stderr
-    assert proc.stderr.strip().splitlines() == ["rtlctl: interrupted (Ctrl-C)."]
+    assert proc.stderr.strip().splitlines() == [
+        "rtlctl: interrupted (Ctrl-C) while starting; nothing was sent to the vehicle."]

@@ -10,6 +10,7 @@ vehicle is returning, so the mode is confirmed from HEARTBEAT before anything cl
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import math
 import sys
@@ -43,6 +44,7 @@ from rtlctl.flows.watch import (
     TextFeed,
     choose_output,
     interrupt_event,
+    record_outcome,
     wait_for_mode,
     watch,
 )
@@ -511,14 +513,15 @@ async def _watch_and_report(
     finally:
         if recorder is not None:
             recorder.close()
-    return _finish(summary)
+    return _finish(summary, recorder)
 
 
-def _finish(summary: Summary) -> int:
-    code = summary.outcome.code
+def _finish(summary: Summary, recorder: Recorder | None = None) -> int:
+    code, incomplete = record_outcome(summary, recorder)
     if code is not ExitCode.OK:
-        sys.stderr.write(f"rtlctl: {summary.outcome.reason}\n")
-        sys.stderr.flush()
+        with contextlib.suppress(OSError, ValueError):
+            sys.stderr.write(f"rtlctl: {incomplete or summary.outcome.reason}\n")
+            sys.stderr.flush()
     return int(code)
 
 

@@ -314,10 +314,12 @@ async def watch(
             if fallback is not None:
                 events_seen = _drain_events(fallback, events_seen, monitor, snap.time_s)
             state = monitor.update(snap, external_phase=external)
-            if recorder is not None:
+            if recorder is not None and recorder.stopped is None:
                 recorder.write(
                     sample(state, home, planned, dest_up, elsewhere=monitor.config.elsewhere)
                 )
+                if recorder.stopped is not None:
+                    recording_stopped(recorder)
             output.update(state)
             if flying is not None and flying.done():
                 monitor.end(_fallback_outcome(flying, fallback.phase if fallback else state.phase))
@@ -342,6 +344,26 @@ async def watch(
     summary = monitor.summary(final)
     output.finish(summary)
     return summary
+
+
+def recording_stopped(recorder: Recorder) -> None:
+    """Said once, on stderr, the moment --record fails: the watch itself goes on."""
+    with contextlib.suppress(OSError, ValueError):
+        sys.stderr.write(
+            f"rtlctl: recording stopped: --record {recorder.path}: {recorder.stopped} after "
+            f"{recorder.rows} row(s); still watching the return\n")
+        sys.stderr.flush()
+
+
+def record_outcome(summary: Summary, recorder: Recorder | None) -> tuple[ExitCode, str | None]:
+    """The exit code once the recording is taken into account: a return that ended well
+    with an incomplete record is RECORD_INCOMPLETE (10), and the line that says so."""
+    code = summary.outcome.code
+    if recorder is None or recorder.stopped is None or code is not ExitCode.OK:
+        return code, None
+    return ExitCode.RECORD_INCOMPLETE, (
+        f"{summary.outcome.reason}, but the recording is incomplete: --record "
+        f"{recorder.path}: {recorder.stopped} after {recorder.rows} row(s)")
 
 
 async def wait_for_mode(

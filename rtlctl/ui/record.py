@@ -9,9 +9,12 @@ self-contained for drawing the plan over the flight.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import math
+import os
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -131,24 +134,50 @@ class Recorder:
                 f"--record {path}: cannot write it ({exc.strerror}); pick another path"
             ) from None
         self._writer: Any = None
+        self.rows = 0
+        # Why recording stopped early (a full disk, the file removed), once it has: the watch
+        # goes on without it, and the exit code says the record is incomplete.
+        self.stopped: str | None = None
         if self._csv:
             self._writer = csv.writer(self._file)
-            self._writer.writerow(COLUMNS)
-            self._file.flush()
-        self.rows = 0
+            self._guarded(lambda: self._writer.writerow(COLUMNS))
 
     def write(self, row: dict[str, Any]) -> None:
+        if self.stopped is not None:
+            return
         if self._writer is not None:
             get = row.get
-            self._writer.writerow(["" if (v := get(k)) is None else v for k in COLUMNS])
-        else:
-            self._file.write(json.dumps(row, allow_nan=False) + "\n")
-        self._file.flush()
-        self.rows += 1
+            values = ["" if (v := get(k)) is None else v for k in COLUMNS]
+            if self._guarded(lambda: self._writer.writerow(values)):
+                self.rows += 1
+        elif self._guarded(lambda: self._file.write(json.dumps(row, allow_nan=False) + "\n")):
+            self.rows += 1
+
+    def _guarded(self, put: Callable[[], object]) -> bool:
+        """Write and flush one line; on failure remember why and stop recording."""
+        try:
+            put()
+            self._file.flush()
+            removed = os.fstat(self._file.fileno()).st_nlink == 0
+        except OSError as exc:
+            self._stop(f"cannot write it ({exc.strerror or exc})")
+            return False
+        if removed:
+            self._stop("the file was removed")
+            return False
+        return True
+
+    def _stop(self, reason: str) -> None:
+        self.stopped = reason
+        with contextlib.suppress(OSError):
+            self._file.close()
 
     def close(self) -> None:
         if not self._file.closed:
-            self._file.close()
+            try:
+                self._file.close()
+            except OSError as exc:  # the last buffered line could not go out
+                self.stopped = self.stopped or f"cannot write it ({exc.strerror or exc})"
 
     def __enter__(self) -> Recorder:
         return self
