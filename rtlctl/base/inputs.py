@@ -121,6 +121,14 @@ def number_option(
     return callback
 
 
+def given(value: str | None, option: str, example: str) -> str | None:
+    """An option's text, None when it was not given — and '' refused: an empty value is a
+    mistake (an unset shell variable), never "not given"."""
+    if value is not None and not value.strip():
+        raise UsageError(f"{option} {value!r}: give a value, e.g. {option} {example}")
+    return value
+
+
 # ---------------------------------------------------------------- files
 
 
@@ -232,8 +240,30 @@ def load_yaml(text: str) -> Any:
     return yaml.load(text, Loader=_depth_limited_loader())  # a SafeLoader subclass
 
 
+_JSON_STRING = re.compile(r'"(?:[^"\\]|\\.)*"')
+_JSON_BRACKET = re.compile(r"[\[\]{}]")
+
+
+def json_depth_problem(text: str) -> int | None:
+    """The offset where `text` nests deeper than MAX_NESTING, if it does (strings skipped):
+    checked before parsing, so nothing that walks the result can hit a RecursionError."""
+    depth = 0
+    blanked = _JSON_STRING.sub(lambda m: " " * len(m.group()), text)
+    for m in _JSON_BRACKET.finditer(blanked):
+        depth += 1 if m.group() in "[{" else -1
+        if depth > MAX_NESTING:
+            return m.start()
+    return None
+
+
 def loads_json(text: str) -> Any:
-    """json.loads whose nesting-too-deep failure is a JSONDecodeError like every other one."""
+    """json.loads bounded to MAX_NESTING levels (like the YAML loaders): too deep is a
+    JSONDecodeError like every other syntax error, never a RecursionError, for every reader."""
+    at = json_depth_problem(text)
+    if at is not None:
+        raise json.JSONDecodeError(
+            f"nested deeper than {MAX_NESTING} levels", text, at
+        )
     try:
         return json.loads(text)
     except RecursionError:

@@ -11,7 +11,7 @@ from typing import Annotated
 import typer
 
 from rtlctl.base.errors import ExitCode, UsageError
-from rtlctl.base.inputs import number_option
+from rtlctl.base.inputs import given, number_option
 from rtlctl.base.selection import Selection
 from rtlctl.base.waypoints import RallyPoint
 from rtlctl.cli.options import (
@@ -106,12 +106,11 @@ def offline_places(
 
 def planned_home_of(path: str) -> tuple[float, float, float] | None:
     """A QGC .plan's mission.plannedHomePosition, if it has one."""
-    import json as _json
-    from pathlib import Path
+    from rtlctl.base.inputs import loads_json, read_text_file
 
     try:
-        data = _json.loads(Path(path).read_text(encoding="utf-8-sig"))
-    except (OSError, ValueError):
+        data = loads_json(read_text_file(path, "--mission", "pass a QGC .plan file"))
+    except (UsageError, ValueError):
         return None  # the loaders report what is wrong with the file
     mission = data.get("mission") if isinstance(data, dict) else None
     raw = mission.get("plannedHomePosition") if isinstance(mission, dict) else None
@@ -319,6 +318,7 @@ def plan_command(
 
     async def body() -> int:
         chosen = parse_rule(rule) if rule is not None else None
+        given(profile, "--profile", "examples/profiles/default.yaml")
         if from_ is None:
             if vehicle is not None or in_fw:
                 raise UsageError(

@@ -8,6 +8,7 @@ from typing import Annotated
 import typer
 
 from rtlctl.base.errors import UsageError
+from rtlctl.base.inputs import given
 from rtlctl.base.outpaths import ensure_writable
 from rtlctl.cli.root import app
 from rtlctl.cli.runner import run_command
@@ -55,7 +56,8 @@ def plot_command(
     async def body() -> int:
         from rtlctl.ui import plot as plotting
 
-        out = Path(output) if output else Path(recording).with_suffix(".png")
+        chosen = given(output, "-o", "return.png")
+        out = Path(chosen) if chosen is not None else Path(recording).with_suffix(".png")
         if out.suffix.lower() != ".png":
             raise UsageError(f"-o {out}: rtlctl plot writes PNG; name the file *.png")
         ensure_writable(out, "-o", "return.png")

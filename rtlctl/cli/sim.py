@@ -174,7 +174,7 @@ def sim_command(
             raise ValueError("--start given more than once: that needs --fleet N")
         cfg = SimConfig(
             vehicle=vehicle,
-            home=parse_triple(home, "--home") if home else DEFAULT_HOME,
+            home=parse_triple(home, "--home") if home is not None else DEFAULT_HOME,
             start=starts[0] if starts else None,
             vtol_mode=vtol_mode.strip().lower(),
             no_rtl=no_rtl,

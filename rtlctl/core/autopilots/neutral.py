@@ -111,7 +111,23 @@ def translate(
             )
         native = next((c for c in candidates if has(c.name)), candidates[-1])
         out.append(Setting(native.name, _scaled(s, native, key), f"{s.origin} ({s.name})"))
+    _refuse_twice(out)
     return out
+
+
+def _refuse_twice(settings: Sequence[Setting]) -> None:
+    """Two entries that end as one parameter (`return_alt_m: 40` and `RTL_RETURN_ALT: 50`, or
+    `params: {land_delay_s: 2}` and `px4: {RTL_LAND_DELAY: 7}`): which one is meant cannot be
+    guessed, so neither is taken — the message names both lines."""
+    seen: dict[str, Setting] = {}
+    for s in settings:
+        first = seen.get(s.name)
+        if first is not None:
+            raise UsageError(
+                f"{first.origin} and {s.origin} both set {s.name}; give it once; nothing was "
+                "sent"
+            )
+        seen[s.name] = s
 
 
 def _refuse_foreign(s: Setting, autopilot: Autopilot, others: Sequence[Autopilot],
