@@ -28,6 +28,8 @@ SEVERITY: tuple[ExitCode, ...] = (
     ExitCode.UNSUPPORTED,
     ExitCode.NO_VEHICLE,
     ExitCode.USAGE,
+    ExitCode.OUTPUT_ERROR,
+    ExitCode.RECORD_INCOMPLETE,
     ExitCode.DIFFERS,
     ExitCode.OK,
 )

@@ -196,7 +196,9 @@ def _clock_cb(watch: SourceWatch, stream: str, sysid: int) -> Callable[[Any, Any
         try:
             if msg.system_id != sysid or msg.component_id != 1:
                 return
-            watch.clock_sample(stream, int(json.loads(msg.fields_json)["time_boot_ms"]))
+            fields = msg.fields_json
+            watch.clock_sample(stream, int(json.loads(fields)["time_boot_ms"]),
+                               payload=fields, arrival_s=time.monotonic())
         except Exception:
             pass  # never raise into MAVSDK
 
