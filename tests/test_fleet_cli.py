@@ -77,13 +77,14 @@ def test_two_sims_with_one_sysid_are_refused_before_anything_is_sent(
         assert {n: sim.param(n) for n in BOOT} == BOOT
 
 
-def test_one_vehicle_heard_twice_through_a_loop_is_refused(sim_factory: SimFactory) -> None:
+def test_one_vehicle_heard_twice_through_a_loop_is_one_vehicle(sim_factory: SimFactory) -> None:
+    """Issue 20: one vehicle over two routes (a loop, redundant radios) is not two vehicles:
+    its clock repeats with the same payload, a copy, and never steps back."""
     port = free_udp_port()
     sim = sim_factory(gcs_ports=[port, port], speedup=5)  # two links into one port: a loop
     result = rtlctl("set-params", str(PROFILE), "--yes", "--connect", sim.connect_url)
-    assert result.returncode == 3
-    assert "two sources claim system id 1" in one_line_error(result)
-    assert commands_sent(sim) == []
+    assert result.returncode == 0, result.stderr
+    assert "two sources" not in result.stderr
 
 
 def test_two_sims_with_their_own_sysids_are_both_listed(sim_factory: SimFactory) -> None:

@@ -87,6 +87,14 @@ def sim_command(
             help="Physics N× real time (telemetry rates stay in wall time), 0 < N ≤ 1000.",
         ),
     ] = 1.0,
+    heartbeat_hz: Annotated[
+        float,
+        typer.Option(
+            "--heartbeat-hz", metavar="HZ",
+            help="HEARTBEATs per wall second (default 1). PX4 SITL at PX4_SIM_SPEED_FACTOR N "
+            "sends N: --speedup 4 --heartbeat-hz 4 is such a SITL.",
+        ),
+    ] = 1.0,
     loss: Annotated[
         float,
         typer.Option(
@@ -180,6 +188,7 @@ def sim_command(
             no_rtl=no_rtl,
             no_gps=no_gps,
             speedup=speedup,
+            heartbeat_hz=heartbeat_hz,
             loss=loss,
             seed=seed,
             latency_ms=latency,

@@ -47,6 +47,8 @@ class SimConfig:
     px4_version: str = "1.16"  # PX4 only
     params_file: Path | None = None
     autopilot: str = "px4"  # "ardupilot": ArduCopter 4.6.3 (multicopter only)
+    # HEARTBEATs a wall second; PX4 SITL at PX4_SIM_SPEED_FACTOR N sends N (sitl/README.md)
+    heartbeat_hz: float = 1.0
     # Where log lines go (one line each, no newline); default prints to stdout.
     log: Callable[[str], None] | None = field(default=None, repr=False)
 
@@ -84,6 +86,8 @@ class SimConfig:
             raise ValueError(f"--loss {self.loss}: expected a fraction in [0, 1)")
         if not 0 <= self.latency_ms <= 10_000:  # `not` form: NaN fails too
             raise ValueError(f"--latency {self.latency_ms}: expected milliseconds in [0, 10000]")
+        if not 0.1 <= self.heartbeat_hz <= 50:  # `not` form: NaN fails too
+            raise ValueError(f"--heartbeat-hz {self.heartbeat_hz}: expected a rate in [0.1, 50]")
         if not 1 <= self.sysid <= 255:
             raise ValueError(f"--sysid {self.sysid}: expected 1..255")
         if not self.gcs_ports:

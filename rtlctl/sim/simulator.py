@@ -116,7 +116,10 @@ class Simulator:
                 seed=cfg.seed, index=i,
             )
             self.links.append(link)
-            self.schedules.append(self.persona.make_schedule(now))
+            schedule = self.persona.make_schedule(now)
+            if cfg.heartbeat_hz != 1.0:
+                schedule.rates[M.MAVLINK_MSG_ID_HEARTBEAT] = cfg.heartbeat_hz
+            self.schedules.append(schedule)
         # each link, and the others to the same port (a routing loop: answers go both ways)
         self._twins = [[j for j, other in enumerate(self.links) if other.dest == link.dest]
                        for link in self.links]
