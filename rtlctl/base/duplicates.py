@@ -182,11 +182,11 @@ class SourceWatch:
         gaps = self.short_heartbeat_gaps()
         if gaps >= MIN_SHORT_GAPS:
             speed = self.clock_speed()
-            clock = "" if speed == 1.0 else f" (its boot clock runs {speed:.1f}x)"
+            runs = "" if speed == 1.0 else f" (its boot clock runs {speed:.1f}x)"
             evidence.append(
                 f"{len(self.heartbeat_times_s)} HEARTBEATs came with {gaps} gaps under "
                 f"{self.short_gap_s():.2g} s (one autopilot sends one per second of its own "
-                f"clock{clock})"
+                f"clock{runs})"
             )
         if not evidence:
             return None
