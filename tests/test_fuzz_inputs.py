@@ -314,3 +314,159 @@ def test_subprocess_sample(fmt: str, hover: SimProcess, work: Path) -> None:
         _no_writes(hover, mark)
 
     case()
+
+
+# ---------------------------------------------------------------- environments, channels, signals
+# Issue 20: what the terminal, a pipe, a disk or a Ctrl-C does is input too. Every case is a
+# real process start (only it has its own descriptors and signals).
+
+ENVIRONMENTS: tuple[dict[str, str], ...] = (
+    {},
+    {"PYTHONIOENCODING": "ascii"},
+    {"PYTHONIOENCODING": "latin-1"},
+    {"PYTHONIOENCODING": "cp1252"},
+    {"PYTHONIOENCODING": "utf-16"},
+    {"LC_ALL": "C", "PYTHONUTF8": "0"},
+    {"TERM": "dumb", "COLUMNS": "20"},
+    {"NO_COLOR": "1", "COLUMNS": "300"},
+)
+CHANNELS = ("pipe", "dev-full", "stdout-closed", "dead-pipe", "stdin-closed", "stderr-closed")
+OFFLINE_COMMANDS: tuple[tuple[str, ...], ...] = (
+    ("plan", "--from", "150,0,20"),
+    ("plan", "--from", "150,0,20", "--json"),
+    ("plan", "--from", "x"),
+    ("--help",),
+    ("--version",),
+    ("sim", "--help"),
+    ("set-params", "--help"),
+    ("return", "--help"),
+    ("check", "no-such-checklist.yaml"),
+    ("plot", "no-such.csv"),
+)
+_EXEC = ("import os, sys\n"
+         "for fd in map(int, os.environ.pop('RTLCTL_FUZZ_CLOSE', '').split()):\n"
+         "    os.close(fd)\n"
+         "os.execv(sys.executable, [sys.executable, '-m', 'rtlctl', *sys.argv[1:]])\n")
+
+
+def run_channel(args: list[str], env_extra: dict[str, str], channel: str) -> Run:
+    """`python -m rtlctl ARGS` with its stdout/stdin/stderr as `channel` makes them."""
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items()
+           if not k.startswith(("PYTHONIOENCODING", "LC_")) and k != "PYTHONUTF8"}
+    env.update(env_extra)
+    close = {"stdout-closed": "1", "stdin-closed": "0", "stderr-closed": "2"}.get(channel, "")
+    env["RTLCTL_FUZZ_CLOSE"] = close
+    stdout: object = subprocess.PIPE
+    keep: list[int] = []
+    if channel == "dev-full":
+        stdout = open("/dev/full", "wb")  # noqa: SIM115 - closed below
+    elif channel == "dead-pipe":
+        r, w = os.pipe()
+        os.close(r)
+        stdout, keep = w, [w]
+    try:
+        proc = subprocess.run([sys.executable, "-c", _EXEC, *args], stdout=stdout,
+                              stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, env=env,
+                              cwd=str(Path(__file__).resolve().parent.parent), timeout=120)
+    finally:
+        if channel == "dev-full":
+            stdout.close()  # type: ignore[attr-defined]
+        for fd in keep:
+            os.close(fd)
+    err = proc.stderr.decode("utf-8", errors="replace")
+    out = (proc.stdout or b"").decode("utf-8", errors="replace")
+    return Run(proc.returncode, out, err, err if "Traceback" in err else None)
+
+
+def _judge_channel(kind: str, run: Run, natural: set[int], channel: str) -> None:
+    """No traceback; lost output turns a success into 74; a broken pipe after the work, never."""
+    COUNTS["cases"] += 1
+    COUNTS[f"cases.{kind}"] += 1
+    if run.traceback is not None:
+        COUNTS["tracebacks"] += 1
+    assert run.traceback is None, run.traceback
+    assert "Exception ignored" not in run.stderr, run.stderr
+    assert run.code in DOCUMENTED_EXIT_CODES, run
+    if channel in ("dev-full", "stdout-closed"):
+        assert run.code in ({74} | (natural - {0})), run
+    else:
+        assert run.code in natural, run
+    if channel != "stderr-closed":
+        assert len(run.stderr_lines) <= 1, run
+
+
+def _natural(args: tuple[str, ...]) -> set[int]:
+    return {2} if args[0] in ("check", "plot") or "x" in args else {0}
+
+
+@fuzz(24)
+@given(args=st.sampled_from(OFFLINE_COMMANDS), env=st.sampled_from(ENVIRONMENTS),
+       channel=st.sampled_from(CHANNELS))
+def test_any_environment_and_output_channel_offline(args: tuple[str, ...], env: dict[str, str],
+                                                    channel: str) -> None:
+    run = run_channel(list(args), env, channel)
+    _judge_channel("channel.offline", run, _natural(args), channel)
+    if channel == "pipe" and env.get("PYTHONIOENCODING") in ("ascii",):
+        assert run.stdout.isascii(), run.stdout[:200]
+
+
+@fuzz(9)
+@given(args=st.sampled_from([("status",), ("get-params",),
+                             ("set-params", "--return-alt", "77", "--yes"),
+                             ("set-params", "--return-alt", "77", "--dry-run")]),
+       env=st.sampled_from(ENVIRONMENTS), channel=st.sampled_from(CHANNELS))
+def test_any_output_channel_against_the_vehicle(args: tuple[str, ...], env: dict[str, str],
+                                                channel: str, hover: SimProcess) -> None:
+    mark = hover.mark()
+    before = hover.param("RTL_RETURN_ALT")
+    run = run_channel([*args, "--connect", hover.connect_url], env, channel)
+    # a pipe already broken before the change is made: refused, nothing written (74)
+    natural = {74} if "--yes" in args and channel == "dead-pipe" else {0}
+    _judge_channel("channel.vehicle", run, natural, channel)
+    if "--yes" in args and run.code == 74:
+        assert "nothing was written" in run.stderr, run
+        assert hover.param("RTL_RETURN_ALT") == before
+        writes = [ln for ln in hover.log_lines()[mark:] if ln.startswith("param_set")]
+        COUNTS["writes_on_invalid"] += len(writes)
+        assert writes == [], writes
+    elif "--yes" in args and run.code == 0:
+        hover.send(f"param RTL_RETURN_ALT {before:g}")  # put it back for the next case
+
+
+_AT_IMPORT = (
+    "import os, runpy, signal, sys\n"
+    "n = int(sys.argv.pop(1))\n"
+    "seen = [0]\n"
+    "def hook(event, args):\n"
+    "    if event == 'import' and (seen[0] or args[0] == 'rtlctl.cli'):\n"
+    "        seen[0] += 1\n"
+    "        if seen[0] == n:\n"
+    "            os.kill(os.getpid(), signal.SIGINT)\n"
+    "sys.addaudithook(hook)\n"
+    "sys.argv[0] = 'rtlctl'\n"
+    "runpy.run_module('rtlctl', run_name='__main__', alter_sys=True)\n"
+)
+
+
+@fuzz(16)
+@given(args=st.sampled_from(OFFLINE_COMMANDS), nth=st.integers(1, 700))
+def test_ctrl_c_at_any_import_is_one_line(args: tuple[str, ...], nth: int) -> None:
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, "-c", _AT_IMPORT, str(nth), *args],
+                          capture_output=True, text=True, timeout=120,
+                          cwd=str(Path(__file__).resolve().parent.parent))
+    run = Run(proc.returncode, proc.stdout, proc.stderr,
+              proc.stderr if "Traceback" in proc.stderr else None)
+    COUNTS["cases"] += 1
+    COUNTS["cases.signal.import"] += 1
+    if run.traceback is not None:
+        COUNTS["tracebacks"] += 1
+    assert run.traceback is None, run.traceback
+    assert run.code in _natural(args) | {130}, run
+    if run.code == 130:
+        assert run.is_one_line_error() and "interrupted" in run.stderr, run

@@ -166,7 +166,9 @@ def _encoding_of(stream: object) -> str:
         name = codecs.lookup(encoding).name
     except LookupError:
         return ASCII
-    return ASCII if name == "ascii" else encoding
+    if name == "ascii" or name.startswith(("utf-16", "utf-32")):
+        return ASCII  # no terminal speaks UTF-16: ASCII is what every one can show
+    return encoding
 
 
 def _guarded(fd: int, name: str, old: object) -> io.TextIOWrapper:
