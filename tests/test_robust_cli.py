@@ -284,3 +284,25 @@ def test_ctrl_c_at_any_import_is_one_line_and_130(nth: int) -> None:
     assert proc.returncode == 130, err
     lines = err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("rtlctl: interrupted"), err
+
+
+@pytest.mark.parametrize("args", [["status"], ["get-params"],
+                                  ["set-params", "--return-alt", "61", "--dry-run"]],
+                         ids=["status", "get-params", "dry-run"])
+def test_read_only_commands_with_stdout_closed_are_74_not_0(sim: SimProcess,
+                                                           args: list[str]) -> None:
+    proc = closed_fd(1, [*args, "--connect", sim.connect_url])
+    err = no_traceback(proc)
+    assert proc.returncode == 74, err
+    assert "stdout is closed" in err
+    assert not [ln for ln in sim.log_lines() if ln.startswith("param_set")]
+
+
+@pytest.mark.parametrize("command", ["check", "demo", "set-params", "get-params", "diff",
+                                     "plan", "plot", "rally", "return", "watch", "sim",
+                                     "status"])
+def test_every_commands_help_on_a_full_disk_is_74(command: str) -> None:
+    with open("/dev/full", "wb") as full:
+        proc = rtlctl([command, "--help"], stdout=full)
+    err = no_traceback(proc)
+    assert proc.returncode == 74, err
