@@ -8,6 +8,7 @@ pipe after the work (as `git log | head -1`), 130 with one truthful line for Ctr
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -306,3 +307,17 @@ def test_every_commands_help_on_a_full_disk_is_74(command: str) -> None:
         proc = rtlctl([command, "--help"], stdout=full)
     err = no_traceback(proc)
     assert proc.returncode == 74, err
+
+
+def test_rally_set_with_stdout_full_writes_nothing(sim: SimProcess, tmp_path: Path) -> None:
+    src = tmp_path / "field.yaml"
+    src.write_text("points:\n  - {north_m: 120, east_m: -40, up_m: 25}\n")
+    mark = sim.mark()
+    with open("/dev/full", "wb") as full:
+        proc = rtlctl(["rally", "set", str(src), "--yes", "-c", sim.connect_url], stdout=full)
+    err = no_traceback(proc)
+    assert proc.returncode == 74, err
+    assert "nothing was written" in err
+    assert not [ln for ln in sim.log_lines()[mark:]
+                if ln.startswith(("mission_count", "mission_clear"))]
+    assert json.loads(sim.send("rally"))["rally"] == []

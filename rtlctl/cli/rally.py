@@ -14,6 +14,7 @@ from rtlctl.base.waypoints import Frame, RallyPoint
 from rtlctl.cli.options import DEFAULT_CONNECT, ConnectOpt, JsonOpt, TimeoutOpt, YesOpt
 from rtlctl.cli.root import app
 from rtlctl.cli.runner import run_command
+from rtlctl.cli.streams import require_output
 from rtlctl.core.returnlogic import haversine_m
 
 # The rally workflows (MAVSDK, YAML, rich) load when a command runs, not for `rtlctl --help`.
@@ -196,6 +197,7 @@ def rally_set(
             shown.append(True)
             out.print(_table("now on the vehicle", c.previous or (), c.home))
             out.print(_table("to write", c.requested, c.home))
+        require_output("nothing was written")  # its report could not be shown
         if yes:
             return True
         return typer.confirm(f"Replace {len(c.previous or ())} rally point(s) with "
