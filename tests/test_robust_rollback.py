@@ -72,5 +72,7 @@ def test_a_ctrl_c_after_any_write_rolls_every_value_back(stop_after: int) -> Non
 def test_a_ctrl_c_after_the_upload_says_the_change_was_complete() -> None:
     ctx = Context()
     assert "nothing was written" in ctx.interrupted_message()
-    ctx.stage = "done"
+    ctx.stage, ctx.result = "done", Result.APPLIED
     assert "the change was complete before the interrupt" in ctx.interrupted_message()
+    ctx.result = Result.ROLLED_BACK
+    assert "complete" not in ctx.interrupted_message()

@@ -85,12 +85,16 @@ class Context:
     warnings: list[str] = field(default_factory=list)
     stage: str = "checking"  # "writing" once the first PARAM_SET may leave, then "done"
     interrupted: bool = False  # a Ctrl-C came as the upload was already over
+    result: Result | None = None  # how the upload ended, once it has
 
     def interrupted_message(self) -> str:
         """The one true line for a Ctrl-C outside the write (which rolls back on its own)."""
-        if self.stage == "done":
+        if self.stage == "done" and self.result is Result.APPLIED:
             return ("interrupted (Ctrl-C) after the upload: the change was complete before the "
                     "interrupt (see `rtlctl get-params`)")
+        if self.stage == "done":
+            return (f"interrupted (Ctrl-C) after the upload had ended ({self.result}): its "
+                    "report may be cut short — `rtlctl get-params` shows the values")
         return "interrupted (Ctrl-C): nothing was written"
 
 
@@ -327,7 +331,7 @@ async def _set_params_on(
         with interrupt_event() as interrupted:
             report = await execute_or_roll_back(plan, batch, patience_s=req.timeout_s,
                                                 interrupted=interrupted, warnings=ctx.warnings)
-        ctx.stage = "done"
+        ctx.stage, ctx.result = "done", report.result
         ctx.interrupted = interrupted.is_set() and report.result is not Result.INTERRUPTED
         return report
 
