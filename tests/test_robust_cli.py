@@ -321,3 +321,13 @@ def test_rally_set_with_stdout_full_writes_nothing(sim: SimProcess, tmp_path: Pa
     assert not [ln for ln in sim.log_lines()[mark:]
                 if ln.startswith(("mission_count", "mission_clear"))]
     assert json.loads(sim.send("rally"))["rally"] == []
+
+
+@pytest.mark.parametrize("checklist", ["preflight.yaml", "post-config.yaml"])
+def test_check_with_stdin_closed_runs_or_says_why(sim: SimProcess, checklist: str) -> None:
+    path = REPO / "examples" / "checklists" / checklist
+    proc = closed_fd(0, ["check", str(path), "--connect", sim.connect_url])
+    err = no_traceback(proc)
+    assert "AttributeError" not in err
+    assert proc.returncode in (0, 1, 2, 4), err
+    assert not [ln for ln in sim.log_lines() if ln.startswith("param_set")]
