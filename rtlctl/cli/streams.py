@@ -21,6 +21,7 @@ import contextlib
 import errno
 import io
 import os
+import select
 import sys
 from dataclasses import dataclass
 
@@ -125,7 +126,10 @@ class _GuardedRaw(io.RawIOBase):
             try:
                 done = 0
                 while done < len(view):
-                    done += os.write(self._fd, view[done:])
+                    try:
+                        done += os.write(self._fd, view[done:])
+                    except BlockingIOError:  # a non-blocking terminal (ssh): wait, not lose
+                        select.select([], [self._fd], [], 1.0)
             except OSError as exc:
                 _lost[self._name] = Lost(self._name, exc.errno or 0, _reason(exc))
         return len(view)
