@@ -116,3 +116,15 @@ def test_two_interleaved_clocks_are_two_sources_even_with_copies() -> None:
         watch.clock_sample("ATTITUDE", t, f"x{t}", w)
         watch.clock_sample("ATTITUDE", t, f"x{t}", w + 0.001)  # and each heard twice
     assert watch.cause() is not None
+
+
+@pytest.mark.flight
+def test_a_return_watched_over_two_routes_lands_exit_0(sim_factory: SimFactory) -> None:
+    port = free_udp_port()
+    sim = sim_factory(gcs_ports=[port, port], start=(100, 20, 15), speedup=15)
+    proc = rtlctl("return", "--watch", "--yes", "--json", "--connect", sim.connect_url)
+    _ok(proc)
+    summary = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert summary["event"] == "summary" and summary["exit_code"] == 0
+    state = sim.state()
+    assert state["landed"] and state["distance_to_home"] < 3.0, state
