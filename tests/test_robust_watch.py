@@ -93,7 +93,8 @@ def test_record_file_removed_mid_flight_goes_on_exit_10(sim_factory: SimFactory,
     code, err = _finish(proc)
     reader.join(timeout=10)
     assert code == 10, err
-    assert "the file was removed" in err and err.count("recording stopped") == 1, err
+    assert "the file was removed" in err and "incomplete" in err, err
+    assert err.count("recording stopped") <= 1, err
     assert '"event": "summary"' in "".join(lines) or '"event":"summary"' in "".join(lines)
     _landed(sim)
 

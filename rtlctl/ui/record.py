@@ -174,6 +174,9 @@ class Recorder:
 
     def close(self) -> None:
         if not self._file.closed:
+            with contextlib.suppress(OSError, ValueError):
+                if self.stopped is None and os.fstat(self._file.fileno()).st_nlink == 0:
+                    self.stopped = "the file was removed"  # after its last row
             try:
                 self._file.close()
             except OSError as exc:  # the last buffered line could not go out
