@@ -90,8 +90,17 @@ def test_record_file_removed_mid_flight_goes_on_exit_10(sim_factory: SimFactory,
     reader.start()
     wait_until(lambda: record.exists() and record.stat().st_size > 0, 120, what="first rows")
     record.unlink()
-    code, err = _finish(proc)
+    try:
+        code = proc.wait(timeout=240)  # stdout is the reader thread's alone
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
     reader.join(timeout=10)
+    assert proc.stderr is not None
+    err = proc.stderr.read()
+    proc.stderr.close()
+    assert "Traceback" not in err, err
     assert code == 10, err
     assert "the file was removed" in err and "incomplete" in err, err
     assert err.count("recording stopped") <= 1, err
