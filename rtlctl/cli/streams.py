@@ -180,8 +180,10 @@ def _guarded(fd: int, name: str, old: object) -> io.TextIOWrapper:
     tty = raw.isatty()
     buffered = io.BufferedWriter(raw)
     encoding = _encoding_of(old)
+    # python -u / PYTHONUNBUFFERED leave their mark on the stream they made
+    unbuffered = name == "stderr" or bool(getattr(old, "write_through", False))
     return io.TextIOWrapper(buffered, encoding=encoding, errors=ERRORS,
-                            line_buffering=tty or name == "stderr", write_through=name == "stderr")
+                            line_buffering=tty or unbuffered, write_through=unbuffered)
 
 
 _installed: list[bool] = []
