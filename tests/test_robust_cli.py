@@ -239,12 +239,22 @@ def test_ctrl_c_on_a_held_first_write_puts_it_back(sim: SimProcess) -> None:
     assert sim.param("RTL_RETURN_ALT") == before
 
 
-@pytest.mark.parametrize("delay_s", [0.5, 2.0])
+@pytest.mark.parametrize("delay_s", [0.2, 0.5, 2.0])
 def test_ctrl_c_while_connecting_says_nothing_was_written(delay_s: float) -> None:
     from tests.conftest import free_udp_port
 
-    proc = _start(["set-params", "--return-alt", "44", "--yes", "--timeout", "60",
-                   "--connect", f"udpin://127.0.0.1:{free_udp_port()}"])
+    # The interpreter says when it is up (a SIGINT inside Python's own start-up, before any
+    # rtlctl code, is the interpreter's to report); the delay then counts from there.
+    started = ("import runpy, sys; sys.stderr.write('up\\n'); sys.stderr.flush(); "
+               "sys.argv[0] = 'rtlctl'; runpy.run_module('rtlctl', run_name='__main__', "
+               "alter_sys=True)")
+    proc = subprocess.Popen(
+        [sys.executable, "-c", started, "set-params", "--return-alt", "44", "--yes",
+         "--timeout", "60", "--connect", f"udpin://127.0.0.1:{free_udp_port()}"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL,
+        cwd=str(REPO), env=_env())
+    assert proc.stderr is not None
+    assert proc.stderr.readline() == b"up\n"
     try:
         proc.wait(timeout=delay_s)
     except subprocess.TimeoutExpired:
