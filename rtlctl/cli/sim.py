@@ -87,6 +87,14 @@ def sim_command(
             help="Physics N× real time (telemetry rates stay in wall time), 0 < N ≤ 1000.",
         ),
     ] = 1.0,
+    heartbeat_hz: Annotated[
+        float,
+        typer.Option(
+            "--heartbeat-hz", metavar="HZ",
+            help="HEARTBEATs per wall second (default 1). PX4 SITL at PX4_SIM_SPEED_FACTOR N "
+            "sends N: --speedup 4 --heartbeat-hz 4 is such a SITL.",
+        ),
+    ] = 1.0,
     loss: Annotated[
         float,
         typer.Option(
@@ -151,6 +159,8 @@ def sim_command(
     It prints how to connect, then a line per mode, phase, command and parameter write.
     Type fault hooks on its stdin (one reply line each): sticks, cut-link SECONDS,
     battery-critical, battery PERCENT, gps FIX SATS HDOP, refuse-next-param [NAME],
+    hold-next-param [NAME] (that PARAM_SET and every parameter message after it wait for
+    release-params),
     clear-home, state, param NAME [VALUE], stats. With --fleet, prefix a line with @ID for
     one vehicle (`@3 sticks`) or @* for all; without a prefix it goes to the first vehicle.
     Fleet log lines start with @ID.
@@ -187,7 +197,7 @@ def sim_command(
             from rtlctl.sim.terrain import check_starts, home_on_ground, open_ground
 
             ground = open_ground(terrain)
-        home_at = parse_triple(home, "--home") if home else DEFAULT_HOME
+        home_at = parse_triple(home, "--home") if home is not None else DEFAULT_HOME
         if ground is not None:
             home_at = home_on_ground(home_at, ground)
             check_starts(starts, home_at, ground)
@@ -200,6 +210,7 @@ def sim_command(
             no_rtl=no_rtl,
             no_gps=no_gps,
             speedup=speedup,
+            heartbeat_hz=heartbeat_hz,
             loss=loss,
             seed=seed,
             latency_ms=latency,

@@ -12,15 +12,15 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import gc
-import signal
 import sys
 import time
-from collections.abc import Callable, Iterator, Sequence
-from typing import TYPE_CHECKING, Any, Protocol, TextIO
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING, Protocol, TextIO
 
 from rich.console import Console
 
 from rtlctl.base.errors import ExitCode, RtlctlError
+from rtlctl.base.interrupts import interrupt_event as interrupt_event
 from rtlctl.base.snapshot import FlightMode, Snapshot
 from rtlctl.core.monitor import Monitor, MonitorState, Outcome, Summary
 from rtlctl.core.returnlogic import Phase
@@ -165,38 +165,6 @@ def choose_output(as_json: bool, console: Console | None = None) -> Output:
 # --------------------------------------------------------------------------- Ctrl-C
 
 
-# One Ctrl-C event per loop, shared by the workflows running on it: [event, users, installed].
-_SHARED_INTERRUPT: dict[asyncio.AbstractEventLoop, list[Any]] = {}
-
-
-@contextlib.contextmanager
-def interrupt_event() -> Iterator[asyncio.Event]:
-    """Ctrl-C sets an event instead of raising, so watching ends with a summary and exit 130.
-
-    Only possible on the main thread's loop; elsewhere KeyboardInterrupt keeps its usual path
-    (run_command turns it into exit 130 with the same message). Workflows running side by side
-    on one loop (a fleet) share one event: one Ctrl-C stops every one of them.
-    """
-    loop = asyncio.get_running_loop()
-    shared = _SHARED_INTERRUPT.get(loop)
-    if shared is None:
-        installed = False
-        event = asyncio.Event()
-        with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
-            loop.add_signal_handler(signal.SIGINT, event.set)
-            installed = True
-        shared = _SHARED_INTERRUPT[loop] = [event, 0, installed]
-    shared[1] += 1
-    try:
-        yield shared[0]
-    finally:
-        shared[1] -= 1
-        if shared[1] <= 0:
-            _SHARED_INTERRUPT.pop(loop, None)
-            if shared[2]:
-                loop.remove_signal_handler(signal.SIGINT)
-
-
 INTERRUPTED_NATIVE = (
     "stopped watching (Ctrl-C); the vehicle continues its return on its own — rtlctl sent "
     "nothing; `rtlctl watch` attaches again"
@@ -339,10 +307,12 @@ async def watch(
             if fallback is not None:
                 events_seen = _drain_events(fallback, events_seen, monitor, snap.time_s)
             state = monitor.update(snap, external_phase=external)
-            if recorder is not None:
+            if recorder is not None and recorder.stopped is None:
                 recorder.write(
                     sample(state, home, planned, dest_up, elsewhere=monitor.config.elsewhere)
                 )
+                if recorder.stopped is not None:
+                    recording_stopped(recorder)
             output.update(state)
             if flying is not None and flying.done():
                 monitor.end(_fallback_outcome(flying, fallback.phase if fallback else state.phase))
@@ -367,6 +337,26 @@ async def watch(
     summary = monitor.summary(final)
     output.finish(summary)
     return summary
+
+
+def recording_stopped(recorder: Recorder) -> None:
+    """Said once, on stderr, the moment --record fails: the watch itself goes on."""
+    with contextlib.suppress(OSError, ValueError):
+        sys.stderr.write(
+            f"rtlctl: recording stopped: --record {recorder.path}: {recorder.stopped} after "
+            f"{recorder.rows} row(s); still watching the return\n")
+        sys.stderr.flush()
+
+
+def record_outcome(summary: Summary, recorder: Recorder | None) -> tuple[ExitCode, str | None]:
+    """The exit code once the recording is taken into account: a return that ended well
+    with an incomplete record is RECORD_INCOMPLETE (10), and the line that says so."""
+    code = summary.outcome.code
+    if recorder is None or recorder.stopped is None or code is not ExitCode.OK:
+        return code, None
+    return ExitCode.RECORD_INCOMPLETE, (
+        f"{summary.outcome.reason}, but the recording is incomplete: --record "
+        f"{recorder.path}: {recorder.stopped} after {recorder.rows} row(s)")
 
 
 async def wait_for_mode(

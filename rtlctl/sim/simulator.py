@@ -72,6 +72,9 @@ class Simulator:
         # land detector — while the links, commands and telemetry go on, so a test can start a
         # process and wait for it to attach without racing a return at speedup 20
         self.paused = False
+        # hold-next-param: the PARAM_SET to start holding at ("" any), then what is held
+        self._hold_at: str | None = None
+        self._held: list[tuple[int, Any]] | None = None
         self.phys_dt = 0.02 if cfg.speedup <= 25 else 0.05
         self.commands = self.persona.make_commands(
             self.ap,
@@ -117,7 +120,10 @@ class Simulator:
                 seed=cfg.seed, index=i,
             )
             self.links.append(link)
-            self.schedules.append(self.persona.make_schedule(now))
+            schedule = self.persona.make_schedule(now)
+            if cfg.heartbeat_hz != 1.0:
+                schedule.rates[M.MAVLINK_MSG_ID_HEARTBEAT] = cfg.heartbeat_hz
+            self.schedules.append(schedule)
         # each link, and the others to the same port (a routing loop: answers go both ways)
         self._twins = [[j for j, other in enumerate(self.links) if other.dest == link.dest]
                        for link in self.links]
@@ -332,10 +338,38 @@ class Simulator:
         target = getattr(msg, "target_system", 0)
         return target in (0, self.cfg.sysid)
 
+    # -- hold-next-param: a write whose echo waits until told (a Ctrl-C between two writes)
+    def hold_next_param(self, name: str | None) -> None:
+        self._hold_at = name or ""
+
+    def release_params(self) -> int:
+        """Handle, in their order, the parameter messages held since the hold began."""
+        held, self._held, self._hold_at = self._held or [], None, None
+        for idx, msg in held:
+            self._handle(idx, msg)
+        if held:
+            self.log(f"param_hold released {len(held)} message(s)")
+        return len(held)
+
+    def _holds(self, idx: int, msg: Any, kind: str) -> bool:
+        if not kind.startswith("PARAM_"):
+            return False
+        if self._held is None and kind == "PARAM_SET" and self._hold_at in ("", str(msg.param_id)):
+            self._held = []
+            self.log(f"param_hold {msg.param_id}: held until release-params")
+        if self._held is None:
+            return False
+        if kind == "PARAM_SET" and self._held:
+            self.log(f"param_hold queued {msg.param_id}")
+        self._held.append((idx, msg))
+        return True
+
     def _handle(self, idx: int, msg: Any) -> None:
         kind = msg.get_type()
         if not self._for_us(msg):
             return  # MAVSDK with udpin sends to every endpoint it heard: filter on target
+        if self._hold_at is not None and self._holds(idx, msg, kind):
+            return
         if kind in ("COMMAND_LONG", "COMMAND_INT"):
             if msg.target_component not in (0, 1):
                 return
