@@ -47,6 +47,7 @@ nav:
   - Reference:
       - Exit codes and errors: exit-codes.md
       - Output files: output-files.md
+      - Pipes, terminals, signals: robustness.md
       - Architecture: architecture.md
       - The vehicle seam and autopilot families: vehicle-seam.md
       - Performance: performance.md
