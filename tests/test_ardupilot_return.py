@@ -219,7 +219,7 @@ def test_no_rtl_copter_falls_back_to_guided_lands_at_home_and_never_brakes(
     modes = [ln for ln in sim.log_lines() if ln.startswith("mode ")]
     assert "mode GUIDED" in modes and "mode BRAKE" not in modes, modes
     assert "mode RTL" not in modes, modes
-    assert any("disarmed" in ln for ln in sim.log_lines())
+    sim.wait_for(r"disarmed", 60)  # the land detector disarms a little after the touchdown
 
 
 def test_no_rtl_copter_with_fallback_never_refuses_naming_the_missing_rtl(
