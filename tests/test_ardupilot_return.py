@@ -156,6 +156,7 @@ def test_forced_fallback_flies_guided_lands_at_home_and_never_brakes(
     assert summary["event"] == "summary" and "landed" in json.dumps(summary)
     modes = [ln for ln in sim.log_lines() if ln.startswith("mode ")]
     assert "mode GUIDED" in modes and "mode BRAKE" not in modes, modes
+    sim.wait_for(r"disarmed", 60)  # the land detector disarms a little after the touchdown
     with gcs(ports[1]) as m:  # an independent look at the vehicle afterwards
         hb = m.recv_match(type="HEARTBEAT", blocking=True, timeout=5)
         assert hb is not None and hb.custom_mode != 17  # not BRAKE
@@ -163,7 +164,6 @@ def test_forced_fallback_flies_guided_lands_at_home_and_never_brakes(
         pos = m.recv_match(type="GLOBAL_POSITION_INT", blocking=True, timeout=5)
         if pos is not None:  # streams may stay off for this link: the log is the proof then
             assert abs(pos.relative_alt) < 500
-    assert any("disarmed" in ln for ln in sim.log_lines())
 
 
 def test_check_steps_work_unchanged_and_name_the_autopilot(
