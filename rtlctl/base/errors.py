@@ -21,6 +21,7 @@ class ExitCode(IntEnum):
     LINK_LOST = 7  # the link dropped and did not come back within --timeout
     TIMEOUT = 8  # the operation did not finish within --timeout
     UNSUPPORTED = 9  # rtlctl cannot do this command right on this autopilot; nothing was sent
+    SIGNING = 10  # MAVLink signing: no key, or another key, for a signing vehicle; nothing sent
     INTERRUPTED = 130  # Ctrl-C: rtlctl stopped; the vehicle was not told anything
 
 
@@ -69,3 +70,10 @@ class UnsupportedAutopilotError(RtlctlError):
     is sent, so nothing unsupported can ever be reported as configured."""
 
     exit_code = ExitCode.UNSUPPORTED
+
+
+class SigningError(RtlctlError):
+    """The vehicle signs its messages and rtlctl has no key, or another key, or none is asked
+    for and the vehicle does not sign: nothing was written to it (exit 10)."""
+
+    exit_code = ExitCode.SIGNING

@@ -58,3 +58,46 @@ AllOpt = Annotated[
         help="Work on every vehicle that answers on the link (rtlctl listens 1 s for them).",
     ),
 ]
+
+
+def _take_key(value: str | None) -> str | None:
+    from rtlctl.base.signingkey import choose_text
+
+    choose_text(value)
+    return None  # the key goes no further than base/signingkey: never into a command's locals
+
+
+def _take_key_file(value: str | None) -> str | None:
+    from rtlctl.base.signingkey import choose_file
+
+    choose_file(value)
+    return value
+
+
+SigningKeyOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--signing-key",
+        metavar="KEY",
+        envvar="RTLCTL_SIGNING_KEY",
+        show_envvar=True,
+        show_default=False,
+        callback=_take_key,
+        help=(
+            "MAVLink 2 signing key: 64 hex digits, or a passphrase (hashed with SHA-256 as "
+            "MAVProxy and Mission Planner do). rtlctl then signs what it sends and accepts only "
+            "messages signed with it. On the command line the key is visible to every user "
+            "(ps): prefer RTLCTL_SIGNING_KEY or --signing-key-file."
+        ),
+    ),
+]
+SigningKeyFileOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--signing-key-file",
+        metavar="PATH",
+        callback=_take_key_file,
+        help="Read the signing key from PATH (first line); the file must be readable by its "
+        "owner only (chmod 600).",
+    ),
+]

@@ -15,6 +15,8 @@ from rtlctl.cli.options import (
     AllOpt,
     ConnectOpt,
     JsonOpt,
+    SigningKeyFileOpt,
+    SigningKeyOpt,
     SysidOpt,
     TimeoutOpt,
     YesOpt,
@@ -87,6 +89,8 @@ def set_params(
     ] = False,
     json_out: JsonOpt = False,
     connect: ConnectOpt = DEFAULT_CONNECT,
+    signing_key: SigningKeyOpt = None,
+    signing_key_file: SigningKeyFileOpt = None,
     timeout: TimeoutOpt = 10.0,
     sysid: SysidOpt = None,
     all_vehicles: AllOpt = False,
@@ -219,6 +223,8 @@ def get_params(
                          "or missionplanner (.param, NAME,VALUE). Default from the -o "
                          "extension, else yaml.")] = None,
     connect: ConnectOpt = DEFAULT_CONNECT,
+    signing_key: SigningKeyOpt = None,
+    signing_key_file: SigningKeyFileOpt = None,
     timeout: TimeoutOpt = 10.0,
     sysid: Annotated[int | None, typer.Option(
         "--sysid", metavar="N", help="The vehicle with MAVLink system id N, when several "
@@ -299,6 +305,8 @@ def diff(
     profile: Annotated[str, typer.Argument(help="Profile file (YAML, QGC .params, MAVProxy).")],
     json_out: JsonOpt = False,
     connect: ConnectOpt = DEFAULT_CONNECT,
+    signing_key: SigningKeyOpt = None,
+    signing_key_file: SigningKeyFileOpt = None,
     timeout: TimeoutOpt = 10.0,
     sysid: SysidOpt = None,
     all_vehicles: AllOpt = False,

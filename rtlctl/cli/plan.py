@@ -19,6 +19,8 @@ from rtlctl.cli.options import (
     AllOpt,
     ConnectOpt,
     JsonOpt,
+    SigningKeyFileOpt,
+    SigningKeyOpt,
     SysidOpt,
     TimeoutOpt,
 )
@@ -275,6 +277,8 @@ def plan_command(
         ),
     ] = None,
     connect: ConnectOpt = DEFAULT_CONNECT,
+    signing_key: SigningKeyOpt = None,
+    signing_key_file: SigningKeyFileOpt = None,
     timeout: TimeoutOpt = 10.0,
     as_json: JsonOpt = False,
     sysid: SysidOpt = None,

@@ -11,7 +11,15 @@ import typer
 
 from rtlctl.base.errors import RtlctlError, UsageError
 from rtlctl.base.waypoints import Frame, RallyPoint
-from rtlctl.cli.options import DEFAULT_CONNECT, ConnectOpt, JsonOpt, TimeoutOpt, YesOpt
+from rtlctl.cli.options import (
+    DEFAULT_CONNECT,
+    ConnectOpt,
+    JsonOpt,
+    SigningKeyFileOpt,
+    SigningKeyOpt,
+    TimeoutOpt,
+    YesOpt,
+)
 from rtlctl.cli.root import app
 from rtlctl.cli.runner import run_command
 from rtlctl.core.returnlogic import haversine_m
@@ -168,6 +176,8 @@ def rally_set(
     yes: YesOpt = False,
     json_out: JsonOpt = False,
     connect: ConnectOpt = DEFAULT_CONNECT,
+    signing_key: SigningKeyOpt = None,
+    signing_key_file: SigningKeyFileOpt = None,
     timeout: TimeoutOpt = 10.0,
 ) -> None:
     """Replace the vehicle's rally points with FILE's, all or nothing.
@@ -257,6 +267,8 @@ def rally_get(
     )] = None,
     json_out: JsonOpt = False,
     connect: ConnectOpt = DEFAULT_CONNECT,
+    signing_key: SigningKeyOpt = None,
+    signing_key_file: SigningKeyFileOpt = None,
     timeout: TimeoutOpt = 10.0,
 ) -> None:
     """Read the vehicle's rally points, with their frame and distance from home. The file
@@ -313,6 +325,8 @@ def rally_clear(
     yes: YesOpt = False,
     json_out: JsonOpt = False,
     connect: ConnectOpt = DEFAULT_CONNECT,
+    signing_key: SigningKeyOpt = None,
+    signing_key_file: SigningKeyFileOpt = None,
     timeout: TimeoutOpt = 10.0,
 ) -> None:
     """Remove every rally point from the vehicle (Return then goes home, or to a mission

@@ -12,7 +12,16 @@ import typer
 from rtlctl.base.errors import RtlctlError, UsageError
 from rtlctl.base.inputs import MAX_DURATION_S, number_option
 from rtlctl.base.selection import Selection, is_fleet
-from rtlctl.cli.options import DEFAULT_CONNECT, AllOpt, ConnectOpt, JsonOpt, SysidOpt, YesOpt
+from rtlctl.cli.options import (
+    DEFAULT_CONNECT,
+    AllOpt,
+    ConnectOpt,
+    JsonOpt,
+    SigningKeyFileOpt,
+    SigningKeyOpt,
+    SysidOpt,
+    YesOpt,
+)
 from rtlctl.cli.root import app
 from rtlctl.cli.runner import run_command
 from rtlctl.core.planning import RULE_NAMES, parse_rule
@@ -87,6 +96,8 @@ def return_cmd(
         ),
     ] = None,
     connect: ConnectOpt = DEFAULT_CONNECT,
+    signing_key: SigningKeyOpt = None,
+    signing_key_file: SigningKeyFileOpt = None,
     sysid: SysidOpt = None,
     all_vehicles: AllOpt = False,
     skip_unready: Annotated[
@@ -170,6 +181,8 @@ def watch_cmd(
     record: RecordOpt = None,
     json_out: JsonOpt = False,
     connect: ConnectOpt = DEFAULT_CONNECT,
+    signing_key: SigningKeyOpt = None,
+    signing_key_file: SigningKeyFileOpt = None,
     sysid: SysidOpt = None,
     all_vehicles: AllOpt = False,
 ) -> None:

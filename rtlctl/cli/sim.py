@@ -10,7 +10,8 @@ from typing import Annotated, Any
 
 import typer
 
-from rtlctl.base.errors import ExitCode
+from rtlctl.base.errors import ExitCode, UsageError
+from rtlctl.cli.options import SigningKeyFileOpt, SigningKeyOpt
 from rtlctl.cli.root import app
 
 
@@ -21,6 +22,14 @@ def _stdin_loop(sim: Any, done: threading.Event) -> None:
         reply = sim.control(line)
         sim.log(reply)
     done.set()  # stdin closed: keep running (a parent may just not talk to us)
+
+
+def _sim_key(active: Any) -> bytes | None:
+    try:
+        key = active()
+    except UsageError as exc:
+        raise ValueError(exc.message) from None
+    return key.secret if key is not None else None
 
 
 @app.command("sim")
@@ -136,6 +145,8 @@ def sim_command(
             "across restarts (default: every start boots with the airframe's defaults).",
         ),
     ] = None,
+    signing_key: SigningKeyOpt = None,
+    signing_key_file: SigningKeyFileOpt = None,
 ) -> None:
     """Run a simulated PX4 (or, with --autopilot ardupilot, ArduCopter) on 127.0.0.1 until
     Ctrl-C.
@@ -159,8 +170,12 @@ def sim_command(
 
     A fleet: rtlctl sim --fleet 10 --spread random:300 --seed 4, then rtlctl status --all.
 
+    With --signing-key the vehicle signs what it sends and ignores every message not signed
+    with the key (as ArduPilot does once a key is set); it logs each one it rejects.
+
     Exit codes: 0 stopped by Ctrl-C (or SIGTERM); 2 bad option, --params-file or port.
     """
+    from rtlctl.base.signingkey import active
     from rtlctl.sim import SimConfig, Simulator
     from rtlctl.sim.config import DEFAULT_GCS_PORT, DEFAULT_HOME, parse_triple
     from rtlctl.sim.fleet import FleetSimulator, parse_spread, vehicle_configs
@@ -186,6 +201,7 @@ def sim_command(
             px4_version=px4_version,
             params_file=params_file,
             autopilot=autopilot.strip().lower(),
+            signing_key=_sim_key(active),
         )
         cfg.validate()
         if fleet == 1 and spread is None:

@@ -14,7 +14,16 @@ import typer
 
 from rtlctl.base.selection import Selection, is_fleet
 from rtlctl.base.snapshot import GeoPoint, Snapshot, fix_name
-from rtlctl.cli.options import DEFAULT_CONNECT, AllOpt, ConnectOpt, JsonOpt, SysidOpt, TimeoutOpt
+from rtlctl.cli.options import (
+    DEFAULT_CONNECT,
+    AllOpt,
+    ConnectOpt,
+    JsonOpt,
+    SigningKeyFileOpt,
+    SigningKeyOpt,
+    SysidOpt,
+    TimeoutOpt,
+)
 from rtlctl.cli.root import app
 from rtlctl.cli.runner import run_command
 from rtlctl.core.autopilots import autopilot_for, describe
@@ -279,6 +288,8 @@ def render_fleet_table(reports: list[dict[str, Any]], console: Console) -> None:
 @app.command()
 def status(
     connect: ConnectOpt = DEFAULT_CONNECT,
+    signing_key: SigningKeyOpt = None,
+    signing_key_file: SigningKeyFileOpt = None,
     timeout: TimeoutOpt = 10.0,
     json_out: JsonOpt = False,
     sysid: SysidOpt = None,

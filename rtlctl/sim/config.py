@@ -47,6 +47,8 @@ class SimConfig:
     px4_version: str = "1.16"  # PX4 only
     params_file: Path | None = None
     autopilot: str = "px4"  # "ardupilot": ArduCopter 4.6.3 (multicopter only)
+    # MAVLink signing key (32 bytes): sign everything sent, ignore what is not signed with it.
+    signing_key: bytes | None = field(default=None, repr=False)
     # Where log lines go (one line each, no newline); default prints to stdout.
     log: Callable[[str], None] | None = field(default=None, repr=False)
 

@@ -20,6 +20,8 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from rtlctl.sim.signing import SimSigning
+
 HOST = "127.0.0.1"
 RCVBUF_BYTES = 1 << 20
 
@@ -81,6 +83,7 @@ class GcsLink:
         latency_s: float = 0.0,
         seed: int = 1,
         index: int = 0,
+        signing: SimSigning | None = None,
     ) -> None:
         self.gcs_port = gcs_port
         self.dest = (HOST, gcs_port)
@@ -109,6 +112,7 @@ class GcsLink:
         self.dropped_out = 0
         self.dropped_in = 0
         self._last_name = ""
+        self.signing = signing
 
     # -- sending ---------------------------------------------------------------------------
     def send(self, msg: Any) -> None:
@@ -118,6 +122,8 @@ class GcsLink:
 
     def transmit(self, buf: bytes) -> None:
         self.sent[self._last_name] += 1
+        if self.signing is not None:
+            buf = self.signing.outgoing(buf)
         if self.now < self.cut_until or (self.loss > 0 and self._rng_out.random() < self.loss):
             self.dropped_out += 1
             return
@@ -153,6 +159,10 @@ class GcsLink:
             _due, buf = self._in.popleft()
             if addressed_elsewhere(buf, self.sysid):
                 continue
+            if self.signing is not None:
+                buf = self.signing.incoming(buf)
+                if not buf:
+                    continue
             try:
                 parsed = self._parser.parse_buffer(buf)
             except Exception:  # a corrupt datagram is dropped, as a radio would

@@ -29,6 +29,7 @@ from rtlctl.sim.missions import MissionServer
 from rtlctl.sim.offboard import Setpoint, SetpointKind, wants_position, wants_velocity, yaw_of
 from rtlctl.sim.params import SetOutcome
 from rtlctl.sim.personalities import personality_for
+from rtlctl.sim.signing import SimSigning
 from rtlctl.sim.standard_modes import available_modes
 from rtlctl.sim.telemetry import StreamSchedule
 
@@ -56,6 +57,7 @@ class Simulator:
         self.crashed: str | None = None  # why the emulated autopilot died (it stops answering)
         self._heartbeat_mode_changes = 0
         self.links: list[GcsLink] = []
+        self.signing = SimSigning(cfg.signing_key, self.log)
         self._asked_at: dict[tuple[Any, int], float] = {}  # (destination, msg id) → wall time
         self._twins: list[list[int]] = []
         self.schedules: list[StreamSchedule] = []
@@ -99,6 +101,8 @@ class Simulator:
         self._thread = threading.Thread(target=self._run, name="rtlctl-sim", daemon=True)
         self.log(self.startup_line())
         self.log(f"mode {self.ap.mode_name}")
+        if self.signing.active:
+            self.log("signing on: messages not signed with the key are ignored")
         self._thread.start()
         return self
 
@@ -110,7 +114,7 @@ class Simulator:
         for i, port in enumerate(cfg.gcs_ports):
             link = GcsLink(
                 port, sysid=cfg.sysid, loss=cfg.loss, latency_s=cfg.latency_ms / 1000.0,
-                seed=cfg.seed, index=i,
+                seed=cfg.seed, index=i, signing=self.signing,
             )
             self.links.append(link)
             self.schedules.append(self.persona.make_schedule(now))
@@ -353,6 +357,14 @@ class Simulator:
             self.commands.set_mode_message(int(msg.base_mode), int(msg.custom_mode))
         elif kind.startswith("MISSION_"):
             self.missions.handle(idx, msg)
+        elif kind == "SETUP_SIGNING":
+            self._setup_signing(msg)
+
+    def _setup_signing(self, msg: Any) -> None:
+        """As ArduPilot: no reply; the all-zero key turns signing off. The key is not logged."""
+        key = bytes(msg.secret_key)
+        self.signing.set_key(key, int(msg.initial_timestamp))
+        self.log("signing set up" if self.signing.active else "signing disabled")
 
     def _command(self, idx: int, msg: Any, cmd: Command) -> None:
         self._current = idx

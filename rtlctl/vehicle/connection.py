@@ -35,6 +35,7 @@ from rtlctl.vehicle.decode import (
     vehicle_type_from_mav_type,
 )
 from rtlctl.vehicle.params import ParamValue
+from rtlctl.vehicle.signing.relay import LinkStats
 from rtlctl.vehicle.telemetry import TelemetryCache
 
 INFO_WAIT_S = 3.0  # MAVSDK asks for AUTOPILOT_VERSION every 2 s until answered
@@ -77,6 +78,7 @@ class Vehicle:
         self._param = Param(raw)
         self._info = Info(raw)
         self._closed = False
+        self.link_stats: LinkStats | None = None  # the signing relay's counts (fleet.py sets it)
 
     # -- identity -----------------------------------------------------------------------------
     async def info(self, wait_s: float = INFO_WAIT_S) -> VehicleInfo:

@@ -41,9 +41,10 @@ from mavsdk.asyncio import Mavsdk
 from mavsdk.exceptions import ConnectionError as MavsdkConnectionError
 
 from rtlctl.base.duplicates import CLOCK_STREAMS, SourceWatch, duplicate_message
-from rtlctl.base.errors import NoVehicleError, UsageError
+from rtlctl.base.errors import NoVehicleError, SigningError, UsageError
 from rtlctl.base.mavmodes import MAV_AUTOPILOT_PX4
 from rtlctl.base.selection import Selection, choose, id_list
+from rtlctl.base.signingkey import SigningKey, active
 from rtlctl.vehicle._threads import call_blocking, install_default_executor, reserve_threads
 from rtlctl.vehicle.connection import (
     Vehicle,
@@ -53,6 +54,7 @@ from rtlctl.vehicle.connection import (
     quiet_configuration,
 )
 from rtlctl.vehicle.requests import request_message
+from rtlctl.vehicle.signing.relay import SigningRelay, relayed
 from rtlctl.vehicle.sockbuf import enlarge_receive_buffer
 from rtlctl.vehicle.urls import validate_connection_url
 
@@ -204,7 +206,11 @@ def _clock_cb(watch: SourceWatch, stream: str, sysid: int) -> Callable[[Any, Any
 
 
 async def _settle(
-    discovery: _Discovery, selection: Selection, opened_s: float, timeout_s: float
+    discovery: _Discovery,
+    selection: Selection,
+    opened_s: float,
+    timeout_s: float,
+    relay: SigningRelay | None = None,
 ) -> bool:
     """Listen until every system that could be chosen is judged (see the module docstring); for
     --sysid also until those ids answered, for --all a whole heartbeat period (bounded by
@@ -221,7 +227,8 @@ async def _settle(
         long_enough = waited_s >= (SETTLE_S if selection.all else QUIET_S)
         if heard and wanted and judged and long_enough:
             return waited_s < SETTLE_S
-        if now >= deadline_s:
+        if now >= deadline_s or (not heard and relay is not None and waited_s >= SETTLE_S
+                                 and relay.stats.dropped() and not relay.stats.counts["accepted"]):
             return False
         discovery.changed.clear()
         with contextlib.suppress(asyncio.TimeoutError):
@@ -242,15 +249,17 @@ async def connect_fleet(
     """
     selection = selection or Selection()
     url = validate_connection_url(url)
+    key = active()
     loop = asyncio.get_running_loop()
     install_default_executor(loop)
+    relay = await _open_relay(url, key)
     mavsdk = Mavsdk(quiet_configuration())
     discovery: _Discovery | None = None
     try:
         try:
             await call_blocking(
                 mavsdk._mavsdk.add_any_connection_with_handle_and_forwarding,
-                url,
+                relay[1] if relay is not None else url,
                 forwarding_off(),
             )
         except (MavsdkConnectionError, ConnectionError) as exc:
@@ -258,13 +267,17 @@ async def connect_fleet(
         opened_s = time.monotonic()
         enlarge_receive_buffer(url)
         discovery = _Discovery(url, mavsdk)
-        on_evidence = await _settle(discovery, selection, opened_s, timeout_s)
+        link = relay[0] if relay is not None else None
+        on_evidence = await _settle(discovery, selection, opened_s, timeout_s, link)
         listened_s = time.monotonic() - opened_s
         discovery.stop_watching()
         if not discovery.vehicles:
-            raise no_vehicle_error(url, timeout_s)
+            refused = signing_refused(url, link) if link is not None else None
+            raise refused or no_vehicle_error(url, timeout_s)
         heard = tuple(sorted(discovery.vehicles))
         chosen = choose(selection, heard, url)
+        if link is not None:
+            _refuse_unkeyed(url, link, chosen)
         for sysid in chosen:
             cause = discovery.duplicate_cause(sysid)
             if cause is not None:
@@ -273,6 +286,8 @@ async def connect_fleet(
             if sysid not in chosen:
                 discovery.vehicles[sysid].close()
         reserve_threads(len(chosen))
+        for sysid in chosen:
+            discovery.vehicles[sysid].link_stats = link.stats if link is not None else None
         yield Fleet(url, mavsdk, [discovery.vehicles[s] for s in chosen], heard, listened_s,
                     on_evidence)
     finally:
@@ -281,6 +296,64 @@ async def connect_fleet(
             for vehicle in discovery.vehicles.values():
                 vehicle.close()
         mavsdk.destroy()
+        if relay is not None:
+            relay[0].close()
+
+
+async def _open_relay(url: str, key: SigningKey | None) -> tuple[SigningRelay, str] | None:
+    """The signing relay for a UDP link (with or without a key), else None: MAVSDK opens
+    tcp/serial itself, and those links cannot sign yet."""
+    if not relayed(url):
+        if key is not None:
+            raise UsageError(
+                f"MAVLink signing works on udpin:// and udpout:// links; {url} is not one: "
+                "bridge it to UDP (e.g. `mavproxy.py --master=... --out=udpin:127.0.0.1:14550`)"
+                " or leave out the signing key"
+            )
+        return None
+    relay = SigningRelay(key)
+    try:
+        return relay, await relay.open(url)
+    except OSError as exc:
+        relay.close()
+        raise cannot_open(url, "BIND_ERROR" if url.startswith("udpin") else
+                          (exc.strerror or "OS_ERROR")) from None
+
+
+def _key_hint() -> str:
+    return "(or RTLCTL_SIGNING_KEY / --signing-key-file, which `ps` does not show)"
+
+
+def _refuse_unkeyed(url: str, relay: SigningRelay, chosen: list[int] | tuple[int, ...]) -> None:
+    """Without a key, a chosen vehicle that signs is named before anything is written."""
+    if relay.stats.signing:
+        return
+    signing = sorted(set(chosen) & relay.stats.signed_sysids)
+    if signing:
+        raise SigningError(
+            f"this vehicle signs its messages: pass --signing-key with its key {_key_hint()} "
+            f"(system id {id_list(tuple(signing))} on {url}); nothing was written to it"
+        )
+
+
+def signing_refused(url: str, relay: SigningRelay) -> SigningError | None:
+    """Why nothing passed the relay, when it was the key: None when nothing was heard at all."""
+    stats = relay.stats
+    if not stats.signing:
+        return None
+    if stats.counts["bad_signature"] or stats.counts["replayed"]:
+        return SigningError(
+            f"the messages on {url} are signed with another key than the signing key given "
+            "(MAVLink signing): check --signing-key, RTLCTL_SIGNING_KEY or --signing-key-file; "
+            "nothing was written to the vehicle"
+        )
+    if stats.counts["unsigned"]:
+        return SigningError(
+            f"the vehicle on {url} does not sign its messages, and with a signing key rtlctl "
+            "accepts only signed ones: leave out the signing key, or set the vehicle up over a "
+            "trusted link with `rtlctl signing setup`"
+        )
+    return None
 
 
 @asynccontextmanager

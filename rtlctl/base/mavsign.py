@@ -1,0 +1,161 @@
+"""MAVLink 2 message signing on raw frames: sign, verify, strip — shared by the relay and the sim.
+
+The signature is the first 48 bits of SHA-256(key + frame up to and including the link id and
+timestamp), the timestamp counts 10 µs since 2015-01-01 (the MAVLink signing spec; pymavlink's
+`MAVLink_message.sign_packet` and `MAVLink.check_signature` are the reference, cross-checked byte
+for byte in tests/test_signing_wire.py). Frames are handled as bytes, never decoded, so a
+message id rtlctl has no definition for is signed and checked like any other.
+
+Setting or clearing the "signed" incompat flag changes the frame's CRC, which covers the header.
+X.25 CRC is affine, so the change is a fixed XOR that depends only on the payload length: no
+CRC_EXTRA table (no dialect) is needed to sign a frame MAVSDK packed.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import struct
+import time
+from collections import Counter
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+
+STX_V2 = 0xFD
+STX_V1 = 0xFE
+IFLAG_SIGNED = 0x01
+HEADER_V2 = 10
+HEADER_V1 = 6
+SIGNATURE_LEN = 13  # link id (1) + timestamp (6) + signature (6)
+EPOCH_2015_S = 1_420_070_400
+TICKS_PER_S = 100_000  # 10 µs units
+NEW_STREAM_SLACK = 60 * TICKS_PER_S  # a new stream may start at most a minute behind our clock
+# Unsigned messages a signing autopilot still accepts, because radios inject them (ArduPilot's
+# accept_unsigned_callback): RADIO_STATUS, RADIO.
+UNSIGNED_ALLOWED = frozenset({109, 166})
+
+
+def _crc_zero_init(data: bytes) -> int:
+    crc = 0
+    for byte in data:
+        tmp = byte ^ (crc & 0xFF)
+        tmp = (tmp ^ (tmp << 4)) & 0xFF
+        crc = ((crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
+    return crc
+
+
+# CRC change from flipping the signed flag, by payload length: the CRC runs over header bytes
+# 1..9 (the flag is the second), the payload and CRC_EXTRA.
+_FLAG_CRC_DELTA = tuple(
+    _crc_zero_init(bytes([0, IFLAG_SIGNED]) + bytes(7 + n + 1)) for n in range(256)
+)
+
+
+def now_ticks(now_s: float | None = None) -> int:
+    """The signing clock: 10 µs units since 2015-01-01 (never negative)."""
+    wall = time.time() if now_s is None else now_s
+    return max(0, int((wall - EPOCH_2015_S) * TICKS_PER_S))
+
+
+def frames(buf: bytes) -> Iterator[tuple[int, int]]:
+    """(start, end) of each whole MAVLink frame in a datagram; stops at the first byte that does
+    not start one or at a truncated frame (a radio would lose such a datagram too)."""
+    i, n = 0, len(buf)
+    while i < n:
+        stx = buf[i]
+        if stx == STX_V2 and i + HEADER_V2 <= n:
+            end = i + HEADER_V2 + buf[i + 1] + 2
+            if buf[i + 2] & IFLAG_SIGNED:
+                end += SIGNATURE_LEN
+        elif stx == STX_V1 and i + HEADER_V1 <= n:
+            end = i + HEADER_V1 + buf[i + 1] + 2
+        else:
+            return
+        if end > n:
+            return
+        yield i, end
+        i = end
+
+
+def is_signed(frame: bytes) -> bool:
+    return frame[0] == STX_V2 and bool(frame[2] & IFLAG_SIGNED)
+
+
+def source(frame: bytes) -> tuple[int, int, int]:
+    """(system id, component id, message id) from a v1 or v2 header."""
+    if frame[0] == STX_V2:
+        return frame[5], frame[6], frame[7] | frame[8] << 8 | frame[9] << 16
+    return frame[3], frame[4], frame[5]
+
+
+def signature(key: bytes, signed_part: bytes) -> bytes:
+    return hashlib.sha256(key + signed_part).digest()[:6]
+
+
+def _flip_flag(frame: bytes | bytearray) -> bytearray:
+    out = bytearray(frame)
+    length = out[1]
+    out[2] ^= IFLAG_SIGNED
+    crc_at = HEADER_V2 + length
+    crc = (out[crc_at] | out[crc_at + 1] << 8) ^ _FLAG_CRC_DELTA[length]
+    out[crc_at : crc_at + 2] = struct.pack("<H", crc)
+    return out
+
+
+def sign_frame(frame: bytes, key: bytes, link_id: int, timestamp: int) -> bytes:
+    """An unsigned MAVLink 2 frame, signed (flag set, CRC fixed, 13 bytes appended)."""
+    out = _flip_flag(frame)
+    out += struct.pack("<BQ", link_id, timestamp)[:7]
+    out += signature(key, bytes(out))
+    return bytes(out)
+
+
+def strip_signature(frame: bytes) -> bytes:
+    """A signed frame as the unsigned frame it wraps (what a parser without signing expects)."""
+    return bytes(_flip_flag(frame[:-SIGNATURE_LEN]))
+
+
+def frame_timestamp(frame: bytes) -> tuple[int, int]:
+    """(link id, timestamp) of a signed frame."""
+    tail = frame[-SIGNATURE_LEN:]
+    return tail[0], int.from_bytes(tail[1:7], "little")
+
+
+PASSING = frozenset({"accepted", "radio"})
+
+
+@dataclass
+class Verifier:
+    """Accepts only frames signed with `key` and newer than the last from their stream.
+
+    The signature is checked before the timestamp is remembered, so a forged frame with a
+    far-future timestamp cannot lock a real stream out (pymavlink checks the other way round).
+    `counts` holds "accepted", "radio" (unsigned RADIO_STATUS, which passes), "unsigned",
+    "bad_signature" and "replayed".
+    """
+
+    key: bytes
+    clock: int = 0  # our own signing clock: a new stream more than a minute behind it is old
+    streams: dict[tuple[int, int, int], int] = field(default_factory=dict)
+    counts: Counter[str] = field(default_factory=Counter)
+
+    def verdict(self, frame: bytes) -> str:
+        """"accepted", "radio" (both pass) or why the frame is dropped; counted either way."""
+        result = self._judge(frame)
+        self.counts[result] += 1
+        return result
+
+    def _judge(self, frame: bytes) -> str:
+        if not is_signed(frame):
+            return "radio" if source(frame)[2] in UNSIGNED_ALLOWED else "unsigned"
+        if signature(self.key, frame[:-6]) != frame[-6:]:
+            return "bad_signature"
+        link_id, stamp = frame_timestamp(frame)
+        stream = (frame[5], frame[6], link_id)
+        last = self.streams.get(stream)
+        if (last is not None and stamp <= last) or (
+            last is None and stamp + NEW_STREAM_SLACK < self.clock
+        ):
+            return "replayed"
+        self.streams[stream] = stamp
+        self.clock = max(self.clock, stamp)
+        return "accepted"

@@ -1,0 +1,225 @@
+"""The signing relay: MAVSDK talks to a loopback port the relay owns; the relay owns the link.
+
+MAVSDK 4.1 cannot sign, so every UDP connection goes through this relay (vehicle/fleet.py
+inserts it; MAVSDK gets `udpout://127.0.0.1:PORT`). With a key, each frame MAVSDK sends is
+signed on its way out (this connection's link id, a clock that never goes back) and each frame
+from the link must verify — unsigned, wrongly signed and replayed ones are dropped and counted;
+the rest reach MAVSDK with the signature taken off. Without a key the relay only passes bytes
+through and notes who signs, so a signing vehicle is named before anything is written to it.
+
+Cheap on purpose: two asyncio datagram endpoints on the command's own loop, frames handled as
+bytes (no decoding), one SHA-256 per frame, nothing per vehicle — a fleet is just more frames.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import socket
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from rtlctl.base import mavsign
+from rtlctl.base.signingkey import SigningKey
+from rtlctl.vehicle.signing.clock import SigningClock
+
+Address = tuple[str, int]
+RCVBUF_BYTES = 4 << 20  # a fleet's parameter burst, while the loop is busy elsewhere
+MAX_EARLY = 512  # datagrams kept until MAVSDK's first one says where it listens
+RELAYED_SCHEMES = ("udpin", "udpout")
+
+
+@dataclass
+class LinkStats:
+    """What the relay saw on the link: verdict counts (mavsign.Verifier), and who signs."""
+
+    counts: Counter[str] = field(default_factory=Counter)
+    signed_sysids: set[int] = field(default_factory=set)
+    unsigned_sysids: set[int] = field(default_factory=set)
+    signing: bool = False  # a key verifies what passes
+
+    def dropped(self) -> int:
+        return sum(v for k, v in self.counts.items() if k not in mavsign.PASSING)
+
+    def as_dict(self) -> dict[str, object]:
+        return {
+            "signing": self.signing,
+            "accepted": self.counts["accepted"],
+            "dropped_unsigned": self.counts["unsigned"],
+            "dropped_bad_signature": self.counts["bad_signature"],
+            "dropped_replayed": self.counts["replayed"],
+        }
+
+
+def relayed(url: str) -> bool:
+    return url.split("://", 1)[0] in RELAYED_SCHEMES
+
+
+def _host_port(url: str) -> Address:
+    host, _sep, port = url.split("://", 1)[1].rpartition(":")
+    return host, int(port)
+
+
+class _Endpoint(asyncio.DatagramProtocol):
+    def __init__(self, on_datagram: Callable[[bytes, Address], None]) -> None:
+        self.on_datagram = on_datagram
+
+    def datagram_received(self, data: bytes, addr: Address) -> None:  # type: ignore[override]
+        self.on_datagram(data, addr)
+
+    def error_received(self, exc: Exception) -> None:
+        pass  # ICMP unreachable from a peer not listening yet: a radio drops those too
+
+
+class SigningRelay:
+    """One link, one optional key, every vehicle on it."""
+
+    def __init__(self, key: SigningKey | None, clock: SigningClock | None = None) -> None:
+        self._key = key.secret if key is not None else None
+        self.clock = clock if key is None or clock is not None else SigningClock()
+        self.verifier = mavsign.Verifier(self._key) if self._key is not None else None
+        self.stats = LinkStats(signing=key is not None)
+        if self.verifier is not None:
+            self.stats.counts = self.verifier.counts
+        self.observers: list[Callable[[bytes, str], None]] = []
+        self._link: asyncio.DatagramTransport | None = None
+        self._local: asyncio.DatagramTransport | None = None
+        self._fixed_peer: Address | None = None  # udpout: the one address we send to
+        self._peers: dict[Address, None] = {}  # udpin: everyone heard (ordered set)
+        self._mavsdk: Address | None = None
+        self._early: list[bytes] = []
+
+    # -- opening ------------------------------------------------------------------------------
+    async def open(self, url: str) -> str:
+        """Bind the link as `url` says; return the loopback URL MAVSDK is to connect to.
+        Raises OSError when the link cannot be opened (the caller names it)."""
+        loop = asyncio.get_running_loop()
+        scheme = url.split("://", 1)[0]
+        host, port = _host_port(url)
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            with contextlib.suppress(OSError):
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
+            if scheme == "udpin":
+                sock.bind((host, port))
+            else:
+                sock.bind(("0.0.0.0" if host not in ("127.0.0.1", "localhost") else "127.0.0.1", 0))
+                self._fixed_peer = (socket.gethostbyname(host), port)
+        except OSError:
+            sock.close()
+            raise
+        link, _ = await loop.create_datagram_endpoint(lambda: _Endpoint(self._from_link), sock=sock)
+        self._link = link
+        local, _ = await loop.create_datagram_endpoint(
+            lambda: _Endpoint(self._from_mavsdk), local_addr=("127.0.0.1", 0)
+        )
+        self._local = local
+        local_port = local.get_extra_info("sockname")[1]
+        return f"udpout://127.0.0.1:{local_port}"
+
+    def close(self) -> None:
+        for transport in (self._link, self._local):
+            if transport is not None:
+                transport.close()
+        self._link = self._local = None
+
+    # -- vehicle → MAVSDK ---------------------------------------------------------------------
+    def _from_link(self, data: bytes, addr: Address) -> None:
+        out = self._verify(data) if self.verifier is not None else self._note(data)
+        if not out:
+            return
+        if self._fixed_peer is None and addr not in self._peers:
+            self._peers[addr] = None
+        if self._mavsdk is not None and self._local is not None:
+            self._local.sendto(out, self._mavsdk)
+        elif len(self._early) < MAX_EARLY:
+            self._early.append(out)
+
+    def _note(self, data: bytes) -> bytes:
+        stats = self.stats
+        for start, end in mavsign.frames(data):
+            frame = data[start:end]
+            signed = mavsign.is_signed(frame)
+            (stats.signed_sysids if signed else stats.unsigned_sysids).add(
+                mavsign.source(frame)[0]
+            )
+            for observer in self.observers:
+                observer(frame, "signed" if signed else "unsigned")
+        return data
+
+    def _verify(self, data: bytes) -> bytes:
+        assert self.verifier is not None and self.clock is not None
+        out = bytearray()
+        for start, end in mavsign.frames(data):
+            frame = data[start:end]
+            verdict = self.verifier.verdict(frame)
+            for observer in self.observers:
+                observer(frame, verdict)
+            if verdict == "accepted":
+                self.stats.signed_sysids.add(frame[5])
+                out += mavsign.strip_signature(frame)
+            elif verdict == "radio":
+                out += frame
+            elif verdict == "unsigned":
+                self.stats.unsigned_sysids.add(mavsign.source(frame)[0])
+        if self.verifier.clock:
+            self.clock.heard(self.verifier.clock)
+        return bytes(out)
+
+    # -- MAVSDK → vehicle ---------------------------------------------------------------------
+    def _from_mavsdk(self, data: bytes, addr: Address) -> None:
+        if self._mavsdk != addr:
+            self._mavsdk = addr
+            self._flush_early()
+        self.send(data)
+
+    def _flush_early(self) -> None:
+        from rtlctl.vehicle.sockbuf import enlarge_receive_buffer
+
+        assert self._mavsdk is not None
+        enlarge_receive_buffer(f"udpin://127.0.0.1:{self._mavsdk[1]}")  # MAVSDK's own socket
+        early, self._early = self._early, []
+        if self._local is not None:
+            for out in early:
+                self._local.sendto(out, self._mavsdk)
+
+    def send(self, data: bytes, *, sign: bool = True) -> None:
+        """Frames to the link: signed when there is a key (and `sign`), as they are otherwise."""
+        if self._link is None:
+            return
+        if self._key is not None and sign:
+            data = self._sign(data)
+            if not data:
+                return
+        if self._fixed_peer is not None:
+            self._link.sendto(data, self._fixed_peer)
+            return
+        for peer in self._peers:
+            self._link.sendto(data, peer)
+
+    def _sign(self, data: bytes) -> bytes:
+        assert self._key is not None and self.clock is not None
+        out = bytearray()
+        for start, end in mavsign.frames(data):
+            frame = data[start:end]
+            if frame[0] != mavsign.STX_V2:
+                continue  # MAVLink 1 cannot carry a signature; a signing vehicle ignores it
+            if mavsign.is_signed(frame):
+                frame = mavsign.strip_signature(frame)
+            out += mavsign.sign_frame(frame, self._key, self.clock.link_id, self.clock.next())
+        return bytes(out)
+
+    # -- for `rtlctl signing` -----------------------------------------------------------------
+    def use_key(self, key: SigningKey) -> None:
+        """Start signing and verifying with `key` on this open link (after SETUP_SIGNING)."""
+        self._key = key.secret
+        if self.clock is None:
+            self.clock = SigningClock()
+        self.verifier = mavsign.Verifier(self._key, clock=self.clock.next())
+        self.stats.counts = self.verifier.counts
+        self.stats.signing = True
+
+    @property
+    def has_peer(self) -> bool:
+        return self._fixed_peer is not None or bool(self._peers)
