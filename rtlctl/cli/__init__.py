@@ -26,6 +26,7 @@ COMMAND_MODULES: dict[str, str] = {
     "return": "ret",
     "watch": "ret",
     "sim": "sim",
+    "signing": "signing",
     "status": "status",
 }
 

@@ -113,6 +113,17 @@ def _fmt(v: Any, unit: str = "") -> str:
     return f"{v}{unit}"
 
 
+def signing_line(signing: dict[str, Any] | None) -> str:
+    """What the signing relay let through and dropped on this link (no key: 'off')."""
+    if not signing or not signing["signing"]:
+        return "off (no signing key given)"
+    return (
+        f"on: {signing['accepted']} signed messages accepted; dropped "
+        f"{signing['dropped_unsigned']} unsigned, {signing['dropped_bad_signature']} wrongly "
+        f"signed, {signing['dropped_replayed']} replayed"
+    )
+
+
 def _fmt_point(p: dict[str, float] | None) -> str:
     if p is None:
         return "—"
@@ -142,6 +153,7 @@ def render_table(report: dict[str, Any], console: Console) -> None:
     g = report["gps"]
     table.add_row("GPS", f"{g['fix']}, {g['satellites']} satellites, HDOP {_fmt(g['hdop'])}")
     table.add_row("heartbeat age", _fmt(s["heartbeat_age_s"], " s"))
+    table.add_row("MAVLink signing", signing_line(report.get("signing")))
     console.print(table)
     ptable = Table(title="RTL parameters")
     ptable.add_column("parameter", style="bold")
@@ -221,6 +233,8 @@ async def _report_of(vehicle: Any, timeout_s: float) -> dict[str, Any]:
     custom_mode = vehicle.custom_mode() if hasattr(vehicle, "custom_mode") else None
     report = build_report(vehicle.url, info, vehicle.snapshot(), params, missing, custom_mode)
     report["destination"] = await _destination(vehicle, info, timeout_s)
+    stats = getattr(vehicle, "link_stats", None)
+    report["signing"] = stats.as_dict() if stats is not None else None
     return report
 
 

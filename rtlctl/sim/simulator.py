@@ -481,4 +481,5 @@ class Simulator:
             "received": received,
             "links": per_link,
             "offboard": off,
+            "signing": {"on": self.signing.active, "rejected": dict(self.signing.rejected)},
         }

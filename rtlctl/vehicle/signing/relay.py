@@ -28,6 +28,7 @@ Address = tuple[str, int]
 RCVBUF_BYTES = 4 << 20  # a fleet's parameter burst, while the loop is busy elsewhere
 MAX_EARLY = 512  # datagrams kept until MAVSDK's first one says where it listens
 RELAYED_SCHEMES = ("udpin", "udpout")
+_STX = (bytes([mavsign.STX_V2]), bytes([mavsign.STX_V1]))
 
 
 @dataclass
@@ -65,7 +66,7 @@ class _Endpoint(asyncio.DatagramProtocol):
     def __init__(self, on_datagram: Callable[[bytes, Address], None]) -> None:
         self.on_datagram = on_datagram
 
-    def datagram_received(self, data: bytes, addr: Address) -> None:  # type: ignore[override]
+    def datagram_received(self, data: bytes, addr: Address) -> None:
         self.on_datagram(data, addr)
 
     def error_received(self, exc: Exception) -> None:
@@ -126,11 +127,11 @@ class SigningRelay:
 
     # -- vehicle → MAVSDK ---------------------------------------------------------------------
     def _from_link(self, data: bytes, addr: Address) -> None:
+        if self._fixed_peer is None and addr not in self._peers and data[:1] in _STX:
+            self._peers[addr] = None  # as MAVSDK: answer everyone who speaks MAVLink
         out = self._verify(data) if self.verifier is not None else self._note(data)
         if not out:
             return
-        if self._fixed_peer is None and addr not in self._peers:
-            self._peers[addr] = None
         if self._mavsdk is not None and self._local is not None:
             self._local.sendto(out, self._mavsdk)
         elif len(self._early) < MAX_EARLY:
