@@ -18,7 +18,7 @@ from typer.testing import CliRunner
 from rtlctl.cli import main
 
 REPO = Path(__file__).resolve().parent.parent
-DOCUMENTED_EXIT_CODES = frozenset({0, 1, 2, 3, 4, 5, 6, 7, 8, 130})
+DOCUMENTED_EXIT_CODES = frozenset({0, 1, 2, 3, 4, 5, 6, 7, 8, 10, 130})
 COMMAND_LOG = r"^(cmd |param_set |mode |mission_)"  # what the sim logs for anything sent to it
 
 
