@@ -50,6 +50,10 @@ _FLAG_CRC_DELTA = tuple(
 )
 
 
+_FLAGS_CLEARED = tuple(bytes([f & ~IFLAG_SIGNED]) for f in range(256))
+_CRC_BYTES = tuple(struct.pack("<H", c) for c in range(65536))
+
+
 def now_ticks(now_s: float | None = None) -> int:
     """The signing clock: 10 µs units since 2015-01-01 (never negative)."""
     wall = time.time() if now_s is None else now_s
@@ -111,7 +115,9 @@ def sign_frame(frame: bytes, key: bytes, link_id: int, timestamp: int) -> bytes:
 
 def strip_signature(frame: bytes) -> bytes:
     """A signed frame as the unsigned frame it wraps (what a parser without signing expects)."""
-    return bytes(_flip_flag(frame[:-SIGNATURE_LEN]))
+    crc_at = HEADER_V2 + frame[1]
+    crc = (frame[crc_at] | frame[crc_at + 1] << 8) ^ _FLAG_CRC_DELTA[frame[1]]
+    return b"".join((frame[:2], _FLAGS_CLEARED[frame[2]], frame[3:crc_at], _CRC_BYTES[crc]))
 
 
 def frame_timestamp(frame: bytes) -> tuple[int, int]:
@@ -145,17 +151,18 @@ class Verifier:
         return result
 
     def _judge(self, frame: bytes) -> str:
-        if not is_signed(frame):
+        if frame[0] != STX_V2 or not frame[2] & IFLAG_SIGNED:
             return "radio" if source(frame)[2] in UNSIGNED_ALLOWED else "unsigned"
-        if signature(self.key, frame[:-6]) != frame[-6:]:
+        if hashlib.sha256(self.key + frame[:-6]).digest()[:6] != frame[-6:]:
             return "bad_signature"
-        link_id, stamp = frame_timestamp(frame)
-        stream = (frame[5], frame[6], link_id)
+        stamp = int.from_bytes(frame[-12:-6], "little")
+        stream = (frame[5], frame[6], frame[-13])
         last = self.streams.get(stream)
         if (last is not None and stamp <= last) or (
             last is None and stamp + NEW_STREAM_SLACK < self.clock
         ):
             return "replayed"
         self.streams[stream] = stamp
-        self.clock = max(self.clock, stamp)
+        if stamp > self.clock:
+            self.clock = stamp
         return "accepted"

@@ -7,8 +7,9 @@ from the link must verify — unsigned, wrongly signed and replayed ones are dro
 the rest reach MAVSDK with the signature taken off. Without a key the relay only passes bytes
 through and notes who signs, so a signing vehicle is named before anything is written to it.
 
-Cheap on purpose: two asyncio datagram endpoints on the command's own loop, frames handled as
-bytes (no decoding), one SHA-256 per frame, nothing per vehicle — a fleet is just more frames.
+Cheap on purpose: two non-blocking UDP sockets read by the command's own event loop
+(`add_reader`, every waiting datagram per wake-up), frames handled as bytes (no decoding), one
+SHA-256 per frame, no thread and nothing per vehicle — a fleet is just more frames.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from rtlctl.vehicle.signing.clock import SigningClock
 Address = tuple[str, int]
 RCVBUF_BYTES = 4 << 20  # a fleet's parameter burst, while the loop is busy elsewhere
 MAX_EARLY = 512  # datagrams kept until MAVSDK's first one says where it listens
+MAX_DRAIN = 256  # datagrams read per wake-up before the loop gets to run anything else
 RELAYED_SCHEMES = ("udpin", "udpout")
 _STX = (bytes([mavsign.STX_V2]), bytes([mavsign.STX_V1]))
 
@@ -62,15 +64,23 @@ def _host_port(url: str) -> Address:
     return host, int(port)
 
 
-class _Endpoint(asyncio.DatagramProtocol):
-    def __init__(self, on_datagram: Callable[[bytes, Address], None]) -> None:
-        self.on_datagram = on_datagram
+def _udp_socket(bind: Address) -> socket.socket:
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        with contextlib.suppress(OSError):
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
+        sock.bind(bind)
+        sock.setblocking(False)
+    except OSError:
+        sock.close()
+        raise
+    return sock
 
-    def datagram_received(self, data: bytes, addr: Address) -> None:
-        self.on_datagram(data, addr)
 
-    def error_received(self, exc: Exception) -> None:
-        pass  # ICMP unreachable from a peer not listening yet: a radio drops those too
+def _send(sock: socket.socket, data: bytes, addr: Address) -> None:
+    # A full buffer or an ICMP error from a peer not listening yet: dropped, as a radio would.
+    with contextlib.suppress(OSError):
+        sock.sendto(data, addr)
 
 
 class SigningRelay:
@@ -84,8 +94,9 @@ class SigningRelay:
         if self.verifier is not None:
             self.stats.counts = self.verifier.counts
         self.observers: list[Callable[[bytes, str], None]] = []
-        self._link: asyncio.DatagramTransport | None = None
-        self._local: asyncio.DatagramTransport | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._link: socket.socket | None = None
+        self._local: socket.socket | None = None
         self._fixed_peer: Address | None = None  # udpout: the one address we send to
         self._peers: dict[Address, None] = {}  # udpin: everyone heard (ordered set)
         self._mavsdk: Address | None = None
@@ -95,34 +106,42 @@ class SigningRelay:
     async def open(self, url: str) -> str:
         """Bind the link as `url` says; return the loopback URL MAVSDK is to connect to.
         Raises OSError when the link cannot be opened (the caller names it)."""
-        loop = asyncio.get_running_loop()
+        self._loop = asyncio.get_running_loop()
         scheme = url.split("://", 1)[0]
         host, port = _host_port(url)
-        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        try:
-            with contextlib.suppress(OSError):
-                sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
-            if scheme == "udpin":
-                sock.bind((host, port))
-            else:
-                sock.bind(("0.0.0.0" if host not in ("127.0.0.1", "localhost") else "127.0.0.1", 0))
-                self._fixed_peer = (socket.gethostbyname(host), port)
-        except OSError:
-            sock.close()
-            raise
-        link, _ = await loop.create_datagram_endpoint(lambda: _Endpoint(self._from_link), sock=sock)
-        self._link = link
-        local, _ = await loop.create_datagram_endpoint(
-            lambda: _Endpoint(self._from_mavsdk), local_addr=("127.0.0.1", 0)
-        )
-        self._local = local
-        local_port = local.get_extra_info("sockname")[1]
-        return f"udpout://127.0.0.1:{local_port}"
+        if scheme == "udpin":
+            self._link = _udp_socket((host, port))
+        else:
+            self._fixed_peer = (socket.gethostbyname(host), port)
+            local = self._fixed_peer[0].startswith("127.")
+            self._link = _udp_socket(("127.0.0.1" if local else "0.0.0.0", 0))
+        self._local = _udp_socket(("127.0.0.1", 0))
+        self._loop.add_reader(self._link.fileno(), self._drain, self._link, self._from_link)
+        self._loop.add_reader(self._local.fileno(), self._drain, self._local, self._from_mavsdk)
+        return f"udpout://127.0.0.1:{self._local.getsockname()[1]}"
+
+    @staticmethod
+    def _drain(sock: socket.socket, handle: Callable[[bytes, Address], None]) -> None:
+        """Every datagram waiting (bounded), per wake-up: asyncio's own datagram transport
+        reads one per loop iteration, a select() per datagram."""
+        for _ in range(MAX_DRAIN):
+            try:
+                data, addr = sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                continue  # an ICMP error queued on the socket: the next datagram is real
+            if data:
+                handle(data, addr)
 
     def close(self) -> None:
-        for transport in (self._link, self._local):
-            if transport is not None:
-                transport.close()
+        for sock in (self._link, self._local):
+            if sock is None:
+                continue
+            if self._loop is not None:
+                with contextlib.suppress(Exception):
+                    self._loop.remove_reader(sock.fileno())
+            sock.close()
         self._link = self._local = None
 
     # -- vehicle → MAVSDK ---------------------------------------------------------------------
@@ -133,40 +152,53 @@ class SigningRelay:
         if not out:
             return
         if self._mavsdk is not None and self._local is not None:
-            self._local.sendto(out, self._mavsdk)
+            _send(self._local, out, self._mavsdk)
         elif len(self._early) < MAX_EARLY:
             self._early.append(out)
 
     def _note(self, data: bytes) -> bytes:
-        stats = self.stats
-        for start, end in mavsign.frames(data):
-            frame = data[start:end]
-            signed = mavsign.is_signed(frame)
-            (stats.signed_sysids if signed else stats.unsigned_sysids).add(
-                mavsign.source(frame)[0]
-            )
-            for observer in self.observers:
-                observer(frame, "signed" if signed else "unsigned")
+        """No key: pass everything through, noting who signs (a signing vehicle signs every
+        frame, so the first of a datagram tells)."""
+        if data[0] == mavsign.STX_V2 and len(data) > 5:
+            if data[2] & mavsign.IFLAG_SIGNED:
+                self.stats.signed_sysids.add(data[5])
+            else:
+                self.stats.unsigned_sysids.add(data[5])
+        if self.observers:
+            for start, end in mavsign.frames(data):
+                frame = data[start:end]
+                verdict = "signed" if mavsign.is_signed(frame) else "unsigned"
+                for observer in self.observers:
+                    observer(frame, verdict)
         return data
 
     def _verify(self, data: bytes) -> bytes:
         assert self.verifier is not None and self.clock is not None
-        out = bytearray()
+        verdict_of = self.verifier.verdict
+        if len(data) == mavsign.HEADER_V2 + 2 + mavsign.SIGNATURE_LEN + data[1] and (
+            data[0] == mavsign.STX_V2 and not self.observers
+        ):  # one signed frame a datagram, as most senders send: no splitting
+            verdict = verdict_of(data)
+            if verdict == "accepted":
+                self.stats.signed_sysids.add(data[5])
+                self.clock.heard(self.verifier.clock)
+                return mavsign.strip_signature(data)
+            return data if verdict == "radio" else b""
+        out = []
         for start, end in mavsign.frames(data):
             frame = data[start:end]
-            verdict = self.verifier.verdict(frame)
+            verdict = verdict_of(frame)
             for observer in self.observers:
                 observer(frame, verdict)
             if verdict == "accepted":
                 self.stats.signed_sysids.add(frame[5])
-                out += mavsign.strip_signature(frame)
+                out.append(mavsign.strip_signature(frame))
             elif verdict == "radio":
-                out += frame
+                out.append(frame)
             elif verdict == "unsigned":
                 self.stats.unsigned_sysids.add(mavsign.source(frame)[0])
-        if self.verifier.clock:
-            self.clock.heard(self.verifier.clock)
-        return bytes(out)
+        self.clock.heard(self.verifier.clock)
+        return b"".join(out)
 
     # -- MAVSDK → vehicle ---------------------------------------------------------------------
     def _from_mavsdk(self, data: bytes, addr: Address) -> None:
@@ -183,7 +215,7 @@ class SigningRelay:
         early, self._early = self._early, []
         if self._local is not None:
             for out in early:
-                self._local.sendto(out, self._mavsdk)
+                _send(self._local, out, self._mavsdk)
 
     def send(self, data: bytes, *, sign: bool = True) -> None:
         """Frames to the link: signed when there is a key (and `sign`), as they are otherwise."""
@@ -194,10 +226,10 @@ class SigningRelay:
             if not data:
                 return
         if self._fixed_peer is not None:
-            self._link.sendto(data, self._fixed_peer)
+            _send(self._link, data, self._fixed_peer)
             return
         for peer in self._peers:
-            self._link.sendto(data, peer)
+            _send(self._link, data, peer)
 
     def _sign(self, data: bytes) -> bytes:
         assert self._key is not None and self.clock is not None

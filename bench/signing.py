@@ -1,0 +1,149 @@
+"""What MAVLink signing costs: a parameter round trip and the watch loop's CPU, signed vs unsigned.
+
+Three ways of connecting, measured in the same run against their own fresh `rtlctl sim`, each
+in a child process (its own CPU only, MAVSDK's threads included, the simulator excluded), the
+kinds alternating so that drift in machine load hits all of them:
+
+- direct: MAVSDK on the link itself, no relay (rtlctl before signing; the relay bypassed);
+- unsigned: rtlctl as it ships, through the relay in pass-through (no key);
+- signed: a signing sim, rtlctl with the key: every frame out signed, every frame in verified.
+
+Parameter round trip: RTL_RETURN_ALT set and read back (set_param waits for the PARAM_VALUE
+echo), median milliseconds over --round-trips. Watch loop: bench/watch.py's `watch_loop` (the
+adapter, monitor, Live dashboard, recorder) during a long Return at real time, CPU seconds per
+minute of flight. Target: signed within 1.1× unsigned.
+
+Usage: python bench/signing.py [--seconds S] [--rounds N] [--round-trips N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+REPO = Path(__file__).resolve().parent.parent
+PASSPHRASE = "bench signing passphrase"
+KINDS = ("direct", "unsigned", "signed")
+
+
+def _watch_bench() -> Any:
+    spec = importlib.util.spec_from_file_location("bench_watch", REPO / "bench" / "watch.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+async def round_trips(url: str, n: int) -> dict[str, float]:
+    from rtlctl.base.paramcodec import ParamType
+    from rtlctl.vehicle import connect
+
+    async with connect(url, 15) as vehicle:
+        await vehicle.get_param("RTL_RETURN_ALT")
+        times_ms = []
+        c0 = time.process_time()
+        for i in range(n):
+            t0 = time.perf_counter()
+            await vehicle.set_param("RTL_RETURN_ALT", 30.0 + i % 7, ParamType.FLOAT)
+            value = await vehicle.get_param("RTL_RETURN_ALT")
+            times_ms.append((time.perf_counter() - t0) * 1000.0)
+            assert value.value == 30.0 + i % 7
+        cpu = time.process_time() - c0
+    return {"median_ms": statistics.median(times_ms), "cpu_s": cpu, "n": n}
+
+
+def child(kind: str, test: str, url: str, seconds: float, n: int) -> None:
+    from rtlctl.base import signingkey
+    from rtlctl.cli.runner import run_async
+
+    if kind == "signed":
+        signingkey.choose_text(PASSPHRASE)
+    if kind == "direct":
+        from rtlctl.vehicle import fleet
+
+        async def no_relay(_url: str, _key: object) -> None:
+            return None
+
+        fleet._open_relay = no_relay  # type: ignore[assignment]
+    if test == "params":
+        result = run_async(lambda: round_trips(url, n))
+    else:
+        watch = _watch_bench()
+        result = run_async(lambda: watch.watch_loop(url, seconds))
+    print(json.dumps(result), flush=True)
+
+
+def one(kind: str, test: str, seconds: float, n: int, tmp: Path) -> dict[str, float]:
+    watch = _watch_bench()
+    port = watch.free_port()
+    key_file = tmp / "key"
+    key_file.write_text(PASSPHRASE)
+    key_file.chmod(0o600)
+    args = ["--vehicle", "mc", "--gcs-port", str(port)]
+    if test == "watch":
+        args += ["--start", watch.START]
+    if kind == "signed":
+        args += ["--signing-key-file", str(key_file)]
+    sim = subprocess.Popen([sys.executable, "-m", "rtlctl", "sim", *args], cwd=REPO,
+                           stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
+                           stderr=subprocess.DEVNULL)
+    try:
+        out = subprocess.run(
+            [sys.executable, __file__, "--child", kind, test, f"udpin://127.0.0.1:{port}",
+             "--seconds", str(seconds), "--round-trips", str(n)],
+            cwd=REPO, capture_output=True, text=True, timeout=seconds + 120,
+            env={**os.environ, "PYTHONPATH": str(REPO), "XDG_STATE_HOME": str(tmp / "state")},
+        )
+        if out.returncode != 0:
+            raise SystemExit(f"{kind} {test} child failed:\n{out.stderr[-2000:]}")
+        result: dict[str, float] = json.loads(out.stdout.strip().splitlines()[-1])
+        return result
+    finally:
+        sim.terminate()
+        sim.wait(timeout=10)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0])
+    ap.add_argument("--seconds", type=float, default=20.0, help="flight window per watch child")
+    ap.add_argument("--rounds", type=int, default=2, help="rounds of every kind")
+    ap.add_argument("--round-trips", type=int, default=40, help="parameter round trips per child")
+    ap.add_argument("--child", nargs=3, metavar=("KIND", "TEST", "URL"), help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.child:
+        child(*args.child, args.seconds, args.round_trips)
+        return
+    rt: dict[str, list[float]] = {k: [] for k in KINDS}
+    cpu: dict[str, list[float]] = {k: [] for k in KINDS}
+    with tempfile.TemporaryDirectory() as tmp:
+        for r in range(args.rounds):
+            for kind in KINDS:
+                p = one(kind, "params", args.seconds, args.round_trips, Path(tmp))
+                w = one(kind, "watch", args.seconds, args.round_trips, Path(tmp))
+                rt[kind].append(p["median_ms"])
+                cpu[kind].append(w["cpu_s"] / w["wall_s"] * 60.0)
+                print(f"round {r + 1} {kind:<8}: param round trip {p['median_ms']:6.2f} ms; "
+                      f"watch loop {cpu[kind][-1]:5.2f} CPU s / min of flight", flush=True)
+    med_rt = {k: statistics.median(v) for k, v in rt.items()}
+    med_cpu = {k: statistics.median(v) for k, v in cpu.items()}
+    print()
+    for kind in KINDS:
+        print(f"{kind:<8}: param round trip {med_rt[kind]:6.2f} ms, watch loop "
+              f"{med_cpu[kind]:5.2f} CPU s / min ({med_cpu[kind] / 60 * 100:.1f} % of a core)")
+    print(f"signed / unsigned: round trip {med_rt['signed'] / med_rt['unsigned']:.2f}×, "
+          f"watch CPU {med_cpu['signed'] / med_cpu['unsigned']:.2f}× (target ≤ 1.1×)")
+    print(f"unsigned (relay) / direct: round trip {med_rt['unsigned'] / med_rt['direct']:.2f}×, "
+          f"watch CPU {med_cpu['unsigned'] / med_cpu['direct']:.2f}×")
+
+
+if __name__ == "__main__":
+    main()
