@@ -145,24 +145,23 @@ class Verifier:
     counts: Counter[str] = field(default_factory=Counter)
 
     def verdict(self, frame: bytes) -> str:
-        """"accepted", "radio" (both pass) or why the frame is dropped; counted either way."""
-        result = self._judge(frame)
+        """"accepted", "radio" (both pass) or why the frame is dropped; counted either way.
+        One function on purpose: the relay runs it for every frame from the link."""
+        if frame[0] == STX_V2 and frame[2] & IFLAG_SIGNED:
+            if hashlib.sha256(self.key + frame[:-6]).digest()[:6] != frame[-6:]:
+                result = "bad_signature"
+            else:
+                stamp = int.from_bytes(frame[-12:-6], "little")
+                stream = (frame[5], frame[6], frame[-13])
+                last = self.streams.get(stream)
+                if (stamp <= last) if last is not None else (stamp + NEW_STREAM_SLACK < self.clock):
+                    result = "replayed"
+                else:
+                    self.streams[stream] = stamp
+                    if stamp > self.clock:
+                        self.clock = stamp
+                    result = "accepted"
+        else:
+            result = "radio" if source(frame)[2] in UNSIGNED_ALLOWED else "unsigned"
         self.counts[result] += 1
         return result
-
-    def _judge(self, frame: bytes) -> str:
-        if frame[0] != STX_V2 or not frame[2] & IFLAG_SIGNED:
-            return "radio" if source(frame)[2] in UNSIGNED_ALLOWED else "unsigned"
-        if hashlib.sha256(self.key + frame[:-6]).digest()[:6] != frame[-6:]:
-            return "bad_signature"
-        stamp = int.from_bytes(frame[-12:-6], "little")
-        stream = (frame[5], frame[6], frame[-13])
-        last = self.streams.get(stream)
-        if (last is not None and stamp <= last) or (
-            last is None and stamp + NEW_STREAM_SLACK < self.clock
-        ):
-            return "replayed"
-        self.streams[stream] = stamp
-        if stamp > self.clock:
-            self.clock = stamp
-        return "accepted"

@@ -29,6 +29,7 @@ Address = tuple[str, int]
 RCVBUF_BYTES = 4 << 20  # a fleet's parameter burst, while the loop is busy elsewhere
 MAX_EARLY = 512  # datagrams kept until MAVSDK's first one says where it listens
 MAX_DRAIN = 256  # datagrams read per wake-up before the loop gets to run anything else
+COALESCE_BYTES = 1200  # a datagram to MAVSDK: under any MTU, as PX4's batched UDP sends
 RELAYED_SCHEMES = ("udpin", "udpout")
 _STX = (bytes([mavsign.STX_V2]), bytes([mavsign.STX_V1]))
 
@@ -116,23 +117,54 @@ class SigningRelay:
             local = self._fixed_peer[0].startswith("127.")
             self._link = _udp_socket(("127.0.0.1" if local else "0.0.0.0", 0))
         self._local = _udp_socket(("127.0.0.1", 0))
-        self._loop.add_reader(self._link.fileno(), self._drain, self._link, self._from_link)
-        self._loop.add_reader(self._local.fileno(), self._drain, self._local, self._from_mavsdk)
+        self._loop.add_reader(self._link.fileno(), self._drain_link)
+        self._loop.add_reader(self._local.fileno(), self._drain_mavsdk)
         return f"udpout://127.0.0.1:{self._local.getsockname()[1]}"
 
-    @staticmethod
-    def _drain(sock: socket.socket, handle: Callable[[bytes, Address], None]) -> None:
-        """Every datagram waiting (bounded), per wake-up: asyncio's own datagram transport
-        reads one per loop iteration, a select() per datagram."""
+    def _drain_link(self) -> None:
+        """Every datagram waiting (bounded) per wake-up — asyncio's datagram transport reads
+        one per loop iteration — passed on to MAVSDK in datagrams of up to COALESCE_BYTES, as
+        PX4 packs its own: a burst costs MAVSDK one receive, not one per message."""
+        assert self._link is not None
+        pending: list[bytes] = []
+        size = 0
         for _ in range(MAX_DRAIN):
             try:
-                data, addr = sock.recvfrom(65535)
+                data, addr = self._link.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:
+                continue  # an ICMP error queued on the socket: the next datagram is real
+            if self._fixed_peer is None and addr not in self._peers and data[:1] in _STX:
+                self._peers[addr] = None  # as MAVSDK: answer everyone who speaks MAVLink
+            out = self._verify(data) if self.verifier is not None else self._note(data)
+            if not out:
+                continue
+            if pending and size + len(out) > COALESCE_BYTES:
+                self._to_mavsdk(b"".join(pending))
+                pending, size = [], 0
+            pending.append(out)
+            size += len(out)
+        if pending:
+            self._to_mavsdk(b"".join(pending))
+
+    def _drain_mavsdk(self) -> None:
+        assert self._local is not None
+        for _ in range(MAX_DRAIN):
+            try:
+                data, addr = self._local.recvfrom(65535)
             except (BlockingIOError, InterruptedError):
                 return
             except OSError:
-                continue  # an ICMP error queued on the socket: the next datagram is real
+                continue
             if data:
-                handle(data, addr)
+                self._from_mavsdk(data, addr)
+
+    def _to_mavsdk(self, out: bytes) -> None:
+        if self._mavsdk is not None and self._local is not None:
+            _send(self._local, out, self._mavsdk)
+        elif len(self._early) < MAX_EARLY:
+            self._early.append(out)
 
     def close(self) -> None:
         for sock in (self._link, self._local):
@@ -145,17 +177,6 @@ class SigningRelay:
         self._link = self._local = None
 
     # -- vehicle → MAVSDK ---------------------------------------------------------------------
-    def _from_link(self, data: bytes, addr: Address) -> None:
-        if self._fixed_peer is None and addr not in self._peers and data[:1] in _STX:
-            self._peers[addr] = None  # as MAVSDK: answer everyone who speaks MAVLink
-        out = self._verify(data) if self.verifier is not None else self._note(data)
-        if not out:
-            return
-        if self._mavsdk is not None and self._local is not None:
-            _send(self._local, out, self._mavsdk)
-        elif len(self._early) < MAX_EARLY:
-            self._early.append(out)
-
     def _note(self, data: bytes) -> bytes:
         """No key: pass everything through, noting who signs (a signing vehicle signs every
         frame, so the first of a datagram tells)."""
@@ -173,7 +194,8 @@ class SigningRelay:
         return data
 
     def _verify(self, data: bytes) -> bytes:
-        assert self.verifier is not None and self.clock is not None
+        """What of a datagram from the link passes the key (signatures taken off)."""
+        assert self.verifier is not None
         verdict_of = self.verifier.verdict
         if len(data) == mavsign.HEADER_V2 + 2 + mavsign.SIGNATURE_LEN + data[1] and (
             data[0] == mavsign.STX_V2 and not self.observers
@@ -181,7 +203,6 @@ class SigningRelay:
             verdict = verdict_of(data)
             if verdict == "accepted":
                 self.stats.signed_sysids.add(data[5])
-                self.clock.heard(self.verifier.clock)
                 return mavsign.strip_signature(data)
             return data if verdict == "radio" else b""
         out = []
@@ -197,7 +218,6 @@ class SigningRelay:
                 out.append(frame)
             elif verdict == "unsigned":
                 self.stats.unsigned_sysids.add(mavsign.source(frame)[0])
-        self.clock.heard(self.verifier.clock)
         return b"".join(out)
 
     # -- MAVSDK → vehicle ---------------------------------------------------------------------
@@ -233,6 +253,8 @@ class SigningRelay:
 
     def _sign(self, data: bytes) -> bytes:
         assert self._key is not None and self.clock is not None
+        if self.verifier is not None:
+            self.clock.heard(self.verifier.clock)  # never behind what the vehicle sent
         out = bytearray()
         for start, end in mavsign.frames(data):
             frame = data[start:end]
