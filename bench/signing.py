@@ -58,7 +58,8 @@ async def round_trips(url: str, n: int) -> dict[str, float]:
             times_ms.append((time.perf_counter() - t0) * 1000.0)
             assert value.value == 30.0 + i % 7
         cpu = time.process_time() - c0
-    return {"median_ms": statistics.median(times_ms), "cpu_s": cpu, "n": n}
+    return {"median_ms": statistics.median(times_ms), "cpu_ms": cpu / n * 1000.0,
+            "times_ms": times_ms}
 
 
 def child(kind: str, test: str, url: str, seconds: float, n: int) -> None:
@@ -122,27 +123,32 @@ def main() -> None:
     if args.child:
         child(*args.child, args.seconds, args.round_trips)
         return
-    rt: dict[str, list[float]] = {k: [] for k in KINDS}
+    rt: dict[str, list[float]] = {k: [] for k in KINDS}  # every round trip, pooled
+    rt_cpu: dict[str, list[float]] = {k: [] for k in KINDS}
     cpu: dict[str, list[float]] = {k: [] for k in KINDS}
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(args.rounds):
             for kind in KINDS:
                 p = one(kind, "params", args.seconds, args.round_trips, Path(tmp))
                 w = one(kind, "watch", args.seconds, args.round_trips, Path(tmp))
-                rt[kind].append(p["median_ms"])
+                rt[kind] += p["times_ms"]
+                rt_cpu[kind].append(p["cpu_ms"])
                 cpu[kind].append(w["cpu_s"] / w["wall_s"] * 60.0)
-                print(f"round {r + 1} {kind:<8}: param round trip {p['median_ms']:6.2f} ms; "
-                      f"watch loop {cpu[kind][-1]:5.2f} CPU s / min of flight", flush=True)
+                print(f"round {r + 1} {kind:<8}: param round trip {p['median_ms']:6.2f} ms "
+                      f"(CPU {p['cpu_ms']:.2f} ms); watch loop {cpu[kind][-1]:5.2f} CPU s / min "
+                      "of flight", flush=True)
     med_rt = {k: statistics.median(v) for k, v in rt.items()}
+    med_rt_cpu = {k: statistics.median(v) for k, v in rt_cpu.items()}
     med_cpu = {k: statistics.median(v) for k, v in cpu.items()}
     print()
     for kind in KINDS:
-        print(f"{kind:<8}: param round trip {med_rt[kind]:6.2f} ms, watch loop "
-              f"{med_cpu[kind]:5.2f} CPU s / min ({med_cpu[kind] / 60 * 100:.1f} % of a core)")
-    print(f"signed / unsigned: round trip {med_rt['signed'] / med_rt['unsigned']:.2f}×, "
-          f"watch CPU {med_cpu['signed'] / med_cpu['unsigned']:.2f}× (target ≤ 1.1×)")
-    print(f"unsigned (relay) / direct: round trip {med_rt['unsigned'] / med_rt['direct']:.2f}×, "
-          f"watch CPU {med_cpu['unsigned'] / med_cpu['direct']:.2f}×")
+        print(f"{kind:<8}: param round trip {med_rt[kind]:6.2f} ms (median of {len(rt[kind])}; "
+              f"CPU {med_rt_cpu[kind]:.2f} ms), watch loop {med_cpu[kind]:5.2f} CPU s / min "
+              f"({med_cpu[kind] / 60 * 100:.1f} % of a core)")
+    for a, b, note in (("signed", "unsigned", " (target ≤ 1.1×)"), ("unsigned", "direct", "")):
+        print(f"{a} / {b}: round trip {med_rt[a] / med_rt[b]:.2f}× (CPU "
+              f"{med_rt_cpu[a] / med_rt_cpu[b]:.2f}×), watch CPU "
+              f"{med_cpu[a] / med_cpu[b]:.2f}×{note}")
 
 
 if __name__ == "__main__":

@@ -71,6 +71,8 @@ def key_from_text(text: str) -> SigningKey:
 
 def key_from_file(path: str) -> SigningKey:
     """The key in `path` (first line), refused when anyone but its owner may read it."""
+    if not path or "\0" in path:
+        raise UsageError(f"--signing-key-file {path!r}: not a file name; give the key file")
     try:
         st = os.stat(path)
     except OSError as exc:

@@ -227,8 +227,8 @@ async def _settle(
         long_enough = waited_s >= (SETTLE_S if selection.all else QUIET_S)
         if heard and wanted and judged and long_enough:
             return waited_s < SETTLE_S
-        if now >= deadline_s or (not heard and relay is not None and waited_s >= SETTLE_S
-                                 and relay.stats.dropped() and not relay.stats.counts["accepted"]):
+        if now >= deadline_s or (not heard and relay is not None and _key_refuses_all(relay)
+                                 and waited_s >= SETTLE_S):
             return False
         discovery.changed.clear()
         with contextlib.suppress(asyncio.TimeoutError):
@@ -318,6 +318,12 @@ async def _open_relay(url: str, key: SigningKey | None) -> tuple[SigningRelay, s
         relay.close()
         raise cannot_open(url, "BIND_ERROR" if url.startswith("udpin") else
                           (exc.strerror or "OS_ERROR")) from None
+
+
+def _key_refuses_all(relay: SigningRelay) -> bool:
+    """With a key, frames came and the key refused every one: waiting longer changes nothing."""
+    stats = relay.stats
+    return stats.signing and not stats.counts["accepted"] and stats.dropped() > 0
 
 
 def _key_hint() -> str:

@@ -222,9 +222,14 @@ class SigningRelay:
 
     # -- MAVSDK → vehicle ---------------------------------------------------------------------
     def _from_mavsdk(self, data: bytes, addr: Address) -> None:
-        if self._mavsdk != addr:
+        """MAVSDK's frames to the link. The first sender on the loopback port is MAVSDK (it
+        connects at once); anyone else on this machine is not signed for."""
+        if self._mavsdk is None:
             self._mavsdk = addr
             self._flush_early()
+        elif addr != self._mavsdk:
+            self.stats.counts["foreign_local"] += 1
+            return
         self.send(data)
 
     def _flush_early(self) -> None:
