@@ -1,0 +1,109 @@
+"""The signing relay on its own (real sockets on 127.0.0.1, no vehicle): what it forwards,
+signs and refuses; and the option errors that stop a command before it connects."""
+
+from __future__ import annotations
+
+import asyncio
+import hashlib
+import os
+import socket
+from pathlib import Path
+
+import pytest
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink.dialects.v20 import common as mavlink
+
+from rtlctl.base import mavsign
+from rtlctl.base.errors import ExitCode
+from rtlctl.base.signingkey import SigningKey
+from rtlctl.vehicle.signing.clock import SigningClock
+from rtlctl.vehicle.signing.relay import SigningRelay
+from tests.cli_inproc import run_inproc
+from tests.conftest import free_udp_port
+
+pytestmark = pytest.mark.timeout(60)
+
+KEY = hashlib.sha256(b"relay key").digest()
+
+
+def _frame(sysid: int, key: bytes | None = None, stamp: int = 0) -> bytes:
+    mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=1)
+    if key is not None:
+        mav.signing.secret_key, mav.signing.sign_outgoing = key, True
+        mav.signing.timestamp = stamp
+    return bytes(mavlink.MAVLink_heartbeat_message(2, 12, 0, 0, 4, 3).pack(mav))
+
+
+async def _recv(sock: socket.socket, timeout_s: float = 5.0) -> bytes:
+    loop = asyncio.get_running_loop()
+    return await asyncio.wait_for(loop.sock_recv(sock, 65535), timeout_s)
+
+
+def _udp() -> socket.socket:
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    sock.setblocking(False)
+    return sock
+
+
+async def test_relay_signs_outgoing_verifies_incoming_and_ignores_other_local_senders(
+    tmp_path: Path,
+) -> None:
+    port = free_udp_port()
+    relay = SigningRelay(SigningKey(KEY), SigningClock(tmp_path / "signing.json"))
+    local_url = await relay.open(f"udpin://127.0.0.1:{port}")
+    local = ("127.0.0.1", int(local_url.rsplit(":", 1)[1]))
+    vehicle, mavsdk, stranger = _udp(), _udp(), _udp()
+    try:
+        now = mavsign.now_ticks()
+        vehicle.sendto(_frame(1, KEY, now), ("127.0.0.1", port))
+        vehicle.sendto(_frame(1, None), ("127.0.0.1", port))  # unsigned: dropped
+        vehicle.sendto(_frame(1, KEY, now), ("127.0.0.1", port))  # replayed: dropped
+        mavsdk.sendto(_frame(245), local)  # MAVSDK speaks first: it is the one signed for
+        got = await _recv(mavsdk)
+        assert got == mavsign.strip_signature(_frame(1, KEY, now))
+        out = await _recv(vehicle)
+        assert mavsign.is_signed(out) and mavsign.strip_signature(out) == _frame(245)
+        assert mavsign.Verifier(KEY).verdict(out) == "accepted"
+        stranger.sendto(_frame(66), local)
+        mavsdk.sendto(_frame(245), local)
+        assert mavsign.source(mavsign.strip_signature(await _recv(vehicle)))[0] == 245
+        assert relay.stats.counts["accepted"] == 1
+        assert relay.stats.counts["unsigned"] == 1 and relay.stats.counts["replayed"] == 1
+        assert relay.stats.counts["foreign_local"] == 1
+    finally:
+        relay.close()
+        for sock in (vehicle, mavsdk, stranger):
+            sock.close()
+
+
+async def test_without_a_key_the_relay_passes_bytes_and_notes_who_signs() -> None:
+    port = free_udp_port()
+    relay = SigningRelay(None)
+    local_url = await relay.open(f"udpin://127.0.0.1:{port}")
+    local = ("127.0.0.1", int(local_url.rsplit(":", 1)[1]))
+    vehicle, mavsdk = _udp(), _udp()
+    try:
+        mavsdk.sendto(_frame(245), local)
+        signed = _frame(3, KEY, 5)
+        vehicle.sendto(signed, ("127.0.0.1", port))
+        assert await _recv(mavsdk) == signed
+        assert relay.stats.signed_sysids == {3} and not relay.stats.signing
+        mavsdk.sendto(_frame(245), local)  # the vehicle is heard now: MAVSDK reaches it
+        assert await _recv(vehicle) == _frame(245)
+    finally:
+        relay.close()
+        vehicle.close()
+        mavsdk.close()
+
+
+def test_a_key_on_a_tcp_or_serial_link_is_refused_before_connecting() -> None:
+    run = run_inproc(["status", "--connect", "tcpout://127.0.0.1:5760", "--timeout", "1"],
+                     env={"RTLCTL_SIGNING_KEY": "secret words"})
+    assert run.code == ExitCode.USAGE and run.is_one_line_error(), run.stderr
+    assert "udpin://" in run.stderr and "secret words" not in run.stderr
+
+
+def test_signing_exit_code_is_ten() -> None:
+    assert int(ExitCode.SIGNING) == 10
