@@ -107,3 +107,15 @@ def test_a_key_on_a_tcp_or_serial_link_is_refused_before_connecting() -> None:
 
 def test_signing_exit_code_is_ten() -> None:
     assert int(ExitCode.SIGNING) == 10
+
+
+def test_stream_framer_cuts_frames_across_reads_and_skips_noise() -> None:
+    from rtlctl.vehicle.signing.serialport import StreamFramer
+
+    a, b = _frame(1), _frame(2, KEY, 9)
+    stream = b"\x00\x11" + a + b"\x42" + b
+    framer = StreamFramer()
+    got = []
+    for i in range(0, len(stream), 7):
+        got += framer.feed(stream[i : i + 7])
+    assert got == [a, b]

@@ -301,14 +301,13 @@ async def connect_fleet(
 
 
 async def _open_relay(url: str, key: SigningKey | None) -> tuple[SigningRelay, str] | None:
-    """The signing relay for a UDP link (with or without a key), else None: MAVSDK opens
-    tcp/serial itself, and those links cannot sign yet."""
+    """The signing relay for a UDP or serial link (with or without a key), else None: MAVSDK
+    opens TCP itself, and a TCP link cannot sign yet."""
     if not relayed(url):
         if key is not None:
             raise UsageError(
-                f"MAVLink signing works on udpin:// and udpout:// links; {url} is not one: "
-                "bridge it to UDP (e.g. `mavproxy.py --master=... --out=udpin:127.0.0.1:14550`)"
-                " or leave out the signing key"
+                f"MAVLink signing works on udpin://, udpout:// and serial:// links; {url} is "
+                "not one: connect over UDP or serial, or leave out the signing key"
             )
         return None
     relay = SigningRelay(key)
@@ -316,8 +315,8 @@ async def _open_relay(url: str, key: SigningKey | None) -> tuple[SigningRelay, s
         return relay, await relay.open(url)
     except OSError as exc:
         relay.close()
-        raise cannot_open(url, "BIND_ERROR" if url.startswith("udpin") else
-                          (exc.strerror or "OS_ERROR")) from None
+        reason = "BIND_ERROR" if url.startswith("udpin") else (exc.strerror or "OS_ERROR")
+        raise cannot_open(url, reason) from None
 
 
 def _key_refuses_all(relay: SigningRelay) -> bool:

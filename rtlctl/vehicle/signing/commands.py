@@ -75,8 +75,8 @@ class _Link:
 async def _open(url: str, key: SigningKey | None) -> AsyncIterator[_Link]:
     if not relayed(url):
         raise UsageError(
-            f"rtlctl signing works on udpin:// and udpout:// links; {url} is not one: bridge the "
-            "USB or radio link to UDP (e.g. with mavproxy.py --out=udpout:127.0.0.1:14550)"
+            f"rtlctl signing works on udpin://, udpout:// and serial:// links; {url} is not one: "
+            "connect over USB (serial:///dev/ttyACM0) or UDP"
         )
     relay = SigningRelay(key)
     link = _Link(relay)

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import os
 import socket
 from collections import Counter
 from collections.abc import Callable
@@ -24,13 +25,14 @@ from dataclasses import dataclass, field
 from rtlctl.base import mavsign
 from rtlctl.base.signingkey import SigningKey
 from rtlctl.vehicle.signing.clock import SigningClock
+from rtlctl.vehicle.signing.serialport import StreamFramer, open_serial, parse_serial
 
 Address = tuple[str, int]
 RCVBUF_BYTES = 4 << 20  # a fleet's parameter burst, while the loop is busy elsewhere
 MAX_EARLY = 512  # datagrams kept until MAVSDK's first one says where it listens
 MAX_DRAIN = 256  # datagrams read per wake-up before the loop gets to run anything else
 COALESCE_BYTES = 1200  # a datagram to MAVSDK: under any MTU, as PX4's batched UDP sends
-RELAYED_SCHEMES = ("udpin", "udpout")
+RELAYED_SCHEMES = ("udpin", "udpout", "serial", "serial_flowcontrol")
 _STX = (bytes([mavsign.STX_V2]), bytes([mavsign.STX_V1]))
 
 
@@ -102,6 +104,8 @@ class SigningRelay:
         self._peers: dict[Address, None] = {}  # udpin: everyone heard (ordered set)
         self._mavsdk: Address | None = None
         self._early: list[bytes] = []
+        self._serial: int | None = None  # a serial link's file descriptor
+        self._framer = StreamFramer()
 
     # -- opening ------------------------------------------------------------------------------
     async def open(self, url: str) -> str:
@@ -109,6 +113,8 @@ class SigningRelay:
         Raises OSError when the link cannot be opened (the caller names it)."""
         self._loop = asyncio.get_running_loop()
         scheme = url.split("://", 1)[0]
+        if scheme.startswith("serial"):
+            return self._open_serial(url)
         host, port = _host_port(url)
         if scheme == "udpin":
             self._link = _udp_socket((host, port))
@@ -120,6 +126,37 @@ class SigningRelay:
         self._loop.add_reader(self._link.fileno(), self._drain_link)
         self._loop.add_reader(self._local.fileno(), self._drain_mavsdk)
         return f"udpout://127.0.0.1:{self._local.getsockname()[1]}"
+
+    def _open_serial(self, url: str) -> str:
+        assert self._loop is not None
+        self._serial = open_serial(*parse_serial(url))
+        self._local = _udp_socket(("127.0.0.1", 0))
+        self._loop.add_reader(self._serial, self._drain_serial)
+        self._loop.add_reader(self._local.fileno(), self._drain_mavsdk)
+        return f"udpout://127.0.0.1:{self._local.getsockname()[1]}"
+
+    def _drain_serial(self) -> None:
+        """What the serial port has: without a key passed on as it came (MAVSDK parses the
+        stream), with a key cut into frames and verified."""
+        assert self._serial is not None and self._loop is not None
+        try:
+            data = os.read(self._serial, 4096)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError:
+            data = b""
+        if not data:  # unplugged: stop reading (MAVSDK then reports the vehicle lost)
+            self._loop.remove_reader(self._serial)
+            return
+        frames = self._framer.feed(data)
+        if self.verifier is None:
+            for frame in frames:
+                self._note(frame)
+            self._to_mavsdk(data)
+            return
+        out = self._verify(b"".join(frames))
+        if out:
+            self._to_mavsdk(out)
 
     def _drain_link(self) -> None:
         """Every datagram waiting (bounded) per wake-up — asyncio's datagram transport reads
@@ -167,6 +204,13 @@ class SigningRelay:
             self._early.append(out)
 
     def close(self) -> None:
+        if self._serial is not None:
+            if self._loop is not None:
+                with contextlib.suppress(Exception):
+                    self._loop.remove_reader(self._serial)
+            with contextlib.suppress(OSError):
+                os.close(self._serial)
+            self._serial = None
         for sock in (self._link, self._local):
             if sock is None:
                 continue
@@ -244,12 +288,17 @@ class SigningRelay:
 
     def send(self, data: bytes, *, sign: bool = True) -> None:
         """Frames to the link: signed when there is a key (and `sign`), as they are otherwise."""
-        if self._link is None:
+        if self._link is None and self._serial is None:
             return
         if self._key is not None and sign:
             data = self._sign(data)
             if not data:
                 return
+        if self._serial is not None:
+            with contextlib.suppress(OSError):  # a full output buffer drops, as a radio
+                os.write(self._serial, data)
+            return
+        assert self._link is not None
         if self._fixed_peer is not None:
             _send(self._link, data, self._fixed_peer)
             return
@@ -282,4 +331,4 @@ class SigningRelay:
 
     @property
     def has_peer(self) -> bool:
-        return self._fixed_peer is not None or bool(self._peers)
+        return self._serial is not None or self._fixed_peer is not None or bool(self._peers)
