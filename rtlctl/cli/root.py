@@ -9,7 +9,8 @@ HELP = (
     "and fly the return offboard when the autopilot cannot.\n\n"
     "Exit codes: 0 ok, 1 differences/check failed, 2 bad input, 3 no vehicle, "
     "4 refused, 5 pilot took over, 6 mode change/failsafe, 7 link lost, 8 timeout, "
-    "9 unsupported by this autopilot, "
+    "9 unsupported by this autopilot, 10 MAVLink signing (the vehicle signs: --signing-key; "
+    "or another key), "
     "130 interrupted."
 )
 

@@ -100,6 +100,12 @@ def signing_setup(
     the link in clear. Asks for confirmation unless --yes. A vehicle that already signs needs
     its current key (--signing-key) to take a new one. From then on the vehicle ignores
     unsigned messages: pass the key to every rtlctl command.
+
+    Example (USB cable): rtlctl signing setup --key-file crew.key -c serial:///dev/ttyACM0
+
+    Exit codes: 0 set up and proven; 2 bad option, key or key file, or no terminal and no
+    --yes (nothing sent); 3 no vehicle heard; 10 the vehicle signs and --signing-key (its
+    current key) is missing, the setup was declined, or no signed read answered.
     """
     from rtlctl.base.signingkey import active
     from rtlctl.vehicle.signing.commands import setup_signing
@@ -126,7 +132,10 @@ def signing_status(
     json_out: JsonOpt = False,
 ) -> None:
     """Whether the vehicle signs its messages, whether it accepts unsigned ones (an unsigned
-    read is tried), and, with a key, whether the key verifies. Reads only."""
+    read is tried), and, with a key, whether the key verifies. Reads only.
+
+    Exit codes: 0 shown; 2 bad option, key or key file; 3 no vehicle heard.
+    """
     from rtlctl.base.signingkey import active
     from rtlctl.vehicle.signing.commands import signing_status as status_of
 
@@ -158,6 +167,9 @@ def signing_disable(
 ) -> None:
     """Turn signing off: SETUP_SIGNING with the all-zero key, signed with the vehicle's current
     key (--signing-key); then an unsigned read must answer. Asks for confirmation unless --yes.
+
+    Exit codes: 0 signing off and proven; 2 bad option or no key given (nothing sent); 3 no
+    vehicle heard; 10 declined, or the vehicle still ignores unsigned messages (wrong key?).
     """
     from rtlctl.base.signingkey import active
     from rtlctl.vehicle.signing.commands import disable_signing
