@@ -74,7 +74,7 @@ def child(kind: str, test: str, url: str, seconds: float, n: int) -> None:
         async def no_relay(_url: str, _key: object) -> None:
             return None
 
-        fleet._open_relay = no_relay  # type: ignore[assignment]
+        fleet.open_relay = no_relay  # type: ignore[assignment]
     if test == "params":
         result = run_async(lambda: round_trips(url, n))
     else:

@@ -41,10 +41,10 @@ from mavsdk.asyncio import Mavsdk
 from mavsdk.exceptions import ConnectionError as MavsdkConnectionError
 
 from rtlctl.base.duplicates import CLOCK_STREAMS, SourceWatch, duplicate_message
-from rtlctl.base.errors import NoVehicleError, SigningError, UsageError
+from rtlctl.base.errors import NoVehicleError, UsageError
 from rtlctl.base.mavmodes import MAV_AUTOPILOT_PX4
 from rtlctl.base.selection import Selection, choose, id_list
-from rtlctl.base.signingkey import SigningKey, active
+from rtlctl.base.signingkey import active
 from rtlctl.vehicle._threads import call_blocking, install_default_executor, reserve_threads
 from rtlctl.vehicle.connection import (
     Vehicle,
@@ -54,7 +54,8 @@ from rtlctl.vehicle.connection import (
     quiet_configuration,
 )
 from rtlctl.vehicle.requests import request_message
-from rtlctl.vehicle.signing.relay import SigningRelay, relayed
+from rtlctl.vehicle.signing.gate import key_refuses_all, open_relay, refuse_unkeyed, signing_refused
+from rtlctl.vehicle.signing.relay import SigningRelay
 from rtlctl.vehicle.sockbuf import enlarge_receive_buffer
 from rtlctl.vehicle.urls import validate_connection_url
 
@@ -227,7 +228,7 @@ async def _settle(
         long_enough = waited_s >= (SETTLE_S if selection.all else QUIET_S)
         if heard and wanted and judged and long_enough:
             return waited_s < SETTLE_S
-        if now >= deadline_s or (not heard and relay is not None and _key_refuses_all(relay)
+        if now >= deadline_s or (not heard and relay is not None and key_refuses_all(relay)
                                  and waited_s >= SETTLE_S):
             return False
         discovery.changed.clear()
@@ -252,7 +253,7 @@ async def connect_fleet(
     key = active()
     loop = asyncio.get_running_loop()
     install_default_executor(loop)
-    relay = await _open_relay(url, key)
+    relay = await open_relay(url, key)
     mavsdk = Mavsdk(quiet_configuration())
     discovery: _Discovery | None = None
     try:
@@ -277,7 +278,7 @@ async def connect_fleet(
         heard = tuple(sorted(discovery.vehicles))
         chosen = choose(selection, heard, url)
         if link is not None:
-            _refuse_unkeyed(url, link, chosen)
+            refuse_unkeyed(url, link, chosen)
         for sysid in chosen:
             cause = discovery.duplicate_cause(sysid)
             if cause is not None:
@@ -298,67 +299,6 @@ async def connect_fleet(
         mavsdk.destroy()
         if relay is not None:
             relay[0].close()
-
-
-async def _open_relay(url: str, key: SigningKey | None) -> tuple[SigningRelay, str] | None:
-    """The signing relay for a UDP or serial link (with or without a key), else None: MAVSDK
-    opens TCP itself, and a TCP link cannot sign yet."""
-    if not relayed(url):
-        if key is not None:
-            raise UsageError(
-                f"MAVLink signing works on udpin://, udpout:// and serial:// links; {url} is "
-                "not one: connect over UDP or serial, or leave out the signing key"
-            )
-        return None
-    relay = SigningRelay(key)
-    try:
-        return relay, await relay.open(url)
-    except OSError as exc:
-        relay.close()
-        reason = "BIND_ERROR" if url.startswith("udpin") else (exc.strerror or "OS_ERROR")
-        raise cannot_open(url, reason) from None
-
-
-def _key_refuses_all(relay: SigningRelay) -> bool:
-    """With a key, frames came and the key refused every one: waiting longer changes nothing."""
-    stats = relay.stats
-    return stats.signing and not stats.counts["accepted"] and stats.dropped() > 0
-
-
-def _key_hint() -> str:
-    return "(or RTLCTL_SIGNING_KEY / --signing-key-file, which `ps` does not show)"
-
-
-def _refuse_unkeyed(url: str, relay: SigningRelay, chosen: list[int] | tuple[int, ...]) -> None:
-    """Without a key, a chosen vehicle that signs is named before anything is written."""
-    if relay.stats.signing:
-        return
-    signing = sorted(set(chosen) & relay.stats.signed_sysids)
-    if signing:
-        raise SigningError(
-            f"this vehicle signs its messages: pass --signing-key with its key {_key_hint()} "
-            f"(system id {id_list(tuple(signing))} on {url}); nothing was written to it"
-        )
-
-
-def signing_refused(url: str, relay: SigningRelay) -> SigningError | None:
-    """Why nothing passed the relay, when it was the key: None when nothing was heard at all."""
-    stats = relay.stats
-    if not stats.signing:
-        return None
-    if stats.counts["bad_signature"] or stats.counts["replayed"]:
-        return SigningError(
-            f"the messages on {url} are signed with another key than the signing key given "
-            "(MAVLink signing): check --signing-key, RTLCTL_SIGNING_KEY or --signing-key-file; "
-            "nothing was written to the vehicle"
-        )
-    if stats.counts["unsigned"]:
-        return SigningError(
-            f"the vehicle on {url} does not sign its messages, and with a signing key rtlctl "
-            "accepts only signed ones: leave out the signing key, or set the vehicle up over a "
-            "trusted link with `rtlctl signing setup`"
-        )
-    return None
 
 
 @asynccontextmanager
