@@ -119,3 +119,12 @@ def test_stream_framer_cuts_frames_across_reads_and_skips_noise() -> None:
     for i in range(0, len(stream), 7):
         got += framer.feed(stream[i : i + 7])
     assert got == [a, b]
+
+
+def test_a_state_folder_that_cannot_be_made_is_a_usage_error(tmp_path: Path) -> None:
+    from rtlctl.base.errors import UsageError
+
+    blocker = tmp_path / "not-a-folder"
+    blocker.write_text("")
+    with pytest.raises(UsageError, match="XDG_STATE_HOME"):
+        SigningClock(blocker / "rtlctl" / "signing.json")

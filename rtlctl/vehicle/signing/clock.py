@@ -11,10 +11,12 @@ The file is written with the one atomic writer (base/outpaths.py) and holds no k
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 from pathlib import Path
 
+from rtlctl.base.errors import UsageError
 from rtlctl.base.mavsign import TICKS_PER_S, now_ticks
 from rtlctl.base.outpaths import write_atomically
 
@@ -44,7 +46,13 @@ class SigningClock:
 
     def __init__(self, path: Path | None = None) -> None:
         self.path = path or state_dir() / STATE_NAME
-        self.path.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
+        try:
+            self.path.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
+        except OSError as exc:
+            raise UsageError(
+                f"cannot keep the MAVLink signing timestamp in {self.path.parent} "
+                f"({exc.strerror}): set XDG_STATE_HOME to a folder you may write"
+            ) from None
         stored = _read(self.path)
         self.link_id = stored.get("next_link_id", 0) % 256
         self._ticks = max(now_ticks(), stored.get("reserved_until", 0) + 1)
@@ -52,20 +60,24 @@ class SigningClock:
         self._reserve(next_link_id=(self.link_id + 1) % 256)
 
     def _reserve(self, next_link_id: int | None = None) -> None:
-        self._reserved = self._ticks + RESERVE_TICKS
+        reserved = self._ticks + RESERVE_TICKS
         stored = _read(self.path)  # another rtlctl may have moved it on meanwhile
         state = {
-            "reserved_until": max(self._reserved, stored.get("reserved_until", 0)),
+            "reserved_until": max(reserved, stored.get("reserved_until", 0)),
             "next_link_id": stored.get("next_link_id", 0) if next_link_id is None
             else next_link_id,
         }
         write_atomically(str(self.path), json.dumps(state) + "\n")
+        self._reserved = reserved
 
     def next(self) -> int:
         """The timestamp for the next message sent: newer than every one before it."""
         self._ticks = max(self._ticks + 1, now_ticks())
         if self._ticks >= self._reserved - RESERVE_TICKS // 2:
-            self._reserve()
+            # Mid-flight a full disk must not stop the link: signing goes on, and the
+            # reservation is tried again with the next message.
+            with contextlib.suppress(UsageError):
+                self._reserve()
         return self._ticks
 
     def heard(self, ticks: int) -> None:

@@ -177,8 +177,9 @@ async def setup_signing(url: str, new_key: SigningKey, current: SigningKey | Non
         if not await _read_answers(link, target, sign=True, passing=True):
             raise SigningError(
                 f"vehicle {target} did not answer a read signed with the new key after "
-                "SETUP_SIGNING: it may not support MAVLink signing, or the link lost the "
-                "message; check with `rtlctl signing status` and run setup again"
+                "SETUP_SIGNING: it may not support MAVLink signing, --signing-key may not be "
+                "its current key, or the link lost the message; check with `rtlctl signing "
+                "status` and run setup again"
             )
         return target
 

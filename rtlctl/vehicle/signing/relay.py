@@ -92,7 +92,9 @@ class SigningRelay:
     def __init__(self, key: SigningKey | None, clock: SigningClock | None = None) -> None:
         self._key = key.secret if key is not None else None
         self.clock = clock if key is None or clock is not None else SigningClock()
-        self.verifier = mavsign.Verifier(self._key) if self._key is not None else None
+        # A new stream more than a minute older than now is a capture from another session.
+        self.verifier = (mavsign.Verifier(self._key, clock=mavsign.now_ticks())
+                         if self._key is not None else None)
         self.stats = LinkStats(signing=key is not None)
         if self.verifier is not None:
             self.stats.counts = self.verifier.counts
