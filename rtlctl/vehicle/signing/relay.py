@@ -138,8 +138,8 @@ class SigningRelay:
         return f"udpout://127.0.0.1:{self._local.getsockname()[1]}"
 
     def _drain_serial(self) -> None:
-        """What the serial port has: without a key passed on as it came (MAVSDK parses the
-        stream), with a key cut into frames and verified."""
+        """What the serial port has, cut into frames (and verified, with a key), passed on in
+        datagrams of whole frames."""
         assert self._serial is not None and self._loop is not None
         try:
             data = os.read(self._serial, 4096)
@@ -154,11 +154,18 @@ class SigningRelay:
         if self.verifier is None:
             for frame in frames:
                 self._note(frame)
-            self._to_mavsdk(data)
-            return
-        out = self._verify(b"".join(frames))
-        if out:
-            self._to_mavsdk(out)
+        else:
+            frames = [f for f in (self._verify(frame) for frame in frames) if f]
+        chunk: list[bytes] = []  # whole frames only, in datagrams MAVSDK reads in one piece
+        size = 0
+        for frame in frames:
+            if chunk and size + len(frame) > COALESCE_BYTES:
+                self._to_mavsdk(b"".join(chunk))
+                chunk, size = [], 0
+            chunk.append(frame)
+            size += len(frame)
+        if chunk:
+            self._to_mavsdk(b"".join(chunk))
 
     def _drain_link(self) -> None:
         """Every datagram waiting (bounded) per wake-up — asyncio's datagram transport reads
