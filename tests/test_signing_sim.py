@@ -302,8 +302,10 @@ def test_the_key_is_in_no_process_list_output_or_record(
         assert not re.search(KEY.hex(), text, re.IGNORECASE)
 
 
-def test_help_warns_that_an_argv_key_shows_in_ps() -> None:
+def test_help_warns_that_an_argv_key_shows_in_ps_and_never_shows_the_key() -> None:
     result = subprocess.run([sys.executable, "-m", "rtlctl", "status", "--help"], cwd=REPO,
-                            capture_output=True, text=True, timeout=60)
+                            capture_output=True, text=True, timeout=60,
+                            env={**os.environ, "RTLCTL_SIGNING_KEY": PASSPHRASE})
     text = " ".join(result.stdout.split())
     assert "--signing-key" in text and "(ps)" in text and "RTLCTL_SIGNING_KEY" in text
+    assert PASSPHRASE not in result.stdout + result.stderr

@@ -18,6 +18,7 @@ import asyncio
 import contextlib
 import os
 import socket
+import time
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -30,6 +31,9 @@ from rtlctl.vehicle.signing.serialport import StreamFramer, open_serial, parse_s
 Address = tuple[str, int]
 RCVBUF_BYTES = 4 << 20  # a fleet's parameter burst, while the loop is busy elsewhere
 MAX_EARLY = 512  # datagrams kept until MAVSDK's first one says where it listens
+# ... of which only the last moment's are handed over: a backlog delivered at once would look
+# like two vehicles sending one system id's HEARTBEATs (base/duplicates.py).
+EARLY_KEEP_S = 0.25
 MAX_DRAIN = 256  # datagrams read per wake-up before the loop gets to run anything else
 COALESCE_BYTES = 1200  # a datagram to MAVSDK: under any MTU, as PX4's batched UDP sends
 RELAYED_SCHEMES = ("udpin", "udpout", "serial", "serial_flowcontrol")
@@ -105,7 +109,7 @@ class SigningRelay:
         self._fixed_peer: Address | None = None  # udpout: the one address we send to
         self._peers: dict[Address, None] = {}  # udpin: everyone heard (ordered set)
         self._mavsdk: Address | None = None
-        self._early: list[bytes] = []
+        self._early: list[tuple[float, bytes]] = []  # (when, datagram) before MAVSDK spoke
         self._serial: int | None = None  # a serial link's file descriptor
         self._framer = StreamFramer()
 
@@ -210,7 +214,7 @@ class SigningRelay:
         if self._mavsdk is not None and self._local is not None:
             _send(self._local, out, self._mavsdk)
         elif len(self._early) < MAX_EARLY:
-            self._early.append(out)
+            self._early.append((time.monotonic(), out))
 
     def close(self) -> None:
         if self._serial is not None:
@@ -291,9 +295,11 @@ class SigningRelay:
         assert self._mavsdk is not None
         enlarge_receive_buffer(f"udpin://127.0.0.1:{self._mavsdk[1]}")  # MAVSDK's own socket
         early, self._early = self._early, []
+        fresh_from = time.monotonic() - EARLY_KEEP_S
         if self._local is not None:
-            for out in early:
-                _send(self._local, out, self._mavsdk)
+            for when, out in early:
+                if when >= fresh_from:
+                    _send(self._local, out, self._mavsdk)
 
     def send(self, data: bytes, *, sign: bool = True) -> None:
         """Frames to the link: signed when there is a key (and `sign`), as they are otherwise."""

@@ -41,6 +41,7 @@ def open_serial(path: str, baud: int, flow_control: bool) -> int:
             attrs[2] &= ~termios.CRTSCTS
         attrs[2] |= termios.CLOCAL | termios.CREAD
         termios.tcsetattr(fd, termios.TCSANOW, attrs)
+        termios.tcflush(fd, termios.TCIFLUSH)  # what queued while nobody read is stale
     except (OSError, termios.error) as exc:
         os.close(fd)
         raise OSError(getattr(exc, "errno", None) or 0, f"not a serial port: {exc}") from None
