@@ -24,6 +24,7 @@ class ExitCode(IntEnum):
     RECORD_INCOMPLETE = 10  # the return succeeded (touchdown) but --record stopped early
     OUTPUT_ERROR = 74  # EX_IOERR: stdout could not be written (closed, disk full, broken pipe
     #                    before the work); stderr says whether the work itself was done
+    SIGNING = 11  # MAVLink signing: no key, or another key, for a signing vehicle; nothing sent
     INTERRUPTED = 130  # Ctrl-C: rtlctl stopped; the vehicle was not told anything
 
 
@@ -78,3 +79,10 @@ class UnsupportedAutopilotError(RtlctlError):
     is sent, so nothing unsupported can ever be reported as configured."""
 
     exit_code = ExitCode.UNSUPPORTED
+
+
+class SigningError(RtlctlError):
+    """The vehicle signs its messages and rtlctl has no key, or another key, or none is asked
+    for and the vehicle does not sign: nothing was written to it (exit 11)."""
+
+    exit_code = ExitCode.SIGNING

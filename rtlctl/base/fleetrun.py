@@ -27,6 +27,7 @@ SEVERITY: tuple[ExitCode, ...] = (
     ExitCode.REFUSED,
     ExitCode.UNSUPPORTED,
     ExitCode.NO_VEHICLE,
+    ExitCode.SIGNING,
     ExitCode.USAGE,
     ExitCode.OUTPUT_ERROR,
     ExitCode.RECORD_INCOMPLETE,

@@ -12,7 +12,16 @@ import typer
 from rtlctl.base.errors import RtlctlError, UsageError
 from rtlctl.base.inputs import MAX_DURATION_S, number_option
 from rtlctl.base.selection import Selection, is_fleet
-from rtlctl.cli.options import DEFAULT_CONNECT, AllOpt, ConnectOpt, JsonOpt, SysidOpt, YesOpt
+from rtlctl.cli.options import (
+    DEFAULT_CONNECT,
+    AllOpt,
+    ConnectOpt,
+    JsonOpt,
+    SigningKeyFileOpt,
+    SigningKeyOpt,
+    SysidOpt,
+    YesOpt,
+)
 from rtlctl.cli.root import app
 from rtlctl.cli.runner import run_command
 from rtlctl.cli.terrain_options import (
@@ -96,6 +105,8 @@ def return_cmd(
     terrain_margin: TerrainMarginOpt = None,
     accept_terrain: AcceptTerrainOpt = False,
     connect: ConnectOpt = DEFAULT_CONNECT,
+    signing_key: SigningKeyOpt = None,
+    signing_key_file: SigningKeyFileOpt = None,
     sysid: SysidOpt = None,
     all_vehicles: AllOpt = False,
     skip_unready: Annotated[
@@ -185,6 +196,8 @@ def watch_cmd(
     terrain: TerrainOpt = None,
     terrain_margin: TerrainMarginOpt = None,
     connect: ConnectOpt = DEFAULT_CONNECT,
+    signing_key: SigningKeyOpt = None,
+    signing_key_file: SigningKeyFileOpt = None,
     sysid: SysidOpt = None,
     all_vehicles: AllOpt = False,
 ) -> None:

@@ -10,6 +10,7 @@ HELP = (
     "Exit codes: 0 ok, 1 differences/check failed, 2 bad input, 3 no vehicle, "
     "4 refused, 5 pilot took over, 6 mode change/failsafe, 7 link lost, 8 timeout, "
     "9 unsupported by this autopilot, 10 returned but the --record file is incomplete, "
+    "11 MAVLink signing (the vehicle signs: --signing-key; or another key), "
     "74 stdout could not be written, 130 interrupted."
 )
 

@@ -14,7 +14,16 @@ import typer
 
 from rtlctl.base.selection import Selection, is_fleet
 from rtlctl.base.snapshot import GeoPoint, Snapshot, fix_name
-from rtlctl.cli.options import DEFAULT_CONNECT, AllOpt, ConnectOpt, JsonOpt, SysidOpt, TimeoutOpt
+from rtlctl.cli.options import (
+    DEFAULT_CONNECT,
+    AllOpt,
+    ConnectOpt,
+    JsonOpt,
+    SigningKeyFileOpt,
+    SigningKeyOpt,
+    SysidOpt,
+    TimeoutOpt,
+)
 from rtlctl.cli.root import app
 from rtlctl.cli.runner import run_command
 from rtlctl.core.autopilots import PX4, autopilot_for, describe
@@ -106,6 +115,17 @@ def _fmt(v: Any, unit: str = "") -> str:
     return f"{v}{unit}"
 
 
+def signing_line(signing: dict[str, Any] | None) -> str:
+    """What the signing relay let through and dropped on this link (no key: 'off')."""
+    if not signing or not signing["signing"]:
+        return "off (no signing key given)"
+    return (
+        f"on: {signing['accepted']} signed messages accepted; dropped "
+        f"{signing['dropped_unsigned']} unsigned, {signing['dropped_bad_signature']} wrongly "
+        f"signed, {signing['dropped_replayed']} replayed"
+    )
+
+
 def _fmt_point(p: dict[str, float] | None) -> str:
     if p is None:
         return "—"
@@ -135,6 +155,7 @@ def render_table(report: dict[str, Any], console: Console) -> None:
     g = report["gps"]
     table.add_row("GPS", f"{g['fix']}, {g['satellites']} satellites, HDOP {_fmt(g['hdop'])}")
     table.add_row("heartbeat age", _fmt(s["heartbeat_age_s"], " s"))
+    table.add_row("MAVLink signing", signing_line(report.get("signing")))
     console.print(table)
     ptable = Table(title="RTL parameters")
     ptable.add_column("parameter", style="bold")
@@ -216,6 +237,8 @@ async def _report_of(vehicle: Vehicle, timeout_s: float) -> dict[str, Any]:
     custom_mode = vehicle.custom_mode()
     report = build_report(vehicle.url, info, vehicle.snapshot(), params, missing, custom_mode)
     report["destination"] = await _destination(vehicle, info, timeout_s)
+    stats = getattr(vehicle, "link_stats", None)
+    report["signing"] = stats.as_dict() if stats is not None else None
     return report
 
 
@@ -283,6 +306,8 @@ def render_fleet_table(reports: list[dict[str, Any]], console: Console) -> None:
 @app.command()
 def status(
     connect: ConnectOpt = DEFAULT_CONNECT,
+    signing_key: SigningKeyOpt = None,
+    signing_key_file: SigningKeyFileOpt = None,
     timeout: TimeoutOpt = 10.0,
     json_out: JsonOpt = False,
     sysid: SysidOpt = None,

@@ -55,6 +55,8 @@ class SimConfig:
     ground: SimGround | None = field(default=None, repr=False)
     # HEARTBEATs a wall second; PX4 SITL at PX4_SIM_SPEED_FACTOR N sends N (sitl/README.md)
     heartbeat_hz: float = 1.0
+    # MAVLink signing key (32 bytes): sign everything sent, ignore what is not signed with it.
+    signing_key: bytes | None = field(default=None, repr=False)
     # Where log lines go (one line each, no newline); default prints to stdout.
     log: Callable[[str], None] | None = field(default=None, repr=False)
 

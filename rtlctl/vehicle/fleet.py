@@ -44,6 +44,7 @@ from rtlctl.base.duplicates import CLOCK_STREAMS, SourceWatch, duplicate_message
 from rtlctl.base.errors import NoVehicleError, UsageError
 from rtlctl.base.mavmodes import MAV_AUTOPILOT_PX4
 from rtlctl.base.selection import Selection, choose, id_list
+from rtlctl.base.signingkey import active
 from rtlctl.vehicle._threads import call_blocking, install_default_executor, reserve_threads
 from rtlctl.vehicle.connection import (
     Vehicle,
@@ -53,6 +54,8 @@ from rtlctl.vehicle.connection import (
     quiet_configuration,
 )
 from rtlctl.vehicle.requests import request_message
+from rtlctl.vehicle.signing.gate import key_refuses_all, open_relay, refuse_unkeyed, signing_refused
+from rtlctl.vehicle.signing.relay import SigningRelay
 from rtlctl.vehicle.sockbuf import enlarge_receive_buffer
 from rtlctl.vehicle.urls import validate_connection_url
 
@@ -206,7 +209,11 @@ def _clock_cb(watch: SourceWatch, stream: str, sysid: int) -> Callable[[Any, Any
 
 
 async def _settle(
-    discovery: _Discovery, selection: Selection, opened_s: float, timeout_s: float
+    discovery: _Discovery,
+    selection: Selection,
+    opened_s: float,
+    timeout_s: float,
+    relay: SigningRelay | None = None,
 ) -> bool:
     """Listen until every system that could be chosen is judged (see the module docstring); for
     --sysid also until those ids answered, for --all a whole heartbeat period (bounded by
@@ -223,7 +230,8 @@ async def _settle(
         long_enough = waited_s >= (SETTLE_S if selection.all else QUIET_S)
         if heard and wanted and judged and long_enough:
             return waited_s < SETTLE_S
-        if now >= deadline_s:
+        if now >= deadline_s or (not heard and relay is not None and key_refuses_all(relay)
+                                 and waited_s >= SETTLE_S):
             return False
         discovery.changed.clear()
         with contextlib.suppress(asyncio.TimeoutError):
@@ -244,15 +252,17 @@ async def connect_fleet(
     """
     selection = selection or Selection()
     url = validate_connection_url(url)
+    key = active()
     loop = asyncio.get_running_loop()
     install_default_executor(loop)
+    relay = await open_relay(url, key)
     mavsdk = Mavsdk(quiet_configuration())
     discovery: _Discovery | None = None
     try:
         try:
             await call_blocking(
                 mavsdk._mavsdk.add_any_connection_with_handle_and_forwarding,
-                url,
+                relay[1] if relay is not None else url,
                 forwarding_off(),
             )
         except (MavsdkConnectionError, ConnectionError) as exc:
@@ -260,13 +270,17 @@ async def connect_fleet(
         opened_s = time.monotonic()
         enlarge_receive_buffer(url)
         discovery = _Discovery(url, mavsdk)
-        on_evidence = await _settle(discovery, selection, opened_s, timeout_s)
+        link = relay[0] if relay is not None else None
+        on_evidence = await _settle(discovery, selection, opened_s, timeout_s, link)
         listened_s = time.monotonic() - opened_s
         discovery.stop_watching()
         if not discovery.vehicles:
-            raise no_vehicle_error(url, timeout_s)
+            refused = signing_refused(url, link) if link is not None else None
+            raise refused or no_vehicle_error(url, timeout_s)
         heard = tuple(sorted(discovery.vehicles))
         chosen = choose(selection, heard, url)
+        if link is not None:
+            refuse_unkeyed(url, link, chosen)
         for sysid in chosen:
             cause = discovery.duplicate_cause(sysid)
             if cause is not None:
@@ -275,6 +289,8 @@ async def connect_fleet(
             if sysid not in chosen:
                 discovery.vehicles[sysid].close()
         reserve_threads(len(chosen))
+        for sysid in chosen:
+            discovery.vehicles[sysid].link_stats = link.stats if link is not None else None
         yield Fleet(url, mavsdk, [discovery.vehicles[s] for s in chosen], heard, listened_s,
                     on_evidence)
     finally:
@@ -283,6 +299,8 @@ async def connect_fleet(
             for vehicle in discovery.vehicles.values():
                 vehicle.close()
         mavsdk.destroy()
+        if relay is not None:
+            relay[0].close()
 
 
 @asynccontextmanager
