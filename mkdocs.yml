@@ -38,12 +38,14 @@ nav:
       - plot: commands/plot.md
       - demo: commands/demo.md
       - sim: commands/sim.md
+      - signing: commands/signing.md
   - Guides:
       - Fleets: fleets.md
       - The offboard fallback: fallback.md
       - PX4 notes: px4.md
       - ArduCopter notes: ardupilot.md
       - Terrain under the return: terrain.md
+      - MAVLink signing: signing.md
   - Reference:
       - Exit codes and errors: exit-codes.md
       - Output files: output-files.md
