@@ -57,10 +57,11 @@ def test_return_logic_is_pure() -> None:
     core = PKG / "core"
     base = PKG / "base"
     pure = {"rtlctl.core.returnlogic", "rtlctl.base.waypoints", "rtlctl.core.destination",
-            "rtlctl.base.snapshot"}
+            "rtlctl.base.snapshot", "rtlctl.core.px4_release"}
     assert _imports(core / "returnlogic.py") <= allowed | {"rtlctl.core.destination"}
     assert _imports(base / "waypoints.py") <= allowed
     assert _imports(core / "destination.py") <= allowed | pure
+    assert _imports(core / "px4_release.py") <= allowed | {"rtlctl.base.waypoints"}
     assert _imports(base / "snapshot.py") <= allowed | {"rtlctl.base.plaindata"}
     assert _imports(base / "plaindata.py") <= allowed
     assert _imports(core / "arducopter_rtl.py") <= allowed | pure - {"rtlctl.base.snapshot"}

@@ -170,7 +170,8 @@ async def online_report(
         require(info, Command.PLAN)
         await vehicle.wait_for_telemetry(timeout_s=min(timeout_s, 3.0))
         params = await read_plan_params(vehicle, info, timeout_s)
-        stored = await read_stored_places(vehicle, rtl_type_of(params), timeout_s)
+        stored = await read_stored_places(vehicle, info.autopilot, timeout_s,
+                                          rtl_type=rtl_type_of(params))
         snap = vehicle.snapshot()
         report = report_from_snapshot(
             snap, facts_from_info(info, snap), params, profile_params=values, rule_override=rule,

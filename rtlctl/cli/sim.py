@@ -116,8 +116,10 @@ def sim_command(
     px4_version: Annotated[
         str,
         typer.Option(
-            "--px4-version", metavar="1.11|1.13|1.15|1.16",
-            help="PX4 release to emulate (its Return rule, parameters and version).",
+            "--px4-version", "--px4-release", metavar="1.11|1.13|1.15|1.16|1.18",
+            help="PX4 release to emulate (its Return rule, parameters and version); 1.18 is "
+            "PX4 main after 1.18: rally points read back in frame 6/5, RTL_TYPE 0-5, no "
+            "COM_RC_OVERRIDE.",
         ),
     ] = "1.16",
     autopilot: Annotated[

@@ -174,30 +174,30 @@ async def _destination(vehicle: Any, info: Any, timeout_s: float) -> dict[str, A
     """RTL_TYPE, what it reads on the vehicle and whether PX4 can use it (issue 10 item 7)."""
     if info.autopilot != "PX4":
         return None
-    from rtlctl.core.destination import stored_hazard
+    from rtlctl.core.destination import stored_hazard, unreadable_rally_points
     from rtlctl.core.planning import needs_mission, needs_rally_points
     from rtlctl.core.returnlogic import Rule, rule_for_version
-    from rtlctl.flows.gather import read_stored_places
+    from rtlctl.flows.gather import facts_from_info, read_stored_places
 
-    values, _missing = await vehicle.read_params(("RTL_TYPE",))
-    if "RTL_TYPE" not in values:
+    stored = await read_stored_places(vehicle, info.autopilot, timeout_s)
+    rtl_type = stored.rtl_type
+    if rtl_type is None:
         return None
-    rtl_type = round(float(values["RTL_TYPE"].value))
-    stored = await read_stored_places(vehicle, rtl_type, timeout_s)
     rule = rule_for_version(info.flight_sw_version or 0) or Rule.PX4_1_16
+    quirks = facts_from_info(info).quirks
     mission = stored.mission
     return {
         "rtl_type": rtl_type,
         "rally_points": len(stored.rally_points) if needs_rally_points(rtl_type) else None,
-        "unsafe_rally_points": [
-            i + 1 for i, p in enumerate(stored.rally_points) if not p.return_safe
-        ],
+        "unsafe_rally_points": [i + 1 for i in unreadable_rally_points(stored.rally_points,
+                                                                       quirks)],
         "mission_items": (
             None if not needs_mission(rtl_type) else (0 if mission is None else len(mission.items))
         ),
         "mission_landing": None if mission is None else mission.has_landing,
-        "hazard": stored_hazard(rule, rtl_type, stored.rally_points, mission),
-        "notes": list(stored.notes),
+        "hazard": stored_hazard(rule, rtl_type, stored.rally_points, mission, quirks),
+        "notes": list(stored.notes) + ([] if quirks.knows_rtl_type(rtl_type)
+                                       else [quirks.unknown_rtl_type(rtl_type)]),
     }
 
 

@@ -31,6 +31,7 @@ from enum import StrEnum
 # One definition of a position (lat, lon, AMSL), re-exported for the destination's callers.
 from rtlctl.base.snapshot import GeoPoint as GeoPoint
 from rtlctl.base.waypoints import Frame, Mission, MissionItem, RallyPoint
+from rtlctl.core.px4_release import ReleaseQuirks, px4_quirks
 from rtlctl.core.returnlogic import (
     Airframe,
     Plan,
@@ -52,6 +53,8 @@ _NAV_CMD_LAST = 95
 
 # What PX4 1.16 was measured to do with a rally point it cannot read (§9).
 UNSAFE_FRAME_EFFECT = "PX4 1.16 was measured to hover, climb to ≈1 600 m or fly 2.6 km away"
+# The quirks assumed when the caller does not name a release: PX4 1.16's (the worst case).
+LEGACY_QUIRKS = px4_quirks((1, 16))
 
 
 class DestinationKind(StrEnum):
@@ -250,30 +253,55 @@ def mission_landing_candidate(
     return Candidate(DestinationKind.MISSION_LAND, index, point)
 
 
-def rally_candidates(points: Sequence[RallyPoint], home: GeoPoint) -> list[Candidate]:
-    """The rally points PX4's Return can read (frames 0 and 3), in sequence order."""
+def rally_candidates(
+    points: Sequence[RallyPoint], home: GeoPoint, quirks: ReleaseQuirks = LEGACY_QUIRKS
+) -> list[Candidate]:
+    """The rally points this release's Return can read (≤ 1.16: frames 0 and 3), in order."""
     return [
         Candidate(
             DestinationKind.RALLY, i, GeoPoint(p.lat_deg, p.lon_deg, p.alt_amsl_m(home.alt_amsl_m))
         )
         for i, p in enumerate(points)
-        if p.return_safe
+        if p.frame in quirks.readable_rally_frames
     ]
 
 
-def unsafe_rally_hazard(points: Sequence[RallyPoint]) -> str | None:
-    """One line naming the first rally point PX4's Return cannot read, and the fix."""
-    bad = [(i, p) for i, p in enumerate(points) if not p.return_safe]
-    if not bad:
+def unreadable_rally_points(
+    points: Sequence[RallyPoint], quirks: ReleaseQuirks = LEGACY_QUIRKS
+) -> list[int]:
+    """0-based indexes of the rally points this release's Return cannot read."""
+    return [i for i, p in enumerate(points) if p.frame not in quirks.readable_rally_frames]
+
+
+def unsafe_rally_hazard(
+    points: Sequence[RallyPoint], quirks: ReleaseQuirks = LEGACY_QUIRKS
+) -> str | None:
+    """One line naming the first rally point the release's Return cannot read, and the fix;
+    None also on a release where that was never seen (a note says so instead)."""
+    bad = unreadable_rally_points(points, quirks)
+    if not bad or not quirks.refuses_on_quirks:
         return None
-    i, p = bad[0]
+    p = points[bad[0]]
     more = f" (and {len(bad) - 1} more)" if len(bad) > 1 else ""
     frame = _frame_name(p.frame)
     return (
-        f"rally point {i + 1}{more} is stored in frame {p.frame} ({frame}), which PX4's Return "
-        f"cannot read ({UNSAFE_FRAME_EFFECT}); re-upload the rally points with "
-        "`rtlctl rally set FILE` (it writes frame 0 or 3) or clear them with `rtlctl rally clear`"
+        f"rally point {bad[0] + 1}{more} is stored in frame {p.frame} ({frame}), which "
+        f"{quirks.name}'s Return cannot read ({UNSAFE_FRAME_EFFECT}); re-upload the rally points "
+        "with `rtlctl rally set FILE` (it writes frame 0 or 3) or clear them with "
+        "`rtlctl rally clear`"
     )
+
+
+def unverified_rally_note(
+    points: Sequence[RallyPoint], quirks: ReleaseQuirks
+) -> str | None:
+    """On a release rtlctl has no reference for: the frames it would have refused, named."""
+    bad = unreadable_rally_points(points, quirks)
+    if not bad or quirks.refuses_on_quirks:
+        return None
+    frames = ", ".join(sorted({str(points[i].frame) for i in bad}))
+    return (f"rally point(s) {', '.join(str(i + 1) for i in bad)} in frame {frames}: "
+            f"{quirks.basis}; rtlctl leaves them out of the prediction and does not refuse")
 
 
 def _frame_name(frame: int) -> str:
@@ -291,16 +319,18 @@ NO_MISSION_HAZARD = (
 
 
 def stored_hazard(
-    rule: Rule, rtl_type: int, rally_points: Sequence[RallyPoint], mission: Mission | None
+    rule: Rule, rtl_type: int, rally_points: Sequence[RallyPoint], mission: Mission | None,
+    quirks: ReleaseQuirks = LEGACY_QUIRKS,
 ) -> str | None:
-    """What makes Return unusable whatever the position: a rally point in a frame PX4's Return
-    cannot read (when RTL_TYPE reads rally points), or RTL_TYPE 2/4 (v1.14+) with no mission."""
+    """What makes Return unusable whatever the position, on this release: a rally point in a
+    frame its Return cannot read (when RTL_TYPE reads rally points), or RTL_TYPE 2/4 (v1.14+)
+    with no mission where that was measured to hover."""
     if _rally_uses(rule, rtl_type):
-        hazard = unsafe_rally_hazard(rally_points)
+        hazard = unsafe_rally_hazard(rally_points, quirks)
         if hazard is not None:
             return hazard
     mission_path = rtl_type in (2, 4) and rule not in (Rule.PX4_1_11, Rule.PX4_1_13)
-    if mission_path and (mission is None or not mission.items):
+    if mission_path and (mission is None or not mission.items) and quirks.no_mission_hovers:
         return NO_MISSION_HAZARD.format(t=rtl_type)
     return None
 
@@ -310,6 +340,12 @@ def _rally_uses(rule: Rule, rtl_type: int) -> bool:
     if rule in (Rule.PX4_1_11, Rule.PX4_1_13):
         return rtl_type != 2
     return rtl_type not in (2, 4)
+
+
+def _home_only(vehicle: GeoPoint, home: GeoPoint, rtl_type: int, reason: str,
+               notes: tuple[str, ...] = ()) -> Destination:
+    home_c = Candidate(DestinationKind.HOME, None, home)
+    return _make(home_c, vehicle, home, reason, rtl_type=rtl_type, notes=notes)
 
 
 def choose_destination(
@@ -322,22 +358,48 @@ def choose_destination(
     mission: Mission | None = None,
     vtol_in_hover: bool = False,
     current_seq: int = 0,
+    quirks: ReleaseQuirks = LEGACY_QUIRKS,
 ) -> Destination:
-    """The destination a return started at `vehicle` goes to, under `rule` and RTL_TYPE.
+    """The destination a return started at `vehicle` goes to, under `rule` and RTL_TYPE, with
+    the rally frames and RTL_TYPE values of the vehicle's release (`quirks`).
 
     `vtol_in_hover`: a VTOL flying as a multicopter (RTL_TYPE 1 then compares home too).
     `current_seq`: the mission item the vehicle is on (mission-path returns start there).
     """
+    if not quirks.knows_rtl_type(rtl_type):
+        why = quirks.unknown_rtl_type(rtl_type)
+        return _home_only(vehicle, home, rtl_type, f"home, as a reference only: {why}", (why,))
     if rtl_type in (2, 4) and rule not in (Rule.PX4_1_11, Rule.PX4_1_13):
-        return _mission_path(rtl_type, vehicle, home, mission, current_seq)
-    hazard = unsafe_rally_hazard(rally_points) if _rally_uses(rule, rtl_type) else None
-    if rule in (Rule.PX4_1_11, Rule.PX4_1_13):
-        dest = _before_1_14(rule, rtl_type, vehicle, home, rally_points, mission, vtol_in_hover)
+        return _mission_path(rtl_type, vehicle, home, mission, current_seq, quirks)
+    uses = _rally_uses(rule, rtl_type)
+    hazard = unsafe_rally_hazard(rally_points, quirks) if uses else None
+    note = unverified_rally_note(rally_points, quirks) if uses else None
+    if rtl_type == 5:
+        dest = _rally_only(vehicle, home, rally_points, quirks)
+    elif rule in (Rule.PX4_1_11, Rule.PX4_1_13):
+        dest = _before_1_14(rule, rtl_type, vehicle, home, rally_points, mission, vtol_in_hover,
+                            quirks)
     else:
-        dest = _from_1_14(rule, rtl_type, vehicle, home, rally_points, mission, vtol_in_hover)
+        dest = _from_1_14(rule, rtl_type, vehicle, home, rally_points, mission, vtol_in_hover,
+                          quirks)
+    if note is not None:
+        dest = replace(dest, notes=(*dest.notes, note))
     if hazard is not None:
         return replace(dest, hazard=hazard, path=ReturnPath.HOVER)
     return dest
+
+
+def _rally_only(vehicle: GeoPoint, home: GeoPoint, rally_points: Sequence[RallyPoint],
+                quirks: ReleaseQuirks) -> Destination:
+    """RTL_TYPE 5 (after 1.18): straight to the closest rally point; home when there is none."""
+    rallies = rally_candidates(rally_points, home, quirks)
+    pick, _ = pick_closest(vehicle, rallies, metre_metric)
+    if pick is None:
+        return _home_only(vehicle, home, 5, "home: RTL_TYPE 5 flies to a rally point and the "
+                          "vehicle has none PX4 would use")
+    d = _metres(vehicle, pick.point)
+    reason = f"{pick.label}, {d:.0f} m away: RTL_TYPE 5 flies to the closest rally point"
+    return _finish(pick, vehicle, home, reason, 5, None, ())
 
 
 def _before_1_14(
@@ -348,6 +410,7 @@ def _before_1_14(
     rally_points: Sequence[RallyPoint],
     mission: Mission | None,
     vtol_in_hover: bool,
+    quirks: ReleaseQuirks = LEGACY_QUIRKS,
 ) -> Destination:
     """find_RTL_destination: start from home; RTL_TYPE ≠ 0 considers the mission landing (forced
     unless RTL_TYPE 3); RTL_TYPE ≠ 2 then lets any strictly closer rally point win."""
@@ -362,7 +425,7 @@ def _before_1_14(
         )
         if value < best_value or rtl_type != 3:
             best, best_value = landing, value
-    rallies = rally_candidates(rally_points, home) if rtl_type != 2 else []
+    rallies = rally_candidates(rally_points, home, quirks) if rtl_type != 2 else []
     best, best_value = pick_closest(
         vehicle, rallies, sel.metric, best=best, best_value=best_value, threshold=0.0
     )
@@ -390,6 +453,7 @@ def _from_1_14(
     rally_points: Sequence[RallyPoint],
     mission: Mission | None,
     vtol_in_hover: bool,
+    quirks: ReleaseQuirks = LEGACY_QUIRKS,
 ) -> Destination:
     """findRtlDestination: home unless RTL_TYPE 1 (and not a VTOL in hover); the mission landing
     for RTL_TYPE 1/3 (or when home is out); rally points > 10 m from home; each 2 m closer."""
@@ -409,7 +473,7 @@ def _from_1_14(
             best, best_value = landing, (value if rtl_type != 0 else math.inf)
     notes: list[str] = []
     rallies: list[Candidate] = []
-    for cand in rally_candidates(rally_points, home):
+    for cand in rally_candidates(rally_points, home, quirks):
         if _metres(home, cand.point) > sel.rally_home_exclusion_m:
             rallies.append(cand)
         else:
@@ -514,8 +578,10 @@ def _mission_path(
     home: GeoPoint,
     mission: Mission | None,
     current_seq: int,
+    quirks: ReleaseQuirks = LEGACY_QUIRKS,
 ) -> Destination:
-    """RTL_TYPE 2/4 (v1.14+): the mission forward to its landing, or backwards to home."""
+    """RTL_TYPE 2/4 (v1.14+): the mission forward to its landing, or backwards to home (with no
+    mission: measured to hover on 1.16; elsewhere straight home, said to be unverified)."""
     items = mission.items if mission is not None else ()
     has_landing = mission is not None and mission.has_landing
     current = max(0, min(current_seq, max(len(items) - 1, 0)))
@@ -547,6 +613,11 @@ def _mission_path(
             notes=(_from_item(current),),
         )
     home_c = Candidate(DestinationKind.HOME, None, home)
+    if not items and not quirks.no_mission_hovers:
+        note = (f"RTL_TYPE {rtl_type} with no mission: {quirks.name} was not measured there; "
+                "PX4's code then returns home")
+        return _home_only(vehicle, home, rtl_type, f"home: RTL_TYPE {rtl_type} with no mission "
+                          "to follow", (note,))
     if not items:
         return _make(
             home_c,

@@ -20,6 +20,7 @@ from rtlctl.base.waypoints import Mission, RallyPoint
 from rtlctl.core import arducopter_rtl
 from rtlctl.core.autopilots import autopilot_for
 from rtlctl.core.destination import (
+    LEGACY_QUIRKS,
     Destination,
     DestinationKind,
     GeoPoint,
@@ -27,6 +28,7 @@ from rtlctl.core.destination import (
     choose_destination,
     plan_to_destination,
 )
+from rtlctl.core.px4_release import ReleaseQuirks, px4_quirks
 from rtlctl.core.returnlogic import (
     PX4_RULES,
     RETURN_PARAM_NAMES,
@@ -137,6 +139,12 @@ class VehicleFacts:
         return None if family is None else family.rule_for(self.flight_sw_version)
 
     @property
+    def quirks(self) -> ReleaseQuirks:
+        """The destination facts of this PX4's release (px4_release); unknown: the worst."""
+        r = self.release
+        return px4_quirks(None if r is None else (r[0], r[1]))
+
+    @property
     def plan_param_names(self) -> tuple[str, ...]:
         family = autopilot_for(self.autopilot)
         return family.plan_param_names if family is not None and family.plan_param_names else (
@@ -170,6 +178,8 @@ def choose_rule(
     if override is not None:
         return RuleChoice(override, "chosen by --rule")
     if facts is not None and own is not None:
+        if own.is_px4 and facts.release is not None and not facts.quirks.verified:
+            return RuleChoice(own, f"the vehicle runs {facts.label}, rule unverified for it")
         return RuleChoice(own, f"the vehicle runs {facts.label}")
     return RuleChoice(Rule.SEED, seed_source)
 
@@ -318,6 +328,7 @@ def build_report(
     speeds = speeds_from_params(sources.values)
     fb_choice = choose_rule(facts, rule_override, SEED_FOR_FALLBACK)
     dest: Destination | None = None
+    quirks = facts.quirks if facts is not None else LEGACY_QUIRKS
     if places is not None:
         dest = choose_destination(
             rule=choice.rule,
@@ -328,6 +339,7 @@ def build_report(
             mission=places.mission,
             vtol_in_hover=airframe is Airframe.VTOL and not in_fixed_wing,
             current_seq=places.current_seq,
+            quirks=quirks,
         )
 
     def make(rule: Rule, to: Destination | None = None) -> Plan:
@@ -355,6 +367,9 @@ def build_report(
         notes.append(f"autopilot is {facts.autopilot}, not PX4: the prediction assumes PX4 rules")
     if dest is not None:
         notes += dest.notes
+    unverified = facts is not None and facts.release is not None and not quirks.verified
+    if unverified and not any(quirks.basis in n for n in notes):
+        notes.append(quirks.basis)
     return PlanReport(
         start=start,
         facts=facts,

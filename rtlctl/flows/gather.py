@@ -9,31 +9,27 @@ checklist step that says `apply: true`.
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from rtlctl.base.errors import RefusedError
 from rtlctl.base.paramcodec import encoding_for
 from rtlctl.base.snapshot import Snapshot, VtolState
 from rtlctl.base.waypoints import Mission, RallyPoint
-from rtlctl.checklist.params_check import ParamRow
-from rtlctl.checklist.return_checks import ModeListing, ReturnSupport, judge_return_support
 from rtlctl.core.autopilots import PX4, Autopilot, Command, autopilot_for, describe, require
 from rtlctl.core.planning import VehicleFacts
 from rtlctl.core.returnlogic import Airframe
-from rtlctl.params.batch import BatchParams
-from rtlctl.params.formats import read_profile
-from rtlctl.params.session import (
-    batch_for,
-    diff_rows,
-    profile_targets,
-    read_current,
-    resolve_for,
-)
-from rtlctl.params.upload import execute, make_plan
-from rtlctl.params.validate import format_value
 from rtlctl.vehicle import Vehicle, VehicleInfo
-from rtlctl.vehicle.capabilities import AvailableMode, available_modes, is_offboard, is_return
+from rtlctl.vehicle import stored as stored_reader
+from rtlctl.vehicle.stored import StoredPlaces as StoredPlaces
+
+if TYPE_CHECKING:
+    from rtlctl.checklist.params_check import ParamRow
+    from rtlctl.checklist.return_checks import ModeListing, ReturnSupport
+    from rtlctl.vehicle.capabilities import AvailableMode
+
+# The checklist and the parameter layer are imported where they are used: `return` reads its
+# facts through this module before the trigger and must not pay for them (issue 17).
 
 _AIRFRAMES = {"mc": Airframe.MC, "fw": Airframe.FW, "vtol": Airframe.VTOL}
 MODES_TIMEOUT_S = 3.0  # PX4 answers in one round trip; the rest is for lost answers
@@ -55,6 +51,9 @@ async def read_plan_params(
     vehicle: Vehicle, info: VehicleInfo, timeout_s: float
 ) -> dict[str, float]:
     """The plan's parameters as the vehicle holds them; names it lacks are simply absent."""
+    from rtlctl.params.batch import BatchParams
+    from rtlctl.params.session import batch_for, read_current
+
     family = autopilot_for(info.autopilot)
     names = facts_from_info(info).plan_param_names
     with (batch_for(vehicle, family) if family is not None
@@ -71,6 +70,8 @@ def return_support(facts: VehicleFacts, plan_params: dict[str, float]) -> Return
     - Anything else: not known.
     Offboard: every PX4 release accepts Offboard setpoints (the fallback's transport).
     """
+    from rtlctl.checklist.return_checks import ReturnSupport
+
     family = autopilot_for(facts.autopilot)
     if family is not None and family.return_param_names:
         offboard: bool | None = True
@@ -99,6 +100,9 @@ def return_support(facts: VehicleFacts, plan_params: dict[str, float]) -> Return
 
 
 def mode_listing(modes: list[AvailableMode] | None, px4: bool) -> ModeListing | None:
+    from rtlctl.checklist.return_checks import ModeListing
+    from rtlctl.vehicle.capabilities import is_offboard, is_return
+
     if modes is None:
         return None
     return ModeListing(
@@ -138,15 +142,20 @@ class VehicleProbe:
         if self._stored is None:
             from rtlctl.core.planning import rtl_type_of
 
-            if self._info.autopilot != "PX4":
+            family = autopilot_for(self._info.autopilot)
+            if family is None or family.destination_param is None:
                 self._stored = StoredPlaces()
             else:
-                rtl_type = rtl_type_of(await self.plan_params())
-                self._stored = await read_stored_places(self._vehicle, rtl_type, self._timeout_s)
+                self._stored = await read_stored_places(
+                    self._vehicle, self._info.autopilot, self._timeout_s,
+                    rtl_type=rtl_type_of(await self.plan_params()))
         return self._stored.rally_points, self._stored.mission
 
     async def return_support(self) -> ReturnSupport:
         """The autopilot's mode list first (read-only: REQUEST_MESSAGE), then the heuristic."""
+        from rtlctl.checklist.return_checks import judge_return_support
+        from rtlctl.vehicle.capabilities import available_modes
+
         heuristic = return_support(await self.facts(), await self.plan_params())
         modes = await available_modes(self._vehicle, min(self._timeout_s, MODES_TIMEOUT_S))
         return judge_return_support(
@@ -155,6 +164,17 @@ class VehicleProbe:
 
     async def compare_profile(self, profile: Path) -> list[ParamRow]:
         """The `rtlctl diff` comparison, on this connection."""
+        from rtlctl.checklist.params_check import ParamRow
+        from rtlctl.params.formats import read_profile
+        from rtlctl.params.session import (
+            batch_for,
+            diff_rows,
+            profile_targets,
+            read_current,
+            resolve_for,
+        )
+        from rtlctl.params.validate import format_value
+
         autopilot = self._autopilot()
         settings, targets = profile_targets(read_profile(str(profile)), self._info, autopilot)
         with batch_for(self._vehicle, autopilot) as batch:
@@ -173,6 +193,10 @@ class VehicleProbe:
 
     async def apply_profile(self, profile: Path) -> str:
         """set-params' all-or-nothing upload of the profile (no prompt: the checklist asked)."""
+        from rtlctl.params.formats import read_profile
+        from rtlctl.params.session import batch_for, profile_targets, read_current, resolve_for
+        from rtlctl.params.upload import execute, make_plan
+
         autopilot = self._autopilot()
         settings, targets = profile_targets(read_profile(str(profile)), self._info, autopilot)
         label = os.path.basename(profile)
@@ -190,41 +214,17 @@ class VehicleProbe:
         return f"applied {label}: {report.message}"
 
 
-@dataclass(frozen=True)
-class StoredPlaces:
-    """The rally points and mission a vehicle holds, as far as the destination step needs them."""
-
-    rally_points: tuple[RallyPoint, ...] = ()
-    mission: Mission | None = None
-    notes: tuple[str, ...] = ()
-
-
 async def read_stored_places(
-    vehicle: Vehicle, rtl_type: int, timeout_s: float, *, limit_s: float = 10.0
+    vehicle: Vehicle, autopilot: str, timeout_s: float, *, rtl_type: int | None = None,
+    limit_s: float = 10.0,
 ) -> StoredPlaces:
-    """Download only what this RTL_TYPE reads (rally points unless 2/4, the mission unless 0).
-
-    A vehicle that cannot answer (no mission protocol, link trouble) gets a note, not a failure:
-    the plan then says it assumed none.
-    """
-    from rtlctl.base.errors import LinkLostError
-    from rtlctl.core.planning import needs_mission, needs_rally_points
-    from rtlctl.vehicle.mission import download_mission, download_rally_points, with_deadline
-
-    rally: tuple[RallyPoint, ...] = ()
-    mission: Mission | None = None
-    notes: list[str] = []
-    limit = min(timeout_s, limit_s)
-    if needs_rally_points(rtl_type):
-        try:
-            rally = await with_deadline(
-                download_rally_points(vehicle), limit, "reading the rally points"
-            )
-        except (RefusedError, LinkLostError) as exc:
-            notes.append(f"could not read the rally points ({exc}); the plan assumes none")
-    if needs_mission(rtl_type):
-        try:
-            mission = await with_deadline(download_mission(vehicle), limit, "reading the mission")
-        except (RefusedError, LinkLostError) as exc:
-            notes.append(f"could not read the mission ({exc}); the plan assumes none")
-    return StoredPlaces(rally, mission, tuple(notes))
+    """The one reader of the stored destinations (`return`, `status`, `plan`, `check`): the
+    family's destination parameter (PX4's RTL_TYPE) unless `rtl_type` is given, and the rally
+    points and mission it implies (rtlctl.vehicle.stored: concurrent, counts first, cached by
+    opaque id). An autopilot rtlctl does not know stores nothing it reads."""
+    family = autopilot_for(autopilot)
+    if family is None:
+        return StoredPlaces()
+    return await stored_reader.read_stored_places(
+        vehicle, timeout_s, rtl_type=rtl_type, param=family.destination_param,
+        encoding=encoding_for(autopilot), limit_s=limit_s)

@@ -10,6 +10,7 @@ vehicle is returning, so the mode is confirmed from HEARTBEAT before anything cl
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import math
 import sys
@@ -35,7 +36,12 @@ from rtlctl.core.planning import PlanReport, Start, VehicleFacts, build_report, 
 from rtlctl.core.returnlogic import Ending, Plan, Rule, ned_from
 from rtlctl.fallback import OffboardReturn
 from rtlctl.fallback.setup import fallback_warnings, params_source
-from rtlctl.flows.gather import StoredPlaces, facts_from_info, read_stored_places
+from rtlctl.flows.gather import (
+    StoredPlaces,
+    facts_from_info,
+    read_plan_params,
+    read_stored_places,
+)
 from rtlctl.flows.watch import (
     ENGAGE_WAIT_S,
     FlyingReturn,
@@ -214,34 +220,32 @@ def plan_report(
 
 
 async def read_destinations(
-    vehicle: Any, facts: VehicleFacts, snap: Snapshot, req: ReturnRequest
+    vehicle: Any, facts: VehicleFacts, snap: Snapshot | None, req: ReturnRequest
 ) -> tuple[StoredPlaces, int | None]:
     """RTL_TYPE and what it reads (rally points, mission), before anything is sent: the unsafe
-    destinations of issue 10 item 7 must be found first. `--rally FILE` replaces the vehicle's
-    rally points (an autopilot that cannot store them)."""
-    rtl_type: int | None = None
-    stored = StoredPlaces()
-    if facts.autopilot == "PX4":
-        try:
-            rtl_type = round(float((await vehicle.get_param("RTL_TYPE")).value))
-        except RtlctlError:
-            rtl_type = None
-        # Bounded: Return is never held up long for this (a lost read is a note, not a refusal).
-        stored = await read_stored_places(
-            vehicle, rtl_type or 0, req.timeout_s, limit_s=PRESEND_READ_S
-        )
-    elif autopilot_for(facts.autopilot) is not None:  # ArduCopter: AP_Rally's rally points
-        stored = await read_stored_places(vehicle, 0, req.timeout_s, limit_s=PRESEND_READ_S)
-    if req.rally_file is not None:
-        from dataclasses import replace
+    destinations of issue 10 item 7 must be found first, by the one fast reader (flows.gather).
+    Bounded: Return is never held up long for this (a lost read is a note, not a refusal).
+    `--rally FILE` (with `snap`'s home) replaces the vehicle's rally points."""
+    stored = await read_stored_places(vehicle, facts.autopilot, req.timeout_s,
+                                      limit_s=PRESEND_READ_S)
+    if snap is not None:
+        stored = with_rally_file(stored, snap, req)
+    return stored, stored.rtl_type
 
-        from rtlctl.rally.validate import load_rally_points
 
-        home = snap.home
-        assert home is not None
-        points = load_rally_points(req.rally_file, (home.lat_deg, home.lon_deg, home.alt_amsl_m))
-        stored = replace(stored, rally_points=points)
-    return stored, rtl_type
+def with_rally_file(stored: StoredPlaces, snap: Snapshot, req: ReturnRequest) -> StoredPlaces:
+    """`--rally FILE` instead of the vehicle's rally points (an autopilot that cannot store
+    them); the file's points from home need the vehicle's home."""
+    if req.rally_file is None:
+        return stored
+    from dataclasses import replace
+
+    from rtlctl.rally.validate import load_rally_points
+
+    home = snap.home
+    assert home is not None
+    points = load_rally_points(req.rally_file, (home.lat_deg, home.lon_deg, home.alt_amsl_m))
+    return replace(stored, rally_points=points)
 
 
 def destination_hazard(
@@ -287,18 +291,11 @@ async def run_return(
 ) -> int:
     """Everything after connecting. Returns the exit code; raises RtlctlError for refusals."""
     printer = Printer(req.as_json)
-    info = await vehicle.info()
-    require(info, Command.FALLBACK if req.fallback is FallbackChoice.FORCE else Command.RETURN)
-    await vehicle.wait_for_telemetry(min(req.timeout_s, TELEMETRY_WAIT_S))
-    snap: Snapshot = vehicle.snapshot()
-    why = return_refusal(snap)
-    if why is not None:
-        raise RefusedError(f"Return not sent: {why}")
-    assert snap.home is not None
+    info, snap, stored = await _checked_state(req, vehicle)
     facts = facts_from_info(info, snap)
     sysid = getattr(info, "sysid", None)
     label = vehicle_label(facts, sysid)
-    stored, rtl_type = await read_destinations(vehicle, facts, snap, req)
+    rtl_type = stored.rtl_type
     for note in stored.notes:  # the destination could not be checked: say so, do not hold up
         printer.note(f"warning: {note}")
     hazard = destination_hazard(snap, facts, req.rule, stored, rtl_type)
@@ -312,13 +309,19 @@ async def run_return(
                 f"Return not sent: {hazard}; to send it anyway add --accept-unsafe-destination, "
                 "or let rtlctl fly the return with --fallback force"
             )
-    # The parameter read (a whole list over a slow radio can take seconds) runs beside the
-    # trigger with --yes: nothing the plan adds is worth delaying Return. The plan still starts
-    # from `snap`, the state in which Return was decided.
-    values_task = asyncio.create_task(read_values(vehicle))
+    # With --yes nothing the plan adds is read before the trigger (issue 17): its parameters
+    # are read by name after it, the fallback's whole list only when the fallback flies. The
+    # plan still starts from `snap`, the state in which Return was decided.
+    values_task: asyncio.Task[dict[str, float]] | None = None
 
-    async def planned() -> tuple[dict[str, float], PlanReport, dashboard.Context]:
+    async def planned(full: bool = False) -> tuple[dict[str, float], PlanReport,
+                                                   dashboard.Context]:
+        nonlocal values_task
+        if values_task is None:
+            values_task = asyncio.create_task(read_plan_values(vehicle, info, req.timeout_s))
         values = await values_task
+        if full:
+            values = {**values, **await read_values(vehicle)}
         report = plan_report(snap, facts, values, req.rule, stored)
         return values, report, dashboard.Context(report.plan, label, report.rule_choice.source)
 
@@ -344,7 +347,7 @@ async def run_return(
             if not use_fallback:
                 reason = await _trigger(vehicle, req, getattr(info, "autopilot", ""))
                 use_fallback = reason != ""
-            values, report, native = await planned()
+            values, report, native = await planned(full=use_fallback)
             if use_fallback:
                 require(info, Command.FALLBACK)
                 plan = report.fallback_plan
@@ -401,9 +404,43 @@ async def run_return(
                 feed=feed,
             )
         finally:
-            if not values_task.done():
+            if values_task is not None and not values_task.done():
                 values_task.cancel()
             await feed.aclose()
+
+
+async def _checked_state(req: ReturnRequest, vehicle: Any) -> tuple[Any, Snapshot, StoredPlaces]:
+    """Identity, state and stored destinations, read side by side (all are reads), then the
+    refusals that need only the state. Raises RefusedError (nothing sent) for those."""
+    telemetry = asyncio.create_task(
+        vehicle.wait_for_telemetry(min(req.timeout_s, TELEMETRY_WAIT_S)))
+    places: asyncio.Task[tuple[StoredPlaces, int | None]] | None = None
+    try:
+        info = await vehicle.info()
+        require(info, Command.FALLBACK if req.fallback is FallbackChoice.FORCE else Command.RETURN)
+        places = asyncio.create_task(read_destinations(vehicle, facts_from_info(info), None, req))
+        await telemetry
+        snap: Snapshot = vehicle.snapshot()
+        why = return_refusal(snap)
+        if why is not None:
+            raise RefusedError(f"Return not sent: {why}")
+        stored, _ = await places
+    except BaseException:
+        for task in (telemetry, places):
+            if task is not None and not task.done():
+                task.cancel()
+                with contextlib.suppress(BaseException):
+                    await task
+        raise
+    return info, snap, with_rally_file(stored, snap, req)
+
+
+async def read_plan_values(vehicle: Any, info: Any, timeout_s: float) -> dict[str, float]:
+    """The plan's parameters by name (one pipelined burst); empty when they cannot be read."""
+    try:
+        return await read_plan_params(vehicle, info, timeout_s)
+    except RtlctlError:
+        return {}
 
 
 NO_SUCH_MODE_WAIT_S = 1.5  # how long the "No such mode" STATUSTEXT may trail the FAILED ack

@@ -16,7 +16,8 @@ from typing import TypeVar
 
 from rtlctl.base.errors import LinkLostError, RefusedError, UsageError
 from rtlctl.base.waypoints import MissionType, RallyPoint
-from rtlctl.core.autopilots import Command, describe, require
+from rtlctl.core.autopilots import PX4, Command, describe, require
+from rtlctl.core.px4_release import px4_quirks
 from rtlctl.params.session import release_of
 from rtlctl.rally.files import Home, RallyFile, read_rally_file
 from rtlctl.rally.upload import BUSY_RESULTS, RallyReport, Result, execute
@@ -167,7 +168,8 @@ async def run_rally_set(
             ctx.previous = await io.download()
         except LinkLostError as exc:
             raise LinkLostError(f"{exc.message}; nothing was written") from None
-        if mismatch(ctx.requested, ctx.previous) is None:
+        quirks = px4_quirks(release_of(ctx.info)) if autopilot is PX4 else None
+        if mismatch(ctx.requested, ctx.previous, quirks) is None:
             return RallyReport(Result.NO_CHANGE, f"the vehicle already has these "
                                f"{len(ctx.requested)} rally point(s); nothing written",
                                ctx.requested, ctx.previous, ctx.previous, ctx.warnings)
@@ -178,7 +180,7 @@ async def run_rally_set(
                                ctx.warnings)
         if not await confirm(ctx):
             raise RefusedError("cancelled at the confirmation; nothing was written")
-        return await execute(io, ctx.requested, ctx.previous, ctx.warnings)
+        return await execute(io, ctx.requested, ctx.previous, ctx.warnings, quirks)
 
 
 async def run_rally_get(
@@ -186,11 +188,12 @@ async def run_rally_get(
 ) -> tuple[RallyPoint, ...]:
     async with connect(connect_url, timeout_s) as vehicle:
         ctx.info = await vehicle.info()
-        require(ctx.info, Command.RALLY_GET)
+        autopilot = require(ctx.info, Command.RALLY_GET)
         ctx.home = await vehicle_home(vehicle)
         points = await VehicleRallyIO(vehicle, timeout_s).download()
     ctx.previous = points
-    ctx.warnings.extend(unsafe_frame_warnings(points))
+    quirks = px4_quirks(release_of(ctx.info)) if autopilot is PX4 else None
+    ctx.warnings.extend(unsafe_frame_warnings(points, quirks))
     ctx.warnings.extend(point_warnings(points, ctx.home, release_of(ctx.info)))
     return points
 

@@ -21,6 +21,7 @@ from typing import Protocol
 
 from rtlctl.base.errors import ExitCode, LinkLostError, RefusedError
 from rtlctl.base.waypoints import RallyPoint
+from rtlctl.core.px4_release import ReleaseQuirks
 from rtlctl.rally.validate import mismatch
 
 BUSY_RETRIES = 4  # uploads started again after an answer in BUSY_RESULTS
@@ -104,9 +105,10 @@ def _n(points: Sequence[RallyPoint] | None) -> str:
 
 async def execute(
     io: RallyIO, requested: tuple[RallyPoint, ...], previous: tuple[RallyPoint, ...],
-    warnings: list[str] | None = None,
+    warnings: list[str] | None = None, quirks: ReleaseQuirks | None = None,
 ) -> RallyReport:
-    """Upload `requested`, verify, and restore `previous` on any difference."""
+    """Upload `requested`, verify, and restore `previous` on any difference (`quirks`: the
+    PX4 release's, whose read-back may report frame 6 for 3 and 5 for 0)."""
     t0 = time.monotonic()
     warns = list(warnings or [])
 
@@ -130,12 +132,12 @@ async def execute(
                 f"the vehicle refused the rally points ({exc.message}), then the link was lost "
                 f"before rtlctl could check them; PX4 keeps its previous {len(previous)} "
                 "point(s) after a refusal: run `rtlctl rally get` once the link is back"), None)
-        if mismatch(previous, now) is None:
+        if mismatch(previous, now, quirks) is None:
             return report(Result.REFUSED, (
                 f"the vehicle refused the upload ({exc.message}); it still has its previous "
                 f"{len(previous)} rally point(s) (verified)"), now)
         why = f"the vehicle refused the upload ({exc.message}) and its list changed"
-        return await _restore(io, previous, why, report)
+        return await _restore(io, previous, why, report, quirks)
 
     for attempt in range(2):
         try:
@@ -145,7 +147,8 @@ async def execute(
                 f"the vehicle acknowledged {len(requested)} rally point(s) but reading them "
                 f"back failed ({exc.message}); they are most likely stored, unverified: run "
                 "`rtlctl rally get` once the link is back"), None)
-        if attempt or mismatch(requested, stored) is None or mismatch(previous, stored):
+        if attempt or mismatch(requested, stored, quirks) is None or mismatch(
+                previous, stored, quirks):
             break
         # Exactly the previous list: this upload never took effect on the vehicle (an ack PX4
         # repeated for an earlier upload was taken for it). Nothing changed, so once more.
@@ -153,15 +156,15 @@ async def execute(
             await upload_retrying_busy(io, requested)
         except (LinkLostError, RefusedError):
             break
-    differs = mismatch(requested, stored)
+    differs = mismatch(requested, stored, quirks)
     if differs is None:
         return report(Result.APPLIED, f"wrote and verified {len(requested)} rally point(s)",
                       stored)
-    return await _restore(io, previous, f"the read-back differs: {differs}", report)
+    return await _restore(io, previous, f"the read-back differs: {differs}", report, quirks)
 
 
 async def _restore(io: RallyIO, previous: tuple[RallyPoint, ...], why: str,
-                   report: _ReportFn) -> RallyReport:
+                   report: _ReportFn, quirks: ReleaseQuirks | None = None) -> RallyReport:
     try:
         await upload_retrying_busy(io, previous)
         back = await io.download()
@@ -169,7 +172,7 @@ async def _restore(io: RallyIO, previous: tuple[RallyPoint, ...], why: str,
         return report(Result.ROLLBACK_INCOMPLETE, (
             f"{why}; restoring the previous {len(previous)} rally point(s) failed too "
             f"({exc.message}): check the vehicle with `rtlctl rally get` and rerun"), None)
-    again = mismatch(previous, back)
+    again = mismatch(previous, back, quirks)
     if again is None:
         return report(Result.ROLLED_BACK, (
             f"{why}; restored the previous {len(previous)} rally point(s) (verified): nothing "

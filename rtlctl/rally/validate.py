@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 from rtlctl.base.errors import UnsupportedAutopilotError, UsageError
 from rtlctl.base.waypoints import Frame, RallyPoint
+from rtlctl.core.px4_release import ReleaseQuirks, rally_readback_equal
 from rtlctl.core.returnlogic import haversine_m, offset_deg
 from rtlctl.rally.files import Home, PointSpec, read_rally_file
 
@@ -110,8 +111,17 @@ def point_warnings(
     return out
 
 
-def unsafe_frame_warnings(points: Sequence[RallyPoint]) -> list[str]:
-    """Stored points PX4's Return cannot read (px4-reference.md §9: frame 6 → hover/fly away)."""
+def unsafe_frame_warnings(points: Sequence[RallyPoint],
+                          quirks: ReleaseQuirks | None = None) -> list[str]:
+    """Stored points PX4's Return cannot read (px4-reference.md §9: frame 6 → hover/fly away
+    on ≤ 1.16; with `quirks` of a newer release, only frames that release cannot read)."""
+    if quirks is not None:
+        return [
+            f"rally point {i + 1} is stored in frame {p.frame}, which {quirks.name}'s Return "
+            "cannot use; rewrite it with `rtlctl rally get -o FILE.yaml` then "
+            "`rtlctl rally set FILE.yaml`, which writes frame 0 or 3"
+            for i, p in enumerate(points) if p.frame not in quirks.readable_rally_frames
+        ]
     return [
         f"rally point {i + 1} is stored in frame {p.frame}, which PX4's Return cannot use (it "
         "hovers or flies elsewhere); rewrite it with `rtlctl rally get -o FILE.yaml` then "
@@ -120,13 +130,17 @@ def unsafe_frame_warnings(points: Sequence[RallyPoint]) -> list[str]:
     ]
 
 
-def mismatch(sent: Sequence[RallyPoint], stored: Sequence[RallyPoint]) -> str | None:
+def mismatch(sent: Sequence[RallyPoint], stored: Sequence[RallyPoint],
+             quirks: ReleaseQuirks | None = None) -> str | None:
     """Why `stored` is not what was sent (None when equal: lat/lon to 1e-7°, alt to 1 cm,
-    frame exact)."""
+    frame exact, or with `quirks` of a PX4 that stores a relative flag, the frame it reports
+    for the one sent: 3 → 6, 0 → 5)."""
     if len(sent) != len(stored):
         return f"the vehicle holds {len(stored)} rally point(s), {len(sent)} were sent"
     for i, (a, b) in enumerate(zip(sent, stored, strict=True)):
-        if int(a.frame) != int(b.frame):
+        same = int(a.frame) == int(b.frame) or (
+            quirks is not None and rally_readback_equal(int(a.frame), int(b.frame), quirks))
+        if not same:
             return f"rally point {i + 1}: frame {b.frame} stored, {a.frame} sent"
         if abs(a.lat_deg - b.lat_deg) > LATLON_TOL_DEG or abs(a.lon_deg - b.lon_deg) > (
                 LATLON_TOL_DEG):

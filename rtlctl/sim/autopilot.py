@@ -94,7 +94,8 @@ class Autopilot:
         self.armed = False
         self.battery_pct = 100.0
         self.offboard = OffboardStream()
-        self.missions = MissionStore()  # rally points and mission, stored as the protocol sent
+        # rally points and mission, stored as the protocol sent (1.18: with a relative flag)
+        self.missions = MissionStore(relative_flag=cfg.stores_rally_relative_flag)
         self.offboard_pending_wall: float | None = None
         self.ret = ReturnDriver(self)
         self.failsafe: str | None = None
@@ -271,7 +272,9 @@ class Autopilot:
     def sticks(self) -> str:
         """The pilot moves the sticks: take over as COM_RC_OVERRIDE allows."""
         self.rc_moved_wall = self.wall
-        override = int(self.params.get("COM_RC_OVERRIDE"))
+        # PX4 main (1.18) has no COM_RC_OVERRIDE: sticks take over auto modes as with bit 0
+        override = int(self.params.get("COM_RC_OVERRIDE")) if "COM_RC_OVERRIDE" in self.params \
+            else 1
         if not self.armed or self.landed:
             return "ignored (landed)"
         if self.mode in (Mode.POSCTL, Mode.ALTCTL, Mode.MANUAL):

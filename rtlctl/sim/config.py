@@ -20,14 +20,14 @@ VEHICLES = ("mc", "fw", "vtol")
 VTOL_MODES = ("mc", "fw")
 AUTOPILOTS = ("px4", "ardupilot")
 ARDUCOPTER_RELEASE = (4, 6, 3)
-PX4_VERSIONS = ("1.11", "1.13", "1.15", "1.16")
+PX4_VERSIONS = ("1.11", "1.13", "1.15", "1.16", "1.18")  # 1.18: PX4 main (px4-reference §10)
 DEFAULT_HOME = (47.397742, 8.545594, 488.0)  # PX4 SITL's default home (Zurich)
 DEFAULT_GCS_PORT = 14540
 MAX_START_M = 100_000.0  # 100 km from home
 MAX_START_UP_M = 10_000.0
 
 # Patch release reported in AUTOPILOT_VERSION for each emulated minor release.
-_PATCH = {"1.11": 3, "1.13": 3, "1.15": 4, "1.16": 0}
+_PATCH = {"1.11": 3, "1.13": 3, "1.15": 4, "1.16": 0, "1.18": 0}
 
 
 @dataclass
@@ -123,6 +123,12 @@ class SimConfig:
             return ARDUCOPTER_RELEASE
         major, minor = parse_release(self.px4_version)
         return major, minor, _PATCH.get(self.px4_version, 0)
+
+    @property
+    def stores_rally_relative_flag(self) -> bool:
+        """PX4 after the route cache (1.18): a frame-3 rally upload reads back as frame 6, a
+        frame-0 one as frame 5 (px4-reference.md §10)."""
+        return self.autopilot == "px4" and parse_release(self.px4_version) > (1, 16)
 
     @property
     def flight_sw_version(self) -> int:

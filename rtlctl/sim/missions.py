@@ -104,6 +104,9 @@ class StoredItem:
                 "params": list(self.params)}
 
 
+_FLAG_FRAMES = {0: 5, 3: 6}  # uploaded frame → the frame PX4 main reports it in
+
+
 def _deg_e7(deg: float) -> int:
     return round(deg * 1e7)
 
@@ -111,7 +114,10 @@ def _deg_e7(deg: float) -> int:
 class MissionStore:
     """The vehicle's lists, as PX4's dataman keeps them. Read by the sim's Return."""
 
-    def __init__(self) -> None:
+    def __init__(self, relative_flag: bool = False) -> None:
+        # PX4 after 1.18 keeps a rally point as a mission item with `altitude_is_relative` and
+        # reports it in int mode: frame 3 → 6, frame 0 → 5 (px4-reference.md §10).
+        self.relative_flag = relative_flag
         self._items: dict[int, tuple[StoredItem, ...]] = {int(t): () for t in MissionType}
 
     def items(self, mission_type: int) -> tuple[StoredItem, ...]:
@@ -126,6 +132,12 @@ class MissionStore:
                 self._items[t] = ()
         else:
             self._items[int(mission_type)] = ()
+
+    def as_stored(self, mission_type: int, items: list[StoredItem]) -> list[StoredItem]:
+        """What an upload leaves in the store: as sent, or with the relative flag's frames."""
+        if not self.relative_flag or int(mission_type) != int(MissionType.RALLY):
+            return items
+        return [replace(i, frame=_FLAG_FRAMES.get(i.frame, i.frame)) for i in items]
 
     @property
     def rally(self) -> tuple[RallyPoint, ...]:
@@ -315,7 +327,7 @@ class MissionServer:
                 items[-1] = replace(last, x=last.x + 1000, z=last.z + 5.0)
                 self._log(f"mission_upload {type_name(mtype)} item {n - 1} stored corrupted "
                           "(fault hook)")
-            self.store.replace(mtype, tuple(items))
+            self.store.replace(mtype, tuple(self.store.as_stored(mtype, items)))
             outcome = "stored"
         else:
             outcome = f"kept previous {len(self.store.items(mtype))}"

@@ -133,6 +133,8 @@ class ParamStore:
         old = px4_version == "1.11"
         if old:  # RTL_LOITER_RAD arrived in v1.12
             names.remove("RTL_LOITER_RAD")
+        if px4_version == "1.18":  # PX4 main dropped COM_RC_OVERRIDE (px4-reference.md §10)
+            names.remove("COM_RC_OVERRIDE")
         self._names = names
         self._index = {n: i for i, n in enumerate(self._names)}
         self._values: dict[str, float] = {n: SPECS_BY_NAME[n].boot_value(vehicle) for n in names}

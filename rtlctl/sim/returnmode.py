@@ -15,12 +15,14 @@ from collections import deque
 from typing import TYPE_CHECKING
 
 from rtlctl.core.destination import (
+    LEGACY_QUIRKS,
     Destination,
     GeoPoint,
     ReturnPath,
     choose_destination,
     plan_to_destination,
 )
+from rtlctl.core.px4_release import px4_quirks
 from rtlctl.core.returnlogic import (
     Airframe,
     Phase,
@@ -105,6 +107,7 @@ class ReturnDriver:
             rally_points=ap.missions.rally,
             mission=mission if mission.items else None,
             vtol_in_hover=ap.cfg.vehicle == "vtol" and not in_fw,
+            quirks=px4_quirks(ap.cfg.release[:2]) if ap.cfg.autopilot == "px4" else LEGACY_QUIRKS,
         )
 
     def _route(self, dest: Destination) -> list[tuple[float, float, float]]:

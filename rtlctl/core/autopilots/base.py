@@ -81,6 +81,9 @@ class Autopilot:
     # truncates MISSION_ITEM_INT.z) and, before its alt-frame flags, above home only: a point
     # it cannot store exactly is refused before sending. False: stored as sent (PX4's float)
     rally_whole_m_above_home: bool = False
+    # the parameter that says which stored destinations Return considers (PX4's RTL_TYPE);
+    # None: the rally points only (ArduCopter's AP_Rally)
+    destination_param: str | None = None
 
     def firmware(self, vehicle_type: str) -> str:
         """The firmware's own name for this vehicle: "PX4", "ArduCopter", "ArduPlane"."""

@@ -24,4 +24,5 @@ PX4 = Autopilot(
     rule_for=rule_for_version,
     return_param_names=("RTL_RETURN_ALT",),
     setpoints_basis="PX4 accepts Offboard setpoints",
+    destination_param="RTL_TYPE",
 )
