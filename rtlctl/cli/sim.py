@@ -130,6 +130,15 @@ def sim_command(
             "modes, parameters with C-cast encoding, RTL rule; quad only).",
         ),
     ] = "px4",
+    stream: Annotated[
+        str | None,
+        typer.Option(
+            "--stream", metavar="onboard|normal",
+            help="Stream rates: onboard = PX4's API link (~500 messages/s: ATTITUDE 99 Hz, "
+            "position 50 Hz, ...), normal = a ground-station link's. [default: onboard on "
+            "port 14540 with one vehicle, else normal]",
+        ),
+    ] = None,
     params_file: Annotated[
         Path | None,
         typer.Option(
@@ -188,6 +197,7 @@ def sim_command(
             px4_version=px4_version,
             params_file=params_file,
             autopilot=autopilot.strip().lower(),
+            stream=stream.strip().lower() if stream is not None else None,
         )
         cfg.validate()
         if fleet == 1 and spread is None:

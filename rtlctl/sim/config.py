@@ -47,6 +47,9 @@ class SimConfig:
     px4_version: str = "1.16"  # PX4 only
     params_file: Path | None = None
     autopilot: str = "px4"  # "ardupilot": ArduCopter 4.6.3 (multicopter only)
+    # "onboard": PX4's API-link rates (~500 msg/s, px4-reference.md §10); "normal": a GCS
+    # link's; None: onboard on the API port 14540 with one vehicle, else normal
+    stream: str | None = None
     # Where log lines go (one line each, no newline); default prints to stdout.
     log: Callable[[str], None] | None = field(default=None, repr=False)
 
@@ -78,6 +81,8 @@ class SimConfig:
             raise ValueError(
                 f"--px4-version {self.px4_version!r}: expected one of {', '.join(PX4_VERSIONS)}"
             )
+        if self.stream is not None and self.stream not in ("onboard", "normal"):
+            raise ValueError(f"--stream {self.stream!r}: expected onboard or normal")
         if not self.speedup > 0 or self.speedup > 1000:
             raise ValueError(f"--speedup {self.speedup}: expected a number in (0, 1000]")
         if not 0.0 <= self.loss < 1.0:

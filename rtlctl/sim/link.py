@@ -22,6 +22,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 HOST = "127.0.0.1"
 RCVBUF_BYTES = 1 << 20
+BATCH_BYTES = 1400  # one tick's stream messages per datagram, under a typical MTU
 
 
 def _target_offsets() -> dict[int, int]:
@@ -109,6 +110,7 @@ class GcsLink:
         self.dropped_out = 0
         self.dropped_in = 0
         self._last_name = ""
+        self._batch: list[bytes] | None = None
 
     # -- sending ---------------------------------------------------------------------------
     def send(self, msg: Any) -> None:
@@ -124,7 +126,28 @@ class GcsLink:
         if self.latency_s > 0:
             self._out.append((self.now + self.latency_s, buf))
             return
+        if self._batch is not None:
+            self._batch.append(buf)
+            return
         self._sendto(buf)
+
+    def begin_batch(self) -> None:
+        """Collect what is sent until end_batch() into as few datagrams as fit (each message
+        still meets the loss draw on its own)."""
+        self._batch = []
+
+    def end_batch(self) -> None:
+        batch, self._batch = self._batch, None
+        chunk: list[bytes] = []
+        size = 0
+        for buf in batch or []:
+            if chunk and size + len(buf) > BATCH_BYTES:
+                self._sendto(b"".join(chunk))
+                chunk, size = [], 0
+            chunk.append(buf)
+            size += len(buf)
+        if chunk:
+            self._sendto(b"".join(chunk))
 
     def _sendto(self, buf: bytes) -> None:
         # Nobody listening yet (ICMP unreachable) or buffer full: drop it, as a radio would.

@@ -23,10 +23,11 @@ from rtlctl.sim.commands import (
     from_command_long,
     result_name,
 )
-from rtlctl.sim.config import SimConfig
+from rtlctl.sim.config import DEFAULT_GCS_PORT, SimConfig
 from rtlctl.sim.link import GcsLink
 from rtlctl.sim.missions import MissionServer
 from rtlctl.sim.offboard import Setpoint, SetpointKind, wants_position, wants_velocity, yaw_of
+from rtlctl.sim.onboard import ONBOARD_RATES_HZ, onboard_builders, resolve_stream
 from rtlctl.sim.params import SetOutcome
 from rtlctl.sim.personalities import personality_for
 from rtlctl.sim.standard_modes import available_modes
@@ -75,6 +76,9 @@ class Simulator:
             set_interval=self._set_interval,
             send_modes=self._send_available_modes,
         )
+        self.onboard = resolve_stream(cfg.stream, cfg.gcs_ports, DEFAULT_GCS_PORT) == "onboard"
+        if self.onboard:
+            self.builder.add_builders(onboard_builders(self.builder))
         self.missions = MissionServer(
             self.ap.missions, sysid=cfg.sysid, reply=self._reply, log=self.log,
             say=self._statustext,
@@ -113,7 +117,10 @@ class Simulator:
                 seed=cfg.seed, index=i,
             )
             self.links.append(link)
-            self.schedules.append(self.persona.make_schedule(now))
+            sched = self.persona.make_schedule(now)
+            if self.onboard:
+                sched.use_rates(ONBOARD_RATES_HZ, now)
+            self.schedules.append(sched)
         # each link, and the others to the same port (a routing loop: answers go both ways)
         self._twins = [[j for j, other in enumerate(self.links) if other.dest == link.dest]
                        for link in self.links]
@@ -265,10 +272,12 @@ class Simulator:
             for sched in self.schedules:
                 sched.enable(M.MAVLINK_MSG_ID_RC_CHANNELS, 5.0, now)
         for link, sched in zip(self.links, self.schedules, strict=True):
+            link.begin_batch()  # one datagram per tick, as PX4's UDP transport does
             for msg_id in sched.due(now):
                 msg = self.builder.build(msg_id)
                 if msg is not None:
                     link.send(msg)
+            link.end_batch()
 
     def _statustext(self, text: str, severity: int) -> None:
         self.log(f"statustext {text}")

@@ -79,6 +79,14 @@ class StreamSchedule:
         self.rates = dict(self.defaults)
         self.next_due: dict[int, float] = {mid: now for mid in self.rates}
 
+    def use_rates(self, rates: dict[int, float], now: float) -> None:
+        """Boot with these rates instead (`--stream onboard`): they become the defaults that a
+        SET_MESSAGE_INTERVAL of 0 returns to."""
+        self.defaults = {**self.defaults, **rates}
+        self.rates.update(rates)
+        for mid in rates:
+            self.next_due[mid] = now
+
     def request_data_stream(self, stream_id: int, rate_hz: float, start: bool, now: float) -> None:
         """REQUEST_DATA_STREAM: PX4 ignores it (ArduPilot's schedule overrides this)."""
 
@@ -145,6 +153,9 @@ class MessageBuilder:
 
     def known(self, msg_id: int) -> bool:
         return msg_id in self._builders
+
+    def add_builders(self, builders: dict[int, Callable[[], Any | None]]) -> None:
+        self._builders.update(builders)
 
     def new_tick(self) -> None:
         self._cache.clear()
