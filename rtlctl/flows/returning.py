@@ -94,6 +94,11 @@ class ReturnRequest:
 
 # --------------------------------------------------------------------------- pure checks
 
+# Every refusal says how to send Return anyway (issue 17 part 5): rtlctl refuses only what it
+# knows to be useless or unsafe, and the crew keeps the last word.
+ANYWAY_RC = ("to switch to Return anyway, use the RC mode switch or the autopilot's own "
+             "ground station")
+
 
 def return_refusal(snap: Snapshot) -> str | None:
     """Why Return must not be sent now, or None. Nothing is sent when this says no (exit 4)."""
@@ -103,7 +108,7 @@ def return_refusal(snap: Snapshot) -> str | None:
         state = "disarmed" if not snap.armed else "on the ground"
         return (
             f"the vehicle is {state}: PX4 accepts Return there and does nothing, so rtlctl does "
-            "not send it; take off first"
+            f"not send it; take off first ({ANYWAY_RC})"
         )
     missing = []
     if snap.position is None or snap.gps_fix_type < 3:
@@ -114,7 +119,7 @@ def return_refusal(snap: Snapshot) -> str | None:
         return (
             "Return needs GPS and a home position: the vehicle lacks "
             + " and ".join(missing)
-            + "; wait for the fix and for home to be set"
+            + f"; wait for the fix and for home to be set ({ANYWAY_RC})"
         )
     return None
 

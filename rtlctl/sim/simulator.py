@@ -345,6 +345,7 @@ class Simulator:
             cmd = from_command_long(msg) if kind == "COMMAND_LONG" else from_command_int(msg)
             self._command(idx, msg, cmd)
         elif kind == "PARAM_REQUEST_LIST":
+            self.log(f"param_request_list from {msg.get_srcSystem()}/{msg.get_srcComponent()}")
             for name in self.params.names:
                 self._reply(idx, self.builder.param_value(name))
         elif kind == "PARAM_REQUEST_READ":
