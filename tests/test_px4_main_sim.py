@@ -16,7 +16,7 @@ from typing import Any
 import pytest
 
 from rtlctl.core.returnlogic import offset_deg
-from tests.conftest import SimProcess, wait_until
+from tests.conftest import wait_until
 
 HOME = (47.397742, 8.545594, 488.0)
 

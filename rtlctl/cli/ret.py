@@ -127,7 +127,8 @@ def return_cmd(
     failsafe (or Return hovering in place), 7 link lost longer than --timeout, 8 the return did
     not end in time, 130 Ctrl-C (the vehicle continues).
     """
-    from rtlctl.flows.returning import ReturnRequest, check_request, parse_fallback, run_return
+    from rtlctl.base.preload import Preload
+    from rtlctl.flows.return_request import ReturnRequest, check_request, parse_fallback
     from rtlctl.vehicle import connect as connect_vehicle
 
     async def body() -> int:
@@ -154,8 +155,9 @@ def return_cmd(
                 )
             if skip_unready:
                 raise UsageError("--skip-unready is for --all (or several --sysid)")
+            flow = Preload("rtlctl.flows.returning")  # loads while MAVSDK connects (issue 17)
             async with connect_vehicle(connect, timeout, selection) as vehicle:
-                return await run_return(req, vehicle)
+                return int(await (await flow.module()).run_return(req, vehicle))
         except RtlctlError as exc:
             _json_error(json_out, exc)
             raise

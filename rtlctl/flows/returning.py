@@ -12,16 +12,12 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
-import math
 import sys
 import time
 from collections.abc import Awaitable, Callable, Sequence
-from dataclasses import dataclass
-from enum import StrEnum
-from pathlib import Path
 from typing import Any
 
-from rtlctl.base.errors import ExitCode, LinkLostError, RefusedError, RtlctlError, UsageError
+from rtlctl.base.errors import ExitCode, LinkLostError, RefusedError, RtlctlError
 from rtlctl.base.snapshot import FlightMode, GeoPoint, Snapshot
 from rtlctl.core.autopilots import Command, autopilot_for, require
 from rtlctl.core.monitor import (
@@ -42,6 +38,10 @@ from rtlctl.flows.gather import (
     read_plan_params,
     read_stored_places,
 )
+from rtlctl.flows.return_request import FallbackChoice as FallbackChoice
+from rtlctl.flows.return_request import ReturnRequest as ReturnRequest
+from rtlctl.flows.return_request import check_request as check_request
+from rtlctl.flows.return_request import parse_fallback as parse_fallback
 from rtlctl.flows.watch import (
     ENGAGE_WAIT_S,
     FlyingReturn,
@@ -53,43 +53,13 @@ from rtlctl.flows.watch import (
     watch,
 )
 from rtlctl.ui import dashboard
-from rtlctl.ui.record import Recorder, check_path
+from rtlctl.ui.record import Recorder
 
 TELEMETRY_WAIT_S = 3.0  # MAVSDK asks for HOME_POSITION every 2 s until one arrives
 # At most this long per download (rally points, mission) before Return is sent: enough for a
 # healthy link (one round trip per item), short enough that a bad one does not delay Return.
 PRESEND_READ_S = 3.0
 _AIRFRAME_LABEL = {"mc": "multicopter", "fw": "fixed-wing", "vtol": "VTOL"}
-
-
-class FallbackChoice(StrEnum):
-    AUTO = "auto"  # only when Return is refused as unsupported or never engages
-    NEVER = "never"
-    FORCE = "force"  # skip the autopilot's Return
-
-
-def parse_fallback(text: str) -> FallbackChoice:
-    try:
-        return FallbackChoice(text.strip().lower())
-    except ValueError:
-        raise UsageError(f"--fallback {text!r}: use auto, never or force") from None
-
-
-@dataclass(frozen=True)
-class ReturnRequest:
-    connect_url: str
-    timeout_s: float = 10.0
-    watch: bool = False
-    fallback: FallbackChoice = FallbackChoice.AUTO
-    rule: Rule | None = None
-    record: Path | None = None
-    as_json: bool = False
-    yes: bool = False
-    accept_unsafe_destination: bool = False  # send Return even to a destination PX4 cannot use
-    rally_file: str | None = None  # rally points for an autopilot that cannot store them
-    # The fallback's endless hold (RTL_LAND_DELAY -1) handed to the autopilot's Hold after this
-    # many seconds, so that a fleet supervisor can land it in turn (return --all --separation).
-    fallback_hold_s: float | None = None
 
 
 # --------------------------------------------------------------------------- pure checks
@@ -319,11 +289,15 @@ async def run_return(
     # plan still starts from `snap`, the state in which Return was decided.
     values_task: asyncio.Task[dict[str, float]] | None = None
 
-    async def planned(full: bool = False) -> tuple[dict[str, float], PlanReport,
-                                                   dashboard.Context]:
+    def read_plan() -> None:
         nonlocal values_task
         if values_task is None:
             values_task = asyncio.create_task(read_plan_values(vehicle, info, req.timeout_s))
+
+    async def planned(full: bool = False) -> tuple[dict[str, float], PlanReport,
+                                                   dashboard.Context]:
+        read_plan()
+        assert values_task is not None
         values = await values_task
         if full:
             values = {**values, **await read_values(vehicle)}
@@ -350,7 +324,7 @@ async def run_return(
             use_fallback = req.fallback is FallbackChoice.FORCE
             reason = "--fallback force"
             if not use_fallback:
-                reason = await _trigger(vehicle, req, getattr(info, "autopilot", ""))
+                reason = await _trigger(vehicle, req, getattr(info, "autopilot", ""), read_plan)
                 use_fallback = reason != ""
             values, report, native = await planned(full=use_fallback)
             if use_fallback:
@@ -470,10 +444,14 @@ async def _says_no_such_mode(vehicle: Any, custom_mode: int, wait_s: float) -> b
         await texts.aclose()
 
 
-async def _trigger(vehicle: Any, req: ReturnRequest, autopilot_name: str = "") -> str:
-    """Send Return and confirm the mode. '' when engaged; else why the fallback should fly."""
+async def _trigger(vehicle: Any, req: ReturnRequest, autopilot_name: str = "",
+                   on_sent: Callable[[], object] | None = None) -> str:
+    """Send Return and confirm the mode. '' when engaged; else why the fallback should fly.
+    `on_sent` runs once the command is acknowledged, while the mode is being confirmed."""
     try:
         await vehicle.return_to_launch()
+        if on_sent is not None:
+            on_sent()
     except RefusedError as exc:
         result = getattr(exc, "result", "")
         family = autopilot_for(autopilot_name)
@@ -627,16 +605,3 @@ async def _wait_return(vehicle: Any, link_timeout_s: float, stop: asyncio.Event)
             )
         await asyncio.sleep(0.1)
     return None
-
-
-def check_request(req: ReturnRequest, stdin_is_tty: bool) -> None:
-    """Usage checks that need no vehicle (exit 2, nothing sent)."""
-    if req.record is not None:
-        check_path(req.record)
-    if not (req.yes or stdin_is_tty):
-        raise UsageError(
-            "stdin is not a terminal, so return cannot ask for confirmation; pass --yes to "
-            "send Return without asking"
-        )
-    if not math.isfinite(req.timeout_s) or req.timeout_s <= 0:
-        raise UsageError(f"--timeout {req.timeout_s}: give a positive number of seconds")
