@@ -15,7 +15,10 @@ from rtlctl.base.selection import Selection, is_fleet
 from rtlctl.cli.options import DEFAULT_CONNECT, AllOpt, ConnectOpt, JsonOpt, SysidOpt, YesOpt
 from rtlctl.cli.root import app
 from rtlctl.cli.runner import run_command
-from rtlctl.core.planning import RULE_NAMES, parse_rule
+from rtlctl.core.returnlogic import PX4_RULES, Rule
+
+# The rule names without importing the planner: it loads beside the connection (issue 17).
+RULE_NAMES = tuple(r.value for r in PX4_RULES)
 
 WatchTimeoutOpt = Annotated[
     float,
@@ -43,6 +46,14 @@ RuleOpt = Annotated[
         "release's own; for the fallback the seed page unless the release is known).",
     ),
 ]
+
+
+def _parse_rule(text: str | None) -> Rule | None:
+    if text is None:
+        return None
+    from rtlctl.core.planning import parse_rule
+
+    return parse_rule(text)
 
 
 def _json_error(as_json: bool, exc: RtlctlError) -> None:
@@ -138,7 +149,7 @@ def return_cmd(
                 timeout_s=timeout,
                 watch=watch,
                 fallback=parse_fallback(fallback),
-                rule=parse_rule(rule) if rule is not None else None,
+                rule=_parse_rule(rule),
                 record=record,
                 as_json=json_out,
                 yes=yes,
@@ -190,7 +201,7 @@ def watch_cmd(
                 connect_url=connect,
                 timeout_s=timeout,
                 watch=True,
-                rule=parse_rule(rule) if rule is not None else None,
+                rule=_parse_rule(rule),
                 record=record,
                 as_json=json_out,
                 yes=True,

@@ -14,7 +14,6 @@ from pathlib import Path
 
 from rtlctl.base.errors import UsageError
 from rtlctl.core.returnlogic import Rule
-from rtlctl.ui.record import check_path
 
 
 class FallbackChoice(StrEnum):
@@ -50,6 +49,8 @@ class ReturnRequest:
 def check_request(req: ReturnRequest, stdin_is_tty: bool) -> None:
     """Usage checks that need no vehicle (exit 2, nothing sent)."""
     if req.record is not None:
+        from rtlctl.ui.record import check_path
+
         check_path(req.record)
     if not (req.yes or stdin_is_tty):
         raise UsageError(
