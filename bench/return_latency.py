@@ -34,7 +34,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 MODE_RE = re.compile(r"^(@(\d+) )?mode (AUTO\.RTL|RTL)$")
-LEFT_RE = re.compile(r"^(@\d+ )?mode (POSCTL|LOITER|AUTO\.LOITER)$")
+LEFT_RE = re.compile(r"^(@(\d+) )?mode (POSCTL|LOITER|AUTO\.LOITER)$")
 
 MAVSDK_SCRIPT = r'''
 import asyncio, os, sys
@@ -163,7 +163,7 @@ def round_trip(sim: Sim, argv: list[str], vehicles: int, watch: bool) -> tuple[f
         proc.kill()
         proc.communicate()
     sim.send("@* sticks" if vehicles > 1 else "sticks")
-    sim.wait(LEFT_RE, 1, 30)
+    sim.wait(LEFT_RE, vehicles, 30)
     first = frame[0]
     return t_mode - t0, (None if first is None else first - t_mode)
 
@@ -186,7 +186,7 @@ def main() -> int:
     if args.latency or args.loss:
         sim_args += ["--latency", f"{args.latency:g}", "--loss", f"{args.loss:g}"]
     if args.fleet:
-        sim_args += ["--fleet", str(args.fleet), "--start", "300,0,30"]
+        sim_args += ["--fleet", str(args.fleet)]
     sim = Sim(sim_args)
     ardupilot = "1" if args.autopilot == "ardupilot" else "0"
     samples: dict[str, list[float]] = {}

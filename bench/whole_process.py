@@ -2,7 +2,10 @@
 minimal pymavlink script (heartbeat, then PARAM_SET → PARAM_VALUE echo per parameter), all
 against `rtlctl sim` at speedup 1 (PX4's 1 Hz HEARTBEAT), alternating runs, medians.
 
-    python bench/whole_process.py [--runs 10]
+    python bench/whole_process.py [--runs 10] [--stream onboard|normal]
+
+--stream onboard: the sim streams as PX4's API link does (about 500 messages/s at rest,
+px4-reference.md §10), the load a real PX4 puts on every client (issue 17).
 
 set-params alternates between two profiles so every run really writes all seven values; the
 script sends the same seven PARAM_SETs each run (PX4 echoes a set even when nothing changes).
@@ -87,10 +90,12 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=20)
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--stream", choices=("onboard", "normal"), default="normal")
     args = ap.parse_args()
     rng = random.Random(args.seed)
     port = _free_port()
-    sim = subprocess.Popen([sys.executable, "-m", "rtlctl", "sim", "--gcs-port", str(port)],
+    sim = subprocess.Popen([sys.executable, "-m", "rtlctl", "sim", "--gcs-port", str(port),
+                            "--stream", args.stream],
                            cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
                            stderr=subprocess.DEVNULL)
     url = f"udpin://127.0.0.1:{port}"
@@ -123,6 +128,7 @@ def main() -> int:
     finally:
         sim.terminate()
         sim.wait(timeout=10)
+    print(f"sim stream: {args.stream}; {args.runs} rounds")
     base = statistics.median(samples["minimal pymavlink"])
     base_mean = statistics.fmean(samples["minimal pymavlink"])
     for name, values_s in samples.items():

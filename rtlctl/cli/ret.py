@@ -159,11 +159,12 @@ def return_cmd(
             check_request(req, sys.stdin.isatty())
             selection = Selection.of(sysid, all_vehicles)
             if is_fleet(selection) or separation is not None:
-                from rtlctl.flows.fleetreturn import return_fleet
+                from rtlctl.vehicle.fleet import connect_fleet
 
-                return await return_fleet(
-                    req, selection, skip_unready=skip_unready, separation_m=separation
-                )
+                fleet_flow = Preload("rtlctl.flows.fleetreturn")  # loads while listening
+                async with connect_fleet(connect, timeout, selection) as fleet:
+                    return int(await (await fleet_flow.module()).return_vehicles(
+                        req, list(fleet), skip_unready=skip_unready, separation_m=separation))
             if skip_unready:
                 raise UsageError("--skip-unready is for --all (or several --sysid)")
             flow = Preload("rtlctl.flows.returning")  # loads while MAVSDK connects (issue 17)

@@ -75,14 +75,25 @@ async def return_fleet(
     from rtlctl.vehicle.fleet import connect_fleet
 
     async with connect_fleet(req.connect_url, req.timeout_s, selection) as fleet:
-        vehicles = list(fleet)
-        if separation_m is None:
-            code, results = await run_fleet(req, vehicles, skip_unready=skip_unready)
-            report(results, code, as_json=req.as_json)
-            return int(code)
-        # The landings wait for every vehicle to hold: a deconflicted return is always watched.
-        held = replace(req, watch=True, fallback_hold_s=FALLBACK_HOLD_S)
-        return await _deconflicted(held, vehicles, separation_m, skip_unready)
+        return await return_vehicles(req, list(fleet), skip_unready=skip_unready,
+                                     separation_m=separation_m)
+
+
+async def return_vehicles(
+    req: ReturnRequest,
+    vehicles: list[Any],
+    *,
+    skip_unready: bool = False,
+    separation_m: float | None = None,
+) -> int:
+    """`return --all` on a connected fleet (the command line connects while this module loads)."""
+    if separation_m is None:
+        code, results = await run_fleet(req, vehicles, skip_unready=skip_unready)
+        report(results, code, as_json=req.as_json)
+        return int(code)
+    # The landings wait for every vehicle to hold: a deconflicted return is always watched.
+    held = replace(req, watch=True, fallback_hold_s=FALLBACK_HOLD_S)
+    return await _deconflicted(held, vehicles, separation_m, skip_unready)
 
 
 # --------------------------------------------------------------------------- the stack
