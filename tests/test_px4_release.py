@@ -139,3 +139,18 @@ def test_unknown_release_keeps_the_worst_case() -> None:
     q = px4_quirks(None)
     assert q.refuses_on_quirks and q.frames_kept
     assert stored_hazard(Rule.PX4_1_16, 0, (rally(90, 0, 6),), None, q) is not None
+
+
+def test_the_list_cache_is_keyed_by_vehicle_and_id_and_never_caches_id_0() -> None:
+    from rtlctl.vehicle.stored import ListCache
+
+    cache = ListCache()
+    a, b = ("udpin://127.0.0.1:1", 1), ("udpin://127.0.0.1:1", 2)
+    cache.put(a, 2, 0xBEEF, ({"seq": 0},))
+    cache.put(a, 2, 0, ({"seq": 9},))  # no id: says nothing about the content
+    assert cache.get(a, 2, 0xBEEF) == ({"seq": 0},)
+    assert cache.get(a, 2, 0) is None and cache.get(b, 2, 0xBEEF) is None
+    assert cache.get(a, 0, 0xBEEF) is None  # another list type
+    assert cache.get(a, 2, 0xBEF0) is None  # the list changed: a new id
+    cache.forget(a)
+    assert cache.get(a, 2, 0xBEEF) is None

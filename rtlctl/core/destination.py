@@ -300,8 +300,9 @@ def unverified_rally_note(
     if not bad or quirks.refuses_on_quirks:
         return None
     frames = ", ".join(sorted({str(points[i].frame) for i in bad}))
-    return (f"rally point(s) {', '.join(str(i + 1) for i in bad)} in frame {frames}: "
-            f"{quirks.basis}; rtlctl leaves them out of the prediction and does not refuse")
+    return (f"rally point(s) {', '.join(str(i + 1) for i in bad)} in frame {frames}, which "
+            f"{quirks.name}'s Return was never seen to read ({quirks.basis}); rtlctl leaves "
+            "them out of the prediction and does not refuse")
 
 
 def _frame_name(frame: int) -> str:

@@ -121,9 +121,10 @@ def px4_quirks(release: Release | None) -> ReleaseQuirks:
                  "known facts apply, unverified for it, and no quirk refuses Return")
     # Older releases share ≤ 1.16's code (frames kept); a release between known ones does not
     # refuse on what was never seen on it.
-    refuses = verified or release < OLDEST_KNOWN
-    return ReleaseQuirks(release, verified, frames, kept, kept and refuses, _rtl_types(release),
-                         basis, refuses)
+    # From the route cache on, no quirk of §9 was seen to fail: nothing refuses there.
+    refuses = (verified or release < OLDEST_KNOWN) and kept
+    return ReleaseQuirks(release, verified, frames, kept, refuses, _rtl_types(release), basis,
+                         refuses)
 
 
 def rally_readback_equal(sent_frame: int, stored_frame: int, quirks: ReleaseQuirks) -> bool:

@@ -39,8 +39,30 @@ _ACK_ACCEPTED = 0
 _ACK_CANCELLED = 15
 _INT_TYPES = {1, 2, 3, 4, 5, 6}
 
-Key = tuple[str, int, int, int]  # connection, sysid, list type, opaque id
-_cache: dict[Key, tuple[Any, ...]] = {}
+
+
+class ListCache:
+    """Lists already read, by (connection, system id, list type, opaque id). An opaque id of 0
+    (or none: a vehicle that does not report one) is never cached: it says nothing about the
+    content."""
+
+    def __init__(self) -> None:
+        self._lists: dict[tuple[str, int, int, int], tuple[Any, ...]] = {}
+
+    def get(self, vehicle: tuple[str, int], mtype: int, opaque_id: int) -> tuple[Any, ...] | None:
+        return self._lists.get((*vehicle, mtype, opaque_id)) if opaque_id else None
+
+    def put(self, vehicle: tuple[str, int], mtype: int, opaque_id: int,
+            items: tuple[Any, ...]) -> None:
+        if opaque_id:
+            self._lists[(*vehicle, mtype, opaque_id)] = items
+
+    def forget(self, vehicle: tuple[str, int]) -> None:
+        for key in [k for k in self._lists if k[:2] == vehicle]:
+            del self._lists[key]
+
+
+CACHE = ListCache()
 
 
 @dataclass(frozen=True)
@@ -164,10 +186,10 @@ class _Lists:
         n, opaque = int(count.get("count", 0)), int(count.get("opaque_id", 0) or 0)
         if n == 0:
             return (), False  # PX4 is idle again: a count of 0 ends the transfer
-        key = (*self.key, t, opaque)
-        if opaque and key in _cache:
+        hit = CACHE.get(self.key, t, opaque)
+        if hit is not None:
             self._ack(t, _ACK_CANCELLED)
-            return _cache[key], True
+            return hit, True
         items = []
         for seq in range(n):
             item = await self.link.ask(
@@ -178,8 +200,7 @@ class _Lists:
                 raise TimeoutError
             items.append(item)
         self._ack(t, _ACK_ACCEPTED)
-        if opaque:
-            _cache[key] = tuple(items)
+        CACHE.put(self.key, t, opaque, tuple(items))
         return tuple(items), False
 
     def _ack(self, mtype: int, result: int) -> None:
@@ -263,6 +284,4 @@ async def read_stored_places(
 
 def forget(vehicle: Any) -> None:
     """Drop the cached lists of `vehicle` (after rtlctl itself changed them)."""
-    key = (str(getattr(vehicle, "url", "")), int(vehicle.sysid))
-    for k in [k for k in _cache if k[:2] == key]:
-        del _cache[k]
+    CACHE.forget((str(getattr(vehicle, "url", "")), int(vehicle.sysid)))
