@@ -86,6 +86,7 @@ class Sim:
             [sys.executable, "-m", "rtlctl", "sim", "--gcs-port", str(self.port), *args],
             cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
             text=True, bufsize=1, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+        self.ardupilot = "ardupilot" in args
         self.lines: queue.Queue[tuple[float, str]] = queue.Queue()
         threading.Thread(target=self._read, daemon=True).start()
 
@@ -126,6 +127,22 @@ class Sim:
         self.proc.wait(timeout=20)
 
 
+def _set_loiter(port: int) -> None:
+    from pymavlink import mavutil
+
+    m = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=245,
+                                   source_component=190)
+    try:
+        m.wait_heartbeat(timeout=10)
+        for _ in range(5):
+            m.mav.command_long_send(m.target_system, 1, 176, 0, 1, 5, 0, 0, 0, 0, 0)
+            ack = m.recv_match(type="COMMAND_ACK", blocking=True, timeout=1.0)
+            if ack is not None and ack.command == 176:
+                return
+    finally:
+        m.close()
+
+
 def _start_client(argv: list[str]) -> tuple[float, subprocess.Popen[str]]:
     t0 = time.perf_counter()
     proc = subprocess.Popen([sys.executable, *argv], cwd=ROOT, stdin=subprocess.DEVNULL,
@@ -162,7 +179,10 @@ def round_trip(sim: Sim, argv: list[str], vehicles: int, watch: bool) -> tuple[f
     except subprocess.TimeoutExpired:
         proc.kill()
         proc.communicate()
-    sim.send("@* sticks" if vehicles > 1 else "sticks")
+    if sim.ardupilot:  # ArduCopter ignores the sticks in RTL: a ground station's LOITER
+        _set_loiter(sim.port)
+    else:
+        sim.send("@* sticks" if vehicles > 1 else "sticks")
     sim.wait(LEFT_RE, vehicles, 30)
     first = frame[0]
     return t_mode - t0, (None if first is None else first - t_mode)

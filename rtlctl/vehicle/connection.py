@@ -35,9 +35,12 @@ from rtlctl.vehicle.decode import (
     vehicle_type_from_mav_type,
 )
 from rtlctl.vehicle.params import ParamValue
+from rtlctl.vehicle.requests import request_message
 from rtlctl.vehicle.telemetry import TelemetryCache
 
 INFO_WAIT_S = 3.0  # MAVSDK asks for AUTOPILOT_VERSION every 2 s until answered
+VERSION_ASK_S = 0.3  # AUTOPILOT_VERSION asked again this often while info() waits
+MSG_ID_AUTOPILOT_VERSION = 148
 
 _MAVSDK_AUTOPILOT = {1: 12, 2: 3}  # mavsdk.Autopilot → MAV_AUTOPILOT
 _MAVSDK_VEHICLE: dict[int, VehicleType] = {2: "fw", 3: "mc"}  # mavsdk.Vehicle → ours
@@ -88,12 +91,17 @@ class Vehicle:
         deadline = time.monotonic() + wait_s
         version: Any = None
         raw = self.system._system
+        ask_at = time.monotonic() + VERSION_ASK_S
         while True:
             if version is None:
                 try:
                     version = self._info.get_version()
                 except InfoError:
                     version = None
+                if version is None and time.monotonic() >= ask_at:
+                    # MAVSDK asks again only every 2 s: on a lossy link ask sooner ourselves
+                    request_message(self._telemetry.direct, self.sysid, MSG_ID_AUTOPILOT_VERSION)
+                    ask_at = time.monotonic() + VERSION_ASK_S
             hb = self._telemetry.heartbeat
             if (version is not None and hb is not None) or time.monotonic() >= deadline:
                 break

@@ -34,6 +34,7 @@ from rtlctl.base.waypoints import MavCmd, Mission, MissionItem, MissionType, Ral
 from rtlctl.core.planning import needs_mission, needs_rally_points
 
 RESEND_S = 0.3  # a request unanswered this long is sent again
+COPIES = 2  # each (re)send goes out twice: 20 % loss then costs a resend far less often
 _AUTOPILOT = 1
 _ACK_ACCEPTED = 0
 _ACK_CANCELLED = 15
@@ -124,7 +125,8 @@ class _Link:
                   answer: Callable[[str, dict[str, Any]], bool], deadline: float
                   ) -> dict[str, Any] | None:
         while time.monotonic() < deadline:
-            self.send(name, fields)
+            for _ in range(COPIES):  # every request here is safe to repeat (PX4 answers again)
+                self.send(name, fields)
             resend_at = min(deadline, time.monotonic() + RESEND_S)
             while (left := resend_at - time.monotonic()) > 0:
                 for i, (got_name, got) in enumerate(self.inbox.got):
