@@ -395,9 +395,12 @@ async def _checked_state(req: ReturnRequest, vehicle: Any) -> tuple[Any, Snapsho
         vehicle.wait_for_telemetry(min(req.timeout_s, TELEMETRY_WAIT_S)))
     places: asyncio.Task[tuple[StoredPlaces, int | None]] | None = None
     try:
+        # Which autopilot this is comes with the HEARTBEAT connect waited for: the reads start
+        # on it, beside the wait for AUTOPILOT_VERSION (the release) and the telemetry.
+        early = await vehicle.info(wait_s=0.0)
+        require(early, Command.FALLBACK if req.fallback is FallbackChoice.FORCE else Command.RETURN)
+        places = asyncio.create_task(read_destinations(vehicle, facts_from_info(early), None, req))
         info = await vehicle.info()
-        require(info, Command.FALLBACK if req.fallback is FallbackChoice.FORCE else Command.RETURN)
-        places = asyncio.create_task(read_destinations(vehicle, facts_from_info(info), None, req))
         await telemetry
         snap: Snapshot = vehicle.snapshot()
         why = return_refusal(snap)

@@ -26,6 +26,7 @@ from rtlctl.base.paramcodec import ParamType
 from rtlctl.base.snapshot import FlightMode, Snapshot
 from rtlctl.vehicle import actions, logsink
 from rtlctl.vehicle import params as params_mod
+from rtlctl.vehicle._threads import call_blocking
 from rtlctl.vehicle.decode import (
     AutopilotName,
     VehicleType,
@@ -93,19 +94,20 @@ class Vehicle:
         raw = self.system._system
         ask_at = time.monotonic() + VERSION_ASK_S
         while True:
-            if version is None:
-                try:
-                    version = self._info.get_version()
-                except InfoError:
-                    version = None
-                if version is None and time.monotonic() >= ask_at:
-                    # MAVSDK asks again only every 2 s: on a lossy link ask sooner ourselves
-                    request_message(self._telemetry.direct, self.sysid, MSG_ID_AUTOPILOT_VERSION)
-                    ask_at = time.monotonic() + VERSION_ASK_S
+            raw_sw = self._telemetry.flight_sw_version
+            if raw_sw is None and wait_s > 0 and time.monotonic() >= ask_at:
+                # MAVSDK asks again only every 2 s: on a lossy link ask sooner ourselves
+                request_message(self._telemetry.direct, self.sysid, MSG_ID_AUTOPILOT_VERSION)
+                ask_at = time.monotonic() + VERSION_ASK_S
             hb = self._telemetry.heartbeat
-            if (version is not None and hb is not None) or time.monotonic() >= deadline:
+            if (raw_sw is not None and hb is not None) or time.monotonic() >= deadline:
                 break
-            await asyncio.sleep(0.005 if version is None else 0.02)
+            await asyncio.sleep(0.005)
+        if raw_sw is None and wait_s > 0:
+            try:  # on a worker thread: MAVSDK blocks in it while the version is missing
+                version = await call_blocking(self._info.get_version)
+            except InfoError:
+                version = None
         if hb is not None:
             mav_autopilot = hb.autopilot
         else:
@@ -113,16 +115,16 @@ class Vehicle:
         vtype = vehicle_type_from_mav_type(hb.mav_type if hb is not None else None)
         if vtype is None:
             vtype = _MAVSDK_VEHICLE.get(int(raw.vehicle_type()), "other")
-        sw: int | None = None
-        if version is not None:
+        sw: int | None = raw_sw
+        if sw is None and version is not None:
             sw = flight_sw_version_from_parts(
                 version.flight_sw_major,
                 version.flight_sw_minor,
                 version.flight_sw_patch,
                 int(version.flight_sw_version_type),
             )
-            if sw == 0:
-                sw = None
+        if sw == 0:
+            sw = None
         return VehicleInfo(
             vehicle_type=vtype,
             autopilot=autopilot_name(mav_autopilot),

@@ -43,7 +43,7 @@ from rtlctl.vehicle.requests import (
 # missing, so a command need not wait out HOME_POSITION's 0.5 Hz or GPS_RAW_INT's 2 Hz.
 _ASK_FOR = {"home": 242, "battery": 147, "gps_info": 24, "raw_gps": 24, "landed_state": 245,
             "in_air": 245, "vtol_state": 245}
-STREAM_RETRY_S = 1.0  # ask again for streams that have not started (a lost request)
+STREAM_RETRY_S = 0.3  # ask again for streams that have not started (a lost request: 20 % loss)
 _MAVSDK_ARDUPILOT = 2  # mavsdk Autopilot enum
 LINK_WINDOW_S = 10.0  # heartbeat-loss estimate window
 HEARTBEAT_PERIOD_S = 1.0  # PX4 sends HEARTBEAT at 1 Hz
@@ -161,6 +161,15 @@ class TelemetryCache:
                 self.direct.subscribe_message("HEARTBEAT", self._on_heartbeat),
             )
         )
+        # AUTOPILOT_VERSION as it arrives, whoever asked for it (MAVSDK's Info plugin only
+        # answers after a wait of its own, issue 17)
+        self.flight_sw_version: int | None = None
+        self._handles.append(
+            (
+                self.direct.unsubscribe_message,
+                self.direct.subscribe_message("AUTOPILOT_VERSION", self._on_version),
+            )
+        )
         # An autopilot that streams nothing until asked (ArduPilot): ask as soon as it is known
         # to be one, and again while wait_for still misses a stream.
         self._stream_rates: dict[int, float] = {}
@@ -223,6 +232,13 @@ class TelemetryCache:
                 self._first_hb_s = now
         except Exception:
             pass
+
+    def _on_version(self, msg: Any, _user_data: Any) -> None:
+        try:
+            if msg.system_id == self._sysid and msg.component_id == 1:
+                self.flight_sw_version = int(json.loads(msg.fields_json)["flight_sw_version"])
+        except Exception:
+            pass  # never raise into MAVSDK
 
     def _on_status_text(self, data: Any) -> None:
         text = str(getattr(data, "text", ""))
