@@ -16,7 +16,9 @@ flight after connecting:
 The children alternate (baseline, watch, baseline, watch, ...) so that drift in machine load
 hits both. Prints CPU seconds per minute of flight for each and the ratio watch / baseline.
 
-Usage: python bench/watch.py [--seconds S] [--rounds N]
+Usage: python bench/watch.py [--seconds S] [--rounds N] [--stream onboard|normal]
+
+--stream onboard: the sim streams as PX4's API link does (about 400-500 messages/s, issue 17).
 """
 
 from __future__ import annotations
@@ -155,11 +157,14 @@ def child(kind: str, url: str, seconds: float) -> None:
 # --------------------------------------------------------------------------- parent
 
 
+STREAM = ["--stream", "normal"]
+
+
 def one(kind: str, seconds: float) -> dict[str, float]:
     port = free_port()
     sim = subprocess.Popen(
         [sys.executable, "-m", "rtlctl", "sim", "--vehicle", "mc", "--start", START,
-         "--gcs-port", str(port)],
+         "--gcs-port", str(port), *STREAM],
         cwd=REPO, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
     )
     try:
@@ -183,8 +188,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0])
     ap.add_argument("--seconds", type=float, default=30.0, help="flight window per child")
     ap.add_argument("--rounds", type=int, default=2, help="baseline/watch pairs")
+    ap.add_argument("--stream", choices=("onboard", "normal"), default="normal")
     ap.add_argument("--child", nargs=2, metavar=("KIND", "URL"), help=argparse.SUPPRESS)
     args = ap.parse_args()
+    STREAM[1] = args.stream
     if args.child:
         child(args.child[0], args.child[1], args.seconds)
         return

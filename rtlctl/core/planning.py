@@ -79,6 +79,16 @@ def parse_rule(text: str) -> Rule:
         ) from None
 
 
+_OTHER_AIRFRAMES = {Airframe.MC: ("FW_", "VT_"), Airframe.FW: ("MPC_", "VT_"), Airframe.VTOL: ()}
+
+
+def names_for_airframe(names: tuple[str, ...], airframe: Airframe) -> tuple[str, ...]:
+    """The plan's parameters this airframe can have: a quad has no FW_* or VT_* speeds, a
+    plane no MPC_* (asking PX4 for a name it lacks costs a timeout: it never answers)."""
+    skip = _OTHER_AIRFRAMES.get(airframe, ())
+    return tuple(n for n in names if not n.startswith(skip)) if skip else names
+
+
 def parse_airframe(text: str) -> Airframe:
     try:
         return Airframe(text.strip().lower())

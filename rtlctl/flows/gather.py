@@ -48,17 +48,27 @@ def facts_from_info(info: VehicleInfo, snap: Snapshot | None = None) -> VehicleF
 
 
 async def read_plan_params(
-    vehicle: Vehicle, info: VehicleInfo, timeout_s: float
+    vehicle: Vehicle, info: VehicleInfo, timeout_s: float, *, complete: bool = True
 ) -> dict[str, float]:
-    """The plan's parameters as the vehicle holds them; names it lacks are simply absent."""
+    """The plan's parameters as the vehicle holds them; names it lacks are simply absent.
+
+    `complete=False` (`return`, after the trigger): only this airframe's names, one pipelined
+    burst, and a name left unanswered counts as absent — never the whole list, which a name
+    the vehicle lacks would otherwise cost (the dashboard waits for this read)."""
+    from rtlctl.core.planning import names_for_airframe
     from rtlctl.params.batch import BatchParams
     from rtlctl.params.session import batch_for, read_current
 
     family = autopilot_for(info.autopilot)
-    names = facts_from_info(info).plan_param_names
+    facts = facts_from_info(info)
+    names = facts.plan_param_names
     with (batch_for(vehicle, family) if family is not None
           else BatchParams(vehicle, encoding=encoding_for(info.autopilot))) as batch:
-        current, _missing = await read_current(batch, list(names), timeout_s)
+        if complete:
+            current, _missing = await read_current(batch, list(names), timeout_s)
+        else:
+            current = await batch.read(names_for_airframe(names, facts.airframe),
+                                       patience_s=timeout_s)
     return {n: float(v.value) for n, v in current.items()}
 
 

@@ -420,9 +420,28 @@ async def _checked_state(req: ReturnRequest, vehicle: Any) -> tuple[Any, Snapsho
 async def read_plan_values(vehicle: Any, info: Any, timeout_s: float) -> dict[str, float]:
     """The plan's parameters by name (one pipelined burst); empty when they cannot be read."""
     try:
-        return await read_plan_params(vehicle, info, timeout_s)
+        return await read_plan_params(vehicle, info, timeout_s, complete=False)
     except RtlctlError:
         return {}
+
+
+HEARTBEAT_ASK_S = 0.25  # the mode change is asked for, not waited for at PX4's 1 Hz
+
+
+async def _confirm_return(vehicle: Any) -> Snapshot | None:
+    """The first snapshot in Return within ENGAGE_WAIT_S. The HEARTBEAT that says so is asked
+    for (REQUEST_MESSAGE) every HEARTBEAT_ASK_S instead of awaited at PX4's 1 Hz, so that the
+    dashboard starts within a round trip of the mode change (issue 17 part 7)."""
+    ask = getattr(vehicle, "ask_heartbeat", None)
+    deadline = time.monotonic() + ENGAGE_WAIT_S
+    while True:
+        if ask is not None:
+            ask()
+        left = deadline - time.monotonic()
+        snap = await wait_for_mode(vehicle, frozenset({FlightMode.RETURN}),
+                                   max(0.0, min(HEARTBEAT_ASK_S, left)))
+        if snap is not None or left <= HEARTBEAT_ASK_S:
+            return snap
 
 
 NO_SUCH_MODE_WAIT_S = 1.5  # how long the "No such mode" STATUSTEXT may trail the FAILED ack
@@ -475,7 +494,7 @@ async def _trigger(vehicle: Any, req: ReturnRequest, autopilot_name: str = "",
                 f"{exc.message} The autopilot lacks Return; --fallback auto lets rtlctl fly it"
             ) from None
         raise
-    snap = await wait_for_mode(vehicle, frozenset({FlightMode.RETURN}), ENGAGE_WAIT_S)
+    snap = await _confirm_return(vehicle)
     if snap is not None:
         return ""
     mode = vehicle.snapshot().flight_mode.value

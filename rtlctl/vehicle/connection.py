@@ -161,6 +161,10 @@ class Vehicle:
         return self._telemetry.status_texts(backlog=backlog)
 
     # -- actions ------------------------------------------------------------------------------
+    def ask_heartbeat(self) -> None:
+        """REQUEST_MESSAGE for a HEARTBEAT (fire and forget): the mode now, not within 1 s."""
+        request_message(self._telemetry.direct, self.sysid, 0)
+
     async def return_to_launch(self) -> None:
         await actions.run_action(self._action, "Return", "return_to_launch")
 
