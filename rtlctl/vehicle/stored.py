@@ -177,23 +177,29 @@ class _Lists:
         self.inbox.close()
         self.direct.destroy()
 
-    async def read(self, mtype: MissionType, deadline: float) -> tuple[tuple[Any, ...], bool]:
-        """The list's raw items (JSON fields) and whether they came from the cache."""
+    async def count(self, mtype: MissionType, deadline: float) -> tuple[int, int]:
+        """The list's item count and opaque id (0: none); TimeoutError when unanswered."""
         t = int(mtype)
-        count = await self.link.ask(
+        got = await self.link.ask(
             "MISSION_REQUEST_LIST", {"mission_type": t},
             lambda n, f: n == "MISSION_COUNT" and int(f.get("mission_type", 0)) == t, deadline)
-        if count is None:
+        if got is None:
             raise TimeoutError
-        n, opaque = int(count.get("count", 0)), int(count.get("opaque_id", 0) or 0)
-        if n == 0:
-            return (), False  # PX4 is idle again: a count of 0 ends the transfer
+        return int(got.get("count", 0)), int(got.get("opaque_id", 0) or 0)
+
+    async def items(self, mtype: MissionType, count: int, opaque: int,
+                    deadline: float) -> tuple[tuple[Any, ...], bool]:
+        """The counted list's raw items (JSON fields), and whether they came from the cache.
+        A count of 0 ended the transfer already; any other ends here (ACK or cancel)."""
+        t = int(mtype)
+        if count == 0:
+            return (), False
         hit = CACHE.get(self.key, t, opaque)
         if hit is not None:
             self._ack(t, _ACK_CANCELLED)
             return hit, True
         items = []
-        for seq in range(n):
+        for seq in range(count):
             item = await self.link.ask(
                 "MISSION_REQUEST_INT", {"seq": seq, "mission_type": t}, _item_answer(t, seq),
                 deadline)
@@ -204,6 +210,11 @@ class _Lists:
         self._ack(t, _ACK_ACCEPTED)
         CACHE.put(self.key, t, opaque, tuple(items))
         return tuple(items), False
+
+    def drop(self, mtype: MissionType, count: int) -> None:
+        """End a counted transfer whose items are not needed after all."""
+        if count:
+            self._ack(int(mtype), _ACK_CANCELLED)
 
     def _ack(self, mtype: int, result: int) -> None:
         self.link.send("MISSION_ACK", {"type": result, "mission_type": mtype})
@@ -250,38 +261,58 @@ async def read_stored_places(
     lists = _Lists(vehicle)
     notes: list[str] = []
     cached: list[str] = []
-    rally: tuple[RallyPoint, ...] = ()
-    mission: Mission | None = None
+    rally: tuple[Any, ...] = ()
+    mission: tuple[Any, ...] | None = None
     try:
-        # RTL_TYPE 2/4 alone skip the rally points; the count is asked before RTL_TYPE is back.
+        # The rally count goes out beside RTL_TYPE; its items only once RTL_TYPE wants them.
+        rally_count: tuple[int, int] | None = None
         if rtl_type is None or needs_rally_points(rtl_type):
-            try:
-                items, hit = await lists.read(MissionType.RALLY, deadline)
-                rally = _rally(items)
-                if hit:
-                    cached.append("rally points")
-            except TimeoutError:
-                notes.append(f"could not read the rally points (no answer within {limit:g} s); "
-                             "the plan assumes none")
+            rally_count = await _noted(lists.count(MissionType.RALLY, deadline), notes,
+                                       "the rally points", limit)
         if param_task is not None:
             value = await param_task
             rtl_type = None if value is None else round(value)
-        if rtl_type is not None and not needs_rally_points(rtl_type):
-            rally = ()
+        if rally_count is not None:
+            if rtl_type is None or needs_rally_points(rtl_type):
+                got = await _noted(lists.items(MissionType.RALLY, *rally_count, deadline),
+                                   notes, "the rally points", limit)
+                if got is not None:
+                    rally = got[0]
+                    cached += ["rally points"] if got[1] else []
+            else:
+                lists.drop(MissionType.RALLY, rally_count[0])
         if rtl_type is not None and needs_mission(rtl_type):
-            try:
-                items, hit = await lists.read(MissionType.MISSION, deadline)
-                mission = _mission(items)
-                if hit:
-                    cached.append("mission")
-            except TimeoutError:
-                notes.append(f"could not read the mission (no answer within {limit:g} s); "
-                             "the plan assumes none")
+            mission = await _whole_list(lists, MissionType.MISSION, deadline, notes, cached,
+                                        limit)
     finally:
         lists.close()
         if param_task is not None and not param_task.done():
             param_task.cancel()
-    return StoredPlaces(rally, mission, tuple(notes), rtl_type, tuple(cached))
+    return StoredPlaces(_rally(rally), None if mission is None else _mission(mission),
+                        tuple(notes), rtl_type, tuple(cached))
+
+
+async def _noted(read: Any, notes: list[str], what: str, limit: float) -> Any:
+    """`read`'s result, or None and a note when the vehicle did not answer in time."""
+    try:
+        return await read
+    except TimeoutError:
+        notes.append(f"could not read {what} (no answer within {limit:g} s); the plan "
+                     "assumes none")
+        return None
+
+
+async def _whole_list(lists: _Lists, mtype: MissionType, deadline: float, notes: list[str],
+                      cached: list[str], limit: float) -> tuple[Any, ...] | None:
+    counted = await _noted(lists.count(mtype, deadline), notes, "the mission", limit)
+    if counted is None:
+        return None
+    count, opaque = counted
+    got = await _noted(lists.items(mtype, count, opaque, deadline), notes, "the mission", limit)
+    if got is None:
+        return None
+    cached += ["mission"] if got[1] else []
+    return tuple(got[0])
 
 
 def forget(vehicle: Any) -> None:
