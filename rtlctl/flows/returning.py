@@ -425,6 +425,7 @@ async def read_plan_values(vehicle: Any, info: Any, timeout_s: float) -> dict[st
         return {}
 
 
+SENT_HEAD_START_S = 0.02  # the Return command leaves before the plan's reads queue behind it
 HEARTBEAT_ASK_S = 0.25  # the mode change is asked for, not waited for at PX4's 1 Hz
 
 
@@ -469,11 +470,14 @@ async def _says_no_such_mode(vehicle: Any, custom_mode: int, wait_s: float) -> b
 async def _trigger(vehicle: Any, req: ReturnRequest, autopilot_name: str = "",
                    on_sent: Callable[[], object] | None = None) -> str:
     """Send Return and confirm the mode. '' when engaged; else why the fallback should fly.
-    `on_sent` runs once the command is acknowledged, while the mode is being confirmed."""
+    `on_sent` runs once the command is on its way (SENT_HEAD_START_S after handing it to
+    MAVSDK), beside the wait for its acknowledgement and the mode."""
+    sending = asyncio.ensure_future(vehicle.return_to_launch())
     try:
-        await vehicle.return_to_launch()
         if on_sent is not None:
+            await asyncio.wait({sending}, timeout=SENT_HEAD_START_S)
             on_sent()
+        await sending
     except RefusedError as exc:
         result = getattr(exc, "result", "")
         family = autopilot_for(autopilot_name)
