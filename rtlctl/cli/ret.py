@@ -30,7 +30,10 @@ from rtlctl.cli.terrain_options import (
     TerrainOpt,
     request_fields,
 )
-from rtlctl.core.planning import RULE_NAMES, parse_rule
+from rtlctl.core.returnlogic import PX4_RULES, Rule
+
+# The rule names without importing the planner: it loads beside the connection (issue 17).
+RULE_NAMES = tuple(r.value for r in PX4_RULES)
 
 WatchTimeoutOpt = Annotated[
     float,
@@ -58,6 +61,14 @@ RuleOpt = Annotated[
         "release's own; for the fallback the seed page unless the release is known).",
     ),
 ]
+
+
+def _parse_rule(text: str | None) -> Rule | None:
+    if text is None:
+        return None
+    from rtlctl.core.planning import parse_rule
+
+    return parse_rule(text)
 
 
 def _json_error(as_json: bool, exc: RtlctlError) -> None:
@@ -148,7 +159,8 @@ def return_cmd(
     mode change or failsafe (or Return hovering in place), 7 link lost longer than --timeout,
     8 the return did not end in time, 130 Ctrl-C (the vehicle continues).
     """
-    from rtlctl.flows.returning import ReturnRequest, check_request, parse_fallback, run_return
+    from rtlctl.base.preload import Preload
+    from rtlctl.flows.return_request import ReturnRequest, check_request, parse_fallback
     from rtlctl.vehicle import connect as connect_vehicle
 
     async def body() -> int:
@@ -158,7 +170,7 @@ def return_cmd(
                 timeout_s=timeout,
                 watch=watch,
                 fallback=parse_fallback(fallback),
-                rule=parse_rule(rule) if rule is not None else None,
+                rule=_parse_rule(rule),
                 record=record,
                 as_json=json_out,
                 yes=yes,
@@ -171,15 +183,17 @@ def return_cmd(
             if is_fleet(selection) or separation is not None:
                 if terrain:
                     raise UsageError("--terrain checks one vehicle's return; drop --all/--sysid")
-                from rtlctl.flows.fleetreturn import return_fleet
+                from rtlctl.vehicle.fleet import connect_fleet
 
-                return await return_fleet(
-                    req, selection, skip_unready=skip_unready, separation_m=separation
-                )
+                fleet_flow = Preload("rtlctl.flows.fleetreturn")  # loads while listening
+                async with connect_fleet(connect, timeout, selection) as fleet:
+                    return int(await (await fleet_flow.module()).return_vehicles(
+                        req, list(fleet), skip_unready=skip_unready, separation_m=separation))
             if skip_unready:
                 raise UsageError("--skip-unready is for --all (or several --sysid)")
+            flow = Preload("rtlctl.flows.returning")  # loads while MAVSDK connects (issue 17)
             async with connect_vehicle(connect, timeout, selection) as vehicle:
-                return await run_return(req, vehicle)
+                return int(await (await flow.module()).run_return(req, vehicle))
         except RtlctlError as exc:
             _json_error(json_out, exc)
             raise
@@ -216,7 +230,7 @@ def watch_cmd(
                 connect_url=connect,
                 timeout_s=timeout,
                 watch=True,
-                rule=parse_rule(rule) if rule is not None else None,
+                rule=_parse_rule(rule),
                 record=record,
                 as_json=json_out,
                 yes=True,

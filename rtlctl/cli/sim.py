@@ -133,8 +133,10 @@ def sim_command(
     px4_version: Annotated[
         str,
         typer.Option(
-            "--px4-version", metavar="1.11|1.13|1.15|1.16",
-            help="PX4 release to emulate (its Return rule, parameters and version).",
+            "--px4-version", "--px4-release", metavar="1.11|1.13|1.15|1.16|1.18",
+            help="PX4 release to emulate (its Return rule, parameters and version); 1.18 is "
+            "PX4 main after 1.18: rally points read back in frame 6/5, RTL_TYPE 0-5, no "
+            "COM_RC_OVERRIDE.",
         ),
     ] = "1.16",
     autopilot: Annotated[
@@ -145,6 +147,15 @@ def sim_command(
             "modes, parameters with C-cast encoding, RTL rule; quad only).",
         ),
     ] = "px4",
+    stream: Annotated[
+        str | None,
+        typer.Option(
+            "--stream", metavar="onboard|normal",
+            help="Stream rates: onboard = PX4's API link (~500 messages/s: ATTITUDE 99 Hz, "
+            "position 50 Hz, ...), normal = a ground-station link's. [default: onboard on "
+            "port 14540 with one vehicle, else normal]",
+        ),
+    ] = None,
     params_file: Annotated[
         Path | None,
         typer.Option(
@@ -234,6 +245,7 @@ def sim_command(
             params_file=params_file,
             autopilot=autopilot.strip().lower(),
             signing_key=_sim_key(active),
+            stream=stream.strip().lower() if stream is not None else None,
         )
         cfg.validate()
         if fleet == 1 and spread is None:

@@ -118,7 +118,8 @@ async def terrain_with_values(
         await vehicle.wait_for_telemetry(timeout_s=min(timeout_s, 3.0))
         params = await read_plan_params(vehicle, info, timeout_s)
         values = {**params, **new_values}
-        stored = await read_stored_places(vehicle, rtl_type_of(values), timeout_s)
+        stored = await read_stored_places(vehicle, info.autopilot, timeout_s,
+                                          rtl_type=rtl_type_of(values))
         snap = vehicle.snapshot()
     if snap.on_ground or not (snap.in_air or snap.armed):
         return None

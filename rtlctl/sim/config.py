@@ -24,14 +24,14 @@ VEHICLES = ("mc", "fw", "vtol")
 VTOL_MODES = ("mc", "fw")
 AUTOPILOTS = ("px4", "ardupilot")
 ARDUCOPTER_RELEASE = (4, 6, 3)
-PX4_VERSIONS = ("1.11", "1.13", "1.15", "1.16")
+PX4_VERSIONS = ("1.11", "1.13", "1.15", "1.16", "1.18")  # 1.18: PX4 main (px4-reference §10)
 DEFAULT_HOME = (47.397742, 8.545594, 488.0)  # PX4 SITL's default home (Zurich)
 DEFAULT_GCS_PORT = 14540
 MAX_START_M = 100_000.0  # 100 km from home
 MAX_START_UP_M = 10_000.0
 
 # Patch release reported in AUTOPILOT_VERSION for each emulated minor release.
-_PATCH = {"1.11": 3, "1.13": 3, "1.15": 4, "1.16": 0}
+_PATCH = {"1.11": 3, "1.13": 3, "1.15": 4, "1.16": 0, "1.18": 0}
 
 
 @dataclass
@@ -57,6 +57,9 @@ class SimConfig:
     heartbeat_hz: float = 1.0
     # MAVLink signing key (32 bytes): sign everything sent, ignore what is not signed with it.
     signing_key: bytes | None = field(default=None, repr=False)
+    # "onboard": PX4's API-link rates (~500 msg/s, px4-reference.md §10); "normal": a GCS
+    # link's; None: onboard on the API port 14540 with one vehicle, else normal
+    stream: str | None = None
     # Where log lines go (one line each, no newline); default prints to stdout.
     log: Callable[[str], None] | None = field(default=None, repr=False)
 
@@ -88,6 +91,8 @@ class SimConfig:
             raise ValueError(
                 f"--px4-version {self.px4_version!r}: expected one of {', '.join(PX4_VERSIONS)}"
             )
+        if self.stream is not None and self.stream not in ("onboard", "normal"):
+            raise ValueError(f"--stream {self.stream!r}: expected onboard or normal")
         if not self.speedup > 0 or self.speedup > 1000:
             raise ValueError(f"--speedup {self.speedup}: expected a number in (0, 1000]")
         if not 0.0 <= self.loss < 1.0:
@@ -135,6 +140,12 @@ class SimConfig:
             return ARDUCOPTER_RELEASE
         major, minor = parse_release(self.px4_version)
         return major, minor, _PATCH.get(self.px4_version, 0)
+
+    @property
+    def stores_rally_relative_flag(self) -> bool:
+        """PX4 after the route cache (1.18): a frame-3 rally upload reads back as frame 6, a
+        frame-0 one as frame 5 (px4-reference.md §10)."""
+        return self.autopilot == "px4" and parse_release(self.px4_version) > (1, 16)
 
     @property
     def flight_sw_version(self) -> int:
