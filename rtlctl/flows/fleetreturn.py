@@ -84,7 +84,7 @@ async def return_fleet(
 
 async def return_vehicles(
     req: ReturnRequest,
-    vehicles: list[Any],
+    vehicles: list[Vehicle],
     *,
     skip_unready: bool = False,
     separation_m: float | None = None,

@@ -409,7 +409,9 @@ def _with_ground(ctx: dashboard.Context, terrain: TerrainCheck | None) -> dashbo
     return with_ground(ctx, terrain)
 
 
-async def _checked_state(req: ReturnRequest, vehicle: Any) -> tuple[Any, Snapshot, StoredPlaces]:
+async def _checked_state(
+    req: ReturnRequest, vehicle: Vehicle
+) -> tuple[VehicleInfo, Snapshot, StoredPlaces]:
     """Identity, state and stored destinations, read side by side (all are reads), then the
     refusals that need only the state. Raises RefusedError (nothing sent) for those."""
     telemetry = asyncio.create_task(
@@ -438,7 +440,9 @@ async def _checked_state(req: ReturnRequest, vehicle: Any) -> tuple[Any, Snapsho
     return info, snap, with_rally_file(stored, snap, req)
 
 
-async def read_plan_values(vehicle: Any, info: Any, timeout_s: float) -> dict[str, float]:
+async def read_plan_values(
+    vehicle: Vehicle, info: VehicleInfo, timeout_s: float
+) -> dict[str, float]:
     """The plan's parameters by name (one pipelined burst); empty when they cannot be read."""
     try:
         return await read_plan_params(vehicle, info, timeout_s, complete=False)
@@ -450,7 +454,7 @@ SENT_HEAD_START_S = 0.02  # the Return command leaves before the plan's reads qu
 HEARTBEAT_ASK_S = 0.25  # the mode change is asked for, not waited for at PX4's 1 Hz
 
 
-async def _confirm_return(vehicle: Any) -> Snapshot | None:
+async def _confirm_return(vehicle: Vehicle) -> Snapshot | None:
     """The first snapshot in Return within ENGAGE_WAIT_S. The HEARTBEAT that says so is asked
     for (REQUEST_MESSAGE) every HEARTBEAT_ASK_S instead of awaited at PX4's 1 Hz, so that the
     dashboard starts within a round trip of the mode change (issue 17 part 7)."""

@@ -25,13 +25,16 @@ import json
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from mavsdk.plugins.mavlink_direct import MavlinkDirect, MavlinkDirectError, MavlinkMessage
 
 from rtlctl.base.paramcodec import ParamEncoding, ParamType
 from rtlctl.base.waypoints import MavCmd, Mission, MissionItem, MissionType, RallyPoint
 from rtlctl.core.planning import needs_mission, needs_rally_points
+
+if TYPE_CHECKING:
+    from rtlctl.vehicle.connection import Vehicle
 
 RESEND_S = 0.3  # a request unanswered this long is sent again
 COPIES = 2  # each (re)send goes out twice: 20 % loss then costs a resend far less often
@@ -145,7 +148,7 @@ def _param_answer(wanted: str) -> Callable[[str, dict[str, Any]], bool]:
     return match
 
 
-async def read_param(vehicle: Any, name: str, encoding: ParamEncoding,
+async def read_param(vehicle: Vehicle, name: str, encoding: ParamEncoding,
                      timeout_s: float) -> float | None:
     """One parameter by name, decoded from its PARAM_VALUE; None when unheard (PX4 does not
     answer for a name it lacks)."""
@@ -167,7 +170,7 @@ async def read_param(vehicle: Any, name: str, encoding: ParamEncoding,
 class _Lists:
     """The mission protocol's download side, list by list, on one link."""
 
-    def __init__(self, vehicle: Any) -> None:
+    def __init__(self, vehicle: Vehicle) -> None:
         self.key = (str(getattr(vehicle, "url", "")), int(vehicle.sysid))
         self.direct = MavlinkDirect(vehicle.system._system)
         self.inbox = _Inbox(self.direct, vehicle.sysid, ("MISSION_COUNT", "MISSION_ITEM_INT"))
@@ -243,7 +246,7 @@ def _mission(items: tuple[Any, ...]) -> Mission:
 
 
 async def read_stored_places(
-    vehicle: Any, timeout_s: float, *, rtl_type: int | None = None,
+    vehicle: Vehicle, timeout_s: float, *, rtl_type: int | None = None,
     param: str | None = None, encoding: ParamEncoding | None = None, limit_s: float = 10.0,
 ) -> StoredPlaces:
     """The stored destinations Return considers, read as fast as the protocol allows.
@@ -315,6 +318,6 @@ async def _whole_list(lists: _Lists, mtype: MissionType, deadline: float, notes:
     return tuple(got[0])
 
 
-def forget(vehicle: Any) -> None:
+def forget(vehicle: Vehicle) -> None:
     """Drop the cached lists of `vehicle` (after rtlctl itself changed them)."""
     CACHE.forget((str(getattr(vehicle, "url", "")), int(vehicle.sysid)))
