@@ -53,3 +53,5 @@ nav:
       - Architecture: architecture.md
       - The vehicle seam and autopilot families: vehicle-seam.md
       - Performance: performance.md
+      - Performance of Return: performance-return.md
+      - PX4 release facts: return-release-facts.md
