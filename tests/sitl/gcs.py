@@ -56,10 +56,23 @@ class Gcs:
         self.counts: Counter[tuple[int, str]] = Counter()
         self.track: list[Fix] = []
         self.statustexts: list[str] = []
+        self.modes: set[int] = set()  # every custom_mode the autopilot's HEARTBEAT carried
         self._stop = False
         self._thread = threading.Thread(target=self._read, daemon=True, name="sitl-gcs")
         self._thread.start()
         self.wait_msg("HEARTBEAT", timeout_s)
+        if self.autopilot() == 3:  # ArduPilot streams to a link only what it asked for
+            self.ask_streams()
+
+    def ask_streams(self, rate_hz: int = 10) -> None:
+        """REQUEST_DATA_STREAM (every stream) until positions come."""
+        for _ in range(20):
+            self.m.mav.request_data_stream_send(self.sysid, 1, 0, rate_hz, 1)
+            with self._cond:
+                self._cond.wait_for(lambda: bool(self.track), 0.5)
+                if self.track:
+                    return
+        raise AssertionError("ArduPilot sent no GLOBAL_POSITION_INT after REQUEST_DATA_STREAM")
 
     # -- reading ------------------------------------------------------------------------
     def _read(self) -> None:
@@ -78,6 +91,10 @@ class Gcs:
                 self.counts[(src, kind)] += 1
                 if src != self.sysid:
                     continue
+                if kind == "HEARTBEAT":
+                    if msg.get_srcComponent() != 1 or msg.autopilot == 8:
+                        continue
+                    self.modes.add(int(msg.custom_mode))
                 self._last[kind] = msg
                 if kind in ("COMMAND_ACK", "PARAM_VALUE") or kind.startswith("MISSION_"):
                     self._inbox.append(msg)
