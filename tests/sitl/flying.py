@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import statistics
+import time
 from dataclasses import dataclass
 
 from tests.sitl.gcs import Fix, Gcs, north_east_m, offset
@@ -49,7 +50,13 @@ def px4_vtol_fixed_wing_out(gcs: Gcs, north_m: float, alt_m: float) -> tuple[flo
     (loitering there as a plane)."""
     home = px4_take_off(gcs, 20.0)
     lat, lon = offset(home[0], home[1], north_m, 0.0)
-    assert gcs.command(3000, 4) == 0, f"transition refused; {gcs.statustexts[-5:]}"
+    for _ in range(30):  # TEMPORARILY_REJECTED while the takeoff is still settling
+        if gcs.command(3000, 4) == 0:
+            break
+        asked = time.monotonic()
+        gcs.wait_fix("a second on, still flying", lambda f, a=asked: f.t_s > a + 1, 10)
+    else:
+        raise AssertionError(f"transition refused for 30 tries; {gcs.statustexts[-5:]}")
     gcs.wait_msg("EXTENDED_SYS_STATE", 90, lambda m: m.vtol_state == 4)  # MAV_VTOL_STATE_FW
     assert gcs.command_int(192, 0, -1, 1, 0, NAN, lat, lon, home[2] + alt_m) == 0
 
