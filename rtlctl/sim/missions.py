@@ -175,12 +175,14 @@ class MissionServer:
         reply: Callable[[int, Any], None],
         log: Callable[[str], None],
         say: Callable[[str, int], None] | None = None,
+        ack_stray_requests: bool = False,
     ) -> None:
         self.store = store
         self.sysid = sysid
         self._reply = reply
         self._log = log
         self._say = say
+        self._ack_stray = ack_stray_requests
         self._t: _Transfer | None = None
         self._refuse_next: int | None = None  # fault hook: ack this instead of storing
         self._corrupt_next = False  # fault hook: store a different value than sent
@@ -345,6 +347,8 @@ class MissionServer:
         t = self._t
         mtype, seq = int(getattr(msg, "mission_type", 0)), int(msg.seq)
         if t is None or t.direction != "download" or src != t.partner:
+            if self._ack_stray and t is None:  # ArduPilot: INVALID_SEQUENCE
+                self._send_ack(idx, src, M.MAV_MISSION_INVALID_SEQUENCE, mtype)
             return  # PX4 silently ignores a request outside a transfer
         if mtype != t.mission_type:
             return

@@ -29,3 +29,6 @@ class Personality:
     make_builder: Callable[[Autopilot, ParamStore], MessageBuilder]
     make_schedule: Callable[[float], StreamSchedule]
     make_commands: Callable[..., CommandHandler]
+    # ArduPilot answers a MISSION_REQUEST outside a transfer with MISSION_ACK INVALID_SEQUENCE
+    # (measured on ArduCopter 4.5.7 SITL); PX4 ignores it
+    ack_stray_mission_requests: bool = False

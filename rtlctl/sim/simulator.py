@@ -77,7 +77,7 @@ class Simulator:
         )
         self.missions = MissionServer(
             self.ap.missions, sysid=cfg.sysid, reply=self._reply, log=self.log,
-            say=self._statustext,
+            say=self._statustext, ack_stray_requests=self.persona.ack_stray_mission_requests,
         )
 
     # -- lifecycle -------------------------------------------------------------------------

@@ -174,7 +174,11 @@ class MessageBuilder:
     # -- messages --------------------------------------------------------------------------
     def heartbeat(self) -> Any:
         ap = self.ap
-        base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+        # PX4 sets MANUAL_INPUT_ENABLED in the pilot's modes only (get_mavlink_navigation_mode;
+        # measured on PX4 main: 157 in Return, 29 in Hold disarmed)
+        base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        if ap.mode in (Mode.MANUAL, Mode.ALTCTL, Mode.POSCTL):
+            base |= M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
         if ap.mode is not Mode.MANUAL:
             base |= M.MAV_MODE_FLAG_STABILIZE_ENABLED
         if ap.mode.is_auto or ap.mode in (Mode.POSCTL, Mode.OFFBOARD):

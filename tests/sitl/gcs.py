@@ -46,7 +46,8 @@ def offset(lat0: float, lon0: float, north_m: float, east_m: float) -> tuple[flo
 class Gcs:
     """pymavlink listening on 127.0.0.1:`port` (where the autopilot's other link sends)."""
 
-    def __init__(self, port: int, sysid: int, timeout_s: float = 60) -> None:
+    def __init__(self, port: int, sysid: int, timeout_s: float = 60,
+                 ask_streams: bool = True) -> None:
         self.sysid = sysid
         self.m: Any = mavutil.mavlink_connection(
             f"udpin:127.0.0.1:{port}", source_system=245, source_component=190)
@@ -61,7 +62,7 @@ class Gcs:
         self._thread = threading.Thread(target=self._read, daemon=True, name="sitl-gcs")
         self._thread.start()
         self.wait_msg("HEARTBEAT", timeout_s)
-        if self.autopilot() == 3:  # ArduPilot streams to a link only what it asked for
+        if ask_streams and self.autopilot() == 3:  # ArduPilot streams only what a link asks for
             self.ask_streams()
 
     def ask_streams(self, rate_hz: int = 10) -> None:

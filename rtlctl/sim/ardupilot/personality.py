@@ -25,4 +25,5 @@ def arducopter(cfg: SimConfig) -> Personality:
         make_builder=ArduMessageBuilder,
         make_schedule=ArduStreamSchedule,
         make_commands=ArduCommandHandler,
+        ack_stray_mission_requests=True,
     )
