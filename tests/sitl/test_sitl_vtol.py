@@ -1,5 +1,8 @@
-"""The PX4 standard VTOL's Return from fixed-wing flight, watched to touchdown; the SIH
-airplane's Return to its circling end (see docs/sitl.md for how it is launched)."""
+"""The PX4 standard VTOL's Return from fixed-wing flight, watched to touchdown. It stands in
+for the SIH airplane, which this build cannot launch (docs/sitl.md): in a runway takeoff
+(RWTO_TKOFF 1) it never rolls and disarms; launched by hand (RWTO_TKOFF 0, FW_LAUN_DETCN_ON 0)
+it leaves the ground at about 5.5 m/s, climbs at 0.2 m/s to a few metres and settles back
+("Landing detected") as soon as it is sent anywhere, so a Return from it lands 170 m out."""
 
 from __future__ import annotations
 
@@ -30,3 +33,4 @@ def test_vtol_return_from_fixed_wing_flight_to_touchdown(autopilots: Autopilots)
     end = gcs.track_since(t0)[-1]
     n, e = north_east_m(home[0], home[1], end.lat_deg, end.lon_deg)
     assert math.hypot(n, e) < 10 and end.rel_alt_m < 1.0, end
+
