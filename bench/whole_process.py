@@ -3,6 +3,11 @@ minimal pymavlink script (heartbeat, then PARAM_SET → PARAM_VALUE echo per par
 against `rtlctl sim` at speedup 1 (PX4's 1 Hz HEARTBEAT), alternating runs, medians.
 
     python bench/whole_process.py [--runs 10]
+    python bench/whole_process.py --sitl [--runs 10]   # against a real PX4 (../shared/sitl)
+
+`--sitl` runs the same three clients against a real PX4 main SITL (SIH quad, speed factor 1)
+on its API link (mode onboard: about 500 messages/s at rest, where the sim sends 44);
+COM_RC_OVERRIDE, which PX4 main lacks, is replaced by RTL_TYPE (INT32 as well).
 
 set-params alternates between two profiles so every run really writes all seven values; the
 script sends the same seven PARAM_SETs each run (PX4 echoes a set even when nothing changes).
@@ -33,14 +38,14 @@ VALUES_A = {"RTL_RETURN_ALT": 45.0, "RTL_DESCEND_ALT": 25.0, "RTL_LAND_DELAY": 2
 VALUES_B = {"RTL_RETURN_ALT": 55.0, "RTL_DESCEND_ALT": 20.0, "RTL_LAND_DELAY": 3.0,
             "RTL_MIN_DIST": 15.0, "RTL_CONE_ANG": 25, "COM_RC_OVERRIDE": 0,
             "NAV_LOITER_RAD": 60.0}
-INT32 = {"RTL_CONE_ANG", "COM_RC_OVERRIDE"}
+INT32 = {"RTL_CONE_ANG", "COM_RC_OVERRIDE", "RTL_TYPE"}
 
 MINIMAL_SCRIPT = r'''
 import struct, sys
 from pymavlink import mavutil
 
 port, values = sys.argv[1], dict(a.split("=") for a in sys.argv[2:])
-int32 = {"RTL_CONE_ANG", "COM_RC_OVERRIDE"}
+int32 = {"RTL_CONE_ANG", "COM_RC_OVERRIDE", "RTL_TYPE"}
 m = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=245,
                                source_component=190)
 m.wait_heartbeat(timeout=10)
@@ -83,53 +88,96 @@ def _run(argv: list[str]) -> float:
     return elapsed
 
 
+def _sitl_values(values: dict[str, float], rtl_type: int) -> dict[str, float]:
+    out = {k: v for k, v in values.items() if k != "COM_RC_OVERRIDE"}
+    out["RTL_TYPE"] = rtl_type
+    return out
+
+
+class _Vehicle:
+    """`rtlctl sim` at speedup 1, or (--sitl) a real PX4 main SITL quad; stop() ends it."""
+
+    def __init__(self, sitl: bool, work: Path) -> None:
+        self.port = _free_port()
+        self._sim: subprocess.Popen[bytes] | None = None
+        self._px4 = None
+        if sitl:
+            sys.path.insert(0, str(ROOT))
+            from tests.sitl.autopilots import start_px4
+
+            self._px4 = start_px4(work, "quadx", 1.0)
+            self.port = self._px4.api_port
+        else:
+            self._sim = subprocess.Popen(
+                [sys.executable, "-m", "rtlctl", "sim", "--gcs-port", str(self.port)],
+                cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL)
+            time.sleep(1.5)
+
+    def stop(self) -> None:
+        if self._sim is not None:
+            self._sim.terminate()
+            self._sim.wait(timeout=10)
+        if self._px4 is not None:
+            self._px4.stop()
+
+
 def main() -> int:
+    global VALUES_A, VALUES_B  # --sitl swaps the profile values
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=20)
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--sitl", action="store_true",
+                    help="against a real PX4 main SITL (../shared/sitl or RTLCTL_SITL_DIR)")
     args = ap.parse_args()
     rng = random.Random(args.seed)
-    port = _free_port()
-    sim = subprocess.Popen([sys.executable, "-m", "rtlctl", "sim", "--gcs-port", str(port)],
-                           cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
-                           stderr=subprocess.DEVNULL)
+    if args.sitl:
+        VALUES_A, VALUES_B = _sitl_values(VALUES_A, 0), _sitl_values(VALUES_B, 1)
+    with tempfile.TemporaryDirectory() as tmp:
+        vehicle = _Vehicle(args.sitl, Path(tmp))
+        try:
+            samples = _rounds(args.runs, rng, vehicle.port, Path(tmp))
+        finally:
+            vehicle.stop()
+    _report(samples)
+    return 0
+
+
+def _rounds(runs: int, rng: random.Random, port: int, tmp: Path) -> dict[str, list[float]]:
     url = f"udpin://127.0.0.1:{port}"
-    try:
-        time.sleep(1.5)
-        with tempfile.TemporaryDirectory() as tmp:
-            script = Path(tmp) / "minimal_param_set.py"
-            script.write_text(MINIMAL_SCRIPT)
-            profiles = [Path(tmp) / "a.yaml", Path(tmp) / "b.yaml"]
-            _profile(profiles[0], VALUES_A)
-            _profile(profiles[1], VALUES_B)
-            samples: dict[str, list[float]] = {"minimal pymavlink": [], "rtlctl set-params": [],
-                                               "rtlctl status": []}
-            for i in range(args.runs + 1):  # the first round warms caches and is dropped
-                values = VALUES_A if i % 2 else VALUES_B
-                argvs = {
-                    "minimal pymavlink": [str(script), str(port),
-                                          *(f"{k}={v:g}" for k, v in values.items())],
-                    "rtlctl set-params": ["-m", "rtlctl", "set-params", str(profiles[i % 2]),
-                                          "--yes", "-c", url],
-                    "rtlctl status": ["-m", "rtlctl", "status", "--json", "-c", url],
-                }
-                times = {}
-                for name, argv in argvs.items():
-                    time.sleep(rng.random())  # a random heartbeat phase for every client
-                    times[name] = _run(argv)
-                if i:
-                    for name, t in times.items():
-                        samples[name].append(t)
-    finally:
-        sim.terminate()
-        sim.wait(timeout=10)
+    script = Path(tmp) / "minimal_param_set.py"
+    script.write_text(MINIMAL_SCRIPT)
+    profiles = [Path(tmp) / "a.yaml", Path(tmp) / "b.yaml"]
+    _profile(profiles[0], VALUES_A)
+    _profile(profiles[1], VALUES_B)
+    samples: dict[str, list[float]] = {"minimal pymavlink": [], "rtlctl set-params": [],
+                                       "rtlctl status": []}
+    for i in range(runs + 1):  # the first round warms caches and is dropped
+        values = VALUES_A if i % 2 else VALUES_B
+        argvs = {
+            "minimal pymavlink": [str(script), str(port),
+                                  *(f"{k}={v:g}" for k, v in values.items())],
+            "rtlctl set-params": ["-m", "rtlctl", "set-params", str(profiles[i % 2]),
+                                  "--yes", "-c", url],
+            "rtlctl status": ["-m", "rtlctl", "status", "--json", "-c", url],
+        }
+        times = {}
+        for name, argv in argvs.items():
+            time.sleep(rng.random())  # a random heartbeat phase for every client
+            times[name] = _run(argv)
+        if i:
+            for name, t in times.items():
+                samples[name].append(t)
+    return samples
+
+
+def _report(samples: dict[str, list[float]]) -> None:
     base = statistics.median(samples["minimal pymavlink"])
     base_mean = statistics.fmean(samples["minimal pymavlink"])
     for name, values_s in samples.items():
         med, mean = statistics.median(values_s), statistics.fmean(values_s)
         print(f"{name:20s} median {med:5.2f} s  mean {mean:5.2f} s  (min {min(values_s):.2f})  "
               f"ratio {med / base:4.2f} (of means {mean / base_mean:4.2f})")
-    return 0
 
 
 if __name__ == "__main__":
