@@ -71,14 +71,14 @@ def px4_vtol_fixed_wing_out(gcs: Gcs, north_m: float, alt_m: float) -> tuple[flo
 def arducopter_fly_out(gcs: Gcs, north_m: float, east_m: float, alt_m: float) -> Home:
     """GUIDED, arm, take off, then a position target relative to home; there and slow."""
     home = gcs.home()
-    deadline_ok = False
-    for _ in range(30):  # the EKF may want a few more seconds before GUIDED takeoff
+    deadline = time.monotonic() + 180
+    while True:  # on a loaded machine the EKF may want longer than start.sh's wait
         assert gcs.command(176, 1, ARDUCOPTER_GUIDED) == 0
         if gcs.command(400, 1) == 0 and gcs.command(22, 0, 0, 0, 0, 0, 0, min(alt_m, 10)) == 0:
-            deadline_ok = True
             break
-        gcs.wait_msg("HEARTBEAT", 5)
-    assert deadline_ok, f"ArduCopter never took off; {gcs.statustexts[-5:]}"
+        assert time.monotonic() < deadline, f"ArduCopter never took off; {gcs.statustexts[-5:]}"
+        asked = time.monotonic()
+        gcs.wait_fix("a second on", lambda f, a=asked: f.t_s > a + 1, 10)
     gcs.wait_fix("climbed", lambda f: f.rel_alt_m > min(alt_m, 10) - 1, 90)
     lat, lon = offset(home[0], home[1], north_m, east_m)
 
