@@ -2,8 +2,11 @@
 minimal pymavlink script (heartbeat, then PARAM_SET → PARAM_VALUE echo per parameter), all
 against `rtlctl sim` at speedup 1 (PX4's 1 Hz HEARTBEAT), alternating runs, medians.
 
-    python bench/whole_process.py [--runs 10]
+    python bench/whole_process.py [--runs 10] [--stream onboard|normal]
     python bench/whole_process.py --sitl [--runs 10]   # against a real PX4 (../shared/sitl)
+
+--stream onboard: the sim streams as PX4's API link does (about 500 messages/s at rest,
+px4-reference.md §10), the load a real PX4 puts on every client (issue 17).
 
 `--sitl` runs the same three clients against a real PX4 main SITL (SIH quad, speed factor 1)
 on its API link (mode onboard: about 500 messages/s at rest, where the sim sends 44);
@@ -97,7 +100,7 @@ def _sitl_values(values: dict[str, float], rtl_type: int) -> dict[str, float]:
 class _Vehicle:
     """`rtlctl sim` at speedup 1, or (--sitl) a real PX4 main SITL quad; stop() ends it."""
 
-    def __init__(self, sitl: bool, work: Path) -> None:
+    def __init__(self, sitl: bool, work: Path, stream: str | None) -> None:
         self.port = _free_port()
         self._sim: subprocess.Popen[bytes] | None = None
         self._px4 = None
@@ -109,7 +112,8 @@ class _Vehicle:
             self.port = self._px4.api_port
         else:
             self._sim = subprocess.Popen(
-                [sys.executable, "-m", "rtlctl", "sim", "--gcs-port", str(self.port)],
+                [sys.executable, "-m", "rtlctl", "sim", "--gcs-port", str(self.port),
+                 *(["--stream", stream] if stream else [])],
                 cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
                 stderr=subprocess.DEVNULL)
             time.sleep(1.5)
@@ -127,6 +131,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=20)
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--stream", choices=("onboard", "normal"), default=None,
+                    help="the sim's stream rates (default: the sim's own)")
     ap.add_argument("--sitl", action="store_true",
                     help="against a real PX4 main SITL (../shared/sitl or RTLCTL_SITL_DIR)")
     args = ap.parse_args()
@@ -134,11 +140,13 @@ def main() -> int:
     if args.sitl:
         VALUES_A, VALUES_B = _sitl_values(VALUES_A, 0), _sitl_values(VALUES_B, 1)
     with tempfile.TemporaryDirectory() as tmp:
-        vehicle = _Vehicle(args.sitl, Path(tmp))
+        vehicle = _Vehicle(args.sitl, Path(tmp), args.stream)
         try:
             samples = _rounds(args.runs, rng, vehicle.port, Path(tmp))
         finally:
             vehicle.stop()
+    where = "real PX4 main SITL" if args.sitl else f"sim stream: {args.stream or 'default'}"
+    print(f"{where}; {args.runs} rounds")
     _report(samples)
     return 0
 
