@@ -18,7 +18,7 @@ from typing import Any
 
 import pytest
 
-from tests.conftest import SimProcess, free_udp_port, start_sim
+from tests.conftest import SimProcess, free_udp_port, sim_args
 from tests.mission_raw_gcs import RawGcs, rally_item
 from tests.sitl.autopilots import Autopilot
 from tests.sitl.conftest import Autopilots
@@ -51,8 +51,10 @@ def sim_for(sims: list[SimProcess], *args: str, speedup: float = 1, start: Any =
         kw["px4_version"] = os.environ.get("RTLCTL_SITL_TWIN_PX4", "1.18")
     if start is not None:
         kw["start"] = start
-    sim = start_sim(gcs_ports=[free_udp_port()], **kw)
-    sims.append(sim)
+    ports = [free_udp_port()]
+    sim = SimProcess(sim_args(gcs_ports=ports, **kw), ports)
+    sims.append(sim)  # stopped by the fixture even when it never starts
+    sim.wait_started(60)  # beside real autopilots on a loaded machine
     return sim
 
 
