@@ -5,7 +5,8 @@ after an upload, counts, errors), the mode numbers on Return.
 
 The PX4 twin is `rtlctl sim --px4-version 1.18` (PX4 main behaves as the 1.18 release will):
 `--stream onboard` on the API link (PX4's 14540, mode onboard) and `--stream normal` on a
-ground-station link (14550, mode normal); the ArduCopter twin `--autopilot ardupilot`.
+ground-station link (14550, mode normal), `--heartbeat-hz N` for PX4 at speed factor N; the
+ArduCopter twin `--autopilot ardupilot`.
 """
 
 from __future__ import annotations
@@ -123,20 +124,25 @@ def test_arducopter_sends_only_heartbeat_until_asked(autopilots: Autopilots,
     assert seen["sim"] == seen["real"], seen
 
 
-def test_px4_heartbeat_rate_follows_the_speed_factor(autopilots: Autopilots,
-                                                     sims: list[SimProcess]) -> None:
-    """PX4 SITL at speed factor N sends N HEARTBEATs a second (lockstep: its 1 Hz is sim
-    time); the sim at --speedup N the same, within 25 %."""
+def test_px4_heartbeat_rate_at_a_speed_factor(autopilots: Autopilots,
+                                             sims: list[SimProcess]) -> None:
+    """PX4 SITL at speed factor N sends N HEARTBEATs a wall second (lockstep: its 1 Hz is
+    simulated time). The sim reproduces it with --heartbeat-hz N, within 25 %. A named choice:
+    --speedup alone (the sim's physics, not PX4's lockstep) keeps the 1 Hz of a real vehicle."""
     ap = autopilots.px4("quadx", speed=3)
     real_gcs = Gcs(ap.api_port, ap.sysid)
     autopilots.gcss.append(real_gcs)
     real = rates(real_gcs)["HEARTBEAT"]
     assert abs(real - 3) <= 0.75, real
-    sim = sim_for(sims, *stream_args("onboard"), speedup=3)
-    sim_gcs = Gcs(sim.gcs_port, 1)
-    autopilots.gcss.append(sim_gcs)
-    got = rates(sim_gcs).get("HEARTBEAT", 0.0)
-    assert abs(got - real) <= 0.25 * real, f"HEARTBEAT at speed 3: real {real:.2f}/s, sim {got:.2f}"
+    twin = sim_for(sims, *stream_args("onboard"), "--heartbeat-hz", "3", speedup=3)
+    plain = sim_for(sims, speedup=3)
+    got = {}
+    for name, sim in (("twin", twin), ("plain", plain)):
+        g = Gcs(sim.gcs_port, 1)
+        autopilots.gcss.append(g)
+        got[name] = rates(g).get("HEARTBEAT", 0.0)
+    assert abs(got["twin"] - real) <= 0.25 * real, f"real {real:.2f}/s, sim {got}"
+    assert abs(got["plain"] - 1.0) <= 0.25, got
 
 
 def param_types(gcs: Gcs, prefixes: tuple[str, ...], timeout_s: float = 90) -> dict[str, int]:
