@@ -30,7 +30,6 @@ from rtlctl.cli.params_output import (
 )
 from rtlctl.cli.root import app
 from rtlctl.cli.runner import run_command
-from rtlctl.cli.upload_interrupt import UploadLatch
 from rtlctl.core.autopilots import describe
 
 # The workflows (MAVSDK, YAML, rich) load when a command runs, not for `rtlctl --help`.
@@ -125,7 +124,6 @@ def set_params(
     err = Console(stderr=True, highlight=False)
     ctx = Context()
     shown: list[bool] = []  # warnings already printed (with the confirmation table)
-    latch = UploadLatch()
 
     async def confirm(plan: Plan, c: Context) -> bool:
         if yes:
@@ -145,12 +143,8 @@ def set_params(
                 from rtlctl.cli.params_fleet import set_params_fleet
 
                 return await set_params_fleet(req, yes=yes, json_out=json_out)
-            latch.single = True
-            try:
-                report = await run_set_params(req, ctx, _confirm_with_table(
-                    confirm, out, err, shown, quiet=json_out and yes, latch=latch))
-            finally:
-                latch.disarm()
+            report = await run_set_params(
+                req, ctx, _confirm_with_table(confirm, out, err, shown, quiet=json_out and yes))
         except RtlctlError as exc:
             if is_fleet(req.selection):
                 raise  # the fleet path reported it (one document for the fleet)
@@ -170,17 +164,15 @@ def set_params(
             else:
                 out.print(report_table(report))
             out.print(report.message, markup=False)
-        if latch.pressed:
-            raise _fail(latch.finished(report.message), ExitCode.INTERRUPTED)
         if not report.ok:
             raise _fail(report.message, report.exit_code)
         return 0
 
-    run_command(body, interrupted_message=latch.message)
+    run_command(body)
 
 
 def _confirm_with_table(confirm: Any, out: Console, err: Console, shown: list[bool],
-                        quiet: bool, latch: UploadLatch) -> Any:
+                        quiet: bool) -> Any:
     """Show the change (and the warnings) before asking; --json --yes shows nothing."""
 
     async def inner(plan: Plan, ctx: Context) -> bool:
@@ -188,10 +180,7 @@ def _confirm_with_table(confirm: Any, out: Console, err: Console, shown: list[bo
             warn(ctx.warnings, err)
             shown.append(True)
             out.print(plan_table(plan, "change"))
-        if not await confirm(plan, ctx):
-            return False
-        latch.arm()  # the writes begin: a Ctrl-C now waits for the upload to finish
-        return True
+        return bool(await confirm(plan, ctx))
 
     return inner
 

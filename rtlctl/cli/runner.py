@@ -63,8 +63,7 @@ def fail(message: str, code: ExitCode) -> NoReturn:
 def run_command(
     coro_factory: Callable[[], Awaitable[int | None]],
     *,
-    interrupted_message: str | Callable[[], str] = (
-        "interrupted (Ctrl-C): rtlctl stopped; it sent nothing more."),
+    interrupted_message: str = "interrupted (Ctrl-C): rtlctl stopped; it sent nothing more.",
 ) -> NoReturn:
     """Run a command body; map errors to one line on stderr and the documented exit code."""
     try:
@@ -72,9 +71,7 @@ def run_command(
     except RtlctlError as exc:
         fail(exc.message, exc.exit_code)
     except KeyboardInterrupt:
-        said = interrupted_message if isinstance(interrupted_message, str) else (
-            interrupted_message())
-        fail(said, ExitCode.INTERRUPTED)
+        fail(interrupted_message, ExitCode.INTERRUPTED)
     raise typer.Exit(int(code or 0))
 
 
