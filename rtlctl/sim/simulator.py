@@ -90,7 +90,7 @@ class Simulator:
             self.builder.add_builders(onboard_builders(self.builder))
         self.missions = MissionServer(
             self.ap.missions, sysid=cfg.sysid, reply=self._reply, log=self.log,
-            say=self._statustext,
+            say=self._statustext, ack_stray_requests=self.persona.ack_stray_mission_requests,
         )
 
     # -- lifecycle -------------------------------------------------------------------------
