@@ -53,5 +53,6 @@ nav:
       - Architecture: architecture.md
       - The vehicle seam and autopilot families: vehicle-seam.md
       - Performance: performance.md
+      - Real autopilots in the loop (SITL): sitl.md
       - Performance of Return: performance-return.md
       - PX4 release facts: return-release-facts.md

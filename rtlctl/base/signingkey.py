@@ -116,6 +116,12 @@ def choose_file(path: str | None) -> None:
     _choice.file = path or None
 
 
+def forget() -> None:
+    """The command is over: its key must not outlive it (an in-process run, a test)."""
+    _choice.text = None
+    _choice.file = None
+
+
 def active() -> SigningKey | None:
     """The key this process signs with, or None; raises UsageError for a bad key or file."""
     if _choice.text and _choice.file:

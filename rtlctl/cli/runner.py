@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, NoReturn, TypeVar
 import typer
 
 from rtlctl.base.errors import ExitCode, RtlctlError
+from rtlctl.base.signingkey import forget
 
 if TYPE_CHECKING:
     import asyncio
@@ -80,6 +81,8 @@ def run_command(
         message = interrupted_message if isinstance(interrupted_message, str) else (
             interrupted_message())
         fail(message, ExitCode.INTERRUPTED)
+    finally:
+        forget()  # the key given to this command must not outlive it (in-process runs)
     raise typer.Exit(int(code or 0))
 
 
