@@ -41,12 +41,16 @@ async def ask_on_terminal(question: str) -> bool:
     )
 
 
+ChecklistArg = Annotated[str, typer.Argument(help="Checklist YAML file (examples/checklists/).")]
+JunitOpt = Annotated[
+    str | None, typer.Option("--junit", help="Also write JUnit XML (one test case a step).")
+]
+
+
 @app.command("check")
 def check_command(
-    checklist: Annotated[str, typer.Argument(help="Checklist YAML file (examples/checklists/).")],
-    junit: Annotated[
-        str | None, typer.Option("--junit", help="Also write JUnit XML (one test case a step).")
-    ] = None,
+    checklist: ChecklistArg,
+    junit: JunitOpt = None,
     yes: YesOpt = False,
     connect: ConnectOpt = DEFAULT_CONNECT,
     signing_key: SigningKeyOpt = None,
@@ -86,46 +90,66 @@ def check_command(
     3 no vehicle (or two sources claim one system id); 130 Ctrl-C.
     """
 
+    async def body() -> int:
+        return await _run_check(
+            checklist, junit, connect, timeout, sysid, all_vehicles,
+            yes=yes, as_json=as_json, terrain=terrain,
+        )
+
+    run_command(body)
+
+
+async def _run_check(
+    checklist: str,
+    junit: str | None,
+    connect: str,
+    timeout: float,
+    sysid: list[int] | None,
+    all_vehicles: bool,
+    *,
+    yes: bool,
+    as_json: bool,
+    terrain: list[str] | None,
+) -> int:
+    """The checklist run behind `check`: the file is loaded (and --junit checked writable)
+    before connecting, so a typo costs nothing on the link."""
     from rtlctl.checklist import RunOptions, StepResult, load_checklist, run_checklist
     from rtlctl.checklist.junit import check_writable
     from rtlctl.checklist.render import step_line
+    from rtlctl.core.autopilots import Command, describe, require
+    from rtlctl.flows.gather import VehicleProbe
+    from rtlctl.vehicle import connect as connect_vehicle
 
-    async def body() -> int:
-        cl = load_checklist(checklist)  # a bad file stops here, before connecting (exit 2)
-        cl = checklist_terrain(cl, terrain)
-        if junit is not None:
-            check_writable(junit)
-        from rtlctl.core.autopilots import Command, describe, require
-        from rtlctl.flows.gather import VehicleProbe
-        from rtlctl.vehicle import connect as connect_vehicle
+    cl = load_checklist(checklist)  # a bad file stops here, before connecting (exit 2)
+    cl = checklist_terrain(cl, terrain)
+    if junit is not None:
+        check_writable(junit)
 
-        def live(result: StepResult) -> None:
-            if not as_json:
-                echo_lines([step_line(result)])
+    def live(result: StepResult) -> None:
+        if not as_json:
+            echo_lines([step_line(result)])
 
-        interactive = sys.stdin.isatty()
-        selection = Selection.of(sysid, all_vehicles)
-        if is_fleet(selection):
-            from rtlctl.cli.check_fleet import check_fleet
+    interactive = sys.stdin.isatty()
+    selection = Selection.of(sysid, all_vehicles)
+    if is_fleet(selection):
+        from rtlctl.cli.check_fleet import check_fleet
 
-            return await check_fleet(
-                cl, selection, connect, timeout, yes=yes, junit=junit, as_json=as_json,
-                ask=ask_on_terminal if interactive else None,
-            )
-        options = RunOptions(
-            assume_yes=yes, ask=ask_on_terminal if interactive else None, on_result=live
+        return await check_fleet(
+            cl, selection, connect, timeout, yes=yes, junit=junit, as_json=as_json,
+            ask=ask_on_terminal if interactive else None,
         )
-        async with connect_vehicle(connect, timeout, selection) as vehicle:
-            info = await vehicle.info()
-            require(info, Command.CHECK)
-            await vehicle.wait_for_telemetry(timeout_s=min(timeout, TELEMETRY_WARMUP_S))
-            if not as_json:
-                echo_lines([f"{cl.name} — {describe(info)}, {info.vehicle_type}"])
-            report = await run_checklist(cl, VehicleProbe(vehicle, info, timeout), options)
-        finish(report, as_json, junit)
-        return 0 if report.passed else 1
-
-    run_command(body)
+    options = RunOptions(
+        assume_yes=yes, ask=ask_on_terminal if interactive else None, on_result=live
+    )
+    async with connect_vehicle(connect, timeout, selection) as vehicle:
+        info = await vehicle.info()
+        require(info, Command.CHECK)
+        await vehicle.wait_for_telemetry(timeout_s=min(timeout, TELEMETRY_WARMUP_S))
+        if not as_json:
+            echo_lines([f"{cl.name} — {describe(info)}, {info.vehicle_type}"])
+        report = await run_checklist(cl, VehicleProbe(vehicle, info, timeout), options)
+    finish(report, as_json, junit)
+    return 0 if report.passed else 1
 
 
 def checklist_terrain(cl: Checklist, terrain: list[str] | None) -> Checklist:

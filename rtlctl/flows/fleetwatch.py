@@ -313,59 +313,103 @@ async def run_fleet(
     chosen = list(vehicles)
     skipped: dict[int, str] = {}
     if not attach:
-        reasons = await unready(chosen, req.timeout_s)
-        if reasons and not skip_unready:
-            raise RefusedError(refusal_message(reasons, len(chosen)))
-        skipped = reasons
-        chosen = [v for v in chosen if v.sysid not in reasons]
-        if not chosen:
-            raise RefusedError(refusal_message(reasons, len(vehicles)))
-        if not req.yes:
-            ids = id_list(v.sysid for v in chosen)
-            question = f"Send Return to {len(chosen)} vehicles (sysid {ids}) now?"
-            if not await confirm(question):
-                raise RefusedError("Return not confirmed: nothing was sent to any vehicle")
+        chosen, skipped = await _ready_and_confirmed(req, chosen, skip_unready, confirm)
         if before_trigger is not None:
             await before_trigger(chosen)
     per_vehicle = replace(req, yes=True)
-    console = console or Console()
-    live = req.watch and not req.as_json and console.is_terminal
-    board: FleetBoard | None = None
-    if live:
-        what = "watch" if attach else "return"
-        board = FleetBoard(console, f"rtlctl {what} --all · {len(vehicles)} vehicles",
-                           [v.sysid for v in vehicles])
-        for sysid, why in skipped.items():
-            board.note(sysid, f"skipped: {why}")
+    board = _board(req, console or Console(), attach, vehicles, skipped)
     keepers: dict[int, SummaryKeeper] = {}
 
     async def one(vehicle: Vehicle) -> VehicleResult:
-        CURRENT_SYSID.set(vehicle.sysid)
-        output: Output
-        if board is not None:
-            output = BoardOutput(board, vehicle.sysid)
-        else:
-            output = keepers.setdefault(
-                vehicle.sysid, SummaryKeeper(LineOutput(as_json=req.as_json))
-            )
-        try:
-            if attach:
-                code = await run_watch(per_vehicle, vehicle, output=output)
-            else:
-                code = await run_return(per_vehicle, vehicle, output=output)
-        except RtlctlError as exc:
-            if board is not None:
-                board.note(vehicle.sysid, f"exit {int(exc.exit_code)}: {exc.message}")
-            else:
-                sys.stderr.write(f"rtlctl: {exc.message}\n")
-            return VehicleResult(vehicle.sysid, exc.exit_code, exc.message)
-        summary = board.rows[vehicle.sysid].summary if board else keepers[vehicle.sysid].summary
-        if summary is not None:
-            result = summary.outcome.reason
-        else:
-            result = "Return engaged (not watching)" if code == 0 else f"exit {code}"
-        return VehicleResult(vehicle.sysid, ExitCode(code), result)
+        return await _one_vehicle(per_vehicle, vehicle, attach, board, keepers)
 
+    results = await _on_every_vehicle(board, one, chosen)
+    results += [VehicleResult(s, ExitCode.REFUSED, f"skipped: {why}", skipped=True)
+                for s, why in skipped.items()]
+    results.sort(key=lambda r: r.sysid)
+    return fleet_code(results), results
+
+
+async def _ready_and_confirmed(
+    req: ReturnRequest, chosen: list[Vehicle], skip_unready: bool, confirm: Confirm
+) -> tuple[list[Vehicle], dict[int, str]]:
+    """The vehicles to trigger and the skipped ones with why. Every check happens before any
+    vehicle is sent anything, so a refusal (exit 4) leaves the whole fleet as it was."""
+    reasons = await unready(chosen, req.timeout_s)
+    if reasons and not skip_unready:
+        raise RefusedError(refusal_message(reasons, len(chosen)))
+    ready = [v for v in chosen if v.sysid not in reasons]
+    if not ready:
+        raise RefusedError(refusal_message(reasons, len(chosen)))
+    if not req.yes:
+        ids = id_list(v.sysid for v in ready)
+        question = f"Send Return to {len(ready)} vehicles (sysid {ids}) now?"
+        if not await confirm(question):
+            raise RefusedError("Return not confirmed: nothing was sent to any vehicle")
+    return ready, reasons
+
+
+def _board(
+    req: ReturnRequest,
+    console: Console,
+    attach: bool,
+    vehicles: Sequence[Vehicle],
+    skipped: dict[int, str],
+) -> FleetBoard | None:
+    """The live fleet board, only when a person watches a terminal (never under --json)."""
+    if not (req.watch and not req.as_json and console.is_terminal):
+        return None
+    what = "watch" if attach else "return"
+    board = FleetBoard(console, f"rtlctl {what} --all · {len(vehicles)} vehicles",
+                       [v.sysid for v in vehicles])
+    for sysid, why in skipped.items():
+        board.note(sysid, f"skipped: {why}")
+    return board
+
+
+async def _one_vehicle(
+    req: ReturnRequest,
+    vehicle: Vehicle,
+    attach: bool,
+    board: FleetBoard | None,
+    keepers: dict[int, SummaryKeeper],
+) -> VehicleResult:
+    """One vehicle's return (or watch); its error becomes its result, never the fleet's, so
+    one vehicle failing does not stop the others."""
+    CURRENT_SYSID.set(vehicle.sysid)
+    output: Output
+    if board is not None:
+        output = BoardOutput(board, vehicle.sysid)
+    else:
+        output = keepers.setdefault(
+            vehicle.sysid, SummaryKeeper(LineOutput(as_json=req.as_json))
+        )
+    try:
+        if attach:
+            code = await run_watch(req, vehicle, output=output)
+        else:
+            code = await run_return(req, vehicle, output=output)
+    except RtlctlError as exc:
+        if board is not None:
+            board.note(vehicle.sysid, f"exit {int(exc.exit_code)}: {exc.message}")
+        else:
+            sys.stderr.write(f"rtlctl: {exc.message}\n")
+        return VehicleResult(vehicle.sysid, exc.exit_code, exc.message)
+    summary = board.rows[vehicle.sysid].summary if board else keepers[vehicle.sysid].summary
+    if summary is not None:
+        result = summary.outcome.reason
+    else:
+        result = "Return engaged (not watching)" if code == 0 else f"exit {code}"
+    return VehicleResult(vehicle.sysid, ExitCode(code), result)
+
+
+async def _on_every_vehicle(
+    board: FleetBoard | None,
+    one: Callable[[Vehicle], Awaitable[VehicleResult]],
+    chosen: list[Vehicle],
+) -> list[VehicleResult]:
+    """Every vehicle at once on the one event loop; the board (if any) is closed whatever
+    happens, so the terminal is left usable after Ctrl-C."""
     sink = board.message if board is not None else None
     with tagged_output(sink):
         ticker: asyncio.Task[None] | None = None
@@ -373,7 +417,7 @@ async def run_fleet(
             board.start()
             ticker = asyncio.create_task(_tick(board))
         try:
-            results = list(await asyncio.gather(*(one(v) for v in chosen)))
+            return list(await asyncio.gather(*(one(v) for v in chosen)))
         finally:
             if ticker is not None:
                 ticker.cancel()
@@ -381,10 +425,6 @@ async def run_fleet(
                     await ticker
             if board is not None:
                 board.close()
-    results += [VehicleResult(s, ExitCode.REFUSED, f"skipped: {why}", skipped=True)
-                for s, why in skipped.items()]
-    results.sort(key=lambda r: r.sysid)
-    return fleet_code(results), results
 
 
 async def _tick(board: FleetBoard) -> None:

@@ -15,6 +15,7 @@ import json
 import sys
 import time
 from collections.abc import Awaitable, Callable, Sequence
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 from rtlctl.base.errors import ExitCode, LinkLostError, RefusedError, RtlctlError
@@ -269,66 +270,19 @@ async def run_return(
     output: Output | None = None,
     confirm: Confirm = ask,
 ) -> int:
-    """Everything after connecting. Returns the exit code; raises RtlctlError for refusals."""
+    """Everything after connecting. Returns the exit code; raises RtlctlError for refusals.
+
+    The steps run in the safety argument's order: every refusal, then the question, then the
+    trigger; only then the fallback (when the autopilot cannot return) and the watch."""
     printer = Printer(req.as_json)
     info, snap, stored = await _checked_state(req, vehicle)
     facts = facts_from_info(info, snap)
-    sysid = info.sysid
-    label = vehicle_label(facts, sysid)
-    rtl_type = stored.rtl_type
-    for note in stored.notes:  # the destination could not be checked: say so, do not hold up
-        printer.note(f"warning: {note}")
-    hazard = destination_hazard(snap, facts, req.rule, stored, rtl_type)
-    if hazard is not None:
-        if req.fallback is FallbackChoice.FORCE:
-            printer.note(f"warning: {hazard}; rtlctl's fallback flies instead (--fallback force)")
-        elif req.accept_unsafe_destination:
-            printer.note(f"warning: {hazard}; sending Return anyway (--accept-unsafe-destination)")
-        else:
-            raise RefusedError(
-                f"Return not sent: {hazard}; to send it anyway add --accept-unsafe-destination, "
-                "or let rtlctl fly the return with --fallback force"
-            )
-    # With --yes nothing the plan adds is read before the trigger (issue 17): its parameters
-    # are read by name after it, the fallback's whole list only when the fallback flies. The
-    # plan still starts from `snap`, the state in which Return was decided.
-    values_task: asyncio.Task[dict[str, float]] | None = None
-    terrain: TerrainCheck | None = None
-    if req.terrain is not None:  # the gate needs the return altitude: read before sending
-        from rtlctl.flows.terrain import terrain_gate
-
-        values_task = asyncio.create_task(read_plan_values(vehicle, info, req.timeout_s))
-        terrain = terrain_gate(plan_report(snap, facts, await values_task, req.rule, stored),
-                               req.terrain, req.terrain_margin_m, req.accept_terrain, printer.note)
-
-    def read_plan() -> None:
-        nonlocal values_task
-        if values_task is None:
-            values_task = asyncio.create_task(read_plan_values(vehicle, info, req.timeout_s))
-
-    async def planned(full: bool = False) -> tuple[dict[str, float], PlanReport,
-                                                   dashboard.Context]:
-        read_plan()
-        assert values_task is not None
-        values = await values_task
-        if full:
-            values = {**values, **await read_values(vehicle)}
-        report = plan_report(snap, facts, values, req.rule, stored)
-        ctx = dashboard.Context(report.plan, label, report.rule_choice.source)
-        return values, report, _with_ground(ctx, terrain)
-
+    label = vehicle_label(facts, info.sysid)
+    _refuse_unsafe_destination(req, printer, snap, facts, stored)
+    reader = _PlanReader(req, vehicle, info, snap, facts, stored, label)
+    await reader.gate_terrain(printer.note)
     if not req.yes:
-        values, report, native = await planned()
-        for line in dashboard.plan_lines(native)[1:]:
-            printer.note(line)
-        question = (
-            f"Fly the return from rtlctl (offboard) on {label} now?"
-            if req.fallback is FallbackChoice.FORCE
-            else f"Send Return to {label} now?"
-        )
-        if not await confirm(question):
-            raise RefusedError("Return not confirmed: nothing was sent to the vehicle")
-
+        await _confirmed(req, reader, label, printer, confirm)
     with interrupt_event() as stop:
         # Subscribed before Return is sent, so PX4's first RTL message is shown too.
         feed = await TextFeed.open(vehicle)
@@ -337,68 +291,189 @@ async def run_return(
             use_fallback = req.fallback is FallbackChoice.FORCE
             reason = "--fallback force"
             if not use_fallback:
-                reason = await _trigger(vehicle, req, info.autopilot, read_plan)
+                reason = await _trigger(vehicle, req, info.autopilot, reader.start)
                 use_fallback = reason != ""
-            values, report, native = await planned(full=use_fallback)
+            values, report, native = await reader.planned(full=use_fallback)
+            watching = _Watching(output, stop, sent_s, feed)
             if use_fallback:
-                require(info, Command.FALLBACK)
-                plan = report.fallback_plan
-                ctx = _with_ground(dashboard.Context(
-                    plan,
-                    label,
-                    report.fallback_rule_choice.source,
-                    fallback=True,
-                    fallback_reason=reason,
-                ), terrain)
-                printer.note(f"offboard fallback: {reason}")
-                target = destination_target(report, plan, snap)
-                if plan.destination is not None and not plan.returns_home:
-                    printer.note(
-                        f"the fallback flies to {plan.destination.label}, where PX4's Return "
-                        f"would go: {plan.destination.reason}"
-                    )
-                warnings = fallback_warnings(values, plan.rule)
-                for warning in warnings:
-                    printer.note(warning)
-                fallback = make_fallback(
-                    vehicle, plan, vehicle.snapshot(), values, req.timeout_s, home=target,
-                    stop_when_holding_s=req.fallback_hold_s,
-                )
-                return await _watch_and_report(
-                    req,
-                    vehicle,
-                    ctx,
-                    target,
-                    real_home=snap.home,
-                    texts=warnings,
-                    fallback=fallback,
-                    output=output,
-                    stop=stop,
-                    start_s=sent_s,
-                    feed=feed,
-                )
-            if not req.watch:
-                engaged = dashboard.plan_record(native) | {"event": "engaged"}
-                printer.record(engaged)
-                for line in dashboard.plan_lines(native):
-                    printer.note(line)
-                printer.note("not watching: `rtlctl watch` follows the return")
-                return 0
-            return await _watch_and_report(
-                req,
-                vehicle,
-                native,
-                destination_target(report, native.plan, snap),
-                real_home=snap.home,
-                output=output,
-                stop=stop,
-                start_s=sent_s,
-                feed=feed,
-            )
+                return await _fly_fallback(req, reader, values, report, reason, printer, watching)
+            return await _watch_native(req, vehicle, snap, report, native, printer, watching)
         finally:
-            if values_task is not None and not values_task.done():
-                values_task.cancel()
+            reader.cancel()
             await feed.aclose()
+
+
+def _refuse_unsafe_destination(
+    req: ReturnRequest, printer: Printer, snap: Snapshot, facts: VehicleFacts,
+    stored: StoredPlaces,
+) -> None:
+    """A destination PX4 cannot use refuses Return (exit 4, nothing sent) unless the crew
+    chose otherwise: rtlctl's fallback flies instead, or Return is sent anyway. A destination
+    that could not be checked is only a note: it must not hold up Return."""
+    for note in stored.notes:
+        printer.note(f"warning: {note}")
+    hazard = destination_hazard(snap, facts, req.rule, stored, stored.rtl_type)
+    if hazard is None:
+        return
+    if req.fallback is FallbackChoice.FORCE:
+        printer.note(f"warning: {hazard}; rtlctl's fallback flies instead (--fallback force)")
+    elif req.accept_unsafe_destination:
+        printer.note(f"warning: {hazard}; sending Return anyway (--accept-unsafe-destination)")
+    else:
+        raise RefusedError(
+            f"Return not sent: {hazard}; to send it anyway add --accept-unsafe-destination, "
+            "or let rtlctl fly the return with --fallback force"
+        )
+
+
+class _PlanReader:
+    """The plan's parameters, read once and as late as the request allows.
+
+    With --yes nothing the plan adds is read before the trigger (issue 17): its parameters
+    are read by name after it, the fallback's whole list only when the fallback flies. The
+    plan still starts from `snap`, the state in which Return was decided."""
+
+    def __init__(
+        self, req: ReturnRequest, vehicle: Vehicle, info: VehicleInfo, snap: Snapshot,
+        facts: VehicleFacts, stored: StoredPlaces, label: str,
+    ) -> None:
+        self.req, self.vehicle, self.info, self.snap = req, vehicle, info, snap
+        self.facts, self.stored, self.label = facts, stored, label
+        self.terrain: TerrainCheck | None = None
+        self._values: asyncio.Task[dict[str, float]] | None = None
+
+    def start(self) -> None:
+        """Start the read (once); `_trigger` calls it as soon as Return is on its way."""
+        if self._values is None:
+            self._values = asyncio.create_task(
+                read_plan_values(self.vehicle, self.info, self.req.timeout_s))
+
+    async def gate_terrain(self, note: Callable[[str], None]) -> None:
+        """--terrain: the gate needs the return altitude, so this one reads before sending."""
+        if self.req.terrain is None:
+            return
+        from rtlctl.flows.terrain import terrain_gate
+
+        self.start()
+        assert self._values is not None
+        report = plan_report(self.snap, self.facts, await self._values, self.req.rule,
+                             self.stored)
+        self.terrain = terrain_gate(report, self.req.terrain, self.req.terrain_margin_m,
+                                    self.req.accept_terrain, note)
+
+    async def planned(
+        self, full: bool = False
+    ) -> tuple[dict[str, float], PlanReport, dashboard.Context]:
+        """The values, the plan report and the native dashboard context; `full` adds the
+        fallback's whole parameter list."""
+        self.start()
+        assert self._values is not None
+        values = await self._values
+        if full:
+            values = {**values, **await read_values(self.vehicle)}
+        report = plan_report(self.snap, self.facts, values, self.req.rule, self.stored)
+        ctx = dashboard.Context(report.plan, self.label, report.rule_choice.source)
+        return values, report, _with_ground(ctx, self.terrain)
+
+    def cancel(self) -> None:
+        if self._values is not None and not self._values.done():
+            self._values.cancel()
+
+
+async def _confirmed(
+    req: ReturnRequest, reader: _PlanReader, label: str, printer: Printer, confirm: Confirm
+) -> None:
+    """The crew sees the plan and says yes; no raises RefusedError with nothing sent."""
+    _, _, native = await reader.planned()
+    for line in dashboard.plan_lines(native)[1:]:
+        printer.note(line)
+    question = (
+        f"Fly the return from rtlctl (offboard) on {label} now?"
+        if req.fallback is FallbackChoice.FORCE
+        else f"Send Return to {label} now?"
+    )
+    if not await confirm(question):
+        raise RefusedError("Return not confirmed: nothing was sent to the vehicle")
+
+
+@dataclass(frozen=True)
+class _Watching:
+    """What the watch after the trigger shares, whichever flies the return."""
+
+    output: Output | None
+    stop: asyncio.Event
+    start_s: float
+    feed: TextFeed
+
+
+async def _fly_fallback(
+    req: ReturnRequest, reader: _PlanReader, values: dict[str, float], report: PlanReport,
+    reason: str, printer: Printer, watching: _Watching,
+) -> int:
+    """The autopilot cannot return (or --fallback force): rtlctl flies the fallback plan
+    through Offboard, to where PX4's Return would have gone, and watches it."""
+    info, snap, vehicle = reader.info, reader.snap, reader.vehicle
+    require(info, Command.FALLBACK)
+    plan = report.fallback_plan
+    ctx = _with_ground(dashboard.Context(
+        plan,
+        reader.label,
+        report.fallback_rule_choice.source,
+        fallback=True,
+        fallback_reason=reason,
+    ), reader.terrain)
+    printer.note(f"offboard fallback: {reason}")
+    target = destination_target(report, plan, snap)
+    if plan.destination is not None and not plan.returns_home:
+        printer.note(
+            f"the fallback flies to {plan.destination.label}, where PX4's Return "
+            f"would go: {plan.destination.reason}"
+        )
+    warnings = fallback_warnings(values, plan.rule)
+    for warning in warnings:
+        printer.note(warning)
+    fallback = make_fallback(
+        vehicle, plan, vehicle.snapshot(), values, req.timeout_s, home=target,
+        stop_when_holding_s=req.fallback_hold_s,
+    )
+    return await _watch_and_report(
+        req,
+        vehicle,
+        ctx,
+        target,
+        real_home=snap.home,
+        texts=warnings,
+        fallback=fallback,
+        output=watching.output,
+        stop=watching.stop,
+        start_s=watching.start_s,
+        feed=watching.feed,
+    )
+
+
+async def _watch_native(
+    req: ReturnRequest, vehicle: Vehicle, snap: Snapshot, report: PlanReport,
+    native: dashboard.Context, printer: Printer, watching: _Watching,
+) -> int:
+    """The autopilot's own Return engaged: watch it, or (without --watch) say what it does."""
+    if not req.watch:
+        engaged = dashboard.plan_record(native) | {"event": "engaged"}
+        printer.record(engaged)
+        for line in dashboard.plan_lines(native):
+            printer.note(line)
+        printer.note("not watching: `rtlctl watch` follows the return")
+        return 0
+    return await _watch_and_report(
+        req,
+        vehicle,
+        native,
+        destination_target(report, native.plan, snap),
+        real_home=snap.home,
+        output=watching.output,
+        stop=watching.stop,
+        start_s=watching.start_s,
+        feed=watching.feed,
+    )
 
 
 def _with_ground(ctx: dashboard.Context, terrain: TerrainCheck | None) -> dashboard.Context:
