@@ -110,3 +110,21 @@ def test_mypy_strict_clean() -> None:
         text=True,
     )
     assert result.returncode == 0, result.stdout + result.stderr
+
+
+MAX_FUNCTION_LINES = 80
+
+
+def test_no_function_over_80_lines_in_flows_and_cli() -> None:
+    """The brief's limit: a command or a flow that does not fit on a screen hides its steps."""
+    long: list[str] = []
+    for package in ("flows", "cli"):
+        for path in sorted((PKG / package).rglob("*.py")):
+            tree = ast.parse(path.read_text(), filename=str(path))
+            for node in ast.walk(tree):
+                if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+                    assert node.end_lineno is not None
+                    lines = node.end_lineno - node.lineno + 1
+                    if lines > MAX_FUNCTION_LINES:
+                        long.append(f"{path.relative_to(ROOT)}:{node.lineno} {node.name} {lines}")
+    assert long == []

@@ -46,7 +46,7 @@ if TYPE_CHECKING:
     from rich.console import Console
 
     from rtlctl.params.formats import Format
-    from rtlctl.params.session import Context, DiffRow, ParamRow
+    from rtlctl.params.session import Context, DiffRow, ParamRow, SetRequest
     from rtlctl.params.upload import Plan
 
 def _fail(message: str, code: ExitCode) -> RtlctlError:
@@ -55,45 +55,60 @@ def _fail(message: str, code: ExitCode) -> RtlctlError:
     return err
 
 
+ProfileArg = Annotated[str | None, typer.Argument(
+    help="Profile file: rtlctl YAML (.yaml), QGroundControl .params, or MAVProxy/Mission "
+         "Planner (NAME VALUE / NAME,VALUE).")]
+ReturnAltOpt = Annotated[str | None, typer.Option(
+    "--return-alt", help="Return altitude, m (PX4 RTL_RETURN_ALT; ArduCopter RTL_ALT in cm, "
+                         "RTL_ALT_M on 4.7).")]
+DescendAltOpt = Annotated[str | None, typer.Option(
+    "--descend-alt", help="PX4 RTL_DESCEND_ALT, m.")]
+LandDelayOpt = Annotated[str | None, typer.Option(
+    "--land-delay", help="Wait over home before landing, s (PX4 RTL_LAND_DELAY, -1: hover/"
+                         "circle forever; ArduCopter RTL_LOIT_TIME in ms).")]
+FinalAltOpt = Annotated[str | None, typer.Option(
+    "--final-alt", help="ArduCopter RTL_ALT_FINAL, m (0: land; above 0 it hovers there).")]
+ClimbMinOpt = Annotated[str | None, typer.Option(
+    "--climb-min", help="ArduCopter RTL_CLIMB_MIN, m.")]
+ConeSlopeOpt = Annotated[str | None, typer.Option(
+    "--cone-slope", help="ArduCopter RTL_CONE_SLOPE (0: no cone).")]
+RtlSpeedOpt = Annotated[str | None, typer.Option(
+    "--rtl-speed", help="ArduCopter RTL_SPEED, m/s (0: WPNAV_SPEED).")]
+MinDistOpt = Annotated[str | None, typer.Option(
+    "--min-dist", help="RTL_MIN_DIST, m.")]
+ConeAngleOpt = Annotated[str | None, typer.Option(
+    "--cone-angle", help="RTL_CONE_ANG, deg: 0, 25, 45, 65, 80 or 90.")]
+RcOverrideOpt = Annotated[bool | None, typer.Option(
+    "--rc-override/--no-rc-override",
+    help="COM_RC_OVERRIDE bit 0: sticks take over Return (other bits kept).")]
+LoiterRadiusOpt = Annotated[str | None, typer.Option(
+    "--loiter-radius", help="NAV_LOITER_RAD, m.")]
+SetOpt = Annotated[list[str] | None, typer.Option(
+    "--set", help="NAME=VALUE for any parameter (repeatable).")]
+DryRunOpt = Annotated[bool, typer.Option(
+    "--dry-run", help="Show the change and write nothing.")]
+StrictOpt = Annotated[bool, typer.Option(
+    "--strict", help="Fail (exit 4) instead of skipping parameters this autopilot lacks.")]
+
+
 @app.command("set-params")
 def set_params(
-    profile: Annotated[str | None, typer.Argument(
-        help="Profile file: rtlctl YAML (.yaml), QGroundControl .params, or MAVProxy/Mission "
-             "Planner (NAME VALUE / NAME,VALUE).")] = None,
-    return_alt: Annotated[str | None, typer.Option(
-        "--return-alt", help="Return altitude, m (PX4 RTL_RETURN_ALT; ArduCopter RTL_ALT in cm, "
-                             "RTL_ALT_M on 4.7).")] = None,
-    descend_alt: Annotated[str | None, typer.Option(
-        "--descend-alt", help="PX4 RTL_DESCEND_ALT, m.")] = None,
-    land_delay: Annotated[str | None, typer.Option(
-        "--land-delay", help="Wait over home before landing, s (PX4 RTL_LAND_DELAY, -1: hover/"
-                             "circle forever; ArduCopter RTL_LOIT_TIME in ms).")] = None,
-    final_alt: Annotated[str | None, typer.Option(
-        "--final-alt", help="ArduCopter RTL_ALT_FINAL, m (0: land; above 0 it hovers there).")
-    ] = None,
-    climb_min: Annotated[str | None, typer.Option(
-        "--climb-min", help="ArduCopter RTL_CLIMB_MIN, m.")] = None,
-    cone_slope: Annotated[str | None, typer.Option(
-        "--cone-slope", help="ArduCopter RTL_CONE_SLOPE (0: no cone).")] = None,
-    rtl_speed: Annotated[str | None, typer.Option(
-        "--rtl-speed", help="ArduCopter RTL_SPEED, m/s (0: WPNAV_SPEED).")] = None,
-    min_dist: Annotated[str | None, typer.Option(
-        "--min-dist", help="RTL_MIN_DIST, m.")] = None,
-    cone_angle: Annotated[str | None, typer.Option(
-        "--cone-angle", help="RTL_CONE_ANG, deg: 0, 25, 45, 65, 80 or 90.")] = None,
-    rc_override: Annotated[bool | None, typer.Option(
-        "--rc-override/--no-rc-override",
-        help="COM_RC_OVERRIDE bit 0: sticks take over Return (other bits kept).")] = None,
-    loiter_radius: Annotated[str | None, typer.Option(
-        "--loiter-radius", help="NAV_LOITER_RAD, m.")] = None,
-    set_: Annotated[list[str] | None, typer.Option(
-        "--set", help="NAME=VALUE for any parameter (repeatable).")] = None,
-    dry_run: Annotated[bool, typer.Option(
-        "--dry-run", help="Show the change and write nothing.")] = False,
+    profile: ProfileArg = None,
+    return_alt: ReturnAltOpt = None,
+    descend_alt: DescendAltOpt = None,
+    land_delay: LandDelayOpt = None,
+    final_alt: FinalAltOpt = None,
+    climb_min: ClimbMinOpt = None,
+    cone_slope: ConeSlopeOpt = None,
+    rtl_speed: RtlSpeedOpt = None,
+    min_dist: MinDistOpt = None,
+    cone_angle: ConeAngleOpt = None,
+    rc_override: RcOverrideOpt = None,
+    loiter_radius: LoiterRadiusOpt = None,
+    set_: SetOpt = None,
+    dry_run: DryRunOpt = False,
     yes: YesOpt = False,
-    strict: Annotated[bool, typer.Option(
-        "--strict", help="Fail (exit 4) instead of skipping parameters this autopilot lacks.")
-    ] = False,
+    strict: StrictOpt = False,
     json_out: JsonOpt = False,
     connect: ConnectOpt = DEFAULT_CONNECT,
     signing_key: SigningKeyOpt = None,
@@ -122,9 +137,7 @@ def set_params(
     system id), 4 refused/cancelled (every value as it was), 7 link lost (report says which
     parameters are known written, known unchanged, unknown), 9 autopilot not supported.
     """
-    from rich.console import Console
-
-    from rtlctl.params.session import Context, SetRequest, run_set_params
+    from rtlctl.params.session import Context, SetRequest
 
     req = SetRequest(
         profile_path=profile,
@@ -136,9 +149,36 @@ def set_params(
         rc_override=rc_override, sets=list(set_ or []), dry_run=dry_run, strict=strict,
         connect_url=connect, timeout_s=timeout,
     )
+    ctx = Context()
+
+    async def body() -> int:
+        return await _set_params(
+            req, ctx, yes=yes, json_out=json_out, selection=(sysid, all_vehicles),
+            terrain=terrain, terrain_margin=terrain_margin,
+        )
+
+    run_command(body, interrupted_message=ctx.interrupted_message)
+
+
+async def _set_params(
+    req: SetRequest,
+    ctx: Context,
+    *,
+    yes: bool,
+    json_out: bool,
+    selection: tuple[list[int] | None, bool],
+    terrain: list[str] | None,
+    terrain_margin: float | None,
+) -> int:
+    """One vehicle's (or, via params_fleet, the fleet's) upload and its report; a failure
+    still prints what is known (warnings, or the JSON document) before it exits."""
+    from rich.console import Console
+
+    from rtlctl.params.session import run_set_params
+
+    connect, timeout, dry_run = req.connect_url, req.timeout_s, req.dry_run
     out = Console(stderr=json_out, highlight=False)
     err = Console(stderr=True, highlight=False)
-    ctx = Context()
     shown: list[bool] = []  # warnings already printed (with the confirmation table)
 
     async def confirm(plan: Plan, c: Context) -> bool:
@@ -147,52 +187,49 @@ def set_params(
         n = len(plan.writes)
         return typer.confirm(f"Write {n} parameter(s) to the vehicle?", default=False, err=True)
 
-    async def body() -> int:
-        try:
-            if not (yes or dry_run or sys.stdin.isatty()):
-                raise UsageError(
-                    "stdin is not a terminal, so set-params cannot ask for confirmation; pass "
-                    "--yes to write without asking (or --dry-run to only show the change)"
-                )
-            req.selection = Selection.of(sysid, all_vehicles)
-            dem = check_dry_run_terrain(terrain, terrain_margin, dry_run, req.selection)
-            if is_fleet(req.selection):
-                from rtlctl.cli.params_fleet import set_params_fleet
+    try:
+        if not (yes or dry_run or sys.stdin.isatty()):
+            raise UsageError(
+                "stdin is not a terminal, so set-params cannot ask for confirmation; pass "
+                "--yes to write without asking (or --dry-run to only show the change)"
+            )
+        req.selection = Selection.of(*selection)
+        dem = check_dry_run_terrain(terrain, terrain_margin, dry_run, req.selection)
+        if is_fleet(req.selection):
+            from rtlctl.cli.params_fleet import set_params_fleet
 
-                return await set_params_fleet(req, yes=yes, json_out=json_out)
-            report = await run_set_params(
-                req, ctx, _confirm_with_table(confirm, out, err, shown, quiet=json_out and yes))
-        except RtlctlError as exc:
-            if is_fleet(req.selection):
-                raise  # the fleet path reported it (one document for the fleet)
-            if json_out:
-                print_json(set_json(connect, ctx, None, exc))
-            elif not shown and exc.exit_code is not ExitCode.USAGE:
-                warn(ctx.warnings, err)  # bad input: its one line is all stderr says
-            raise
-        terrain_doc, terrain_lines = await dry_run_terrain(
-            dem, terrain_margin, ctx.plan, connect, timeout, req.selection)
+            return await set_params_fleet(req, yes=yes, json_out=json_out)
+        report = await run_set_params(
+            req, ctx, _confirm_with_table(confirm, out, err, shown, quiet=json_out and yes))
+    except RtlctlError as exc:
+        if is_fleet(req.selection):
+            raise  # the fleet path reported it (one document for the fleet)
         if json_out:
-            doc = set_json(connect, ctx, report, None)
-            print_json(doc if terrain_doc is None else {**doc, "terrain": terrain_doc})
+            print_json(set_json(connect, ctx, None, exc))
+        elif not shown and exc.exit_code is not ExitCode.USAGE:
+            warn(ctx.warnings, err)  # bad input: its one line is all stderr says
+        raise
+    terrain_doc, terrain_lines = await dry_run_terrain(
+        dem, terrain_margin, ctx.plan, connect, timeout, req.selection)
+    if json_out:
+        doc = set_json(connect, ctx, report, None)
+        print_json(doc if terrain_doc is None else {**doc, "terrain": terrain_doc})
+    else:
+        for line in terrain_lines:
+            out.print(line, markup=False)
+        if not shown:
+            warn(report.warnings, err)
+        if report.result.value == "dry-run":
+            if ctx.plan is not None:
+                out.print(plan_table(ctx.plan, "dry run — nothing written"))
         else:
-            for line in terrain_lines:
-                out.print(line, markup=False)
-            if not shown:
-                warn(report.warnings, err)
-            if report.result.value == "dry-run":
-                if ctx.plan is not None:
-                    out.print(plan_table(ctx.plan, "dry run — nothing written"))
-            else:
-                out.print(report_table(report))
-            out.print(report.message, markup=False)
-        if not report.ok:
-            raise _fail(report.message, report.exit_code)
-        if ctx.interrupted:
-            raise KeyboardInterrupt
-        return 0
-
-    run_command(body, interrupted_message=ctx.interrupted_message)
+            out.print(report_table(report))
+        out.print(report.message, markup=False)
+    if not report.ok:
+        raise _fail(report.message, report.exit_code)
+    if ctx.interrupted:
+        raise KeyboardInterrupt
+    return 0
 
 
 def _confirm_with_table(confirm: Any, out: Console, err: Console, shown: list[bool],

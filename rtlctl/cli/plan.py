@@ -238,62 +238,83 @@ async def _separation_schedule(
     return 0 if schedule.ok else int(ExitCode.REFUSED)
 
 
+RuleOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--rule",
+        help="seed, px4-1.11, px4-1.13, px4-1.15 or px4-1.16. Default: the vehicle's PX4 "
+        "release (online), else the seed page.",
+    ),
+]
+FromOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--from",
+        help="Plan offline from NORTH,EAST,UP metres relative to home (no vehicle needed).",
+    ),
+]
+ProfileOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--profile",
+        help="Parameter file (YAML, QGC .params, MAVProxy). Offline: the parameters; "
+        "online: for the names the vehicle lacks.",
+    ),
+]
+VehicleOpt = Annotated[
+    str | None, typer.Option("--vehicle", help="Offline: mc, fw or vtol (default mc).")
+]
+InFwOpt = Annotated[
+    bool, typer.Option("--in-fw", help="Offline VTOL: flying as a plane when Return starts.")
+]
+FallbackOpt = Annotated[
+    bool, typer.Option("--fallback", help="Show what rtlctl's offboard fallback would fly.")
+]
+RallyOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--rally",
+        help="Offline: rally points from FILE (rtlctl YAML or QGC .plan) for the "
+        "destination PX4 would pick.",
+    ),
+]
+MissionOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--mission", help="Offline: the mission (QGC .plan) whose landing Return may use."
+    ),
+]
+HomeOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--home",
+        help="Offline: LAT,LON,ALT_AMSL of home, for files that give lat/lon (default: the "
+        ".plan's planned home).",
+    ),
+]
+SeparationOpt = Annotated[
+    float | None,
+    typer.Option(
+        "--separation",
+        help="With --all: the deconflicted schedule `return --all --separation M` would "
+        "fly — each vehicle's return and hold altitudes, stacked at least M metres apart, "
+        "the parameters it would upload, the landing order (read-only).",
+        callback=number_option("--separation", 0.5, 100.0, "m"),
+    ),
+]
+
+
 @app.command("plan")
 def plan_command(
-    rule: Annotated[
-        str | None,
-        typer.Option(
-            "--rule",
-            help="seed, px4-1.11, px4-1.13, px4-1.15 or px4-1.16. Default: the vehicle's PX4 "
-            "release (online), else the seed page.",
-        ),
-    ] = None,
-    from_: Annotated[
-        str | None,
-        typer.Option(
-            "--from",
-            help="Plan offline from NORTH,EAST,UP metres relative to home (no vehicle needed).",
-        ),
-    ] = None,
-    profile: Annotated[
-        str | None,
-        typer.Option(
-            "--profile",
-            help="Parameter file (YAML, QGC .params, MAVProxy). Offline: the parameters; "
-            "online: for the names the vehicle lacks.",
-        ),
-    ] = None,
-    vehicle: Annotated[
-        str | None, typer.Option("--vehicle", help="Offline: mc, fw or vtol (default mc).")
-    ] = None,
-    in_fw: Annotated[
-        bool, typer.Option("--in-fw", help="Offline VTOL: flying as a plane when Return starts.")
-    ] = False,
-    fallback: Annotated[
-        bool, typer.Option("--fallback", help="Show what rtlctl's offboard fallback would fly.")
-    ] = False,
-    rally: Annotated[
-        str | None,
-        typer.Option(
-            "--rally",
-            help="Offline: rally points from FILE (rtlctl YAML or QGC .plan) for the "
-            "destination PX4 would pick.",
-        ),
-    ] = None,
-    mission: Annotated[
-        str | None,
-        typer.Option(
-            "--mission", help="Offline: the mission (QGC .plan) whose landing Return may use."
-        ),
-    ] = None,
-    home: Annotated[
-        str | None,
-        typer.Option(
-            "--home",
-            help="Offline: LAT,LON,ALT_AMSL of home, for files that give lat/lon (default: the "
-            ".plan's planned home).",
-        ),
-    ] = None,
+    rule: RuleOpt = None,
+    from_: FromOpt = None,
+    profile: ProfileOpt = None,
+    vehicle: VehicleOpt = None,
+    in_fw: InFwOpt = False,
+    fallback: FallbackOpt = False,
+    rally: RallyOpt = None,
+    mission: MissionOpt = None,
+    home: HomeOpt = None,
     terrain: TerrainOpt = None,
     terrain_margin: TerrainMarginOpt = None,
     connect: ConnectOpt = DEFAULT_CONNECT,
@@ -303,16 +324,7 @@ def plan_command(
     as_json: JsonOpt = False,
     sysid: SysidOpt = None,
     all_vehicles: AllOpt = False,
-    separation: Annotated[
-        float | None,
-        typer.Option(
-            "--separation",
-            help="With --all: the deconflicted schedule `return --all --separation M` would "
-            "fly — each vehicle's return and hold altitudes, stacked at least M metres apart, "
-            "the parameters it would upload, the landing order (read-only).",
-            callback=number_option("--separation", 0.5, 100.0, "m"),
-        ),
-    ] = None,
+    separation: SeparationOpt = None,
 ) -> None:
     """The return the vehicle would fly if Return started now: altitude and rule, phases, time.
 
@@ -350,16 +362,7 @@ def plan_command(
         chosen = parse_rule(rule) if rule is not None else None
         given(profile, "--profile", "examples/profiles/default.yaml")
         if from_ is None:
-            if vehicle is not None or in_fw:
-                raise UsageError(
-                    "--vehicle/--in-fw are for offline plans; add --from N,E,UP (online, the "
-                    "vehicle says what it is)"
-                )
-            if rally is not None or mission is not None or home is not None:
-                raise UsageError(
-                    "--rally/--mission/--home are for offline plans; add --from N,E,UP (online, "
-                    "rtlctl reads the vehicle's own rally points and mission)"
-                )
+            _refuse_offline_options(vehicle, in_fw, rally, mission, home)
             selection = Selection.of(sysid, all_vehicles)
             if separation is not None:
                 if terrain:
@@ -377,3 +380,20 @@ def plan_command(
         return 0
 
     run_command(body)
+
+
+def _refuse_offline_options(
+    vehicle: str | None, in_fw: bool, rally: str | None, mission: str | None, home: str | None
+) -> None:
+    """Online the vehicle says what it is and has its own rally points and mission: an offline
+    option there would be silently ignored, so it is a usage error (exit 2) instead."""
+    if vehicle is not None or in_fw:
+        raise UsageError(
+            "--vehicle/--in-fw are for offline plans; add --from N,E,UP (online, the "
+            "vehicle says what it is)"
+        )
+    if rally is not None or mission is not None or home is not None:
+        raise UsageError(
+            "--rally/--mission/--home are for offline plans; add --from N,E,UP (online, "
+            "rtlctl reads the vehicle's own rally points and mission)"
+        )

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
@@ -31,6 +31,9 @@ from rtlctl.cli.terrain_options import (
     request_fields,
 )
 from rtlctl.core.returnlogic import PX4_RULES, Rule
+
+if TYPE_CHECKING:
+    from rtlctl.flows.return_request import ReturnRequest
 
 # The rule names without importing the planner: it loads beside the connection (issue 17).
 RULE_NAMES = tuple(r.value for r in PX4_RULES)
@@ -78,40 +81,58 @@ def _json_error(as_json: bool, exc: RtlctlError) -> None:
         sys.stdout.flush()
 
 
+WatchOpt = Annotated[
+    bool, typer.Option("--watch", "-w", help="Watch the return live until it ends.")]
+FallbackOpt = Annotated[
+    str,
+    typer.Option(
+        "--fallback",
+        help="auto: rtlctl flies the return offboard when the autopilot lacks Return or it "
+        "never engages; never: refuse instead (exit 4); force: skip the autopilot's Return.",
+    ),]
+AcceptUnsafeDestinationOpt = Annotated[
+    bool,
+    typer.Option(
+        "--accept-unsafe-destination",
+        help="Send Return even when its destination is one PX4 cannot use (a rally point in "
+        "frame 6, RTL_TYPE 2 with no mission): PX4 1.16 hovers or flies off.",
+    ),]
+RallyOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--rally",
+        help="Rally points from FILE (YAML or QGC .plan) instead of the vehicle's, for an "
+        "autopilot that cannot store them; the fallback flies to the closest.",
+    ),]
+SkipUnreadyOpt = Annotated[
+    bool,
+    typer.Option(
+        "--skip-unready",
+        help="With --all: return the vehicles that can, naming those that cannot (on the "
+        "ground, no fix or home), instead of refusing the whole command.",
+    ),]
+SeparationOpt = Annotated[
+    float | None,
+    typer.Option(
+        "--separation",
+        help="With --all: stack the vehicles' return and hold altitudes at least M metres "
+        "apart, hold them over home, land them one at a time lowest first, then restore "
+        "every parameter changed; implies --watch (see `plan --all --separation M`).",
+        callback=number_option("--separation", 0.5, 100.0, "m"),
+    ),]
+
+
 @app.command("return")
 def return_cmd(
-    watch: Annotated[
-        bool, typer.Option("--watch", "-w", help="Watch the return live until it ends.")
-    ] = False,
-    fallback: Annotated[
-        str,
-        typer.Option(
-            "--fallback",
-            help="auto: rtlctl flies the return offboard when the autopilot lacks Return or it "
-            "never engages; never: refuse instead (exit 4); force: skip the autopilot's Return.",
-        ),
-    ] = "auto",
+    watch: WatchOpt = False,
+    fallback: FallbackOpt = "auto",
     rule: RuleOpt = None,
     timeout: WatchTimeoutOpt = 10.0,
     record: RecordOpt = None,
     json_out: JsonOpt = False,
     yes: YesOpt = False,
-    accept_unsafe_destination: Annotated[
-        bool,
-        typer.Option(
-            "--accept-unsafe-destination",
-            help="Send Return even when its destination is one PX4 cannot use (a rally point in "
-            "frame 6, RTL_TYPE 2 with no mission): PX4 1.16 hovers or flies off.",
-        ),
-    ] = False,
-    rally: Annotated[
-        str | None,
-        typer.Option(
-            "--rally",
-            help="Rally points from FILE (YAML or QGC .plan) instead of the vehicle's, for an "
-            "autopilot that cannot store them; the fallback flies to the closest.",
-        ),
-    ] = None,
+    accept_unsafe_destination: AcceptUnsafeDestinationOpt = False,
+    rally: RallyOpt = None,
     terrain: TerrainOpt = None,
     terrain_margin: TerrainMarginOpt = None,
     accept_terrain: AcceptTerrainOpt = False,
@@ -120,24 +141,8 @@ def return_cmd(
     signing_key_file: SigningKeyFileOpt = None,
     sysid: SysidOpt = None,
     all_vehicles: AllOpt = False,
-    skip_unready: Annotated[
-        bool,
-        typer.Option(
-            "--skip-unready",
-            help="With --all: return the vehicles that can, naming those that cannot (on the "
-            "ground, no fix or home), instead of refusing the whole command.",
-        ),
-    ] = False,
-    separation: Annotated[
-        float | None,
-        typer.Option(
-            "--separation",
-            help="With --all: stack the vehicles' return and hold altitudes at least M metres "
-            "apart, hold them over home, land them one at a time lowest first, then restore "
-            "every parameter changed; implies --watch (see `plan --all --separation M`).",
-            callback=number_option("--separation", 0.5, 100.0, "m"),
-        ),
-    ] = None,
+    skip_unready: SkipUnreadyOpt = False,
+    separation: SeparationOpt = None,
 ) -> None:
     """Trigger Return (after checking the vehicle can fly it) and optionally watch it live.
 
@@ -159,9 +164,7 @@ def return_cmd(
     mode change or failsafe (or Return hovering in place), 7 link lost longer than --timeout,
     8 the return did not end in time, 130 Ctrl-C (the vehicle continues).
     """
-    from rtlctl.base.preload import Preload
     from rtlctl.flows.return_request import ReturnRequest, check_request, parse_fallback
-    from rtlctl.vehicle import connect as connect_vehicle
 
     async def body() -> int:
         try:
@@ -180,25 +183,43 @@ def return_cmd(
             )
             check_request(req, sys.stdin.isatty())
             selection = Selection.of(sysid, all_vehicles)
-            if is_fleet(selection) or separation is not None:
-                if terrain:
-                    raise UsageError("--terrain checks one vehicle's return; drop --all/--sysid")
-                from rtlctl.vehicle.fleet import connect_fleet
-
-                fleet_flow = Preload("rtlctl.flows.fleetreturn")  # loads while listening
-                async with connect_fleet(connect, timeout, selection) as fleet:
-                    return int(await (await fleet_flow.module()).return_vehicles(
-                        req, list(fleet), skip_unready=skip_unready, separation_m=separation))
-            if skip_unready:
-                raise UsageError("--skip-unready is for --all (or several --sysid)")
-            flow = Preload("rtlctl.flows.returning")  # loads while MAVSDK connects (issue 17)
-            async with connect_vehicle(connect, timeout, selection) as vehicle:
-                return int(await (await flow.module()).run_return(req, vehicle))
+            return await _send_return(req, selection, terrain=bool(terrain),
+                                      skip_unready=skip_unready, separation_m=separation)
         except RtlctlError as exc:
             _json_error(json_out, exc)
             raise
 
     run_command(body)
+
+
+async def _send_return(
+    req: ReturnRequest,
+    selection: Selection,
+    *,
+    terrain: bool,
+    skip_unready: bool,
+    separation_m: float | None,
+) -> int:
+    """One vehicle's return or the fleet's. The flow module loads while the link comes up
+    (issue 17): nothing that only informs may delay the trigger."""
+    from rtlctl.base.preload import Preload
+    from rtlctl.vehicle import connect as connect_vehicle
+
+    connect, timeout = req.connect_url, req.timeout_s
+    if is_fleet(selection) or separation_m is not None:
+        if terrain:
+            raise UsageError("--terrain checks one vehicle's return; drop --all/--sysid")
+        from rtlctl.vehicle.fleet import connect_fleet
+
+        fleet_flow = Preload("rtlctl.flows.fleetreturn")  # loads while listening
+        async with connect_fleet(connect, timeout, selection) as fleet:
+            return int(await (await fleet_flow.module()).return_vehicles(
+                req, list(fleet), skip_unready=skip_unready, separation_m=separation_m))
+    if skip_unready:
+        raise UsageError("--skip-unready is for --all (or several --sysid)")
+    flow = Preload("rtlctl.flows.returning")  # loads while MAVSDK connects (issue 17)
+    async with connect_vehicle(connect, timeout, selection) as vehicle:
+        return int(await (await flow.module()).run_return(req, vehicle))
 
 
 @app.command("watch")
