@@ -20,6 +20,7 @@ from rtlctl.base.waypoints import Mission, RallyPoint
 from rtlctl.core import arducopter_rtl
 from rtlctl.core.autopilots import autopilot_for
 from rtlctl.core.destination import (
+    LEGACY_QUIRKS,
     Destination,
     DestinationKind,
     GeoPoint,
@@ -27,6 +28,7 @@ from rtlctl.core.destination import (
     choose_destination,
     plan_to_destination,
 )
+from rtlctl.core.px4_release import ReleaseQuirks, px4_quirks
 from rtlctl.core.returnlogic import (
     PX4_RULES,
     RETURN_PARAM_NAMES,
@@ -75,6 +77,16 @@ def parse_rule(text: str) -> Rule:
         raise UsageError(
             f"--rule {text!r} is not a known rule; use one of {', '.join(RULE_NAMES)}"
         ) from None
+
+
+_OTHER_AIRFRAMES = {Airframe.MC: ("FW_", "VT_"), Airframe.FW: ("MPC_", "VT_"), Airframe.VTOL: ()}
+
+
+def names_for_airframe(names: tuple[str, ...], airframe: Airframe) -> tuple[str, ...]:
+    """The plan's parameters this airframe can have: a quad has no FW_* or VT_* speeds, a
+    plane no MPC_* (asking PX4 for a name it lacks costs a timeout: it never answers)."""
+    skip = _OTHER_AIRFRAMES.get(airframe, ())
+    return tuple(n for n in names if not n.startswith(skip)) if skip else names
 
 
 def parse_airframe(text: str) -> Airframe:
@@ -137,6 +149,12 @@ class VehicleFacts:
         return None if family is None else family.rule_for(self.flight_sw_version)
 
     @property
+    def quirks(self) -> ReleaseQuirks:
+        """The destination facts of this PX4's release (px4_release); unknown: the worst."""
+        r = self.release
+        return px4_quirks(None if r is None else (r[0], r[1]))
+
+    @property
     def plan_param_names(self) -> tuple[str, ...]:
         family = autopilot_for(self.autopilot)
         return family.plan_param_names if family is not None and family.plan_param_names else (
@@ -170,6 +188,8 @@ def choose_rule(
     if override is not None:
         return RuleChoice(override, "chosen by --rule")
     if facts is not None and own is not None:
+        if own.is_px4 and facts.release is not None and not facts.quirks.verified:
+            return RuleChoice(own, f"the vehicle runs {facts.label}, rule unverified for it")
         return RuleChoice(own, f"the vehicle runs {facts.label}")
     return RuleChoice(Rule.SEED, seed_source)
 
@@ -318,6 +338,7 @@ def build_report(
     speeds = speeds_from_params(sources.values)
     fb_choice = choose_rule(facts, rule_override, SEED_FOR_FALLBACK)
     dest: Destination | None = None
+    quirks = facts.quirks if facts is not None else LEGACY_QUIRKS
     if places is not None:
         dest = choose_destination(
             rule=choice.rule,
@@ -328,6 +349,7 @@ def build_report(
             mission=places.mission,
             vtol_in_hover=airframe is Airframe.VTOL and not in_fixed_wing,
             current_seq=places.current_seq,
+            quirks=quirks,
         )
 
     def make(rule: Rule, to: Destination | None = None) -> Plan:
@@ -355,6 +377,9 @@ def build_report(
         notes.append(f"autopilot is {facts.autopilot}, not PX4: the prediction assumes PX4 rules")
     if dest is not None:
         notes += dest.notes
+    unverified = facts is not None and facts.release is not None and not quirks.verified
+    if unverified and not any(quirks.basis in n for n in notes):
+        notes.append(quirks.basis)
     return PlanReport(
         start=start,
         facts=facts,

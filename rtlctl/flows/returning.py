@@ -10,17 +10,14 @@ vehicle is returning, so the mode is confirmed from HEARTBEAT before anything cl
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
-import math
 import sys
 import time
 from collections.abc import Awaitable, Callable, Sequence
-from dataclasses import dataclass
-from enum import StrEnum
-from pathlib import Path
 from typing import Any
 
-from rtlctl.base.errors import ExitCode, LinkLostError, RefusedError, RtlctlError, UsageError
+from rtlctl.base.errors import ExitCode, LinkLostError, RefusedError, RtlctlError
 from rtlctl.base.snapshot import FlightMode, GeoPoint, Snapshot
 from rtlctl.core.autopilots import Command, autopilot_for, require
 from rtlctl.core.monitor import (
@@ -35,7 +32,16 @@ from rtlctl.core.planning import PlanReport, Start, VehicleFacts, build_report, 
 from rtlctl.core.returnlogic import Ending, Plan, Rule, ned_from
 from rtlctl.fallback import OffboardReturn
 from rtlctl.fallback.setup import fallback_warnings, params_source
-from rtlctl.flows.gather import StoredPlaces, facts_from_info, read_stored_places
+from rtlctl.flows.gather import (
+    StoredPlaces,
+    facts_from_info,
+    read_plan_params,
+    read_stored_places,
+)
+from rtlctl.flows.return_request import FallbackChoice as FallbackChoice
+from rtlctl.flows.return_request import ReturnRequest as ReturnRequest
+from rtlctl.flows.return_request import check_request as check_request
+from rtlctl.flows.return_request import parse_fallback as parse_fallback
 from rtlctl.flows.watch import (
     ENGAGE_WAIT_S,
     FlyingReturn,
@@ -47,7 +53,7 @@ from rtlctl.flows.watch import (
     watch,
 )
 from rtlctl.ui import dashboard
-from rtlctl.ui.record import Recorder, check_path
+from rtlctl.ui.record import Recorder
 
 TELEMETRY_WAIT_S = 3.0  # MAVSDK asks for HOME_POSITION every 2 s until one arrives
 # At most this long per download (rally points, mission) before Return is sent: enough for a
@@ -56,37 +62,12 @@ PRESEND_READ_S = 3.0
 _AIRFRAME_LABEL = {"mc": "multicopter", "fw": "fixed-wing", "vtol": "VTOL"}
 
 
-class FallbackChoice(StrEnum):
-    AUTO = "auto"  # only when Return is refused as unsupported or never engages
-    NEVER = "never"
-    FORCE = "force"  # skip the autopilot's Return
-
-
-def parse_fallback(text: str) -> FallbackChoice:
-    try:
-        return FallbackChoice(text.strip().lower())
-    except ValueError:
-        raise UsageError(f"--fallback {text!r}: use auto, never or force") from None
-
-
-@dataclass(frozen=True)
-class ReturnRequest:
-    connect_url: str
-    timeout_s: float = 10.0
-    watch: bool = False
-    fallback: FallbackChoice = FallbackChoice.AUTO
-    rule: Rule | None = None
-    record: Path | None = None
-    as_json: bool = False
-    yes: bool = False
-    accept_unsafe_destination: bool = False  # send Return even to a destination PX4 cannot use
-    rally_file: str | None = None  # rally points for an autopilot that cannot store them
-    # The fallback's endless hold (RTL_LAND_DELAY -1) handed to the autopilot's Hold after this
-    # many seconds, so that a fleet supervisor can land it in turn (return --all --separation).
-    fallback_hold_s: float | None = None
-
-
 # --------------------------------------------------------------------------- pure checks
+
+# Every refusal says how to send Return anyway (issue 17 part 5): rtlctl refuses only what it
+# knows to be useless or unsafe, and the crew keeps the last word.
+ANYWAY_RC = ("to switch to Return anyway, use the RC mode switch or the autopilot's own "
+             "ground station")
 
 
 def return_refusal(snap: Snapshot) -> str | None:
@@ -97,7 +78,7 @@ def return_refusal(snap: Snapshot) -> str | None:
         state = "disarmed" if not snap.armed else "on the ground"
         return (
             f"the vehicle is {state}: PX4 accepts Return there and does nothing, so rtlctl does "
-            "not send it; take off first"
+            f"not send it; take off first ({ANYWAY_RC})"
         )
     missing = []
     if snap.position is None or snap.gps_fix_type < 3:
@@ -108,7 +89,7 @@ def return_refusal(snap: Snapshot) -> str | None:
         return (
             "Return needs GPS and a home position: the vehicle lacks "
             + " and ".join(missing)
-            + "; wait for the fix and for home to be set"
+            + f"; wait for the fix and for home to be set ({ANYWAY_RC})"
         )
     return None
 
@@ -214,34 +195,32 @@ def plan_report(
 
 
 async def read_destinations(
-    vehicle: Any, facts: VehicleFacts, snap: Snapshot, req: ReturnRequest
+    vehicle: Any, facts: VehicleFacts, snap: Snapshot | None, req: ReturnRequest
 ) -> tuple[StoredPlaces, int | None]:
     """RTL_TYPE and what it reads (rally points, mission), before anything is sent: the unsafe
-    destinations of issue 10 item 7 must be found first. `--rally FILE` replaces the vehicle's
-    rally points (an autopilot that cannot store them)."""
-    rtl_type: int | None = None
-    stored = StoredPlaces()
-    if facts.autopilot == "PX4":
-        try:
-            rtl_type = round(float((await vehicle.get_param("RTL_TYPE")).value))
-        except RtlctlError:
-            rtl_type = None
-        # Bounded: Return is never held up long for this (a lost read is a note, not a refusal).
-        stored = await read_stored_places(
-            vehicle, rtl_type or 0, req.timeout_s, limit_s=PRESEND_READ_S
-        )
-    elif autopilot_for(facts.autopilot) is not None:  # ArduCopter: AP_Rally's rally points
-        stored = await read_stored_places(vehicle, 0, req.timeout_s, limit_s=PRESEND_READ_S)
-    if req.rally_file is not None:
-        from dataclasses import replace
+    destinations of issue 10 item 7 must be found first, by the one fast reader (flows.gather).
+    Bounded: Return is never held up long for this (a lost read is a note, not a refusal).
+    `--rally FILE` (with `snap`'s home) replaces the vehicle's rally points."""
+    stored = await read_stored_places(vehicle, facts.autopilot, req.timeout_s,
+                                      limit_s=PRESEND_READ_S)
+    if snap is not None:
+        stored = with_rally_file(stored, snap, req)
+    return stored, stored.rtl_type
 
-        from rtlctl.rally.validate import load_rally_points
 
-        home = snap.home
-        assert home is not None
-        points = load_rally_points(req.rally_file, (home.lat_deg, home.lon_deg, home.alt_amsl_m))
-        stored = replace(stored, rally_points=points)
-    return stored, rtl_type
+def with_rally_file(stored: StoredPlaces, snap: Snapshot, req: ReturnRequest) -> StoredPlaces:
+    """`--rally FILE` instead of the vehicle's rally points (an autopilot that cannot store
+    them); the file's points from home need the vehicle's home."""
+    if req.rally_file is None:
+        return stored
+    from dataclasses import replace
+
+    from rtlctl.rally.validate import load_rally_points
+
+    home = snap.home
+    assert home is not None
+    points = load_rally_points(req.rally_file, (home.lat_deg, home.lon_deg, home.alt_amsl_m))
+    return replace(stored, rally_points=points)
 
 
 def destination_hazard(
@@ -287,18 +266,11 @@ async def run_return(
 ) -> int:
     """Everything after connecting. Returns the exit code; raises RtlctlError for refusals."""
     printer = Printer(req.as_json)
-    info = await vehicle.info()
-    require(info, Command.FALLBACK if req.fallback is FallbackChoice.FORCE else Command.RETURN)
-    await vehicle.wait_for_telemetry(min(req.timeout_s, TELEMETRY_WAIT_S))
-    snap: Snapshot = vehicle.snapshot()
-    why = return_refusal(snap)
-    if why is not None:
-        raise RefusedError(f"Return not sent: {why}")
-    assert snap.home is not None
+    info, snap, stored = await _checked_state(req, vehicle)
     facts = facts_from_info(info, snap)
     sysid = getattr(info, "sysid", None)
     label = vehicle_label(facts, sysid)
-    stored, rtl_type = await read_destinations(vehicle, facts, snap, req)
+    rtl_type = stored.rtl_type
     for note in stored.notes:  # the destination could not be checked: say so, do not hold up
         printer.note(f"warning: {note}")
     hazard = destination_hazard(snap, facts, req.rule, stored, rtl_type)
@@ -312,13 +284,23 @@ async def run_return(
                 f"Return not sent: {hazard}; to send it anyway add --accept-unsafe-destination, "
                 "or let rtlctl fly the return with --fallback force"
             )
-    # The parameter read (a whole list over a slow radio can take seconds) runs beside the
-    # trigger with --yes: nothing the plan adds is worth delaying Return. The plan still starts
-    # from `snap`, the state in which Return was decided.
-    values_task = asyncio.create_task(read_values(vehicle))
+    # With --yes nothing the plan adds is read before the trigger (issue 17): its parameters
+    # are read by name after it, the fallback's whole list only when the fallback flies. The
+    # plan still starts from `snap`, the state in which Return was decided.
+    values_task: asyncio.Task[dict[str, float]] | None = None
 
-    async def planned() -> tuple[dict[str, float], PlanReport, dashboard.Context]:
+    def read_plan() -> None:
+        nonlocal values_task
+        if values_task is None:
+            values_task = asyncio.create_task(read_plan_values(vehicle, info, req.timeout_s))
+
+    async def planned(full: bool = False) -> tuple[dict[str, float], PlanReport,
+                                                   dashboard.Context]:
+        read_plan()
+        assert values_task is not None
         values = await values_task
+        if full:
+            values = {**values, **await read_values(vehicle)}
         report = plan_report(snap, facts, values, req.rule, stored)
         return values, report, dashboard.Context(report.plan, label, report.rule_choice.source)
 
@@ -342,9 +324,9 @@ async def run_return(
             use_fallback = req.fallback is FallbackChoice.FORCE
             reason = "--fallback force"
             if not use_fallback:
-                reason = await _trigger(vehicle, req, getattr(info, "autopilot", ""))
+                reason = await _trigger(vehicle, req, getattr(info, "autopilot", ""), read_plan)
                 use_fallback = reason != ""
-            values, report, native = await planned()
+            values, report, native = await planned(full=use_fallback)
             if use_fallback:
                 require(info, Command.FALLBACK)
                 plan = report.fallback_plan
@@ -401,9 +383,66 @@ async def run_return(
                 feed=feed,
             )
         finally:
-            if not values_task.done():
+            if values_task is not None and not values_task.done():
                 values_task.cancel()
             await feed.aclose()
+
+
+async def _checked_state(req: ReturnRequest, vehicle: Any) -> tuple[Any, Snapshot, StoredPlaces]:
+    """Identity, state and stored destinations, read side by side (all are reads), then the
+    refusals that need only the state. Raises RefusedError (nothing sent) for those."""
+    telemetry = asyncio.create_task(
+        vehicle.wait_for_telemetry(min(req.timeout_s, TELEMETRY_WAIT_S)))
+    places: asyncio.Task[tuple[StoredPlaces, int | None]] | None = None
+    try:
+        # Which autopilot this is comes with the HEARTBEAT connect waited for: the reads start
+        # on it, beside the wait for AUTOPILOT_VERSION (the release) and the telemetry.
+        early = await vehicle.info(wait_s=0.0)
+        require(early, Command.FALLBACK if req.fallback is FallbackChoice.FORCE else Command.RETURN)
+        places = asyncio.create_task(read_destinations(vehicle, facts_from_info(early), None, req))
+        info = await vehicle.info()
+        await telemetry
+        snap: Snapshot = vehicle.snapshot()
+        why = return_refusal(snap)
+        if why is not None:
+            raise RefusedError(f"Return not sent: {why}")
+        stored, _ = await places
+    except BaseException:
+        for task in (telemetry, places):
+            if task is not None and not task.done():
+                task.cancel()
+                with contextlib.suppress(BaseException):
+                    await task
+        raise
+    return info, snap, with_rally_file(stored, snap, req)
+
+
+async def read_plan_values(vehicle: Any, info: Any, timeout_s: float) -> dict[str, float]:
+    """The plan's parameters by name (one pipelined burst); empty when they cannot be read."""
+    try:
+        return await read_plan_params(vehicle, info, timeout_s, complete=False)
+    except RtlctlError:
+        return {}
+
+
+SENT_HEAD_START_S = 0.02  # the Return command leaves before the plan's reads queue behind it
+HEARTBEAT_ASK_S = 0.25  # the mode change is asked for, not waited for at PX4's 1 Hz
+
+
+async def _confirm_return(vehicle: Any) -> Snapshot | None:
+    """The first snapshot in Return within ENGAGE_WAIT_S. The HEARTBEAT that says so is asked
+    for (REQUEST_MESSAGE) every HEARTBEAT_ASK_S instead of awaited at PX4's 1 Hz, so that the
+    dashboard starts within a round trip of the mode change (issue 17 part 7)."""
+    ask = getattr(vehicle, "ask_heartbeat", None)
+    deadline = time.monotonic() + ENGAGE_WAIT_S
+    while True:
+        if ask is not None:
+            ask()
+        left = deadline - time.monotonic()
+        snap = await wait_for_mode(vehicle, frozenset({FlightMode.RETURN}),
+                                   max(0.0, min(HEARTBEAT_ASK_S, left)))
+        if snap is not None or left <= HEARTBEAT_ASK_S:
+            return snap
 
 
 NO_SUCH_MODE_WAIT_S = 1.5  # how long the "No such mode" STATUSTEXT may trail the FAILED ack
@@ -428,10 +467,17 @@ async def _says_no_such_mode(vehicle: Any, custom_mode: int, wait_s: float) -> b
         await texts.aclose()
 
 
-async def _trigger(vehicle: Any, req: ReturnRequest, autopilot_name: str = "") -> str:
-    """Send Return and confirm the mode. '' when engaged; else why the fallback should fly."""
+async def _trigger(vehicle: Any, req: ReturnRequest, autopilot_name: str = "",
+                   on_sent: Callable[[], object] | None = None) -> str:
+    """Send Return and confirm the mode. '' when engaged; else why the fallback should fly.
+    `on_sent` runs once the command is on its way (SENT_HEAD_START_S after handing it to
+    MAVSDK), beside the wait for its acknowledgement and the mode."""
+    sending = asyncio.ensure_future(vehicle.return_to_launch())
     try:
-        await vehicle.return_to_launch()
+        if on_sent is not None:
+            await asyncio.wait({sending}, timeout=SENT_HEAD_START_S)
+            on_sent()
+        await sending
     except RefusedError as exc:
         result = getattr(exc, "result", "")
         family = autopilot_for(autopilot_name)
@@ -452,7 +498,7 @@ async def _trigger(vehicle: Any, req: ReturnRequest, autopilot_name: str = "") -
                 f"{exc.message} The autopilot lacks Return; --fallback auto lets rtlctl fly it"
             ) from None
         raise
-    snap = await wait_for_mode(vehicle, frozenset({FlightMode.RETURN}), ENGAGE_WAIT_S)
+    snap = await _confirm_return(vehicle)
     if snap is not None:
         return ""
     mode = vehicle.snapshot().flight_mode.value
@@ -585,16 +631,3 @@ async def _wait_return(vehicle: Any, link_timeout_s: float, stop: asyncio.Event)
             )
         await asyncio.sleep(0.1)
     return None
-
-
-def check_request(req: ReturnRequest, stdin_is_tty: bool) -> None:
-    """Usage checks that need no vehicle (exit 2, nothing sent)."""
-    if req.record is not None:
-        check_path(req.record)
-    if not (req.yes or stdin_is_tty):
-        raise UsageError(
-            "stdin is not a terminal, so return cannot ask for confirmation; pass --yes to "
-            "send Return without asking"
-        )
-    if not math.isfinite(req.timeout_s) or req.timeout_s <= 0:
-        raise UsageError(f"--timeout {req.timeout_s}: give a positive number of seconds")

@@ -26,6 +26,7 @@ from rtlctl.base.paramcodec import ParamType
 from rtlctl.base.snapshot import FlightMode, Snapshot
 from rtlctl.vehicle import actions, logsink
 from rtlctl.vehicle import params as params_mod
+from rtlctl.vehicle._threads import call_blocking
 from rtlctl.vehicle.decode import (
     AutopilotName,
     VehicleType,
@@ -35,9 +36,12 @@ from rtlctl.vehicle.decode import (
     vehicle_type_from_mav_type,
 )
 from rtlctl.vehicle.params import ParamValue
+from rtlctl.vehicle.requests import request_message
 from rtlctl.vehicle.telemetry import TelemetryCache
 
 INFO_WAIT_S = 3.0  # MAVSDK asks for AUTOPILOT_VERSION every 2 s until answered
+VERSION_ASK_S = 0.3  # AUTOPILOT_VERSION asked again this often while info() waits
+MSG_ID_AUTOPILOT_VERSION = 148
 
 _MAVSDK_AUTOPILOT = {1: 12, 2: 3}  # mavsdk.Autopilot → MAV_AUTOPILOT
 _MAVSDK_VEHICLE: dict[int, VehicleType] = {2: "fw", 3: "mc"}  # mavsdk.Vehicle → ours
@@ -88,16 +92,22 @@ class Vehicle:
         deadline = time.monotonic() + wait_s
         version: Any = None
         raw = self.system._system
+        ask_at = time.monotonic() + VERSION_ASK_S
         while True:
-            if version is None:
-                try:
-                    version = self._info.get_version()
-                except InfoError:
-                    version = None
+            raw_sw = self._telemetry.flight_sw_version
+            if raw_sw is None and wait_s > 0 and time.monotonic() >= ask_at:
+                # MAVSDK asks again only every 2 s: on a lossy link ask sooner ourselves
+                request_message(self._telemetry.direct, self.sysid, MSG_ID_AUTOPILOT_VERSION)
+                ask_at = time.monotonic() + VERSION_ASK_S
             hb = self._telemetry.heartbeat
-            if (version is not None and hb is not None) or time.monotonic() >= deadline:
+            if (raw_sw is not None and hb is not None) or time.monotonic() >= deadline:
                 break
-            await asyncio.sleep(0.005 if version is None else 0.02)
+            await asyncio.sleep(0.005)
+        if raw_sw is None and wait_s > 0:
+            try:  # on a worker thread: MAVSDK blocks in it while the version is missing
+                version = await call_blocking(self._info.get_version)
+            except InfoError:
+                version = None
         if hb is not None:
             mav_autopilot = hb.autopilot
         else:
@@ -105,16 +115,16 @@ class Vehicle:
         vtype = vehicle_type_from_mav_type(hb.mav_type if hb is not None else None)
         if vtype is None:
             vtype = _MAVSDK_VEHICLE.get(int(raw.vehicle_type()), "other")
-        sw: int | None = None
-        if version is not None:
+        sw: int | None = raw_sw
+        if sw is None and version is not None:
             sw = flight_sw_version_from_parts(
                 version.flight_sw_major,
                 version.flight_sw_minor,
                 version.flight_sw_patch,
                 int(version.flight_sw_version_type),
             )
-            if sw == 0:
-                sw = None
+        if sw == 0:
+            sw = None
         return VehicleInfo(
             vehicle_type=vtype,
             autopilot=autopilot_name(mav_autopilot),
@@ -151,6 +161,10 @@ class Vehicle:
         return self._telemetry.status_texts(backlog=backlog)
 
     # -- actions ------------------------------------------------------------------------------
+    def ask_heartbeat(self) -> None:
+        """REQUEST_MESSAGE for a HEARTBEAT (fire and forget): the mode now, not within 1 s."""
+        request_message(self._telemetry.direct, self.sysid, 0)
+
     async def return_to_launch(self) -> None:
         await actions.run_action(self._action, "Return", "return_to_launch")
 
