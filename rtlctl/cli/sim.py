@@ -87,6 +87,14 @@ def sim_command(
             help="Physics N× real time (telemetry rates stay in wall time), 0 < N ≤ 1000.",
         ),
     ] = 1.0,
+    heartbeat_hz: Annotated[
+        float,
+        typer.Option(
+            "--heartbeat-hz", metavar="HZ",
+            help="HEARTBEATs per wall second (default 1). PX4 SITL at PX4_SIM_SPEED_FACTOR N "
+            "sends N: --speedup 4 --heartbeat-hz 4 is such a SITL.",
+        ),
+    ] = 1.0,
     loss: Annotated[
         float,
         typer.Option(
@@ -133,10 +141,11 @@ def sim_command(
     stream: Annotated[
         str | None,
         typer.Option(
-            "--stream", metavar="onboard|normal",
-            help="Stream rates: onboard = PX4's API link (~500 messages/s: ATTITUDE 99 Hz, "
-            "position 50 Hz, ...), normal = a ground-station link's. [default: onboard on "
-            "port 14540 with one vehicle, else normal]",
+            "--stream", metavar="onboard|normal|light",
+            help="Stream rates: onboard = PX4's API link (~400 messages/s: ATTITUDE 100 Hz, "
+            "position 50 Hz, ...), normal = PX4 SITL's ground-station link (~370 messages/s), "
+            "light = the sim's own (~44 messages/s). [default: onboard on port 14540 with one "
+            "vehicle, else light]",
         ),
     ] = None,
     params_file: Annotated[
@@ -189,6 +198,7 @@ def sim_command(
             no_rtl=no_rtl,
             no_gps=no_gps,
             speedup=speedup,
+            heartbeat_hz=heartbeat_hz,
             loss=loss,
             seed=seed,
             latency_ms=latency,

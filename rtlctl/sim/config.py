@@ -47,9 +47,12 @@ class SimConfig:
     px4_version: str = "1.16"  # PX4 only
     params_file: Path | None = None
     autopilot: str = "px4"  # "ardupilot": ArduCopter 4.6.3 (multicopter only)
-    # "onboard": PX4's API-link rates (~500 msg/s, px4-reference.md §10); "normal": a GCS
-    # link's; None: onboard on the API port 14540 with one vehicle, else normal
+    # "onboard": PX4's API-link rates (~500 msg/s, px4-reference.md §10); "normal": PX4
+    # SITL's GCS link's (~370 msg/s); "light": the sim's own ~44 msg/s; None: onboard on the
+    # API port 14540 with one vehicle, else light
     stream: str | None = None
+    # HEARTBEATs a wall second; PX4 SITL at PX4_SIM_SPEED_FACTOR N sends N (sitl/README.md)
+    heartbeat_hz: float = 1.0
     # Where log lines go (one line each, no newline); default prints to stdout.
     log: Callable[[str], None] | None = field(default=None, repr=False)
 
@@ -81,14 +84,16 @@ class SimConfig:
             raise ValueError(
                 f"--px4-version {self.px4_version!r}: expected one of {', '.join(PX4_VERSIONS)}"
             )
-        if self.stream is not None and self.stream not in ("onboard", "normal"):
-            raise ValueError(f"--stream {self.stream!r}: expected onboard or normal")
+        if self.stream is not None and self.stream not in ("onboard", "normal", "light"):
+            raise ValueError(f"--stream {self.stream!r}: expected onboard, normal or light")
         if not self.speedup > 0 or self.speedup > 1000:
             raise ValueError(f"--speedup {self.speedup}: expected a number in (0, 1000]")
         if not 0.0 <= self.loss < 1.0:
             raise ValueError(f"--loss {self.loss}: expected a fraction in [0, 1)")
         if not 0 <= self.latency_ms <= 10_000:  # `not` form: NaN fails too
             raise ValueError(f"--latency {self.latency_ms}: expected milliseconds in [0, 10000]")
+        if not 0.1 <= self.heartbeat_hz <= 50:  # `not` form: NaN fails too
+            raise ValueError(f"--heartbeat-hz {self.heartbeat_hz}: expected a rate in [0.1, 50]")
         if not 1 <= self.sysid <= 255:
             raise ValueError(f"--sysid {self.sysid}: expected 1..255")
         if not self.gcs_ports:

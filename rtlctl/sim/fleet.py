@@ -126,7 +126,7 @@ def vehicle_configs(
                 home=offset_home(base.home, north_m, east_m),
                 start=per_vehicle[k],
                 seed=base.seed + 7919 * k,  # own loss draws per vehicle
-                stream=base.stream or "normal",  # a fleet on 14540 streams onboard only if asked
+                stream=base.stream or "light",  # a fleet on 14540 streams onboard only if asked
             )
         )
     return configs

@@ -18,15 +18,20 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 from pymavlink.dialects.v20 import common as mavlink
+from pymavlink.dialects.v20 import development
 
 if TYPE_CHECKING:
     from rtlctl.sim.telemetry import MessageBuilder
 
 M = mavlink
-STREAMS = ("onboard", "normal")
+D = development
+STREAMS = ("onboard", "normal", "light")
+MSG_ID_GNSS_INTEGRITY = D.MAVLINK_MSG_ID_GNSS_INTEGRITY  # development dialect, as PX4 main
+MSG_ID_CURRENT_MODE = D.MAVLINK_MSG_ID_CURRENT_MODE
 
+# Measured on PX4 main's SITL (SIH quad, at rest, 10 s): its API link, mavlink mode onboard
 ONBOARD_RATES_HZ: dict[int, float] = {
-    M.MAVLINK_MSG_ID_ATTITUDE: 99.0,
+    M.MAVLINK_MSG_ID_ATTITUDE: 100.0,
     M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 50.0,
     M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 50.0,
     M.MAVLINK_MSG_ID_HIGHRES_IMU: 50.0,
@@ -41,20 +46,71 @@ ONBOARD_RATES_HZ: dict[int, float] = {
     M.MAVLINK_MSG_ID_DISTANCE_SENSOR: 10.0,
     M.MAVLINK_MSG_ID_GPS_RAW_INT: 8.0,
     M.MAVLINK_MSG_ID_SYS_STATUS: 5.0,
+    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0,
     M.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
-    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
     M.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
     M.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
-    M.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0,
+    M.MAVLINK_MSG_ID_ESTIMATOR_STATUS: 1.0,
+    MSG_ID_GNSS_INTEGRITY: 1.0,
+    M.MAVLINK_MSG_ID_OPEN_DRONE_ID_LOCATION: 1.0,
+    M.MAVLINK_MSG_ID_OPEN_DRONE_ID_SYSTEM: 1.0,
+    M.MAVLINK_MSG_ID_PING: 1.0,
+    M.MAVLINK_MSG_ID_SCALED_PRESSURE: 1.0,
+    M.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5,
+    MSG_ID_CURRENT_MODE: 0.5,
     M.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
+    M.MAVLINK_MSG_ID_VIBRATION: 0.5,
+}
+
+# The same SITL's ground-station link (mavlink mode normal): PX4's normal rates plus the
+# `mavlink stream -r 50` lines of its etc/init.d-posix/px4-rc.mavlink (about 370 messages/s)
+NORMAL_RATES_HZ: dict[int, float] = {
+    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 50.0,
+    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 50.0,
+    M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: 50.0,
+    M.MAVLINK_MSG_ID_ATTITUDE: 50.0,
+    M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 50.0,
+    M.MAVLINK_MSG_ID_ATTITUDE_TARGET: 50.0,
+    M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 50.0,
+    M.MAVLINK_MSG_ID_GPS_RAW_INT: 5.0,
+    M.MAVLINK_MSG_ID_VFR_HUD: 4.0,
+    M.MAVLINK_MSG_ID_ALTITUDE: 1.0,
+    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
+    MSG_ID_GNSS_INTEGRITY: 1.0,
+    M.MAVLINK_MSG_ID_OPEN_DRONE_ID_LOCATION: 1.0,
+    M.MAVLINK_MSG_ID_OPEN_DRONE_ID_SYSTEM: 1.0,
+    M.MAVLINK_MSG_ID_SCALED_PRESSURE: 1.0,
+    M.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
+    M.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
+    M.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
+    M.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5,
+    MSG_ID_CURRENT_MODE: 0.5,
+    M.MAVLINK_MSG_ID_DISTANCE_SENSOR: 0.5,
+    M.MAVLINK_MSG_ID_ESTIMATOR_STATUS: 0.5,
+    M.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
+    M.MAVLINK_MSG_ID_PING: 0.1,
+    M.MAVLINK_MSG_ID_VIBRATION: 0.1,
 }
 
 
+def stream_rates(stream: str) -> dict[int, float] | None:
+    """The boot rates of `stream`; None for the light default (telemetry.DEFAULT_RATES_HZ)."""
+    return {"onboard": ONBOARD_RATES_HZ, "normal": NORMAL_RATES_HZ}.get(stream)
+
+
 def resolve_stream(stream: str | None, gcs_ports: tuple[int, ...], api_port: int) -> str:
-    """The stream a sim sends: as asked, else "onboard" on PX4's API port, "normal" elsewhere."""
+    """The stream a sim sends: as asked, else "onboard" on PX4's API port, "light" elsewhere.
+
+    A named choice: unasked, a ground-station port gets the sim's light stream (about 44
+    messages/s), not the ~370 of PX4 SITL's GCS link (`--stream normal`), so that many sims
+    in the fast suite fit on two cores."""
     if stream is not None:
         return stream
-    return "onboard" if gcs_ports and gcs_ports[0] == api_port else "normal"
+    return "onboard" if gcs_ports and gcs_ports[0] == api_port else "light"
+
+
+def _i32(x: float) -> int:
+    return max(-(2**31), min(2**31 - 1, round(x)))
 
 
 def _quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
@@ -117,7 +173,46 @@ def onboard_builders(b: MessageBuilder) -> dict[int, Callable[[], Any | None]]:
     def system_time() -> Any:
         return M.MAVLink_system_time_message(int(time.time() * 1e6), b._boot_ms())
 
+    def estimator_status() -> Any:
+        return M.MAVLink_estimator_status_message(b._boot_us(), 0x33F, 0.1, 0.1, 0.1, 0.1, 0.0,
+                                                  0.0, 0.5, 0.8)
+
+    def gnss_integrity() -> Any:
+        return D.MAVLink_gnss_integrity_message(0, 0, 1, 1, 1, 0, 0, 0, 255, 255, 255, 255)
+
+    def open_drone_id_location() -> Any:
+        lat, lon, alt = b.ap.global_position()
+        s = state()
+        return M.MAVLink_open_drone_id_location_message(
+            0, 0, [0] * 20, 2 if b.ap.armed else 1, int(math.degrees(s.yaw)) % 360, 0, 0,
+            _i32(lat * 1e7), _i32(lon * 1e7), alt, alt, 0, b.ap.alt_above_home_m(), 10, 4, 3,
+            4, 0.0, 0)
+
+    def open_drone_id_system() -> Any:
+        return M.MAVLink_open_drone_id_system_message(0, 0, [0] * 20, 0, 0, 0, 0, 1, 0, -1000,
+                                                      -1000, 0, 0, -1000, 0)
+
+    def ping() -> Any:
+        return M.MAVLink_ping_message(b._boot_us(), 0, 0, 0)
+
+    def scaled_pressure() -> Any:
+        return M.MAVLink_scaled_pressure_message(b._boot_ms(), 955.0, 0.0, 2500, 0)
+
+    def current_mode() -> Any:
+        return D.MAVLink_current_mode_message(0, b.ap.mode.custom_mode, b.ap.mode.custom_mode)
+
+    def vibration() -> Any:
+        return M.MAVLink_vibration_message(b._boot_us(), 0.01, 0.01, 0.01, 0, 0, 0)
+
     return {
+        M.MAVLINK_MSG_ID_ESTIMATOR_STATUS: estimator_status,
+        MSG_ID_GNSS_INTEGRITY: gnss_integrity,
+        M.MAVLINK_MSG_ID_OPEN_DRONE_ID_LOCATION: open_drone_id_location,
+        M.MAVLINK_MSG_ID_OPEN_DRONE_ID_SYSTEM: open_drone_id_system,
+        M.MAVLINK_MSG_ID_PING: ping,
+        M.MAVLINK_MSG_ID_SCALED_PRESSURE: scaled_pressure,
+        MSG_ID_CURRENT_MODE: current_mode,
+        M.MAVLINK_MSG_ID_VIBRATION: vibration,
         M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: attitude_quaternion,
         M.MAVLINK_MSG_ID_HIGHRES_IMU: highres_imu,
         M.MAVLINK_MSG_ID_ODOMETRY: odometry,

@@ -27,7 +27,7 @@ from rtlctl.sim.config import DEFAULT_GCS_PORT, SimConfig
 from rtlctl.sim.link import GcsLink
 from rtlctl.sim.missions import MissionServer
 from rtlctl.sim.offboard import Setpoint, SetpointKind, wants_position, wants_velocity, yaw_of
-from rtlctl.sim.onboard import ONBOARD_RATES_HZ, onboard_builders, resolve_stream
+from rtlctl.sim.onboard import onboard_builders, resolve_stream, stream_rates
 from rtlctl.sim.params import SetOutcome
 from rtlctl.sim.personalities import personality_for
 from rtlctl.sim.standard_modes import available_modes
@@ -35,6 +35,9 @@ from rtlctl.sim.telemetry import StreamSchedule
 
 M = mavlink
 WALL_TICK_S = 0.02  # physics runs at least this often in wall time
+# streams wake the loop at most this often; a faster stream (ATTITUDE 100 Hz) is sent several
+# to a pass, each with its own timestamp, batched in one datagram (cheap on two cores)
+STREAM_GAP_S = 0.02
 LOOP_REPEAT_S = 0.05  # one ask heard through both routes of a loop arrives within this
 _print_lock = threading.Lock()
 
@@ -76,9 +79,11 @@ class Simulator:
             set_interval=self._set_interval,
             send_modes=self._send_available_modes,
         )
-        self.onboard = resolve_stream(cfg.stream, cfg.gcs_ports, DEFAULT_GCS_PORT) == "onboard"
-        if self.onboard:
+        self.stream = resolve_stream(cfg.stream, cfg.gcs_ports, DEFAULT_GCS_PORT)
+        self.stream_rates = stream_rates(self.stream)
+        if self.stream_rates is not None:
             self.builder.add_builders(onboard_builders(self.builder))
+        self._last_streams = 0.0  # wall time of the last stream pass
         self.missions = MissionServer(
             self.ap.missions, sysid=cfg.sysid, reply=self._reply, log=self.log,
             say=self._statustext, ack_stray_requests=self.persona.ack_stray_mission_requests,
@@ -118,8 +123,10 @@ class Simulator:
             )
             self.links.append(link)
             sched = self.persona.make_schedule(now)
-            if self.onboard:
-                sched.use_rates(ONBOARD_RATES_HZ, now)
+            if self.stream_rates is not None:
+                sched.use_rates(self.stream_rates, now)
+            if cfg.heartbeat_hz != 1.0:
+                sched.rates[M.MAVLINK_MSG_ID_HEARTBEAT] = cfg.heartbeat_hz
             self.schedules.append(sched)
         # each link, and the others to the same port (a routing loop: answers go both ways)
         self._twins = [[j for j, other in enumerate(self.links) if other.dest == link.dest]
@@ -227,7 +234,7 @@ class Simulator:
     def next_wakeup(self) -> float:
         t = self._last_phys + WALL_TICK_S
         for sched in self.schedules:
-            t = min(t, sched.next_time())
+            t = min(t, max(sched.next_time(), self._last_streams + STREAM_GAP_S))
         for link in self.links:
             due = link.next_due()
             if due is not None:
@@ -262,6 +269,7 @@ class Simulator:
     # -- sending ---------------------------------------------------------------------------
     def _send_streams(self, now: float) -> None:
         self.builder.new_tick()
+        self._last_streams = now
         if self.persona.heartbeat_on_mode_change and (
             self.ap.mode_changes != self._heartbeat_mode_changes
         ):
@@ -273,10 +281,13 @@ class Simulator:
                 sched.enable(M.MAVLINK_MSG_ID_RC_CHANNELS, 5.0, now)
         for link, sched in zip(self.links, self.schedules, strict=True):
             link.begin_batch()  # one datagram per tick, as PX4's UDP transport does
-            for msg_id in sched.due(now):
-                msg = self.builder.build(msg_id)
-                if msg is not None:
-                    link.send(msg)
+            for msg_id, count in sched.due(now):
+                for i in range(count):
+                    if i:
+                        self.builder.forget(msg_id)  # another one: its own timestamp
+                    msg = self.builder.build(msg_id)
+                    if msg is not None:
+                        link.send(msg)
             link.end_batch()
 
     def _statustext(self, text: str, severity: int) -> None:

@@ -70,6 +70,9 @@ def _i16(x: float) -> int:
     return max(-32768, min(32767, round(x)))
 
 
+MAX_CATCH_UP = 8  # messages of one stream in one pass at most (a 100 Hz stream, 80 ms late)
+
+
 class StreamSchedule:
     """Per-link stream intervals (SET_MESSAGE_INTERVAL applies to the link that asked)."""
 
@@ -80,12 +83,11 @@ class StreamSchedule:
         self.next_due: dict[int, float] = {mid: now for mid in self.rates}
 
     def use_rates(self, rates: dict[int, float], now: float) -> None:
-        """Boot with these rates instead (`--stream onboard`): they become the defaults that a
-        SET_MESSAGE_INTERVAL of 0 returns to."""
-        self.defaults = {**self.defaults, **rates}
-        self.rates.update(rates)
-        for mid in rates:
-            self.next_due[mid] = now
+        """Boot with exactly these rates instead (`--stream onboard|normal`; the others off):
+        they become the defaults that a SET_MESSAGE_INTERVAL of 0 returns to."""
+        self.defaults = {**{mid: 0.0 for mid in self.defaults}, **rates}
+        self.rates = dict(self.defaults)
+        self.next_due = {mid: now for mid in self.rates}
 
     def request_data_stream(self, stream_id: int, rate_hz: float, start: bool, now: float) -> None:
         """REQUEST_DATA_STREAM: PX4 ignores it (ArduPilot's schedule overrides this)."""
@@ -107,17 +109,22 @@ class StreamSchedule:
             self.rates[msg_id] = hz
             self.next_due[msg_id] = now
 
-    def due(self, now: float) -> list[int]:
-        out: list[int] = []
+    def due(self, now: float) -> list[tuple[int, int]]:
+        """(message id, how many) due by `now`: a stream faster than the loop's passes is
+        sent several to a pass (scheduled by time, not capped by the tick), up to
+        MAX_CATCH_UP; a stream further behind (a stall) starts again from now."""
+        out: list[tuple[int, int]] = []
         for mid, hz in self.rates.items():
             if hz <= 0:
                 continue
             nxt = self.next_due[mid]
             if now >= nxt:
-                out.append(mid)
                 period = 1.0 / hz
-                nxt += period
-                self.next_due[mid] = nxt if nxt > now else now + period
+                n = int((now - nxt) / period) + 1
+                if n > MAX_CATCH_UP:
+                    n, nxt = MAX_CATCH_UP, now
+                out.append((mid, n))
+                self.next_due[mid] = nxt + n * period if n < MAX_CATCH_UP else now + period
         return out
 
     def next_time(self) -> float:
@@ -159,6 +166,10 @@ class MessageBuilder:
 
     def new_tick(self) -> None:
         self._cache.clear()
+
+    def forget(self, msg_id: int) -> None:
+        """Build `msg_id` afresh next time (a second one in the same pass)."""
+        self._cache.pop(msg_id, None)
 
     def build(self, msg_id: int) -> Any | None:
         if msg_id not in self._cache:
