@@ -53,8 +53,10 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
     _p("RTL_CONE_ANG", INT, 45),
     _p("RTL_LOITER_RAD", F, 80.0),
     _p("RTL_TYPE", INT, 0, 1, 1),
-    _p("RTL_TIME_FACTOR", F, 1.5),
-    _p("RTL_TIME_MARGIN", F, 100.0),
+    _p("RTL_TIME_FACTOR", F, 1.1),
+    _p("RTL_TIME_MARGIN", INT, 100),  # seconds, an INT32 (PX4 main's PARAM_VALUE type 6)
+    _p("RTL_APPR_FORCE", INT, 0),  # PX4 main only (px4-reference.md §10)
+    _p("RTL_PLD_MD", INT, 0),  # PX4 main only
     _p("NAV_LOITER_RAD", F, 80.0),
     _p("NAV_ACC_RAD", F, 2.0, 10.0, 10.0),
     _p("NAV_MC_ALT_RAD", F, 0.8),
@@ -111,6 +113,7 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
 )
 
 SPECS_BY_NAME: dict[str, ParamSpec] = {s.name: s for s in PARAM_SPECS}
+MAIN_ONLY = ("RTL_APPR_FORCE", "RTL_PLD_MD")  # parameters PX4 main has and 1.16 lacks
 
 
 class SetOutcome(StrEnum):
@@ -135,6 +138,8 @@ class ParamStore:
             names.remove("RTL_LOITER_RAD")
         if px4_version == "1.18":  # PX4 main dropped COM_RC_OVERRIDE (px4-reference.md §10)
             names.remove("COM_RC_OVERRIDE")
+        else:  # and added these
+            names = [n for n in names if n not in MAIN_ONLY]
         self._names = names
         self._index = {n: i for i, n in enumerate(self._names)}
         self._values: dict[str, float] = {n: SPECS_BY_NAME[n].boot_value(vehicle) for n in names}
