@@ -6,7 +6,7 @@ import pytest
 from mavsdk.asyncio.plugins.param import ParamError
 
 from rtlctl.base.paramcodec import ParamType
-from rtlctl.sim.params import PARAM_SPECS
+from rtlctl.sim.params import MAIN_ONLY, PARAM_SPECS
 from tests.conftest import SimProcess
 from tests.mavsdk_client import mavsdk_client
 
@@ -31,7 +31,9 @@ async def test_every_parameter_read_written_read_back(sim: SimProcess) -> None:
         all_params = await c.param.get_all_params()
         ints = {p.name: p.value for p in all_params.int_params}
         floats = {p.name: p.value for p in all_params.float_params}
-        for spec in PARAM_SPECS:
+        assert not set(MAIN_ONLY) & (set(ints) | set(floats))  # PX4 main's, not 1.16's
+        specs = [s for s in PARAM_SPECS if s.name not in MAIN_ONLY]
+        for spec in specs:
             boot = spec.boot_value("mc")
             if spec.ptype is ParamType.INT32:
                 assert spec.name in ints, spec.name
@@ -39,7 +41,7 @@ async def test_every_parameter_read_written_read_back(sim: SimProcess) -> None:
             else:
                 assert spec.name in floats, spec.name
                 assert floats[spec.name] == pytest.approx(boot), spec.name
-        for spec in PARAM_SPECS:
+        for spec in specs:
             if spec.ptype is ParamType.INT32:
                 new_int = int(spec.boot_value("mc")) + 1
                 await c.param.set_param_int(spec.name, new_int)
