@@ -145,7 +145,7 @@ def test_px4_heartbeat_rate_at_a_speed_factor(autopilots: Autopilots,
     assert abs(got["plain"] - 1.0) <= 0.25, got
 
 
-def param_types(gcs: Gcs, prefixes: tuple[str, ...], timeout_s: float = 90) -> dict[str, int]:
+def param_types(gcs: Gcs, prefixes: tuple[str, ...], timeout_s: float = 180) -> dict[str, int]:
     """PARAM_REQUEST_LIST: every parameter starting with one of `prefixes`, with its type."""
     out: dict[str, int] = {}
     total: int | None = None
@@ -156,7 +156,7 @@ def param_types(gcs: Gcs, prefixes: tuple[str, ...], timeout_s: float = 90) -> d
         msg = gcs._take("PARAM_VALUE", lambda _p: True, 2.0)
         if msg is None:
             if total is not None:  # fill the gaps one by one
-                for i in sorted(set(range(total)) - seen)[:20]:
+                for i in sorted(set(range(total)) - seen)[:50]:  # loaded machine: gaps
                     gcs.m.mav.param_request_read_send(gcs.sysid, 1, b"", i)
             else:
                 gcs.m.mav.param_request_list_send(gcs.sysid, 1)
