@@ -135,10 +135,11 @@ SimAutopilotOpt = Annotated[
 SimStreamOpt = Annotated[
     str | None,
     typer.Option(
-        "--stream", metavar="onboard|normal",
-        help="Stream rates: onboard = PX4's API link (~500 messages/s: ATTITUDE 99 Hz, "
-        "position 50 Hz, ...), normal = a ground-station link's. [default: onboard on "
-        "port 14540 with one vehicle, else normal]",
+        "--stream", metavar="onboard|normal|light",
+        help="Stream rates: onboard = PX4's API link (~400 messages/s: ATTITUDE 100 Hz, "
+        "position 50 Hz, ...), normal = PX4 SITL's ground-station link (~370 messages/s), "
+        "light = the sim's own (~44 messages/s). [default: onboard on port 14540 with one "
+        "vehicle, else light]",
     ),]
 SimParamsFileOpt = Annotated[
     Path | None,

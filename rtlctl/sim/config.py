@@ -57,8 +57,9 @@ class SimConfig:
     heartbeat_hz: float = 1.0
     # MAVLink signing key (32 bytes): sign everything sent, ignore what is not signed with it.
     signing_key: bytes | None = field(default=None, repr=False)
-    # "onboard": PX4's API-link rates (~500 msg/s, px4-reference.md §10); "normal": a GCS
-    # link's; None: onboard on the API port 14540 with one vehicle, else normal
+    # "onboard": PX4's API-link rates (~500 msg/s, px4-reference.md §10); "normal": PX4
+    # SITL's GCS link's (~370 msg/s); "light": the sim's own ~44 msg/s; None: onboard on the
+    # API port 14540 with one vehicle, else light
     stream: str | None = None
     # Where log lines go (one line each, no newline); default prints to stdout.
     log: Callable[[str], None] | None = field(default=None, repr=False)
@@ -91,8 +92,8 @@ class SimConfig:
             raise ValueError(
                 f"--px4-version {self.px4_version!r}: expected one of {', '.join(PX4_VERSIONS)}"
             )
-        if self.stream is not None and self.stream not in ("onboard", "normal"):
-            raise ValueError(f"--stream {self.stream!r}: expected onboard or normal")
+        if self.stream is not None and self.stream not in ("onboard", "normal", "light"):
+            raise ValueError(f"--stream {self.stream!r}: expected onboard, normal or light")
         if not self.speedup > 0 or self.speedup > 1000:
             raise ValueError(f"--speedup {self.speedup}: expected a number in (0, 1000]")
         if not 0.0 <= self.loss < 1.0:
