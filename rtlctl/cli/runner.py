@@ -33,12 +33,28 @@ def new_loop() -> asyncio.AbstractEventLoop:
 
 
 def run_async(coro_factory: Callable[[], Awaitable[T]]) -> T:
-    """Run on a fresh loop with the daemon executor; shut down without waiting on MAVSDK."""
+    """Run on a fresh loop with the daemon executor; shut down without waiting on MAVSDK.
+
+    A Ctrl-C cancels the command's task (base/interrupts.py) and ends here as KeyboardInterrupt,
+    after every `finally` on the way has closed what it opened.
+    """
+    import asyncio
+
+    from rtlctl.base.interrupts import cancel_on_interrupt
+
     loop = new_loop()
     try:
-        return loop.run_until_complete(_as_coroutine(coro_factory))
+        task = loop.create_task(_as_coroutine(coro_factory))
+        with cancel_on_interrupt(loop, task) as interrupted:
+            try:
+                return loop.run_until_complete(task)
+            except (asyncio.CancelledError, RtlctlError):
+                if interrupted:
+                    raise KeyboardInterrupt from None
+                raise
+            finally:
+                _cancel_all(loop)
     finally:
-        _cancel_all(loop)
         loop.close()
 
 

@@ -238,6 +238,22 @@ async def _settle(
             await asyncio.wait_for(discovery.changed.wait(), _POLL_S)
 
 
+async def _add_connection(mavsdk: Mavsdk, url: str) -> None:
+    """Open the link; a cancel (Ctrl-C) waits for MAVSDK to finish opening it, because
+    destroy() while add_any_connection still runs on its thread crashes the process."""
+    opening = asyncio.ensure_future(call_blocking(
+        mavsdk._mavsdk.add_any_connection_with_handle_and_forwarding, url, forwarding_off()))
+    try:
+        await asyncio.shield(opening)
+    except asyncio.CancelledError:
+        while not opening.done():
+            with contextlib.suppress(asyncio.CancelledError):
+                await asyncio.wait({opening})
+        if not opening.cancelled():
+            opening.exception()  # retrieved: the command is stopping, a failure here is moot
+        raise
+
+
 @asynccontextmanager
 async def connect_fleet(
     url: str, timeout_s: float = 10.0, selection: Selection | None = None
@@ -260,11 +276,7 @@ async def connect_fleet(
     discovery: _Discovery | None = None
     try:
         try:
-            await call_blocking(
-                mavsdk._mavsdk.add_any_connection_with_handle_and_forwarding,
-                relay[1] if relay is not None else url,
-                forwarding_off(),
-            )
+            await _add_connection(mavsdk, relay[1] if relay is not None else url)
         except (MavsdkConnectionError, ConnectionError) as exc:
             raise cannot_open(url, str(exc).rsplit(":", 1)[-1].strip()) from None
         opened_s = time.monotonic()
