@@ -72,8 +72,8 @@ def _registered_name(info: Any) -> str:
 @functools.cache
 def _click_command(name: str | None = None) -> Any:
     """What `app()` builds on every call, built once per process — and for a known subcommand
-    only that one: typer turns every parameter of every command into a pydantic adapter,
-    about 0.3 s for all of them, which `rtlctl status` would otherwise pay before it connects.
+    only that one: building every parameter of every command is CPU that `rtlctl return`
+    would otherwise pay before it connects.
     """
     app = load_commands(name)
     commands = [c for c in app.registered_commands if _registered_name(c) == name]
