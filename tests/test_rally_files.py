@@ -21,6 +21,7 @@ from rtlctl.rally.files import (
 )
 from rtlctl.rally.upload import Result, execute
 from rtlctl.rally.validate import load_rally_points, mismatch, point_warnings, resolve_points
+from rtlctl.vehicle import VehicleInfo
 from rtlctl.vehicle.mission import MissionRefusedError
 
 HOME = (47.397742, 8.545594, 488.0)
@@ -256,3 +257,24 @@ def test_an_upload_that_never_took_effect_is_sent_again() -> None:
     io.drop = 2  # twice: give up, nothing changed on the vehicle
     report = asyncio.run(execute(io, NEW, OLD))
     assert report.result is Result.ROLLED_BACK and io.stored == OLD
+
+
+def _px4_info(release: str | None) -> VehicleInfo:
+    return VehicleInfo(vehicle_type="mc", autopilot="PX4", flight_sw_version=None,
+                       release=release, sysid=1, mav_type=2)
+
+
+@pytest.mark.parametrize(("release", "frame", "safe"), [
+    ("1.16.0", Frame.GLOBAL_RELATIVE_ALT_INT, False),  # 1.16 cannot read a frame-6 point
+    ("1.18.0", Frame.GLOBAL_RELATIVE_ALT_INT, True),   # PX4 main stores frame 3 as 6 and flies it
+    ("1.18.0", Frame.GLOBAL_RELATIVE_ALT, True),
+    (None, Frame.GLOBAL_RELATIVE_ALT_INT, False),      # release unknown: the worst case
+])
+def test_rally_get_json_return_safe_follows_the_release(
+        release: str | None, frame: int, safe: bool) -> None:
+    """`rally get --json` on PX4 main must not call the frame-6 point it stored unusable."""
+    from rtlctl.cli.rally import point_json
+
+    point = RallyPoint(47.3979, 8.5461, 30.0, frame)
+    assert point_json(1, point, None, _px4_info(release))["return_safe"] is safe
+    assert point_json(1, point, None)["return_safe"] is point.return_safe  # no vehicle: as stored

@@ -68,13 +68,16 @@ def _frame_name(frame: int) -> str:
     return f"frame {frame}!"
 
 
-def point_json(i: int, p: RallyPoint, home: Home | None) -> dict[str, Any]:
+def point_json(i: int, p: RallyPoint, home: Home | None,
+               info: VehicleInfo | None = None) -> dict[str, Any]:
+    from rtlctl.rally.session import return_safe
+
     doc: dict[str, Any] = {
         "index": i, "lat_deg": round(p.lat_deg, 7), "lon_deg": round(p.lon_deg, 7),
         "alt_m": round(p.alt_m, 3), "frame": int(p.frame),
         "frame_name": _FRAME_WORDS.get(int(p.frame)),
-        "return_safe": p.return_safe, "alt_amsl_m": None, "north_m": None, "east_m": None,
-        "distance_m": None,
+        "return_safe": return_safe(p, info), "alt_amsl_m": None, "north_m": None,
+        "east_m": None, "distance_m": None,
     }
     if home is not None:
         from rtlctl.rally.files import local_of
@@ -86,8 +89,8 @@ def point_json(i: int, p: RallyPoint, home: Home | None) -> dict[str, Any]:
     return doc
 
 
-def _points_json(points: tuple[RallyPoint, ...] | None, home: Home | None) -> Any:
-    return None if points is None else [point_json(i, p, home)
+def _points_json(points: tuple[RallyPoint, ...] | None, ctx: RallyContext) -> Any:
+    return None if points is None else [point_json(i, p, ctx.home, ctx.info)
                                         for i, p in enumerate(points, start=1)]
 
 
@@ -154,9 +157,9 @@ def _set_json(url: str, path: str, ctx: RallyContext, report: RallyReport | None
         "result": result, "message": message, "file": path,
         "vehicle": _vehicle_json(url, ctx.info), "home": _home_json(ctx.home),
         "capacity": RALLY_CAPACITY, "warnings": ctx.warnings, "elapsed_s": elapsed,
-        "requested": _points_json(ctx.requested, ctx.home),
-        "previous": _points_json(ctx.previous, ctx.home),
-        "final": _points_json(final, ctx.home),
+        "requested": _points_json(ctx.requested, ctx),
+        "previous": _points_json(ctx.previous, ctx),
+        "final": _points_json(final, ctx),
     }
 
 
@@ -305,7 +308,7 @@ def rally_get(
         if json_out:
             _print_json({"schema": SCHEMA_VERSION, "command": "rally get",
                          "vehicle": _vehicle_json(connect, ctx.info), "home": _home_json(ctx.home),
-                         "capacity": RALLY_CAPACITY, "points": _points_json(points, ctx.home),
+                         "capacity": RALLY_CAPACITY, "points": _points_json(points, ctx),
                          "warnings": ctx.warnings, "output": output, "format": kind})
             return 0
         _warn(ctx.warnings, err)
@@ -387,5 +390,5 @@ def _clear_json(url: str, ctx: RallyContext, report: RallyReport | None,
     return {"schema": SCHEMA_VERSION, "command": "rally clear", "ok": code == 0,
             "exit_code": code, "result": result, "message": message,
             "vehicle": _vehicle_json(url, ctx.info), "home": _home_json(ctx.home),
-            "previous": _points_json(ctx.previous, ctx.home),
-            "final": _points_json(final, ctx.home)}
+            "previous": _points_json(ctx.previous, ctx),
+            "final": _points_json(final, ctx)}

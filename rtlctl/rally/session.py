@@ -134,6 +134,16 @@ def read_and_check(path: str, ctx: RallyContext) -> None:
     ctx.requested, ctx.origins = resolved.points, resolved.origins
 
 
+def return_safe(point: RallyPoint, info: VehicleInfo | None) -> bool:
+    """Whether this vehicle's Return uses the point as stored: on PX4 by its release's rule
+    (frame 6 is unusable up to 1.16 only); elsewhere, and with no vehicle, frames 0 and 3."""
+    from rtlctl.core.autopilots import autopilot_for
+
+    if info is None or autopilot_for(info.autopilot) is not PX4:
+        return point.return_safe
+    return point.frame in px4_quirks(release_of(info)).readable_rally_frames
+
+
 async def vehicle_home(vehicle: Vehicle, wait_s: float = HOME_WAIT_S) -> Home | None:
     """The vehicle's home, waiting (bounded) only for HOME_POSITION, not all telemetry."""
     deadline = time.monotonic() + wait_s
