@@ -1,7 +1,8 @@
 """`rtlctl` and `python -m rtlctl`.
 
 The CLI is imported inside `run()` so that a Ctrl-C while it is still loading (a slow machine
-takes a second or more) is the same one line and exit 130 as a Ctrl-C later, never a traceback.
+takes a second or more) is the same one line and exit 130 as a Ctrl-C later, never a traceback;
+SIGTERM and SIGHUP take the same path (exit 143, 129: rtlctl/base/stopsignals.py).
 The process's streams are made safe first (rtlctl/cli/streams.py): a closed, full, broken or
 non-UTF-8 stdout costs the output, never the command, and ends in one documented exit code.
 """
@@ -16,25 +17,39 @@ _STARTING = "rtlctl: interrupted (Ctrl-C) while starting; nothing was sent to th
 def run() -> None:
     code: object = 0
     try:
+        from rtlctl.base import stopsignals
+
+        stopsignals.install()  # SIGTERM, SIGHUP: the same path as Ctrl-C, from here on
         from rtlctl.cli import streams
 
         streams.install()
         from rtlctl.cli import main
     except KeyboardInterrupt:
-        _quietly(_STARTING)
-        sys.exit(130)
+        _quietly(_said(_STARTING))
+        sys.exit(_stop_code())
     try:
         main()
     except SystemExit as exc:
         code = exc.code
     except KeyboardInterrupt:  # after the command's own handling: it had finished its work
-        _quietly("rtlctl: interrupted (Ctrl-C) while finishing; the command was complete.\n")
-        code = 130
+        _quietly(_said("rtlctl: interrupted (Ctrl-C) while finishing; the command was complete.\n"))
+        code = _stop_code()
     try:
         final = streams.exit_code(code if isinstance(code, int) else (0 if code is None else 1))
     except KeyboardInterrupt:
-        final = 130
+        final = _stop_code()
     sys.exit(final)
+
+
+def _stop_code() -> int:
+    """130 for Ctrl-C, 143 SIGTERM, 129 SIGHUP (a signal before stopsignals loaded: 130)."""
+    stopsignals = sys.modules.get("rtlctl.base.stopsignals")
+    return 130 if stopsignals is None else int(stopsignals.code())
+
+
+def _said(line: str) -> str:
+    stopsignals = sys.modules.get("rtlctl.base.stopsignals")
+    return line if stopsignals is None else str(stopsignals.said(line))
 
 
 def _quietly(line: str) -> None:

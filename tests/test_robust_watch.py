@@ -9,6 +9,7 @@ lost; 0: a broken pipe, the reader had read enough).
 
 from __future__ import annotations
 
+import json
 import os
 import resource
 import subprocess
@@ -125,4 +126,25 @@ def test_watch_into_a_broken_pipe_goes_on_exit_0(sim_factory: SimFactory) -> Non
     finally:
         os.close(w)
     assert code == 0, err
+    _landed(sim)
+
+
+def test_json_summary_states_the_exit_code_the_process_exits_with(sim_factory: SimFactory,
+                                                                  tmp_path: Path) -> None:
+    """The record stops (full disk): the process exits 10, and the JSON summary says 10 too,
+    not the 0 of the return alone (a script reading the summary must see what $? says)."""
+    sim = sim_factory(vehicle="mc", start=START, speedup=15)
+    proc = _return(sim, "--record", str(tmp_path / "flight.csv"), preexec=_small_files)
+    try:
+        out, err = proc.communicate(timeout=240)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert "Traceback" not in err, err
+    summaries = [r for r in map(json.loads, out.splitlines()) if r.get("event") == "summary"]
+    assert len(summaries) == 1, out
+    assert proc.returncode == 10, err
+    assert summaries[0]["exit_code"] == proc.returncode, summaries[0]
+    assert "incomplete" in summaries[0]["result"], summaries[0]
     _landed(sim)

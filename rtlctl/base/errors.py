@@ -26,6 +26,8 @@ class ExitCode(IntEnum):
     #                    before the work); stderr says whether the work itself was done
     SIGNING = 11  # MAVLink signing: no key, or another key, for a signing vehicle; nothing sent
     INTERRUPTED = 130  # Ctrl-C: rtlctl stopped; the vehicle was not told anything
+    HANGUP = 129  # SIGHUP (terminal closed): as Ctrl-C, 128 + 1 (base/stopsignals.py)
+    TERMINATED = 143  # SIGTERM (`kill`): as Ctrl-C, 128 + 15
 
 
 class RtlctlError(Exception):

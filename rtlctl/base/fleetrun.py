@@ -19,6 +19,8 @@ V = TypeVar("V", bound="HasSysid")
 
 # Worst first: what leaves the most unknown about a vehicle outranks a clean refusal.
 SEVERITY: tuple[ExitCode, ...] = (
+    ExitCode.TERMINATED,
+    ExitCode.HANGUP,
     ExitCode.INTERRUPTED,
     ExitCode.LINK_LOST,
     ExitCode.MODE_CHANGED,

@@ -1,4 +1,5 @@
-"""Ctrl-C as an event on the running loop instead of an exception raised anywhere.
+"""Ctrl-C (and SIGTERM, SIGHUP: base/stopsignals.py) as an event on the running loop instead
+of an exception raised anywhere.
 
 A KeyboardInterrupt raised in the middle of MAVSDK's callbacks or a parameter burst leaves no
 way to say what was sent; with the event, the workflow decides when to stop (a watch ends with
@@ -16,11 +17,17 @@ import asyncio
 import contextlib
 import signal
 from collections.abc import Callable, Iterator
+from typing import Any
+
+from rtlctl.base import stopsignals
 
 # One Ctrl-C event per loop, shared by the workflows running on it (a fleet).
 _SHARED_INTERRUPT: dict[asyncio.AbstractEventLoop, _Shared] = {}
-# The SIGINT handlers installed on each loop, innermost last.
+# The stop-signal handlers installed on each loop, innermost last.
 _HANDLERS: dict[asyncio.AbstractEventLoop, list[Callable[[], None]]] = {}
+# What each signal did before a loop took it (asyncio's remove leaves SIG_DFL: a SIGTERM after
+# the loop would kill the process instead of ending it as a Ctrl-C does).
+_BEFORE: dict[asyncio.AbstractEventLoop, dict[signal.Signals, Any]] = {}
 
 
 class _Shared:
@@ -30,27 +37,50 @@ class _Shared:
         self.installed = False
 
 
+def _install(loop: asyncio.AbstractEventLoop, handler: Callable[[], None]) -> bool:
+    """SIGINT, SIGTERM and SIGHUP (stopsignals.handled) all call `handler`, noting which."""
+    def on(sig: signal.Signals) -> None:
+        stopsignals.note(sig)
+        handler()
+
+    installed = False
+    for sig in stopsignals.handled():
+        try:
+            loop.add_signal_handler(sig, on, sig)
+        except (NotImplementedError, RuntimeError, ValueError):
+            continue
+        installed = True
+    return installed
+
+
 def _push(loop: asyncio.AbstractEventLoop, handler: Callable[[], None]) -> bool:
-    """Install `handler` for SIGINT on `loop`; False where only the main thread could."""
-    try:
-        loop.add_signal_handler(signal.SIGINT, handler)
-    except (NotImplementedError, RuntimeError, ValueError):
+    """Install `handler` for the stop signals on `loop`; False where only the main thread could."""
+    if loop not in _HANDLERS:
+        with contextlib.suppress(ValueError):
+            _BEFORE[loop] = {s: signal.getsignal(s) for s in stopsignals.handled()}
+    if not _install(loop, handler):
+        _BEFORE.pop(loop, None)
         return False
     _HANDLERS.setdefault(loop, []).append(handler)
     return True
 
 
 def _pop(loop: asyncio.AbstractEventLoop) -> None:
-    """Back to the handler installed before, or to Python's own KeyboardInterrupt."""
+    """Back to the handler installed before, or to what the process did before the loop."""
     stack = _HANDLERS.get(loop, [])
     if stack:
         stack.pop()
     if stack:
-        loop.add_signal_handler(signal.SIGINT, stack[-1])
+        _install(loop, stack[-1])
         return
     _HANDLERS.pop(loop, None)
-    with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
-        loop.remove_signal_handler(signal.SIGINT)
+    before = _BEFORE.pop(loop, {})
+    for sig in stopsignals.handled():
+        with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
+            loop.remove_signal_handler(sig)
+        if sig is not signal.SIGINT and before.get(sig) is not None:
+            with contextlib.suppress(OSError, RuntimeError, ValueError, TypeError):
+                signal.signal(sig, before[sig])
 
 
 @contextlib.contextmanager

@@ -8,6 +8,7 @@ from typing import Any
 
 import typer
 
+from rtlctl.base import stopsignals
 from rtlctl.cli.root import app as _app
 from rtlctl.cli.root import new_app
 from rtlctl.cli.runner import REPORTED
@@ -116,8 +117,9 @@ def main(argv: list[str] | None = None) -> None:
     except typer.Exit as exc:
         code = exc.exit_code
     except (typer.Abort, KeyboardInterrupt):
-        typer.echo(_INTERRUPTED, err=True)
-        sys.exit(130)
-    if code == 130 and not REPORTED:  # typer turns a Ctrl-C into a silent 130
-        typer.echo(_INTERRUPTED, err=True)
+        typer.echo(stopsignals.said(_INTERRUPTED), err=True)
+        sys.exit(int(stopsignals.code()))
+    if code == 130 and not REPORTED:  # typer turns a Ctrl-C (SIGTERM, SIGHUP) into a silent 130
+        typer.echo(stopsignals.said(_INTERRUPTED), err=True)
+        code = int(stopsignals.code())
     sys.exit(code if isinstance(code, int) else 0)

@@ -11,7 +11,7 @@ HELP = (
     "4 refused, 5 pilot took over, 6 mode change/failsafe, 7 link lost, 8 timeout, "
     "9 unsupported by this autopilot, 10 returned but the --record file is incomplete, "
     "11 MAVLink signing (the vehicle signs: --signing-key; or another key), "
-    "74 stdout could not be written, 130 interrupted."
+    "74 stdout could not be written, 130 interrupted (143 SIGTERM, 129 SIGHUP)."
 )
 
 

@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING, NoReturn, TypeVar
 
 import typer
 
+from rtlctl.base import stopsignals
 from rtlctl.base.errors import ExitCode, RtlctlError
 from rtlctl.base.signingkey import forget
 
@@ -35,7 +36,8 @@ def new_loop() -> asyncio.AbstractEventLoop:
 def run_async(coro_factory: Callable[[], Awaitable[T]]) -> T:
     """Run on a fresh loop with the daemon executor; shut down without waiting on MAVSDK.
 
-    A Ctrl-C cancels the command's task (base/interrupts.py) and ends here as KeyboardInterrupt,
+    A Ctrl-C (SIGTERM, SIGHUP) cancels the command's task (base/interrupts.py) and ends here as
+    KeyboardInterrupt,
     after every `finally` on the way has closed what it opened.
     """
     import asyncio
@@ -89,6 +91,7 @@ def run_command(
     the command got ("nothing was written" / "the change was complete before the interrupt").
     """
     REPORTED.append(True)  # whatever ends the body, it says so itself (main() need not)
+    stopsignals.reset()
     try:
         code = run_async(coro_factory)
     except RtlctlError as exc:
@@ -96,7 +99,7 @@ def run_command(
     except KeyboardInterrupt:
         message = interrupted_message if isinstance(interrupted_message, str) else (
             interrupted_message())
-        fail(message, ExitCode.INTERRUPTED)
+        fail(stopsignals.said(message), stopsignals.code())  # SIGTERM: 143, SIGHUP: 129
     finally:
         forget()  # the key given to this command must not outlive it (in-process runs)
     raise typer.Exit(int(code or 0))

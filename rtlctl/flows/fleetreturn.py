@@ -29,6 +29,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any
 
+from rtlctl.base import stopsignals
 from rtlctl.base.errors import ExitCode, RefusedError, RtlctlError
 from rtlctl.base.paramcodec import ParamType
 from rtlctl.base.selection import Selection
@@ -352,7 +353,8 @@ async def _deconflicted(
                 results = [done.get(r.sysid, r) for r in results]
                 if stop.is_set():
                     results = [r if r.sysid in done else VehicleResult(
-                        r.sysid, ExitCode.INTERRUPTED, f"stopped (Ctrl-C): {where(by_id[r.sysid])}")
+                        r.sysid, stopsignals.code(),
+                        f"stopped ({stopsignals.name()}): {where(by_id[r.sysid])}")
                         for r in results]
                 code = fleet_code(results)
         finally:

@@ -14,7 +14,8 @@ loop; it does not know it is in a fleet. What the supervisor adds:
   screen, whatever the number of vehicles; otherwise each vehicle's own lines, every one carrying
   its `sysid` (a JSON field, or a `sysid N:` prefix), then a fleet summary;
 - the exit code: 0 when every vehicle landed or holds as configured, else the most serious
-  per-vehicle code (rtlctl.base.fleetrun.SEVERITY: 130, 7, 6, 5, 8, 4, 9, 3, 2, 74, 10, 1).
+  per-vehicle code (rtlctl.base.fleetrun.SEVERITY: 143, 129, 130, 7, 6, 5, 8, 4, 9, 3, 2, 74,
+  10, 1).
 
 Per-vehicle output is told apart by a context variable set in each vehicle's task: its lines
 on stdout and stderr are tagged with its system id as they are written.

@@ -18,6 +18,7 @@ from collections.abc import Awaitable, Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+from rtlctl.base import stopsignals
 from rtlctl.base.errors import ExitCode, LinkLostError, RefusedError, RtlctlError
 from rtlctl.base.snapshot import FlightMode, GeoPoint, Snapshot
 from rtlctl.core.autopilots import Command, autopilot_for, require
@@ -50,7 +51,6 @@ from rtlctl.flows.watch import (
     TextFeed,
     choose_output,
     interrupt_event,
-    record_outcome,
     wait_for_mode,
     watch,
 )
@@ -658,14 +658,15 @@ async def _watch_and_report(
     finally:
         if recorder is not None:
             recorder.close()
-    return _finish(summary, recorder)
+    return _finish(summary)
 
 
-def _finish(summary: Summary, recorder: Recorder | None = None) -> int:
-    code, incomplete = record_outcome(summary, recorder)
+def _finish(summary: Summary) -> int:
+    """The exit code the summary states (watch() folded the recording into it)."""
+    code = summary.outcome.code
     if code is not ExitCode.OK:
         with contextlib.suppress(OSError, ValueError):
-            sys.stderr.write(f"rtlctl: {incomplete or summary.outcome.reason}\n")
+            sys.stderr.write(f"rtlctl: {summary.outcome.reason}\n")
             sys.stderr.flush()
     return int(code)
 
@@ -703,8 +704,8 @@ async def _attach(
         )
         returning = await _wait_return(vehicle, req.timeout_s, stop)
         if returning is None:
-            printer.note("stopped waiting (Ctrl-C); nothing was sent")
-            return int(ExitCode.INTERRUPTED)
+            printer.note(stopsignals.said("stopped waiting (Ctrl-C); nothing was sent"))
+            return int(stopsignals.code())
         snap = returning
     if snap.position is None or snap.home is None:
         raise RefusedError(

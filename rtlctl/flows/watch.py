@@ -15,10 +15,12 @@ import gc
 import sys
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 from typing import TYPE_CHECKING, Protocol, TextIO
 
 from rich.console import Console
 
+from rtlctl.base import stopsignals
 from rtlctl.base.errors import ExitCode, RtlctlError
 from rtlctl.base.interrupts import interrupt_event as interrupt_event
 from rtlctl.base.snapshot import FlightMode, Snapshot
@@ -318,7 +320,7 @@ async def watch(
                 monitor.end(_fallback_outcome(flying, fallback.phase if fallback else state.phase))
             if stop is not None and stop.is_set():
                 reason = INTERRUPTED_FALLBACK if fallback is not None else INTERRUPTED_NATIVE
-                monitor.end(Outcome(ExitCode.INTERRUPTED, reason))
+                monitor.end(Outcome(stopsignals.code(), stopsignals.said(reason)))
             if monitor.outcome is not None:
                 break
     finally:
@@ -332,9 +334,10 @@ async def watch(
                 await flying
         await feed.aclose()
     final = monitor.outcome
-    if fallback is not None and final is not None and final.code is ExitCode.INTERRUPTED:
-        final = Outcome(ExitCode.INTERRUPTED, _interrupted_reason(fallback, events_seen))
+    if fallback is not None and final is not None and stopsignals.is_stop(final.code):
+        final = Outcome(final.code, stopsignals.said(_interrupted_reason(fallback, events_seen)))
     summary = monitor.summary(final)
+    summary = replace(summary, outcome=record_outcome(summary.outcome, recorder))
     output.finish(summary)
     return summary
 
@@ -348,15 +351,16 @@ def recording_stopped(recorder: Recorder) -> None:
         sys.stderr.flush()
 
 
-def record_outcome(summary: Summary, recorder: Recorder | None) -> tuple[ExitCode, str | None]:
-    """The exit code once the recording is taken into account: a return that ended well
-    with an incomplete record is RECORD_INCOMPLETE (10), and the line that says so."""
-    code = summary.outcome.code
-    if recorder is None or recorder.stopped is None or code is not ExitCode.OK:
-        return code, None
-    return ExitCode.RECORD_INCOMPLETE, (
-        f"{summary.outcome.reason}, but the recording is incomplete: --record "
-        f"{recorder.path}: {recorder.stopped} after {recorder.rows} row(s)")
+def record_outcome(outcome: Outcome, recorder: Recorder | None) -> Outcome:
+    """The outcome once the recording is taken into account: a return that ended well with an
+    incomplete record is RECORD_INCOMPLETE (10). Decided here, before the summary is shown, so
+    the summary (its JSON `exit_code`, its `result` line) states the code the process exits with.
+    """
+    if recorder is None or recorder.stopped is None or outcome.code is not ExitCode.OK:
+        return outcome
+    return Outcome(ExitCode.RECORD_INCOMPLETE, (
+        f"{outcome.reason}, but the recording is incomplete: --record "
+        f"{recorder.path}: {recorder.stopped} after {recorder.rows} row(s)"))
 
 
 async def wait_for_mode(

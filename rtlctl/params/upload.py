@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Protocol
 
+from rtlctl.base import stopsignals
 from rtlctl.base.errors import ExitCode
 from rtlctl.base.paramcodec import ParamType
 from rtlctl.core.settings import Target, Value
@@ -328,14 +329,14 @@ async def roll_back_interrupted(
         if not ok:
             failed.append(r.name)
     n = len(restore)
-    message = (f"interrupted (Ctrl-C) during the write: rolled back {n - len(failed)} of {n} "
-               "parameter(s) to their old values and read them back")
+    message = (f"interrupted ({stopsignals.name()}) during the write: rolled back "
+               f"{n - len(failed)} of {n} parameter(s) to their old values and read them back")
     if failed:
         message += (f"; not confirmed: {', '.join(failed)} — check them with "
                     "`rtlctl get-params` before flight")
     else:
         message += "; the vehicle is as it was"
-    return UploadReport(Result.INTERRUPTED, ExitCode.INTERRUPTED, message,
+    return UploadReport(Result.INTERRUPTED, stopsignals.code(), message,
                         [rows[r.name] for r in plan.rows], list(warnings),
                         time.monotonic() - started)
 

@@ -1,0 +1,132 @@
+"""Issue 20 §4 for SIGTERM (`kill`) and SIGHUP (terminal closed): handled exactly as Ctrl-C.
+
+Each runs the real `python -m rtlctl` process and sends it the real signal at a point the test
+knows it has reached (a sim hook holding a write, the watch's first sample, the bound port):
+a set-params rolls back and says so in one line, a watch ends with its summary while the
+vehicle goes on returning, waiting for a silent vehicle ends with one line; the exit code is
+128 + the signal (143, 129), and never a traceback.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+from collections.abc import Sequence
+
+import pytest
+
+from tests.conftest import REPO, SimProcess, free_udp_port, wait_until
+
+pytestmark = pytest.mark.timeout(300)
+
+
+def _signals_at_default() -> None:
+    """As a foreground job of a login shell gets them (not ignored as under `nohup`)."""
+    for sig in (signal.SIGTERM, signal.SIGHUP, signal.SIGINT):
+        signal.signal(sig, signal.SIG_DFL)
+
+
+def _start(args: Sequence[str]) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [sys.executable, "-m", "rtlctl", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        stdin=subprocess.DEVNULL, cwd=str(REPO), text=True, preexec_fn=_signals_at_default,
+        env=dict(os.environ, PYTHONUNBUFFERED="1"))
+
+
+def _stopped(proc: subprocess.Popen[str]) -> None:
+    if proc.poll() is None:
+        proc.kill()
+        proc.wait()
+
+
+def test_sigterm_between_two_writes_rolls_back_both_exit_143(sim: SimProcess) -> None:
+    """The first value applied, the second PARAM_SET held by the sim: SIGTERM puts both back
+    and says so in one line naming SIGTERM."""
+    old = {n: sim.param(n) for n in ("RTL_RETURN_ALT", "RTL_DESCEND_ALT")}
+    sim.send("hold-next-param RTL_DESCEND_ALT")
+    mark = sim.mark()
+    proc = _start(["set-params", "--return-alt", f"{old['RTL_RETURN_ALT'] + 9:g}",
+                   "--descend-alt", f"{old['RTL_DESCEND_ALT'] + 3:g}", "--yes",
+                   "--connect", sim.connect_url])
+    try:
+        sim.wait_for(r"^param_hold RTL_DESCEND_ALT", 90, since=mark)
+        proc.send_signal(signal.SIGTERM)
+        sim.wait_for(r"^param_hold queued RTL_RETURN_ALT", 60, since=mark)  # the rollback
+        sim.send("release-params")
+        _out, err = proc.communicate(timeout=120)
+    finally:
+        _stopped(proc)
+    assert "Traceback" not in err, err
+    assert proc.returncode == 143, err
+    said = [line for line in err.splitlines() if "interrupted" in line]
+    assert len(said) == 1 and "rolled back 2 of 2" in said[0] and "SIGTERM" in said[0], err
+    assert "Ctrl-C" not in said[0], err
+    assert {n: sim.param(n) for n in old} == old
+
+
+def test_sighup_during_return_watch_ends_with_the_summary_exit_129(sim_factory: object) -> None:
+    """The terminal closes while the vehicle returns: the watch ends with its summary (JSON,
+    exit_code 129), and the vehicle goes on returning on its own."""
+    sim: SimProcess = sim_factory(vehicle="mc", start=(120.0, 30.0, 15.0), speedup=2)  # type: ignore[operator]
+    proc = _start(["return", "--watch", "--yes", "--json", "--connect", sim.connect_url])
+    lines: list[str] = []
+    sampling = threading.Event()
+
+    def read() -> None:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            lines.append(line)
+            if line.startswith("{") and json.loads(line).get("event") == "start":
+                sampling.set()  # the watch loop has begun (its Ctrl-C event is in place)
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    try:
+        assert sampling.wait(120), lines
+        proc.send_signal(signal.SIGHUP)
+        code = proc.wait(timeout=120)
+    finally:
+        _stopped(proc)
+    reader.join(timeout=10)
+    assert proc.stderr is not None
+    err = proc.stderr.read()
+    proc.stderr.close()
+    assert "Traceback" not in err, err
+    assert code == 129, err
+    summaries = [json.loads(x) for x in lines if '"summary"' in x]
+    assert len(summaries) == 1, lines[-5:]
+    assert summaries[0]["exit_code"] == 129 and "SIGHUP" in summaries[0]["result"], summaries
+    state = sim.state()  # rtlctl told it nothing: still returning, or landed by now
+    assert state["landed"] or "RTL" in str(state["mode"]).upper(), state
+
+
+def _bound(port: int) -> bool:
+    """True once someone (the rtlctl under test) holds `port` on 127.0.0.1."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return True
+    return False
+
+
+def test_sigterm_while_waiting_for_a_silent_vehicle_is_one_line_exit_143() -> None:
+    port = free_udp_port()
+    proc = _start(["set-params", "--return-alt", "44", "--yes", "--timeout", "120",
+                   "--connect", f"udpin://127.0.0.1:{port}"])
+    try:
+        wait_until(lambda: _bound(port) or proc.poll() is not None, 120, what="rtlctl listening")
+        proc.send_signal(signal.SIGTERM)
+        _out, err = proc.communicate(timeout=120)
+    finally:
+        _stopped(proc)
+    assert "Traceback" not in err, err
+    assert proc.returncode == 143, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "SIGTERM" in lines[0], err
+    assert "nothing was written" in lines[0] or "nothing was sent" in lines[0], err
