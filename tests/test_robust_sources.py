@@ -64,6 +64,8 @@ def test_two_sims_on_one_id_are_still_refused(sim_factory: SimFactory) -> None:
     proc = rtlctl("status", "--connect", f"udpin://127.0.0.1:{port}", "--timeout", "5")
     assert proc.returncode == 3, proc.stderr
     assert "two sources claim system id 1" in proc.stderr
+    # the evidence in words: the sequence counters (or, undecided, the boot clock)
+    assert "two separate MAVLink sequence counters" in proc.stderr or "boot clock" in proc.stderr
     assert all(not [ln for ln in s.log_lines() if ln.startswith("param_set")] for s in sims)
 
 

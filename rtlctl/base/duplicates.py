@@ -16,8 +16,8 @@ What is NOT a second vehicle (issue 20):
   twice, the same clock with the same payload. A repeat with the same payload is a copy
   (`_Clock.copies`), not a step back; the clock of one vehicle heard twice still only moves
   forward, and the doubled HEARTBEATs are explained by the copies. MAVLink's per-link sequence
-  numbers would say the same (the same seq and payload twice = one vehicle, two routes) but
-  MAVSDK 4 does not expose them; the boot clock with the payload is the evidence it gives.
+  numbers say it first where rtlctl's relay sees the frames (UDP, serial: base/seqsources.py);
+  this boot-clock evidence decides where they do not (TCP) or leave it undecided.
 
 The blind spot: two autopilots booted within one message period of each other whose messages
 also arrive in that order read as one faster source; their HEARTBEATs then come twice per

@@ -14,11 +14,12 @@ takes is decided by what was heard, not by a fixed wait:
   link is heard within a fraction of a second, long before its next 1 Hz HEARTBEAT. The
   HEARTBEAT (which autopilot, which vehicle type) is asked for at once with
   MAV_CMD_REQUEST_MESSAGE instead of waited for.
-- A system is judged when its boot clock has been heard often enough (`SourceWatch.judged`) and
-  its HEARTBEAT has come; a PX4 is asked for its clock messages a few times (PROBED_MESSAGES)
-  rather than waited for; the listen ends when every system that could be chosen is judged and
-  at least QUIET_S has passed since the link opened, so that a second vehicle streaming like the
-  first has been heard too.
+- A system is judged when its sequence numbers decided (UDP and serial links, whose frames the
+  relay counts: base/seqsources.py) or, elsewhere, its boot clock has been heard often enough
+  (`SourceWatch.judged`), and its HEARTBEAT has come; a PX4 is asked for its clock messages a
+  few times (PROBED_MESSAGES) rather than waited for; the listen ends when every system that
+  could be chosen is judged and at least QUIET_S has passed since the link opened, so that a
+  second vehicle streaming like the first has been heard too.
 - Thin evidence falls back to the full heartbeat period: a system that streams no boot clock, or
   whose HEARTBEAT never answers the request, is judged after MIN_LISTEN_S of its own and SETTLE_S
   from the link opening, as is every `--all` (the whole fleet is the point there).
@@ -44,6 +45,7 @@ from rtlctl.base.duplicates import CLOCK_STREAMS, SourceWatch, duplicate_message
 from rtlctl.base.errors import NoVehicleError, UsageError
 from rtlctl.base.mavmodes import MAV_AUTOPILOT_PX4
 from rtlctl.base.selection import Selection, choose, id_list
+from rtlctl.base.seqsources import SeqEvidence
 from rtlctl.base.signingkey import active
 from rtlctl.vehicle._threads import call_blocking, install_default_executor, reserve_threads
 from rtlctl.vehicle.connection import (
@@ -111,9 +113,10 @@ class _Discovery:
     """Systems as MAVSDK finds them, each wrapped in a Vehicle at once (telemetry starts
     caching from the first moment) with a SourceWatch fed from its boot clock and heartbeats."""
 
-    def __init__(self, url: str, mavsdk: Mavsdk) -> None:
+    def __init__(self, url: str, mavsdk: Mavsdk, sequences: SeqEvidence | None = None) -> None:
         self.url = url
         self.mavsdk = mavsdk
+        self.sequences = sequences  # the relay's, on UDP and serial links
         self.vehicles: dict[int, Vehicle] = {}
         self.found_at: dict[int, float] = {}
         self.watches: dict[int, SourceWatch] = {}
@@ -173,9 +176,16 @@ class _Discovery:
     def judged(self, sysid: int, now: float, opened_s: float) -> bool:
         """Heard long enough that `duplicate_cause` means something, and its type is known."""
         listened_s = now - self.found_at[sysid]
-        if self.vehicles[sysid]._telemetry.heartbeat is not None and self.watches[sysid].judged():
+        if self.vehicles[sysid]._telemetry.heartbeat is not None and self._heard_enough(sysid):
             return True
         return listened_s >= MIN_LISTEN_S and now - opened_s >= SETTLE_S
+
+    def _heard_enough(self, sysid: int) -> bool:
+        """The sequence numbers decided (where the relay counts them), else the boot clock:
+        a refusal then names the evidence that cannot be faked by rate."""
+        if self.sequences is not None and self.sequences.verdict(sysid) is not None:
+            return True
+        return self.sequences is None and self.watches[sysid].judged()
 
     def stop_watching(self) -> None:
         """Release the settle-window subscriptions (the vehicles' own stay)."""
@@ -187,6 +197,11 @@ class _Discovery:
             self.mavsdk._mavsdk.unsubscribe_on_new_system(self._new_handle)
 
     def duplicate_cause(self, sysid: int) -> str | None:
+        """Why two sources claim `sysid`, or None. The sequence numbers decide where the relay
+        heard enough of them: a rate, a clock speed or copies cannot fake one counter, nor two
+        interleaved counters with different messages. Elsewhere (TCP) the boot clock does."""
+        if self.sequences is not None and self.sequences.verdict(sysid) is not None:
+            return self.sequences.cause(sysid)
         watch = self.watches[sysid]
         for t in self.vehicles[sysid]._telemetry.heartbeat_times():
             if t >= self.found_at[sysid] - 1.0:
@@ -281,8 +296,8 @@ async def connect_fleet(
             raise cannot_open(url, str(exc).rsplit(":", 1)[-1].strip()) from None
         opened_s = time.monotonic()
         enlarge_receive_buffer(url)
-        discovery = _Discovery(url, mavsdk)
         link = relay[0] if relay is not None else None
+        discovery = _Discovery(url, mavsdk, link.sequences if link is not None else None)
         on_evidence = await _settle(discovery, selection, opened_s, timeout_s, link)
         listened_s = time.monotonic() - opened_s
         discovery.stop_watching()

@@ -6,10 +6,14 @@ signed on its way out (this connection's link id, a clock that never goes back) 
 from the link must verify — unsigned, wrongly signed and replayed ones are dropped and counted;
 the rest reach MAVSDK with the signature taken off. Without a key the relay only passes bytes
 through and notes who signs, so a signing vehicle is named before anything is written to it.
+Either way it notes each frame's sequence number (base/seqsources.py): a frame heard twice
+(same number, same payload: one vehicle over two routes) reaches MAVSDK once, and discovery
+learns whether one system id has two independent senders.
 
 Cheap on purpose: two non-blocking UDP sockets read by the command's own event loop
 (`add_reader`, every waiting datagram per wake-up), frames handled as bytes (no decoding), one
-SHA-256 per frame, no thread and nothing per vehicle — a fleet is just more frames.
+SHA-256 per frame (with a key), one hash and a few dict operations per frame for the sequence
+numbers, no thread and nothing per vehicle — a fleet is just more frames.
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from rtlctl.base import mavsign
+from rtlctl.base.seqsources import SeqEvidence
 from rtlctl.base.signingkey import SigningKey
 from rtlctl.vehicle.signing.clock import SigningClock
 from rtlctl.vehicle.signing.serialport import StreamFramer, open_serial, parse_serial
@@ -103,6 +108,9 @@ class SigningRelay:
         if self.verifier is not None:
             self.stats.counts = self.verifier.counts
         self.observers: list[Callable[[bytes, str], None]] = []
+        # Who sends on the link, by MAVLink sequence numbers (base/seqsources.py): discovery
+        # asks it whether a system id has two senders; exact copies are dropped here.
+        self.sequences = SeqEvidence()
         self._loop: asyncio.AbstractEventLoop | None = None
         self._link: socket.socket | None = None
         self._local: socket.socket | None = None
@@ -156,8 +164,7 @@ class SigningRelay:
             return
         frames = self._framer.feed(data)
         if self.verifier is None:
-            for frame in frames:
-                self._note(frame)
+            frames = [f for f in frames if self._note(f)]  # a copy comes back empty
         else:
             frames = [f for f in (self._verify(frame) for frame in frames) if f]
         chunk: list[bytes] = []  # whole frames only, in datagrams MAVSDK reads in one piece
@@ -242,13 +249,20 @@ class SigningRelay:
                 self.stats.signed_sysids.add(data[5])
             else:
                 self.stats.unsigned_sysids.add(data[5])
-        if self.observers:
-            for start, end in mavsign.frames(data):
-                frame = data[start:end]
+        heard = self.sequences.heard_frame
+        kept: list[bytes] | None = None  # built only once a copy is to be left out
+        for start, end in mavsign.frames(data):
+            frame = data[start:end]
+            if self.observers:
                 verdict = "signed" if mavsign.is_signed(frame) else "unsigned"
                 for observer in self.observers:
                     observer(frame, verdict)
-        return data
+            if heard(frame):
+                if kept is not None:
+                    kept.append(frame)
+            elif kept is None:
+                kept = [data[:start]]  # a copy: the frames before it go on, it does not
+        return data if kept is None else b"".join(kept)
 
     def _verify(self, data: bytes) -> bytes:
         """What of a datagram from the link passes the key (signatures taken off)."""
@@ -260,6 +274,7 @@ class SigningRelay:
             verdict = verdict_of(data)
             if verdict == "accepted":
                 self.stats.signed_sysids.add(data[5])
+                self.sequences.heard_frame(data)  # a copy was refused as replayed already
                 return mavsign.strip_signature(data)
             return data if verdict == "radio" else b""
         out = []
@@ -270,6 +285,7 @@ class SigningRelay:
                 observer(frame, verdict)
             if verdict == "accepted":
                 self.stats.signed_sysids.add(frame[5])
+                self.sequences.heard_frame(frame)
                 out.append(mavsign.strip_signature(frame))
             elif verdict == "radio":
                 out.append(frame)
