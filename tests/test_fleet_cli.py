@@ -70,7 +70,8 @@ def test_two_sims_with_one_sysid_are_refused_before_anything_is_sent(
         result = rtlctl(*args, "--connect", url, "--timeout", "5")
         assert result.returncode == 3, (args, result.stderr)
         line = one_line_error(result)
-        assert "two sources claim system id 1" in line and "boot clock" in line, line
+        assert "two sources claim system id 1" in line, line
+        assert "boot clock" in line or "two separate MAVLink sequence counters" in line, line
         assert "MAV_SYS_ID" in line
     for sim in sims:
         assert commands_sent(sim) == []

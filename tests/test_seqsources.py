@@ -104,15 +104,38 @@ def test_a_second_counter_just_begun_is_not_yet_one_source() -> None:
     assert evidence.verdict(1) is None
 
 
-def test_one_autopilot_on_two_of_its_links_is_one_source() -> None:
+def test_one_autopilot_on_two_of_its_links_is_never_two_sources() -> None:
     """PX4 numbers each of its MAVLink links apart: two counters, but the same messages echoed
-    between them (two telemetry ports through one router) — one autopilot, not two."""
+    between them (two telemetry ports through one router) — not refused by the sequence
+    numbers; the boot clock (one clock, copies) decides."""
     link_a = _stream(150, 10)
     link_b = [((seq + 90) & 0xFF, msgid, payload) for seq, msgid, payload in link_a]
     frames = [f for pair in zip(link_a, link_b, strict=True) for f in pair]
     evidence = SeqEvidence()
     _feed(evidence, frames)
-    assert evidence.verdict(1) is Verdict.ONE
+    assert evidence.verdict(1) is None
+
+
+@settings(max_examples=60, deadline=None)
+@given(start_a=st.integers(0, 255), offset=st.integers(1, 255),
+       runs=st.lists(st.integers(1, 8), min_size=2, max_size=40),
+       shared=st.lists(st.booleans(), min_size=320, max_size=320))
+def test_two_vehicles_are_never_one_source_even_with_equal_messages(
+        start_a: int, offset: int, runs: list[int], shared: list[bool]) -> None:
+    """Two identical vehicles idle on the ground: any share of their messages equal
+    (HEARTBEAT, status), the rest their own. Never "one source": at worst undecided, which
+    leaves the verdict to the boot clock. (Their counters differ: two senders whose every
+    frame is byte-equal, counter included, are indistinguishable by any evidence.)"""
+    total = sum(runs)
+    start_b = (start_a + offset) & 0xFF
+    a = _stream(total, start_a, tag=1)
+    b = [(seq, msgid, a[i][2] if shared[i] else payload)
+         for i, (seq, msgid, payload) in enumerate(_stream(total, start_b, tag=2))]
+    ia, ib = iter(a), iter(b)
+    frames = [next(ia if k % 2 == 0 else ib) for k, run in enumerate(runs) for _ in range(run)]
+    evidence = SeqEvidence()
+    _feed(evidence, frames)
+    assert evidence.verdict(1) is not Verdict.ONE
 
 
 def test_too_few_frames_say_nothing_and_other_ids_are_apart() -> None:

@@ -8,9 +8,12 @@ gap, never a step back). So, per (system id, component id):
   ignored (`heard` returns False);
 - one counter, however fast (a SITL at 4x sends HEARTBEAT 4 times a second), is one source;
 - two counters interleaved — frames that each continue their own count, switching back and
-  forth — are two senders. When the two carry the same messages (the same payloads, echoed
-  between them) they are one autopilot speaking on two of its MAVLink links (PX4 numbers each
-  link apart); when they carry different ones, they are two vehicles: refuse.
+  forth — are two senders. When the second one streams messages of its own, they are two
+  vehicles: refuse. When it is sparse or repeats many of the first one's payloads it may be
+  one autopilot speaking on two of its MAVLink links (PX4 numbers each link apart) — or two
+  identical vehicles idle on the ground, whose HEARTBEAT and status messages are byte-equal:
+  payloads cannot tell those apart, so the sequence numbers stay undecided and the boot clock
+  (base/duplicates.py) decides, as it does after a reboot.
 
 The relay (vehicle/signing/relay.py) sees every frame of a UDP or serial link and feeds this;
 per frame it costs a slice, a hash and a few dict operations (PX4's API link: ~500 frames/s).
@@ -32,7 +35,6 @@ MIN_TRACK_FRAMES = 3  # a counter this long before a switch to or from it counts
 MIN_SWITCHES = 6  # back and forth between two counters three times: two senders ...
 MIN_SECOND_FRAMES = 5  # ... the second one this long ...
 NOT_ECHOED = 0.25  # ... with fewer than this share of its payloads also on the other counter
-ECHOED = 0.5  # every other counter this echoed: one autopilot on several of its links
 MIN_FRAMES = 40  # frames of a system id before one counter means one sender
 MEMORY = 1024  # recent frames (and payloads) a copy (an echo) is matched against
 
@@ -40,7 +42,7 @@ FrameKey = tuple[int, int, int, int, int]  # sysid, compid, seq, msgid, payload 
 
 
 class Verdict(Enum):
-    ONE = "one"  # one sender (copies dropped), or one autopilot on two of its links
+    ONE = "one"  # one counter (copies dropped), never a second
     TWO = "two"  # two independent senders with different messages: two vehicles
 
 
@@ -162,9 +164,9 @@ class SeqEvidence:
             return Verdict.TWO
         if sum(s.frames for s in sources) < MIN_FRAMES:
             return None
-        if all((s.switches == 0 and s.starts == 0) or _echoed(s) for s in sources):
-            return Verdict.ONE  # one counter, or others that repeat it
-        return None  # e.g. a reboot (a new counter) or a sparse second one: the boot clock says
+        if all(s.switches == 0 and s.starts == 0 for s in sources):
+            return Verdict.ONE  # one counter, never a second
+        return None  # a reboot, a sparse or an echoing second counter: the boot clock says
 
     def cause(self, sysid: int) -> str | None:
         """The evidence, in words, when two vehicles send as `sysid`; None otherwise."""
@@ -189,9 +191,3 @@ def _two(source: _Source) -> bool:
         t.frames >= MIN_SECOND_FRAMES and t.echoed < NOT_ECHOED * t.frames
         for t in _others(source))
 
-
-def _echoed(source: _Source) -> bool:
-    """Every other counter mostly repeats what the longest one says: one autopilot."""
-    others = _others(source)
-    return bool(others) and all(
-        t.frames >= MIN_SECOND_FRAMES and t.echoed >= ECHOED * t.frames for t in others)

@@ -154,8 +154,9 @@ def return_cmd(
 
     With --all (or several --sysid) every selected vehicle returns: if any cannot, nothing is
     sent to any of them (exit 4, each named) unless --skip-unready; one table shows them all
-    (JSON lines carry "sysid"); the exit code is the most serious vehicle's (130, 7, 6, 5, 8, 4,
-    9, 3, 2, 1), 0 when all landed or hold as configured. --separation M deconflicts them.
+    (JSON lines carry "sysid"); the exit code is the most serious vehicle's (143, 129, 130, 7,
+    6, 5, 8, 4, 9, 3, 2, 1), 0 when all landed or hold as configured. --separation M
+    deconflicts them.
 
     Exit codes: 0 landed at its destination or at home (or holding/circling there when
     RTL_LAND_DELAY is -1; without --watch: Return engaged), 2 bad input, 3 no vehicle, 4 refused
