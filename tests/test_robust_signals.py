@@ -130,3 +130,23 @@ def test_sigterm_while_waiting_for_a_silent_vehicle_is_one_line_exit_143() -> No
     lines = err.strip().splitlines()
     assert len(lines) == 1 and "SIGTERM" in lines[0], err
     assert "nothing was written" in lines[0] or "nothing was sent" in lines[0], err
+
+
+@pytest.mark.parametrize(("signame", "code"), [("SIGTERM", 143), ("SIGHUP", 129)])
+@pytest.mark.parametrize("nth", [1, 30, 80, 120, 160])
+def test_sigterm_or_sighup_while_starting_is_one_line(signame: str, code: int, nth: int) -> None:
+    """The signal at the n-th import of the start-up (after rtlctl's first one installed the
+    handlers; an audit hook sends it, so every run hits a known point): one line naming the
+    signal, exit 128 + the signal, never a traceback."""
+    from tests.test_robust_cli import _AT_IMPORT, PLAN
+
+    script = _AT_IMPORT.replace("signal.SIGINT", f"signal.{signame}")
+    proc = subprocess.run([sys.executable, "-c", script, str(nth), *PLAN], capture_output=True,
+                          text=True, cwd=str(REPO), timeout=120, stdin=subprocess.DEVNULL,
+                          preexec_fn=_signals_at_default)
+    assert "Traceback" not in proc.stderr, proc.stderr
+    if proc.returncode == 0:
+        return  # start-up had fewer imports than that: nothing to interrupt
+    assert proc.returncode == code, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and signame in lines[0] and "Ctrl-C" not in lines[0], proc.stderr
