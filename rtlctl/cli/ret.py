@@ -163,7 +163,8 @@ def return_cmd(
     (nothing sent; also an unsafe destination, or --terrain: a path that clears the ground by
     less than --terrain-margin, unless --accept-terrain), 5 the pilot took over, 6 another
     mode change or failsafe (or Return hovering in place), 7 link lost longer than --timeout,
-    8 the return did not end in time, 130 Ctrl-C (the vehicle continues).
+    8 the return did not end in time, 10 returned but the --record file is incomplete, 130
+    Ctrl-C (the vehicle continues; 143 SIGTERM, 129 SIGHUP alike).
     """
     from rtlctl.flows.return_request import ReturnRequest, check_request, parse_fallback
 
