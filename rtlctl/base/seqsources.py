@@ -35,7 +35,8 @@ MIN_TRACK_FRAMES = 3  # a counter this long before a switch to or from it counts
 MIN_SWITCHES = 6  # back and forth between two counters three times: two senders ...
 MIN_SECOND_FRAMES = 5  # ... the second one this long ...
 NOT_ECHOED = 0.25  # ... with fewer than this share of its payloads also on the other counter
-MIN_FRAMES = 40  # frames of a system id before one counter means one sender
+MIN_FRAMES = 20  # frames of a system id before one counter means one sender (and, in
+# discovery, MIN_SEQ_SPAN_S of listening: a second sender streaming at 10 Hz shows by then)
 MEMORY = 1024  # recent frames (and payloads) a copy (an echo) is matched against
 
 FrameKey = tuple[int, int, int, int, int]  # sysid, compid, seq, msgid, payload hash

@@ -63,6 +63,7 @@ from rtlctl.vehicle.urls import validate_connection_url
 
 SETTLE_S = 1.1  # from opening the link: every vehicle present has sent a HEARTBEAT by then
 MIN_LISTEN_S = 0.6  # per system, when its boot clock is too sparse to judge by samples
+MIN_SEQ_SPAN_S = 0.15  # per system, before its sequence numbers alone may judge it
 QUIET_S = 0.25  # from opening the link: any other streaming vehicle has been heard by then
 _POLL_S = 0.02
 MSG_ID_HEARTBEAT = 0
@@ -181,11 +182,13 @@ class _Discovery:
         return listened_s >= MIN_LISTEN_S and now - opened_s >= SETTLE_S
 
     def _heard_enough(self, sysid: int) -> bool:
-        """The sequence numbers decided (where the relay counts them), else the boot clock:
-        a refusal then names the evidence that cannot be faked by rate."""
-        if self.sequences is not None and self.sequences.verdict(sysid) is not None:
+        """The sequence numbers decided (where the relay counts them), or the boot clock did:
+        whichever is first, so the listen is never longer than the clock alone made it."""
+        listened_s = time.monotonic() - self.found_at[sysid]
+        if (self.sequences is not None and self.sequences.verdict(sysid) is not None
+                and listened_s >= MIN_SEQ_SPAN_S):
             return True
-        return self.sequences is None and self.watches[sysid].judged()
+        return self.watches[sysid].judged()
 
     def stop_watching(self) -> None:
         """Release the settle-window subscriptions (the vehicles' own stay)."""
