@@ -438,26 +438,31 @@ def test_any_output_channel_against_the_vehicle(args: tuple[str, ...], env: dict
 
 _AT_IMPORT = (
     "import os, runpy, signal, sys\n"
-    "n = int(sys.argv.pop(1))\n"
+    "n, signum = int(sys.argv.pop(1)), int(sys.argv.pop(1))\n"
     "seen = [0]\n"
     "def hook(event, args):\n"
     "    if event == 'import' and (seen[0] or args[0] == 'rtlctl.cli'):\n"
     "        seen[0] += 1\n"
     "        if seen[0] == n:\n"
-    "            os.kill(os.getpid(), signal.SIGINT)\n"
+    "            os.kill(os.getpid(), signum)\n"
     "sys.addaudithook(hook)\n"
     "sys.argv[0] = 'rtlctl'\n"
     "runpy.run_module('rtlctl', run_name='__main__', alter_sys=True)\n"
 )
 
 
+_STOP_SIGNALS = {2: (130, "interrupted"), 15: (143, "SIGTERM"), 1: (129, "SIGHUP")}
+
+
 @fuzz(16)
-@given(args=st.sampled_from(OFFLINE_COMMANDS), nth=st.integers(1, 700))
-def test_ctrl_c_at_any_import_is_one_line(args: tuple[str, ...], nth: int) -> None:
+@given(args=st.sampled_from(OFFLINE_COMMANDS), nth=st.integers(1, 700),
+       signum=st.sampled_from(sorted(_STOP_SIGNALS)))
+def test_ctrl_c_at_any_import_is_one_line(args: tuple[str, ...], nth: int, signum: int) -> None:
+    """SIGINT, SIGTERM or SIGHUP at any import: one line naming it and its own exit code."""
     import subprocess
     import sys
 
-    proc = subprocess.run([sys.executable, "-c", _AT_IMPORT, str(nth), *args],
+    proc = subprocess.run([sys.executable, "-c", _AT_IMPORT, str(nth), str(signum), *args],
                           capture_output=True, text=True, timeout=120,
                           cwd=str(Path(__file__).resolve().parent.parent))
     run = Run(proc.returncode, proc.stdout, proc.stderr,
@@ -467,6 +472,8 @@ def test_ctrl_c_at_any_import_is_one_line(args: tuple[str, ...], nth: int) -> No
     if run.traceback is not None:
         COUNTS["tracebacks"] += 1
     assert run.traceback is None, run.traceback
-    assert run.code in _natural(args) | {130}, run
-    if run.code == 130:
-        assert run.is_one_line_error() and "interrupted" in run.stderr, run
+    code, word = _STOP_SIGNALS[signum]
+    COUNTS[f"cases.signal.import.{signum}"] += 1
+    assert run.code in _natural(args) | {code}, run
+    if run.code == code:
+        assert run.is_one_line_error() and word in run.stderr, run
