@@ -81,12 +81,18 @@ def _report(what: str, flown: dict[str, Any]) -> None:
 
 
 @pytest.mark.flight
-def test_ten_vehicles_come_home_without_separation(sim_factory: SimFactory) -> None:
+def test_ten_vehicles_come_home_without_separation(sim_factory: SimFactory,
+                                                   tmp_path: Path) -> None:
     sim, observer = _fleet(sim_factory, seed=7)
     try:
-        plain = _fly(sim, observer)
+        plain = _fly(sim, observer, "--record", str(tmp_path / "flight.csv"))
     finally:
         observer.stop()
+    # --record in a fleet: one whole file per vehicle, never ten writers in one file
+    for sysid in range(1, VEHICLES + 1):
+        rows = (tmp_path / f"flight-sysid{sysid}.csv").read_text().splitlines()
+        assert rows[0].startswith("t_s,") and len(rows) > 5, (sysid, rows[:3])
+    assert not (tmp_path / "flight.csv").exists()
     _report("without --separation", plain)
     # PX4's own Return sends them all home at one altitude: they meet over their homes, a few
     # metres apart (the observer samples, so its minimum can miss the closest moment: 1.5–4.1 m

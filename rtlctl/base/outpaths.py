@@ -139,6 +139,12 @@ def _replace(target: str, data: bytes) -> None:
             os.close(dir_fd)
 
 
+def per_vehicle_path(path: Path, sysid: int) -> Path:
+    """`flight.csv` -> `flight-sysid3.csv`: in a fleet each vehicle keeps its own record (one
+    file written by every vehicle at once would hold none of them whole)."""
+    return path.with_name(f"{path.stem}-sysid{sysid}{path.suffix}")
+
+
 def write_atomically(path: str | os.PathLike[str], data: str | bytes, *, what: str = "") -> None:
     """THE writer of every file rtlctl writes whole (profiles, rally files, JUnit reports, plots,
     the simulator's parameter store): all of the file or none of it.

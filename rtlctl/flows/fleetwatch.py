@@ -39,6 +39,7 @@ from rich.console import Console
 
 from rtlctl.base.errors import ExitCode, RefusedError, RtlctlError
 from rtlctl.base.fleetrun import most_serious
+from rtlctl.base.outpaths import per_vehicle_path
 from rtlctl.base.selection import id_list
 from rtlctl.core.monitor import MonitorState, Summary
 from rtlctl.flows.returning import (
@@ -378,6 +379,8 @@ async def _one_vehicle(
     """One vehicle's return (or watch); its error becomes its result, never the fleet's, so
     one vehicle failing does not stop the others."""
     CURRENT_SYSID.set(vehicle.sysid)
+    if req.record is not None:
+        req = replace(req, record=per_vehicle_path(req.record, vehicle.sysid))
     output: Output
     if board is not None:
         output = BoardOutput(board, vehicle.sysid)
