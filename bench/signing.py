@@ -1,11 +1,14 @@
 """What MAVLink signing costs: a parameter round trip and the watch loop's CPU, signed vs unsigned.
 
-Three ways of connecting, measured in the same run against their own fresh `rtlctl sim`, each
+Four ways of connecting, measured in the same run against their own fresh `rtlctl sim`, each
 in a child process (its own CPU only, MAVSDK's threads included, the simulator excluded), the
 kinds alternating so that drift in machine load hits all of them:
 
 - direct: MAVSDK on the link itself, no relay (rtlctl before signing; the relay bypassed);
-- unsigned: rtlctl as it ships, through the relay in pass-through (no key);
+- unsigned: rtlctl as it ships without a key: the relay listens while the vehicles are chosen
+  (a signing one is named), then steps aside and MAVSDK takes the link (vehicle/fleet.py);
+- relay: no key, the relay kept in the path in pass-through (what "unsigned" was before the
+  step-aside), so that signed / relay is what signing itself costs;
 - signed: a signing sim, rtlctl with the key: every frame out signed, every frame in verified.
 
 Parameter round trip: RTL_RETURN_ALT set and read back (set_param waits for the PARAM_VALUE
@@ -32,7 +35,7 @@ from typing import Any
 
 REPO = Path(__file__).resolve().parent.parent
 PASSPHRASE = "bench signing passphrase"
-KINDS = ("direct", "unsigned", "signed")
+KINDS = ("direct", "unsigned", "relay", "signed")
 
 
 def _watch_bench() -> Any:
@@ -75,6 +78,10 @@ def child(kind: str, test: str, url: str, seconds: float, n: int) -> None:
             return None
 
         fleet.open_relay = no_relay  # type: ignore[assignment]
+    if kind == "relay":
+        from rtlctl.vehicle.signing.relay import SigningRelay
+
+        SigningRelay.can_step_aside = lambda _self: False  # type: ignore[method-assign]
     if test == "params":
         result = run_async(lambda: round_trips(url, n))
     else:
@@ -145,7 +152,10 @@ def main() -> None:
         print(f"{kind:<8}: param round trip {med_rt[kind]:6.2f} ms (median of {len(rt[kind])}; "
               f"CPU {med_rt_cpu[kind]:.2f} ms), watch loop {med_cpu[kind]:5.2f} CPU s / min "
               f"({med_cpu[kind] / 60 * 100:.1f} % of a core)")
-    for a, b, note in (("signed", "unsigned", " (target ≤ 1.1×)"), ("unsigned", "direct", "")):
+    for a, b, note in (("signed", "unsigned", " (target ≤ 1.1×)"),
+                       ("signed", "relay", " (signing's own work)"),
+                       ("unsigned", "direct", " (no key: target ≈ 1×)"),
+                       ("relay", "direct", " (the relay hop)")):
         print(f"{a} / {b}: round trip {med_rt[a] / med_rt[b]:.2f}× (CPU "
               f"{med_rt_cpu[a] / med_rt_cpu[b]:.2f}×), watch CPU "
               f"{med_cpu[a] / med_cpu[b]:.2f}×{note}")

@@ -51,6 +51,8 @@ _FLAG_CRC_DELTA = tuple(
 
 
 _FLAGS_CLEARED = tuple(bytes([f & ~IFLAG_SIGNED]) for f in range(256))
+_FLAGS_SET = tuple(bytes([f | IFLAG_SIGNED]) for f in range(256))
+_LINK_IDS = tuple(bytes([i]) for i in range(256))
 _CRC_BYTES = tuple(struct.pack("<H", c) for c in range(65536))
 
 
@@ -95,22 +97,18 @@ def signature(key: bytes, signed_part: bytes) -> bytes:
     return hashlib.sha256(key + signed_part).digest()[:6]
 
 
-def _flip_flag(frame: bytes | bytearray) -> bytearray:
-    out = bytearray(frame)
-    length = out[1]
-    out[2] ^= IFLAG_SIGNED
-    crc_at = HEADER_V2 + length
-    crc = (out[crc_at] | out[crc_at + 1] << 8) ^ _FLAG_CRC_DELTA[length]
-    out[crc_at : crc_at + 2] = struct.pack("<H", crc)
-    return out
-
-
 def sign_frame(frame: bytes, key: bytes, link_id: int, timestamp: int) -> bytes:
-    """An unsigned MAVLink 2 frame, signed (flag set, CRC fixed, 13 bytes appended)."""
-    out = _flip_flag(frame)
-    out += struct.pack("<BQ", link_id, timestamp)[:7]
-    out += signature(key, bytes(out))
-    return bytes(out)
+    """An unsigned MAVLink 2 frame, signed (flag set, CRC fixed, 13 bytes appended).
+
+    One join of slices and table lookups and one SHA-256: the relay signs every frame MAVSDK
+    sends with it, so no bytearray, struct or intermediate copy per frame."""
+    length = frame[1]
+    crc_at = HEADER_V2 + length
+    crc = (frame[crc_at] | frame[crc_at + 1] << 8) ^ _FLAG_CRC_DELTA[length]
+    stamp = (timestamp & 0xFFFF_FFFF_FFFF).to_bytes(6, "little")
+    signed_part = b"".join((frame[:2], _FLAGS_SET[frame[2]], frame[3:crc_at], _CRC_BYTES[crc],
+                            _LINK_IDS[link_id], stamp))
+    return signed_part + hashlib.sha256(key + signed_part).digest()[:6]
 
 
 def strip_signature(frame: bytes) -> bytes:

@@ -71,6 +71,7 @@ MSG_ID_HEARTBEAT = 0
 PROBED_MESSAGES = (30, 33)  # ATTITUDE, GLOBAL_POSITION_INT
 PROBE_ROUNDS = 8
 PROBE_GAP_S = 0.015
+STEP_ASIDE_WAIT_S = 1.1  # a heartbeat period: the vehicle's next message after the handover
 
 
 class DuplicateSourceError(NoVehicleError):
@@ -238,13 +239,14 @@ async def _settle(
             await asyncio.wait_for(discovery.changed.wait(), _POLL_S)
 
 
-async def _add_connection(mavsdk: Mavsdk, url: str) -> None:
-    """Open the link; a cancel (Ctrl-C) waits for MAVSDK to finish opening it, because
-    destroy() while add_any_connection still runs on its thread crashes the process."""
+async def _add_connection(mavsdk: Mavsdk, url: str) -> Any:
+    """Open the link (returns its handle); a cancel (Ctrl-C) waits for MAVSDK to finish opening
+    it, because destroy() while add_any_connection still runs on its thread crashes the
+    process."""
     opening = asyncio.ensure_future(call_blocking(
         mavsdk._mavsdk.add_any_connection_with_handle_and_forwarding, url, forwarding_off()))
     try:
-        await asyncio.shield(opening)
+        return await asyncio.shield(opening)
     except asyncio.CancelledError:
         while not opening.done():
             with contextlib.suppress(asyncio.CancelledError):
@@ -252,6 +254,43 @@ async def _add_connection(mavsdk: Mavsdk, url: str) -> None:
         if not opening.cancelled():
             opening.exception()  # retrieved: the command is stopping, a failure here is moot
         raise
+
+
+async def _step_aside(url: str, mavsdk: Mavsdk, relay: SigningRelay, loopback: Any,
+                      vehicles: list[Vehicle]) -> None:
+    """Without a key, once no chosen vehicle signs: MAVSDK takes the link itself and the relay
+    leaves, so that a link without a key costs what a direct one does (every datagram otherwise
+    crosses rtlctl's process twice, with an event-loop wake-up each). The port is handed over
+    within a millisecond; until the vehicle's next message MAVSDK's udpin does not know where
+    to answer, so this waits for one (a streaming vehicle sends dozens a second), at most a
+    heartbeat period, before the command's first write."""
+    loop = asyncio.get_running_loop()
+    heard = asyncio.Event()
+    sysids = {v.sysid for v in vehicles}
+
+    def on_message(msg: Any, _user_data: Any) -> None:
+        try:
+            if msg.system_id in sysids:
+                loop.call_soon_threadsafe(heard.set)
+        except Exception:
+            pass  # never raise into MAVSDK (a closed loop at exit)
+
+    relay.close()
+    try:
+        await _add_connection(mavsdk, url)  # MAVSDK's own now; destroy() removes it
+    except (MavsdkConnectionError, ConnectionError) as exc:
+        raise cannot_open(url, str(exc).rsplit(":", 1)[-1].strip()) from None
+    mavsdk._mavsdk.remove_connection(loopback)
+    enlarge_receive_buffer(url)
+    handles = [(v._telemetry.direct, v._telemetry.direct.subscribe_message("", on_message))
+               for v in vehicles[:1]]
+    try:
+        with contextlib.suppress(asyncio.TimeoutError):
+            await asyncio.wait_for(heard.wait(), STEP_ASIDE_WAIT_S)
+    finally:
+        for plugin, handle in handles:
+            with contextlib.suppress(Exception):
+                plugin.unsubscribe_message(handle)
 
 
 @asynccontextmanager
@@ -276,7 +315,7 @@ async def connect_fleet(
     discovery: _Discovery | None = None
     try:
         try:
-            await _add_connection(mavsdk, relay[1] if relay is not None else url)
+            loopback = await _add_connection(mavsdk, relay[1] if relay is not None else url)
         except (MavsdkConnectionError, ConnectionError) as exc:
             raise cannot_open(url, str(exc).rsplit(":", 1)[-1].strip()) from None
         opened_s = time.monotonic()
@@ -303,6 +342,9 @@ async def connect_fleet(
         reserve_threads(len(chosen))
         for sysid in chosen:
             discovery.vehicles[sysid].link_stats = link.stats if link is not None else None
+        if link is not None and link.can_step_aside():
+            await _step_aside(url, mavsdk, link, loopback,
+                              [discovery.vehicles[s] for s in chosen])
         yield Fleet(url, mavsdk, [discovery.vehicles[s] for s in chosen], heard, listened_s,
                     on_evidence)
     finally:

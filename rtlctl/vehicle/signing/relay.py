@@ -322,17 +322,32 @@ class SigningRelay:
 
     def _sign(self, data: bytes) -> bytes:
         assert self._key is not None and self.clock is not None
+        clock = self.clock
         if self.verifier is not None:
-            self.clock.heard(self.verifier.clock)  # never behind what the vehicle sent
-        out = bytearray()
+            clock.heard(self.verifier.clock)  # never behind what the vehicle sent
+        if (data[0] == mavsign.STX_V2 and len(data) == mavsign.HEADER_V2 + 2 + data[1]
+                and not data[2] & mavsign.IFLAG_SIGNED):
+            # MAVSDK sends one unsigned frame a datagram: signed as it is, no splitting.
+            return mavsign.sign_frame(data, self._key, clock.link_id, clock.next())
+        out = []
         for start, end in mavsign.frames(data):
             frame = data[start:end]
             if frame[0] != mavsign.STX_V2:
                 continue  # MAVLink 1 cannot carry a signature; a signing vehicle ignores it
             if mavsign.is_signed(frame):
                 frame = mavsign.strip_signature(frame)
-            out += mavsign.sign_frame(frame, self._key, self.clock.link_id, self.clock.next())
-        return bytes(out)
+            out.append(mavsign.sign_frame(frame, self._key, clock.link_id, clock.next()))
+        return b"".join(out)
+
+    # -- without a key, once the vehicles are chosen ------------------------------------------
+    def can_step_aside(self) -> bool:
+        """No key, a udpin:// link, nothing signed heard and nobody watching frames: the relay
+        has nothing left to do, and MAVSDK may take the link itself (vehicle/fleet.py), so that
+        a link without a key costs what a direct one does. udpout:// and serial keep the relay:
+        a vehicle answering a udpout sender follows its source port, and a serial port is
+        opened once."""
+        return (self._key is None and self._link is not None and self._fixed_peer is None
+                and not self.stats.signed_sysids and not self.observers)
 
     # -- for `rtlctl signing` -----------------------------------------------------------------
     def use_key(self, key: SigningKey) -> None:
