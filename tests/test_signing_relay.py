@@ -128,3 +128,44 @@ def test_a_state_folder_that_cannot_be_made_is_a_usage_error(tmp_path: Path) -> 
     blocker.write_text("")
     with pytest.raises(UsageError, match="XDG_STATE_HOME"):
         SigningClock(blocker / "rtlctl" / "signing.json")
+
+
+async def test_without_a_key_the_relay_may_step_aside_until_a_signed_frame_is_seen() -> None:
+    """The step-aside (vehicle/fleet.py hands a udpin link to MAVSDK) is for links where
+    nothing signs: a signed frame anywhere in a datagram, even behind an unsigned one from
+    another vehicle, keeps the relay — and the signing vehicle is still named."""
+    port = free_udp_port()
+    relay = SigningRelay(None)
+    local_url = await relay.open(f"udpin://127.0.0.1:{port}")
+    local = ("127.0.0.1", int(local_url.rsplit(":", 1)[1]))
+    vehicle, mavsdk = _udp(), _udp()
+    try:
+        mavsdk.sendto(_frame(245), local)
+        vehicle.sendto(_frame(1), ("127.0.0.1", port))
+        assert await _recv(mavsdk) == _frame(1)  # passed untouched
+        assert relay.can_step_aside() and relay.stats.unsigned_sysids == {1}
+        packed = _frame(1) + _frame(4, KEY, 5)  # a router's datagram: unsigned, then signed
+        vehicle.sendto(packed, ("127.0.0.1", port))
+        assert await _recv(mavsdk) == packed
+        assert relay.stats.signed_sysids == {4} and not relay.can_step_aside()
+    finally:
+        relay.close()
+        vehicle.close()
+        mavsdk.close()
+    assert not relay.is_open
+
+
+async def test_the_relay_never_steps_aside_with_a_key_or_on_udpout(tmp_path: Path) -> None:
+    keyed = SigningRelay(SigningKey(KEY), SigningClock(tmp_path / "signing.json"))
+    udpout = SigningRelay(None)
+    watched = SigningRelay(None)
+    try:
+        await keyed.open(f"udpin://127.0.0.1:{free_udp_port()}")
+        await udpout.open(f"udpout://127.0.0.1:{free_udp_port()}")
+        await watched.open(f"udpin://127.0.0.1:{free_udp_port()}")
+        watched.observers.append(lambda _frame, _verdict: None)  # `rtlctl signing` reads frames
+        assert not keyed.can_step_aside() and not udpout.can_step_aside()
+        assert not watched.can_step_aside()
+    finally:
+        for relay in (keyed, udpout, watched):
+            relay.close()

@@ -309,3 +309,64 @@ def test_help_warns_that_an_argv_key_shows_in_ps_and_never_shows_the_key() -> No
     text = " ".join(result.stdout.split())
     assert "--signing-key" in text and "(ps)" in text and "RTLCTL_SIGNING_KEY" in text
     assert PASSPHRASE not in result.stdout + result.stderr
+
+
+# ------------------------------------------------- without a key: the relay steps aside
+
+
+async def _write_without_key(url: str, selection: Any, value: float,
+                             monkeypatch: pytest.MonkeyPatch) -> list[Any]:
+    """connect_fleet without a key, the relay it opened kept for inspection; every chosen
+    vehicle gets RTL_RETURN_ALT = value (set_param waits for the vehicle's echo)."""
+    from rtlctl.base import signingkey
+    from rtlctl.base.paramcodec import ParamType
+    from rtlctl.vehicle import fleet
+
+    signingkey.forget()
+    relays: list[Any] = []
+    real_open = fleet.open_relay
+
+    async def keep(url: str, key: Any) -> Any:
+        opened = await real_open(url, key)
+        relays.append(opened[0] if opened is not None else None)
+        return opened
+
+    monkeypatch.setattr(fleet, "open_relay", keep)
+    async with fleet.connect_fleet(url, timeout_s=15, selection=selection) as vehicles:
+        assert relays and relays[0] is not None  # the relay listened while choosing
+        assert not relays[0].is_open  # ... and then left: MAVSDK has the link itself
+        for vehicle in vehicles:
+            await vehicle.set_param("RTL_RETURN_ALT", value, ParamType.FLOAT)
+            assert (await vehicle.get_param("RTL_RETURN_ALT")).value == value
+        return [v.link_stats.as_dict() for v in vehicles]
+
+
+def test_without_a_key_the_relay_steps_aside_and_writes_land(
+    sim_factory: SimFactory, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import asyncio
+
+    from rtlctl.base.selection import Selection
+
+    sim = sim_factory()
+    stats = asyncio.run(_write_without_key(sim.connect_url, Selection(), 61.0, monkeypatch))
+    wait_until(lambda: sim.param("RTL_RETURN_ALT") == 61.0, 15, what="the write after handover")
+    assert stats == [{"signing": False, "accepted": 0, "dropped_unsigned": 0,
+                      "dropped_bad_signature": 0, "dropped_replayed": 0}]  # status: "off"
+
+
+def test_without_a_key_a_fleet_of_3_after_the_relay_stepped_aside(
+    sim_factory: SimFactory, monkeypatch: pytest.MonkeyPatch, state_home: Path
+) -> None:
+    import asyncio
+
+    from rtlctl.base.selection import Selection
+
+    sim = sim_factory(extra_args=["--fleet", "3"])
+    stats = asyncio.run(_write_without_key(sim.connect_url, Selection.of(all_=True), 47.0,
+                                           monkeypatch))
+    assert len(stats) == 3
+    result = rtlctl(state_home, "status", "--all", "--json", "--connect", sim.connect_url)
+    assert result.returncode == 0, result.stderr
+    reports = json.loads(result.stdout)
+    assert [r["rtl_params"]["RTL_RETURN_ALT"]["value"] for r in reports] == [47, 47, 47]

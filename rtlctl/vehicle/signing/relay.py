@@ -235,13 +235,18 @@ class SigningRelay:
 
     # -- vehicle → MAVSDK ---------------------------------------------------------------------
     def _note(self, data: bytes) -> bytes:
-        """No key: pass everything through, noting who signs (a signing vehicle signs every
-        frame, so the first of a datagram tells)."""
-        if data[0] == mavsign.STX_V2 and len(data) > 5:
-            if data[2] & mavsign.IFLAG_SIGNED:
-                self.stats.signed_sysids.add(data[5])
+        """No key: pass the datagram through untouched, noting who signs from each frame's
+        incompat-flags byte (a router may pack several vehicles' frames in one datagram, and
+        the step-aside decision — can_step_aside — must not miss a signing one among them)."""
+        i, n = 0, len(data)
+        signed, unsigned = self.stats.signed_sysids, self.stats.unsigned_sysids
+        while i + mavsign.HEADER_V2 <= n and data[i] == mavsign.STX_V2:
+            if data[i + 2] & mavsign.IFLAG_SIGNED:
+                signed.add(data[i + 5])
+                i += mavsign.HEADER_V2 + 2 + mavsign.SIGNATURE_LEN + data[i + 1]
             else:
-                self.stats.unsigned_sysids.add(data[5])
+                unsigned.add(data[i + 5])
+                i += mavsign.HEADER_V2 + 2 + data[i + 1]
         if self.observers:
             for start, end in mavsign.frames(data):
                 frame = data[start:end]
@@ -358,6 +363,11 @@ class SigningRelay:
         self.verifier = mavsign.Verifier(self._key, clock=self.clock.next())
         self.stats.counts = self.verifier.counts
         self.stats.signing = True
+
+    @property
+    def is_open(self) -> bool:
+        """The relay still owns the link (False once closed, or stepped aside for MAVSDK)."""
+        return self._link is not None or self._serial is not None
 
     @property
     def has_peer(self) -> bool:
