@@ -14,7 +14,11 @@ kinds alternating so that drift in machine load hits all of them:
 Parameter round trip: RTL_RETURN_ALT set and read back (set_param waits for the PARAM_VALUE
 echo), median milliseconds over --round-trips. Watch loop: bench/watch.py's `watch_loop` (the
 adapter, monitor, Live dashboard, recorder) during a long Return at real time, CPU seconds per
-minute of flight. Target: signed within 1.1× unsigned.
+minute of flight. Targets: signed within 1.1× relay (what signing itself costs: a SHA-256 and
+a few slices per frame) and unsigned within 1.1× direct (a link without a key costs what a direct
+one does). signed / unsigned is printed as well; since the step-aside it also holds the relay
+hop (every datagram received and sent once more in rtlctl's process), which unsigned no longer
+pays.
 
 Usage: python bench/signing.py [--seconds S] [--rounds N] [--round-trips N]
 """
@@ -152,11 +156,11 @@ def main() -> None:
         print(f"{kind:<8}: param round trip {med_rt[kind]:6.2f} ms (median of {len(rt[kind])}; "
               f"CPU {med_rt_cpu[kind]:.2f} ms), watch loop {med_cpu[kind]:5.2f} CPU s / min "
               f"({med_cpu[kind] / 60 * 100:.1f} % of a core)")
-    for a, b, note in (("signed", "unsigned", " (target ≤ 1.1×)"),
-                       ("signed", "relay", " (signing's own work)"),
-                       ("unsigned", "direct", " (no key: target ≈ 1×)"),
-                       ("relay", "direct", " (the relay hop)")):
-        print(f"{a} / {b}: round trip {med_rt[a] / med_rt[b]:.2f}× (CPU "
+    for a, b, note in (("signed", "relay", " (signing's own work: target ≤ 1.1×)"),
+                       ("unsigned", "direct", " (no key: target ≤ 1.1×)"),
+                       ("relay", "direct", " (the relay hop)"),
+                       ("signed", "unsigned", " (signing + the relay hop)")):
+        print(f"{a + ' / ' + b:<17}: round trip {med_rt[a] / med_rt[b]:.2f}× (CPU "
               f"{med_rt_cpu[a] / med_rt_cpu[b]:.2f}×), watch CPU "
               f"{med_cpu[a] / med_cpu[b]:.2f}×{note}")
 
