@@ -115,6 +115,70 @@ def test_a_forged_future_timestamp_does_not_lock_the_stream_out() -> None:
     assert v.verdict(_signed(now + 1)) == "accepted"
 
 
+def _v1(msg: Any, sysid: int) -> bytes:
+    mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=1)
+    mav.WIRE_PROTOCOL_VERSION = "1.0"
+    return bytes(msg.pack(mav, force_mavlink1=True))
+
+
+_KINDS = ("accepted", "again", "older", "wrong_key", "unsigned", "radio", "radio_v1", "hb_v1",
+          "stale_stream")
+
+
+@settings(max_examples=150, deadline=None)
+@given(kinds=st.lists(st.sampled_from(_KINDS), min_size=1, max_size=12),
+       sysids=st.lists(st.integers(1, 4), min_size=12, max_size=12),
+       cut=st.integers(0, 20))
+def test_filter_is_verdict_and_strip_frame_by_frame(kinds: list[str], sysids: list[int],
+                                                    cut: int) -> None:
+    """The relay's one-loop datagram filter against verdict() + strip_signature() per frame,
+    on pymavlink-signed frames of every kind packed in one datagram (and a truncated tail)."""
+    now = mavsign.now_ticks()
+    frames, stamp = [], now
+    for kind, sysid in zip(kinds, sysids, strict=False):
+        stamp += 1
+        if kind == "accepted":
+            frames.append(_signed(stamp, sysid=sysid))
+        elif kind == "again":
+            frames.append(frames[-1] if frames else _signed(stamp, sysid=sysid))
+        elif kind == "older":
+            frames.append(_signed(stamp - 5, sysid=sysid))
+        elif kind == "wrong_key":
+            frames.append(_signed(stamp, key=b"w" * 32, sysid=sysid))
+        elif kind == "unsigned":
+            frames.append(mavsign.strip_signature(_signed(stamp, sysid=sysid)))
+        elif kind == "radio":
+            frames.append(bytes(mavlink.MAVLink_radio_status_message(1, 2, 3, 4, 5, 6, 7)
+                                .pack(_mav(sysid=sysid))))
+        elif kind == "radio_v1":
+            frames.append(_v1(mavlink.MAVLink_radio_status_message(1, 2, 3, 4, 5, 6, 7), sysid))
+        elif kind == "hb_v1":
+            frames.append(_v1(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3), sysid))
+        else:
+            frames.append(_signed(now - mavsign.NEW_STREAM_SLACK - 99, link_id=5, sysid=sysid))
+    datagram = b"".join(frames)
+    datagram = datagram[: len(datagram) - cut] if cut < len(frames[-1]) else datagram
+    one, per_frame = mavsign.Verifier(KEY, clock=now), mavsign.Verifier(KEY, clock=now)
+    signed_ids: set[int] = set()
+    unsigned_ids: set[int] = set()
+    got = one.filter(datagram, signed_ids, unsigned_ids)
+    want, want_signed, want_unsigned = [], set(), set()
+    for start, end in mavsign.frames(datagram):
+        frame = datagram[start:end]
+        verdict = per_frame.verdict(frame)
+        if verdict == "accepted":
+            want.append(mavsign.strip_signature(frame))
+            want_signed.add(frame[5])
+        elif verdict == "radio":
+            want.append(frame)
+        elif verdict == "unsigned":
+            want_unsigned.add(mavsign.source(frame)[0])
+    assert got == b"".join(want)
+    assert one.counts == per_frame.counts and one.streams == per_frame.streams
+    assert one.clock == per_frame.clock
+    assert (signed_ids, unsigned_ids) == (want_signed, want_unsigned)
+
+
 # ---------------------------------------------------------------- keys
 
 

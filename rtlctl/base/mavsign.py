@@ -163,3 +163,65 @@ class Verifier:
             result = "radio" if source(frame)[2] in UNSIGNED_ALLOWED else "unsigned"
         self.counts[result] += 1
         return result
+
+    def filter(self, data: bytes, signed_ids: set[int], unsigned_ids: set[int]) -> bytes:
+        """What of a datagram passes, signatures taken off: verdict() and strip_signature() frame
+        by frame, in one loop over the datagram — no generator, slice per frame or call per
+        frame — because the relay runs it on every datagram from the link, and a telemetry
+        datagram packs a dozen frames. Adds each accepted frame's system id to `signed_ids`, each
+        dropped unsigned one's to `unsigned_ids`; counts as verdict() does."""
+        out: list[bytes] = []
+        key, streams, counts, sha = self.key, self.streams, self.counts, hashlib.sha256
+        accepted = 0
+        i, n = 0, len(data)
+        while i < n:
+            stx = data[i]
+            if stx == STX_V2 and i + HEADER_V2 <= n:
+                length, flags = data[i + 1], data[i + 2]
+                crc_at = i + HEADER_V2 + length
+                end = crc_at + 2
+                if flags & IFLAG_SIGNED:
+                    end += SIGNATURE_LEN
+                    if end > n:
+                        break
+                    if sha(key + data[i : end - 6]).digest()[:6] != data[end - 6 : end]:
+                        counts["bad_signature"] += 1
+                    else:
+                        stamp = int.from_bytes(data[end - 12 : end - 6], "little")
+                        stream = (data[i + 5], data[i + 6], data[end - 13])
+                        last = streams.get(stream)
+                        if (stamp <= last) if last is not None else (
+                            stamp + NEW_STREAM_SLACK < self.clock
+                        ):
+                            counts["replayed"] += 1
+                        else:
+                            streams[stream] = stamp
+                            if stamp > self.clock:
+                                self.clock = stamp
+                            accepted += 1
+                            signed_ids.add(data[i + 5])
+                            crc = (data[crc_at] | data[crc_at + 1] << 8) ^ _FLAG_CRC_DELTA[length]
+                            out += (data[i : i + 2], _FLAGS_CLEARED[flags], data[i + 3 : crc_at],
+                                    _CRC_BYTES[crc])
+                    i = end
+                    continue
+                if end > n:
+                    break
+                msg_id, sysid = data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16, data[i + 5]
+            elif stx == STX_V1 and i + HEADER_V1 <= n:
+                end = i + HEADER_V1 + data[i + 1] + 2
+                if end > n:
+                    break
+                msg_id, sysid = data[i + 5], data[i + 3]
+            else:
+                break
+            if msg_id in UNSIGNED_ALLOWED:
+                counts["radio"] += 1
+                out.append(data[i:end])
+            else:
+                counts["unsigned"] += 1
+                unsigned_ids.add(sysid)
+            i = end
+        if accepted:
+            counts["accepted"] += accepted
+        return b"".join(out)

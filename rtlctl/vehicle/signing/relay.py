@@ -35,6 +35,11 @@ MAX_EARLY = 512  # datagrams kept until MAVSDK's first one says where it listens
 # like two vehicles sending one system id's HEARTBEATs (base/duplicates.py).
 EARLY_KEEP_S = 0.25
 MAX_DRAIN = 256  # datagrams read per wake-up before the loop gets to run anything else
+# A wake-up this soon after the last one is a burst: drain it. Otherwise read the one datagram
+# that woke us and return — the read that would find the socket empty is a system call per
+# datagram (the dearest part of a hop on a virtual machine), and epoll wakes us again at once
+# if a second one was waiting.
+BURST_GAP_S = 0.002
 COALESCE_BYTES = 1200  # a datagram to MAVSDK: under any MTU, as PX4's batched UDP sends
 RELAYED_SCHEMES = ("udpin", "udpout", "serial", "serial_flowcontrol")
 _STX = (bytes([mavsign.STX_V2]), bytes([mavsign.STX_V1]))
@@ -112,6 +117,8 @@ class SigningRelay:
         self._early: list[tuple[float, bytes]] = []  # (when, datagram) before MAVSDK spoke
         self._serial: int | None = None  # a serial link's file descriptor
         self._framer = StreamFramer()
+        self._link_woke_s = 0.0  # monotonic time of the last wake-up, per direction
+        self._mavsdk_woke_s = 0.0
 
     # -- opening ------------------------------------------------------------------------------
     async def open(self, url: str) -> str:
@@ -178,7 +185,10 @@ class SigningRelay:
         assert self._link is not None
         pending: list[bytes] = []
         size = 0
-        for _ in range(MAX_DRAIN):
+        now_s = time.monotonic()
+        reads = MAX_DRAIN if now_s - self._link_woke_s < BURST_GAP_S else 1
+        self._link_woke_s = now_s
+        for _ in range(reads):
             try:
                 data, addr = self._link.recvfrom(65535)
             except (BlockingIOError, InterruptedError):
@@ -200,7 +210,10 @@ class SigningRelay:
 
     def _drain_mavsdk(self) -> None:
         assert self._local is not None
-        for _ in range(MAX_DRAIN):
+        now_s = time.monotonic()
+        reads = MAX_DRAIN if now_s - self._mavsdk_woke_s < BURST_GAP_S else 1
+        self._mavsdk_woke_s = now_s
+        for _ in range(reads):
             try:
                 data, addr = self._local.recvfrom(65535)
             except (BlockingIOError, InterruptedError):
@@ -258,15 +271,10 @@ class SigningRelay:
     def _verify(self, data: bytes) -> bytes:
         """What of a datagram from the link passes the key (signatures taken off)."""
         assert self.verifier is not None
+        if not self.observers:  # every datagram MAVSDK is to get: one tight loop
+            return self.verifier.filter(data, self.stats.signed_sysids,
+                                        self.stats.unsigned_sysids)
         verdict_of = self.verifier.verdict
-        if len(data) == mavsign.HEADER_V2 + 2 + mavsign.SIGNATURE_LEN + data[1] and (
-            data[0] == mavsign.STX_V2 and not self.observers
-        ):  # one signed frame a datagram, as most senders send: no splitting
-            verdict = verdict_of(data)
-            if verdict == "accepted":
-                self.stats.signed_sysids.add(data[5])
-                return mavsign.strip_signature(data)
-            return data if verdict == "radio" else b""
         out = []
         for start, end in mavsign.frames(data):
             frame = data[start:end]
