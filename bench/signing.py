@@ -139,7 +139,8 @@ def main() -> None:
     cpu: dict[str, list[float]] = {k: [] for k in KINDS}
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(args.rounds):
-            for kind in KINDS:
+            # Every other round backwards: a load that drifts within a round favours no kind.
+            for kind in KINDS if r % 2 == 0 else KINDS[::-1]:
                 p = one(kind, "params", args.seconds, args.round_trips, Path(tmp))
                 w = one(kind, "watch", args.seconds, args.round_trips, Path(tmp))
                 rt[kind] += p["times_ms"]
@@ -156,13 +157,18 @@ def main() -> None:
         print(f"{kind:<8}: param round trip {med_rt[kind]:6.2f} ms (median of {len(rt[kind])}; "
               f"CPU {med_rt_cpu[kind]:.2f} ms), watch loop {med_cpu[kind]:5.2f} CPU s / min "
               f"({med_cpu[kind] / 60 * 100:.1f} % of a core)")
+    print()
+    print("same-run ratios: of the pooled medians above; [in brackets: the median of the "
+          "rounds' own ratios]")
     for a, b, note in (("signed", "relay", " (signing's own work: target ≤ 1.1×)"),
                        ("unsigned", "direct", " (no key: target ≤ 1.1×)"),
                        ("relay", "direct", " (the relay hop)"),
                        ("signed", "unsigned", " (signing + the relay hop)")):
+        by_round_cpu = statistics.median(x / y for x, y in zip(rt_cpu[a], rt_cpu[b], strict=True))
+        by_round_watch = statistics.median(x / y for x, y in zip(cpu[a], cpu[b], strict=True))
         print(f"{a + ' / ' + b:<17}: round trip {med_rt[a] / med_rt[b]:.2f}× (CPU "
-              f"{med_rt_cpu[a] / med_rt_cpu[b]:.2f}×), watch CPU "
-              f"{med_cpu[a] / med_cpu[b]:.2f}×{note}")
+              f"{med_rt_cpu[a] / med_rt_cpu[b]:.2f}× [{by_round_cpu:.2f}×]), watch CPU "
+              f"{med_cpu[a] / med_cpu[b]:.2f}× [{by_round_watch:.2f}×]{note}")
 
 
 if __name__ == "__main__":
