@@ -5,11 +5,16 @@ inserts it; MAVSDK gets `udpout://127.0.0.1:PORT`). With a key, each frame MAVSD
 signed on its way out (this connection's link id, a clock that never goes back) and each frame
 from the link must verify — unsigned, wrongly signed and replayed ones are dropped and counted;
 the rest reach MAVSDK with the signature taken off. Without a key the relay only passes bytes
-through and notes who signs, so a signing vehicle is named before anything is written to it.
+through and notes who signs, so a signing vehicle is named before anything is written to it;
+on a udpin:// link where nothing signed was heard it then steps aside (can_step_aside;
+vehicle/fleet.py hands the port to MAVSDK), because every datagram through the relay costs two
+more system calls and an event-loop wake-up in rtlctl's process, which a user who does not sign
+should not pay.
 
 Cheap on purpose: two non-blocking UDP sockets read by the command's own event loop
-(`add_reader`, every waiting datagram per wake-up), frames handled as bytes (no decoding), one
-SHA-256 per frame, no thread and nothing per vehicle — a fleet is just more frames.
+(`add_reader`; one datagram per wake-up, every waiting one in a burst), frames handled as bytes
+(no decoding), one SHA-256 per frame verified in one loop per datagram (Verifier.filter), no
+thread and nothing per vehicle — a fleet is just more frames.
 """
 
 from __future__ import annotations
