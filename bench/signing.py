@@ -1,17 +1,24 @@
 """What MAVLink signing costs: a parameter round trip and the watch loop's CPU, signed vs unsigned.
 
-Three ways of connecting, measured in the same run against their own fresh `rtlctl sim`, each
+Four ways of connecting, measured in the same run against their own fresh `rtlctl sim`, each
 in a child process (its own CPU only, MAVSDK's threads included, the simulator excluded), the
 kinds alternating so that drift in machine load hits all of them:
 
 - direct: MAVSDK on the link itself, no relay (rtlctl before signing; the relay bypassed);
-- unsigned: rtlctl as it ships, through the relay in pass-through (no key);
+- unsigned: rtlctl as it ships without a key: the relay listens while the vehicles are chosen
+  (a signing one is named), then steps aside and MAVSDK takes the link (vehicle/fleet.py);
+- relay: no key, the relay kept in the path in pass-through (what "unsigned" was before the
+  step-aside), so that signed / relay is what signing itself costs;
 - signed: a signing sim, rtlctl with the key: every frame out signed, every frame in verified.
 
 Parameter round trip: RTL_RETURN_ALT set and read back (set_param waits for the PARAM_VALUE
 echo), median milliseconds over --round-trips. Watch loop: bench/watch.py's `watch_loop` (the
 adapter, monitor, Live dashboard, recorder) during a long Return at real time, CPU seconds per
-minute of flight. Target: signed within 1.1× unsigned.
+minute of flight. Targets: signed within 1.1× relay (what signing itself costs: a SHA-256 and
+a few slices per frame) and unsigned within 1.1× direct (a link without a key costs what a direct
+one does). signed / unsigned is printed as well; since the step-aside it also holds the relay
+hop (every datagram received and sent once more in rtlctl's process), which unsigned no longer
+pays.
 
 Usage: python bench/signing.py [--seconds S] [--rounds N] [--round-trips N]
 """
@@ -32,7 +39,7 @@ from typing import Any
 
 REPO = Path(__file__).resolve().parent.parent
 PASSPHRASE = "bench signing passphrase"
-KINDS = ("direct", "unsigned", "signed")
+KINDS = ("direct", "unsigned", "relay", "signed")
 
 
 def _watch_bench() -> Any:
@@ -75,6 +82,10 @@ def child(kind: str, test: str, url: str, seconds: float, n: int) -> None:
             return None
 
         fleet.open_relay = no_relay  # type: ignore[assignment]
+    if kind == "relay":
+        from rtlctl.vehicle.signing.relay import SigningRelay
+
+        SigningRelay.can_step_aside = lambda _self: False  # type: ignore[method-assign]
     if test == "params":
         result = run_async(lambda: round_trips(url, n))
     else:
@@ -128,7 +139,8 @@ def main() -> None:
     cpu: dict[str, list[float]] = {k: [] for k in KINDS}
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(args.rounds):
-            for kind in KINDS:
+            # Every other round backwards: a load that drifts within a round favours no kind.
+            for kind in KINDS if r % 2 == 0 else KINDS[::-1]:
                 p = one(kind, "params", args.seconds, args.round_trips, Path(tmp))
                 w = one(kind, "watch", args.seconds, args.round_trips, Path(tmp))
                 rt[kind] += p["times_ms"]
@@ -145,10 +157,18 @@ def main() -> None:
         print(f"{kind:<8}: param round trip {med_rt[kind]:6.2f} ms (median of {len(rt[kind])}; "
               f"CPU {med_rt_cpu[kind]:.2f} ms), watch loop {med_cpu[kind]:5.2f} CPU s / min "
               f"({med_cpu[kind] / 60 * 100:.1f} % of a core)")
-    for a, b, note in (("signed", "unsigned", " (target ≤ 1.1×)"), ("unsigned", "direct", "")):
-        print(f"{a} / {b}: round trip {med_rt[a] / med_rt[b]:.2f}× (CPU "
-              f"{med_rt_cpu[a] / med_rt_cpu[b]:.2f}×), watch CPU "
-              f"{med_cpu[a] / med_cpu[b]:.2f}×{note}")
+    print()
+    print("same-run ratios: of the pooled medians above; [in brackets: the median of the "
+          "rounds' own ratios]")
+    for a, b, note in (("signed", "relay", " (signing's own work: target ≤ 1.1×)"),
+                       ("unsigned", "direct", " (no key: target ≤ 1.1×)"),
+                       ("relay", "direct", " (the relay hop)"),
+                       ("signed", "unsigned", " (signing + the relay hop)")):
+        by_round_cpu = statistics.median(x / y for x, y in zip(rt_cpu[a], rt_cpu[b], strict=True))
+        by_round_watch = statistics.median(x / y for x, y in zip(cpu[a], cpu[b], strict=True))
+        print(f"{a + ' / ' + b:<17}: round trip {med_rt[a] / med_rt[b]:.2f}× (CPU "
+              f"{med_rt_cpu[a] / med_rt_cpu[b]:.2f}× [{by_round_cpu:.2f}×]), watch CPU "
+              f"{med_cpu[a] / med_cpu[b]:.2f}× [{by_round_watch:.2f}×]{note}")
 
 
 if __name__ == "__main__":

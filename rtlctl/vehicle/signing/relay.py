@@ -5,15 +5,20 @@ inserts it; MAVSDK gets `udpout://127.0.0.1:PORT`). With a key, each frame MAVSD
 signed on its way out (this connection's link id, a clock that never goes back) and each frame
 from the link must verify — unsigned, wrongly signed and replayed ones are dropped and counted;
 the rest reach MAVSDK with the signature taken off. Without a key the relay only passes bytes
-through and notes who signs, so a signing vehicle is named before anything is written to it.
-Either way it notes each frame's sequence number (base/seqsources.py): a frame heard twice
-(same number, same payload: one vehicle over two routes) reaches MAVSDK once, and discovery
-learns whether one system id has two independent senders.
+through and notes who signs, so a signing vehicle is named before anything is written to it;
+on a udpin:// link where nothing signed (and no copy) was heard it then steps aside
+(can_step_aside; vehicle/fleet.py hands the port to MAVSDK), because every datagram through the
+relay costs two more system calls and an event-loop wake-up in rtlctl's process, which a user
+who does not sign should not pay. While it relays it notes each frame's sequence number
+(base/seqsources.py): a frame heard twice (same number, same payload: one vehicle over two
+routes) reaches MAVSDK once, and discovery learns whether one system id has two independent
+senders.
 
 Cheap on purpose: two non-blocking UDP sockets read by the command's own event loop
-(`add_reader`, every waiting datagram per wake-up), frames handled as bytes (no decoding), one
-SHA-256 per frame (with a key), one hash and a few dict operations per frame for the sequence
-numbers, no thread and nothing per vehicle — a fleet is just more frames.
+(`add_reader`; one datagram per wake-up, every waiting one in a burst), frames handled as bytes
+(no decoding), one SHA-256 per frame verified in one loop per datagram (Verifier.filter), one
+hash and a few dict operations per frame for the sequence numbers, no thread and nothing per
+vehicle — a fleet is just more frames.
 """
 
 from __future__ import annotations
@@ -40,6 +45,11 @@ MAX_EARLY = 512  # datagrams kept until MAVSDK's first one says where it listens
 # like two vehicles sending one system id's HEARTBEATs (base/duplicates.py).
 EARLY_KEEP_S = 0.25
 MAX_DRAIN = 256  # datagrams read per wake-up before the loop gets to run anything else
+# A wake-up this soon after the last one is a burst: drain it. Otherwise read the one datagram
+# that woke us and return — the read that would find the socket empty is a system call per
+# datagram (the dearest part of a hop on a virtual machine), and epoll wakes us again at once
+# if a second one was waiting.
+BURST_GAP_S = 0.002
 COALESCE_BYTES = 1200  # a datagram to MAVSDK: under any MTU, as PX4's batched UDP sends
 RELAYED_SCHEMES = ("udpin", "udpout", "serial", "serial_flowcontrol")
 _STX = (bytes([mavsign.STX_V2]), bytes([mavsign.STX_V1]))
@@ -120,6 +130,8 @@ class SigningRelay:
         self._early: list[tuple[float, bytes]] = []  # (when, datagram) before MAVSDK spoke
         self._serial: int | None = None  # a serial link's file descriptor
         self._framer = StreamFramer()
+        self._link_woke_s = 0.0  # monotonic time of the last wake-up, per direction
+        self._mavsdk_woke_s = 0.0
 
     # -- opening ------------------------------------------------------------------------------
     async def open(self, url: str) -> str:
@@ -185,7 +197,10 @@ class SigningRelay:
         assert self._link is not None
         pending: list[bytes] = []
         size = 0
-        for _ in range(MAX_DRAIN):
+        now_s = time.monotonic()
+        reads = MAX_DRAIN if now_s - self._link_woke_s < BURST_GAP_S else 1
+        self._link_woke_s = now_s
+        for _ in range(reads):
             try:
                 data, addr = self._link.recvfrom(65535)
             except (BlockingIOError, InterruptedError):
@@ -207,7 +222,10 @@ class SigningRelay:
 
     def _drain_mavsdk(self) -> None:
         assert self._local is not None
-        for _ in range(MAX_DRAIN):
+        now_s = time.monotonic()
+        reads = MAX_DRAIN if now_s - self._mavsdk_woke_s < BURST_GAP_S else 1
+        self._mavsdk_woke_s = now_s
+        for _ in range(reads):
             try:
                 data, addr = self._local.recvfrom(65535)
             except (BlockingIOError, InterruptedError):
@@ -242,13 +260,18 @@ class SigningRelay:
 
     # -- vehicle → MAVSDK ---------------------------------------------------------------------
     def _note(self, data: bytes) -> bytes:
-        """No key: pass everything through, noting who signs (a signing vehicle signs every
-        frame, so the first of a datagram tells)."""
-        if data[0] == mavsign.STX_V2 and len(data) > 5:
-            if data[2] & mavsign.IFLAG_SIGNED:
-                self.stats.signed_sysids.add(data[5])
+        """No key: pass the datagram through (copies of a frame just heard left out), noting who
+        signs from each frame's incompat-flags byte (a router may pack several vehicles' frames
+        in one datagram, and the step-aside — can_step_aside — must not miss a signing one)."""
+        i, n = 0, len(data)
+        signed, unsigned = self.stats.signed_sysids, self.stats.unsigned_sysids
+        while i + mavsign.HEADER_V2 <= n and data[i] == mavsign.STX_V2:
+            if data[i + 2] & mavsign.IFLAG_SIGNED:
+                signed.add(data[i + 5])
+                i += mavsign.HEADER_V2 + 2 + mavsign.SIGNATURE_LEN + data[i + 1]
             else:
-                self.stats.unsigned_sysids.add(data[5])
+                unsigned.add(data[i + 5])
+                i += mavsign.HEADER_V2 + 2 + data[i + 1]
         heard = self.sequences.heard_frame
         kept: list[bytes] | None = None  # built only once a copy is to be left out
         for start, end in mavsign.frames(data):
@@ -267,16 +290,11 @@ class SigningRelay:
     def _verify(self, data: bytes) -> bytes:
         """What of a datagram from the link passes the key (signatures taken off)."""
         assert self.verifier is not None
+        if not self.observers:  # every datagram MAVSDK is to get: one tight loop
+            # A copy was refused as replayed already: the sequence numbers only learn senders.
+            return self.verifier.filter(data, self.stats.signed_sysids,
+                                        self.stats.unsigned_sysids, self.sequences.heard_frame)
         verdict_of = self.verifier.verdict
-        if len(data) == mavsign.HEADER_V2 + 2 + mavsign.SIGNATURE_LEN + data[1] and (
-            data[0] == mavsign.STX_V2 and not self.observers
-        ):  # one signed frame a datagram, as most senders send: no splitting
-            verdict = verdict_of(data)
-            if verdict == "accepted":
-                self.stats.signed_sysids.add(data[5])
-                self.sequences.heard_frame(data)  # a copy was refused as replayed already
-                return mavsign.strip_signature(data)
-            return data if verdict == "radio" else b""
         out = []
         for start, end in mavsign.frames(data):
             frame = data[start:end]
@@ -338,17 +356,33 @@ class SigningRelay:
 
     def _sign(self, data: bytes) -> bytes:
         assert self._key is not None and self.clock is not None
+        clock = self.clock
         if self.verifier is not None:
-            self.clock.heard(self.verifier.clock)  # never behind what the vehicle sent
-        out = bytearray()
+            clock.heard(self.verifier.clock)  # never behind what the vehicle sent
+        if (data[0] == mavsign.STX_V2 and len(data) == mavsign.HEADER_V2 + 2 + data[1]
+                and not data[2] & mavsign.IFLAG_SIGNED):
+            # MAVSDK sends one unsigned frame a datagram: signed as it is, no splitting.
+            return mavsign.sign_frame(data, self._key, clock.link_id, clock.next())
+        out = []
         for start, end in mavsign.frames(data):
             frame = data[start:end]
             if frame[0] != mavsign.STX_V2:
                 continue  # MAVLink 1 cannot carry a signature; a signing vehicle ignores it
             if mavsign.is_signed(frame):
                 frame = mavsign.strip_signature(frame)
-            out += mavsign.sign_frame(frame, self._key, self.clock.link_id, self.clock.next())
-        return bytes(out)
+            out.append(mavsign.sign_frame(frame, self._key, clock.link_id, clock.next()))
+        return b"".join(out)
+
+    # -- without a key, once the vehicles are chosen ------------------------------------------
+    def can_step_aside(self) -> bool:
+        """No key, a udpin:// link, nothing signed heard and nobody watching frames: the relay
+        has nothing left to do, and MAVSDK may take the link itself (vehicle/fleet.py), so that
+        a link without a key costs what a direct one does. udpout:// and serial keep the relay:
+        a vehicle answering a udpout sender follows its source port, and a serial port is
+        opened once."""
+        return (self._key is None and self._link is not None and self._fixed_peer is None
+                and not self.stats.signed_sysids and not self.observers
+                and not self.sequences.copies)  # copies: MAVSDK would get each frame twice
 
     # -- for `rtlctl signing` -----------------------------------------------------------------
     def use_key(self, key: SigningKey) -> None:
@@ -359,6 +393,11 @@ class SigningRelay:
         self.verifier = mavsign.Verifier(self._key, clock=self.clock.next())
         self.stats.counts = self.verifier.counts
         self.stats.signing = True
+
+    @property
+    def is_open(self) -> bool:
+        """The relay still owns the link (False once closed, or stepped aside for MAVSDK)."""
+        return self._link is not None or self._serial is not None
 
     @property
     def has_peer(self) -> bool:
