@@ -214,13 +214,13 @@ async def _send_return(
         from rtlctl.vehicle.fleet import connect_fleet
 
         fleet_flow = Preload("rtlctl.flows.fleetreturn")  # loads while listening
-        async with connect_fleet(connect, timeout, selection) as fleet:
+        async with connect_fleet(connect, timeout, selection, step_aside=False) as fleet:
             return int(await (await fleet_flow.module()).return_vehicles(
                 req, list(fleet), skip_unready=skip_unready, separation_m=separation_m))
     if skip_unready:
         raise UsageError("--skip-unready is for --all (or several --sysid)")
     flow = Preload("rtlctl.flows.returning")  # loads while MAVSDK connects (issue 17)
-    async with connect_vehicle(connect, timeout, selection) as vehicle:
+    async with connect_vehicle(connect, timeout, selection, step_aside=False) as vehicle:
         return int(await (await flow.module()).run_return(req, vehicle))
 
 

@@ -313,9 +313,13 @@ async def _step_aside(url: str, mavsdk: Mavsdk, relay: SigningRelay, loopback: A
 
 @asynccontextmanager
 async def connect_fleet(
-    url: str, timeout_s: float = 10.0, selection: Selection | None = None
+    url: str, timeout_s: float = 10.0, selection: Selection | None = None,
+    *, step_aside: bool = True,
 ) -> AsyncIterator[Fleet]:
     """Open `url`, find every autopilot on it, and yield the selected ones as a Fleet.
+
+    `step_aside=False` keeps the relay in the path (`return`): handing the port to MAVSDK waits
+    for the vehicle's next message, and nothing may stand between the crew and the trigger.
 
     Raises UsageError (exit 2) for a malformed URL or several vehicles without --sysid/--all,
     NoVehicleError (exit 3) when nobody (or a wanted --sysid) answers within `timeout_s`, and
@@ -360,7 +364,7 @@ async def connect_fleet(
         reserve_threads(len(chosen))
         for sysid in chosen:
             discovery.vehicles[sysid].link_stats = link.stats if link is not None else None
-        if link is not None and link.can_step_aside():
+        if step_aside and link is not None and link.can_step_aside():
             await _step_aside(url, mavsdk, link, loopback,
                               [discovery.vehicles[s] for s in chosen])
         yield Fleet(url, mavsdk, [discovery.vehicles[s] for s in chosen], heard, listened_s,
@@ -377,7 +381,8 @@ async def connect_fleet(
 
 @asynccontextmanager
 async def connect(
-    url: str, timeout_s: float = 10.0, selection: Selection | None = None
+    url: str, timeout_s: float = 10.0, selection: Selection | None = None,
+    *, step_aside: bool = True,
 ) -> AsyncIterator[Vehicle]:
     """Connect to the one autopilot on `url` (or the one `selection` names among several);
     always shuts MAVSDK down on the way out. A fleet is `connect_fleet` above.
@@ -387,7 +392,7 @@ async def connect(
     no autopilot (or not the selected one) is heard within `timeout_s`, or two sources claim its
     system id.
     """
-    async with connect_fleet(url, timeout_s, selection) as fleet:
+    async with connect_fleet(url, timeout_s, selection, step_aside=step_aside) as fleet:
         if len(fleet.vehicles) != 1:
             raise UsageError(
                 f"this command works on one vehicle at a time and {len(fleet.vehicles)} are "
