@@ -14,7 +14,6 @@ CRC_EXTRA table (no dialect) is needed to sign a frame MAVSDK packed.
 from __future__ import annotations
 
 import hashlib
-import struct
 import time
 from collections import Counter
 from collections.abc import Callable, Iterator
@@ -45,15 +44,25 @@ def _crc_zero_init(data: bytes) -> int:
 
 # CRC change from flipping the signed flag, by payload length: the CRC runs over header bytes
 # 1..9 (the flag is the second), the payload and CRC_EXTRA.
-_FLAG_CRC_DELTA = tuple(
-    _crc_zero_init(bytes([0, IFLAG_SIGNED]) + bytes(7 + n + 1)) for n in range(256)
-)
+def _flag_crc_deltas() -> tuple[int, ...]:
+    """One CRC step per payload length (the bytes after the flag are zeros in the delta), not
+    one whole CRC each: this table is built at import, before `rtlctl return` can connect."""
+    crc = _crc_zero_init(bytes([0, IFLAG_SIGNED]) + bytes(8))
+    deltas = [crc]
+    for _ in range(255):
+        tmp = crc & 0xFF
+        tmp = (tmp ^ (tmp << 4)) & 0xFF
+        crc = ((crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
+        deltas.append(crc)
+    return tuple(deltas)
+
+
+_FLAG_CRC_DELTA = _flag_crc_deltas()
 
 
 _FLAGS_CLEARED = tuple(bytes([f & ~IFLAG_SIGNED]) for f in range(256))
 _FLAGS_SET = tuple(bytes([f | IFLAG_SIGNED]) for f in range(256))
 _LINK_IDS = tuple(bytes([i]) for i in range(256))
-_CRC_BYTES = tuple(struct.pack("<H", c) for c in range(65536))
 
 
 def now_ticks(now_s: float | None = None) -> int:
@@ -106,8 +115,8 @@ def sign_frame(frame: bytes, key: bytes, link_id: int, timestamp: int) -> bytes:
     crc_at = HEADER_V2 + length
     crc = (frame[crc_at] | frame[crc_at + 1] << 8) ^ _FLAG_CRC_DELTA[length]
     stamp = (timestamp & 0xFFFF_FFFF_FFFF).to_bytes(6, "little")
-    signed_part = b"".join((frame[:2], _FLAGS_SET[frame[2]], frame[3:crc_at], _CRC_BYTES[crc],
-                            _LINK_IDS[link_id], stamp))
+    signed_part = b"".join((frame[:2], _FLAGS_SET[frame[2]], frame[3:crc_at],
+                            crc.to_bytes(2, "little"), _LINK_IDS[link_id], stamp))
     return signed_part + hashlib.sha256(key + signed_part).digest()[:6]
 
 
@@ -115,7 +124,8 @@ def strip_signature(frame: bytes) -> bytes:
     """A signed frame as the unsigned frame it wraps (what a parser without signing expects)."""
     crc_at = HEADER_V2 + frame[1]
     crc = (frame[crc_at] | frame[crc_at + 1] << 8) ^ _FLAG_CRC_DELTA[frame[1]]
-    return b"".join((frame[:2], _FLAGS_CLEARED[frame[2]], frame[3:crc_at], _CRC_BYTES[crc]))
+    return b"".join((frame[:2], _FLAGS_CLEARED[frame[2]], frame[3:crc_at],
+                     crc.to_bytes(2, "little")))
 
 
 def frame_timestamp(frame: bytes) -> tuple[int, int]:
@@ -206,7 +216,7 @@ class Verifier:
                                 on_accepted(data[i:end])
                             crc = (data[crc_at] | data[crc_at + 1] << 8) ^ _FLAG_CRC_DELTA[length]
                             out += (data[i : i + 2], _FLAGS_CLEARED[flags], data[i + 3 : crc_at],
-                                    _CRC_BYTES[crc])
+                                    crc.to_bytes(2, "little"))
                     i = end
                     continue
                 if end > n:
