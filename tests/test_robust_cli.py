@@ -188,9 +188,13 @@ def _start(args: Sequence[str]) -> subprocess.Popen[bytes]:
                             env=_env())
 
 
-def test_ctrl_c_between_two_writes_rolls_back_both(sim: SimProcess) -> None:
+@pytest.mark.parametrize(("signum", "code", "word"), [
+    (signal.SIGINT, 130, "Ctrl-C"), (signal.SIGTERM, 143, "SIGTERM")])
+def test_ctrl_c_between_two_writes_rolls_back_both(
+        sim: SimProcess, signum: signal.Signals, code: int, word: str) -> None:
     """The first value is applied and echoed, the second PARAM_SET is held by the sim: a
-    Ctrl-C then must put both back and say "rolled back 2 of 2"."""
+    Ctrl-C (or a SIGTERM) then must put both back and say "rolled back 2 of 2" in one line
+    naming the signal, with its own exit code."""
     old = {n: sim.param(n) for n in ("RTL_RETURN_ALT", "RTL_DESCEND_ALT")}
     sim.send("hold-next-param RTL_DESCEND_ALT")
     mark = sim.mark()
@@ -201,7 +205,7 @@ def test_ctrl_c_between_two_writes_rolls_back_both(sim: SimProcess) -> None:
         sim.wait_for(r"^param_hold RTL_DESCEND_ALT", 90, since=mark)
         written = [line for line in sim.log_lines()[mark:] if line.startswith("param_set")]
         assert any(line.startswith("param_set RTL_RETURN_ALT") for line in written), written
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(signum)
         sim.wait_for(r"^param_hold queued RTL_RETURN_ALT", 60, since=mark)  # the rollback
         sim.send("release-params")
         _out, err_b = proc.communicate(timeout=120)
@@ -211,8 +215,10 @@ def test_ctrl_c_between_two_writes_rolls_back_both(sim: SimProcess) -> None:
             proc.wait()
     err = err_b.decode()
     assert "Traceback" not in err
-    assert proc.returncode == 130, err
-    assert "rolled back 2 of 2" in err, err
+    assert proc.returncode == code, err
+    said = [line for line in err.splitlines() if "interrupted" in line]
+    assert len(said) == 1 and "rolled back 2 of 2" in said[0] and word in said[0], err
+    assert word == "Ctrl-C" or "Ctrl-C" not in said[0], err
     assert {n: sim.param(n) for n in old} == old
 
 

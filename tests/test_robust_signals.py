@@ -44,31 +44,6 @@ def _stopped(proc: subprocess.Popen[str]) -> None:
         proc.wait()
 
 
-def test_sigterm_between_two_writes_rolls_back_both_exit_143(sim: SimProcess) -> None:
-    """The first value applied, the second PARAM_SET held by the sim: SIGTERM puts both back
-    and says so in one line naming SIGTERM."""
-    old = {n: sim.param(n) for n in ("RTL_RETURN_ALT", "RTL_DESCEND_ALT")}
-    sim.send("hold-next-param RTL_DESCEND_ALT")
-    mark = sim.mark()
-    proc = _start(["set-params", "--return-alt", f"{old['RTL_RETURN_ALT'] + 9:g}",
-                   "--descend-alt", f"{old['RTL_DESCEND_ALT'] + 3:g}", "--yes",
-                   "--connect", sim.connect_url])
-    try:
-        sim.wait_for(r"^param_hold RTL_DESCEND_ALT", 90, since=mark)
-        proc.send_signal(signal.SIGTERM)
-        sim.wait_for(r"^param_hold queued RTL_RETURN_ALT", 60, since=mark)  # the rollback
-        sim.send("release-params")
-        _out, err = proc.communicate(timeout=120)
-    finally:
-        _stopped(proc)
-    assert "Traceback" not in err, err
-    assert proc.returncode == 143, err
-    said = [line for line in err.splitlines() if "interrupted" in line]
-    assert len(said) == 1 and "rolled back 2 of 2" in said[0] and "SIGTERM" in said[0], err
-    assert "Ctrl-C" not in said[0], err
-    assert {n: sim.param(n) for n in old} == old
-
-
 def test_sighup_during_return_watch_ends_with_the_summary_exit_129(sim_factory: object) -> None:
     """The terminal closes while the vehicle returns: the watch ends with its summary (JSON,
     exit_code 129), and the vehicle goes on returning on its own."""
