@@ -32,13 +32,31 @@ def run() -> None:
     except SystemExit as exc:
         code = exc.code
     except KeyboardInterrupt:  # after the command's own handling: it had finished its work
-        _quietly(_said("rtlctl: interrupted (Ctrl-C) while finishing; the command was complete.\n"))
-        code = _stop_code()
-    try:
-        final = streams.exit_code(code if isinstance(code, int) else (0 if code is None else 1))
-    except KeyboardInterrupt:
-        final = _stop_code()
-    sys.exit(final)
+        code = _finishing()
+    while True:
+        try:
+            _hold_stop_signals()
+            break
+        except KeyboardInterrupt:  # between the command's end and the hold
+            code = _finishing()
+    sys.exit(streams.exit_code(code if isinstance(code, int) else (0 if code is None else 1)))
+
+
+def _finishing() -> int:
+    _quietly(_said("rtlctl: interrupted (Ctrl-C) while finishing; the command was complete.\n"))
+    return _stop_code()
+
+
+def _hold_stop_signals() -> None:
+    """The command is over: a stop signal from here on is held and dropped at exit. Python
+    resets SIGINT to the default action late in its shutdown, and a Ctrl-C landing there
+    killed the process (exit -2, no word) after its work was done."""
+    import signal
+
+    stopsignals = sys.modules.get("rtlctl.base.stopsignals")
+    held = stopsignals.STOP_SIGNALS if stopsignals is not None else (signal.SIGINT,)
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_BLOCK, held)
 
 
 def _stop_code() -> int:
