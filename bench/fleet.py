@@ -44,7 +44,7 @@ from pathlib import Path
 from rtlctl.base.selection import Selection
 from rtlctl.params.fleet import PlannedChange, run_set_params_fleet
 from rtlctl.params.session import SetRequest
-from rtlctl.vehicle.fleet import connect_fleet
+from rtlctl.vehicle import connect_fleet
 
 REPO = Path(__file__).resolve().parents[1]
 PROFILES: tuple[dict[str, float], dict[str, float]] = (

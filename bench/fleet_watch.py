@@ -99,7 +99,7 @@ async def watch_all(url: str, n: int, seconds: float) -> dict[str, float]:
     from rtlctl.flows.fleetwatch import run_fleet
     from rtlctl.flows.returning import ReturnRequest
     from rtlctl.flows.watch import interrupt_event
-    from rtlctl.vehicle.fleet import connect_fleet
+    from rtlctl.vehicle import connect_fleet
 
     console = Console(file=io.StringIO(), force_terminal=True, width=80, height=24)
     req = ReturnRequest(connect_url=url, timeout_s=15, watch=True, yes=True)

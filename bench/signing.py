@@ -76,12 +76,12 @@ def child(kind: str, test: str, url: str, seconds: float, n: int) -> None:
     if kind == "signed":
         signingkey.choose_text(PASSPHRASE)
     if kind == "direct":
-        from rtlctl.vehicle import fleet
+        from rtlctl.vehicle import opening
 
         async def no_relay(_url: str, _key: object) -> None:
             return None
 
-        fleet.open_relay = no_relay  # type: ignore[assignment]
+        opening.open_relay = no_relay  # type: ignore[assignment]
     if kind == "relay":
         from rtlctl.vehicle.signing.relay import SigningRelay
 

@@ -20,6 +20,7 @@ def run() -> None:
         from rtlctl.base import stopsignals
 
         stopsignals.install()  # SIGTERM, SIGHUP: the same path as Ctrl-C, from here on
+        _bind_link_early(sys.argv)
         from rtlctl.cli import streams
 
         streams.install()
@@ -33,6 +34,10 @@ def run() -> None:
         code = exc.code
     except KeyboardInterrupt:  # after the command's own handling: it had finished its work
         code = _finishing()
+    finally:
+        prebind = sys.modules.get("rtlctl.vehicle.prebind")
+        if prebind is not None:
+            prebind.release()  # a port bound for a command that never opened it
     while True:
         try:
             _hold_stop_signals()
@@ -40,6 +45,40 @@ def run() -> None:
         except KeyboardInterrupt:  # between the command's end and the hold
             code = _finishing()
     sys.exit(streams.exit_code(code if isinstance(code, int) else (0 if code is None else 1)))
+
+
+NO_LINK_COMMANDS = frozenset({"sim", "demo", "plot"})  # no --connect
+
+
+def _bind_link_early(argv: list[str]) -> None:
+    """Bind the udpin:// port the command line names before typer and MAVSDK load, so that the
+    listen before the first write runs meanwhile (rtlctl/vehicle/prebind.py says why). Read
+    from argv without typer: a guess its parse contradicts costs nothing (the relay adopts the
+    socket only for exactly the URL it opens). Never for --help or a command without a link;
+    never a udpout:// or serial link (nothing to keep before rtlctl speaks; opening a serial
+    port can reset a board)."""
+    import os
+
+    if len(argv) < 2 or argv[1] in NO_LINK_COMMANDS or argv[1].startswith("-") or "--help" in argv:
+        return
+    url: str | None = None
+    args = iter(argv[2:])
+    for arg in args:
+        if arg == "--":
+            break
+        if arg in ("--connect", "-c"):
+            url = next(args, None)
+        elif arg.startswith("--connect="):
+            url = arg.split("=", 1)[1]
+    if url is None:
+        from rtlctl.vehicle.urls import DEFAULT_CONNECT
+
+        url = os.environ.get("RTLCTL_CONNECT") or DEFAULT_CONNECT
+    host, _sep, port = url.removeprefix("udpin://").rpartition(":")
+    if url.startswith("udpin://") and host and port.isascii() and port.isdigit():
+        from rtlctl.vehicle import prebind
+
+        prebind.bind(host, int(port))
 
 
 def _finishing() -> int:

@@ -14,7 +14,8 @@ from typing import Any
 import pytest
 
 from rtlctl.base.selection import Selection
-from rtlctl.vehicle.fleet import SETTLE_S, connect_fleet
+from rtlctl.vehicle import connect_fleet
+from rtlctl.vehicle.fleet import SETTLE_S
 from tests.conftest import SimProcess
 
 SimFactory = Callable[..., SimProcess]

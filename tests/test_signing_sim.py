@@ -320,19 +320,19 @@ async def _write_without_key(url: str, selection: Any, value: float,
     vehicle gets RTL_RETURN_ALT = value (set_param waits for the vehicle's echo)."""
     from rtlctl.base import signingkey
     from rtlctl.base.paramcodec import ParamType
-    from rtlctl.vehicle import fleet
+    from rtlctl.vehicle import connect_fleet, opening
 
     signingkey.forget()
     relays: list[Any] = []
-    real_open = fleet.open_relay
+    real_open = opening.open_relay
 
     async def keep(url: str, key: Any) -> Any:
         opened = await real_open(url, key)
         relays.append(opened[0] if opened is not None else None)
         return opened
 
-    monkeypatch.setattr(fleet, "open_relay", keep)
-    async with fleet.connect_fleet(url, timeout_s=15, selection=selection) as vehicles:
+    monkeypatch.setattr(opening, "open_relay", keep)
+    async with connect_fleet(url, timeout_s=15, selection=selection) as vehicles:
         assert relays and relays[0] is not None  # the relay listened while choosing
         assert not relays[0].is_open  # ... and then left: MAVSDK has the link itself
         for vehicle in vehicles:

@@ -52,7 +52,7 @@ async def check_fleet(
     as_json: bool,
     ask: Ask | None,
 ) -> int:
-    from rtlctl.vehicle.fleet import connect_fleet
+    from rtlctl.vehicle import connect_fleet
 
     def show(sysid: int, report: CheckReport) -> None:
         if not as_json:

@@ -7,8 +7,7 @@ from typing import Annotated
 import typer
 
 from rtlctl.base.inputs import MAX_DURATION_S, number_option
-
-DEFAULT_CONNECT = "udpin://127.0.0.1:14540"
+from rtlctl.vehicle.urls import DEFAULT_CONNECT as DEFAULT_CONNECT
 
 ConnectOpt = Annotated[
     str,

@@ -91,7 +91,7 @@ def _summary_table(results: Sequence[VehicleSet]) -> Table:
 
 async def set_params_fleet(req: SetRequest, *, yes: bool, json_out: bool) -> int:
     from rtlctl.cli.params_output import plan_table, report_table, warn
-    from rtlctl.vehicle.fleet import connect_fleet
+    from rtlctl.vehicle import connect_fleet
 
     out = Console(stderr=json_out, highlight=False)
     err = Console(stderr=True, highlight=False)
@@ -144,7 +144,7 @@ async def diff_fleet(
     from rtlctl.cli.params_output import vehicle_json
     from rtlctl.params.formats import read_profile
     from rtlctl.params.session import diff_on, exit_code_for_diff, precheck_offline
-    from rtlctl.vehicle.fleet import connect_fleet
+    from rtlctl.vehicle import connect_fleet
 
     profile = read_profile(profile_path)
     precheck_offline(profile.raw_settings(None))  # a bad profile: exit 2 before connecting

@@ -219,7 +219,7 @@ async def _separation_schedule(
     from rtlctl.flows.fleetreturn import schedule_for, schedule_lines, schedule_record
     from rtlctl.flows.fleetwatch import unready
     from rtlctl.flows.returning import ReturnRequest
-    from rtlctl.vehicle.fleet import connect_fleet
+    from rtlctl.vehicle import connect_fleet
 
     req = ReturnRequest(connect_url=url, timeout_s=timeout_s, rule=rule)
     async with connect_fleet(url, timeout_s, selection) as fleet:

@@ -211,7 +211,7 @@ async def _send_return(
     if is_fleet(selection) or separation_m is not None:
         if terrain:
             raise UsageError("--terrain checks one vehicle's return; drop --all/--sysid")
-        from rtlctl.vehicle.fleet import connect_fleet
+        from rtlctl.vehicle import connect_fleet
 
         fleet_flow = Preload("rtlctl.flows.fleetreturn")  # loads while listening
         async with connect_fleet(connect, timeout, selection, step_aside=False) as fleet:

@@ -252,7 +252,7 @@ async def _fleet_status(url: str, timeout_s: float, selection: Selection) -> lis
     """Every selected vehicle's report, read concurrently (one settle window for all)."""
     import asyncio
 
-    from rtlctl.vehicle.fleet import connect_fleet
+    from rtlctl.vehicle import connect_fleet
 
     async with connect_fleet(url, timeout_s, selection) as fleet:
         return list(await asyncio.gather(*(_report_of(v, timeout_s) for v in fleet)))

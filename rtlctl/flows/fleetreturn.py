@@ -61,7 +61,7 @@ FALLBACK_HOLD_S = 3.0
 
 
 async def watch_fleet(req: ReturnRequest, selection: Selection) -> int:
-    from rtlctl.vehicle.fleet import connect_fleet
+    from rtlctl.vehicle import connect_fleet
 
     async with connect_fleet(req.connect_url, req.timeout_s, selection) as fleet:
         code, results = await run_fleet(req, list(fleet), attach=True)
@@ -76,7 +76,7 @@ async def return_fleet(
     skip_unready: bool = False,
     separation_m: float | None = None,
 ) -> int:
-    from rtlctl.vehicle.fleet import connect_fleet
+    from rtlctl.vehicle import connect_fleet
 
     async with connect_fleet(req.connect_url, req.timeout_s, selection) as fleet:
         return await return_vehicles(req, list(fleet), skip_unready=skip_unready,

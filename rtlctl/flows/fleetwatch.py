@@ -285,7 +285,7 @@ async def unready(vehicles: Sequence[Vehicle], timeout_s: float) -> dict[int, st
     """Each vehicle that cannot return now, with why (rtlctl.flows.returning's pre-checks)."""
 
     async def why(vehicle: Vehicle) -> str | None:
-        await vehicle.wait_for_telemetry(min(timeout_s, TELEMETRY_WAIT_S))
+        await vehicle.wait_for_telemetry(min(timeout_s, TELEMETRY_WAIT_S), to_refuse=True)
         return return_refusal(vehicle.snapshot())
 
     reasons = await asyncio.gather(*(why(v) for v in vehicles))

@@ -490,7 +490,7 @@ async def _checked_state(
     """Identity, state and stored destinations, read side by side (all are reads), then the
     refusals that need only the state. Raises RefusedError (nothing sent) for those."""
     telemetry = asyncio.create_task(
-        vehicle.wait_for_telemetry(min(req.timeout_s, TELEMETRY_WAIT_S)))
+        vehicle.wait_for_telemetry(min(req.timeout_s, TELEMETRY_WAIT_S), to_refuse=True))
     places: asyncio.Task[tuple[StoredPlaces, int | None]] | None = None
     try:
         # Which autopilot this is comes with the HEARTBEAT connect waited for: the reads start

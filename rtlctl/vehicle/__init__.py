@@ -16,16 +16,17 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     from rtlctl.base.paramcodec import ParamType
     from rtlctl.vehicle.connection import Vehicle, VehicleInfo
-    from rtlctl.vehicle.fleet import DuplicateSourceError, Fleet, connect, connect_fleet
+    from rtlctl.vehicle.fleet import DuplicateSourceError, Fleet
+    from rtlctl.vehicle.opening import connect, connect_fleet
     from rtlctl.vehicle.params import ParamValue, UnknownParamError
     from rtlctl.vehicle.urls import ACCEPTED_FORMS, validate_connection_url
 
 _WHERE = {
     "Vehicle": "connection",
     "VehicleInfo": "connection",
-    "connect": "fleet",
+    "connect": "opening",
     "Fleet": "fleet",
-    "connect_fleet": "fleet",
+    "connect_fleet": "opening",
     "DuplicateSourceError": "fleet",
     "ParamType": "rtlctl.base.paramcodec",
     "ParamValue": "params",

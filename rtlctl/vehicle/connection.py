@@ -20,7 +20,7 @@ from mavsdk.plugins.action import Action
 from mavsdk.plugins.info import Info, InfoError
 from mavsdk.plugins.param import Param
 
-from rtlctl.base.errors import NoVehicleError, RefusedError, UsageError
+from rtlctl.base.errors import NoVehicleError, RefusedError
 from rtlctl.base.mavmodes import hold_mode_for
 from rtlctl.base.paramcodec import ParamType
 from rtlctl.base.snapshot import FlightMode, Snapshot
@@ -42,6 +42,8 @@ from rtlctl.vehicle.telemetry import TelemetryCache
 
 INFO_WAIT_S = 3.0  # MAVSDK asks for AUTOPILOT_VERSION every 2 s until answered
 VERSION_ASK_S = 0.3  # AUTOPILOT_VERSION asked again this often while info() waits
+REFUSAL_STREAMS = ("heartbeat", "position", "home", "gps_info", "landed_state")
+STATE_STREAMS = (*REFUSAL_STREAMS, "battery")
 MSG_ID_AUTOPILOT_VERSION = 148
 
 _MAVSDK_AUTOPILOT = {1: 12, 2: 3}  # mavsdk.Autopilot → MAV_AUTOPILOT
@@ -145,11 +147,13 @@ class Vehicle:
         """The latest state, without waiting (fields are None/UNKNOWN until first heard)."""
         return self._telemetry.snapshot()
 
-    async def wait_for_telemetry(self, timeout_s: float = 2.0) -> bool:
-        """Wait (bounded) for a heartbeat, position, home, battery and GPS; True if all came."""
+    async def wait_for_telemetry(self, timeout_s: float = 2.0, *, to_refuse: bool = False
+                                 ) -> bool:
+        """Wait (bounded) for a heartbeat, position, home, battery and GPS; True if all came.
+        `to_refuse`: only what a refusal of Return needs (not the battery, which only informs
+        and which PX4 streams at 1 Hz on a ground-station link)."""
         return await self._telemetry.wait_for(
-            ("heartbeat", "position", "home", "battery", "gps_info", "landed_state"), timeout_s
-        )
+            REFUSAL_STREAMS if to_refuse else STATE_STREAMS, timeout_s)
 
     async def snapshots(self, rate_hz: float) -> AsyncGenerator[Snapshot, None]:
         """The latest snapshot every 1/rate_hz s (never a backlog: a slow reader skips states)."""
@@ -286,34 +290,6 @@ def no_vehicle_error(url: str, timeout_s: float) -> NoVehicleError:
         "MAVLink to that port, or pass the right --connect URL (e.g. udpin://0.0.0.0:14550 for a "
         "GCS link); `rtlctl sim` starts a simulated one"
     )
-
-
-def cannot_open(url: str, reason: str) -> UsageError | NoVehicleError:
-    """MAVSDK could not open the link: a malformed URL is exit 2; a port another program holds,
-    an address not on this machine or a missing device means no vehicle can be heard (exit 3)."""
-    if reason == "CONNECTION_URL_INVALID":
-        return UsageError(
-            f"MAVSDK rejected --connect URL {url!r} (CONNECTION_URL_INVALID). Accepted "
-            "forms: udpin://HOST:PORT, udpout://HOST:PORT, tcpin://HOST:PORT, "
-            "tcpout://HOST:PORT, serial:///dev/PATH[:BAUD]"
-        )
-    if reason == "BIND_ERROR":
-        hint = (
-            "another program (QGroundControl, MAVProxy, another rtlctl) already listens on that "
-            "port, or the address is not one of this machine's: close it, or pass another "
-            "--connect URL (udpin://127.0.0.1:PORT or udpin://0.0.0.0:PORT)"
-        )
-    elif url.startswith("serial://"):
-        hint = (
-            "check that the device exists (ls /dev/tty*), the cable is plugged in and you may "
-            "open it (group dialout), or pass another --connect URL"
-        )
-    else:
-        hint = (
-            "check that the port or device exists and no other program holds it, or pass "
-            "another --connect URL"
-        )
-    return NoVehicleError(f"cannot open {url} ({reason}): {hint}")
 
 
 def forwarding_off() -> Any:

@@ -1,4 +1,5 @@
-"""`connect_fleet()` and `Fleet`: every vehicle on one link, on one Mavsdk and one event loop.
+"""`open_fleet()` (behind rtlctl.vehicle.connect_fleet) and `Fleet`: every vehicle on one link, on
+one Mavsdk and one event loop.
 
 One MAVSDK instance hears every system on the connection (`subscribe_on_new_system`,
 `get_systems`); each `Vehicle` wraps one `System` with its own plugins, so a fleet costs what its
@@ -18,8 +19,10 @@ takes is decided by what was heard, not by a fixed wait:
   relay counts: base/seqsources.py) or, elsewhere, its boot clock has been heard often enough
   (`SourceWatch.judged`), and its HEARTBEAT has come; a PX4 is asked for its clock messages a
   few times (PROBED_MESSAGES) rather than waited for; the listen ends when every system that
-  could be chosen is judged and at least QUIET_S has passed since the link opened, so that a
-  second vehicle streaming like the first has been heard too.
+  could be chosen is judged and at least QUIET_S has passed since the link opened (on a relayed
+  link: since its port was bound, before MAVSDK loaded — rtlctl.vehicle.opening — and once
+  every autopilot the relay has passed on is listed), so that a second vehicle streaming like
+  the first has been heard too.
 - Thin evidence falls back to the full heartbeat period: a system that streams no boot clock, or
   whose HEARTBEAT never answers the request, is judged after MIN_LISTEN_S of its own and SETTLE_S
   from the link opening, as is every `--all` (the whole fleet is the point there).
@@ -42,24 +45,24 @@ from mavsdk.asyncio import Mavsdk
 from mavsdk.exceptions import ConnectionError as MavsdkConnectionError
 
 from rtlctl.base.duplicates import CLOCK_STREAMS, SourceWatch, duplicate_message
-from rtlctl.base.errors import NoVehicleError, UsageError
+from rtlctl.base.errors import NoVehicleError
 from rtlctl.base.mavmodes import MAV_AUTOPILOT_PX4
-from rtlctl.base.selection import Selection, choose, id_list
+from rtlctl.base.selection import Selection, choose
 from rtlctl.base.seqsources import SeqEvidence
-from rtlctl.base.signingkey import active
 from rtlctl.vehicle._threads import call_blocking, install_default_executor, reserve_threads
 from rtlctl.vehicle.connection import (
+    MSG_ID_AUTOPILOT_VERSION,
+    REFUSAL_STREAMS,
     Vehicle,
-    cannot_open,
     forwarding_off,
     no_vehicle_error,
     quiet_configuration,
 )
 from rtlctl.vehicle.requests import request_message
-from rtlctl.vehicle.signing.gate import key_refuses_all, open_relay, refuse_unkeyed, signing_refused
+from rtlctl.vehicle.signing.gate import key_refuses_all, refuse_unkeyed, signing_refused
 from rtlctl.vehicle.signing.relay import SigningRelay
 from rtlctl.vehicle.sockbuf import enlarge_receive_buffer
-from rtlctl.vehicle.urls import validate_connection_url
+from rtlctl.vehicle.urls import cannot_open
 
 SETTLE_S = 1.1  # from opening the link: every vehicle present has sent a HEARTBEAT by then
 MIN_LISTEN_S = 0.6  # per system, when its boot clock is too sparse to judge by samples
@@ -115,10 +118,12 @@ class _Discovery:
     """Systems as MAVSDK finds them, each wrapped in a Vehicle at once (telemetry starts
     caching from the first moment) with a SourceWatch fed from its boot clock and heartbeats."""
 
-    def __init__(self, url: str, mavsdk: Mavsdk, sequences: SeqEvidence | None = None) -> None:
+    def __init__(self, url: str, mavsdk: Mavsdk, sequences: SeqEvidence | None = None,
+                 first_heard_s: dict[int, float] | None = None) -> None:
         self.url = url
         self.mavsdk = mavsdk
         self.sequences = sequences  # the relay's, on UDP and serial links
+        self.first_heard_s = first_heard_s if first_heard_s is not None else {}  # the relay's
         self.vehicles: dict[int, Vehicle] = {}
         self.found_at: dict[int, float] = {}
         self.watches: dict[int, SourceWatch] = {}
@@ -157,6 +162,10 @@ class _Discovery:
                 self._clock_handles.append((direct, handle))
             if vehicle._telemetry.heartbeat is None:
                 request_message(direct, sysid, MSG_ID_HEARTBEAT)  # not wait 1 s
+            # Read-only asks, answered while the listen goes on: what a command's checks
+            # read first (who it is, and the state a refusal needs) is there when it ends.
+            request_message(direct, sysid, MSG_ID_AUTOPILOT_VERSION)
+            vehicle._telemetry.request_messages(REFUSAL_STREAMS)
         now = time.monotonic()
         for sysid, vehicle in self.vehicles.items():
             telemetry = vehicle._telemetry
@@ -183,12 +192,13 @@ class _Discovery:
         return listened_s >= MIN_LISTEN_S and now - opened_s >= SETTLE_S
 
     def _heard_enough(self, sysid: int) -> bool:
-        """The sequence numbers decided (where the relay counts them), or the boot clock did:
-        whichever is first, so the listen is never longer than the clock alone made it."""
-        listened_s = time.monotonic() - self.found_at[sysid]
-        if (self.sequences is not None and self.sequences.verdict(sysid) is not None
-                and listened_s >= MIN_SEQ_SPAN_S):
-            return True
+        """The sequence numbers decided (where the relay counts them, over MIN_SEQ_SPAN_S
+        from the relay's first frame of `sysid`), or the boot clock did: whichever is first,
+        so the listen is never longer than the clock alone made it."""
+        if self.sequences is not None and self.sequences.verdict(sysid) is not None:
+            since_s = self.first_heard_s.get(sysid, self.found_at[sysid])
+            if time.monotonic() - since_s >= MIN_SEQ_SPAN_S:
+                return True
         return self.watches[sysid].judged()
 
     def stop_watching(self) -> None:
@@ -247,7 +257,7 @@ async def _settle(
         judged = all(discovery.judged(s, now, opened_s) for s in candidates)
         waited_s = now - opened_s
         long_enough = waited_s >= (SETTLE_S if selection.all else QUIET_S)
-        if heard and wanted and judged and long_enough:
+        if heard and wanted and judged and long_enough and _all_listed(relay, heard, waited_s):
             return waited_s < SETTLE_S
         if now >= deadline_s or (not heard and relay is not None and key_refuses_all(relay)
                                  and waited_s >= SETTLE_S):
@@ -255,6 +265,17 @@ async def _settle(
         discovery.changed.clear()
         with contextlib.suppress(asyncio.TimeoutError):
             await asyncio.wait_for(discovery.changed.wait(), _POLL_S)
+
+
+def _all_listed(relay: SigningRelay | None, heard: set[int], waited_s: float) -> bool:
+    """Everything the link brought until now has reached discovery: the listen is measured on
+    the relay's clock (from the bind), and datagrams the kernel kept while MAVSDK loaded must
+    not still be on their way when it ends. A sender MAVSDK never lists (not an autopilot after
+    all) holds the listen to its full length, as thin evidence does."""
+    if relay is None:
+        return True
+    relay.drain_now()
+    return relay.autopilot_sysids() <= heard or waited_s >= SETTLE_S
 
 
 async def _add_connection(mavsdk: Mavsdk, url: str) -> Any:
@@ -312,27 +333,15 @@ async def _step_aside(url: str, mavsdk: Mavsdk, relay: SigningRelay, loopback: A
 
 
 @asynccontextmanager
-async def connect_fleet(
-    url: str, timeout_s: float = 10.0, selection: Selection | None = None,
-    *, step_aside: bool = True,
+async def open_fleet(
+    url: str, timeout_s: float, selection: Selection,
+    relay: tuple[SigningRelay, str] | None, *, step_aside: bool = True,
 ) -> AsyncIterator[Fleet]:
-    """Open `url`, find every autopilot on it, and yield the selected ones as a Fleet.
-
-    `step_aside=False` keeps the relay in the path (`return`): handing the port to MAVSDK waits
-    for the vehicle's next message, and nothing may stand between the crew and the trigger.
-
-    Raises UsageError (exit 2) for a malformed URL or several vehicles without --sysid/--all,
-    NoVehicleError (exit 3) when nobody (or a wanted --sysid) answers within `timeout_s`, and
-    DuplicateSourceError (exit 3) when a chosen system id is claimed by two sources. Nothing but
-    read-only requests (REQUEST_MESSAGE, and MAVSDK's own) is sent to any vehicle before this
-    returns. Always shuts MAVSDK down on the way out.
-    """
-    selection = selection or Selection()
-    url = validate_connection_url(url)
-    key = active()
+    """`connect_fleet` (rtlctl.vehicle.opening, which has bound the link and owns `relay`)
+    once MAVSDK is loaded: open MAVSDK on the relay's loopback (or on `url` itself, TCP),
+    listen, choose, yield."""
     loop = asyncio.get_running_loop()
     install_default_executor(loop)
-    relay = await open_relay(url, key)
     mavsdk = Mavsdk(quiet_configuration())
     discovery: _Discovery | None = None
     try:
@@ -340,10 +349,11 @@ async def connect_fleet(
             loopback = await _add_connection(mavsdk, relay[1] if relay is not None else url)
         except (MavsdkConnectionError, ConnectionError) as exc:
             raise cannot_open(url, str(exc).rsplit(":", 1)[-1].strip()) from None
-        opened_s = time.monotonic()
-        enlarge_receive_buffer(url)
         link = relay[0] if relay is not None else None
-        discovery = _Discovery(url, mavsdk, link.sequences if link is not None else None)
+        opened_s = link.opened_s if link is not None else time.monotonic()
+        enlarge_receive_buffer(url)
+        discovery = (_Discovery(url, mavsdk, link.sequences, link.first_heard_s)
+                     if link is not None else _Discovery(url, mavsdk))
         on_evidence = await _settle(discovery, selection, opened_s, timeout_s, link)
         listened_s = time.monotonic() - opened_s
         discovery.stop_watching()
@@ -375,27 +385,3 @@ async def connect_fleet(
             for vehicle in discovery.vehicles.values():
                 vehicle.close()
         mavsdk.destroy()
-        if relay is not None:
-            relay[0].close()
-
-
-@asynccontextmanager
-async def connect(
-    url: str, timeout_s: float = 10.0, selection: Selection | None = None,
-    *, step_aside: bool = True,
-) -> AsyncIterator[Vehicle]:
-    """Connect to the one autopilot on `url` (or the one `selection` names among several);
-    always shuts MAVSDK down on the way out. A fleet is `connect_fleet` above.
-
-    Raises UsageError (exit 2) for a malformed URL before anything is opened, or when several
-    vehicles answer (or are selected) for this one-vehicle command; NoVehicleError (exit 3) when
-    no autopilot (or not the selected one) is heard within `timeout_s`, or two sources claim its
-    system id.
-    """
-    async with connect_fleet(url, timeout_s, selection, step_aside=step_aside) as fleet:
-        if len(fleet.vehicles) != 1:
-            raise UsageError(
-                f"this command works on one vehicle at a time and {len(fleet.vehicles)} are "
-                f"selected (system ids {id_list(fleet.sysids)}): pick one with --sysid N"
-            )
-        yield fleet.vehicles[0]

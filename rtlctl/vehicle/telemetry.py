@@ -405,7 +405,7 @@ class TelemetryCache:
                     self.request_streams()
                 self.request_messages(names)
                 next_ask = now + STREAM_RETRY_S
-            await asyncio.sleep(0.02)
+            await asyncio.sleep(0.005)  # an asked message answers within milliseconds
         return True
 
     async def status_texts(self, *, backlog: bool = False) -> AsyncGenerator[str, None]:

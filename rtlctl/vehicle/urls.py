@@ -8,8 +8,10 @@ from __future__ import annotations
 
 import re
 
-from rtlctl.base.errors import UsageError
+from rtlctl.base.errors import NoVehicleError, UsageError
 from rtlctl.base.inputs import ascii_int
+
+DEFAULT_CONNECT = "udpin://127.0.0.1:14540"  # PX4 SITL's API link, loopback only
 
 ACCEPTED_FORMS = (
     "udpin://HOST:PORT, udpout://HOST:PORT, tcpin://HOST:PORT, tcpout://HOST:PORT, "
@@ -104,3 +106,31 @@ def validate_connection_url(url: str) -> str:
         raise _bad(url, "it has no scheme", f"udpin://{url}" if ":" in url else None)
     scheme = url.split("://", 1)[0]
     raise _bad(url, f"unknown scheme '{scheme}'")
+
+
+def cannot_open(url: str, reason: str) -> UsageError | NoVehicleError:
+    """MAVSDK could not open the link: a malformed URL is exit 2; a port another program holds,
+    an address not on this machine or a missing device means no vehicle can be heard (exit 3)."""
+    if reason == "CONNECTION_URL_INVALID":
+        return UsageError(
+            f"MAVSDK rejected --connect URL {url!r} (CONNECTION_URL_INVALID). Accepted "
+            "forms: udpin://HOST:PORT, udpout://HOST:PORT, tcpin://HOST:PORT, "
+            "tcpout://HOST:PORT, serial:///dev/PATH[:BAUD]"
+        )
+    if reason == "BIND_ERROR":
+        hint = (
+            "another program (QGroundControl, MAVProxy, another rtlctl) already listens on that "
+            "port, or the address is not one of this machine's: close it, or pass another "
+            "--connect URL (udpin://127.0.0.1:PORT or udpin://0.0.0.0:PORT)"
+        )
+    elif url.startswith("serial://"):
+        hint = (
+            "check that the device exists (ls /dev/tty*), the cable is plugged in and you may "
+            "open it (group dialout), or pass another --connect URL"
+        )
+    else:
+        hint = (
+            "check that the port or device exists and no other program holds it, or pass "
+            "another --connect URL"
+        )
+    return NoVehicleError(f"cannot open {url} ({reason}): {hint}")

@@ -6,8 +6,8 @@ from __future__ import annotations
 from rtlctl.base.errors import SigningError, UsageError
 from rtlctl.base.selection import id_list
 from rtlctl.base.signingkey import SigningKey
-from rtlctl.vehicle.connection import cannot_open
 from rtlctl.vehicle.signing.relay import SigningRelay, relayed
+from rtlctl.vehicle.urls import cannot_open
 
 
 async def open_relay(url: str, key: SigningKey | None) -> tuple[SigningRelay, str] | None:

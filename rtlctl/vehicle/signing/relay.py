@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 from rtlctl.base import mavsign
 from rtlctl.base.seqsources import SeqEvidence
 from rtlctl.base.signingkey import SigningKey
+from rtlctl.vehicle import prebind
 from rtlctl.vehicle.signing.clock import SigningClock
 from rtlctl.vehicle.signing.serialport import StreamFramer, open_serial, parse_serial
 
@@ -132,6 +133,13 @@ class SigningRelay:
         self._framer = StreamFramer()
         self._link_woke_s = 0.0  # monotonic time of the last wake-up, per direction
         self._mavsdk_woke_s = 0.0
+        # When the link was opened (vehicle/prebind.py: maybe as the process started): from
+        # then on the kernel keeps what arrives, so discovery's listen counts from here ...
+        self.opened_s = 0.0
+        # ... and, per autopilot, from the first drain that brought its frames (the kernel
+        # kept them for at most that long).
+        self.first_heard_s: dict[int, float] = {}
+        self._sources_seen = 0
 
     # -- opening ------------------------------------------------------------------------------
     async def open(self, url: str) -> str:
@@ -139,11 +147,17 @@ class SigningRelay:
         Raises OSError when the link cannot be opened (the caller names it)."""
         self._loop = asyncio.get_running_loop()
         scheme = url.split("://", 1)[0]
+        self.opened_s = time.monotonic()
         if scheme.startswith("serial"):
             return self._open_serial(url)
         host, port = _host_port(url)
         if scheme == "udpin":
-            self._link = _udp_socket((host, port))
+            adopted = prebind.adopt(host, port)  # bound as the process started
+            prebind.release()  # a guess for another URL must not hold this port
+            if adopted is not None:
+                self._link, self.opened_s = adopted
+            else:
+                self._link = _udp_socket((host, port))
         else:
             self._fixed_peer = (socket.gethostbyname(host), port)
             local = self._fixed_peer[0].startswith("127.")
@@ -189,24 +203,30 @@ class SigningRelay:
             size += len(frame)
         if chunk:
             self._to_mavsdk(b"".join(chunk))
+        if len(self.sequences.sources) != self._sources_seen:
+            self._stamp_new_senders(time.monotonic())
 
-    def _drain_link(self) -> None:
+    def _drain_link(self, burst: bool = False) -> int:
         """Every datagram waiting (bounded) per wake-up — asyncio's datagram transport reads
         one per loop iteration — passed on to MAVSDK in datagrams of up to COALESCE_BYTES, as
-        PX4 packs its own: a burst costs MAVSDK one receive, not one per message."""
+        PX4 packs its own: a burst costs MAVSDK one receive, not one per message. Returns how
+        many it read (`burst`: up to MAX_DRAIN, whenever it was woken)."""
         assert self._link is not None
         pending: list[bytes] = []
         size = 0
         now_s = time.monotonic()
-        reads = MAX_DRAIN if now_s - self._link_woke_s < BURST_GAP_S else 1
+        burst = burst or now_s - self._link_woke_s < BURST_GAP_S
         self._link_woke_s = now_s
-        for _ in range(reads):
+        read = 0
+        for _ in range(MAX_DRAIN if burst else 1):
             try:
                 data, addr = self._link.recvfrom(65535)
             except (BlockingIOError, InterruptedError):
                 break
             except OSError:
+                read += 1
                 continue  # an ICMP error queued on the socket: the next datagram is real
+            read += 1
             if self._fixed_peer is None and addr not in self._peers and data[:1] in _STX:
                 self._peers[addr] = None  # as MAVSDK: answer everyone who speaks MAVLink
             out = self._verify(data) if self.verifier is not None else self._note(data)
@@ -219,6 +239,28 @@ class SigningRelay:
             size += len(out)
         if pending:
             self._to_mavsdk(b"".join(pending))
+        if len(self.sequences.sources) != self._sources_seen:
+            self._stamp_new_senders(now_s)
+        return read
+
+    def _stamp_new_senders(self, now_s: float) -> None:
+        self._sources_seen = len(self.sequences.sources)
+        for sysid in self.autopilot_sysids():
+            self.first_heard_s.setdefault(sysid, now_s)
+
+    def drain_now(self) -> None:
+        """Read everything the link has waiting, now: what arrived until this moment is then
+        counted (`autopilot_sysids`) and on its way to MAVSDK."""
+        if self._serial is not None:
+            self._drain_serial()
+        else:
+            while self._link is not None and self._drain_link(burst=True) == MAX_DRAIN:
+                pass
+
+    def autopilot_sysids(self) -> set[int]:
+        """Every system id heard from an autopilot component (id 1, as MAVSDK counts one) on
+        the link — passed on to MAVSDK, so discovery must come to list them all."""
+        return {sysid for (sysid, compid) in self.sequences.sources if compid == 1 and sysid}
 
     def _drain_mavsdk(self) -> None:
         assert self._local is not None
