@@ -153,7 +153,9 @@ def return_cmd(
     point, the mission landing). Ctrl-C stops watching, never the vehicle.
 
     With --all (or several --sysid) every selected vehicle returns: if any cannot, nothing is
-    sent to any of them (exit 4, each named) unless --skip-unready; one table shows them all
+    sent to any of them (exit 4, each named) unless --skip-unready; with --all --yes a vehicle
+    first heard after that, within a heartbeat period, is checked and sent Return on its own
+    (or named, exit 4), never holding the others back; one table shows them all
     (JSON lines carry "sysid"); the exit code is the most serious vehicle's (143, 129, 130, 7,
     6, 5, 8, 4, 9, 3, 2, 1), 0 when all landed or hold as configured. --separation M
     deconflicts them.
@@ -214,9 +216,15 @@ async def _send_return(
         from rtlctl.vehicle import connect_fleet
 
         fleet_flow = Preload("rtlctl.flows.fleetreturn")  # loads while listening
-        async with connect_fleet(connect, timeout, selection, step_aside=False) as fleet:
+        # With --yes the fleet is chosen on evidence, as one vehicle is, and whoever is first
+        # heard later in the heartbeat period is sent Return on its own; a stack (--separation)
+        # and a question need everyone first.
+        late = req.yes and separation_m is None
+        async with connect_fleet(connect, timeout, selection, step_aside=False,
+                                 stragglers=late) as fleet:
             return int(await (await fleet_flow.module()).return_vehicles(
-                req, list(fleet), skip_unready=skip_unready, separation_m=separation_m))
+                req, list(fleet), skip_unready=skip_unready, separation_m=separation_m,
+                stragglers=fleet.stragglers() if late else None))
     if skip_unready:
         raise UsageError("--skip-unready is for --all (or several --sysid)")
     flow = Preload("rtlctl.flows.returning")  # loads while MAVSDK connects (issue 17)

@@ -25,7 +25,7 @@ import contextlib
 import json
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import AsyncGenerator, Sequence
 from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any
 
@@ -50,6 +50,7 @@ from rtlctl.params.validate import values_match
 
 if TYPE_CHECKING:
     from rtlctl.vehicle import Vehicle
+    from rtlctl.vehicle.fleet import Straggler
 
 LAND_RATE_FLOOR_M_S = 0.3  # the slowest landing rtlctl waits for before calling it stuck
 LAND_MARGIN_S = 60.0
@@ -89,10 +90,13 @@ async def return_vehicles(
     *,
     skip_unready: bool = False,
     separation_m: float | None = None,
+    stragglers: AsyncGenerator[Straggler, None] | None = None,
 ) -> int:
-    """`return --all` on a connected fleet (the command line connects while this module loads)."""
+    """`return --all` on a connected fleet (the command line connects while this module loads);
+    `stragglers`: those first heard after the choice (Fleet.stragglers, with --yes)."""
     if separation_m is None:
-        code, results = await run_fleet(req, vehicles, skip_unready=skip_unready)
+        code, results = await run_fleet(req, vehicles, skip_unready=skip_unready,
+                                        stragglers=stragglers)
         report(results, code, as_json=req.as_json)
         return int(code)
     # The landings wait for every vehicle to hold: a deconflicted return is always watched.

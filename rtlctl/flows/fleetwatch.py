@@ -31,7 +31,7 @@ import json
 import sys
 import time
 from collections import deque
-from collections.abc import Awaitable, Callable, Iterable, Iterator, Sequence
+from collections.abc import AsyncGenerator, Awaitable, Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any, TextIO
 
@@ -58,6 +58,7 @@ from rtlctl.ui.screen import InPlace
 
 if TYPE_CHECKING:
     from rtlctl.vehicle import Vehicle
+    from rtlctl.vehicle.fleet import Straggler
 
 TABLE_INTERVAL_S = 0.5  # the fleet table is redrawn at 2 Hz ...
 TABLE_EVENT_INTERVAL_S = 0.2  # ... and sooner on a phase change or an ending, at most 5 Hz
@@ -162,6 +163,11 @@ class FleetBoard:
         self.rows[sysid] = replace(self.rows[sysid], note=note)
         self.draw(event=True)
 
+    def add(self, sysid: int) -> None:
+        """A vehicle first heard after the board was drawn (Fleet.stragglers)."""
+        self.rows.setdefault(sysid, FleetRow(sysid, note="heard late"))
+        self.draw(event=True)
+
     def message(self, text: str) -> None:
         self.messages.append(text)
         self.draw(event=True)
@@ -255,10 +261,11 @@ class VehicleResult:
     code: ExitCode
     result: str
     skipped: bool = False
+    late: bool = False  # first heard after Return was sent to the others (Fleet.stragglers)
 
     def record(self) -> dict[str, Any]:
         return {"sysid": self.sysid, "exit_code": int(self.code), "result": self.result,
-                "skipped": self.skipped}
+                "skipped": self.skipped, "late": self.late}
 
 
 def fleet_code(results: Sequence[VehicleResult]) -> ExitCode:
@@ -309,9 +316,12 @@ async def run_fleet(
     console: Console | None = None,
     confirm: Confirm = ask,
     before_trigger: Callable[[Sequence[Vehicle]], Awaitable[None]] | None = None,
+    stragglers: AsyncGenerator[Straggler, None] | None = None,
 ) -> tuple[ExitCode, list[VehicleResult]]:
     """`return` (or, with `attach`, `watch`) on every vehicle; the fleet's exit code and each
-    vehicle's result. Raises RefusedError (exit 4, nothing sent) when a vehicle is not ready."""
+    vehicle's result. Raises RefusedError (exit 4, nothing sent) when a vehicle is not ready.
+    `stragglers` (`return --all --yes`): vehicles first heard after the others were chosen,
+    each checked and sent Return on its own once heard (`_late_vehicle`)."""
     chosen = list(vehicles)
     skipped: dict[int, str] = {}
     if not attach:
@@ -325,7 +335,11 @@ async def run_fleet(
     async def one(vehicle: Vehicle) -> VehicleResult:
         return await _one_vehicle(per_vehicle, vehicle, attach, board, keepers)
 
-    results = await _on_every_vehicle(board, one, chosen)
+    late = None
+    if stragglers is not None:
+        def late(board: FleetBoard | None) -> Awaitable[list[VehicleResult]]:
+            return _late_vehicles(stragglers, per_vehicle, skip_unready, one, board)
+    results = await _on_every_vehicle(board, one, chosen, late)
     results += [VehicleResult(s, ExitCode.REFUSED, f"skipped: {why}", skipped=True)
                 for s, why in skipped.items()]
     results.sort(key=lambda r: r.sysid)
@@ -407,13 +421,51 @@ async def _one_vehicle(
     return VehicleResult(vehicle.sysid, ExitCode(code), result)
 
 
+LATE = "first heard after Return was sent to the others"
+
+
+async def _late_vehicles(
+    stragglers: AsyncGenerator[Straggler, None],
+    req: ReturnRequest,
+    skip_unready: bool,
+    one: Callable[[Vehicle], Awaitable[VehicleResult]],
+    board: FleetBoard | None,
+) -> list[VehicleResult]:
+    """The vehicles of `--all` first heard after the others were sent Return (a vehicle that
+    sends only its 1 Hz HEARTBEAT can be): each gets the same checks on its own and Return
+    when it passes, or is named with why not. The all-or-nothing refusal covers the vehicles
+    heard before the trigger; one heard later can only be added, never hold the others back."""
+    async def late_one(late: Straggler) -> VehicleResult:
+        if late.vehicle is None:
+            assert late.problem is not None
+            return VehicleResult(late.sysid, late.problem.exit_code,
+                                 f"{LATE}; not sent: {late.problem.message}", late=True)
+        reasons = await unready([late.vehicle], req.timeout_s)
+        if late.sysid in reasons:
+            return VehicleResult(late.sysid, ExitCode.REFUSED,
+                                 f"{LATE}; not sent: {reasons[late.sysid]}",
+                                 skipped=skip_unready, late=True)
+        return replace(await one(late.vehicle), late=True)
+
+    async with asyncio.TaskGroup() as group, contextlib.aclosing(stragglers):
+        tasks = []
+        async for late in stragglers:
+            if board is not None:
+                board.add(late.sysid)
+            else:
+                sys.stderr.write(f"rtlctl: sysid {late.sysid} {LATE}: checking it\n")
+            tasks.append(group.create_task(late_one(late)))
+    return [task.result() for task in tasks]
+
+
 async def _on_every_vehicle(
     board: FleetBoard | None,
     one: Callable[[Vehicle], Awaitable[VehicleResult]],
     chosen: list[Vehicle],
+    late: Callable[[FleetBoard | None], Awaitable[list[VehicleResult]]] | None = None,
 ) -> list[VehicleResult]:
-    """Every vehicle at once on the one event loop; the board (if any) is closed whatever
-    happens, so the terminal is left usable after Ctrl-C."""
+    """Every vehicle at once on the one event loop (and those heard late, as they come); the
+    board (if any) is closed whatever happens, so the terminal is left usable after Ctrl-C."""
     sink = board.message if board is not None else None
     with tagged_output(sink):
         ticker: asyncio.Task[None] | None = None
@@ -421,7 +473,11 @@ async def _on_every_vehicle(
             board.start()
             ticker = asyncio.create_task(_tick(board))
         try:
-            return list(await asyncio.gather(*(one(v) for v in chosen)))
+            if late is None:
+                return list(await asyncio.gather(*(one(v) for v in chosen)))
+            first, later = await asyncio.gather(
+                asyncio.gather(*(one(v) for v in chosen)), late(board))
+            return [*first, *later]
         finally:
             if ticker is not None:
                 ticker.cancel()

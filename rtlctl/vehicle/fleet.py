@@ -25,7 +25,9 @@ takes is decided by what was heard, not by a fixed wait:
   the first has been heard too.
 - Thin evidence falls back to the full heartbeat period: a system that streams no boot clock, or
   whose HEARTBEAT never answers the request, is judged after MIN_LISTEN_S of its own and SETTLE_S
-  from the link opening, as is every `--all` (the whole fleet is the point there).
+  from the link opening, as is every `--all` (the whole fleet is the point there) — except with
+  `stragglers` (`return --all --yes`, an emergency): chosen on evidence, and whoever is first
+  heard in the rest of the period comes from `Fleet.stragglers()`, judged the same way.
 
 The blind spot of the short listen: a second vehicle that sends nothing but its 1 Hz HEARTBEAT
 can be missed by a command without --sysid/--all; with --all it cannot.
@@ -37,15 +39,16 @@ import asyncio
 import contextlib
 import json
 import time
-from collections.abc import AsyncIterator, Callable, Iterator
+from collections.abc import AsyncGenerator, AsyncIterator, Callable, Iterator
 from contextlib import asynccontextmanager
+from dataclasses import dataclass
 from typing import Any
 
 from mavsdk.asyncio import Mavsdk
 from mavsdk.exceptions import ConnectionError as MavsdkConnectionError
 
 from rtlctl.base.duplicates import CLOCK_STREAMS, SourceWatch, duplicate_message
-from rtlctl.base.errors import NoVehicleError
+from rtlctl.base.errors import NoVehicleError, RtlctlError, SigningError
 from rtlctl.base.mavmodes import MAV_AUTOPILOT_PX4
 from rtlctl.base.selection import Selection, choose
 from rtlctl.base.seqsources import SeqEvidence
@@ -102,6 +105,20 @@ class Fleet:
         self.heard = heard  # every autopilot system id that answered, ascending
         self.listened_s = listened_s  # from opening the link to the choice
         self.on_evidence = on_evidence  # the listen ended on what was heard, not its full length
+        self._late: _LateListen | None = None  # open_fleet(stragglers=True) sets it
+
+    async def stragglers(self) -> AsyncGenerator[Straggler, None]:
+        """Autopilots first heard after the choice, until one heartbeat period from the link's
+        opening (SETTLE_S): `--all` chosen on evidence (open_fleet(stragglers=True)) must not
+        leave out a vehicle that sends only its 1 Hz HEARTBEAT. Each comes with the problem
+        that keeps it from being commanded (two sources on its id, a signing vehicle without
+        the key), or none. Nothing when the listen was the whole heartbeat period."""
+        if self._late is None:
+            return
+        async for straggler in self._late.run():
+            if straggler.vehicle is not None:
+                self.vehicles.append(straggler.vehicle)
+            yield straggler
 
     def __iter__(self) -> Iterator[Vehicle]:
         return iter(self.vehicles)
@@ -112,6 +129,64 @@ class Fleet:
     @property
     def sysids(self) -> tuple[int, ...]:
         return tuple(v.sysid for v in self.vehicles)
+
+
+@dataclass(frozen=True)
+class Straggler:
+    """An autopilot first heard after the fleet was chosen (Fleet.stragglers)."""
+
+    sysid: int
+    vehicle: Vehicle | None  # None when `problem` keeps it from being commanded
+    problem: RtlctlError | None = None
+
+
+class _LateListen:
+    """The rest of the heartbeat period after `--all` was chosen on evidence: discovery goes
+    on, and each autopilot heard in it is judged as the first ones were."""
+
+    def __init__(self, discovery: _Discovery, url: str, opened_s: float,
+                 known: set[int], relay: SigningRelay | None) -> None:
+        self.discovery, self.url, self.opened_s = discovery, url, opened_s
+        self.known = set(known)
+        self.relay = relay
+
+    async def run(self) -> AsyncGenerator[Straggler, None]:
+        discovery = self.discovery
+        end_s = self.opened_s + SETTLE_S
+        try:
+            while True:
+                await discovery.refresh()
+                now = time.monotonic()
+                found = sorted(set(discovery.vehicles) - self.known)
+                for sysid in found:
+                    if discovery.judged(sysid, now, self.opened_s):
+                        self.known.add(sysid)
+                        yield self._judged(sysid)
+                # First heard within the period: waited for until judged (MIN_LISTEN_S at most)
+                waiting = [s for s in set(discovery.vehicles) - self.known
+                           if discovery.found_at[s] <= end_s]
+                if now >= end_s and not waiting:
+                    return
+                discovery.changed.clear()
+                with contextlib.suppress(asyncio.TimeoutError):
+                    await asyncio.wait_for(discovery.changed.wait(), _POLL_S)
+        finally:
+            discovery.stop_watching()
+
+    def _judged(self, sysid: int) -> Straggler:
+        vehicle = self.discovery.vehicles[sysid]
+        if self.relay is not None:
+            try:
+                refuse_unkeyed(self.url, self.relay, (sysid,))
+            except SigningError as exc:
+                return Straggler(sysid, None, exc)
+        cause = self.discovery.duplicate_cause(sysid)
+        if cause is not None:
+            return Straggler(sysid, None,
+                             DuplicateSourceError(duplicate_message(sysid, cause, self.url)))
+        reserve_threads(len(self.known))
+        vehicle.link_stats = self.relay.stats if self.relay is not None else None
+        return Straggler(sysid, vehicle)
 
 
 class _Discovery:
@@ -243,10 +318,12 @@ async def _settle(
     opened_s: float,
     timeout_s: float,
     relay: SigningRelay | None = None,
+    *,
+    whole_period: bool = False,
 ) -> bool:
     """Listen until every system that could be chosen is judged (see the module docstring); for
-    --sysid also until those ids answered, for --all a whole heartbeat period (bounded by
-    --timeout)."""
+    --sysid also until those ids answered, with `whole_period` (--all) a whole heartbeat period
+    (bounded by --timeout)."""
     deadline_s = opened_s + max(timeout_s, SETTLE_S)
     while True:
         await discovery.refresh()
@@ -256,7 +333,7 @@ async def _settle(
         candidates = (set(selection.sysids) & heard) if selection.sysids else heard
         judged = all(discovery.judged(s, now, opened_s) for s in candidates)
         waited_s = now - opened_s
-        long_enough = waited_s >= (SETTLE_S if selection.all else QUIET_S)
+        long_enough = waited_s >= (SETTLE_S if whole_period else QUIET_S)
         if heard and wanted and judged and long_enough and _all_listed(relay, heard, waited_s):
             return waited_s < SETTLE_S
         if now >= deadline_s or (not heard and relay is not None and key_refuses_all(relay)
@@ -336,10 +413,13 @@ async def _step_aside(url: str, mavsdk: Mavsdk, relay: SigningRelay, loopback: A
 async def open_fleet(
     url: str, timeout_s: float, selection: Selection,
     relay: tuple[SigningRelay, str] | None, *, step_aside: bool = True,
+    stragglers: bool = False,
 ) -> AsyncIterator[Fleet]:
     """`connect_fleet` (rtlctl.vehicle.opening, which has bound the link and owns `relay`)
     once MAVSDK is loaded: open MAVSDK on the relay's loopback (or on `url` itself, TCP),
-    listen, choose, yield."""
+    listen, choose, yield. `stragglers` (with --all): choose on evidence as for one vehicle and
+    hand whoever is first heard later in the heartbeat period to `Fleet.stragglers`."""
+    late = stragglers and selection.all
     loop = asyncio.get_running_loop()
     install_default_executor(loop)
     mavsdk = Mavsdk(quiet_configuration())
@@ -354,9 +434,11 @@ async def open_fleet(
         enlarge_receive_buffer(url)
         discovery = (_Discovery(url, mavsdk, link.sequences, link.first_heard_s)
                      if link is not None else _Discovery(url, mavsdk))
-        on_evidence = await _settle(discovery, selection, opened_s, timeout_s, link)
+        on_evidence = await _settle(discovery, selection, opened_s, timeout_s, link,
+                                    whole_period=selection.all and not late)
         listened_s = time.monotonic() - opened_s
-        discovery.stop_watching()
+        if not (late and on_evidence):
+            discovery.stop_watching()
         if not discovery.vehicles:
             refused = signing_refused(url, link) if link is not None else None
             raise refused or no_vehicle_error(url, timeout_s)
@@ -377,8 +459,11 @@ async def open_fleet(
         if step_aside and link is not None and link.can_step_aside():
             await _step_aside(url, mavsdk, link, loopback,
                               [discovery.vehicles[s] for s in chosen])
-        yield Fleet(url, mavsdk, [discovery.vehicles[s] for s in chosen], heard, listened_s,
-                    on_evidence)
+        fleet = Fleet(url, mavsdk, [discovery.vehicles[s] for s in chosen], heard, listened_s,
+                      on_evidence)
+        if late and on_evidence:
+            fleet._late = _LateListen(discovery, url, opened_s, set(heard), link)
+        yield fleet
     finally:
         if discovery is not None:
             discovery.stop_watching()

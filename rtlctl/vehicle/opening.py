@@ -30,9 +30,13 @@ if TYPE_CHECKING:
 @asynccontextmanager
 async def connect_fleet(
     url: str, timeout_s: float = 10.0, selection: Selection | None = None,
-    *, step_aside: bool = True,
+    *, step_aside: bool = True, stragglers: bool = False,
 ) -> AsyncIterator[Fleet]:
     """Open `url`, find every autopilot on it, and yield the selected ones as a Fleet.
+
+    `stragglers=True` (`return --all --yes`: the trigger at the speed of the link) chooses
+    --all on evidence, as for one vehicle, instead of after a whole heartbeat period; whoever is
+    first heard in the rest of that period comes from `Fleet.stragglers()`.
 
     `step_aside=False` keeps the relay in the path (`return`): handing the port to MAVSDK waits
     for the vehicle's next message, and nothing may stand between the crew and the trigger.
@@ -51,7 +55,7 @@ async def connect_fleet(
         fleet = await asyncio.to_thread(importlib.import_module, "rtlctl.vehicle.fleet")
         open_fleet = fleet.open_fleet
         async with open_fleet(url, timeout_s, selection or Selection(), relay,
-                              step_aside=step_aside) as fleet:
+                              step_aside=step_aside, stragglers=stragglers) as fleet:
             yield fleet
     finally:
         if relay is not None:
