@@ -95,10 +95,10 @@ async def baseline(url: str, n: int, seconds: float) -> dict[str, float]:
 async def watch_all(url: str, n: int, seconds: float) -> dict[str, float]:
     from rich.console import Console
 
+    from rtlctl.base.interrupts import interrupt_event
     from rtlctl.base.selection import Selection
     from rtlctl.flows.fleetwatch import run_fleet
     from rtlctl.flows.returning import ReturnRequest
-    from rtlctl.flows.watch import interrupt_event
     from rtlctl.vehicle import connect_fleet
 
     console = Console(file=io.StringIO(), force_terminal=True, width=80, height=24)

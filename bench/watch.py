@@ -91,8 +91,9 @@ async def watch_loop(url: str, seconds: float) -> dict[str, float]:
     from rtlctl.core.monitor import Monitor, MonitorConfig
     from rtlctl.core.planning import build_report
     from rtlctl.flows.gather import facts_from_info
-    from rtlctl.flows.returning import read_values, start_of, vehicle_label
-    from rtlctl.flows.watch import LiveOutput, wait_for_mode, watch
+    from rtlctl.flows.planreader import read_values
+    from rtlctl.flows.trigger import start_of, vehicle_label, wait_for_mode
+    from rtlctl.flows.watch import LiveOutput, watch
     from rtlctl.ui import dashboard
     from rtlctl.ui.record import Recorder
     from rtlctl.vehicle import connect

@@ -15,7 +15,8 @@ from rtlctl.core.returnlogic import Plan, Rule
 from rtlctl.fallback import OffboardReturn, params_source
 from rtlctl.fallback.executor import FallbackResult
 from rtlctl.flows.gather import facts_from_info
-from rtlctl.flows.returning import plan_report, read_values
+from rtlctl.flows.planreader import read_values
+from rtlctl.flows.trigger import plan_report
 from rtlctl.vehicle import ParamType, Vehicle, connect
 from tests.conftest import until_snapshot
 

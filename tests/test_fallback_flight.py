@@ -19,7 +19,7 @@ from rtlctl.base.errors import LinkLostError, PilotTookOverError, RefusedError
 from rtlctl.base.snapshot import VtolState
 from rtlctl.core.returnlogic import Phase, Rule
 from rtlctl.fallback import fallback_warnings
-from rtlctl.flows.returning import read_values
+from rtlctl.flows.planreader import read_values
 from rtlctl.vehicle import connect
 from tests.conftest import SimProcess, until_snapshot, wait_until
 from tests.fallback_support import Recorder, fly_fallback, plan_here, profile_of, ready

@@ -399,18 +399,18 @@ class _NeverEngages:
 async def test_return_accepted_but_never_engaged(choice: str, monkeypatch: Any) -> None:
     """auto: the mode never engaging hands over to the fallback; never: exit 4 naming why."""
     from rtlctl.base.errors import RefusedError
-    from rtlctl.flows import returning
+    from rtlctl.flows import returning, trigger
 
-    monkeypatch.setattr(returning, "ENGAGE_WAIT_S", 0.0)
+    monkeypatch.setattr(trigger, "ENGAGE_WAIT_S", 0.0)
     vehicle = _NeverEngages()
     req = ReturnRequest(
         connect_url="udpin://127.0.0.1:9", fallback=returning.parse_fallback(choice)
     )
     if choice == "auto":
-        reason = await returning._trigger(vehicle, req)
+        reason = await trigger.trigger(vehicle, req)
         assert "mode stayed HOLD" in reason
     else:
         with pytest.raises(RefusedError) as err:
-            await returning._trigger(vehicle, req)
+            await trigger.trigger(vehicle, req)
         assert int(err.value.exit_code) == 4 and "--fallback auto" in err.value.message
     assert vehicle.sent == 1

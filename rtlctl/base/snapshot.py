@@ -61,6 +61,11 @@ def fix_name(fix_type: int) -> str:
     return _GPS_FIX_NAMES.get(fix_type, f"fix type {fix_type}")
 
 
+def gps_text(snap: Snapshot) -> str:
+    """The fix and satellites, as the dashboard and a refusal name them."""
+    return f"{fix_name(snap.gps_fix_type)} · {snap.satellites} sats"
+
+
 @dataclass(frozen=True)
 class GeoPoint:
     lat_deg: float

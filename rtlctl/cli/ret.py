@@ -1,4 +1,5 @@
-"""`rtlctl return` and `rtlctl watch`: parse, connect, hand over to rtlctl.flows.returning."""
+"""`rtlctl return` and `rtlctl watch`: parse, connect, hand over to rtlctl.flows.returning (and
+.following, for `watch`)."""
 
 from __future__ import annotations
 
@@ -252,7 +253,8 @@ def watch_cmd(
     one table (JSON lines carry "sysid"), exit code the most serious vehicle's. Exit codes as
     for `return --watch`.
     """
-    from rtlctl.flows.returning import ReturnRequest, check_request, run_watch
+    from rtlctl.flows.following import run_watch
+    from rtlctl.flows.return_request import ReturnRequest, check_request
     from rtlctl.vehicle import connect as connect_vehicle
 
     async def body() -> int:

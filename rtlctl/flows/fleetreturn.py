@@ -31,6 +31,7 @@ from typing import TYPE_CHECKING, Any
 
 from rtlctl.base import stopsignals
 from rtlctl.base.errors import ExitCode, RefusedError, RtlctlError
+from rtlctl.base.interrupts import interrupt_event
 from rtlctl.base.paramcodec import ParamType
 from rtlctl.base.selection import Selection
 from rtlctl.core.catalogue import spec_for
@@ -38,14 +39,9 @@ from rtlctl.core.monitor import distance_to
 from rtlctl.core.separation import Returner, Schedule, stack
 from rtlctl.flows.fleetwatch import VehicleResult, fleet_code, report, run_fleet
 from rtlctl.flows.gather import facts_from_info
-from rtlctl.flows.returning import (
-    TELEMETRY_WAIT_S,
-    ReturnRequest,
-    plan_report,
-    read_destinations,
-    read_values,
-)
-from rtlctl.flows.watch import interrupt_event
+from rtlctl.flows.planreader import read_values
+from rtlctl.flows.return_request import ReturnRequest
+from rtlctl.flows.trigger import TELEMETRY_WAIT_S, plan_report, read_destinations
 from rtlctl.params.validate import values_match
 
 if TYPE_CHECKING:

@@ -1,9 +1,8 @@
 """`return --watch --all` and `watch --all`: the one-vehicle workflow on every vehicle, under one
 supervisor that owns the screen and the exit code.
 
-The per-vehicle code (rtlctl.flows.returning) runs unchanged, one task per vehicle on the
-fleet's one
-loop; it does not know it is in a fleet. What the supervisor adds:
+The per-vehicle code (rtlctl.flows.returning, .following) runs unchanged, one task per vehicle
+on the fleet's one loop; it does not know it is in a fleet. What the supervisor adds:
 
 - before anything is sent, every vehicle's pre-checks: when one cannot return (on the ground,
   disarmed, no fix or home) the whole command is refused, naming each (exit 4, nothing sent to
@@ -42,15 +41,10 @@ from rtlctl.base.fleetrun import most_serious
 from rtlctl.base.outpaths import per_vehicle_path
 from rtlctl.base.selection import id_list
 from rtlctl.core.monitor import MonitorState, Summary
-from rtlctl.flows.returning import (
-    TELEMETRY_WAIT_S,
-    Confirm,
-    ReturnRequest,
-    ask,
-    return_refusal,
-    run_return,
-    run_watch,
-)
+from rtlctl.flows.following import run_watch
+from rtlctl.flows.return_request import ReturnRequest
+from rtlctl.flows.returning import run_return
+from rtlctl.flows.trigger import TELEMETRY_WAIT_S, Confirm, ask, return_refusal
 from rtlctl.flows.watch import LineOutput, Output
 from rtlctl.ui import dashboard
 from rtlctl.ui.dashboard.fleet import FleetRow, FleetTable
@@ -289,7 +283,7 @@ def summary_lines(results: Sequence[VehicleResult], code: ExitCode) -> list[str]
 
 
 async def unready(vehicles: Sequence[Vehicle], timeout_s: float) -> dict[int, str]:
-    """Each vehicle that cannot return now, with why (rtlctl.flows.returning's pre-checks)."""
+    """Each vehicle that cannot return now, with why (rtlctl.flows.trigger's pre-checks)."""
 
     async def why(vehicle: Vehicle) -> str | None:
         await vehicle.wait_for_telemetry(min(timeout_s, TELEMETRY_WAIT_S), to_refuse=True)

@@ -23,9 +23,9 @@ from rich.console import Console
 from rtlctl.base import stopsignals
 from rtlctl.base.errors import ExitCode, RtlctlError
 from rtlctl.base.interrupts import interrupt_event as interrupt_event
-from rtlctl.base.snapshot import FlightMode, Snapshot
 from rtlctl.core.monitor import Monitor, MonitorState, Outcome, Summary
 from rtlctl.core.returnlogic import Phase
+from rtlctl.flows.textfeed import TextFeed as TextFeed
 from rtlctl.ui import dashboard
 from rtlctl.ui.record import Recorder, sample
 from rtlctl.ui.screen import InPlace
@@ -38,7 +38,6 @@ RATE_HZ = 10.0  # sampling rate: every sample is monitored and recorded
 # ending): every second sample at RATE_HZ, i.e. 5 Hz (the issue's minimum), with room for a
 # late sample so that the rate does not drop to every third one.
 RENDER_MIN_INTERVAL_S = 0.15
-ENGAGE_WAIT_S = 4.0  # PX4 sends HEARTBEAT at 1 Hz: a mode change shows within about a second
 
 
 class FlyingReturn(Protocol):
@@ -180,48 +179,6 @@ INTERRUPTED_FALLBACK = (
 # --------------------------------------------------------------------------- the loop
 
 
-class TextFeed:
-    """PX4's STATUSTEXT from the moment the feed is opened, kept until a monitor takes them.
-
-    Opened before Return is sent: PX4 says "RTL: start return at ..." as the mode engages, before
-    the watch loop starts — the line the crew most wants to see, and lost otherwise.
-    """
-
-    def __init__(
-        self, vehicle: Vehicle, clock: Callable[[], float] = time.monotonic
-    ) -> None:
-        self._clock = clock
-        self._kept: list[tuple[float, str]] = []
-        self._monitor: Monitor | None = None
-        self._task = asyncio.create_task(self._pump(vehicle))
-
-    @classmethod
-    async def open(cls, vehicle: Vehicle) -> TextFeed:
-        feed = cls(vehicle)
-        await asyncio.sleep(0)  # the subscription is in place before anything is sent
-        return feed
-
-    async def _pump(self, vehicle: Vehicle) -> None:
-        async for text in vehicle.status_texts():
-            now = self._clock()
-            if self._monitor is not None:
-                self._monitor.add_text(text, now)
-            else:
-                self._kept.append((now, text))
-
-    def attach(self, monitor: Monitor) -> None:
-        for time_s, text in self._kept:
-            monitor.add_text(text, max(time_s, monitor.start_s))
-        self._kept.clear()
-        self._monitor = monitor
-
-    async def aclose(self) -> None:
-        if not self._task.done():
-            self._task.cancel()
-        with contextlib.suppress(asyncio.CancelledError, Exception):
-            await self._task
-
-
 def _fallback_outcome(task: asyncio.Task[object], phase: Phase) -> Outcome:
     """The fallback's own ending: its error (exit 4–7), or its result's message (exit 0)."""
     exc = task.exception()
@@ -361,18 +318,3 @@ def record_outcome(outcome: Outcome, recorder: Recorder | None) -> Outcome:
     return Outcome(ExitCode.RECORD_INCOMPLETE, (
         f"{outcome.reason}, but the recording is incomplete: --record "
         f"{recorder.path}: {recorder.stopped} after {recorder.rows} row(s)"))
-
-
-async def wait_for_mode(
-    vehicle: Vehicle, modes: frozenset[FlightMode], timeout_s: float
-) -> Snapshot | None:
-    """The first snapshot whose mode is one of `modes` within `timeout_s`, else None."""
-    loop = asyncio.get_running_loop()
-    deadline = loop.time() + timeout_s
-    while True:
-        snap = vehicle.snapshot()
-        if snap.flight_mode in modes:
-            return snap
-        if loop.time() >= deadline:
-            return None
-        await asyncio.sleep(0.05)

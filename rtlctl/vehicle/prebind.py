@@ -27,6 +27,9 @@ def bind(host: str, port: int) -> None:
     if (host, port) in _bound:
         return
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    if sock.fileno() <= 2:  # a standard stream is closed: that number is stdout's to keep
+        sock.close()
+        return
     try:
         with contextlib.suppress(OSError):
             sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)

@@ -7,7 +7,8 @@ from __future__ import annotations
 
 import math
 
-from rtlctl.base.snapshot import Snapshot, fix_name
+from rtlctl.base.snapshot import Snapshot
+from rtlctl.base.snapshot import gps_text as gps_text
 from rtlctl.core.monitor import MonitorState
 
 
@@ -25,10 +26,6 @@ def duration(seconds: float | None) -> str:
         return "—"
     s = max(0, round(seconds))
     return f"{s // 60}:{s % 60:02d}" if s >= 60 else f"{s} s"
-
-
-def gps_text(snap: Snapshot) -> str:
-    return f"{fix_name(snap.gps_fix_type)} · {snap.satellites} sats"
 
 
 def link_text(state: MonitorState) -> str:
