@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from rtlctl.base.dem import open_dem
@@ -15,7 +15,7 @@ from rtlctl.base.errors import UsageError
 from rtlctl.base.snapshot import GeoPoint
 from rtlctl.core.planning import Places, VehicleFacts, build_report, start_from_offset
 from rtlctl.core.returnlogic import Airframe, Rule, offset_deg, version_for_release
-from rtlctl.core.terrain import check_clearance, sample_path
+from rtlctl.core.terrain import NOISE_M, check_clearance, sample_path
 from rtlctl.flows.terrain import terrain_for
 from tests import dem_files
 from tests.dem_files import HOME
@@ -61,6 +61,10 @@ def test_sample_path_spacing_and_ends() -> None:
 
 
 @settings(deadline=None, max_examples=40)
+# Found by hypothesis in CI: a need of top + margin = 3.0 came back as 3.0000000000000027 (the
+# DEM height minus home's altitude) and was suggested as 4 m.
+@example(ridge_north=50.0, top=16.19, ret=20.0, margin=1.81)
+@example(ridge_north=50.0, top=1.81, ret=20.0, margin=1.19)
 @given(ridge_north=st.floats(50, 950), top=st.floats(0, 200).map(lambda x: round(x, 2)),
        ret=st.floats(20, 200), margin=st.floats(0, 40).map(lambda x: round(x, 2)))
 def test_suggestion_clears_and_nothing_lower_does(ridge_north: float, top: float, ret: float,
@@ -75,8 +79,8 @@ def test_suggestion_clears_and_nothing_lower_does(ridge_north: float, top: float
                         return_alt_m=report.plan.return_alt_m, margin_m=margin, spacing_m=1.0)
     assert math.isclose(t.min_clearance_m, report.plan.return_alt_m - top, abs_tol=1e-6)
     assert t.clears == (report.plan.return_alt_m - top >= margin)
-    assert t.suggested_return_alt_m - top >= margin
-    assert t.suggested_return_alt_m - 1 - top < margin
+    assert t.suggested_return_alt_m - top >= margin - NOISE_M
+    assert t.suggested_return_alt_m - 1 - top < margin - NOISE_M
     if top > 1:
         assert abs(t.from_home_m - ridge_north) <= 12
 

@@ -33,6 +33,7 @@ BoolArray = npt.NDArray[np.bool_]
 
 HOME_GROUND_TOLERANCE_M = 10.0  # home's altitude and the DEM's ground differ more: name it
 PROFILE_POINTS = 400  # the ground profile kept for charts (highest ground per bucket)
+NOISE_M = 1e-6  # below any DEM's resolution: float noise, not height
 
 
 class Sampler(Protocol):
@@ -177,7 +178,7 @@ def check_clearance(
         from_vehicle_m=max(0.0, samples.start_distance_m - d),
         ground_amsl_m=float(ground[i]),
         clears=float(clearance[i]) >= margin_m,
-        suggested_return_alt_m=float(math.ceil(need)),
+        suggested_return_alt_m=metres_up(need),
         return_alt_m=return_alt_m,
         destination_amsl_m=destination_amsl_m,
         spacing_m=spacing_m,
@@ -219,6 +220,13 @@ def shortfall_text(report: TerrainReport, setting: str) -> str:
 def refusal_text(report: TerrainReport, setting: str) -> str:
     """Why `return --terrain` refuses, what altitude clears, and how to send anyway."""
     return f"{shortfall_text(report, setting)}, or add --accept-terrain to send Return anyway"
+
+
+def metres_up(need_m: float) -> float:
+    """The whole metres that meet `need_m`. A DEM height minus the destination's altitude
+    carries float noise (1.81 m comes back as 1.8100000000000023): a micrometre over a whole
+    metre is that metre, not the next one."""
+    return float(math.ceil(need_m - NOISE_M))
 
 
 def suggested_setting(report: PlanReport, t: TerrainReport) -> str:
@@ -363,7 +371,7 @@ def plan_clearance(
 
     low = float(plan.hold_alt_m - np.max(above))
     return replace(result, loiter_clearance_m=low, clears=result.clears and low >= margin_m,
-                   suggested_descend_alt_m=float(math.ceil(np.max(above) + margin_m)))
+                   suggested_descend_alt_m=metres_up(float(np.max(above)) + margin_m))
 
 
 def in_terrain_frame(report: PlanReport, vehicle_ground_amsl_m: float | None) -> PlanReport:
