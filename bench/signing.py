@@ -20,7 +20,10 @@ one does). signed / unsigned is printed as well; since the step-aside it also ho
 hop (every datagram received and sent once more in rtlctl's process), which unsigned no longer
 pays.
 
-Usage: python bench/signing.py [--seconds S] [--rounds N] [--round-trips N]
+Usage: python bench/signing.py [--seconds S] [--rounds N] [--round-trips N] [--latency MS]
+
+--latency MS: the sim delays every datagram by MS each way, as a radio link does; on loopback
+(the default) a round trip is about a millisecond and the relay's two hops are a large part of it.
 """
 
 from __future__ import annotations
@@ -94,7 +97,8 @@ def child(kind: str, test: str, url: str, seconds: float, n: int) -> None:
     print(json.dumps(result), flush=True)
 
 
-def one(kind: str, test: str, seconds: float, n: int, tmp: Path) -> dict[str, float]:
+def one(kind: str, test: str, seconds: float, n: int, tmp: Path,
+        latency_ms: float = 0.0) -> dict[str, float]:
     watch = _watch_bench()
     port = watch.free_port()
     key_file = tmp / "key"
@@ -105,6 +109,8 @@ def one(kind: str, test: str, seconds: float, n: int, tmp: Path) -> dict[str, fl
         args += ["--start", watch.START]
     if kind == "signed":
         args += ["--signing-key-file", str(key_file)]
+    if latency_ms:
+        args += ["--latency", f"{latency_ms:g}"]
     sim = subprocess.Popen([sys.executable, "-m", "rtlctl", "sim", *args], cwd=REPO,
                            stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
                            stderr=subprocess.DEVNULL)
@@ -129,6 +135,8 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=20.0, help="flight window per watch child")
     ap.add_argument("--rounds", type=int, default=2, help="rounds of every kind")
     ap.add_argument("--round-trips", type=int, default=40, help="parameter round trips per child")
+    ap.add_argument("--latency", type=float, default=0.0,
+                    help="one-way link latency the sim adds, ms (a radio: 10-50; default loopback)")
     ap.add_argument("--child", nargs=3, metavar=("KIND", "TEST", "URL"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
@@ -141,8 +149,8 @@ def main() -> None:
         for r in range(args.rounds):
             # Every other round backwards: a load that drifts within a round favours no kind.
             for kind in KINDS if r % 2 == 0 else KINDS[::-1]:
-                p = one(kind, "params", args.seconds, args.round_trips, Path(tmp))
-                w = one(kind, "watch", args.seconds, args.round_trips, Path(tmp))
+                p = one(kind, "params", args.seconds, args.round_trips, Path(tmp), args.latency)
+                w = one(kind, "watch", args.seconds, args.round_trips, Path(tmp), args.latency)
                 rt[kind] += p["times_ms"]
                 rt_cpu[kind].append(p["cpu_ms"])
                 cpu[kind].append(w["cpu_s"] / w["wall_s"] * 60.0)
