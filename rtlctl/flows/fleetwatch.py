@@ -8,7 +8,7 @@ on the fleet's one loop; it does not know it is in a fleet. What the supervisor 
   disarmed, no fix or home) the whole command is refused, naming each (exit 4, nothing sent to
   any vehicle) — a crew that says "everyone come home" must not find out later that one did
   not; `--skip-unready` returns the others and names the skipped ones;
-- one confirmation for all; one Ctrl-C for all (rtlctl.flows.watch.interrupt_event is shared);
+- one confirmation for all; one Ctrl-C for all (rtlctl.base.interrupts.interrupt_event is shared);
 - the screen: on a terminal one fleet table (rtlctl.ui.dashboard.fleet) redrawn at 2 Hz by one
   screen, whatever the number of vehicles; otherwise each vehicle's own lines, every one carrying
   its `sysid` (a JSON field, or a `sysid N:` prefix), then a fleet summary;

@@ -4,9 +4,10 @@ What can refuse is read and judged here, side by side and before the first comma
 must be connected, armed and in the air (PX4 accepts Return on the ground and then does
 nothing, px4-reference.md §8), have a 3D fix and home, and a destination PX4 can use. Then
 Return is sent and the mode confirmed from the HEARTBEAT (an ACCEPTED ack does not mean the
-vehicle is returning). Whatever only informs — the plan's parameters, the dashboard, the
-recorder, the fallback — lives in rtlctl.flows.following and loads after the trigger, so its
-import (rich, the monitor, the fallback) is not paid before Return is on its way.
+vehicle is returning). Whatever only informs is read or loaded after the trigger: the plan's
+parameters (rtlctl.flows.planreader), and the dashboard, the recorder and the fallback
+(rtlctl.flows.following), whose import (rich among them) is not paid before Return is on its
+way.
 """
 
 from __future__ import annotations
