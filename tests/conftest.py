@@ -13,6 +13,7 @@ Every process a test starts is stopped by its fixture.
 from __future__ import annotations
 
 import asyncio
+import fcntl
 import json
 import os
 import queue
@@ -42,16 +43,36 @@ _REPLY = re.compile(r"^(ok\b|error\b|param \S+ |\{)")
 
 
 def free_udp_port() -> int:
-    """A UDP port on 127.0.0.1 that is free now and not handed out before in this process."""
+    """A UDP port on 127.0.0.1 that is free now and handed out to no other test: not before in
+    this process, nor by another xdist worker or another test run on this machine. A port is
+    free between the pick and the bind of the rtlctl that listens on it (the sim already sends
+    to it), so the kernel may give it to another worker's pick meanwhile; two sims sending to
+    one port made a test talk to another test's fleet (CI). The claim is a lock on the port's
+    byte of one shared file, held until this process exits."""
     for _ in range(200):
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
             s.bind(("127.0.0.1", 0))
             port = int(s.getsockname()[1])
         with _port_lock:
-            if port not in _handed_out:
-                _handed_out.add(port)
-                return port
+            if port in _handed_out or not _claim(port):
+                continue
+            _handed_out.add(port)
+            return port
     raise RuntimeError("no free UDP port on 127.0.0.1")
+
+
+_claims: Any = None  # the shared file whose byte N is port N's claim
+
+
+def _claim(port: int) -> bool:
+    global _claims
+    if _claims is None:
+        _claims = open(Path(tempfile.gettempdir()) / "rtlctl-test-udp-ports.lock", "a+b")  # noqa: SIM115 - held for the process
+    try:
+        fcntl.lockf(_claims.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB, 1, port, os.SEEK_SET)
+    except OSError:
+        return False  # another worker or run has it
+    return True
 
 
 def wait_until(

@@ -19,7 +19,7 @@ from typing import Any
 
 import pytest
 
-from tests.conftest import REPO, SimProcess
+from tests.conftest import REPO, SimProcess, free_udp_port
 
 pytestmark = pytest.mark.timeout(240)
 
@@ -298,6 +298,35 @@ def test_ctrl_c_at_any_import_is_one_line_and_130(nth: int) -> None:
     assert "Traceback" not in err, err
     if proc.returncode == 0:
         return  # start-up had fewer imports than that: nothing to interrupt
+    assert proc.returncode == 130, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("rtlctl: interrupted"), err
+
+
+_AT_MODULE = """
+import os, runpy, signal, sys
+name = sys.argv.pop(1)
+def hook(event, args):
+    if event == "import" and args[0] == name:
+        os.kill(os.getpid(), signal.SIGINT)
+sys.addaudithook(hook)
+sys.argv[0] = "rtlctl"
+runpy.run_module("rtlctl", run_name="__main__", alter_sys=True)
+"""
+
+
+def test_ctrl_c_inside_mavsdks_own_import_is_one_line_and_130() -> None:
+    """mavsdk's __init__ imports importlib.metadata inside `try: ... except
+    PackageNotFoundError:`; a Ctrl-C landing in that import made the except clause fail with a
+    NameError and printed a traceback (CI, set-params). set-params loads MAVSDK on the main
+    thread, before its event loop runs."""
+    proc = subprocess.run(
+        [sys.executable, "-c", _AT_MODULE, "importlib.metadata", "set-params", "--return-alt",
+         "44", "--yes", "--timeout", "30", "--connect",
+         f"udpin://127.0.0.1:{free_udp_port()}"],
+        capture_output=True, cwd=str(REPO), env=_env(), timeout=120)
+    err = proc.stderr.decode()
+    assert "Traceback" not in err, err
     assert proc.returncode == 130, err
     lines = err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("rtlctl: interrupted"), err

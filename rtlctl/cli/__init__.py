@@ -91,6 +91,21 @@ def _click_command(name: str | None = None) -> Any:
 _INTERRUPTED = "rtlctl: interrupted (Ctrl-C); nothing was sent to the vehicle."
 
 
+def _from_interrupt(exc: BaseException) -> bool:
+    """A Ctrl-C that a library turned into another error on its way out: mavsdk's __init__
+    imports inside `try: ... except PackageNotFoundError:`, and a KeyboardInterrupt landing in
+    that import makes the except clause itself fail (NameError), the interrupt as its context.
+    It is still the crew's Ctrl-C (one line, exit 130), never a traceback."""
+    seen: set[int] = set()
+    cause: BaseException | None = exc
+    while cause is not None and id(cause) not in seen:
+        if isinstance(cause, KeyboardInterrupt):
+            return True
+        seen.add(id(cause))
+        cause = cause.__context__
+    return False
+
+
 def main(argv: list[str] | None = None) -> None:
     """Entry point: click's usage errors become one line too, like every other rtlctl error.
 
@@ -118,6 +133,11 @@ def main(argv: list[str] | None = None) -> None:
         code = exc.exit_code
     except (typer.Abort, KeyboardInterrupt):
         typer.echo(stopsignals.said(_INTERRUPTED), err=True)
+        sys.exit(int(stopsignals.code()))
+    except Exception as exc:
+        if not _from_interrupt(exc):
+            raise
+        typer.echo(stopsignals.said(_INTERRUPTED), err=True)  # see _from_interrupt
         sys.exit(int(stopsignals.code()))
     if code == 130 and not REPORTED:  # typer turns a Ctrl-C (SIGTERM, SIGHUP) into a silent 130
         typer.echo(stopsignals.said(_INTERRUPTED), err=True)
