@@ -64,11 +64,18 @@ def test_param_set_on_the_wire_as_px4_1_16(sim: SimProcess) -> None:
 
 
 def test_refuse_next_param_echoes_old_value(sim: SimProcess) -> None:
+    """The next write is refused, and so is its retransmission (the same PARAM_SET again: a
+    ground station resends one whose echo is late, as rtlctl does under load); another value
+    for that parameter is the end of the refusal."""
     assert sim.send("refuse-next-param RTL_RETURN_ALT").startswith("ok")
     conn = _gcs(sim)
     try:
         conn.mav.param_set_send(1, 1, b"RTL_RETURN_ALT", 50.0, REAL32)
         assert _param_value(conn).param_value == 30.0
+        conn.mav.param_set_send(1, 1, b"RTL_RETURN_ALT", 50.0, REAL32)
+        assert _param_value(conn).param_value == 30.0
+        conn.mav.param_set_send(1, 1, b"RTL_RETURN_ALT", 51.0, REAL32)
+        assert _param_value(conn).param_value == 51.0
         conn.mav.param_set_send(1, 1, b"RTL_RETURN_ALT", 50.0, REAL32)
         assert _param_value(conn).param_value == 50.0
     finally:

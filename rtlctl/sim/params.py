@@ -149,6 +149,10 @@ class ParamStore:
             self._values["RTL_LAND_DELAY"] = -1.0
         self._path = path
         self._refuse_next: str | None = None  # "" = any name
+        # The write refused by refuse_next: its retransmissions (the same PARAM_SET again, as a
+        # ground station resends one whose echo is late) are refused too, as a vehicle that
+        # rejects a value rejects it every time.
+        self._refused: tuple[str, float] | None = None
         self.save_error: str | None = None  # the last failed write of the params file
         if path is not None:
             if os.path.lexists(path):  # False, never OSError, for a name too long
@@ -223,9 +227,14 @@ class ParamStore:
             return SetOutcome.UNKNOWN, math.nan
         ptype = self.ptype(name)
         sent = PX4_BYTEWISE.decode(raw, ptype) if mav_type == ptype.mav_type else math.nan
+        if self._refused == (name, raw):
+            return SetOutcome.REFUSED, self._values[name]  # the refused write, retransmitted
         if self._refuse_next is not None and self._refuse_next in ("", name):
             self._refuse_next = None
+            self._refused = (name, raw)
             return SetOutcome.REFUSED, self._values[name]
+        if self._refused is not None and self._refused[0] == name:
+            self._refused = None  # another value for it: the refusal was of that write only
         if mav_type != ptype.mav_type:
             return SetOutcome.IGNORED, self._values[name]
         self.set(name, sent)
