@@ -27,7 +27,7 @@ def run() -> None:
         from rtlctl.cli import main
     except KeyboardInterrupt:
         _quietly(_said(_STARTING))
-        sys.exit(_stop_code())
+        _stop_now(_stop_code())
     try:
         main()
     except SystemExit as exc:
@@ -79,6 +79,16 @@ def _bind_link_early(argv: list[str]) -> None:
         from rtlctl.vehicle import prebind
 
         prebind.bind(host, int(port))
+
+
+def _stop_now(code: int) -> None:
+    """Stopped while starting: nothing is open but the port bound early, nothing is written,
+    so the process ends here, without Python's shutdown — in which a Ctrl-C landing while
+    the interpreter was still loading ended the process as killed by SIGINT (-2) after the
+    line had been printed, about 1 start in 25 (CI)."""
+    import os
+
+    os._exit(code)
 
 
 def _finishing() -> int:

@@ -117,7 +117,9 @@ def test_ctrl_c_during_discovery_exits_130_with_one_line() -> None:
         text=True,
     )
     try:
-        if Path("/proc/net/udp").exists():  # an event: MAVSDK bound the port, discovery is on
+        # An event: the port is bound. rtlctl binds it as it starts (vehicle/prebind.py); MAVSDK
+        # loads and discovery runs after it, and the SIGINT lands in one of them.
+        if Path("/proc/net/udp").exists():
             wait_until(lambda: _udp_bound(port) or proc.poll() is not None, GENEROUS_S,
                        what="rtlctl listening for a vehicle")
         else:

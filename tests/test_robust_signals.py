@@ -125,3 +125,38 @@ def test_sigterm_or_sighup_while_starting_is_one_line(signame: str, code: int, n
     assert proc.returncode == code, proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and signame in lines[0] and "Ctrl-C" not in lines[0], proc.stderr
+
+
+_LOST_IN_A_DESTRUCTOR = """
+import os, runpy, signal, sys
+from rtlctl.base import stopsignals
+
+stopsignals.install()  # as rtlctl/__main__ does first
+
+
+class Lost:
+    def __del__(self):
+        os.kill(os.getpid(), signal.SIGINT)
+        for _ in range(100000):  # the handler runs in here: Python ignores what it raises
+            pass
+
+
+Lost()
+sys.argv[0] = "rtlctl"
+runpy.run_module("rtlctl", run_name="__main__", alter_sys=True)
+"""
+
+
+def test_a_ctrl_c_python_ignored_in_a_destructor_still_stops_the_command() -> None:
+    """A KeyboardInterrupt raised in a destructor or a weakref callback (the import system's
+    module locks run one) is ignored by Python: a Ctrl-C landing there while rtlctl loaded was
+    lost, and `status` waited out its --timeout (CI). It is noted, and the command stops
+    before it starts: one line, exit 130, no "Exception ignored" traceback."""
+    proc = subprocess.run(
+        [sys.executable, "-c", _LOST_IN_A_DESTRUCTOR, "status", "--timeout", "60", "--connect",
+         f"udpin://127.0.0.1:{free_udp_port()}"],
+        capture_output=True, text=True, cwd=str(REPO), timeout=120, stdin=subprocess.DEVNULL)
+    assert "Traceback" not in proc.stderr and "Exception ignored" not in proc.stderr, proc.stderr
+    assert proc.returncode == 130, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("rtlctl: interrupted (Ctrl-C)"), proc.stderr

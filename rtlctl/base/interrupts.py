@@ -95,6 +95,8 @@ def cancel_on_interrupt(
         task.cancel()
 
     installed = _push(loop, cancel)
+    if stopsignals.received() is not None:
+        cancel()  # it came before the loop took the signals, and its KeyboardInterrupt was lost
     try:
         yield interrupted
     finally:

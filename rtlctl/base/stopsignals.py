@@ -4,14 +4,15 @@ A closed terminal (SIGHUP) or a `kill` (SIGTERM) used to end the process where i
 set-params between two writes, a watch without its summary. Now the three signals take one
 path (base/interrupts.py: a cancel or an event on the loop; KeyboardInterrupt outside it), and
 only the words and the exit code differ: 128 + the signal, as a shell reports a death by
-signal (130 SIGINT, 143 SIGTERM, 129 SIGHUP). Only `signal` is imported here: `rtlctl/__main__`
-installs this before anything else loads.
+signal (130 SIGINT, 143 SIGTERM, 129 SIGHUP). Only `signal` and `sys` are imported here:
+`rtlctl/__main__` installs this before anything else loads.
 """
 
 from __future__ import annotations
 
 import contextlib
 import signal
+import sys
 from types import FrameType
 
 from rtlctl.base.errors import ExitCode
@@ -80,12 +81,22 @@ def _raise(signum: int, _frame: FrameType | None) -> None:
     raise KeyboardInterrupt
 
 
+def _quiet_lost_interrupt(info: sys.UnraisableHookArgs) -> None:
+    """The KeyboardInterrupt Python could not raise (a destructor's) is not printed as a
+    traceback: it was noted, and run_command stops the command with its one line."""
+    if isinstance(info.exc_value, KeyboardInterrupt):
+        return
+    sys.__unraisablehook__(info)
+
+
 def install() -> None:
-    """Outside the loop (importing, parsing, exiting) SIGTERM and SIGHUP raise KeyboardInterrupt
-    as SIGINT does, so every Ctrl-C path covers them; an ignored signal stays ignored."""
+    """Outside the loop (importing, parsing, exiting) SIGINT, SIGTERM and SIGHUP raise
+    KeyboardInterrupt, so every Ctrl-C path covers them, and each is noted first: Python
+    ignores an exception raised in a destructor or a weakref callback (the import system's
+    module locks run one), so a Ctrl-C landing there was lost and the command went on — the
+    note lets run_command stop it anyway (`received`). An ignored signal stays ignored."""
+    sys.unraisablehook = _quiet_lost_interrupt
     for sig in STOP_SIGNALS:
-        if sig is signal.SIGINT:
-            continue
         with contextlib.suppress(OSError, RuntimeError, ValueError):
             if signal.getsignal(sig) is signal.SIG_IGN:
                 _IGNORED.add(int(sig))

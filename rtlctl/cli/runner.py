@@ -91,8 +91,11 @@ def run_command(
     the command got ("nothing was written" / "the change was complete before the interrupt").
     """
     REPORTED.append(True)  # whatever ends the body, it says so itself (main() need not)
-    stopsignals.reset()
     try:
+        if stopsignals.received() is not None:
+            # A stop signal came while rtlctl loaded and its KeyboardInterrupt was lost (Python
+            # ignores one raised in a destructor): the command stops before it starts.
+            raise KeyboardInterrupt
         code = run_async(coro_factory)
     except RtlctlError as exc:
         fail(exc.message, exc.exit_code)
@@ -102,6 +105,7 @@ def run_command(
         fail(stopsignals.said(message), stopsignals.code())  # SIGTERM: 143, SIGHUP: 129
     finally:
         forget()  # the key given to this command must not outlive it (in-process runs)
+        stopsignals.reset()  # the next command (in-process runs) starts with none noted
     raise typer.Exit(int(code or 0))
 
 

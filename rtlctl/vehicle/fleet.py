@@ -157,15 +157,15 @@ class _LateListen:
             while True:
                 await discovery.refresh()
                 now = time.monotonic()
-                found = sorted(set(discovery.vehicles) - self.known)
-                for sysid in found:
+                # First heard within the period (not after it, as the full listen would not
+                # have heard it either): waited for until judged, MIN_LISTEN_S at most.
+                waiting = sorted(s for s in set(discovery.vehicles) - self.known
+                                 if discovery.found_at[s] <= end_s)
+                for sysid in waiting:
                     if discovery.judged(sysid, now, self.opened_s):
                         self.known.add(sysid)
                         yield self._judged(sysid)
-                # First heard within the period: waited for until judged (MIN_LISTEN_S at most)
-                waiting = [s for s in set(discovery.vehicles) - self.known
-                           if discovery.found_at[s] <= end_s]
-                if now >= end_s and not waiting:
+                if now >= end_s and not set(waiting) - self.known:
                     return
                 discovery.changed.clear()
                 with contextlib.suppress(asyncio.TimeoutError):
