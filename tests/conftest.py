@@ -64,6 +64,13 @@ def free_udp_port() -> int:
 _claims: Any = None  # the shared file whose byte N is port N's claim
 
 
+def claim_port(port: int) -> bool:
+    """Claim a port this process bound itself (held until it exits), as free_udp_port does."""
+    with _port_lock:
+        _handed_out.add(port)
+        return _claim(port)
+
+
 def _claim(port: int) -> bool:
     global _claims
     if _claims is None:

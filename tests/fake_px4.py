@@ -244,11 +244,10 @@ def fake_px4(gcs_port: int, **kwargs: Any) -> Iterator[FakePx4]:
 
 
 def free_udp_port() -> int:
-    import socket
+    """The suite's one picker (tests/conftest.py): claimed across workers and runs."""
+    from tests.conftest import free_udp_port as claimed
 
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+    return claimed()
 
 
 if __name__ == "__main__":  # manual use: python -m tests.fake_px4 PORT

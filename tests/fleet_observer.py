@@ -42,6 +42,11 @@ class FleetObserver:
         # port 0: the system picks a free one (no race with other test workers for it)
         self._conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{self.port}", source_system=250)
         self.port = int(self._conn.port.getsockname()[1])
+        # Claimed like every test port (tests/conftest.py): the fleet may still send to it for
+        # a moment after the observer closes, and another test must not be handed it then.
+        from tests.conftest import claim_port
+
+        claim_port(self.port)
         self._thread = threading.Thread(target=self._run, daemon=True, name="fleet-observer")
 
     def start(self) -> FleetObserver:
