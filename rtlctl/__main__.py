@@ -97,15 +97,17 @@ def _finishing() -> int:
 
 
 def _hold_stop_signals() -> None:
-    """The command is over: a stop signal from here on is held and dropped at exit. Python
-    resets SIGINT to the default action late in its shutdown, and a Ctrl-C landing there
-    killed the process (exit -2, no word) after its work was done."""
+    """The command is over: a stop signal from here on is ignored. Python resets SIGINT to the
+    default action late in its shutdown, and a Ctrl-C landing there killed the process (exit
+    -2, no word) after its work was done. Blocking it on this thread was not enough: the
+    kernel hands a process's signal to any thread that does not block it (MAVSDK's, the
+    executor's). Ignored is process-wide, and Python's shutdown leaves an ignored signal so."""
     import signal
 
     stopsignals = sys.modules.get("rtlctl.base.stopsignals")
     held = stopsignals.STOP_SIGNALS if stopsignals is not None else (signal.SIGINT,)
-    if hasattr(signal, "pthread_sigmask"):
-        signal.pthread_sigmask(signal.SIG_BLOCK, held)
+    for sig in held:
+        signal.signal(sig, signal.SIG_IGN)
 
 
 def _stop_code() -> int:

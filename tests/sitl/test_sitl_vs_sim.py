@@ -84,7 +84,9 @@ def compare_rates(real: dict[str, float], sim: dict[str, float]) -> list[str]:
         if hz >= MIN_RATE_HZ:
             if abs(got - hz) > max(1.0, RATE_TOLERANCE * hz):
                 problems.append(f"{kind}: real {hz:.1f}/s, sim {got:.1f}/s")
-        elif got == 0.0:
+        elif got == 0.0 and hz * RATE_WINDOW_S >= 2:
+            # Seen at least twice in the window: "never" in the sim is a missing message. Once
+            # is the phase of a slow stream (PX4's PING at 0.1 Hz in an 8 s window: 0 or 1).
             problems.append(f"{kind}: real {hz:.2f}/s, sim never")
     for kind, hz in sorted(sim.items()):
         if hz >= MIN_RATE_HZ and kind not in real:
