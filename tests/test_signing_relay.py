@@ -7,6 +7,9 @@ import asyncio
 import hashlib
 import os
 import socket
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
@@ -78,24 +81,47 @@ async def test_relay_signs_outgoing_verifies_incoming_and_ignores_other_local_se
             sock.close()
 
 
-async def test_without_a_key_the_relay_passes_bytes_and_notes_who_signs() -> None:
+@dataclass
+class _Unkeyed:
+    """A relay without a key on a udpin link, with a vehicle and MAVSDK on sockets of their own."""
+
+    relay: SigningRelay
+    vehicle: socket.socket
+    mavsdk: socket.socket
+    link: tuple[str, int]
+    local: tuple[str, int]
+
+    def from_vehicle(self, data: bytes) -> None:
+        self.vehicle.sendto(data, self.link)
+
+    def from_mavsdk(self, data: bytes) -> None:
+        self.mavsdk.sendto(data, self.local)
+
+
+@asynccontextmanager
+async def _unkeyed_relay() -> AsyncIterator[_Unkeyed]:
     port = free_udp_port()
     relay = SigningRelay(None)
     local_url = await relay.open(f"udpin://127.0.0.1:{port}")
     local = ("127.0.0.1", int(local_url.rsplit(":", 1)[1]))
     vehicle, mavsdk = _udp(), _udp()
     try:
-        mavsdk.sendto(_frame(245), local)
-        signed = _frame(3, KEY, 5)
-        vehicle.sendto(signed, ("127.0.0.1", port))
-        assert await _recv(mavsdk) == signed
-        assert relay.stats.signed_sysids == {3} and not relay.stats.signing
-        mavsdk.sendto(_frame(245), local)  # the vehicle is heard now: MAVSDK reaches it
-        assert await _recv(vehicle) == _frame(245)
+        yield _Unkeyed(relay, vehicle, mavsdk, ("127.0.0.1", port), local)
     finally:
         relay.close()
         vehicle.close()
         mavsdk.close()
+
+
+async def test_without_a_key_the_relay_passes_bytes_and_notes_who_signs() -> None:
+    async with _unkeyed_relay() as u:
+        u.from_mavsdk(_frame(245))
+        signed = _frame(3, KEY, 5)
+        u.from_vehicle(signed)
+        assert await _recv(u.mavsdk) == signed
+        assert u.relay.stats.signed_sysids == {3} and not u.relay.stats.signing
+        u.from_mavsdk(_frame(245))  # the vehicle is heard now: MAVSDK reaches it
+        assert await _recv(u.vehicle) == _frame(245)
 
 
 def test_a_key_on_a_tcp_or_serial_link_is_refused_before_connecting() -> None:
@@ -134,47 +160,29 @@ async def test_without_a_key_the_relay_may_step_aside_until_a_signed_frame_is_se
     """The step-aside (vehicle/fleet.py hands a udpin link to MAVSDK) is for links where
     nothing signs: a signed frame anywhere in a datagram, even behind an unsigned one from
     another vehicle, keeps the relay — and the signing vehicle is still named."""
-    port = free_udp_port()
-    relay = SigningRelay(None)
-    local_url = await relay.open(f"udpin://127.0.0.1:{port}")
-    local = ("127.0.0.1", int(local_url.rsplit(":", 1)[1]))
-    vehicle, mavsdk = _udp(), _udp()
-    try:
-        mavsdk.sendto(_frame(245), local)
-        vehicle.sendto(_frame(1), ("127.0.0.1", port))
-        assert await _recv(mavsdk) == _frame(1)  # passed untouched
-        assert relay.can_step_aside() and relay.stats.unsigned_sysids == {1}
+    async with _unkeyed_relay() as u:
+        u.from_mavsdk(_frame(245))
+        u.from_vehicle(_frame(1))
+        assert await _recv(u.mavsdk) == _frame(1)  # passed untouched
+        assert u.relay.can_step_aside() and u.relay.stats.unsigned_sysids == {1}
         packed = _frame(2) + _frame(4, KEY, 5)  # a router's datagram: unsigned, then signed
-        vehicle.sendto(packed, ("127.0.0.1", port))
-        assert await _recv(mavsdk) == packed
-        assert relay.stats.signed_sysids == {4} and not relay.can_step_aside()
-    finally:
-        relay.close()
-        vehicle.close()
-        mavsdk.close()
-    assert not relay.is_open
+        u.from_vehicle(packed)
+        assert await _recv(u.mavsdk) == packed
+        assert u.relay.stats.signed_sysids == {4} and not u.relay.can_step_aside()
+    assert not u.relay.is_open
 
 
 async def test_without_a_key_a_copy_heard_keeps_the_relay() -> None:
     """One vehicle over two routes: the relay leaves each copy out, which MAVSDK alone would
     not, so it stays."""
-    port = free_udp_port()
-    relay = SigningRelay(None)
-    local_url = await relay.open(f"udpin://127.0.0.1:{port}")
-    local = ("127.0.0.1", int(local_url.rsplit(":", 1)[1]))
-    vehicle, mavsdk = _udp(), _udp()
-    try:
-        mavsdk.sendto(_frame(245), local)
-        vehicle.sendto(_frame(1), ("127.0.0.1", port))
-        assert await _recv(mavsdk) == _frame(1)
-        vehicle.sendto(_frame(1), ("127.0.0.1", port))  # the same frame again: a copy
-        vehicle.sendto(_frame(2), ("127.0.0.1", port))
-        assert await _recv(mavsdk) == _frame(2)
-        assert relay.sequences.copies == 1 and not relay.can_step_aside()
-    finally:
-        relay.close()
-        vehicle.close()
-        mavsdk.close()
+    async with _unkeyed_relay() as u:
+        u.from_mavsdk(_frame(245))
+        u.from_vehicle(_frame(1))
+        assert await _recv(u.mavsdk) == _frame(1)
+        u.from_vehicle(_frame(1))  # the same frame again: a copy
+        u.from_vehicle(_frame(2))
+        assert await _recv(u.mavsdk) == _frame(2)
+        assert u.relay.sequences.copies == 1 and not u.relay.can_step_aside()
 
 
 async def test_the_relay_never_steps_aside_with_a_key_or_on_udpout(tmp_path: Path) -> None:
