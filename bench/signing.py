@@ -17,13 +17,17 @@ adapter, monitor, Live dashboard, recorder) during a long Return at real time, C
 minute of flight. Targets: signed within 1.1× relay (what signing itself costs: a SHA-256 and
 a few slices per frame) and unsigned within 1.1× direct (a link without a key costs what a direct
 one does). signed / unsigned is printed as well; since the step-aside it also holds the relay
-hop (every datagram received and sent once more in rtlctl's process), which unsigned no longer
+itself (every frame crossing from MAVSDK's C++ into Python and back), which unsigned no longer
 pays.
 
 Usage: python bench/signing.py [--seconds S] [--rounds N] [--round-trips N] [--latency MS]
+       python bench/signing.py --paired [--rounds N] [--round-trips N] [--latency MS]
+
+--paired: the round trip only, signed and unsigned (as rtlctl ships: the step-aside) in one
+process, alternating, against two sims: no difference of process placement between the kinds.
 
 --latency MS: the sim delays every datagram by MS each way, as a radio link does; on loopback
-(the default) a round trip is about a millisecond and the relay's two hops are a large part of it.
+(the default) a round trip is under a millisecond and the relay's crossings are a large part of it.
 """
 
 from __future__ import annotations
@@ -72,7 +76,86 @@ async def round_trips(url: str, n: int) -> dict[str, float]:
             "times_ms": times_ms}
 
 
-def child(kind: str, test: str, url: str, seconds: float, n: int) -> None:
+async def paired_round_trips(signed_url: str, unsigned_url: str, n: int) -> dict[str, float]:
+    """Signed and unsigned round trips in one process, alternating (which goes first flips
+    every time): the load of the machine, the CPU the process was placed on and its caches
+    are the same for both, which separate children cannot promise."""
+    from contextlib import AsyncExitStack
+
+    from rtlctl.base import signingkey
+    from rtlctl.base.paramcodec import ParamType
+    from rtlctl.vehicle import connect
+
+    async with AsyncExitStack() as stack:
+        signingkey.choose_text(PASSPHRASE)  # read once, as each connection opens
+        signed = await stack.enter_async_context(connect(signed_url, 15))
+        signingkey.forget()
+        unsigned = await stack.enter_async_context(connect(unsigned_url, 15))
+        times_ms: dict[str, list[float]] = {"signed": [], "unsigned": []}
+        for vehicle in (signed, unsigned):
+            await vehicle.get_param("RTL_RETURN_ALT")
+        for i in range(n):
+            pair = (("signed", signed), ("unsigned", unsigned))
+            for kind, vehicle in pair if i % 2 == 0 else pair[::-1]:
+                t0 = time.perf_counter()
+                await vehicle.set_param("RTL_RETURN_ALT", 30.0 + i % 7, ParamType.FLOAT)
+                value = await vehicle.get_param("RTL_RETURN_ALT")
+                times_ms[kind].append((time.perf_counter() - t0) * 1000.0)
+                assert value.value == 30.0 + i % 7
+    return {"signed_ms": statistics.median(times_ms["signed"]),
+            "unsigned_ms": statistics.median(times_ms["unsigned"])}
+
+
+def paired(rounds: int, n: int, tmp: Path, latency_ms: float) -> None:
+    """--paired: rounds of paired_round_trips, each against two fresh sims."""
+    watch = _watch_bench()
+    key_file = tmp / "key"
+    key_file.write_text(PASSPHRASE)
+    key_file.chmod(0o600)
+    ratios, signed_ms, unsigned_ms = [], [], []
+    for r in range(rounds):
+        ports = watch.free_port(), watch.free_port()
+        sims = []
+        for port, extra in zip(ports, (["--signing-key-file", str(key_file)], []), strict=True):
+            args = ["--vehicle", "mc", "--gcs-port", str(port), *extra]
+            if latency_ms:
+                args += ["--latency", f"{latency_ms:g}"]
+            sims.append(subprocess.Popen([sys.executable, "-m", "rtlctl", "sim", *args],
+                                         cwd=REPO, stdin=subprocess.PIPE,
+                                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        try:
+            out = subprocess.run(
+                [sys.executable, __file__, "--child", "paired", "params",
+                 f"udpin://127.0.0.1:{ports[0]}", "--unsigned-url",
+                 f"udpin://127.0.0.1:{ports[1]}", "--round-trips", str(n)],
+                cwd=REPO, capture_output=True, text=True, timeout=300,
+                env={**os.environ, "PYTHONPATH": str(REPO), "XDG_STATE_HOME": str(tmp / "state")},
+            )
+            if out.returncode != 0:
+                raise SystemExit(f"paired child failed:\n{out.stderr[-2000:]}")
+            result = json.loads(out.stdout.strip().splitlines()[-1])
+        finally:
+            for sim in sims:
+                sim.terminate()
+                sim.wait(timeout=10)
+        signed_ms.append(result["signed_ms"])
+        unsigned_ms.append(result["unsigned_ms"])
+        ratios.append(result["signed_ms"] / result["unsigned_ms"])
+        print(f"round {r + 1}: signed {signed_ms[-1]:.3f} ms, unsigned {unsigned_ms[-1]:.3f} ms "
+              f"(median of {n} each), ratio {ratios[-1]:.2f}×", flush=True)
+    print(f"\npaired, one process: param round trip signed {statistics.median(signed_ms):.3f} ms"
+          f" vs unsigned {statistics.median(unsigned_ms):.3f} ms: signed / unsigned "
+          f"{statistics.median(ratios):.2f}× (median of {rounds} rounds' ratios; target ≤ 1.1×)")
+
+
+def child(kind: str, test: str, url: str, seconds: float, n: int,
+          unsigned_url: str | None = None) -> None:
+    if kind == "paired":
+        from rtlctl.cli.runner import run_async
+
+        assert unsigned_url is not None
+        print(json.dumps(run_async(lambda: paired_round_trips(url, unsigned_url, n))), flush=True)
+        return
     from rtlctl.base import signingkey
     from rtlctl.cli.runner import run_async
 
@@ -137,10 +220,17 @@ def main() -> None:
     ap.add_argument("--round-trips", type=int, default=40, help="parameter round trips per child")
     ap.add_argument("--latency", type=float, default=0.0,
                     help="one-way link latency the sim adds, ms (a radio: 10-50; default loopback)")
+    ap.add_argument("--paired", action="store_true",
+                    help="only the round trip: signed and unsigned alternating in one process")
     ap.add_argument("--child", nargs=3, metavar=("KIND", "TEST", "URL"), help=argparse.SUPPRESS)
+    ap.add_argument("--unsigned-url", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
-        child(*args.child, args.seconds, args.round_trips)
+        child(*args.child, args.seconds, args.round_trips, args.unsigned_url)
+        return
+    if args.paired:
+        with tempfile.TemporaryDirectory() as tmp:
+            paired(args.rounds, args.round_trips, Path(tmp), args.latency)
         return
     rt: dict[str, list[float]] = {k: [] for k in KINDS}  # every round trip, pooled
     rt_cpu: dict[str, list[float]] = {k: [] for k in KINDS}
@@ -170,8 +260,8 @@ def main() -> None:
           "rounds' own ratios]")
     for a, b, note in (("signed", "relay", " (signing's own work: target ≤ 1.1×)"),
                        ("unsigned", "direct", " (no key: target ≤ 1.1×)"),
-                       ("relay", "direct", " (the relay hop)"),
-                       ("signed", "unsigned", " (signing + the relay hop)")):
+                       ("relay", "direct", " (the relay in the path)"),
+                       ("signed", "unsigned", " (signing + the relay in the path)")):
         by_round_cpu = statistics.median(x / y for x, y in zip(rt_cpu[a], rt_cpu[b], strict=True))
         by_round_watch = statistics.median(x / y for x, y in zip(cpu[a], cpu[b], strict=True))
         print(f"{a + ' / ' + b:<17}: round trip {med_rt[a] / med_rt[b]:.2f}× (CPU "

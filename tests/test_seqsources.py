@@ -13,7 +13,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rtlctl.base.seqsources import MIN_FRAMES, SeqEvidence, Verdict, frame_key
+from rtlctl.base.seqsources import (
+    MAX_GAP,
+    MIN_FRAMES,
+    MIN_SWITCHES,
+    SeqEvidence,
+    Verdict,
+    frame_key,
+)
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -60,16 +67,36 @@ def test_one_stream_heard_twice_with_jitter_is_one_source_and_each_frame_passes_
 def test_two_independent_counters_interleaved_are_two_sources(
         start_a: int, start_b: int, runs: list[int]) -> None:
     """Two vehicles on one id, each numbering its own frames, their frames interleaved in runs
-    (each run one vehicle's): two sources, named by the sequence numbers."""
+    (each run one vehicle's): two sources, named by the sequence numbers — wherever the
+    numbers can tell them apart. Two counters running within MAX_GAP of each other (say one
+    at 248 that wraps onto the other's 0) look like one counter at every switch; there the
+    verdict may stay undecided (the boot clock decides), but it is never ONE."""
     total = sum(runs)
     a, b = iter(_stream(total, start_a, tag=1)), iter(_stream(total, start_b, tag=2))
     frames = [next(a if k % 2 == 0 else b) for k, run in enumerate(runs) for _ in range(run)]
     evidence = SeqEvidence()
     _feed(evidence, frames)
-    assert evidence.verdict(1) is Verdict.TWO
+    if _telling_switches(runs, start_a, start_b) >= 2 * MIN_SWITCHES:
+        assert evidence.verdict(1) is Verdict.TWO
+    else:
+        assert evidence.verdict(1) is not Verdict.ONE
+        return
     cause = evidence.cause(1)
     assert cause is not None and "two separate MAVLink sequence counters" in cause
     assert "not one vehicle heard twice" in cause
+
+
+def _telling_switches(runs: list[int], start_a: int, start_b: int) -> int:
+    """Switches between the two counters where the incoming one's number is not within
+    MAX_GAP ahead of (or equal to) the other's last: those the numbers can tell."""
+    last = [start_a - 1, start_b - 1]
+    telling = 0
+    for k, run in enumerate(runs):
+        me, other = k % 2, 1 - k % 2
+        if k and not 0 <= (last[me] + 1 - last[other]) % 256 <= MAX_GAP:
+            telling += 1
+        last[me] += run
+    return telling
 
 
 def test_one_px4_at_four_heartbeats_a_second_is_one_source() -> None:

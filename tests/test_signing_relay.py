@@ -1,13 +1,15 @@
-"""The signing relay on its own (real sockets on 127.0.0.1, no vehicle): what it forwards,
-signs and refuses; and the option errors that stop a command before it connects."""
+"""The signing relay on its own (real sockets on 127.0.0.1 for the link, MAVSDK's raw side
+stood in for): what it forwards, signs and refuses, on the loop and on its thread; and the
+option errors that stop a command before it connects."""
 
 from __future__ import annotations
 
 import asyncio
 import hashlib
 import os
+import queue
 import socket
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -50,67 +52,135 @@ def _udp() -> socket.socket:
     return sock
 
 
-async def test_relay_signs_outgoing_verifies_incoming_and_ignores_other_local_senders(
-    tmp_path: Path,
-) -> None:
-    port = free_udp_port()
-    relay = SigningRelay(SigningKey(KEY), SigningClock(tmp_path / "signing.json"))
-    local_url = await relay.open(f"udpin://127.0.0.1:{port}")
-    local = ("127.0.0.1", int(local_url.rsplit(":", 1)[1]))
-    vehicle, mavsdk, stranger = _udp(), _udp(), _udp()
-    try:
-        now = mavsign.now_ticks()
-        vehicle.sendto(_frame(1, KEY, now), ("127.0.0.1", port))
-        vehicle.sendto(_frame(1, None), ("127.0.0.1", port))  # unsigned: dropped
-        vehicle.sendto(_frame(1, KEY, now), ("127.0.0.1", port))  # replayed: dropped
-        mavsdk.sendto(_frame(245), local)  # MAVSDK speaks first: it is the one signed for
-        got = await _recv(mavsdk)
-        assert got == mavsign.strip_signature(_frame(1, KEY, now))
-        out = await _recv(vehicle)
-        assert mavsign.is_signed(out) and mavsign.strip_signature(out) == _frame(245)
-        assert mavsign.Verifier(KEY).verdict(out) == "accepted"
-        stranger.sendto(_frame(66), local)
-        mavsdk.sendto(_frame(245), local)
-        assert mavsign.source(mavsign.strip_signature(await _recv(vehicle)))[0] == 245
-        assert relay.stats.counts["accepted"] == 1
-        assert relay.stats.counts["unsigned"] == 1 and relay.stats.counts["replayed"] == 1
-        assert relay.stats.counts["foreign_local"] == 1
-    finally:
-        relay.close()
-        for sock in (vehicle, mavsdk, stranger):
-            sock.close()
+class _RawSide:
+    """MAVSDK's side of the relay's `raw://` connection, as the relay sees it (RawLink): the
+    bytes it is handed, and MAVSDK's sends. The relay's thread hands bytes over too, hence a
+    thread-safe queue. End to end with MAVSDK itself: tests/test_signing_sim.py."""
+
+    def __init__(self) -> None:
+        self.received: queue.Queue[bytes] = queue.Queue()
+        self.callback: Callable[[bytes], None] | None = None
+
+    def pass_received_raw_bytes(self, data: bytes) -> None:
+        self.received.put(data)
+
+    def subscribe_raw_bytes_to_be_sent(self, callback: Callable[[bytes], None]) -> object:
+        self.callback = callback
+        return 7
+
+    def unsubscribe_raw_bytes_to_be_sent(self, handle: object) -> None:
+        assert handle == 7
+        self.callback = None
+
+    def sends(self, data: bytes) -> None:
+        assert self.callback is not None, "the relay is not subscribed to MAVSDK's sends"
+        self.callback(data)
+
+    async def got(self, timeout_s: float = 5.0) -> bytes:
+        return await asyncio.to_thread(self.received.get, timeout=timeout_s)
 
 
 @dataclass
 class _Unkeyed:
-    """A relay without a key on a udpin link, with a vehicle and MAVSDK on sockets of their own."""
+    """A relay without a key on a udpin link, a vehicle on a socket of its own, MAVSDK's side."""
 
     relay: SigningRelay
     vehicle: socket.socket
-    mavsdk: socket.socket
+    mavsdk: _RawSide
     link: tuple[str, int]
-    local: tuple[str, int]
 
     def from_vehicle(self, data: bytes) -> None:
         self.vehicle.sendto(data, self.link)
 
     def from_mavsdk(self, data: bytes) -> None:
-        self.mavsdk.sendto(data, self.local)
+        self.mavsdk.sends(data)
 
 
 @asynccontextmanager
 async def _unkeyed_relay() -> AsyncIterator[_Unkeyed]:
     port = free_udp_port()
     relay = SigningRelay(None)
-    local_url = await relay.open(f"udpin://127.0.0.1:{port}")
-    local = ("127.0.0.1", int(local_url.rsplit(":", 1)[1]))
-    vehicle, mavsdk = _udp(), _udp()
+    await relay.open(f"udpin://127.0.0.1:{port}")
+    vehicle, mavsdk = _udp(), _RawSide()
+    relay.attach(mavsdk)
     try:
-        yield _Unkeyed(relay, vehicle, mavsdk, ("127.0.0.1", port), local)
+        yield _Unkeyed(relay, vehicle, mavsdk, ("127.0.0.1", port))
     finally:
         relay.close()
         vehicle.close()
-        mavsdk.close()
+
+
+@pytest.mark.parametrize("on_thread", [False, True], ids=["loop", "thread"])
+async def test_relay_signs_outgoing_and_verifies_incoming(tmp_path: Path, on_thread: bool) -> None:
+    port = free_udp_port()
+    relay = SigningRelay(SigningKey(KEY), SigningClock(tmp_path / "signing.json"))
+    assert await relay.open(f"udpin://127.0.0.1:{port}") == "raw://"  # no loopback port
+    mavsdk, vehicle = _RawSide(), _udp()
+    try:
+        relay.attach(mavsdk)
+        if on_thread:
+            relay.run_on_thread()
+        now = mavsign.now_ticks()
+        vehicle.sendto(_frame(1, KEY, now), ("127.0.0.1", port))
+        vehicle.sendto(_frame(1, None), ("127.0.0.1", port))  # unsigned: dropped
+        vehicle.sendto(_frame(1, KEY, now), ("127.0.0.1", port))  # replayed: dropped
+        vehicle.sendto(_frame(1, KEY, now + 1), ("127.0.0.1", port))
+        assert await mavsdk.got() == mavsign.strip_signature(_frame(1, KEY, now))
+        assert await mavsdk.got() == mavsign.strip_signature(_frame(1, KEY, now + 1))
+        mavsdk.sends(_frame(245))
+        out = await _recv(vehicle)
+        assert mavsign.is_signed(out) and mavsign.strip_signature(out) == _frame(245)
+        assert mavsign.Verifier(KEY).verdict(out) == "accepted"
+        assert relay.stats.counts["accepted"] == 2
+        assert relay.stats.counts["unsigned"] == 1 and relay.stats.counts["replayed"] == 1
+        assert relay.stats.dropped() == 2
+    finally:
+        relay.close()
+        vehicle.close()
+    assert mavsdk.callback is None and not relay.is_open  # unsubscribed, thread stopped
+
+
+async def test_frames_before_mavsdk_attaches_are_kept_only_from_the_last_moment() -> None:
+    """What the kernel kept while MAVSDK loaded goes to it on attach, but only the last
+    EARLY_KEEP_S of it: an older backlog at once would look like two senders of one id."""
+    from rtlctl.vehicle.signing import relay as relay_module
+
+    port = free_udp_port()
+    relay = SigningRelay(None)
+    await relay.open(f"udpin://127.0.0.1:{port}")
+    mavsdk, vehicle = _RawSide(), _udp()
+    try:
+        vehicle.sendto(_frame(1), ("127.0.0.1", port))
+        vehicle.sendto(_frame(2), ("127.0.0.1", port))
+        for _ in range(500):
+            if len(relay._early) == 2:
+                break
+            await asyncio.sleep(0.01)  # the loop reads the link; the event is the list filling
+        assert len(relay._early) == 2
+        when, first = relay._early[0]
+        relay._early[0] = (when - 2 * relay_module.EARLY_KEEP_S, first)  # as if long ago
+        relay.attach(mavsdk)
+        assert await mavsdk.got() == _frame(2)
+        assert mavsdk.received.empty()
+    finally:
+        relay.close()
+        vehicle.close()
+
+
+async def test_after_detach_nothing_reaches_mavsdk_and_the_thread_has_stopped() -> None:
+    """MAVSDK is destroyed right after the relay detaches (vehicle/fleet.py): the reading
+    thread has stopped, and nothing is handed over or kept for it."""
+    async with _unkeyed_relay() as u:
+        u.relay.run_on_thread()
+        thread = u.relay._thread
+        assert thread is not None and thread.is_alive()
+        u.from_vehicle(_frame(1))
+        assert await u.mavsdk.got() == _frame(1)  # read on the thread
+        u.relay.detach()
+        assert not thread.is_alive() and u.mavsdk.callback is None
+        u.from_vehicle(_frame(2))
+        u.relay.drain_now()
+        assert u.mavsdk.received.empty() and not u.relay._early
 
 
 async def test_without_a_key_the_relay_passes_bytes_and_notes_who_signs() -> None:
@@ -118,7 +188,7 @@ async def test_without_a_key_the_relay_passes_bytes_and_notes_who_signs() -> Non
         u.from_mavsdk(_frame(245))
         signed = _frame(3, KEY, 5)
         u.from_vehicle(signed)
-        assert await _recv(u.mavsdk) == signed
+        assert await u.mavsdk.got() == signed
         assert u.relay.stats.signed_sysids == {3} and not u.relay.stats.signing
         u.from_mavsdk(_frame(245))  # the vehicle is heard now: MAVSDK reaches it
         assert await _recv(u.vehicle) == _frame(245)
@@ -163,11 +233,11 @@ async def test_without_a_key_the_relay_may_step_aside_until_a_signed_frame_is_se
     async with _unkeyed_relay() as u:
         u.from_mavsdk(_frame(245))
         u.from_vehicle(_frame(1))
-        assert await _recv(u.mavsdk) == _frame(1)  # passed untouched
+        assert await u.mavsdk.got() == _frame(1)  # passed untouched
         assert u.relay.can_step_aside() and u.relay.stats.unsigned_sysids == {1}
         packed = _frame(2) + _frame(4, KEY, 5)  # a router's datagram: unsigned, then signed
         u.from_vehicle(packed)
-        assert await _recv(u.mavsdk) == packed
+        assert await u.mavsdk.got() == packed
         assert u.relay.stats.signed_sysids == {4} and not u.relay.can_step_aside()
     assert not u.relay.is_open
 
@@ -178,10 +248,10 @@ async def test_without_a_key_a_copy_heard_keeps_the_relay() -> None:
     async with _unkeyed_relay() as u:
         u.from_mavsdk(_frame(245))
         u.from_vehicle(_frame(1))
-        assert await _recv(u.mavsdk) == _frame(1)
+        assert await u.mavsdk.got() == _frame(1)
         u.from_vehicle(_frame(1))  # the same frame again: a copy
         u.from_vehicle(_frame(2))
-        assert await _recv(u.mavsdk) == _frame(2)
+        assert await u.mavsdk.got() == _frame(2)
         assert u.relay.sequences.copies == 1 and not u.relay.can_step_aside()
 
 

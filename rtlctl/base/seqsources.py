@@ -151,7 +151,8 @@ class SeqEvidence:
         return True
 
     def _of(self, sysid: int) -> list[_Source]:
-        return [s for (sid, _c), s in self.sources.items() if sid == sysid]
+        # One copy first (atomic): the signing relay's thread may add a source meanwhile.
+        return [s for (sid, _c), s in list(self.sources.items()) if sid == sysid]
 
     def verdict(self, sysid: int) -> Verdict | None:
         """ONE or TWO for `sysid`; None while undecided: too few frames, a second counter too

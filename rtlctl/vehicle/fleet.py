@@ -372,11 +372,11 @@ async def _add_connection(mavsdk: Mavsdk, url: str) -> Any:
         raise
 
 
-async def _step_aside(url: str, mavsdk: Mavsdk, relay: SigningRelay, loopback: Any,
+async def _step_aside(url: str, mavsdk: Mavsdk, relay: SigningRelay, raw: Any,
                       vehicles: list[Vehicle]) -> None:
     """Without a key, once no chosen vehicle signs: MAVSDK takes the link itself and the relay
-    leaves, so that a link without a key costs what a direct one does (every datagram otherwise
-    crosses rtlctl's process twice, with an event-loop wake-up each). The port is handed over
+    leaves, so that a link without a key costs what a direct one does (otherwise every datagram
+    is read and handed over in Python, and every send calls back into it). The port is handed over
     within a millisecond; until the vehicle's next message MAVSDK's udpin does not know where
     to answer, so this waits for one (a streaming vehicle sends dozens a second), at most a
     heartbeat period, before the command's first write."""
@@ -396,7 +396,7 @@ async def _step_aside(url: str, mavsdk: Mavsdk, relay: SigningRelay, loopback: A
         await _add_connection(mavsdk, url)  # MAVSDK's own now; destroy() removes it
     except (MavsdkConnectionError, ConnectionError) as exc:
         raise cannot_open(url, str(exc).rsplit(":", 1)[-1].strip()) from None
-    mavsdk._mavsdk.remove_connection(loopback)
+    mavsdk._mavsdk.remove_connection(raw)
     enlarge_receive_buffer(url)
     handles = [(v._telemetry.direct, v._telemetry.direct.subscribe_message("", on_message))
                for v in vehicles[:1]]
@@ -416,7 +416,7 @@ async def open_fleet(
     stragglers: bool = False,
 ) -> AsyncIterator[Fleet]:
     """`connect_fleet` (rtlctl.vehicle.opening, which has bound the link and owns `relay`)
-    once MAVSDK is loaded: open MAVSDK on the relay's loopback (or on `url` itself, TCP),
+    once MAVSDK is loaded: open MAVSDK on the relay (raw://; or on `url` itself, TCP),
     listen, choose, yield. `stragglers` (with --all): choose on evidence as for one vehicle and
     hand whoever is first heard later in the heartbeat period to `Fleet.stragglers`."""
     late = stragglers and selection.all
@@ -426,10 +426,12 @@ async def open_fleet(
     discovery: _Discovery | None = None
     try:
         try:
-            loopback = await _add_connection(mavsdk, relay[1] if relay is not None else url)
+            raw = await _add_connection(mavsdk, relay[1] if relay is not None else url)
         except (MavsdkConnectionError, ConnectionError) as exc:
             raise cannot_open(url, str(exc).rsplit(":", 1)[-1].strip()) from None
         link = relay[0] if relay is not None else None
+        if link is not None:
+            link.attach(mavsdk._mavsdk)
         opened_s = link.opened_s if link is not None else time.monotonic()
         enlarge_receive_buffer(url)
         discovery = (_Discovery(url, mavsdk, link.sequences, link.first_heard_s)
@@ -457,8 +459,10 @@ async def open_fleet(
         for sysid in chosen:
             discovery.vehicles[sysid].link_stats = link.stats if link is not None else None
         if step_aside and link is not None and link.can_step_aside():
-            await _step_aside(url, mavsdk, link, loopback,
+            await _step_aside(url, mavsdk, link, raw,
                               [discovery.vehicles[s] for s in chosen])
+        elif link is not None:
+            link.run_on_thread()
         fleet = Fleet(url, mavsdk, [discovery.vehicles[s] for s in chosen], heard, listened_s,
                       on_evidence)
         if late and on_evidence:
@@ -469,4 +473,6 @@ async def open_fleet(
             discovery.stop_watching()
             for vehicle in discovery.vehicles.values():
                 vehicle.close()
+        if relay is not None:
+            relay[0].detach()  # its thread hands MAVSDK nothing more
         mavsdk.destroy()

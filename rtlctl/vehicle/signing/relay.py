@@ -1,24 +1,32 @@
-"""The signing relay: MAVSDK talks to a loopback port the relay owns; the relay owns the link.
+"""The signing relay: it owns the link, and MAVSDK gets the link's bytes in process.
 
-MAVSDK 4.1 cannot sign, so every UDP connection goes through this relay (vehicle/fleet.py
-inserts it; MAVSDK gets `udpout://127.0.0.1:PORT`). With a key, each frame MAVSDK sends is
-signed on its way out (this connection's link id, a clock that never goes back) and each frame
-from the link must verify — unsigned, wrongly signed and replayed ones are dropped and counted;
-the rest reach MAVSDK with the signature taken off. Without a key the relay only passes bytes
-through and notes who signs, so a signing vehicle is named before anything is written to it;
-on a udpin:// link where nothing signed (and no copy) was heard it then steps aside
-(can_step_aside; vehicle/fleet.py hands the port to MAVSDK), because every datagram through the
-relay costs two more system calls and an event-loop wake-up in rtlctl's process, which a user
-who does not sign should not pay. While it relays it notes each frame's sequence number
-(base/seqsources.py): a frame heard twice (same number, same payload: one vehicle over two
-routes) reaches MAVSDK once, and discovery learns whether one system id has two independent
-senders.
+MAVSDK 4.1 cannot sign, so every UDP and serial connection goes through this relay
+(vehicle/fleet.py inserts it). MAVSDK opens a `raw://` connection and the relay is its link
+(`attach`): what the link brings is handed to MAVSDK's parser with one call
+(pass_received_raw_bytes), and what MAVSDK sends comes here as a callback on MAVSDK's own
+thread (subscribe_raw_bytes_to_be_sent), signed and sent on that thread. There is no loopback
+port: no second hop per datagram, and nobody else on the computer can talk to MAVSDK past the
+relay.
 
-Cheap on purpose: two non-blocking UDP sockets read by the command's own event loop
-(`add_reader`; one datagram per wake-up, every waiting one in a burst), frames handled as bytes
-(no decoding), one SHA-256 per frame verified in one loop per datagram (Verifier.filter), one
-hash and a few dict operations per frame for the sequence numbers, no thread and nothing per
-vehicle — a fleet is just more frames.
+With a key, each frame MAVSDK sends is signed on its way out (this connection's link id, a
+clock that never goes back) and each frame from the link must verify — unsigned, wrongly
+signed and replayed ones are dropped and counted; the rest reach MAVSDK with the signature
+taken off. Without a key the relay only passes bytes through and notes who signs, so a signing
+vehicle is named before anything is written to it; on a udpin:// link where nothing signed
+(and no copy) was heard it then steps aside (can_step_aside; vehicle/fleet.py hands the port to
+MAVSDK), because every datagram through the relay costs a read in Python and a call into
+MAVSDK, which a user who does not sign should not pay. While it relays it notes each frame's
+sequence number (base/seqsources.py): a frame heard twice (same number, same payload: one
+vehicle over two routes) reaches MAVSDK once, and discovery learns whether one system id has
+two independent senders.
+
+Cheap on purpose: while the vehicles are being found, the link is read by the command's own
+event loop (`add_reader`; discovery's drain_now needs it there); once they are chosen, a UDP
+link is read by a thread of the relay's own (run_on_thread: a blocking receive, the GIL
+released while it waits, no event-loop wake-up per datagram). Frames are handled as bytes (no
+decoding): one SHA-256 per frame verified in one loop per datagram (Verifier.filter), one hash
+and a few dict operations per frame for the sequence numbers, nothing per vehicle — a fleet is
+just more frames.
 """
 
 from __future__ import annotations
@@ -27,10 +35,12 @@ import asyncio
 import contextlib
 import os
 import socket
+import threading
 import time
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Protocol
 
 from rtlctl.base import mavsign
 from rtlctl.base.seqsources import SeqEvidence
@@ -45,15 +55,27 @@ MAX_EARLY = 512  # datagrams kept until MAVSDK's first one says where it listens
 # ... of which only the last moment's are handed over: a backlog delivered at once would look
 # like two vehicles sending one system id's HEARTBEATs (base/duplicates.py).
 EARLY_KEEP_S = 0.25
+THREAD_STOP_S = 2.0  # the reading thread takes microseconds to stop; never hang a command on it
 MAX_DRAIN = 256  # datagrams read per wake-up before the loop gets to run anything else
 # A wake-up this soon after the last one is a burst: drain it. Otherwise read the one datagram
 # that woke us and return — the read that would find the socket empty is a system call per
 # datagram (the dearest part of a hop on a virtual machine), and epoll wakes us again at once
 # if a second one was waiting.
 BURST_GAP_S = 0.002
-COALESCE_BYTES = 1200  # a datagram to MAVSDK: under any MTU, as PX4's batched UDP sends
+COALESCE_BYTES = 1200  # frames handed to MAVSDK in one call (a serial link's, a burst's)
 RELAYED_SCHEMES = ("udpin", "udpout", "serial", "serial_flowcontrol")
+RAW_URL = "raw://"  # MAVSDK's connection to the relay (`attach`)
 _STX = (bytes([mavsign.STX_V2]), bytes([mavsign.STX_V1]))
+
+
+class RawLink(Protocol):
+    """MAVSDK's side of a `raw://` connection (mavsdk.mavsdk.Mavsdk has these three)."""
+
+    def pass_received_raw_bytes(self, data: bytes) -> None: ...
+
+    def subscribe_raw_bytes_to_be_sent(self, callback: Callable[[bytes], None]) -> object: ...
+
+    def unsubscribe_raw_bytes_to_be_sent(self, handle: object) -> None: ...
 
 
 @dataclass
@@ -66,7 +88,8 @@ class LinkStats:
     signing: bool = False  # a key verifies what passes
 
     def dropped(self) -> int:
-        return sum(v for k, v in self.counts.items() if k not in mavsign.PASSING)
+        counts = dict(self.counts)  # one copy: the relay's thread may add a verdict meanwhile
+        return sum(v for k, v in counts.items() if k not in mavsign.PASSING)
 
     def as_dict(self) -> dict[str, object]:
         return {
@@ -103,7 +126,7 @@ def _udp_socket(bind: Address) -> socket.socket:
 def _send(sock: socket.socket, data: bytes, addr: Address) -> None:
     # A full buffer or an ICMP error from a peer not listening yet: dropped, as a radio would.
     with contextlib.suppress(OSError):
-        sock.sendto(data, addr)
+        sock.sendto(data, socket.MSG_DONTWAIT, addr)
 
 
 class SigningRelay:
@@ -124,15 +147,21 @@ class SigningRelay:
         self.sequences = SeqEvidence()
         self._loop: asyncio.AbstractEventLoop | None = None
         self._link: socket.socket | None = None
-        self._local: socket.socket | None = None
+        self._mavsdk: RawLink | None = None
+        self._raw_handle: object = None
+        # send() runs on MAVSDK's threads (its raw callback) and on the loop (`rtlctl signing`):
+        # one signer at a time, so the clock never repeats a timestamp.
+        self._sending = threading.Lock()
+        self._thread: threading.Thread | None = None  # run_on_thread
+        self._stopping = False
+        self._detached = False  # MAVSDK has gone: nothing is kept for it any more
         self._fixed_peer: Address | None = None  # udpout: the one address we send to
         self._peers: dict[Address, None] = {}  # udpin: everyone heard (ordered set)
-        self._mavsdk: Address | None = None
+        self._peer_list: tuple[Address, ...] = ()  # the same, for MAVSDK's thread to iterate
         self._early: list[tuple[float, bytes]] = []  # (when, datagram) before MAVSDK spoke
         self._serial: int | None = None  # a serial link's file descriptor
         self._framer = StreamFramer()
-        self._link_woke_s = 0.0  # monotonic time of the last wake-up, per direction
-        self._mavsdk_woke_s = 0.0
+        self._link_woke_s = 0.0  # monotonic time of the last wake-up
         # When the link was opened (vehicle/prebind.py: maybe as the process started): from
         # then on the kernel keeps what arrives, so discovery's listen counts from here ...
         self.opened_s = 0.0
@@ -143,7 +172,8 @@ class SigningRelay:
 
     # -- opening ------------------------------------------------------------------------------
     async def open(self, url: str) -> str:
-        """Bind the link as `url` says; return the loopback URL MAVSDK is to connect to.
+        """Bind the link as `url` says; return the URL MAVSDK is to connect to (`raw://`, then
+        `attach`). Until MAVSDK is attached the relay keeps what arrives (MAX_EARLY).
         Raises OSError when the link cannot be opened (the caller names it)."""
         self._loop = asyncio.get_running_loop()
         scheme = url.split("://", 1)[0]
@@ -162,18 +192,83 @@ class SigningRelay:
             self._fixed_peer = (socket.gethostbyname(host), port)
             local = self._fixed_peer[0].startswith("127.")
             self._link = _udp_socket(("127.0.0.1" if local else "0.0.0.0", 0))
-        self._local = _udp_socket(("127.0.0.1", 0))
         self._loop.add_reader(self._link.fileno(), self._drain_link)
-        self._loop.add_reader(self._local.fileno(), self._drain_mavsdk)
-        return f"udpout://127.0.0.1:{self._local.getsockname()[1]}"
+        return RAW_URL
 
     def _open_serial(self, url: str) -> str:
         assert self._loop is not None
         self._serial = open_serial(*parse_serial(url))
-        self._local = _udp_socket(("127.0.0.1", 0))
         self._loop.add_reader(self._serial, self._drain_serial)
-        self._loop.add_reader(self._local.fileno(), self._drain_mavsdk)
-        return f"udpout://127.0.0.1:{self._local.getsockname()[1]}"
+        return RAW_URL
+
+    def attach(self, mavsdk: RawLink) -> None:
+        """MAVSDK's `raw://` connection is open: from now on it gets the link's frames, and
+        what it sends comes here (on MAVSDK's thread). What arrived in the last EARLY_KEEP_S
+        goes first: an older backlog at once would look like two vehicles sending one system
+        id's HEARTBEATs (base/duplicates.py)."""
+        self._mavsdk = mavsdk
+        self._raw_handle = mavsdk.subscribe_raw_bytes_to_be_sent(self.send)
+        early, self._early = self._early, []
+        fresh_from = time.monotonic() - EARLY_KEEP_S
+        for when, out in early:
+            if when >= fresh_from:
+                mavsdk.pass_received_raw_bytes(out)
+
+    def run_on_thread(self) -> None:
+        """The vehicles are chosen: from now on a thread of the relay's own reads the UDP link
+        and hands MAVSDK what passes. The command's event loop is then not woken per datagram
+        (its wake-up and callback cost more than the relay's own work), and a dashboard being
+        drawn no longer holds back what the vehicle sends. Discovery reads on the loop
+        (drain_now), and a serial link stays there (a radio's few hundred frames a second)."""
+        if self._link is None or self._mavsdk is None or self._thread is not None:
+            return
+        assert self._loop is not None
+        self._loop.remove_reader(self._link.fileno())
+        self._link.setblocking(True)  # its sends do not wait (MSG_DONTWAIT)
+        self._stopping = False
+        self._thread = threading.Thread(target=self._read_link, args=(self._link,),
+                                        name="rtlctl-signing-relay", daemon=True)
+        self._thread.start()
+
+    def _read_link(self, sock: socket.socket) -> None:
+        recv = sock.recvfrom
+        while True:
+            try:
+                data, addr = recv(65535)
+            except ConnectionError:
+                continue  # an ICMP error queued on the socket: the next datagram is real
+            except OSError:
+                return
+            if self._stopping:
+                return
+            out = self._take(data, addr)
+            if out:
+                self._to_mavsdk(out)
+                if len(self.sequences.sources) != self._sources_seen:
+                    self._stamp_new_senders(time.monotonic())
+
+    def _stop_thread(self) -> None:
+        """Wake the reading thread (an empty datagram to its own socket) and wait for it: its
+        socket must not be closed under it, nor MAVSDK destroyed while it passes frames on."""
+        thread, self._thread = self._thread, None
+        if thread is None or self._link is None:
+            return
+        self._stopping = True
+        host, port = self._link.getsockname()[:2]
+        with contextlib.suppress(OSError):
+            self._link.sendto(b"", socket.MSG_DONTWAIT,
+                              ("127.0.0.1" if host == "0.0.0.0" else host, port))
+        thread.join(THREAD_STOP_S)
+        self._link.setblocking(False)  # drain_now reads it without waiting again
+
+    def detach(self) -> None:
+        """MAVSDK is about to go: nothing more is handed to it, nor sent for it."""
+        self._stop_thread()
+        mavsdk, self._mavsdk = self._mavsdk, None
+        if mavsdk is not None:
+            with contextlib.suppress(Exception):
+                mavsdk.unsubscribe_raw_bytes_to_be_sent(self._raw_handle)
+        self._detached = True
 
     def _drain_serial(self) -> None:
         """What the serial port has, cut into frames (and verified, with a key), passed on in
@@ -227,9 +322,7 @@ class SigningRelay:
                 read += 1
                 continue  # an ICMP error queued on the socket: the next datagram is real
             read += 1
-            if self._fixed_peer is None and addr not in self._peers and data[:1] in _STX:
-                self._peers[addr] = None  # as MAVSDK: answer everyone who speaks MAVLink
-            out = self._verify(data) if self.verifier is not None else self._note(data)
+            out = self._take(data, addr)
             if not out:
                 continue
             if pending and size + len(out) > COALESCE_BYTES:
@@ -243,6 +336,13 @@ class SigningRelay:
             self._stamp_new_senders(now_s)
         return read
 
+    def _take(self, data: bytes, addr: Address) -> bytes:
+        """One datagram from the link: its sender noted, what of it MAVSDK is to get returned."""
+        if self._fixed_peer is None and addr not in self._peers and data[:1] in _STX:
+            self._peers[addr] = None  # as MAVSDK: answer everyone who speaks MAVLink
+            self._peer_list = tuple(self._peers)
+        return self._verify(data) if self.verifier is not None else self._note(data)
+
     def _stamp_new_senders(self, now_s: float) -> None:
         self._sources_seen = len(self.sequences.sources)
         for sysid in self.autopilot_sysids():
@@ -253,6 +353,8 @@ class SigningRelay:
         counted (`autopilot_sysids`) and on its way to MAVSDK."""
         if self._serial is not None:
             self._drain_serial()
+        elif self._thread is not None:
+            return  # the thread reads as it comes
         else:
             while self._link is not None and self._drain_link(burst=True) == MAX_DRAIN:
                 pass
@@ -260,45 +362,33 @@ class SigningRelay:
     def autopilot_sysids(self) -> set[int]:
         """Every system id heard from an autopilot component (id 1, as MAVSDK counts one) on
         the link — passed on to MAVSDK, so discovery must come to list them all."""
-        return {sysid for (sysid, compid) in self.sequences.sources if compid == 1 and sysid}
-
-    def _drain_mavsdk(self) -> None:
-        assert self._local is not None
-        now_s = time.monotonic()
-        reads = MAX_DRAIN if now_s - self._mavsdk_woke_s < BURST_GAP_S else 1
-        self._mavsdk_woke_s = now_s
-        for _ in range(reads):
-            try:
-                data, addr = self._local.recvfrom(65535)
-            except (BlockingIOError, InterruptedError):
-                return
-            except OSError:
-                continue
-            if data:
-                self._from_mavsdk(data, addr)
+        return {sysid for (sysid, compid) in list(self.sequences.sources)  # one atomic copy
+                if compid == 1 and sysid}
 
     def _to_mavsdk(self, out: bytes) -> None:
-        if self._mavsdk is not None and self._local is not None:
-            _send(self._local, out, self._mavsdk)
-        elif len(self._early) < MAX_EARLY:
+        mavsdk = self._mavsdk
+        if mavsdk is not None:
+            mavsdk.pass_received_raw_bytes(out)
+        elif not self._detached and len(self._early) < MAX_EARLY:
             self._early.append((time.monotonic(), out))
 
     def close(self) -> None:
+        self.detach()
         if self._serial is not None:
             if self._loop is not None:
                 with contextlib.suppress(Exception):
                     self._loop.remove_reader(self._serial)
-            with contextlib.suppress(OSError):
-                os.close(self._serial)
-            self._serial = None
-        for sock in (self._link, self._local):
-            if sock is None:
-                continue
+            with self._sending:  # not while MAVSDK's thread writes to it
+                with contextlib.suppress(OSError):
+                    os.close(self._serial)
+                self._serial = None
+        if self._link is not None:
             if self._loop is not None:
                 with contextlib.suppress(Exception):
-                    self._loop.remove_reader(sock.fileno())
-            sock.close()
-        self._link = self._local = None
+                    self._loop.remove_reader(self._link.fileno())
+            with self._sending:  # not while MAVSDK's thread sends on it
+                self._link.close()
+                self._link = None
 
     # -- vehicle → MAVSDK ---------------------------------------------------------------------
     def _note(self, data: bytes) -> bytes:
@@ -354,47 +444,26 @@ class SigningRelay:
         return b"".join(out)
 
     # -- MAVSDK → vehicle ---------------------------------------------------------------------
-    def _from_mavsdk(self, data: bytes, addr: Address) -> None:
-        """MAVSDK's frames to the link. The first sender on the loopback port is MAVSDK (it
-        connects at once); anyone else on this machine is not signed for."""
-        if self._mavsdk is None:
-            self._mavsdk = addr
-            self._flush_early()
-        elif addr != self._mavsdk:
-            self.stats.counts["foreign_local"] += 1
-            return
-        self.send(data)
-
-    def _flush_early(self) -> None:
-        from rtlctl.vehicle.sockbuf import enlarge_receive_buffer
-
-        assert self._mavsdk is not None
-        enlarge_receive_buffer(f"udpin://127.0.0.1:{self._mavsdk[1]}")  # MAVSDK's own socket
-        early, self._early = self._early, []
-        fresh_from = time.monotonic() - EARLY_KEEP_S
-        if self._local is not None:
-            for when, out in early:
-                if when >= fresh_from:
-                    _send(self._local, out, self._mavsdk)
-
     def send(self, data: bytes, *, sign: bool = True) -> None:
-        """Frames to the link: signed when there is a key (and `sign`), as they are otherwise."""
-        if self._link is None and self._serial is None:
-            return
-        if self._key is not None and sign:
-            data = self._sign(data)
-            if not data:
+        """Frames to the link: signed when there is a key (and `sign`), as they are otherwise.
+        MAVSDK calls this on its own thread (`attach`): it must never raise."""
+        with self._sending:
+            if self._link is None and self._serial is None:
                 return
-        if self._serial is not None:
-            with contextlib.suppress(OSError):  # a full output buffer drops, as a radio
-                os.write(self._serial, data)
-            return
-        assert self._link is not None
-        if self._fixed_peer is not None:
-            _send(self._link, data, self._fixed_peer)
-            return
-        for peer in self._peers:
-            _send(self._link, data, peer)
+            if self._key is not None and sign:
+                data = self._sign(data)
+                if not data:
+                    return
+            if self._serial is not None:
+                with contextlib.suppress(OSError):  # a full output buffer drops, as a radio
+                    os.write(self._serial, data)
+                return
+            assert self._link is not None
+            if self._fixed_peer is not None:
+                _send(self._link, data, self._fixed_peer)
+                return
+            for peer in self._peer_list:
+                _send(self._link, data, peer)
 
     def _sign(self, data: bytes) -> bytes:
         assert self._key is not None and self.clock is not None
@@ -429,12 +498,13 @@ class SigningRelay:
     # -- for `rtlctl signing` -----------------------------------------------------------------
     def use_key(self, key: SigningKey) -> None:
         """Start signing and verifying with `key` on this open link (after SETUP_SIGNING)."""
-        self._key = key.secret
-        if self.clock is None:
-            self.clock = SigningClock()
-        self.verifier = mavsign.Verifier(self._key, clock=self.clock.next())
-        self.stats.counts = self.verifier.counts
-        self.stats.signing = True
+        with self._sending:
+            self._key = key.secret
+            if self.clock is None:
+                self.clock = SigningClock()
+            self.verifier = mavsign.Verifier(self._key, clock=self.clock.next())
+            self.stats.counts = self.verifier.counts
+            self.stats.signing = True
 
     @property
     def is_open(self) -> bool:
