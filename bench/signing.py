@@ -1,30 +1,31 @@
 """What MAVLink signing costs: a parameter round trip and the watch loop's CPU, signed vs unsigned.
 
-Four ways of connecting, measured in the same run against their own fresh `rtlctl sim`, each
+Five ways of connecting, measured in the same run against their own fresh `rtlctl sim`, each
 in a child process (its own CPU only, MAVSDK's threads included, the simulator excluded), the
 kinds alternating so that drift in machine load hits all of them:
 
 - direct: MAVSDK on the link itself, no relay (rtlctl before signing; the relay bypassed);
 - unsigned: rtlctl as it ships without a key: the relay listens while the vehicles are chosen
   (a signing one is named), then steps aside and MAVSDK takes the link (vehicle/fleet.py);
-- relay: no key, the relay kept in the path in pass-through (what "unsigned" was before the
-  step-aside), so that signed / relay is what signing itself costs;
-- signed: a signing sim, rtlctl with the key: every frame out signed, every frame in verified.
+- relay: no key, the Python relay kept in the path (as `rtlctl return` and udpout:// keep it);
+- signed: a signing sim, rtlctl with the key, as it ships: once the vehicles are chosen the
+  native path (vehicle/signing/native.py) signs every frame out and verifies every frame in;
+- signed-py: the same with the Python relay (RTLCTL_SIGNING_NATIVE=0): where the native path
+  was not built.
 
 Parameter round trip: RTL_RETURN_ALT set and read back (set_param waits for the PARAM_VALUE
 echo), median milliseconds over --round-trips. Watch loop: bench/watch.py's `watch_loop` (the
 adapter, monitor, Live dashboard, recorder) during a long Return at real time, CPU seconds per
-minute of flight. Targets: signed within 1.1× relay (what signing itself costs: a SHA-256 and
-a few slices per frame) and unsigned within 1.1× direct (a link without a key costs what a direct
-one does). signed / unsigned is printed as well; since the step-aside it also holds the relay
-itself (every frame crossing from MAVSDK's C++ into Python and back), which unsigned no longer
-pays.
+minute of flight. Targets: signed within 1.1× unsigned (issue 19) and unsigned within 1.1×
+direct (a link without a key costs what a direct one does).
+
+The run ends with the round trip once more, signed and unsigned in ONE process, alternating,
+against two sims (`paired`): the kinds then share the machine's load, the CPU the process runs
+on and its caches, which separate children cannot promise — on this shared 2-core machine the
+same code's medians move by ±20 % from one child to the next.
 
 Usage: python bench/signing.py [--seconds S] [--rounds N] [--round-trips N] [--latency MS]
        python bench/signing.py --paired [--rounds N] [--round-trips N] [--latency MS]
-
---paired: the round trip only, signed and unsigned (as rtlctl ships: the step-aside) in one
-process, alternating, against two sims: no difference of process placement between the kinds.
 
 --latency MS: the sim delays every datagram by MS each way, as a radio link does; on loopback
 (the default) a round trip is under a millisecond and the relay's crossings are a large part of it.
@@ -46,7 +47,8 @@ from typing import Any
 
 REPO = Path(__file__).resolve().parent.parent
 PASSPHRASE = "bench signing passphrase"
-KINDS = ("direct", "unsigned", "relay", "signed")
+KINDS = ("direct", "unsigned", "relay", "signed", "signed-py")
+SIGNED = ("signed", "signed-py")
 
 
 def _watch_bench() -> Any:
@@ -159,8 +161,10 @@ def child(kind: str, test: str, url: str, seconds: float, n: int,
     from rtlctl.base import signingkey
     from rtlctl.cli.runner import run_async
 
-    if kind == "signed":
+    if kind in SIGNED:
         signingkey.choose_text(PASSPHRASE)
+    if kind == "signed-py":
+        os.environ["RTLCTL_SIGNING_NATIVE"] = "0"  # the Python relay, as where it was not built
     if kind == "direct":
         from rtlctl.vehicle import opening
 
@@ -190,7 +194,7 @@ def one(kind: str, test: str, seconds: float, n: int, tmp: Path,
     args = ["--vehicle", "mc", "--gcs-port", str(port)]
     if test == "watch":
         args += ["--start", watch.START]
-    if kind == "signed":
+    if kind in SIGNED:
         args += ["--signing-key-file", str(key_file)]
     if latency_ms:
         args += ["--latency", f"{latency_ms:g}"]
@@ -244,7 +248,7 @@ def main() -> None:
                 rt[kind] += p["times_ms"]
                 rt_cpu[kind].append(p["cpu_ms"])
                 cpu[kind].append(w["cpu_s"] / w["wall_s"] * 60.0)
-                print(f"round {r + 1} {kind:<8}: param round trip {p['median_ms']:6.2f} ms "
+                print(f"round {r + 1} {kind:<9}: param round trip {p['median_ms']:6.2f} ms "
                       f"(CPU {p['cpu_ms']:.2f} ms); watch loop {cpu[kind][-1]:5.2f} CPU s / min "
                       "of flight", flush=True)
     med_rt = {k: statistics.median(v) for k, v in rt.items()}
@@ -252,21 +256,25 @@ def main() -> None:
     med_cpu = {k: statistics.median(v) for k, v in cpu.items()}
     print()
     for kind in KINDS:
-        print(f"{kind:<8}: param round trip {med_rt[kind]:6.2f} ms (median of {len(rt[kind])}; "
+        print(f"{kind:<9}: param round trip {med_rt[kind]:6.2f} ms (median of {len(rt[kind])}; "
               f"CPU {med_rt_cpu[kind]:.2f} ms), watch loop {med_cpu[kind]:5.2f} CPU s / min "
               f"({med_cpu[kind] / 60 * 100:.1f} % of a core)")
     print()
     print("same-run ratios: of the pooled medians above; [in brackets: the median of the "
           "rounds' own ratios]")
-    for a, b, note in (("signed", "relay", " (signing's own work: target ≤ 1.1×)"),
-                       ("unsigned", "direct", " (no key: target ≤ 1.1×)"),
-                       ("relay", "direct", " (the relay in the path)"),
-                       ("signed", "unsigned", " (signing + the relay in the path)")):
+    for a, b, note in (("signed", "unsigned", " (signed vs unsigned: target ≤ 1.1×)"),
+                       ("unsigned", "direct", " (no key vs MAVSDK alone: target ≤ 1.1×)"),
+                       ("signed-py", "unsigned", " (the Python relay signing: where the native "
+                        "path was not built)"),
+                       ("relay", "direct", " (the Python relay kept without a key)")):
         by_round_cpu = statistics.median(x / y for x, y in zip(rt_cpu[a], rt_cpu[b], strict=True))
         by_round_watch = statistics.median(x / y for x, y in zip(cpu[a], cpu[b], strict=True))
-        print(f"{a + ' / ' + b:<17}: round trip {med_rt[a] / med_rt[b]:.2f}× (CPU "
+        print(f"{a + ' / ' + b:<18}: round trip {med_rt[a] / med_rt[b]:.2f}× (CPU "
               f"{med_rt_cpu[a] / med_rt_cpu[b]:.2f}× [{by_round_cpu:.2f}×]), watch CPU "
               f"{med_cpu[a] / med_cpu[b]:.2f}× [{by_round_watch:.2f}×]{note}")
+    print()
+    with tempfile.TemporaryDirectory() as tmp:  # the round trip again, both kinds in one process
+        paired(args.rounds, args.round_trips, Path(tmp), args.latency)
 
 
 if __name__ == "__main__":

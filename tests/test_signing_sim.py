@@ -46,10 +46,12 @@ def state_home(tmp_path: Path) -> Path:
     return tmp_path / "state"
 
 
-def rtlctl(state_home: Path, *args: str, key: str | None = None,
+def rtlctl(state_home: Path, *args: str, key: str | None = None, native: bool = True,
            timeout_s: float = 150) -> subprocess.CompletedProcess[str]:
+    """`native=False`: the Python relay, where the native path was not built."""
     env = {k: v for k, v in os.environ.items() if k != "RTLCTL_SIGNING_KEY"}
     env["XDG_STATE_HOME"] = str(state_home)
+    env["RTLCTL_SIGNING_NATIVE"] = "1" if native else "0"
     if key is not None:
         env["RTLCTL_SIGNING_KEY"] = key
     return subprocess.run([sys.executable, "-m", "rtlctl", *args], cwd=REPO, env=env,
@@ -104,7 +106,7 @@ def test_unsigned_param_set_changes_nothing_and_is_counted(
     assert sim.stats()["signing"]["rejected"]["unsigned"] >= 2
 
 
-def test_without_the_key_rtlctl_names_signing_exit_10_and_writes_nothing(
+def test_without_the_key_rtlctl_names_signing_exit_11_and_writes_nothing(
     sim_factory: SimFactory, key_file: Path, state_home: Path
 ) -> None:
     sim = signing_sim(sim_factory, key_file)
@@ -117,13 +119,14 @@ def test_without_the_key_rtlctl_names_signing_exit_10_and_writes_nothing(
     assert not state_home.exists()  # no key, no signing state written either
 
 
+@pytest.mark.parametrize("native", [True, False], ids=["native", "python"])
 def test_with_the_key_set_params_lands_as_an_independent_signed_client_reads_it(
-    sim_factory: SimFactory, key_file: Path, state_home: Path
+    sim_factory: SimFactory, key_file: Path, state_home: Path, native: bool
 ) -> None:
     ports = [free_udp_port(), free_udp_port()]
     sim = signing_sim(sim_factory, key_file, gcs_ports=ports)
     result = rtlctl(state_home, "set-params", "--return-alt", "55", "--yes", "--json",
-                    "--connect", sim.connect_url, key=PASSPHRASE)
+                    "--connect", sim.connect_url, key=PASSPHRASE, native=native)
     assert result.returncode == 0, result.stderr
     with gcs(ports[1], KEY) as m:
         assert read_param(m, "RTL_RETURN_ALT") == (55.0, FLOAT)
@@ -169,25 +172,28 @@ def test_return_watch_to_touchdown_with_the_key(
     assert PASSPHRASE not in result.stdout + result.stderr
 
 
+@pytest.mark.parametrize("native", [True, False], ids=["native", "python"])
 def test_a_fleet_of_3_on_one_link_with_one_key(
-    sim_factory: SimFactory, key_file: Path, state_home: Path
+    sim_factory: SimFactory, key_file: Path, state_home: Path, native: bool
 ) -> None:
     sim = signing_sim(sim_factory, key_file, extra_args=["--fleet", "3"])
     result = rtlctl(state_home, "set-params", "--all", "--return-alt", "44", "--yes",
-                    "--connect", sim.connect_url, key=PASSPHRASE)
+                    "--connect", sim.connect_url, key=PASSPHRASE, native=native)
     assert result.returncode == 0, result.stdout[-2000:] + result.stderr
     status = rtlctl(state_home, "status", "--all", "--json", "--connect", sim.connect_url,
-                    key=PASSPHRASE)
+                    key=PASSPHRASE, native=native)
     assert status.returncode == 0, status.stderr
     reports = json.loads(status.stdout)
     assert [r["vehicle"]["sysid"] for r in reports] == [1, 2, 3]
     assert all(r["rtl_params"]["RTL_RETURN_ALT"]["value"] == 44 for r in reports)
     assert all(r["signing"]["signing"] and r["signing"]["accepted"] > 0 for r in reports)
+    assert {r["signing"]["relay"] for r in reports} == {"native" if native else "python"}
     assert PASSPHRASE not in status.stdout and KEY.hex() not in status.stdout
 
 
+@pytest.mark.parametrize("native", [True, False], ids=["native", "python"])
 def test_status_counts_what_the_relay_drops(
-    sim_factory: SimFactory, key_file: Path, state_home: Path
+    sim_factory: SimFactory, key_file: Path, state_home: Path, native: bool
 ) -> None:
     """An unsigned stranger on the link (a second, unsigned sim at another system id) is
     dropped and counted; the signing vehicle is shown."""
@@ -195,11 +201,12 @@ def test_status_counts_what_the_relay_drops(
     signing_sim(sim_factory, key_file, gcs_ports=[port])
     sim_factory(gcs_ports=[port], sysid=9)
     result = rtlctl(state_home, "status", "--json", "--connect", f"udpin://127.0.0.1:{port}",
-                    key=PASSPHRASE)
+                    key=PASSPHRASE, native=native)
     assert result.returncode == 0, result.stderr
     report = json.loads(result.stdout)
     assert report["vehicle"]["sysid"] == 1
     assert report["signing"]["dropped_unsigned"] > 0 and report["signing"]["accepted"] > 0
+    assert report["signing"]["relay"] == ("native" if native else "python")
 
 
 def test_signing_setup_makes_an_unsigned_vehicle_refuse_unsigned_writes(

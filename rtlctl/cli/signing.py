@@ -104,7 +104,7 @@ def signing_setup(
     Example (USB cable): rtlctl signing setup --key-file crew.key -c serial:///dev/ttyACM0
 
     Exit codes: 0 set up and proven; 2 bad option, key or key file, or no terminal and no
-    --yes (nothing sent); 3 no vehicle heard; 10 the vehicle signs and --signing-key (its
+    --yes (nothing sent); 3 no vehicle heard; 11 the vehicle signs and --signing-key (its
     current key) is missing, the setup was declined, or no signed read answered.
     """
     from rtlctl.base.signingkey import active
@@ -169,7 +169,7 @@ def signing_disable(
     key (--signing-key); then an unsigned read must answer. Asks for confirmation unless --yes.
 
     Exit codes: 0 signing off and proven; 2 bad option or no key given (nothing sent); 3 no
-    vehicle heard; 10 declined, or the vehicle still ignores unsigned messages (wrong key?).
+    vehicle heard; 11 declined, or the vehicle still ignores unsigned messages (wrong key?).
     """
     from rtlctl.base.signingkey import active
     from rtlctl.vehicle.signing.commands import disable_signing

@@ -462,7 +462,7 @@ async def open_fleet(
             await _step_aside(url, mavsdk, link, raw,
                               [discovery.vehicles[s] for s in chosen])
         elif link is not None:
-            link.run_on_thread()
+            link.run_on_thread(allow_native=not (late and on_evidence))
         fleet = Fleet(url, mavsdk, [discovery.vehicles[s] for s in chosen], heard, listened_s,
                       on_evidence)
         if late and on_evidence:

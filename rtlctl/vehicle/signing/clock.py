@@ -73,12 +73,18 @@ class SigningClock:
     def next(self) -> int:
         """The timestamp for the next message sent: newer than every one before it."""
         self._ticks = max(self._ticks + 1, now_ticks())
+        self.keep_reserved()
+        return self._ticks
+
+    def keep_reserved(self) -> None:
+        """Move the reservation on once half of it is used (also while the native relay signs:
+        vehicle/signing/native.py hands its timestamps back here every few seconds)."""
+        self._ticks = max(self._ticks, now_ticks())
         if self._ticks >= self._reserved - RESERVE_TICKS // 2:
             # Mid-flight a full disk must not stop the link: signing goes on, and the
             # reservation is tried again with the next message.
             with contextlib.suppress(UsageError):
                 self._reserve()
-        return self._ticks
 
     def heard(self, ticks: int) -> None:
         """A verified message's timestamp: our clock never runs behind the vehicle's."""

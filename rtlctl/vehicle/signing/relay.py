@@ -21,12 +21,13 @@ vehicle over two routes) reaches MAVSDK once, and discovery learns whether one s
 two independent senders.
 
 Cheap on purpose: while the vehicles are being found, the link is read by the command's own
-event loop (`add_reader`; discovery's drain_now needs it there); once they are chosen, a UDP
-link is read by a thread of the relay's own (run_on_thread: a blocking receive, the GIL
-released while it waits, no event-loop wake-up per datagram). Frames are handled as bytes (no
-decoding): one SHA-256 per frame verified in one loop per datagram (Verifier.filter), one hash
-and a few dict operations per frame for the sequence numbers, nothing per vehicle — a fleet is
-just more frames.
+event loop (`add_reader`; discovery's drain_now needs it there); once they are chosen, a signed
+UDP link is handed to the native path (vehicle/signing/native.py: no frame enters Python), and
+any other UDP link is read by a thread of the relay's own (run_on_thread: a blocking receive,
+the GIL released while it waits, no event-loop wake-up per datagram). Frames are handled as
+bytes (no decoding): one SHA-256 per frame verified in one loop per datagram
+(Verifier.filter), one hash and a few dict operations per frame for the sequence numbers,
+nothing per vehicle — a fleet is just more frames.
 """
 
 from __future__ import annotations
@@ -46,6 +47,7 @@ from rtlctl.base import mavsign
 from rtlctl.base.seqsources import SeqEvidence
 from rtlctl.base.signingkey import SigningKey
 from rtlctl.vehicle import prebind
+from rtlctl.vehicle.signing import native
 from rtlctl.vehicle.signing.clock import SigningClock
 from rtlctl.vehicle.signing.serialport import StreamFramer, open_serial, parse_serial
 
@@ -56,6 +58,7 @@ MAX_EARLY = 512  # datagrams kept until MAVSDK's first one says where it listens
 # like two vehicles sending one system id's HEARTBEATs (base/duplicates.py).
 EARLY_KEEP_S = 0.25
 THREAD_STOP_S = 2.0  # the reading thread takes microseconds to stop; never hang a command on it
+FOLD_S = 5.0  # the native path's counts and timestamps back into Python (persisted) this often
 MAX_DRAIN = 256  # datagrams read per wake-up before the loop gets to run anything else
 # A wake-up this soon after the last one is a burst: drain it. Otherwise read the one datagram
 # that woke us and return — the read that would find the socket empty is a system call per
@@ -86,19 +89,30 @@ class LinkStats:
     signed_sysids: set[int] = field(default_factory=set)
     unsigned_sysids: set[int] = field(default_factory=set)
     signing: bool = False  # a key verifies what passes
+    # While the native path runs (vehicle/signing/native.py) the counts live there: this
+    # brings them here first.
+    refresh: Callable[[], None] | None = None
+    native: bool = False  # the native path carries the link (status shows it)
 
     def dropped(self) -> int:
+        if self.refresh is not None:
+            self.refresh()
         counts = dict(self.counts)  # one copy: the relay's thread may add a verdict meanwhile
         return sum(v for k, v in counts.items() if k not in mavsign.PASSING)
 
     def as_dict(self) -> dict[str, object]:
-        return {
+        if self.refresh is not None:
+            self.refresh()
+        out: dict[str, object] = {
             "signing": self.signing,
             "accepted": self.counts["accepted"],
             "dropped_unsigned": self.counts["unsigned"],
             "dropped_bad_signature": self.counts["bad_signature"],
             "dropped_replayed": self.counts["replayed"],
         }
+        if self.signing:  # what carries the signed link (docs/signing.md)
+            out["relay"] = "native" if self.native else "python"
+        return out
 
 
 def relayed(url: str) -> bool:
@@ -153,6 +167,8 @@ class SigningRelay:
         # one signer at a time, so the clock never repeats a timestamp.
         self._sending = threading.Lock()
         self._thread: threading.Thread | None = None  # run_on_thread
+        self._native: native.NativePath | None = None  # run_on_thread, with a key
+        self._fold_timer: asyncio.TimerHandle | None = None
         self._stopping = False
         self._detached = False  # MAVSDK has gone: nothing is kept for it any more
         self._fixed_peer: Address | None = None  # udpout: the one address we send to
@@ -214,21 +230,72 @@ class SigningRelay:
             if when >= fresh_from:
                 mavsdk.pass_received_raw_bytes(out)
 
-    def run_on_thread(self) -> None:
-        """The vehicles are chosen: from now on a thread of the relay's own reads the UDP link
-        and hands MAVSDK what passes. The command's event loop is then not woken per datagram
-        (its wake-up and callback cost more than the relay's own work), and a dashboard being
-        drawn no longer holds back what the vehicle sends. Discovery reads on the loop
+    def run_on_thread(self, *, allow_native: bool = True) -> None:
+        """The vehicles are chosen: from now on the UDP link is read off the event loop. The
+        command's loop is then not woken per datagram (its wake-up and callback cost more than
+        the relay's own work), and a dashboard being drawn no longer holds back what the vehicle
+        sends. With a key and nobody watching frames, the native path takes the link over
+        (vehicle/signing/native.py: no frame enters Python); otherwise, or where it was not
+        built, a thread of the relay's own reads it. `allow_native=False` while a late listen
+        still needs the sequence numbers (vehicle/fleet.py). Discovery reads on the loop
         (drain_now), and a serial link stays there (a radio's few hundred frames a second)."""
         if self._link is None or self._mavsdk is None or self._thread is not None:
+            return
+        if self._native is not None:
             return
         assert self._loop is not None
         self._loop.remove_reader(self._link.fileno())
         self._link.setblocking(True)  # its sends do not wait (MSG_DONTWAIT)
+        if allow_native and self._start_native():
+            return
         self._stopping = False
         self._thread = threading.Thread(target=self._read_link, args=(self._link,),
                                         name="rtlctl-signing-relay", daemon=True)
         self._thread.start()
+
+    def _start_native(self) -> bool:
+        mavsdk = self._mavsdk
+        if (not native.available() or self._key is None or self.verifier is None
+                or self.clock is None or self.observers or self._link is None
+                or not hasattr(mavsdk, "_lib")):
+            return False
+        peers = [self._fixed_peer] if self._fixed_peer is not None else list(self._peer_list)
+        with self._sending:  # from here send() passes nothing: MAVSDK's frames go natively
+            path = native.NativePath(self._link, self._key, self.clock, self.verifier, peers,
+                                     learn_peers=self._fixed_peer is None)
+            self._native = path
+        assert mavsdk is not None
+        # Python's callback off before the native one is on: a frame in between is lost (and
+        # retried by MAVSDK), never sent twice under two timestamps.
+        with contextlib.suppress(Exception):
+            mavsdk.unsubscribe_raw_bytes_to_be_sent(self._raw_handle)
+        path.start(mavsdk)  # type: ignore[arg-type]  # a real MAVSDK: _lib, _handle
+        self.stats.refresh = native.refresher(path, self.stats.signed_sysids,
+                                              self.stats.unsigned_sysids)
+        self.stats.native = True
+        self._fold_periodically()
+        return True
+
+    def _fold_periodically(self) -> None:
+        """The native path's timestamps persisted (SigningClock's reservation) as they go."""
+        if self._native is None or self._loop is None:
+            return
+        if self.stats.refresh is not None:
+            self.stats.refresh()
+        self._fold_timer = self._loop.call_later(FOLD_S, self._fold_periodically)
+
+    def _stop_native(self) -> None:
+        path, self._native = self._native, None
+        if self._fold_timer is not None:
+            self._fold_timer.cancel()
+            self._fold_timer = None
+        if path is None:
+            return
+        path.stop()
+        path.fold(self.stats.signed_sysids, self.stats.unsigned_sysids)
+        self.stats.refresh = None
+        if self._link is not None:
+            self._link.setblocking(False)
 
     def _read_link(self, sock: socket.socket) -> None:
         recv = sock.recvfrom
@@ -263,6 +330,7 @@ class SigningRelay:
 
     def detach(self) -> None:
         """MAVSDK is about to go: nothing more is handed to it, nor sent for it."""
+        self._stop_native()
         self._stop_thread()
         mavsdk, self._mavsdk = self._mavsdk, None
         if mavsdk is not None:
@@ -353,8 +421,8 @@ class SigningRelay:
         counted (`autopilot_sysids`) and on its way to MAVSDK."""
         if self._serial is not None:
             self._drain_serial()
-        elif self._thread is not None:
-            return  # the thread reads as it comes
+        elif self._thread is not None or self._native is not None:
+            return  # read as it comes, off the loop
         else:
             while self._link is not None and self._drain_link(burst=True) == MAX_DRAIN:
                 pass
@@ -448,8 +516,8 @@ class SigningRelay:
         """Frames to the link: signed when there is a key (and `sign`), as they are otherwise.
         MAVSDK calls this on its own thread (`attach`): it must never raise."""
         with self._sending:
-            if self._link is None and self._serial is None:
-                return
+            if (self._link is None and self._serial is None) or self._native is not None:
+                return  # closed, or the native path sends (MAVSDK calls it directly)
             if self._key is not None and sign:
                 data = self._sign(data)
                 if not data:
