@@ -34,7 +34,7 @@
 #define EPOCH_2015_S 1420070400LL
 #define TICKS_PER_S 100000LL
 #define NEW_STREAM_SLACK (60 * TICKS_PER_S)
-#define MAX_PEERS 64 /* udpin: addresses heard speaking MAVLink (a fleet behind one router: a few) */
+#define MAX_PEERS 64 /* udpin: addresses heard speaking MAVLink (a fleet behind a router: a few) */
 #define STREAM_SLOTS 4096 /* (system, component, link id) streams remembered */
 #define MAX_DATAGRAM 65536
 
@@ -181,14 +181,18 @@ typedef struct {
     int fd;
     uint8_t key[32];
     uint8_t link_id;
-    /* verifying (the reading thread only) */
+    /* verifying (the reading thread; Python reads it under verify_lock) */
+    pthread_mutex_t verify_lock;
     uint32_t stream_key[STREAM_SLOTS]; /* (sys << 16 | comp << 8 | link) + 1; 0: empty */
     int64_t stream_last[STREAM_SLOTS];
-    int64_t vclock; /* the newest verified timestamp (Verifier.clock) */
+    int64_t vclock; /* the newest verified timestamp (Verifier.clock); the signer reads it */
     uint64_t counts[N_VERDICTS];
     uint8_t signed_ids[32], unsigned_ids[32]; /* bit sets of system ids */
     /* signing (MAVSDK's threads) */
-    pthread_mutex_t lock; /* ticks, peers */
+    /* Signing and sending as one step, so frames leave in timestamp order (a vehicle drops
+     * one older than the last of its stream); apart from verify_lock, so the reading thread
+     * never waits for a send. */
+    pthread_mutex_t send_lock; /* ticks, peers */
     int64_t ticks;
     struct sockaddr_in peers[MAX_PEERS];
     int n_peers;
@@ -246,7 +250,8 @@ static size_t verify_into(Link *l, const uint8_t *d, size_t n, uint8_t *out) {
                         l->counts[V_REPLAYED]++;
                     } else {
                         l->stream_last[slot] = stamp;
-                        if (stamp > l->vclock) l->vclock = stamp;
+                        if (stamp > l->vclock)
+                            __atomic_store_n(&l->vclock, stamp, __ATOMIC_RELAXED);
                         l->counts[V_ACCEPTED]++;
                         l->signed_ids[d[i + 5] >> 3] |= (uint8_t)(1 << (d[i + 5] & 7));
                         o += strip_into(d + i, out + o);
@@ -298,7 +303,8 @@ static size_t sign_datagram(Link *l, const uint8_t *d, size_t n, uint8_t *out) {
             size_t len = end - i;
             if (f[2] & IFLAG_SIGNED) len = strip_into(f, plain), f = plain;
             /* SigningClock.heard then next(): never behind the vehicle, never repeated */
-            int64_t floor_ticks = l->ticks > l->vclock ? l->ticks : l->vclock, now = now_ticks();
+            int64_t vclock = __atomic_load_n(&l->vclock, __ATOMIC_RELAXED), now = now_ticks();
+            int64_t floor_ticks = l->ticks > vclock ? l->ticks : vclock;
             l->ticks = now > floor_ticks + 1 ? now : floor_ticks + 1;
             o += sign_into(f, len, l->key, l->link_id, l->ticks, out + o);
         }
@@ -319,21 +325,24 @@ static void on_mavsdk_bytes(const uint8_t *d, size_t n, void *user) {
     size_t cap = n + SIGNATURE_LEN * (n / (HEADER_V2 + 2) + 1);
     uint8_t *out = cap <= sizeof stack ? stack : malloc(cap);
     if (out == NULL) return;
-    pthread_mutex_lock(&l->lock);
+    pthread_mutex_lock(&l->send_lock);
     size_t o = sign_datagram(l, d, n, out);
     if (o) send_to_peers(l, out, o);
-    pthread_mutex_unlock(&l->lock);
+    pthread_mutex_unlock(&l->send_lock);
     if (out != stack) free(out);
 }
 
+/* The reading thread is the only one that adds peers: it looks without the lock. */
 static void learn_peer(Link *l, const struct sockaddr_in *from) {
-    pthread_mutex_lock(&l->lock);
-    int known = 0;
-    for (int p = 0; p < l->n_peers && !known; p++)
-        known = l->peers[p].sin_addr.s_addr == from->sin_addr.s_addr &&
-                l->peers[p].sin_port == from->sin_port;
-    if (!known && l->n_peers < MAX_PEERS) l->peers[l->n_peers++] = *from;
-    pthread_mutex_unlock(&l->lock);
+    for (int p = 0; p < l->n_peers; p++)
+        if (l->peers[p].sin_addr.s_addr == from->sin_addr.s_addr &&
+            l->peers[p].sin_port == from->sin_port)
+            return;
+    if (l->n_peers >= MAX_PEERS) return;
+    pthread_mutex_lock(&l->send_lock);
+    l->peers[l->n_peers] = *from;
+    l->n_peers++;
+    pthread_mutex_unlock(&l->send_lock);
 }
 
 static void *read_link(void *arg) {
@@ -351,10 +360,9 @@ static void *read_link(void *arg) {
         }
         if (n == 0) continue;
         if (l->learn_peers && (in[0] == STX_V2 || in[0] == STX_V1)) learn_peer(l, &from);
-        /* the verifier state is this thread's own; the signer reads vclock (a 64-bit word) */
-        pthread_mutex_lock(&l->lock);
+        pthread_mutex_lock(&l->verify_lock);
         size_t o = verify_into(l, in, (size_t)n, out);
-        pthread_mutex_unlock(&l->lock);
+        pthread_mutex_unlock(&l->verify_lock);
         if (o) l->pass(l->mavsdk, out, o);
     }
 done:
@@ -419,7 +427,10 @@ static int Link_init(Link *l, PyObject *args, PyObject *kw) {
 
 static PyObject *Link_new(PyTypeObject *type, PyObject *args, PyObject *kw) {
     Link *l = (Link *)type->tp_alloc(type, 0); /* zeroed */
-    if (l != NULL) pthread_mutex_init(&l->lock, NULL);
+    if (l != NULL) {
+        pthread_mutex_init(&l->verify_lock, NULL);
+        pthread_mutex_init(&l->send_lock, NULL);
+    }
     return (PyObject *)l;
 }
 
@@ -476,11 +487,14 @@ static PyObject *id_set(const uint8_t bits[32]) {
 static PyObject *Link_state(Link *l, PyObject *unused) {
     PyObject *counts = PyDict_New(), *streams = PyDict_New();
     if (counts == NULL || streams == NULL) goto fail;
+    pthread_mutex_lock(&l->send_lock);
+    int64_t ticks = l->ticks;
+    pthread_mutex_unlock(&l->send_lock);
     /* Under the lock throughout: the reading thread never takes the GIL, so it only waits. */
-    pthread_mutex_lock(&l->lock);
+    pthread_mutex_lock(&l->verify_lock);
     uint64_t c[N_VERDICTS];
     memcpy(c, l->counts, sizeof c);
-    int64_t ticks = l->ticks, vclock = l->vclock;
+    int64_t vclock = l->vclock;
     uint8_t signed_ids[32], unsigned_ids[32];
     memcpy(signed_ids, l->signed_ids, 32);
     memcpy(unsigned_ids, l->unsigned_ids, 32);
@@ -501,11 +515,11 @@ static PyObject *Link_state(Link *l, PyObject *unused) {
         Py_XDECREF(key);
         Py_XDECREF(val);
         if (bad) {
-            pthread_mutex_unlock(&l->lock);
+            pthread_mutex_unlock(&l->verify_lock);
             goto fail;
         }
     }
-    pthread_mutex_unlock(&l->lock);
+    pthread_mutex_unlock(&l->verify_lock);
     return Py_BuildValue("{sNsNsLsLsNsN}", "counts", counts, "streams", streams, "ticks",
                          (long long)ticks, "clock", (long long)vclock, "signed_ids",
                          id_set(signed_ids), "unsigned_ids", id_set(unsigned_ids));
@@ -525,7 +539,9 @@ static PyObject *Link_verify(Link *l, PyObject *args) {
         PyBuffer_Release(&d);
         return PyErr_NoMemory();
     }
+    pthread_mutex_lock(&l->verify_lock);
     size_t o = verify_into(l, d.buf, (size_t)d.len, out);
+    pthread_mutex_unlock(&l->verify_lock);
     PyObject *res = PyBytes_FromStringAndSize((char *)out, (Py_ssize_t)o);
     free(out);
     PyBuffer_Release(&d);
@@ -541,9 +557,9 @@ static PyObject *Link_sign(Link *l, PyObject *args) {
         PyBuffer_Release(&d);
         return PyErr_NoMemory();
     }
-    pthread_mutex_lock(&l->lock);
+    pthread_mutex_lock(&l->send_lock);
     size_t o = sign_datagram(l, d.buf, (size_t)d.len, out);
-    pthread_mutex_unlock(&l->lock);
+    pthread_mutex_unlock(&l->send_lock);
     PyObject *res = PyBytes_FromStringAndSize((char *)out, (Py_ssize_t)o);
     free(out);
     PyBuffer_Release(&d);
@@ -559,7 +575,8 @@ static void Link_dealloc(Link *l) {
         l->stopping = 1;
         return;
     }
-    pthread_mutex_destroy(&l->lock);
+    pthread_mutex_destroy(&l->verify_lock);
+    pthread_mutex_destroy(&l->send_lock);
     Py_TYPE(l)->tp_free((PyObject *)l);
 }
 

@@ -91,8 +91,8 @@ class NativePath:
         self.running = True
 
     def stop(self) -> None:
-        """MAVSDK sends nothing more through it and its thread has ended; the state is folded
-        back, so the Python relay goes on from exactly there."""
+        """MAVSDK sends nothing more through it and its thread has ended: the socket may be
+        closed and MAVSDK destroyed (`fold` then brings the last of its state back)."""
         if self.running:
             self._link.stop(wake_address(self._sock))
             self.running = False

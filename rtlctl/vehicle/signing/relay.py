@@ -269,7 +269,12 @@ class SigningRelay:
         # retried by MAVSDK), never sent twice under two timestamps.
         with contextlib.suppress(Exception):
             mavsdk.unsubscribe_raw_bytes_to_be_sent(self._raw_handle)
-        path.start(mavsdk)  # type: ignore[arg-type]  # a real MAVSDK: _lib, _handle
+        try:
+            path.start(mavsdk)  # type: ignore[arg-type]  # a real MAVSDK: _lib, _handle
+        except OSError:  # no thread to be had: the Python relay goes on as before
+            self._native = None
+            self._raw_handle = mavsdk.subscribe_raw_bytes_to_be_sent(self.send)
+            return False
         self.stats.refresh = native.refresher(path, self.stats.signed_sysids,
                                               self.stats.unsigned_sysids)
         self.stats.native = True
@@ -321,10 +326,8 @@ class SigningRelay:
         if thread is None or self._link is None:
             return
         self._stopping = True
-        host, port = self._link.getsockname()[:2]
         with contextlib.suppress(OSError):
-            self._link.sendto(b"", socket.MSG_DONTWAIT,
-                              ("127.0.0.1" if host == "0.0.0.0" else host, port))
+            self._link.sendto(b"", socket.MSG_DONTWAIT, native.wake_address(self._link))
         thread.join(THREAD_STOP_S)
         self._link.setblocking(False)  # drain_now reads it without waiting again
 
