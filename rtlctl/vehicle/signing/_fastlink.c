@@ -318,11 +318,14 @@ static void send_to_peers(Link *l, const uint8_t *d, size_t n) {
         sendto(l->fd, d, n, MSG_DONTWAIT, (struct sockaddr *)&l->peers[p], sizeof l->peers[p]);
 }
 
+/* Room for `n` bytes of frames once each is signed (the shortest frame is 12 bytes). */
+static size_t signed_capacity(size_t n) { return n + SIGNATURE_LEN * (n / (HEADER_V2 + 2) + 1); }
+
 /* MAVSDK's raw-bytes callback: on its own thread, never into Python. */
 static void on_mavsdk_bytes(const uint8_t *d, size_t n, void *user) {
     Link *l = (Link *)user;
     uint8_t stack[2048];
-    size_t cap = n + SIGNATURE_LEN * (n / (HEADER_V2 + 2) + 1);
+    size_t cap = signed_capacity(n);
     uint8_t *out = cap <= sizeof stack ? stack : malloc(cap);
     if (out == NULL) return;
     pthread_mutex_lock(&l->send_lock);
@@ -529,41 +532,33 @@ fail:
     return NULL;
 }
 
+typedef size_t (*pass_through_t)(Link *, const uint8_t *, size_t, uint8_t *);
+
 /* For the cross-check against mavsign.py: one datagram through the verifier or the signer,
  * no thread, no socket. */
-static PyObject *Link_verify(Link *l, PyObject *args) {
+static PyObject *one_datagram(Link *l, PyObject *args, pass_through_t fn, pthread_mutex_t *lock) {
     Py_buffer d;
     if (!PyArg_ParseTuple(args, "y*", &d)) return NULL;
-    uint8_t *out = malloc((size_t)d.len + 1);
+    uint8_t *out = malloc(signed_capacity((size_t)d.len));
     if (out == NULL) {
         PyBuffer_Release(&d);
         return PyErr_NoMemory();
     }
-    pthread_mutex_lock(&l->verify_lock);
-    size_t o = verify_into(l, d.buf, (size_t)d.len, out);
-    pthread_mutex_unlock(&l->verify_lock);
+    pthread_mutex_lock(lock);
+    size_t o = fn(l, d.buf, (size_t)d.len, out);
+    pthread_mutex_unlock(lock);
     PyObject *res = PyBytes_FromStringAndSize((char *)out, (Py_ssize_t)o);
     free(out);
     PyBuffer_Release(&d);
     return res;
 }
 
+static PyObject *Link_verify(Link *l, PyObject *args) {
+    return one_datagram(l, args, verify_into, &l->verify_lock);
+}
+
 static PyObject *Link_sign(Link *l, PyObject *args) {
-    Py_buffer d;
-    if (!PyArg_ParseTuple(args, "y*", &d)) return NULL;
-    size_t cap = (size_t)d.len + SIGNATURE_LEN * ((size_t)d.len / (HEADER_V2 + 2) + 1);
-    uint8_t *out = malloc(cap);
-    if (out == NULL) {
-        PyBuffer_Release(&d);
-        return PyErr_NoMemory();
-    }
-    pthread_mutex_lock(&l->send_lock);
-    size_t o = sign_datagram(l, d.buf, (size_t)d.len, out);
-    pthread_mutex_unlock(&l->send_lock);
-    PyObject *res = PyBytes_FromStringAndSize((char *)out, (Py_ssize_t)o);
-    free(out);
-    PyBuffer_Release(&d);
-    return res;
+    return one_datagram(l, args, sign_datagram, &l->send_lock);
 }
 
 static void Link_dealloc(Link *l) {
