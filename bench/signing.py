@@ -1,6 +1,6 @@
 """What MAVLink signing costs: a parameter round trip and the watch loop's CPU, signed vs unsigned.
 
-Five ways of connecting, measured in the same run against their own fresh `rtlctl sim`, each
+Six ways of connecting, measured in the same run against their own fresh `rtlctl sim`, each
 in a child process (its own CPU only, MAVSDK's threads included, the simulator excluded), the
 kinds alternating so that drift in machine load hits all of them:
 
@@ -8,8 +8,12 @@ kinds alternating so that drift in machine load hits all of them:
 - unsigned: rtlctl as it ships without a key: the relay listens while the vehicles are chosen
   (a signing one is named), then steps aside and MAVSDK takes the link (vehicle/fleet.py);
 - relay: no key, the Python relay kept in the path (as `rtlctl return` and udpout:// keep it);
-- signed: a signing sim, rtlctl with the key, as it ships: once the vehicles are chosen the
-  native path (vehicle/signing/native.py) signs every frame out and verifies every frame in;
+- signed: a signing sim, rtlctl with the key, as it ships: once the vehicles are chosen
+  MAVSDK takes the port and the native path (vehicle/signing/native.py) signs every frame out
+  and verifies every frame in inline, in MAVSDK's own socket calls;
+- signed-thread: the same with the native path on a reading thread of its own handing MAVSDK's
+  raw:// connection what passes (RTLCTL_SIGNING_INLINE=0): as udpout:// links and `rtlctl
+  return` (which keeps the relay) are carried;
 - signed-py: the same with the Python relay (RTLCTL_SIGNING_NATIVE=0): where the native path
   was not built.
 
@@ -47,8 +51,8 @@ from typing import Any
 
 REPO = Path(__file__).resolve().parent.parent
 PASSPHRASE = "bench signing passphrase"
-KINDS = ("direct", "unsigned", "relay", "signed", "signed-py")
-SIGNED = ("signed", "signed-py")
+KINDS = ("direct", "unsigned", "relay", "signed", "signed-thread", "signed-py")
+SIGNED = ("signed", "signed-thread", "signed-py")
 
 
 def _watch_bench() -> Any:
@@ -165,6 +169,8 @@ def child(kind: str, test: str, url: str, seconds: float, n: int,
         signingkey.choose_text(PASSPHRASE)
     if kind == "signed-py":
         os.environ["RTLCTL_SIGNING_NATIVE"] = "0"  # the Python relay, as where it was not built
+    if kind == "signed-thread":
+        os.environ["RTLCTL_SIGNING_INLINE"] = "0"  # the native path's own reading thread
     if kind == "direct":
         from rtlctl.vehicle import opening
 
@@ -248,7 +254,7 @@ def main() -> None:
                 rt[kind] += p["times_ms"]
                 rt_cpu[kind].append(p["cpu_ms"])
                 cpu[kind].append(w["cpu_s"] / w["wall_s"] * 60.0)
-                print(f"round {r + 1} {kind:<9}: param round trip {p['median_ms']:6.2f} ms "
+                print(f"round {r + 1} {kind:<13}: param round trip {p['median_ms']:6.2f} ms "
                       f"(CPU {p['cpu_ms']:.2f} ms); watch loop {cpu[kind][-1]:5.2f} CPU s / min "
                       "of flight", flush=True)
     med_rt = {k: statistics.median(v) for k, v in rt.items()}
@@ -256,7 +262,7 @@ def main() -> None:
     med_cpu = {k: statistics.median(v) for k, v in cpu.items()}
     print()
     for kind in KINDS:
-        print(f"{kind:<9}: param round trip {med_rt[kind]:6.2f} ms (median of {len(rt[kind])}; "
+        print(f"{kind:<13}: param round trip {med_rt[kind]:6.2f} ms (median of {len(rt[kind])}; "
               f"CPU {med_rt_cpu[kind]:.2f} ms), watch loop {med_cpu[kind]:5.2f} CPU s / min "
               f"({med_cpu[kind] / 60 * 100:.1f} % of a core)")
     print()
@@ -264,12 +270,14 @@ def main() -> None:
           "rounds' own ratios]")
     for a, b, note in (("signed", "unsigned", " (signed vs unsigned: target ≤ 1.1×)"),
                        ("unsigned", "direct", " (no key vs MAVSDK alone: target ≤ 1.1×)"),
+                       ("signed-thread", "unsigned", " (the native path on its own thread: "
+                        "udpout://, `return`)"),
                        ("signed-py", "unsigned", " (the Python relay signing: where the native "
                         "path was not built)"),
                        ("relay", "direct", " (the Python relay kept without a key)")):
         by_round_cpu = statistics.median(x / y for x, y in zip(rt_cpu[a], rt_cpu[b], strict=True))
         by_round_watch = statistics.median(x / y for x, y in zip(cpu[a], cpu[b], strict=True))
-        print(f"{a + ' / ' + b:<18}: round trip {med_rt[a] / med_rt[b]:.2f}× (CPU "
+        print(f"{a + ' / ' + b:<22}: round trip {med_rt[a] / med_rt[b]:.2f}× (CPU "
               f"{med_rt_cpu[a] / med_rt_cpu[b]:.2f}× [{by_round_cpu:.2f}×]), watch CPU "
               f"{med_cpu[a] / med_cpu[b]:.2f}× [{by_round_watch:.2f}×]{note}")
     print()

@@ -163,3 +163,20 @@ def test_start_and_stop_on_a_socket_without_mavsdk_traffic() -> None:
         assert calls == [len(_v2(1, 1, 0, b"hb"))]
     finally:
         sock.close()
+
+
+def test_inline_redirects_mavsdks_socket_calls_and_leaves_them_passing_through() -> None:
+    """enter() finds MAVSDK's library loaded (as once the vehicles are chosen) and redirects
+    its socket calls; a link cannot be carried twice; leave() hands the port back and a second
+    leave() is harmless. The flights through it are in test_signing_sim.py (carrier inline)."""
+    import mavsdk  # noqa: F401  # loads libcmavsdk, as a connection has by then
+
+    link = _link()
+    link.enter(47001)
+    try:
+        with pytest.raises(RuntimeError):
+            link.enter(47002)
+    finally:
+        link.leave()
+    link.leave()
+    assert link.state()["refused_calls"] == 0

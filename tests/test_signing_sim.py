@@ -46,12 +46,18 @@ def state_home(tmp_path: Path) -> Path:
     return tmp_path / "state"
 
 
-def rtlctl(state_home: Path, *args: str, key: str | None = None, native: bool = True,
+# What carries the signed link (status's "relay"): MAVSDK's own socket calls on a udpin://
+# link, native.py's reading thread where they cannot be redirected, the Python relay where the
+# native path was not built.
+CARRIERS = ["inline", "native", "python"]
+
+
+def rtlctl(state_home: Path, *args: str, key: str | None = None, carrier: str = "inline",
            timeout_s: float = 150) -> subprocess.CompletedProcess[str]:
-    """`native=False`: the Python relay, where the native path was not built."""
     env = {k: v for k, v in os.environ.items() if k != "RTLCTL_SIGNING_KEY"}
     env["XDG_STATE_HOME"] = str(state_home)
-    env["RTLCTL_SIGNING_NATIVE"] = "1" if native else "0"
+    env["RTLCTL_SIGNING_NATIVE"] = "0" if carrier == "python" else "1"
+    env["RTLCTL_SIGNING_INLINE"] = "1" if carrier == "inline" else "0"
     if key is not None:
         env["RTLCTL_SIGNING_KEY"] = key
     return subprocess.run([sys.executable, "-m", "rtlctl", *args], cwd=REPO, env=env,
@@ -119,14 +125,14 @@ def test_without_the_key_rtlctl_names_signing_exit_11_and_writes_nothing(
     assert not state_home.exists()  # no key, no signing state written either
 
 
-@pytest.mark.parametrize("native", [True, False], ids=["native", "python"])
+@pytest.mark.parametrize("carrier", CARRIERS)
 def test_with_the_key_set_params_lands_as_an_independent_signed_client_reads_it(
-    sim_factory: SimFactory, key_file: Path, state_home: Path, native: bool
+    sim_factory: SimFactory, key_file: Path, state_home: Path, carrier: str
 ) -> None:
     ports = [free_udp_port(), free_udp_port()]
     sim = signing_sim(sim_factory, key_file, gcs_ports=ports)
     result = rtlctl(state_home, "set-params", "--return-alt", "55", "--yes", "--json",
-                    "--connect", sim.connect_url, key=PASSPHRASE, native=native)
+                    "--connect", sim.connect_url, key=PASSPHRASE, carrier=carrier)
     assert result.returncode == 0, result.stderr
     with gcs(ports[1], KEY) as m:
         assert read_param(m, "RTL_RETURN_ALT") == (55.0, FLOAT)
@@ -172,28 +178,28 @@ def test_return_watch_to_touchdown_with_the_key(
     assert PASSPHRASE not in result.stdout + result.stderr
 
 
-@pytest.mark.parametrize("native", [True, False], ids=["native", "python"])
+@pytest.mark.parametrize("carrier", CARRIERS)
 def test_a_fleet_of_3_on_one_link_with_one_key(
-    sim_factory: SimFactory, key_file: Path, state_home: Path, native: bool
+    sim_factory: SimFactory, key_file: Path, state_home: Path, carrier: str
 ) -> None:
     sim = signing_sim(sim_factory, key_file, extra_args=["--fleet", "3"])
     result = rtlctl(state_home, "set-params", "--all", "--return-alt", "44", "--yes",
-                    "--connect", sim.connect_url, key=PASSPHRASE, native=native)
+                    "--connect", sim.connect_url, key=PASSPHRASE, carrier=carrier)
     assert result.returncode == 0, result.stdout[-2000:] + result.stderr
     status = rtlctl(state_home, "status", "--all", "--json", "--connect", sim.connect_url,
-                    key=PASSPHRASE, native=native)
+                    key=PASSPHRASE, carrier=carrier)
     assert status.returncode == 0, status.stderr
     reports = json.loads(status.stdout)
     assert [r["vehicle"]["sysid"] for r in reports] == [1, 2, 3]
     assert all(r["rtl_params"]["RTL_RETURN_ALT"]["value"] == 44 for r in reports)
     assert all(r["signing"]["signing"] and r["signing"]["accepted"] > 0 for r in reports)
-    assert {r["signing"]["relay"] for r in reports} == {"native" if native else "python"}
+    assert {r["signing"]["relay"] for r in reports} == {carrier}
     assert PASSPHRASE not in status.stdout and KEY.hex() not in status.stdout
 
 
-@pytest.mark.parametrize("native", [True, False], ids=["native", "python"])
+@pytest.mark.parametrize("carrier", CARRIERS)
 def test_status_counts_what_the_relay_drops(
-    sim_factory: SimFactory, key_file: Path, state_home: Path, native: bool
+    sim_factory: SimFactory, key_file: Path, state_home: Path, carrier: str
 ) -> None:
     """An unsigned stranger on the link (a second, unsigned sim at another system id) is
     dropped and counted; the signing vehicle is shown."""
@@ -201,12 +207,12 @@ def test_status_counts_what_the_relay_drops(
     signing_sim(sim_factory, key_file, gcs_ports=[port])
     sim_factory(gcs_ports=[port], sysid=9)
     result = rtlctl(state_home, "status", "--json", "--connect", f"udpin://127.0.0.1:{port}",
-                    key=PASSPHRASE, native=native)
+                    key=PASSPHRASE, carrier=carrier)
     assert result.returncode == 0, result.stderr
     report = json.loads(result.stdout)
     assert report["vehicle"]["sysid"] == 1
     assert report["signing"]["dropped_unsigned"] > 0 and report["signing"]["accepted"] > 0
-    assert report["signing"]["relay"] == ("native" if native else "python")
+    assert report["signing"]["relay"] == carrier
 
 
 def test_signing_setup_makes_an_unsigned_vehicle_refuse_unsigned_writes(
@@ -377,3 +383,69 @@ def test_without_a_key_a_fleet_of_3_after_the_relay_stepped_aside(
     assert result.returncode == 0, result.stderr
     reports = json.loads(result.stdout)
     assert [r["rtl_params"]["RTL_RETURN_ALT"]["value"] for r in reports] == [47, 47, 47]
+
+
+def _stranger_frames(captured: bytes) -> dict[str, bytes]:
+    """What someone else on the network sends rtlctl's port, as the vehicle (system id 1):
+    an unsigned HEARTBEAT claiming Return, one signed with another key, and a signed frame of
+    the vehicle's recorded earlier (its timestamp is older than what rtlctl has heard since)."""
+    spoof = mavutil.mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    heartbeat = spoof.heartbeat_encode(2, 12, 157, (4 << 16) | (5 << 24), 4)
+    unsigned = bytes(heartbeat.pack(spoof))
+    spoof.signing.secret_key = hashlib.sha256(b"someone else's key").digest()
+    spoof.signing.link_id, spoof.signing.sign_outgoing = 0, True
+    spoof.signing.timestamp = int((time.time() - 1_420_070_400) * 100_000)
+    wrong_key = bytes(spoof.heartbeat_encode(2, 12, 157, 0, 4).pack(spoof))
+    return {"dropped_unsigned": unsigned, "dropped_bad_signature": wrong_key,
+            "dropped_replayed": captured}
+
+
+@pytest.mark.parametrize("carrier", CARRIERS)
+def test_what_a_stranger_sends_rtlctl_is_dropped_and_counted(
+    sim_factory: SimFactory, key_file: Path, state_home: Path, carrier: str,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Once the vehicle is chosen (inline: in MAVSDK's own socket calls), frames sent to
+    rtlctl's port unsigned, with another key or replayed are dropped and counted, and the
+    vehicle still answers."""
+    import asyncio
+    import socket
+
+    from rtlctl.base import signingkey
+    from rtlctl.vehicle import connect
+
+    ports = [free_udp_port(), free_udp_port()]
+    sim = signing_sim(sim_factory, key_file, gcs_ports=ports)
+    with gcs(ports[1], KEY) as m:  # an independent signed station records a vehicle frame
+        captured = bytes(m.recv_match(type="HEARTBEAT", blocking=True, timeout=10).get_msgbuf())
+    frames = _stranger_frames(captured)
+    monkeypatch.setenv("XDG_STATE_HOME", str(state_home))
+    monkeypatch.setenv("RTLCTL_SIGNING_NATIVE", "0" if carrier == "python" else "1")
+    monkeypatch.setenv("RTLCTL_SIGNING_INLINE", "1" if carrier == "inline" else "0")
+
+    async def attacked() -> dict[str, object]:
+        signingkey.choose_text(PASSPHRASE)
+        try:
+            async with connect(sim.connect_url, 30) as vehicle:
+                stats = vehicle.link_stats
+                assert stats is not None
+                before = stats.as_dict()
+                assert before["relay"] == carrier, before
+                with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as stranger:
+                    deadline = time.monotonic() + 60
+                    while not all(int(str(stats.as_dict()[k])) > int(str(before[k]))
+                                  for k in frames):
+                        assert time.monotonic() < deadline, stats.as_dict()
+                        for frame in frames.values():
+                            stranger.sendto(frame, ("127.0.0.1", ports[0]))
+                        await asyncio.sleep(0.05)  # the stranger's pace, not a wait
+                value = await vehicle.get_param("RTL_RETURN_ALT")
+                assert value.value == sim.param("RTL_RETURN_ALT")
+                return stats.as_dict()
+        finally:
+            signingkey.forget()
+
+    from rtlctl.cli.runner import run_async
+
+    after = run_async(attacked)
+    assert after["accepted"] and after["relay"] == carrier

@@ -376,7 +376,9 @@ async def _step_aside(url: str, mavsdk: Mavsdk, relay: SigningRelay, raw: Any,
                       vehicles: list[Vehicle]) -> None:
     """Without a key, once no chosen vehicle signs: MAVSDK takes the link itself and the relay
     leaves, so that a link without a key costs what a direct one does (otherwise every datagram
-    is read and handed over in Python, and every send calls back into it). The port is handed over
+    is read and handed over in Python, and every send calls back into it). With a key, once the
+    relay has gone inline (SigningRelay.go_inline): MAVSDK takes the port the same way, and its
+    socket calls verify and sign (no thread between the link and MAVSDK). The port is handed over
     within a millisecond; until the vehicle's next message MAVSDK's udpin does not know where
     to answer, so this waits for one (a streaming vehicle sends dozens a second), at most a
     heartbeat period, before the command's first write."""
@@ -391,7 +393,8 @@ async def _step_aside(url: str, mavsdk: Mavsdk, relay: SigningRelay, raw: Any,
         except Exception:
             pass  # never raise into MAVSDK (a closed loop at exit)
 
-    relay.close()
+    if relay.is_open:  # inline, the relay has closed its socket already and stays
+        relay.close()
     try:
         await _add_connection(mavsdk, url)  # MAVSDK's own now; destroy() removes it
     except (MavsdkConnectionError, ConnectionError) as exc:
@@ -458,7 +461,8 @@ async def open_fleet(
         reserve_threads(len(chosen))
         for sysid in chosen:
             discovery.vehicles[sysid].link_stats = link.stats if link is not None else None
-        if step_aside and link is not None and link.can_step_aside():
+        if step_aside and link is not None and (
+                link.can_step_aside() or (not (late and on_evidence) and link.go_inline())):
             await _step_aside(url, mavsdk, link, raw,
                               [discovery.vehicles[s] for s in chosen])
         elif link is not None:

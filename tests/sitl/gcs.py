@@ -58,6 +58,9 @@ class Gcs:
         self.track: list[Fix] = []
         self.statustexts: list[str] = []
         self.modes: set[int] = set()  # every custom_mode the autopilot's HEARTBEAT carried
+        # The vehicle's own clock (time_boot_ms of its ATTITUDE and GLOBAL_POSITION_INT): PX4
+        # SITL in lockstep runs slower than the wall on a loaded machine, its streams do not
+        self.boot_ms = 0
         self._stop = False
         self._thread = threading.Thread(target=self._read, daemon=True, name="sitl-gcs")
         self._thread.start()
@@ -97,6 +100,8 @@ class Gcs:
                         continue
                     self.modes.add(int(msg.custom_mode))
                 self._last[kind] = msg
+                if kind in ("ATTITUDE", "GLOBAL_POSITION_INT"):
+                    self.boot_ms = max(self.boot_ms, int(msg.time_boot_ms))
                 if kind in ("COMMAND_ACK", "PARAM_VALUE") or kind.startswith("MISSION_"):
                     self._inbox.append(msg)
                     del self._inbox[:-200]

@@ -1,6 +1,7 @@
 """MAVLink signing against real autopilots: PX4 main and ArduCopter 4.5.7 check signatures in
-their own C++ (the mavlink library's), so this is where rtlctl's signer — the native path and
-the Python relay alike — meets implementations that are not its own reference."""
+their own C++ (the mavlink library's), so this is where rtlctl's signer — inline in MAVSDK's
+socket calls, on the native path's thread and in the Python relay alike — meets implementations
+that are not its own reference."""
 
 from __future__ import annotations
 
@@ -22,11 +23,13 @@ KEY = hashlib.sha256(PASSPHRASE.encode()).digest()
 SIGNING = 11
 
 
-def run(ap: Autopilot, state: Path, *args: str, native: bool = True,
+def run(ap: Autopilot, state: Path, *args: str, carrier: str = "inline",
         timeout_s: float = 120) -> subprocess.CompletedProcess[str]:
+    """`carrier`: what carries the signed link (status's "relay"; tests/test_signing_sim.py)."""
     env = {k: v for k, v in rtlctl_env().items() if not k.startswith("RTLCTL_SIGNING")}
     env["XDG_STATE_HOME"] = str(state)
-    env["RTLCTL_SIGNING_NATIVE"] = "1" if native else "0"
+    env["RTLCTL_SIGNING_NATIVE"] = "0" if carrier == "python" else "1"
+    env["RTLCTL_SIGNING_INLINE"] = "1" if carrier == "inline" else "0"
     return subprocess.run([sys.executable, "-m", "rtlctl", *args, "--connect", ap.connect],
                           capture_output=True, text=True, timeout=timeout_s,
                           stdin=subprocess.DEVNULL, cwd=str(REPO), env=env)
@@ -54,16 +57,16 @@ def test_signing_setup_then_only_signed_commands_count(
     assert unsigned.returncode == SIGNING, explain(unsigned, ap)
     assert "pass --signing-key" in unsigned.stderr and "Traceback" not in unsigned.stderr
 
-    for native, alt_m in ((True, 34), (False, 35)):
+    for carrier, alt_m in (("inline", 34), ("native", 36), ("python", 35)):
         wrote = run(ap, state, "set-params", "--return-alt", str(alt_m), "--yes", *keyed,
-                    native=native)
+                    carrier=carrier)
         assert wrote.returncode == 0, explain(wrote, ap)
-        status = run(ap, state, "status", "--json", *keyed, native=native)
+        status = run(ap, state, "status", "--json", *keyed, carrier=carrier)
         assert status.returncode == 0, explain(status, ap)
         report = json.loads(status.stdout)
         assert report["rtl_params"][name]["value"] == alt_m * scale, report["rtl_params"]
         signing = report["signing"]
-        assert signing["relay"] == ("native" if native else "python"), signing
+        assert signing["relay"] == carrier, signing
         assert signing["accepted"] > 0 and signing["dropped_bad_signature"] == 0, signing
 
     disable = run(ap, state, "signing", "disable", "--yes", *keyed)

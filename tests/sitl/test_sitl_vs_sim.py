@@ -64,12 +64,17 @@ def stream_args(stream: str) -> list[str]:
     return [] if os.environ.get("RTLCTL_SITL_TWIN_STREAM") == "0" else ["--stream", stream]
 
 
-def rates(gcs: Gcs, window_s: float = RATE_WINDOW_S) -> dict[str, float]:
-    """Messages per second from the vehicle (its system id) over `window_s` of wall time."""
+def rates(gcs: Gcs, window_s: float = RATE_WINDOW_S,
+          clock: str = "wall") -> dict[str, float]:
+    """Messages per second from the vehicle (its system id) over `window_s` of wall time, per
+    second of the wall or (clock="vehicle") of the vehicle's own time_boot_ms: PX4 SITL in
+    lockstep schedules its streams in simulated time, which falls behind the wall when the
+    machine is loaded (31 ATTITUDE a wall second instead of 50, measured beside a busy run)."""
     before = Counter(gcs.counts)
-    t0 = time.monotonic()
+    t0, boot0_ms = time.monotonic(), gcs.boot_ms
     gcs.wait_fix("streaming", lambda f: f.t_s > t0 + window_s, window_s + 20)
-    dt = time.monotonic() - t0
+    dt = time.monotonic() - t0 if clock == "wall" else (gcs.boot_ms - boot0_ms) / 1000.0
+    assert dt > 0, f"the vehicle's clock did not move ({clock})"
     after = Counter(gcs.counts)
     return {kind: (n - before[(src, kind)]) / dt
             for (src, kind), n in after.items() if src == gcs.sysid and n > before[(src, kind)]}
@@ -104,11 +109,11 @@ def test_px4_message_rates_at_rest_match(autopilots: Autopilots, sims: list[SimP
     port = ap.api_port if link == "api" else ap.gcs_port
     real_gcs = Gcs(port, ap.sysid)
     autopilots.gcss.append(real_gcs)
-    real = rates(real_gcs)
+    real = rates(real_gcs, clock="vehicle")
     sim = sim_for(sims, *stream_args(stream))
     sim_gcs = Gcs(sim.gcs_port, 1)
     autopilots.gcss.append(sim_gcs)
-    problems = compare_rates(real, rates(sim_gcs))
+    problems = compare_rates(real, rates(sim_gcs, clock="vehicle"))
     assert not problems, "sim vs PX4 main on the " + link + " link:\n" + "\n".join(problems)
 
 
@@ -128,13 +133,15 @@ def test_arducopter_sends_only_heartbeat_until_asked(autopilots: Autopilots,
 
 def test_px4_heartbeat_rate_at_a_speed_factor(autopilots: Autopilots,
                                              sims: list[SimProcess]) -> None:
-    """PX4 SITL at speed factor N sends N HEARTBEATs a wall second (lockstep: its 1 Hz is
-    simulated time). The sim reproduces it with --heartbeat-hz N, within 25 %. A named choice:
-    --speedup alone (the sim's physics, not PX4's lockstep) keeps the 1 Hz of a real vehicle."""
+    """PX4 SITL at speed factor N sends N HEARTBEATs a wall second while it keeps up (lockstep:
+    its 1 Hz is simulated time; measured in its own clock, times N, so that a loaded machine,
+    where it falls behind, does not change the figure). The sim reproduces it with
+    --heartbeat-hz N, within 25 %. A named choice: --speedup alone (the sim's physics, not
+    PX4's lockstep) keeps the 1 Hz of a real vehicle."""
     ap = autopilots.px4("quadx", speed=3)
     real_gcs = Gcs(ap.api_port, ap.sysid)
     autopilots.gcss.append(real_gcs)
-    real = rates(real_gcs)["HEARTBEAT"]
+    real = rates(real_gcs, clock="vehicle")["HEARTBEAT"] * 3
     assert abs(real - 3) <= 0.75, real
     twin = sim_for(sims, *stream_args("onboard"), "--heartbeat-hz", "3", speedup=3)
     plain = sim_for(sims, speedup=3)

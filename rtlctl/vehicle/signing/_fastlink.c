@@ -2,13 +2,17 @@
  *
  * Why: every frame that crosses from MAVSDK's C++ into Python and back costs a thread wake-up,
  * the GIL and two ctypes calls (about 60 us each way on a loopback link, docs/signing.md), so a
- * relay in Python makes a signed parameter round trip 1.5x an unsigned one. Here a reading
- * thread of its own verifies what the link brings and hands it to MAVSDK
- * (mavsdk_pass_received_raw_bytes), and MAVSDK's raw-bytes callback signs and sends on MAVSDK's
- * own thread: no frame enters Python.
+ * relay in Python makes a signed parameter round trip 1.5x an unsigned one. Two ways here, no
+ * frame entering Python in either:
+ *   - inline (a udpin:// link): MAVSDK opens the port itself and its own recvfrom and sendto
+ *     verify and sign (the "inline" section below): no thread between the link and MAVSDK;
+ *   - on a reading thread of its own (udpout://, `rtlctl return`, or where MAVSDK's calls
+ *     cannot be redirected): the thread verifies what the link brings and hands it to MAVSDK
+ *     (mavsdk_pass_received_raw_bytes), and MAVSDK's raw-bytes callback signs and sends on
+ *     MAVSDK's own thread.
  *
  * The rules are rtlctl/base/mavsign.py's (Verifier.filter, sign_frame, strip_signature), the
- * reference this file is cross-checked against frame by frame in tests/test_signing_fastlink.py;
+ * reference this file is cross-checked against frame by frame in tests/test_signing_native.py;
  * the timestamp rule is rtlctl/vehicle/signing/clock.py's (relay.py persists what this side used).
  * Nothing here decides what to sign or whom to trust: relay.py hands over a key, a clock, the
  * streams already heard and the peers, and takes the counts back.
@@ -24,6 +28,16 @@
 #include <string.h>
 #include <sys/socket.h>
 #include <time.h>
+#include <unistd.h>
+
+/* inline (below): Linux's loader on x86-64 and arm64; elsewhere the reading thread carries the
+ * link */
+#if defined(__linux__) && (defined(__x86_64__) || defined(__aarch64__))
+#define INLINE_SUPPORTED 1
+#include <link.h>
+#include <sys/mman.h>
+#include <sys/uio.h>
+#endif
 
 #define STX_V2 0xFD
 #define STX_V1 0xFE
@@ -206,6 +220,10 @@ typedef struct {
     pthread_t thread;
     int running;
     volatile int stopping;
+    /* inline: in MAVSDK's own socket calls (the section below) */
+    int inline_port;   /* the UDP port of MAVSDK's socket; 0: not inline */
+    int in_use;        /* calls inside the link right now (atomic) */
+    uint64_t refused_calls; /* socket calls on the inline port that could bypass the rules */
 } Link;
 
 static int stream_find(Link *l, uint32_t key, int insert) {
@@ -374,6 +392,340 @@ done:
     return NULL;
 }
 
+/* ---- inline: inside MAVSDK's own socket calls --------------------------------------------
+ *
+ * Why: with the link read here and handed over (pass_received_raw_bytes), every frame from
+ * the vehicle crosses one more thread than on a direct link — MAVSDK queues the bytes for its
+ * own I/O thread — and on a loopback round trip that hop is what is left of signing's cost.
+ * Inline, MAVSDK opens the UDP port itself (its udpin, as without a key) and its calls to
+ * recvfrom and sendto go through verified_recv and signed_send: the same rules, on MAVSDK's
+ * own I/O thread, no thread of ours. The calls are redirected in libcmavsdk's own
+ * relocation table (its GOT) and nowhere else; every way it has to read or write a socket is
+ * redirected, and on the inline port the ones that are not recvfrom, recv, read, sendto,
+ * send or write refuse (they would pass frames unverified): fail closed. The redirection,
+ * once made, stays (it passes straight through while no link is inline).
+ */
+#define MAX_INLINE 8
+static pthread_mutex_t INLINE_LOCK = PTHREAD_MUTEX_INITIALIZER;
+static Link *INLINE[MAX_INLINE];
+static int N_INLINE; /* read without the lock first: 0 passes every call straight through */
+
+#ifdef INLINE_SUPPORTED
+static int REDIRECTED; /* 1: libcmavsdk's calls come here; -1: they could not be redirected */
+
+/* The inline link whose port `fd` is bound to, held (in_use) until released. */
+static Link *inline_link(int fd) {
+    if (__atomic_load_n(&N_INLINE, __ATOMIC_ACQUIRE) == 0) return NULL;
+    struct sockaddr_storage a;
+    socklen_t n = sizeof a;
+    if (getsockname(fd, (struct sockaddr *)&a, &n) != 0) return NULL; /* not a socket */
+    int port;
+    if (a.ss_family == AF_INET)
+        port = ntohs(((struct sockaddr_in *)&a)->sin_port);
+    else if (a.ss_family == AF_INET6)
+        port = ntohs(((struct sockaddr_in6 *)&a)->sin6_port);
+    else
+        return NULL;
+    Link *found = NULL;
+    pthread_mutex_lock(&INLINE_LOCK);
+    for (int i = 0; i < N_INLINE; i++)
+        if (INLINE[i]->inline_port == port) {
+            found = INLINE[i];
+            __atomic_add_fetch(&found->in_use, 1, __ATOMIC_ACQ_REL);
+            break;
+        }
+    pthread_mutex_unlock(&INLINE_LOCK);
+    return found;
+}
+
+static void release(Link *l) { __atomic_sub_fetch(&l->in_use, 1, __ATOMIC_ACQ_REL); }
+
+static __thread uint8_t *tl_in, *tl_out; /* per thread: MAVSDK reads on its I/O thread */
+
+/* recvfrom on the inline socket: datagrams until one has a frame that passes, verified and
+ * stripped (a datagram longer than `len` is cut, as the kernel would cut it). */
+static ssize_t verified_recv(Link *l, int fd, void *buf, size_t len, int flags,
+                             struct sockaddr *src, socklen_t *src_len) {
+    if (flags & MSG_PEEK) {
+        errno = EOPNOTSUPP;
+        return -1;
+    }
+    if (tl_in == NULL) tl_in = malloc(MAX_DATAGRAM);
+    if (tl_out == NULL) tl_out = malloc(MAX_DATAGRAM);
+    if (tl_in == NULL || tl_out == NULL) {
+        errno = ENOMEM;
+        return -1;
+    }
+    socklen_t src_cap = src_len != NULL ? *src_len : 0;
+    for (;;) {
+        if (src_len != NULL) *src_len = src_cap;
+        ssize_t n = recvfrom(fd, tl_in, MAX_DATAGRAM, flags & ~MSG_TRUNC, src, src_len);
+        if (n <= 0) return n;
+        pthread_mutex_lock(&l->verify_lock);
+        size_t o = verify_into(l, tl_in, (size_t)n, tl_out);
+        pthread_mutex_unlock(&l->verify_lock);
+        if (o == 0) continue; /* nothing passed: the next one (EAGAIN on a non-blocking one) */
+        size_t take = o < len ? o : len;
+        memcpy(buf, tl_out, take);
+        return (ssize_t)take;
+    }
+}
+
+/* sendto on the inline socket: every frame signed, sent as one datagram. */
+static ssize_t signed_send(Link *l, int fd, const void *buf, size_t len, int flags,
+                           const struct sockaddr *to, socklen_t to_len) {
+    uint8_t stack[2048];
+    size_t cap = signed_capacity(len);
+    uint8_t *out = cap <= sizeof stack ? stack : malloc(cap);
+    if (out == NULL) {
+        errno = ENOMEM;
+        return -1;
+    }
+    pthread_mutex_lock(&l->send_lock);
+    size_t o = sign_datagram(l, buf, len, out);
+    ssize_t r = o ? sendto(fd, out, o, flags, to, to_len) : 0;
+    pthread_mutex_unlock(&l->send_lock);
+    if (out != stack) free(out);
+    return r < 0 ? r : (ssize_t)len;
+}
+
+/* A call that could pass a frame around the verifier or the signer: one datagram waiting is
+ * dropped (so that MAVSDK does not spin on a socket that stays readable), and the call fails. */
+static ssize_t refused(Link *l, int fd, int receiving) {
+    if (receiving) {
+        uint8_t scrap[1];
+        recvfrom(fd, scrap, sizeof scrap, MSG_DONTWAIT | MSG_TRUNC, NULL, NULL);
+    }
+    __atomic_add_fetch(&l->refused_calls, 1, __ATOMIC_RELAXED);
+    release(l);
+    errno = EOPNOTSUPP;
+    return -1;
+}
+
+static ssize_t in_recvfrom(int fd, void *buf, size_t len, int flags, struct sockaddr *src,
+                           socklen_t *src_len) {
+    Link *l = inline_link(fd);
+    if (l == NULL) return recvfrom(fd, buf, len, flags, src, src_len);
+    ssize_t r = verified_recv(l, fd, buf, len, flags, src, src_len);
+    release(l);
+    return r;
+}
+
+static ssize_t in_recv(int fd, void *buf, size_t len, int flags) {
+    return in_recvfrom(fd, buf, len, flags, NULL, NULL);
+}
+
+static ssize_t in_read(int fd, void *buf, size_t len) {
+    Link *l = inline_link(fd);
+    if (l == NULL) return read(fd, buf, len);
+    ssize_t r = verified_recv(l, fd, buf, len, 0, NULL, NULL);
+    release(l);
+    return r;
+}
+
+static ssize_t in_sendto(int fd, const void *buf, size_t len, int flags,
+                         const struct sockaddr *to, socklen_t to_len) {
+    Link *l = inline_link(fd);
+    if (l == NULL) return sendto(fd, buf, len, flags, to, to_len);
+    ssize_t r = signed_send(l, fd, buf, len, flags, to, to_len);
+    release(l);
+    return r;
+}
+
+static ssize_t in_send(int fd, const void *buf, size_t len, int flags) {
+    return in_sendto(fd, buf, len, flags, NULL, 0);
+}
+
+static ssize_t in_write(int fd, const void *buf, size_t len) {
+    Link *l = inline_link(fd);
+    if (l == NULL) return write(fd, buf, len);
+    ssize_t r = signed_send(l, fd, buf, len, 0, NULL, 0);
+    release(l);
+    return r;
+}
+
+static ssize_t in_recvmsg(int fd, struct msghdr *msg, int flags) {
+    Link *l = inline_link(fd);
+    return l == NULL ? recvmsg(fd, msg, flags) : refused(l, fd, 1);
+}
+
+static int in_recvmmsg(int fd, struct mmsghdr *v, unsigned int n, int flags,
+                       struct timespec *timeout) {
+    Link *l = inline_link(fd);
+    return l == NULL ? recvmmsg(fd, v, n, flags, timeout) : (int)refused(l, fd, 1);
+}
+
+static ssize_t in_sendmsg(int fd, const struct msghdr *msg, int flags) {
+    Link *l = inline_link(fd);
+    return l == NULL ? sendmsg(fd, msg, flags) : refused(l, fd, 0);
+}
+
+static int in_sendmmsg(int fd, struct mmsghdr *v, unsigned int n, int flags) {
+    Link *l = inline_link(fd);
+    return l == NULL ? sendmmsg(fd, v, n, flags) : (int)refused(l, fd, 0);
+}
+
+static ssize_t in_writev(int fd, const struct iovec *iov, int n) {
+    Link *l = inline_link(fd);
+    return l == NULL ? writev(fd, iov, n) : refused(l, fd, 0);
+}
+
+static const struct {
+    const char *name;
+    void *fn;
+    int required; /* MAVSDK's UDP connection reads and writes with these two */
+} REDIRECTS[] = {
+    {"recvfrom", (void *)in_recvfrom, 1}, {"sendto", (void *)in_sendto, 1},
+    {"recv", (void *)in_recv, 0},         {"send", (void *)in_send, 0},
+    {"read", (void *)in_read, 0},         {"write", (void *)in_write, 0},
+    {"recvmsg", (void *)in_recvmsg, 0},   {"recvmmsg", (void *)in_recvmmsg, 0},
+    {"sendmsg", (void *)in_sendmsg, 0},   {"sendmmsg", (void *)in_sendmmsg, 0},
+    {"writev", (void *)in_writev, 0},
+};
+#define N_REDIRECTS (sizeof REDIRECTS / sizeof REDIRECTS[0])
+
+#if defined(__x86_64__)
+#define R_SLOT(t) ((t) == R_X86_64_JUMP_SLOT || (t) == R_X86_64_GLOB_DAT)
+#else
+#define R_SLOT(t) ((t) == R_AARCH64_JUMP_SLOT || (t) == R_AARCH64_GLOB_DAT)
+#endif
+
+typedef struct {
+    int objects;           /* libcmavsdk objects seen */
+    int found[N_REDIRECTS]; /* slots redirected, per function */
+    int failed;
+} redirect_result_t;
+
+static int redirect_slot(void **slot, void *fn, ElfW(Addr) relro_lo, ElfW(Addr) relro_hi) {
+    long page = sysconf(_SC_PAGESIZE);
+    uintptr_t start = (uintptr_t)slot & ~(uintptr_t)(page - 1);
+    size_t span = (uintptr_t)(slot + 1) - start > (size_t)page ? 2 * (size_t)page : (size_t)page;
+    if (mprotect((void *)start, span, PROT_READ | PROT_WRITE) != 0) return -1;
+    __atomic_store_n(slot, fn, __ATOMIC_RELEASE);
+    if ((ElfW(Addr))slot >= relro_lo && (ElfW(Addr))slot < relro_hi)
+        mprotect((void *)start, span, PROT_READ); /* read-only again, as the loader left it */
+    return 0;
+}
+
+static void redirect_relocations(const ElfW(Rela) *r, size_t bytes, ElfW(Addr) base,
+                                 const ElfW(Sym) *symtab, const char *strtab, ElfW(Addr) lo,
+                                 ElfW(Addr) hi, redirect_result_t *res) {
+    for (size_t i = 0; r != NULL && i < bytes / sizeof *r; i++) {
+        if (!R_SLOT(ELF64_R_TYPE(r[i].r_info))) continue;
+        const char *name = strtab + symtab[ELF64_R_SYM(r[i].r_info)].st_name;
+        for (size_t k = 0; k < N_REDIRECTS; k++)
+            if (strcmp(name, REDIRECTS[k].name) == 0) {
+                if (redirect_slot((void **)(base + r[i].r_offset), REDIRECTS[k].fn, lo, hi) != 0)
+                    res->failed = 1;
+                else
+                    res->found[k]++;
+            }
+    }
+}
+
+static int redirect_object(struct dl_phdr_info *info, size_t size, void *data) {
+    redirect_result_t *res = data;
+    (void)size;
+    if (info->dlpi_name == NULL || strstr(info->dlpi_name, "libcmavsdk") == NULL) return 0;
+    ElfW(Addr) base = info->dlpi_addr, lo = 0, hi = 0;
+    const ElfW(Dyn) *dyn = NULL;
+    for (int i = 0; i < info->dlpi_phnum; i++) {
+        if (info->dlpi_phdr[i].p_type == PT_DYNAMIC)
+            dyn = (const ElfW(Dyn) *)(base + info->dlpi_phdr[i].p_vaddr);
+        if (info->dlpi_phdr[i].p_type == PT_GNU_RELRO) {
+            lo = base + info->dlpi_phdr[i].p_vaddr;
+            hi = lo + info->dlpi_phdr[i].p_memsz;
+        }
+    }
+    if (dyn == NULL) return 0;
+    res->objects++;
+    const ElfW(Sym) *symtab = NULL;
+    const char *strtab = NULL;
+    const ElfW(Rela) *jmprel = NULL, *rela = NULL;
+    size_t jmprel_bytes = 0, rela_bytes = 0;
+    /* The loader has made these addresses absolute in place, or left them relative. */
+#define AT(p) ((p) < base ? (p) + base : (p))
+    for (; dyn->d_tag != DT_NULL; dyn++) {
+        switch (dyn->d_tag) {
+        case DT_SYMTAB: symtab = (const ElfW(Sym) *)AT(dyn->d_un.d_ptr); break;
+        case DT_STRTAB: strtab = (const char *)AT(dyn->d_un.d_ptr); break;
+        case DT_JMPREL: jmprel = (const ElfW(Rela) *)AT(dyn->d_un.d_ptr); break;
+        case DT_PLTRELSZ: jmprel_bytes = dyn->d_un.d_val; break;
+        case DT_RELA: rela = (const ElfW(Rela) *)AT(dyn->d_un.d_ptr); break;
+        case DT_RELASZ: rela_bytes = dyn->d_un.d_val; break;
+        default: break;
+        }
+    }
+#undef AT
+    if (symtab == NULL || strtab == NULL) return 0;
+    redirect_relocations(jmprel, jmprel_bytes, base, symtab, strtab, lo, hi, res);
+    redirect_relocations(rela, rela_bytes, base, symtab, strtab, lo, hi, res);
+    return 0;
+}
+
+/* libcmavsdk's socket calls through here, once: 1, or -1 where they cannot all be. */
+static int redirect_mavsdk(void) {
+    if (REDIRECTED != 0) return REDIRECTED;
+    redirect_result_t res;
+    memset(&res, 0, sizeof res);
+    dl_iterate_phdr(redirect_object, &res);
+    int ok = res.objects == 1 && !res.failed;
+    for (size_t k = 0; k < N_REDIRECTS; k++)
+        if (REDIRECTS[k].required && res.found[k] == 0) ok = 0;
+    REDIRECTED = ok ? 1 : -1;
+    return REDIRECTED;
+}
+
+#else
+static int redirect_mavsdk(void) { return -1; }
+#endif
+
+/* From now on MAVSDK's socket bound to `port` is this link's: verified in, signed out. */
+static PyObject *Link_enter(Link *l, PyObject *args) {
+    int port;
+    if (!PyArg_ParseTuple(args, "i", &port)) return NULL;
+    if (l->running || l->inline_port) {
+        PyErr_SetString(PyExc_RuntimeError, "the link is carried already");
+        return NULL;
+    }
+    pthread_mutex_lock(&INLINE_LOCK);
+    int redirected = redirect_mavsdk(), room = N_INLINE < MAX_INLINE;
+    if (redirected == 1 && room) {
+        l->inline_port = port;
+        Py_INCREF(l); /* held while MAVSDK's threads may call into it */
+        INLINE[N_INLINE] = l;
+        __atomic_store_n(&N_INLINE, N_INLINE + 1, __ATOMIC_RELEASE);
+    }
+    pthread_mutex_unlock(&INLINE_LOCK);
+    if (redirected != 1 || !room) {
+        PyErr_SetString(PyExc_OSError, redirected != 1 ? "MAVSDK's socket calls cannot be "
+                                                         "redirected" : "too many inline links");
+        return NULL;
+    }
+    Py_RETURN_NONE;
+}
+
+/* MAVSDK's socket is its own again (unsigned, unverified: call it as MAVSDK goes) and no call
+ * is inside the link any more. */
+static PyObject *Link_leave(Link *l, PyObject *unused) {
+    (void)unused;
+    if (!l->inline_port) Py_RETURN_NONE;
+    pthread_mutex_lock(&INLINE_LOCK);
+    for (int i = 0; i < N_INLINE; i++)
+        if (INLINE[i] == l) {
+            INLINE[i] = INLINE[N_INLINE - 1];
+            __atomic_store_n(&N_INLINE, N_INLINE - 1, __ATOMIC_RELEASE);
+            break;
+        }
+    pthread_mutex_unlock(&INLINE_LOCK);
+    Py_BEGIN_ALLOW_THREADS
+    while (__atomic_load_n(&l->in_use, __ATOMIC_ACQUIRE) > 0) sched_yield();
+    Py_END_ALLOW_THREADS
+    l->inline_port = 0;
+    Py_DECREF(l);
+    Py_RETURN_NONE;
+}
+
 /* ---- Python --------------------------------------------------------------------------- */
 static int parse_peer(PyObject *item, struct sockaddr_in *sa) {
     const char *host;
@@ -523,9 +875,11 @@ static PyObject *Link_state(Link *l, PyObject *unused) {
         }
     }
     pthread_mutex_unlock(&l->verify_lock);
-    return Py_BuildValue("{sNsNsLsLsNsN}", "counts", counts, "streams", streams, "ticks",
+    return Py_BuildValue("{sNsNsLsLsNsNsK}", "counts", counts, "streams", streams, "ticks",
                          (long long)ticks, "clock", (long long)vclock, "signed_ids",
-                         id_set(signed_ids), "unsigned_ids", id_set(unsigned_ids));
+                         id_set(signed_ids), "unsigned_ids", id_set(unsigned_ids),
+                         "refused_calls", (unsigned long long)__atomic_load_n(
+                             &l->refused_calls, __ATOMIC_RELAXED));
 fail:
     Py_XDECREF(counts);
     Py_XDECREF(streams);
@@ -562,7 +916,7 @@ static PyObject *Link_sign(Link *l, PyObject *args) {
 }
 
 static void Link_dealloc(Link *l) {
-    memset(l->key, 0, sizeof l->key);
+    memset(l->key, 0, sizeof l->key); /* never while inline: entering holds a reference */
     if (l->running) {
         /* relay.py always stops it before MAVSDK goes; should that ever not have happened,
          * MAVSDK may still call on_mavsdk_bytes and the thread may still run: leave the memory
@@ -580,6 +934,9 @@ static PyMethodDef Link_methods[] = {
      "start(mavsdk, pass_fn, subscribe_fn, unsubscribe_fn): take MAVSDK's raw link over"},
     {"stop", (PyCFunction)Link_stop, METH_VARARGS,
      "stop((host, port)): unsubscribe and end the reading thread (woken at that address)"},
+    {"enter", (PyCFunction)Link_enter, METH_VARARGS,
+     "enter(port): MAVSDK's own socket on that port is verified and signed inline"},
+    {"leave", (PyCFunction)Link_leave, METH_NOARGS, "leave(): MAVSDK's socket is its own again"},
     {"state", (PyCFunction)Link_state, METH_NOARGS, "counts, streams, clocks, system ids"},
     {"verify", (PyCFunction)Link_verify, METH_VARARGS, "one datagram through the verifier"},
     {"sign", (PyCFunction)Link_sign, METH_VARARGS, "one datagram through the signer"},

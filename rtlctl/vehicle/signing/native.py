@@ -1,5 +1,10 @@
 """The signed UDP link's data path outside Python (_fastlink.c), once the vehicles are chosen.
 
+Two ways: inline (`enter`: a udpin:// link, MAVSDK's own socket, its recvfrom and sendto
+redirected through the rules — no thread of ours) or on a reading thread of its own that hands
+MAVSDK's raw:// connection what passes (`start`: udpout://, or where the calls cannot be
+redirected).
+
 Why: a relay in Python costs every frame a crossing from MAVSDK's C++ into Python and back (a
 thread wake-up, the GIL, two ctypes calls: some 60 µs each way on loopback), which made a
 signed parameter round trip 1.5× an unsigned one (docs/signing.md). The native twin applies the
@@ -43,6 +48,7 @@ NATIVE_LINK = _load()
 
 Address = tuple[str, int]
 ENV_OFF = "RTLCTL_SIGNING_NATIVE"  # "0": keep the Python relay (bench/signing.py compares)
+ENV_INLINE_OFF = "RTLCTL_SIGNING_INLINE"  # "0": the native path on its own thread, never inline
 
 
 class MavsdkLib(Protocol):
@@ -54,6 +60,12 @@ class MavsdkLib(Protocol):
 
 def available() -> bool:
     return NATIVE_LINK is not None and os.environ.get(ENV_OFF, "1") != "0"
+
+
+def inline_available() -> bool:
+    """Whether a udpin:// link may be carried inline (MAVSDK's own socket, its calls
+    redirected: _fastlink.c's "inline" section); Link.enter says finally whether it can be."""
+    return available() and os.environ.get(ENV_INLINE_OFF, "1") != "0"
 
 
 def _address(function: object) -> int:
@@ -82,6 +94,14 @@ class NativePath:
                                     verifier.clock, dict(verifier.streams), list(peers),
                                     learn_peers)
         self.running = False
+        self.inline = False
+
+    def enter(self, port: int) -> None:
+        """Inline: from now on MAVSDK's own socket bound to `port` verifies what it reads and
+        signs what it sends (on MAVSDK's I/O thread: no thread of ours, no hop). Raises
+        OSError where MAVSDK's socket calls cannot be redirected."""
+        self._link.enter(port)
+        self.running = self.inline = True
 
     def start(self, mavsdk: MavsdkLib) -> None:
         lib = mavsdk._lib
@@ -93,9 +113,11 @@ class NativePath:
     def stop(self) -> None:
         """MAVSDK sends nothing more through it and its thread has ended: the socket may be
         closed and MAVSDK destroyed (`fold` then brings the last of its state back)."""
-        if self.running:
+        if self.running and self.inline:
+            self._link.leave()
+        elif self.running:
             self._link.stop(wake_address(self._sock))
-            self.running = False
+        self.running = False
 
     def fold(self, signed_ids: set[int], unsigned_ids: set[int]) -> None:
         """The native side's counts, streams, clocks and system ids into the relay's own."""

@@ -11,7 +11,9 @@ relay.
 With a key, each frame MAVSDK sends is signed on its way out (this connection's link id, a
 clock that never goes back) and each frame from the link must verify — unsigned, wrongly
 signed and replayed ones are dropped and counted; the rest reach MAVSDK with the signature
-taken off. Without a key the relay only passes bytes through and notes who signs, so a signing
+taken off; on a udpin:// link, once the vehicles are chosen, MAVSDK takes the port and the
+same rules run inline in its own socket calls (go_inline; vehicle/signing/native.py). Without a
+key the relay only passes bytes through and notes who signs, so a signing
 vehicle is named before anything is written to it; on a udpin:// link where nothing signed
 (and no copy) was heard it then steps aside (can_step_aside; vehicle/fleet.py hands the port to
 MAVSDK), because every datagram through the relay costs a read in Python and a call into
@@ -92,7 +94,9 @@ class LinkStats:
     # While the native path runs (vehicle/signing/native.py) the counts live there: this
     # brings them here first.
     refresh: Callable[[], None] | None = None
-    native: bool = False  # the native path carries the link (status shows it)
+    # What carries the signed link (status shows it): "python" (the relay's own thread or the
+    # loop), "native" (native.py's reading thread) or "inline" (MAVSDK's socket calls)
+    carrier: str = "python"
 
     def dropped(self) -> int:
         if self.refresh is not None:
@@ -111,7 +115,7 @@ class LinkStats:
             "dropped_replayed": self.counts["replayed"],
         }
         if self.signing:  # what carries the signed link (docs/signing.md)
-            out["relay"] = "native" if self.native else "python"
+            out["relay"] = self.carrier
         return out
 
 
@@ -277,7 +281,48 @@ class SigningRelay:
             return False
         self.stats.refresh = native.refresher(path, self.stats.signed_sysids,
                                               self.stats.unsigned_sysids)
-        self.stats.native = True
+        self.stats.carrier = "native"
+        self._fold_periodically()
+        return True
+
+    def can_go_inline(self) -> bool:
+        """A key, a udpin:// link, nobody watching frames and no copies heard: MAVSDK may take
+        the port itself with the rules inline in its socket calls (native.py), so that a
+        signed frame crosses no thread an unsigned one does not."""
+        return (self._key is not None and self.verifier is not None and self.clock is not None
+                and native.inline_available() and self._link is not None
+                and self._fixed_peer is None and not self.observers
+                and not self.sequences.copies and self._mavsdk is not None
+                and self._native is None and self._thread is None)
+
+    def go_inline(self) -> bool:
+        """The port becomes MAVSDK's (vehicle/fleet.py opens udpin:// on it next) with the
+        rules inline: the verifier's streams and both clocks handed over as to the native
+        path, the Python signer silenced, the relay's socket closed. False, and nothing
+        changed, where MAVSDK's socket calls cannot be redirected."""
+        if not self.can_go_inline():
+            return False
+        sock, mavsdk, loop = self._link, self._mavsdk, self._loop
+        assert sock is not None and mavsdk is not None and loop is not None
+        assert self._key is not None and self.clock is not None and self.verifier is not None
+        with self._sending:  # from here send() passes nothing: MAVSDK's frames are signed inline
+            path = native.NativePath(sock, self._key, self.clock, self.verifier, [],
+                                     learn_peers=False)
+            try:
+                path.enter(sock.getsockname()[1])
+            except OSError:
+                return False
+            self._native = path
+        with contextlib.suppress(Exception):
+            mavsdk.unsubscribe_raw_bytes_to_be_sent(self._raw_handle)
+        with contextlib.suppress(Exception):
+            loop.remove_reader(sock.fileno())
+        with self._sending:
+            sock.close()
+            self._link = None
+        self.stats.refresh = native.refresher(path, self.stats.signed_sysids,
+                                              self.stats.unsigned_sysids)
+        self.stats.carrier = "inline"
         self._fold_periodically()
         return True
 
