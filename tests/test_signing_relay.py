@@ -201,7 +201,7 @@ def test_a_key_on_a_tcp_or_serial_link_is_refused_before_connecting() -> None:
     assert "udpin://" in run.stderr and "secret words" not in run.stderr
 
 
-def test_signing_exit_code_is_ten() -> None:
+def test_signing_exit_code_is_eleven_as_the_readme_says() -> None:
     assert int(ExitCode.SIGNING) == 11
 
 
