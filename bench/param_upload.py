@@ -46,9 +46,9 @@ from pymavlink import mavutil
 from rtlctl.base.paramcodec import ParamType
 from rtlctl.core.autopilots import ARDUPILOT, PX4, Autopilot
 from rtlctl.core.catalogue import ParamSpec
+from rtlctl.core.settings import Target
 from rtlctl.params.session import batch_for, read_current
 from rtlctl.params.upload import execute, make_plan
-from rtlctl.params.validate import Target
 from rtlctl.vehicle import connect
 
 PX4_PROFILES: tuple[dict[str, float], dict[str, float]] = (

@@ -47,12 +47,20 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, TypedDict
 
 REPO = Path(__file__).resolve().parent.parent
 PASSPHRASE = "bench signing passphrase"
 KINDS = ("direct", "unsigned", "relay", "signed", "signed-thread", "signed-py")
 SIGNED = ("signed", "signed-thread", "signed-py")
+
+ChildResult = dict[str, Any]  # a child's last line of JSON: round trips or the watch loop's
+
+
+class RoundTrips(TypedDict):
+    median_ms: float
+    cpu_ms: float
+    times_ms: list[float]
 
 
 def _watch_bench() -> Any:
@@ -63,7 +71,7 @@ def _watch_bench() -> Any:
     return module
 
 
-async def round_trips(url: str, n: int) -> dict[str, float]:
+async def round_trips(url: str, n: int) -> RoundTrips:
     from rtlctl.base.paramcodec import ParamType
     from rtlctl.vehicle import connect
 
@@ -177,11 +185,14 @@ def child(kind: str, test: str, url: str, seconds: float, n: int,
         async def no_relay(_url: str, _key: object) -> None:
             return None
 
-        opening.open_relay = no_relay  # type: ignore[assignment]
+        vars(opening)["open_relay"] = no_relay  # the name opening.py calls, not gate's
     if kind == "relay":
         from rtlctl.vehicle.signing.relay import SigningRelay
 
-        SigningRelay.can_step_aside = lambda _self: False  # type: ignore[method-assign]
+        def never(self: SigningRelay) -> bool:
+            return False
+
+        SigningRelay.can_step_aside = never  # type: ignore[method-assign]
     if test == "params":
         result = run_async(lambda: round_trips(url, n))
     else:
@@ -191,7 +202,7 @@ def child(kind: str, test: str, url: str, seconds: float, n: int,
 
 
 def one(kind: str, test: str, seconds: float, n: int, tmp: Path,
-        latency_ms: float = 0.0) -> dict[str, float]:
+        latency_ms: float = 0.0) -> ChildResult:
     watch = _watch_bench()
     port = watch.free_port()
     key_file = tmp / "key"
@@ -216,7 +227,7 @@ def one(kind: str, test: str, seconds: float, n: int, tmp: Path,
         )
         if out.returncode != 0:
             raise SystemExit(f"{kind} {test} child failed:\n{out.stderr[-2000:]}")
-        result: dict[str, float] = json.loads(out.stdout.strip().splitlines()[-1])
+        result: ChildResult = json.loads(out.stdout.strip().splitlines()[-1])
         return result
     finally:
         sim.terminate()
@@ -236,7 +247,8 @@ def main() -> None:
     ap.add_argument("--unsigned-url", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
-        child(*args.child, args.seconds, args.round_trips, args.unsigned_url)
+        kind, test, url = args.child
+        child(kind, test, url, args.seconds, args.round_trips, args.unsigned_url)
         return
     if args.paired:
         with tempfile.TemporaryDirectory() as tmp:

@@ -19,6 +19,7 @@ import sys
 import time
 from collections import Counter
 from pathlib import Path
+from typing import TypedDict
 
 os.environ.setdefault("MAVLINK20", "1")
 
@@ -39,7 +40,17 @@ def _cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / TICKS  # utime + stime
 
 
-def run(speedup: float, seconds: float) -> dict[str, object]:
+class SimRun(TypedDict):
+    speedup: float
+    wall_s: float
+    cpu_s: float
+    cpu_fraction: float
+    cpu_s_per_sim_min: float
+    rates_hz: dict[str, float]
+    sim_time_s: object
+
+
+def run(speedup: float, seconds: float) -> SimRun:
     port = _free_port()
     conn = mavutil.mavlink_connection(
         f"udpin:127.0.0.1:{port}", source_system=245, source_component=190, dialect="common"
@@ -94,17 +105,17 @@ def main() -> None:
     base = results[0]
     print(f"rtlctl sim benchmark ({args.seconds:g} s wall per speedup, flying a Return)")
     for r in results:
-        ratio = float(r["cpu_fraction"]) / max(float(base["cpu_fraction"]), 1e-9)  # type: ignore[arg-type]
+        ratio = r["cpu_fraction"] / max(base["cpu_fraction"], 1e-9)
         print(
             f"  speedup {r['speedup']:>4g}: {r['cpu_s_per_sim_min']:.3f} CPU s per simulated "
-            f"minute; {100 * float(r['cpu_fraction']):.1f}% of one core "  # type: ignore[arg-type]
+            f"minute; {100 * r['cpu_fraction']:.1f}% of one core "
             f"({ratio:.2f}x the speedup-1 load)"
         )
     print("  telemetry actually received per second (speedup 1 | speedup 20):")
-    names = sorted(set(results[0]["rates_hz"]) | set(results[1]["rates_hz"]))  # type: ignore[arg-type]
+    names = sorted(set(results[0]["rates_hz"]) | set(results[1]["rates_hz"]))
     for name in names:
-        a = results[0]["rates_hz"].get(name, 0.0)  # type: ignore[attr-defined]
-        b = results[1]["rates_hz"].get(name, 0.0)  # type: ignore[attr-defined]
+        a = results[0]["rates_hz"].get(name, 0.0)
+        b = results[1]["rates_hz"].get(name, 0.0)
         print(f"    {name:<22} {a:6.2f} | {b:6.2f}")
 
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 import statistics
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from tests.sitl.gcs import Fix, Gcs, north_east_m, offset
@@ -14,6 +15,11 @@ NAN = float("nan")
 Home = tuple[float, float, float]  # lat, lon, AMSL
 ARDUCOPTER_GUIDED = 4
 ARDUCOPTER_LOITER = 5
+
+
+def _later_than(t_s: float) -> Callable[[Fix], bool]:
+    """A fix taken after `t_s` (a predicate bound now, not to a loop variable)."""
+    return lambda f: f.t_s > t_s
 
 
 def px4_take_off(gcs: Gcs, alt_m: float = 10.0) -> tuple[float, float, float]:
@@ -54,7 +60,7 @@ def px4_vtol_fixed_wing_out(gcs: Gcs, north_m: float, alt_m: float) -> tuple[flo
         if gcs.command(3000, 4) == 0:
             break
         asked = time.monotonic()
-        gcs.wait_fix("a second on, still flying", lambda f, a=asked: f.t_s > a + 1, 10)
+        gcs.wait_fix("a second on, still flying", _later_than(asked + 1), 10)
     else:
         raise AssertionError(f"transition refused for 30 tries; {gcs.statustexts[-5:]}")
     gcs.wait_msg("EXTENDED_SYS_STATE", 90, lambda m: m.vtol_state == 4)  # MAV_VTOL_STATE_FW
@@ -78,7 +84,7 @@ def arducopter_fly_out(gcs: Gcs, north_m: float, east_m: float, alt_m: float) ->
             break
         assert time.monotonic() < deadline, f"ArduCopter never took off; {gcs.statustexts[-5:]}"
         asked = time.monotonic()
-        gcs.wait_fix("a second on", lambda f, a=asked: f.t_s > a + 1, 10)
+        gcs.wait_fix("a second on", _later_than(asked + 1), 10)
     gcs.wait_fix("climbed", lambda f: f.rel_alt_m > min(alt_m, 10) - 1, 90)
     lat, lon = offset(home[0], home[1], north_m, east_m)
 
