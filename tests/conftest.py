@@ -17,6 +17,7 @@ import fcntl
 import json
 import os
 import queue
+import random
 import re
 import signal
 import socket
@@ -46,19 +47,47 @@ def free_udp_port() -> int:
     """A UDP port on 127.0.0.1 that is free now and handed out to no other test: not before in
     this process, nor by another xdist worker or another test run on this machine. A port is
     free between the pick and the bind of the rtlctl that listens on it (the sim already sends
-    to it), so the kernel may give it to another worker's pick meanwhile; two sims sending to
-    one port made a test talk to another test's fleet (CI). The claim is a lock on the port's
-    byte of one shared file, held until this process exits."""
-    for _ in range(200):
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-            s.bind(("127.0.0.1", 0))
-            port = int(s.getsockname()[1])
+    to it), and again while a test runs one rtlctl after another against one sim; two sims
+    sending to one port made a test talk to another test's fleet (CI). So the claim is a lock
+    on the port's byte of one shared file, held until this process exits, and the port lies
+    below the kernel's ephemeral range: no socket that binds port 0 or sends unbound (MAVSDK's,
+    pymavlink's, every sim's) can be given it in those gaps (CI: `plan` met BIND_ERROR on a
+    picked port taken so), and above PX4's and ArduCopter's SITL ports."""
+    low, high = _PICK_RANGE
+    for _ in range(400):
+        port = _pick.randrange(low, high)
         with _port_lock:
-            if port in _handed_out or not _claim(port):
+            if port in _handed_out or not _bindable(port) or not _claim(port):
                 continue
             _handed_out.add(port)
             return port
-    raise RuntimeError("no free UDP port on 127.0.0.1")
+    raise RuntimeError(f"no free UDP port on 127.0.0.1 in {low}-{high - 1}")
+
+
+def _below_ephemeral() -> tuple[int, int]:
+    """20000 up to the ephemeral range's start (Linux: ip_local_port_range, 32768 by default;
+    elsewhere 49152, IANA's)."""
+    try:
+        start = int(Path("/proc/sys/net/ipv4/ip_local_port_range").read_text().split()[0])
+    except (OSError, ValueError, IndexError):
+        start = 49152
+    if start <= 21000:
+        raise RuntimeError(f"the ephemeral port range starts at {start}: tests need 20000-21000 "
+                           "free of it (sysctl net.ipv4.ip_local_port_range)")
+    return 20000, start
+
+
+_PICK_RANGE = _below_ephemeral()
+_pick = random.SystemRandom()
+
+
+def _bindable(port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
 
 
 _claims: Any = None  # the shared file whose byte N is port N's claim
