@@ -28,11 +28,14 @@ import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import IO, TYPE_CHECKING, Any, TypeVar
 
 import pytest
 
 from rtlctl.base.snapshot import Snapshot
+
+if TYPE_CHECKING:
+    from rtlctl.vehicle import Vehicle
 
 T = TypeVar("T")
 
@@ -90,7 +93,7 @@ def _bindable(port: int) -> bool:
     return True
 
 
-_claims: Any = None  # the shared file whose byte N is port N's claim
+_claims: IO[bytes] | None = None  # the shared file whose byte N is port N's claim
 
 
 def claim_port(port: int) -> bool:
@@ -126,7 +129,8 @@ def wait_until(
 
 
 async def until_snapshot(
-    vehicle: Any, predicate: Callable[[Snapshot], bool], timeout_s: float = 15.0, what: str = ""
+    vehicle: Vehicle, predicate: Callable[[Snapshot], bool], timeout_s: float = 15.0,
+    what: str = "",
 ) -> Snapshot:
     """The first of the vehicle's snapshots (10 Hz) that satisfies `predicate`; AssertionError
     (with the last snapshot) if none does within `timeout_s`: every wait in a test ends."""
@@ -276,6 +280,9 @@ class SimProcess:
         return self.returncode
 
 
+SimFactory = Callable[..., SimProcess]  # the sim_factory fixture: kwargs as sim_args
+
+
 def sim_args(
     *,
     vehicle: str = "mc",
@@ -339,7 +346,7 @@ def _sigint_as_a_shell_gives_it() -> Iterator[None]:
 
 
 @pytest.fixture
-def sim_factory() -> Iterator[Callable[..., SimProcess]]:
+def sim_factory() -> Iterator[SimFactory]:
     """Start `rtlctl sim` subprocesses (kwargs as `sim_args`); all are stopped at teardown."""
     started: list[SimProcess] = []
 
@@ -354,7 +361,7 @@ def sim_factory() -> Iterator[Callable[..., SimProcess]]:
 
 
 @pytest.fixture
-def sim(sim_factory: Callable[..., SimProcess]) -> SimProcess:
+def sim(sim_factory: SimFactory) -> SimProcess:
     """A default multicopter on the ground (speedup 10)."""
     return sim_factory()
 
@@ -369,7 +376,7 @@ def pytest_configure(config: pytest.Config) -> None:
         os.environ["RTLCTL_FUZZ_COUNTS_DIR"] = tempfile.mkdtemp(prefix="rtlctl-fuzz-")
 
 
-def pytest_terminal_summary(terminalreporter: Any) -> None:
+def pytest_terminal_summary(terminalreporter: pytest.TerminalReporter) -> None:
     folder = os.environ.get("RTLCTL_FUZZ_COUNTS_DIR")
     if not folder or hasattr(terminalreporter.config, "workerinput"):
         return

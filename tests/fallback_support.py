@@ -18,14 +18,14 @@ from rtlctl.flows.gather import facts_from_info
 from rtlctl.flows.planreader import read_values
 from rtlctl.flows.trigger import plan_report
 from rtlctl.vehicle import ParamType, Vehicle, connect
-from tests.conftest import until_snapshot
+from tests.conftest import SimProcess, until_snapshot
 
 
 @dataclass
 class Recorder:
     """Samples the sim's `state` from a thread (the sim's clock, not ours)."""
 
-    sim: Any
+    sim: SimProcess
     period_s: float = 0.05
     samples: list[dict[str, Any]] = field(default_factory=list)
     _stop: threading.Event = field(default_factory=threading.Event)

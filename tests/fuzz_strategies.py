@@ -9,6 +9,8 @@ before, so a run against a vehicle must stop at validation: any write is a bug.
 
 from __future__ import annotations
 
+from typing import Literal
+
 from hypothesis import strategies as st
 
 KNOWN_NAMES = (
@@ -35,9 +37,10 @@ PATH_ODDITIES = (
 
 # No line breaks (every kind Python or YAML knows): a generated value stays on its line, so the
 # poisoned last line is always parsed as written.
+_SURROGATES: tuple[Literal["Cs"]] = ("Cs",)  # typed: mypy reads a bare ("Cs",) as tuple[str]
 _text_chars = st.characters(
     codec="utf-8",
-    exclude_categories=("Cs",),
+    exclude_categories=_SURROGATES,
     exclude_characters="\x00\n\r\x0b\x0c\x1c\x1d\x1e\x85\u2028\u2029",
 )
 short_text = st.text(_text_chars, max_size=12)

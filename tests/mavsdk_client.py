@@ -26,7 +26,11 @@ from rtlctl.vehicle._threads import install_default_executor
 T = TypeVar("T")
 
 
+_silenced = False  # our own swallow-all callback is subscribed
+
+
 def _silence() -> None:
+    global _silenced
     try:
         from rtlctl.vehicle import logsink
 
@@ -34,9 +38,9 @@ def _silence() -> None:
     except Exception:  # adapter not importable: install our own swallow-all callback once
         import mavsdk
 
-        if not getattr(_silence, "done", False):
+        if not _silenced:
             mavsdk.log_subscribe(lambda *_a: True)
-            _silence.done = True  # type: ignore[attr-defined]
+            _silenced = True
 
 
 @dataclass
@@ -53,12 +57,12 @@ class Client:
     ) -> T:
         """Poll a cached getter until `ok(value)`; raise AssertionError on timeout."""
         deadline = asyncio.get_running_loop().time() + timeout_s
-        last: Any = None
+        last: T | None = None
         while True:
             with contextlib.suppress(Exception):
-                last = await get()
-                if ok(last):
-                    return last  # type: ignore[no-any-return]
+                value = last = await get()
+                if ok(value):
+                    return value
             if asyncio.get_running_loop().time() > deadline:
                 raise AssertionError(f"timed out after {timeout_s} s; last value {last!r}")
             await asyncio.sleep(0.05)

@@ -14,7 +14,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from import_graph import PKG, ROOT, cycles, graph
+from tests.import_graph import PKG, ROOT, cycles, graph
 
 
 def _imports(path: Path) -> set[str]:

@@ -7,6 +7,7 @@ The worked numbers are the SITL's (flown, not computed here); the properties are
 from __future__ import annotations
 
 import math
+from typing import TypedDict
 
 import pytest
 from hypothesis import given
@@ -228,9 +229,17 @@ def test_amsl_rally_point_altitude_is_taken_above_home() -> None:
 # -- the phase machine ------------------------------------------------------------------------
 
 
-def _fly(plan_kwargs: dict[str, object]) -> list[Phase]:
+class PlanArgs(TypedDict):
+    """plan_return's arguments, to make the same plan twice."""
+
+    distance_m: float
+    altitude_m: float
+    params: ArduCopterParams
+
+
+def _fly(plan_kwargs: PlanArgs) -> list[Phase]:
     """An idealised vehicle that reaches each phase's target at once."""
-    plan = plan_return(**plan_kwargs)  # type: ignore[arg-type]
+    plan = plan_return(**plan_kwargs)
     phase = first_phase(plan, plan.start_alt_m, landed=False)
     seen = [phase]
     alt, dist = plan.start_alt_m, plan.distance_m
@@ -255,8 +264,8 @@ def test_phase_machine_walks_the_plan(
     final_alt_m: float, loiter_time_s: float, d: float, h: float
 ) -> None:
     params = _p(final_alt_m=final_alt_m, loiter_time_s=loiter_time_s)
-    kwargs: dict[str, object] = {"distance_m": d, "altitude_m": h, "params": params}
-    plan = plan_return(**kwargs)  # type: ignore[arg-type]
+    kwargs = PlanArgs(distance_m=d, altitude_m=h, params=params)
+    plan = plan_return(**kwargs)
     assert tuple(_fly(kwargs)) == plan.phases
 
 

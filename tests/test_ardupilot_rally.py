@@ -7,7 +7,6 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -16,9 +15,8 @@ from rtlctl.base.errors import ExitCode, UnsupportedAutopilotError, UsageError
 from rtlctl.base.waypoints import Frame, RallyPoint
 from rtlctl.core.autopilots import ARDUPILOT, PX4, Command
 from rtlctl.rally.validate import check_whole_metres_above_home
-from tests.conftest import SimProcess
+from tests.conftest import SimFactory
 
-SimFactory = Callable[..., SimProcess]
 REPO = Path(__file__).resolve().parent.parent
 RALLY_COMMANDS = (Command.RALLY_SET, Command.RALLY_GET, Command.RALLY_CLEAR)
 
@@ -46,7 +44,7 @@ def test_whole_metres_above_home_pass_and_the_rest_is_refused_before_sending() -
     with pytest.raises(UnsupportedAutopilotError, match="above home only") as exc:
         check_whole_metres_above_home([RallyPoint(47.0, 8.0, 520.0, Frame.GLOBAL)], (),
                                       "ArduCopter")
-    assert exc.value.exit_code == ExitCode.UNSUPPORTED == 9
+    assert exc.value.exit_code == ExitCode.UNSUPPORTED and int(exc.value.exit_code) == 9
 
 
 @pytest.mark.flight

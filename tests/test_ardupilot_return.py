@@ -13,7 +13,6 @@ import os
 import statistics
 import subprocess
 import sys
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -24,14 +23,13 @@ from rtlctl.flows.watch import LineOutput
 from rtlctl.params.session import Context, SetRequest, run_set_params
 from rtlctl.params.upload import Plan as UploadPlan
 from rtlctl.vehicle import connect
-from tests.conftest import SimProcess, free_udp_port
+from tests.conftest import SimFactory, free_udp_port
 from tests.pymavlink_gcs import gcs, read_param
 
 os.environ.setdefault("MAVLINK20", "1")
 
 pytestmark = pytest.mark.flight
 
-SimFactory = Callable[..., SimProcess]
 REPO = Path(__file__).resolve().parent.parent
 INT32 = 6
 

@@ -7,19 +7,17 @@ import json
 import os
 import subprocess
 import sys
-from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 
 from rtlctl.core.autopilots import ARDUPILOT, PX4
-from tests.conftest import SimProcess, free_udp_port, wait_until
+from tests.conftest import SimFactory, free_udp_port, wait_until
 from tests.pymavlink_gcs import gcs
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
 
-SimFactory = Callable[..., SimProcess]
 REPO = Path(__file__).resolve().parent.parent
 MAV_CMD_DO_SET_MODE = 176
 

@@ -15,7 +15,8 @@ from rtlctl.core.autopilots import ARDUPILOT, PX4, Command, describe, require
 from rtlctl.core.autopilots.neutral import native_settings
 from rtlctl.core.planning import Places, Start, VehicleFacts, build_report
 from rtlctl.core.returnlogic import Airframe, Rule, version_for_release
-from rtlctl.params.validate import Setting, validate_offline
+from rtlctl.core.settings import Setting
+from rtlctl.params.validate import validate_offline
 
 
 def ap(settings: list[Setting], release: tuple[int, int] | None = (4, 6)) -> list[Setting]:

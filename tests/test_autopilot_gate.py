@@ -42,7 +42,7 @@ def test_unsupported_autopilots_are_refused_for_everything_but_status(info: Info
             continue
         with pytest.raises(UnsupportedAutopilotError) as exc:
             require(info, command)
-        assert exc.value.exit_code == ExitCode.UNSUPPORTED == 9
+        assert exc.value.exit_code == ExitCode.UNSUPPORTED and int(exc.value.exit_code) == 9
         assert describe(info) in exc.value.message and "nothing was sent" in exc.value.message
 
 

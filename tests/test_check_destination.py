@@ -9,7 +9,7 @@ import pytest
 
 from rtlctl.base.errors import UsageError
 from rtlctl.base.waypoints import MavCmd, Mission, MissionItem, RallyPoint
-from rtlctl.checklist import Status
+from rtlctl.checklist import CheckReport, Status, StepResult
 from rtlctl.checklist.model import DestinationStep
 from rtlctl.core.destination import DestinationKind
 from rtlctl.core.returnlogic import offset_deg
@@ -32,8 +32,8 @@ def landing(north_m: float, east_m: float) -> Mission:
     )
 
 
-def results(report: object) -> list[object]:
-    return list(report.results)  # type: ignore[attr-defined]
+def results(report: CheckReport) -> list[StepResult]:
+    return list(report.results)
 
 
 async def test_destination_from_where_the_survey_ends(tmp_path: Path) -> None:
@@ -43,12 +43,12 @@ async def test_destination_from_where_the_survey_ends(tmp_path: Path) -> None:
     steps = "  - destination: {expect: mission_land, from: [600, 600, 60]}\n"
     report = await run(tmp_path, steps, probe)
     (res,) = results(report)
-    assert res.status is Status.PASS, res  # type: ignore[attr-defined]
-    assert "the mission landing" in res.message  # type: ignore[attr-defined]
+    assert res.status is Status.PASS, res
+    assert "the mission landing" in res.message
     probe.params["RTL_TYPE"] = 0
     (res,) = results(await run(tmp_path, steps, probe))
-    assert res.status is Status.FAIL  # type: ignore[attr-defined]
-    assert "Return would go to home, not mission_land" in res.message  # type: ignore[attr-defined]
+    assert res.status is Status.FAIL
+    assert "Return would go to home, not mission_land" in res.message
 
 
 async def test_destination_rally_shorthand(tmp_path: Path) -> None:
@@ -58,7 +58,7 @@ async def test_destination_rally_shorthand(tmp_path: Path) -> None:
     (res,) = results(
         await run(tmp_path, "  - destination: {expect: rally, from: [150, 0, 20]}\n", probe)
     )
-    assert res.status is Status.PASS, res  # type: ignore[attr-defined]
+    assert res.status is Status.PASS, res
 
 
 @pytest.mark.parametrize(
@@ -67,17 +67,17 @@ async def test_destination_rally_shorthand(tmp_path: Path) -> None:
 async def test_frame_6_rally_point_fails_both_steps(tmp_path: Path, step: str) -> None:
     probe = FakeProbe(rally=[rally(90, 0, frame=6)])
     (res,) = results(await run(tmp_path, step, probe))
-    assert res.status is Status.FAIL  # type: ignore[attr-defined]
-    assert "rally point 1 is stored in frame 6" in res.message  # type: ignore[attr-defined]
-    assert "rtlctl rally set" in res.message  # type: ignore[attr-defined]
+    assert res.status is Status.FAIL
+    assert "rally point 1 is stored in frame 6" in res.message
+    assert "rtlctl rally set" in res.message
 
 
 async def test_rtl_type_2_without_mission_fails(tmp_path: Path) -> None:
     probe = FakeProbe(mission=Mission(()))
     probe.params["RTL_TYPE"] = 2
     (res,) = results(await run(tmp_path, "  - destination\n", probe))
-    assert res.status is Status.FAIL  # type: ignore[attr-defined]
-    assert "RTL_TYPE 2 but no mission" in res.message  # type: ignore[attr-defined]
+    assert res.status is Status.FAIL
+    assert "RTL_TYPE 2 but no mission" in res.message
 
 
 def test_loader_builds_the_step_and_rejects_bad_kinds(tmp_path: Path) -> None:

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from rtlctl.base.snapshot import FlightMode
-from rtlctl.checklist import ChecklistError, load_checklist, parse_checklist
+from rtlctl.checklist import Checklist, ChecklistError, load_checklist, parse_checklist
 from rtlctl.checklist.model import (
     ArmedStep,
     BatteryStep,
@@ -31,7 +31,7 @@ EXAMPLES = REPO / "examples" / "checklists"
 PROFILE = REPO / "examples" / "profiles" / "default.yaml"
 
 
-def parse(text: str, tmp_path: Path) -> object:
+def parse(text: str, tmp_path: Path) -> Checklist:
     path = tmp_path / "list.yaml"
     path.write_text(text)
     return load_checklist(path)
@@ -79,8 +79,8 @@ steps:
   - wait: {until: {battery: {min_percent: 90}}, timeout_s: 5, poll_s: 0.1}
 """
     cl = parse(text, tmp_path)
-    s = cl.steps  # type: ignore[attr-defined]
-    assert cl.name == "All" and cl.stop_on_fail  # type: ignore[attr-defined]
+    s = cl.steps
+    assert cl.name == "All" and cl.stop_on_fail
     assert s[0] == GpsStep(line=5, min_fix=GpsFix.RTK, min_satellites=10, max_hdop=1.2)
     assert isinstance(s[1], GpsStep) and s[1].min_fix is GpsFix.FIX_3D  # default
     assert isinstance(s[2], HomeStep) and s[2].set and s[2].max_distance_m == 3

@@ -5,26 +5,38 @@ from __future__ import annotations
 import json
 import os
 import xml.etree.ElementTree as ET
+from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
+from typing import TypedDict, Unpack
 
 import pytest
 
 from rtlctl.base.errors import RefusedError
 from rtlctl.base.snapshot import FlightMode, GeoPoint, LandedState, Snapshot, VtolState
-from rtlctl.checklist import RunOptions, Status, parse_checklist, run_checklist
+from rtlctl.base.waypoints import Mission, RallyPoint
+from rtlctl.checklist import (
+    Checklist,
+    CheckReport,
+    RunOptions,
+    Status,
+    parse_checklist,
+    run_checklist,
+)
 from rtlctl.checklist.junit import junit_xml, write_junit
 from rtlctl.checklist.params_check import ParamRow
 from rtlctl.checklist.render import step_line, verdict_line
 from rtlctl.checklist.return_checks import ReturnSupport
+from rtlctl.checklist.runner import Ask
 from rtlctl.core.planning import VehicleFacts, report_from_offset
 from rtlctl.core.returnlogic import Airframe, offset_deg, version_for_release
+from tests.snapshot_fields import SnapshotChanges
 
 HOME = GeoPoint(47.397742, 8.545594, 488.0)
 REPO = Path(__file__).resolve().parent.parent
 
 
-def snapshot(**changes: object) -> Snapshot:
+def snapshot(**changes: Unpack[SnapshotChanges]) -> Snapshot:
     base = Snapshot(
         time_s=0.0, connected=True, position=HOME, alt_rel_m=0.0, home=HOME,
         velocity_ned_m_s=(0.0, 0.0, 0.0), flight_mode=FlightMode.HOLD, armed=False,
@@ -32,23 +44,30 @@ def snapshot(**changes: object) -> Snapshot:
         battery_percent=95.0, battery_voltage_v=16.4, gps_fix_type=3, satellites=12, hdop=0.8,
         heartbeat_age_s=0.3, link_loss_percent=0.0,
     )
-    return replace(base, **changes)  # type: ignore[arg-type]
+    return replace(base, **changes)
 
 
 class FakeProbe:
-    def __init__(self, snap: Snapshot | None = None, **kw: object) -> None:
+    def __init__(
+        self, snap: Snapshot | None = None, *, params: dict[str, float] | None = None,
+        support: ReturnSupport | None = None, rows: list[ParamRow] | None = None,
+        refuse_apply: bool = False, rally: Sequence[RallyPoint] = (),
+        mission: Mission | None = None,
+    ) -> None:
+        """Each keyword left out (None) takes the probe's default."""
         self.snap = snap or snapshot()
-        self.params: dict[str, float] = dict(kw.get("params", {  # type: ignore[call-overload]
+        self.params: dict[str, float] = dict(params if params is not None else {
             "RTL_RETURN_ALT": 30.0, "RTL_DESCEND_ALT": 10.0, "RTL_LAND_DELAY": 0.0,
             "RTL_MIN_DIST": 10.0, "RTL_CONE_ANG": 45, "NAV_ACC_RAD": 2.0,
-        }))
-        self.support = kw.get("support", ReturnSupport(True, "PX4 1.16.0", True, "PX4"))
-        self.rows: list[ParamRow] = list(kw.get("rows", [ParamRow("RTL_RETURN_ALT", "40", "40",
-                                                                   True)]))  # type: ignore[call-overload]
+        })
+        self.support = support or ReturnSupport(True, "PX4 1.16.0", True, "PX4")  # never falsy
+        self.rows = list(rows if rows is not None else [
+            ParamRow("RTL_RETURN_ALT", "40", "40", True),
+        ])
         self.applied: list[Path] = []
-        self.refuse_apply = bool(kw.get("refuse_apply", False))
-        self.rally = tuple(kw.get("rally", ()))  # type: ignore[call-overload]
-        self.mission = kw.get("mission")
+        self.refuse_apply = refuse_apply
+        self.rally = tuple(rally)
+        self.mission = mission
         self.facts_ = VehicleFacts("PX4", version_for_release(1, 16, 0), Airframe.MC)
 
     def snapshot(self) -> Snapshot:
@@ -67,7 +86,7 @@ class FakeProbe:
     async def compare_profile(self, profile: Path) -> list[ParamRow]:
         return self.rows
 
-    async def stored_places(self):  # type: ignore[no-untyped-def]
+    async def stored_places(self) -> tuple[tuple[RallyPoint, ...], Mission | None]:
         return self.rally, self.mission
 
     async def apply_profile(self, profile: Path) -> str:
@@ -91,23 +110,33 @@ class FakeClock:
         self.now += s
 
 
-def checklist(tmp_path: Path, steps: str, stop: bool = False) -> object:
+def checklist(tmp_path: Path, steps: str, stop: bool = False) -> Checklist:
     (tmp_path / "p.yaml").write_text((REPO / "examples/profiles/default.yaml").read_text())
     text = f"name: T\nstop_on_fail: {'true' if stop else 'false'}\nsteps:\n{steps}"
     return parse_checklist(text, tmp_path / "t.yaml")
 
 
 async def run(tmp_path: Path, steps: str, probe: FakeProbe, stop: bool = False,
-              **opts: object) -> object:
+              assume_yes: bool = False, ask: Ask | None = None) -> CheckReport:
     clock = FakeClock()
-    options = RunOptions(sleep=clock.sleep, clock=clock, **opts)  # type: ignore[arg-type]
-    return await run_checklist(checklist(tmp_path, steps, stop), probe, options)  # type: ignore[arg-type]
+    options = RunOptions(assume_yes=assume_yes, ask=ask, sleep=clock.sleep, clock=clock)
+    return await run_checklist(checklist(tmp_path, steps, stop), probe, options)
 
 
 far = offset_deg(HOME.lat_deg, HOME.lon_deg, 150.0, 0.0)
 AIRBORNE = GeoPoint(far[0], far[1], HOME.alt_amsl_m + 20.0)
 
-CASES = [
+
+class ProbeChanges(TypedDict, total=False):
+    """What a case changes on the default probe: its snapshot's fields, or the probe's own."""
+
+    snap: SnapshotChanges
+    params: dict[str, float]
+    support: ReturnSupport
+    rows: list[ParamRow]
+
+
+CASES: list[tuple[str, ProbeChanges, ProbeChanges, list[str]]] = [
     # (step yaml, passing snapshot/probe changes, failing changes, words in the failure)
     ("  - gps: {min_fix: 3d, min_satellites: 8, max_hdop: 1.5}\n", {},
      {"snap": {"gps_fix_type": 2, "satellites": 5, "hdop": 3.0}},
@@ -148,21 +177,21 @@ CASES = [
 ]
 
 
-def _probe(changes: dict[str, object]) -> FakeProbe:
-    snap = snapshot(**changes.get("snap", {}))  # type: ignore[arg-type]
-    kw = {k: v for k, v in changes.items() if k != "snap"}
-    return FakeProbe(snap, **kw)
+def _probe(changes: ProbeChanges) -> FakeProbe:
+    snap = snapshot(**changes.get("snap", {}))
+    return FakeProbe(snap, params=changes.get("params"), support=changes.get("support"),
+                     rows=changes.get("rows"))
 
 
 @pytest.mark.parametrize(("steps", "good", "bad", "words"), CASES)
 async def test_each_step_passes_and_fails(
-    steps: str, good: dict[str, object], bad: dict[str, object], words: list[str],
+    steps: str, good: ProbeChanges, bad: ProbeChanges, words: list[str],
     tmp_path: Path,
 ) -> None:
     ok = await run(tmp_path, steps, _probe(good))
-    assert ok.passed, [r.message for r in ok.results]  # type: ignore[attr-defined]
+    assert ok.passed, [r.message for r in ok.results]
     failed = await run(tmp_path, steps, _probe(bad))
-    (result,) = failed.results  # type: ignore[attr-defined]
+    (result,) = failed.results
     assert result.status is Status.FAIL
     for w in words:
         assert w in result.message, result.message
@@ -174,8 +203,8 @@ async def test_each_step_passes_and_fails(
 async def test_fallback_counts_as_available_with_a_warning(tmp_path: Path) -> None:
     probe = FakeProbe(support=ReturnSupport(False, "no RTL", True, "PX4 accepts Offboard"))
     report = await run(tmp_path, "  - return_available\n", probe)
-    (r,) = report.results  # type: ignore[attr-defined]
-    assert r.status is Status.WARN and report.passed  # type: ignore[attr-defined]
+    (r,) = report.results
+    assert r.status is Status.WARN and report.passed
     assert "offboard fallback can fly it" in r.message
     assert step_line(r).startswith("! ") and r.message in step_line(r)
 
@@ -184,7 +213,7 @@ async def test_step_line_ends_every_name_with_two_spaces(tmp_path: Path) -> None
     """examples/field-check.sh cuts a failed step's name at the first two spaces."""
     steps = "  - name: Battery before the long flight\n    battery: {min_percent: 99}\n"
     report = await run(tmp_path, steps + "  - armed: true\n", FakeProbe())
-    lines = [step_line(r) for r in report.results]  # type: ignore[attr-defined]
+    lines = [step_line(r) for r in report.results]
     assert lines[0].startswith("✘  1. Battery before the long flight  95 %")
     assert lines[1].startswith("✘  2. armed               ")
 
@@ -192,7 +221,7 @@ async def test_step_line_ends_every_name_with_two_spaces(tmp_path: Path) -> None
 async def test_return_altitude_is_plans_value(tmp_path: Path) -> None:
     probe = FakeProbe()
     report = await run(tmp_path, "  - return_altitude: {max_m: 500, from: [8, 0, 3]}\n", probe)
-    (r,) = report.results  # type: ignore[attr-defined]
+    (r,) = report.results
     expected = report_from_offset((8, 0, 3), probe.facts_, probe.params).plan.return_alt_m
     assert r.measured["return_altitude_m"] == pytest.approx(expected)
     assert r.measured["rule"] == "px4-1.16"
@@ -201,10 +230,10 @@ async def test_return_altitude_is_plans_value(tmp_path: Path) -> None:
 async def test_confirm(tmp_path: Path) -> None:
     step = '  - confirm: "Props clear?"\n'
     no_tty = await run(tmp_path, step, FakeProbe())
-    assert no_tty.results[0].status is Status.FAIL  # type: ignore[attr-defined]
-    assert "--yes" in no_tty.results[0].message  # type: ignore[attr-defined]
+    assert no_tty.results[0].status is Status.FAIL
+    assert "--yes" in no_tty.results[0].message
     yes = await run(tmp_path, step, FakeProbe(), assume_yes=True)
-    assert yes.passed  # type: ignore[attr-defined]
+    assert yes.passed
     asked: list[str] = []
 
     async def answer_no(q: str) -> bool:
@@ -212,7 +241,7 @@ async def test_confirm(tmp_path: Path) -> None:
         return False
 
     no = await run(tmp_path, step, FakeProbe(), ask=answer_no)
-    assert asked == ["Props clear?"] and not no.passed  # type: ignore[attr-defined]
+    assert asked == ["Props clear?"] and not no.passed
 
 
 async def test_wait_seconds_and_until_later(tmp_path: Path) -> None:
@@ -226,7 +255,7 @@ async def test_wait_seconds_and_until_later(tmp_path: Path) -> None:
 
     cl = checklist(tmp_path, "  - wait: 1.5\n  - wait: {until: {gps: {min_satellites: 8}}, "
                              "timeout_s: 30, poll_s: 0.5}\n")
-    report = await run_checklist(cl, probe, RunOptions(sleep=sleep, clock=clock))  # type: ignore[arg-type]
+    report = await run_checklist(cl, probe, RunOptions(sleep=sleep, clock=clock))
     assert report.passed
     assert clock.slept[0] == 1.5
     assert report.results[1].measured["satellites"] == 11
@@ -236,12 +265,12 @@ async def test_wait_seconds_and_until_later(tmp_path: Path) -> None:
 async def test_all_steps_run_unless_stop_on_fail(tmp_path: Path) -> None:
     steps = "  - armed: true\n  - battery: {min_percent: 10}\n  - gps\n"
     all_run = await run(tmp_path, steps, FakeProbe())
-    assert [r.status for r in all_run.results] == [Status.FAIL, Status.PASS, Status.PASS]  # type: ignore[attr-defined]
+    assert [r.status for r in all_run.results] == [Status.FAIL, Status.PASS, Status.PASS]
     stopped = await run(tmp_path, steps, FakeProbe(), stop=True)
-    assert [r.status for r in stopped.results] == [  # type: ignore[attr-defined]
+    assert [r.status for r in stopped.results] == [
         Status.FAIL, Status.SKIPPED, Status.SKIPPED]
-    assert "step 1 failed" in stopped.results[1].message  # type: ignore[attr-defined]
-    assert verdict_line(stopped).startswith("FAIL: T: 1 failed, 2 skipped of 3")  # type: ignore[arg-type]
+    assert "step 1 failed" in stopped.results[1].message
+    assert verdict_line(stopped).startswith("FAIL: T: 1 failed, 2 skipped of 3")
 
 
 async def test_params_apply_only_when_asked(tmp_path: Path) -> None:
@@ -252,18 +281,18 @@ async def test_params_apply_only_when_asked(tmp_path: Path) -> None:
     probe = FakeProbe(rows=rows)
     report = await run(tmp_path, "  - params: {profile: p.yaml, apply: true}\n", probe)
     assert probe.applied == [tmp_path / "p.yaml"]
-    assert report.passed and "applied" in report.results[0].message  # type: ignore[attr-defined]
+    assert report.passed and "applied" in report.results[0].message
     probe = FakeProbe(rows=rows, refuse_apply=True)
     report = await run(tmp_path, "  - params: {profile: p.yaml, apply: true}\n", probe)
-    assert report.results[0].status is Status.FAIL  # type: ignore[attr-defined]
-    assert "refused" in report.results[0].message  # type: ignore[attr-defined]
+    assert report.results[0].status is Status.FAIL
+    assert "refused" in report.results[0].message
 
 
 async def test_json_and_junit_documents(tmp_path: Path) -> None:
     steps = "  - gps\n  - name: Battery\n    battery: {min_percent: 99}\n  - return_available\n"
     report = await run(tmp_path, steps, FakeProbe(
         support=ReturnSupport(False, "x", True, "PX4")), stop=False)
-    doc = json.loads(json.dumps(report.as_json()))  # type: ignore[attr-defined]
+    doc = json.loads(json.dumps(report.as_json()))
     assert doc["status"] == "fail" and doc["checklist"] == "T"
     assert doc["counts"] == {"pass": 1, "fail": 1, "warn": 1, "skipped": 0}
     assert [s["name"] for s in doc["steps"]] == ["gps", "Battery", "return_available"]
@@ -273,14 +302,15 @@ async def test_json_and_junit_documents(tmp_path: Path) -> None:
     assert doc["steps"][1]["expected"] == {"min_percent": 99}
 
     out = tmp_path / "r.xml"
-    write_junit(out, report)  # type: ignore[arg-type]
+    write_junit(out, report)
     suite = ET.parse(out).getroot()
     assert suite.tag == "testsuite" and suite.get("tests") == "3" and suite.get("failures") == "1"
     cases = suite.findall("testcase")
     assert [c.get("name") for c in cases] == ["01 gps", "02 Battery", "03 return_available"]
-    assert cases[1].find("failure") is not None and cases[0].find("failure") is None
-    assert "95 %" in (cases[1].find("failure").text or "")  # type: ignore[union-attr]
-    assert junit_xml(report).startswith('<?xml')  # type: ignore[arg-type]
+    failure = cases[1].find("failure")
+    assert failure is not None and cases[0].find("failure") is None
+    assert "95 %" in (failure.text or "")
+    assert junit_xml(report).startswith('<?xml')
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".r.xml")] == []
     mask = os.umask(0)
     os.umask(mask)

@@ -8,11 +8,12 @@ import shutil
 import subprocess
 import sys
 import xml.etree.ElementTree as ET
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import pytest
+
+from tests.conftest import SimFactory
 
 REPO = Path(__file__).resolve().parent.parent
 EXAMPLES = REPO / "examples"
@@ -69,7 +70,7 @@ def write(tmp_path: Path, name: str, text: str) -> Path:
 
 
 def test_every_step_passes_then_fails(
-    sim_factory: Callable[..., Any], tmp_path: Path
+    sim_factory: SimFactory, tmp_path: Path
 ) -> None:
     sim = sim_factory(vehicle="mc")
     path = write(tmp_path, "pass.yaml", PASSING)
@@ -133,7 +134,7 @@ steps:
     assert commands <= {"MAV_CMD_REQUEST_MESSAGE", "MAV_CMD_SET_MESSAGE_INTERVAL"}, commands
 
 
-def test_stop_on_fail_and_text_output(sim_factory: Callable[..., Any], tmp_path: Path) -> None:
+def test_stop_on_fail_and_text_output(sim_factory: SimFactory, tmp_path: Path) -> None:
     sim = sim_factory(vehicle="mc")
     path = write(tmp_path, "stop.yaml", """name: Stops
 stop_on_fail: true
@@ -149,7 +150,7 @@ steps:
     assert lines[-1] == "FAIL: Stops: 1 failed, 1 skipped of 2 steps"
 
 
-def test_no_gps_sim(sim_factory: Callable[..., Any], tmp_path: Path) -> None:
+def test_no_gps_sim(sim_factory: SimFactory, tmp_path: Path) -> None:
     sim = sim_factory(vehicle="mc", no_gps=True)
     path = write(tmp_path, "gps.yaml", """steps:
   - gps: {min_fix: 3d}
@@ -162,7 +163,7 @@ def test_no_gps_sim(sim_factory: Callable[..., Any], tmp_path: Path) -> None:
 
 
 def test_no_rtl_sim_is_detected_from_its_mode_list(
-    sim_factory: Callable[..., Any], tmp_path: Path
+    sim_factory: SimFactory, tmp_path: Path
 ) -> None:
     """A PX4 built without Return still reports its release and RTL parameters; only its
     AVAILABLE_MODES list gives it away. Offboard is listed, so the fallback step warns."""
@@ -189,7 +190,7 @@ def test_no_rtl_sim_is_detected_from_its_mode_list(
     ("1.13", "identity_and_params", "no AVAILABLE_MODES (protocol not supported); PX4 1.13"),
 ])
 def test_return_available_names_its_evidence(
-    sim_factory: Callable[..., Any], tmp_path: Path, release: str, evidence: str, basis: str
+    sim_factory: SimFactory, tmp_path: Path, release: str, evidence: str, basis: str
 ) -> None:
     sim = sim_factory(vehicle="mc", px4_version=release)
     path = write(tmp_path, "rtl.yaml", "steps:\n  - return_available: {allow_fallback: false}\n")
@@ -200,7 +201,7 @@ def test_return_available_names_its_evidence(
     assert basis in step["measured"]["return_basis"] and basis in step["message"]
 
 
-def test_params_apply_true_uploads(sim_factory: Callable[..., Any], tmp_path: Path) -> None:
+def test_params_apply_true_uploads(sim_factory: SimFactory, tmp_path: Path) -> None:
     sim = sim_factory(vehicle="mc")
     path = write(tmp_path, "apply.yaml", f"""steps:
   - params: {{profile: {EXAMPLES / 'profiles' / 'default.yaml'}, apply: true}}
@@ -213,7 +214,7 @@ def test_params_apply_true_uploads(sim_factory: Callable[..., Any], tmp_path: Pa
 
 
 def test_params_apply_refused_changes_nothing(
-    sim_factory: Callable[..., Any], tmp_path: Path
+    sim_factory: SimFactory, tmp_path: Path
 ) -> None:
     """`apply: true` goes through set-params' all-or-nothing path: one refusal, nothing kept."""
     sim = sim_factory(vehicle="mc")
@@ -252,7 +253,7 @@ def test_no_vehicle_exit_3(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("name", ["preflight.yaml", "post-config.yaml"])
 def test_example_checklists_as_written(
-    sim_factory: Callable[..., Any], name: str, tmp_path: Path
+    sim_factory: SimFactory, name: str, tmp_path: Path
 ) -> None:
     sim = sim_factory(vehicle="mc")
     checklist = EXAMPLES / "checklists" / name
@@ -270,7 +271,7 @@ def test_example_checklists_as_written(
     assert ET.parse(tmp_path / "r.xml").getroot().get("failures") == "0"
 
 
-def test_field_check_script(sim_factory: Callable[..., Any], tmp_path: Path) -> None:
+def test_field_check_script(sim_factory: SimFactory, tmp_path: Path) -> None:
     sim = sim_factory(vehicle="mc")
     env = dict(os.environ)
     env["RTLCTL_CONNECT"] = sim.connect_url

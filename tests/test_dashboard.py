@@ -5,11 +5,10 @@ from __future__ import annotations
 import json
 from dataclasses import replace
 
-from replay_support import HOME, replay, snap, synthetic_mc_return
 from rich.console import Console
 
 from rtlctl.core.monitor import Monitor, MonitorConfig, MonitorState
-from rtlctl.core.returnlogic import Phase, ReturnParams, Rule, plan_return
+from rtlctl.core.returnlogic import Phase, Plan, ReturnParams, Rule, plan_return
 from rtlctl.ui.dashboard import (
     FALLBACK_BANNER,
     Context,
@@ -19,10 +18,11 @@ from rtlctl.ui.dashboard import (
     summary_lines,
     summary_record,
 )
+from tests.replay_support import HOME, replay, snap, synthetic_mc_return
 
 TERMINAL_ROWS = 24  # the README's promise: the Live view fits 80×24, at one height
 
-def _plan():  # type: ignore[no-untyped-def]
+def _plan() -> Plan:
     values = {"RTL_RETURN_ALT": 30, "RTL_DESCEND_ALT": 10, "RTL_LAND_DELAY": 0, "NAV_ACC_RAD": 2}
     return plan_return(
         distance_m=100, altitude_m=10, rule=Rule.PX4_1_16,
@@ -30,9 +30,10 @@ def _plan():  # type: ignore[no-untyped-def]
     )
 
 
-def mid_return_state(**kw: object) -> tuple[Context, MonitorState]:
+def mid_return_state(fallback: bool = False) -> tuple[Context, MonitorState]:
     plan = _plan()
-    ctx = Context(plan=plan, vehicle="quad · PX4 1.16.0", rule_source="PX4 1.16.0", **kw)  # type: ignore[arg-type]
+    ctx = Context(plan=plan, vehicle="quad · PX4 1.16.0", rule_source="PX4 1.16.0",
+                  fallback=fallback)
     monitor = Monitor(MonitorConfig(plan=plan, home=HOME, fallback=ctx.fallback), 0.0)
     monitor.add_text("RTL: start return at 518 m (30 m above destination)", 0.2)
     state = None

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
+from typing import TypedDict, Unpack
 
 import pytest
 from hypothesis import given, settings
@@ -10,6 +12,7 @@ from hypothesis import strategies as st
 
 from rtlctl.base.waypoints import Frame, MavCmd, Mission, MissionItem, RallyPoint
 from rtlctl.core.destination import (
+    Destination,
     DestinationKind,
     GeoPoint,
     ReturnPath,
@@ -18,6 +21,7 @@ from rtlctl.core.destination import (
     raw_degree_metric,
     scaled_degree_metric,
 )
+from rtlctl.core.px4_release import ReleaseQuirks
 from rtlctl.core.returnlogic import (
     Airframe,
     Ending,
@@ -59,8 +63,18 @@ def landing_mission(north_m: float, east_m: float) -> Mission:
     )
 
 
-def choose(rule: Rule, rtl_type: int, vehicle: GeoPoint, **kw: object):  # type: ignore[no-untyped-def]
-    return choose_destination(rule=rule, rtl_type=rtl_type, vehicle=vehicle, home=HOME, **kw)  # type: ignore[arg-type]
+class Stored(TypedDict, total=False):
+    """choose_destination's optional arguments: what the vehicle stores, and how it flies."""
+
+    rally_points: Sequence[RallyPoint]
+    mission: Mission | None
+    vtol_in_hover: bool
+    current_seq: int
+    quirks: ReleaseQuirks
+
+
+def choose(rule: Rule, rtl_type: int, vehicle: GeoPoint, **kw: Unpack[Stored]) -> Destination:
+    return choose_destination(rule=rule, rtl_type=rtl_type, vehicle=vehicle, home=HOME, **kw)
 
 
 # --------------------------------------------------------------------------- RTL_TYPE 0/1/3
@@ -108,9 +122,10 @@ def test_type1_closer_rally_point_beats_the_mission_landing() -> None:
 
 
 def test_type1_vtol_in_hover_compares_home_too() -> None:
-    kw: dict[str, object] = {"mission": landing_mission(0, 600)}
-    assert choose(Rule.PX4_1_16, 1, at(150, 0, 40), **kw).kind is DestinationKind.MISSION_LAND
-    hover = choose(Rule.PX4_1_16, 1, at(150, 0, 40), vtol_in_hover=True, **kw)
+    mission = landing_mission(0, 600)
+    plain = choose(Rule.PX4_1_16, 1, at(150, 0, 40), mission=mission)
+    assert plain.kind is DestinationKind.MISSION_LAND
+    hover = choose(Rule.PX4_1_16, 1, at(150, 0, 40), mission=mission, vtol_in_hover=True)
     assert hover.kind is DestinationKind.HOME
 
 
@@ -122,7 +137,7 @@ def test_type1_before_1_14_without_mission_landing_lets_home_compete() -> None:
 
 
 def test_type3_closest_of_all_three() -> None:
-    kw: dict[str, object] = {"mission": landing_mission(0, 250), "rally_points": [rally(0, -400)]}
+    kw = Stored(mission=landing_mission(0, 250), rally_points=[rally(0, -400)])
     assert choose(Rule.PX4_1_16, 3, at(0, 200, 40), **kw).kind is DestinationKind.MISSION_LAND
     assert choose(Rule.PX4_1_16, 3, at(0, -300, 40), **kw).kind is DestinationKind.RALLY
     assert choose(Rule.PX4_1_16, 3, at(20, 0, 40), **kw).kind is DestinationKind.HOME

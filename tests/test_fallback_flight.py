@@ -10,7 +10,6 @@ from __future__ import annotations
 import asyncio
 import math
 import time
-from collections.abc import Callable
 from typing import Any
 
 import pytest
@@ -21,7 +20,7 @@ from rtlctl.core.returnlogic import Phase, Rule
 from rtlctl.fallback import fallback_warnings
 from rtlctl.flows.planreader import read_values
 from rtlctl.vehicle import connect
-from tests.conftest import SimProcess, until_snapshot, wait_until
+from tests.conftest import SimFactory, SimProcess, until_snapshot, wait_until
 from tests.fallback_support import Recorder, fly_fallback, plan_here, profile_of, ready
 
 pytestmark = pytest.mark.flight
@@ -59,7 +58,7 @@ def cruise_samples(samples: list[dict[str, Any]], home_margin_m: float) -> list[
     ],
 )
 def test_mc_falls_back_and_lands_at_home_at_the_intended_altitude(
-    sim_factory: Callable[..., SimProcess], cone: int, start: tuple[float, float, float],
+    sim_factory: SimFactory, cone: int, start: tuple[float, float, float],
     ret: float, intended: float,
 ) -> None:
     d0 = math.hypot(start[0], start[1])
@@ -92,7 +91,7 @@ def test_mc_falls_back_and_lands_at_home_at_the_intended_altitude(
 # -- fw: circles home ----------------------------------------------------------------------------
 
 
-def test_fw_falls_back_and_circles_home(sim_factory: Callable[..., SimProcess]) -> None:
+def test_fw_falls_back_and_circles_home(sim_factory: SimFactory) -> None:
     sim = sim_factory(vehicle="fw", start=(500, 0, 60), no_rtl=True, speedup=SPEEDUP)
     set_sim_params(sim, RTL_RETURN_ALT=80, RTL_DESCEND_ALT=70, RTL_LAND_DELAY=-1)
     rec = Recorder(sim)
@@ -117,7 +116,7 @@ def test_fw_falls_back_and_circles_home(sim_factory: Callable[..., SimProcess]) 
 # -- vtol: returns in FW, transitions, lands -------------------------------------------------------
 
 
-def test_vtol_in_fw_returns_transitions_and_lands(sim_factory: Callable[..., SimProcess]) -> None:
+def test_vtol_in_fw_returns_transitions_and_lands(sim_factory: SimFactory) -> None:
     sim = sim_factory(vehicle="vtol", start=(400, 0, 60), no_rtl=True, speedup=SPEEDUP)
     set_sim_params(sim, RTL_RETURN_ALT=60, RTL_DESCEND_ALT=30)
     events: list[str] = []
@@ -147,7 +146,7 @@ def test_vtol_in_fw_returns_transitions_and_lands(sim_factory: Callable[..., Sim
 
 
 def test_native_return_and_fallback_fly_the_same_profile(
-    sim_factory: Callable[..., SimProcess],
+    sim_factory: SimFactory,
 ) -> None:
     start = (90, -40, 10)
     params = dict(RTL_RETURN_ALT=35, RTL_DESCEND_ALT=12, RTL_LAND_DELAY=0, RTL_CONE_ANG=45)
@@ -190,7 +189,7 @@ def test_native_return_and_fallback_fly_the_same_profile(
 
 @pytest.mark.parametrize("override", [1, 2])
 def test_stick_takeover_stops_streaming_at_once(
-    sim_factory: Callable[..., SimProcess], override: int
+    sim_factory: SimFactory, override: int
 ) -> None:
     """bit0 (default 1): the sim ignores sticks in Offboard, rtlctl sees RC and hands over;
     bit1 (2): the sim switches to Position itself. Either way: no setpoints after, exit 5."""
@@ -216,7 +215,7 @@ def test_stick_takeover_stops_streaming_at_once(
 
 
 def test_link_cut_the_vehicle_applies_its_loss_action_and_rtlctl_reports_it(
-    sim_factory: Callable[..., SimProcess],
+    sim_factory: SimFactory,
 ) -> None:
     sim = sim_factory(vehicle="mc", start=(150, 0, 20), no_rtl=True, speedup=5)
     set_sim_params(sim, COM_OBL_RC_ACT=5, RTL_RETURN_ALT=30)  # Hold
@@ -232,7 +231,7 @@ def test_link_cut_the_vehicle_applies_its_loss_action_and_rtlctl_reports_it(
     sim.wait_for(r"offboard lost -> AUTO.LOITER", 60)
 
 
-def test_lossy_link_still_lands_at_home(sim_factory: Callable[..., SimProcess]) -> None:
+def test_lossy_link_still_lands_at_home(sim_factory: SimFactory) -> None:
     sim = sim_factory(vehicle="mc", start=(60, 30, 15), no_rtl=True, speedup=SPEEDUP, loss=0.2)
     result, plan, _fb = asyncio.run(fly_fallback(sim.connect_url))
     final = sim.state()
@@ -240,7 +239,7 @@ def test_lossy_link_still_lands_at_home(sim_factory: Callable[..., SimProcess]) 
     assert final["distance_to_home"] <= plan.params.acc_rad_m + 1.0
 
 
-def test_refuses_on_the_ground_and_sends_nothing(sim_factory: Callable[..., SimProcess]) -> None:
+def test_refuses_on_the_ground_and_sends_nothing(sim_factory: SimFactory) -> None:
     sim = sim_factory(vehicle="mc", no_rtl=True, speedup=SPEEDUP)
 
     async def go() -> None:
@@ -255,7 +254,7 @@ def test_refuses_on_the_ground_and_sends_nothing(sim_factory: Callable[..., SimP
     assert sim.stats()["offboard"]["count"] == 0
 
 
-def test_hold_forever_until_ctrl_c_then_hold(sim_factory: Callable[..., SimProcess]) -> None:
+def test_hold_forever_until_ctrl_c_then_hold(sim_factory: SimFactory) -> None:
     sim = sim_factory(vehicle="mc", start=(30, 0, 12), no_rtl=True, speedup=SPEEDUP)
     set_sim_params(sim, RTL_LAND_DELAY=-1, RTL_RETURN_ALT=20, RTL_DESCEND_ALT=10)
     events: list[str] = []
@@ -280,7 +279,7 @@ def test_hold_forever_until_ctrl_c_then_hold(sim_factory: Callable[..., SimProce
     assert state["distance_to_home"] < 2.5
 
 
-def test_critical_battery_goes_straight_to_landing(sim_factory: Callable[..., SimProcess]) -> None:
+def test_critical_battery_goes_straight_to_landing(sim_factory: SimFactory) -> None:
     sim = sim_factory(vehicle="mc", start=(150, 0, 20), no_rtl=True, speedup=SPEEDUP)
     events: list[str] = []
 
@@ -296,7 +295,7 @@ def test_critical_battery_goes_straight_to_landing(sim_factory: Callable[..., Si
 
 
 def test_fallback_warnings_from_the_values_return_reads(
-    sim_factory: Callable[..., SimProcess],
+    sim_factory: SimFactory,
 ) -> None:
     sim = sim_factory(vehicle="mc", start=(10, 0, 10), no_rtl=True, speedup=SPEEDUP)
     set_sim_params(sim, COM_OBL_RC_ACT=7, COM_OF_LOSS_T=2)
@@ -310,7 +309,7 @@ def test_fallback_warnings_from_the_values_return_reads(
 
 
 def test_a_fallback_landing_leaves_the_vehicle_in_hold(
-    sim_factory: Callable[..., SimProcess],
+    sim_factory: SimFactory,
 ) -> None:
     """PX4 1.16 stays in OFFBOARD once disarmed after an offboard landing (the sim does the
     same); PX4's own Return ends in Hold, so the fallback switches to Hold after touchdown."""

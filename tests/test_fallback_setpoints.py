@@ -7,6 +7,8 @@ is covered here (cheap); the flight tests fly a few of its cells for real.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
+from typing import Unpack
 
 import pytest
 from hypothesis import given, settings
@@ -39,6 +41,7 @@ from rtlctl.fallback.safety import (
 )
 from rtlctl.fallback.setpoints import Track
 from rtlctl.fallback.setup import params_source
+from tests.snapshot_fields import SnapshotChanges
 
 HOME = GeoPoint(47.397742, 8.545594, 488.0)
 PARAMS = ReturnParams(
@@ -91,7 +94,7 @@ def test_multicopter_climbs_over_the_start_point() -> None:
     track = track_for(60, 40, 5)
     sp = track.setpoint(Phase.CLIMB, at(60, 40, 5))
     n, e = local(sp.lat_deg, sp.lon_deg)
-    assert (n, e) == (pytest.approx(60, abs=0.01), pytest.approx(40, abs=0.01))
+    assert (n, e) == pytest.approx((60, 40), abs=0.01)
     assert sp.alt_amsl_m == pytest.approx(HOME.alt_amsl_m + track.plan.return_alt_m)
 
 
@@ -126,8 +129,7 @@ def test_fixed_wing_aims_at_home_and_circles_it() -> None:
                       airframe=Airframe.FW)
     for phase in (Phase.CLIMB, Phase.RETURN, Phase.DESCEND, Phase.CIRCLING):
         sp = track.setpoint(phase, at(300, 10, 60))
-        assert local(sp.lat_deg, sp.lon_deg) == (pytest.approx(0, abs=1e-6),
-                                                 pytest.approx(0, abs=1e-6))
+        assert local(sp.lat_deg, sp.lon_deg) == pytest.approx((0, 0), abs=1e-6)
     assert track.plan.phases[-1] is Phase.CIRCLING
 
 
@@ -142,16 +144,15 @@ def test_offboard_landing_descends_at_landing_speed_to_below_home() -> None:
 # -- safety ---------------------------------------------------------------------------------
 
 
-def snap(**kw: object) -> Snapshot:
-    base: dict[str, object] = dict(
+def snap(**kw: Unpack[SnapshotChanges]) -> Snapshot:
+    base = Snapshot(
         time_s=0.0, connected=True, position=at(50, 0, 20), alt_rel_m=20.0, home=HOME,
         velocity_ned_m_s=(0.0, 0.0, 0.0), flight_mode=FlightMode.HOLD, armed=True, in_air=True,
         landed_state=LandedState.IN_AIR, vtol_state=VtolState.UNDEFINED, battery_percent=80.0,
         battery_voltage_v=16.0, gps_fix_type=3, satellites=12, hdop=0.8, heartbeat_age_s=0.2,
         link_loss_percent=0.0,
     )
-    base.update(kw)
-    return Snapshot(**base)  # type: ignore[arg-type]
+    return replace(base, **kw)
 
 
 @pytest.mark.parametrize(
@@ -165,7 +166,7 @@ def snap(**kw: object) -> Snapshot:
         ({"connected": False}, "not connected"),
     ],
 )
-def test_refuses_to_start(kw: dict[str, object], word: str) -> None:
+def test_refuses_to_start(kw: SnapshotChanges, word: str) -> None:
     err = refusal(snap(**kw))
     assert isinstance(err, RefusedError) and err.exit_code == 4
     assert word in err.message and ";" in err.message  # problem; fix

@@ -10,13 +10,12 @@ import re
 import subprocess
 import sys
 import xml.etree.ElementTree as ET
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import pytest
 
-from tests.conftest import SimProcess, free_udp_port
+from tests.conftest import SimFactory, SimProcess, free_udp_port
 
 REPO = Path(__file__).resolve().parents[1]
 PROFILE = REPO / "examples" / "profiles" / "default.yaml"
@@ -28,7 +27,6 @@ BOOT = {"RTL_RETURN_ALT": 30.0, "RTL_DESCEND_ALT": 10.0, "RTL_LAND_DELAY": 0.0}
 # instead of waited for).
 MAVSDK_DISCOVERY = {"MAV_CMD_REQUEST_MESSAGE", "MAV_CMD_SET_MESSAGE_INTERVAL"}
 
-SimFactory = Callable[..., SimProcess]
 
 
 def rtlctl(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:

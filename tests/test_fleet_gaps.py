@@ -12,16 +12,14 @@ import signal
 import subprocess
 import sys
 import threading
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import pytest
 
-from tests.conftest import SimProcess, wait_until
+from tests.conftest import SimFactory, SimProcess, wait_until
 
 REPO = Path(__file__).resolve().parents[1]
-SimFactory = Callable[..., SimProcess]
 STARTS = ["--start", "60,0,20", "--start", "-40,30,25", "--start", "20,-50,15"]
 
 
@@ -84,10 +82,12 @@ def test_watch_all_follows_a_fleet_return_to_touchdown(
     assert all(v["exit_code"] == 0 for v in summary["vehicles"]), summary
     assert {r["sysid"] for r in records[:-1]} == {1, 2, 3}
     # watch ends on touchdown; the sim's land detector disarms a few (sim) seconds later
-    final = wait_until(
-        lambda: (f := states(sim)) and all(not s["armed"] and s["landed"] for s in f.values())
-        and f, 120.0, what="all three disarmed on the ground",
-    )
+    def all_down() -> dict[int, dict[str, Any]]:
+        """Every vehicle's state once all are disarmed on the ground, else {} (wait on)."""
+        f = states(sim)
+        return f if all(not s["armed"] and s["landed"] for s in f.values()) else {}
+
+    final = wait_until(all_down, 120.0, what="all three disarmed on the ground")
     assert all(not s["armed"] and s["landed"] for s in final.values()), final
     # watch sent nothing: no mode change, Land or parameter write after the trigger's own
     assert not [ln for ln in sim.log_lines()[mark:]

@@ -8,7 +8,6 @@ measured against a bound: the machines are noisy. The speed itself is bench/whol
 from __future__ import annotations
 
 import asyncio
-from collections.abc import Callable
 from typing import Any
 
 import pytest
@@ -16,9 +15,7 @@ import pytest
 from rtlctl.base.selection import Selection
 from rtlctl.vehicle import connect_fleet
 from rtlctl.vehicle.fleet import SETTLE_S
-from tests.conftest import SimProcess
-
-SimFactory = Callable[..., SimProcess]
+from tests.conftest import SimFactory
 
 
 async def _listen(url: str, selection: Selection | None = None) -> dict[str, Any]:

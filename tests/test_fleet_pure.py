@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import math
+from collections.abc import Sequence
 
 import pytest
 from hypothesis import given
@@ -171,16 +172,18 @@ def test_random_spread_stays_within_its_radius(n: int, seed: int, radius: float)
 
 
 @pytest.mark.parametrize(
-    ("kwargs", "message"),
+    ("count", "starts", "message"),
     [
-        ({"count": 0}, "1..250"),
-        ({"count": 3, "starts": [(0, 0, 1), (0, 0, 2)]}, "given 2 times for 3"),
-        ({"count": 300}, "1..250"),
+        (0, (), "1..250"),
+        (3, [(0, 0, 1), (0, 0, 2)], "given 2 times for 3"),
+        (300, (), "1..250"),
     ],
 )
-def test_bad_fleet_options_name_the_option(kwargs: dict[str, object], message: str) -> None:
+def test_bad_fleet_options_name_the_option(
+    count: int, starts: Sequence[tuple[float, float, float]], message: str
+) -> None:
     with pytest.raises(ValueError, match=message):
-        vehicle_configs(SimConfig(), **kwargs)  # type: ignore[arg-type]
+        vehicle_configs(SimConfig(), count, starts)
 
 
 def test_bad_spread_names_the_forms() -> None:
@@ -191,14 +194,14 @@ def test_bad_spread_names_the_forms() -> None:
 
 # ---------------------------------------------------------------- one confirmation for a fleet
 def test_the_fleet_is_asked_once_after_every_vehicle_planned_or_left() -> None:
-    from rtlctl.params.fleet import _ConfirmOnce
+    from rtlctl.params.fleet import PlannedChange, _ConfirmOnce
     from rtlctl.params.session import Context
     from rtlctl.params.upload import Plan
 
     asked: list[list[int]] = []
 
-    async def confirm_all(planned: object) -> bool:
-        asked.append([sysid for sysid, _plan, _ctx in planned])  # type: ignore[attr-defined]
+    async def confirm_all(planned: Sequence[PlannedChange]) -> bool:
+        asked.append([sysid for sysid, _plan, _ctx in planned])
         return False
 
     async def scenario() -> list[bool]:
@@ -220,8 +223,8 @@ def test_the_fleet_is_asked_once_after_every_vehicle_planned_or_left() -> None:
 
 
 def test_identical_changes_share_one_table() -> None:
+    from rtlctl.base.paramcodec import ParamType
     from rtlctl.cli.params_fleet import same_changes
-    from rtlctl.core.catalogue import ParamType
     from rtlctl.params.session import Context
     from rtlctl.params.upload import Plan, PlanRow
 

@@ -11,17 +11,15 @@ import itertools
 import json
 import subprocess
 import sys
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import pytest
-from fleet_observer import FleetObserver
 
-from tests.conftest import SimProcess, free_udp_port, wait_until
+from tests.conftest import SimFactory, SimProcess, free_udp_port, wait_until
+from tests.fleet_observer import FleetObserver
 
 REPO = Path(__file__).resolve().parents[1]
-SimFactory = Callable[..., SimProcess]
 VEHICLES = 10
 
 

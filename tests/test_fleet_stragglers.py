@@ -11,7 +11,7 @@ loaded machine still falls in it; the test stops listening once it has its strag
 from __future__ import annotations
 
 import asyncio
-from collections.abc import AsyncGenerator, Callable
+from collections.abc import AsyncGenerator
 from typing import Any
 
 import pytest
@@ -23,9 +23,8 @@ from rtlctl.flows.return_request import ReturnRequest
 from rtlctl.vehicle import connect_fleet
 from rtlctl.vehicle import fleet as fleet_module
 from rtlctl.vehicle.fleet import Straggler
-from tests.conftest import SimProcess, start_sim
+from tests.conftest import SimFactory, SimProcess, start_sim
 
-SimFactory = Callable[..., SimProcess]
 pytestmark = pytest.mark.timeout(120)
 
 

@@ -20,11 +20,17 @@ import re
 from collections import Counter
 from collections.abc import Iterator
 from pathlib import Path
+from typing import IO
 
 import pytest
-from cli_inproc import COMMAND_LOG, DOCUMENTED_EXIT_CODES, Run, run_inproc, run_subprocess
-from conftest import SimProcess, start_sim
-from fuzz_strategies import (
+from hypothesis import HealthCheck, example, given, settings
+from hypothesis import strategies as st
+
+from rtlctl.base.errors import UsageError
+from rtlctl.vehicle.urls import validate_connection_url
+from tests.cli_inproc import COMMAND_LOG, DOCUMENTED_EXIT_CODES, Run, run_inproc, run_subprocess
+from tests.conftest import SimProcess, start_sim
+from tests.fuzz_strategies import (
     PATH_ODDITIES,
     PROFILE_SUFFIX,
     checklist,
@@ -34,11 +40,6 @@ from fuzz_strategies import (
     rally_plan,
     rally_yaml,
 )
-from hypothesis import HealthCheck, example, given, settings
-from hypothesis import strategies as st
-
-from rtlctl.base.errors import UsageError
-from rtlctl.vehicle.urls import validate_connection_url
 
 SCALE = float(os.environ.get("RTLCTL_FUZZ_SCALE", "1"))
 COUNTS: Counter[str] = Counter()
@@ -359,10 +360,11 @@ def run_channel(args: list[str], env_extra: dict[str, str], channel: str) -> Run
     env.update(env_extra)
     close = {"stdout-closed": "1", "stdin-closed": "0", "stderr-closed": "2"}.get(channel, "")
     env["RTLCTL_FUZZ_CLOSE"] = close
-    stdout: object = subprocess.PIPE
+    stdout: int | IO[bytes] = subprocess.PIPE
+    full: IO[bytes] | None = None
     keep: list[int] = []
     if channel == "dev-full":
-        stdout = open("/dev/full", "wb")  # noqa: SIM115 - closed below
+        stdout = full = open("/dev/full", "wb")  # noqa: SIM115 - closed below
     elif channel == "dead-pipe":
         r, w = os.pipe()
         os.close(r)
@@ -372,8 +374,8 @@ def run_channel(args: list[str], env_extra: dict[str, str], channel: str) -> Run
                               stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, env=env,
                               cwd=str(Path(__file__).resolve().parent.parent), timeout=120)
     finally:
-        if channel == "dev-full":
-            stdout.close()  # type: ignore[attr-defined]
+        if full is not None:
+            full.close()
         for fd in keep:
             os.close(fd)
     err = proc.stderr.decode("utf-8", errors="replace")

@@ -10,10 +10,10 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from cli_inproc import Run, run_inproc
 
 from rtlctl.base.errors import UsageError
 from rtlctl.base.inputs import MAX_FILE_BYTES, ascii_int, check_bounds, decimal, read_text_file
+from tests.cli_inproc import Run, run_inproc
 
 DEAD = ["--connect", "udpin://127.0.0.1:9"]  # nothing there; exit 3 if anything tried to connect
 

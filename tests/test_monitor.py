@@ -3,14 +3,15 @@
 from __future__ import annotations
 
 from dataclasses import replace
+from typing import TypedDict, Unpack
 
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from replay_support import HOME, replay, snap, synthetic_mc_return
 
 from rtlctl.base.errors import ExitCode
-from rtlctl.base.snapshot import FlightMode, LandedState, Snapshot
+from rtlctl.base.snapshot import FlightMode, GeoPoint, LandedState, Snapshot
+from rtlctl.core.groundwatch import GroundWatch
 from rtlctl.core.monitor import Monitor, MonitorConfig, MonitorState, Warn
 from rtlctl.core.returnlogic import (
     PX4_RULES,
@@ -21,12 +22,24 @@ from rtlctl.core.returnlogic import (
     Rule,
     plan_return,
 )
+from tests.replay_support import HOME, replay, snap, synthetic_mc_return
+
+
+class ConfigChanges(TypedDict, total=False):
+    """MonitorConfig's optional fields."""
+
+    real_home: GeoPoint | None
+    link_timeout_s: float
+    deadline_s: float | None
+    fallback: bool
+    attached: bool
+    terrain: GroundWatch | None
 
 
 def run(
-    plan: Plan, snaps: list[Snapshot], **config: object
+    plan: Plan, snaps: list[Snapshot], **config: Unpack[ConfigChanges]
 ) -> tuple[Monitor, list[MonitorState]]:
-    monitor = Monitor(MonitorConfig(plan=plan, home=HOME, **config), snaps[0].time_s)  # type: ignore[arg-type]
+    monitor = Monitor(MonitorConfig(plan=plan, home=HOME, **config), snaps[0].time_s)
     states = []
     for s in snaps:
         state = monitor.update(s)

@@ -5,8 +5,6 @@ from __future__ import annotations
 
 import math
 
-from replay_support import HOME, snap
-
 from rtlctl.base.errors import ExitCode
 from rtlctl.base.snapshot import LandedState, Snapshot
 from rtlctl.base.waypoints import RallyPoint
@@ -14,6 +12,7 @@ from rtlctl.core.destination import GeoPoint, choose_destination, plan_to_destin
 from rtlctl.core.monitor import Monitor, MonitorConfig, MonitorState, Warn
 from rtlctl.core.returnlogic import Phase, Plan, ReturnParams, Rule, offset_deg
 from rtlctl.ui import dashboard
+from tests.replay_support import HOME, snap
 
 PARAMS = ReturnParams.from_px4(
     {

@@ -23,7 +23,7 @@ from tests.conftest import REPO, SimProcess, start_sim
 
 pytestmark = pytest.mark.timeout(180)
 
-Writer = Callable[[Path], None]
+Writer = Callable[[Path], object]  # what it returns is not looked at
 
 
 def _mode(path: Path) -> int:

@@ -15,11 +15,11 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from cli_inproc import COMMAND_LOG, REPO, run_inproc
-from conftest import SimProcess, start_sim
 
 from rtlctl.base.errors import UsageError
 from rtlctl.base.outpaths import ensure_writable
+from tests.cli_inproc import COMMAND_LOG, REPO, run_inproc
+from tests.conftest import SimProcess, start_sim
 
 PROFILE = str(REPO / "examples" / "profiles" / "default.yaml")
 CHECKLIST = str(REPO / "examples" / "checklists" / "preflight.yaml")

@@ -13,13 +13,13 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import pytest
 
-from tests.conftest import SimProcess, free_udp_port, wait_until
+from tests.conftest import SimFactory, SimProcess, free_udp_port, wait_until
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
@@ -33,7 +33,6 @@ DEFAULT = {"RTL_RETURN_ALT": 40.0, "RTL_DESCEND_ALT": 15.0, "RTL_LAND_DELAY": 2.
            "NAV_LOITER_RAD": 80.0}
 INT32 = {"RTL_CONE_ANG", "COM_RC_OVERRIDE", "COM_OBL_RC_ACT", "RTL_TYPE"}
 
-SimFactory = Callable[..., SimProcess]
 
 
 def rtlctl(*args: str, timeout: float = 90, stdin: Any = subprocess.DEVNULL

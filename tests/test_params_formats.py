@@ -11,14 +11,15 @@ from hypothesis import strategies as st
 
 from rtlctl.base.errors import UsageError
 from rtlctl.base.outpaths import write_atomically
-from rtlctl.base.paramcodec import ParamType
+from rtlctl.base.paramcodec import ParamType, to_float32
 from rtlctl.params.formats import (
     ExportRow,
+    Format,
     detect_format,
     dump,
     read_profile,
 )
-from rtlctl.params.validate import to_float32, validate_offline, values_match
+from rtlctl.params.validate import validate_offline, values_match
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples" / "profiles"
 
@@ -142,12 +143,12 @@ _value = st.one_of(
 @given(rows=st.lists(_value, min_size=1, max_size=4, unique_by=lambda r: r[0]),
        fmt=st.sampled_from(["yaml", "qgc", "mavproxy"]))
 def test_every_format_round_trips(tmp_path_factory: pytest.TempPathFactory,
-                                  rows: list[tuple[str, ParamType, float]], fmt: str) -> None:
+                                  rows: list[tuple[str, ParamType, float]], fmt: Format) -> None:
     d = tmp_path_factory.mktemp("rt")
     export = [ExportRow(n, t, v, "m", "a\ndescription") for n, t, v in rows]
     ext = {"yaml": "yaml", "qgc": "params", "mavproxy": "parm"}[fmt]
     path = str(d / f"out.{ext}")
-    write_atomically(path, dump(fmt, export, header="test", vehicle="mc"))  # type: ignore[arg-type]
+    write_atomically(path, dump(fmt, export, header="test", vehicle="mc"))
     prof = read_profile(path)
     assert prof.format == fmt
     targets = validate_offline(prof.settings())

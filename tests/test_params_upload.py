@@ -18,16 +18,19 @@ from hypothesis import strategies as st
 from rtlctl.base.errors import ExitCode
 from rtlctl.base.paramcodec import ParamType
 from rtlctl.core.catalogue import spec_for
+from rtlctl.core.settings import Target
 from rtlctl.params.upload import (
     Outcome,
+    Plan,
     Result,
+    UploadReport,
     WireValue,
     WriteResult,
     dry_run_report,
     execute,
     make_plan,
 )
-from rtlctl.params.validate import Target, values_match
+from rtlctl.params.validate import values_match
 
 F, INT = ParamType.FLOAT, ParamType.INT32
 
@@ -114,7 +117,7 @@ PROFILE = {
 }
 
 
-def _run(v: FakeVehicle, targets: list[Target], attempts: int = 6):  # type: ignore[no-untyped-def]
+def _run(v: FakeVehicle, targets: list[Target], attempts: int = 6) -> tuple[Plan, UploadReport]:
     current = asyncio.run(FakeTransport(v, attempts=50).read([t.name for t in targets],
                                                               patience_s=1))
     plan = make_plan(targets, current)
@@ -209,8 +212,9 @@ def test_report_never_claims_what_the_vehicle_does_not_hold(
         if row.outcome is Outcome.WRITTEN:
             assert values_match(t, held, row.new)
         if row.outcome in (Outcome.ROLLED_BACK, Outcome.NOT_WRITTEN, Outcome.UNCHANGED):
-            assert old[row.name] is not None
-            assert values_match(t, held, old[row.name])  # type: ignore[arg-type]
+            before = old[row.name]
+            assert before is not None
+            assert values_match(t, held, before)
         if row.final is not None and row.outcome is not Outcome.REFUSED:
             assert values_match(t, held, row.final)
     if report.ok:
@@ -220,7 +224,9 @@ def test_report_never_claims_what_the_vehicle_does_not_hold(
                 assert values_match(row.type, v.values[row.name][1], row.new)
     if report.result is Result.ROLLED_BACK:
         for row in report.rows:
-            assert values_match(row.type, v.values[row.name][1], old[row.name])  # type: ignore[arg-type]
+            before = old[row.name]
+            assert before is not None  # a None here would fail values_match too
+            assert values_match(row.type, v.values[row.name][1], before)
         assert report.exit_code is ExitCode.REFUSED
     if report.result in (Result.LINK_LOST,):
         assert report.exit_code is ExitCode.LINK_LOST

@@ -9,15 +9,13 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from rtlctl.base.errors import UsageError
-from rtlctl.base.paramcodec import ParamType
+from rtlctl.base.paramcodec import ParamType, float32_text, to_float32
 from rtlctl.core.autopilots import ARDUPILOT, PX4
 from rtlctl.core.autopilots.px4 import consistency_warnings
 from rtlctl.core.catalogue import SEED_SEVEN, boot_value, spec_for
+from rtlctl.core.settings import Setting
 from rtlctl.params.validate import (
-    Setting,
-    float32_text,
     resolve_against_vehicle,
-    to_float32,
     validate_offline,
     values_match,
 )
@@ -165,7 +163,8 @@ def test_catalogue_matches_reference() -> None:
     assert sorted(cone.values) == [0, 25, 45, 65, 80, 90]
     assert spec_for("RTL_LOITER_RAD", (1, 11)) is None
     assert spec_for("RTL_LOITER_RAD", (1, 12)) is not None
-    assert spec_for("RTL_MIN_DIST", (1, 11)).default == 5.0  # type: ignore[union-attr]
+    min_dist = spec_for("RTL_MIN_DIST", (1, 11))
+    assert min_dist is not None and min_dist.default == 5.0
     assert boot_value("RTL_RETURN_ALT", "mc") == 30.0
     assert boot_value("RTL_LAND_DELAY", "fw") == -1.0
     assert boot_value("RTL_CONE_ANG", "vtol") == 45.0

@@ -7,12 +7,11 @@ import itertools
 import re
 import subprocess
 import sys
-from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 import pytest
-from conftest import SimProcess
+
+from tests.conftest import SimFactory, SimProcess
 
 REPO = Path(__file__).resolve().parent.parent
 PHASE_LINE = re.compile(r"^\[\s*[\d.]+ s\]\s+(?:FALLBACK\s+)?phase (?:(\w+) → )?(\w+)\s")
@@ -40,9 +39,9 @@ def test_the_chain_check_catches_a_repeated_first_phase() -> None:
 @pytest.mark.flight
 @pytest.mark.parametrize("vehicle", ["fw"])  # the reported case; CI budget
 def test_a_return_piped_announces_each_phase_once(
-    vehicle: str, sim_factory: Callable[..., SimProcess], tmp_path: Path
+    vehicle: str, sim_factory: SimFactory, tmp_path: Path
 ) -> None:
-    sim: Any = sim_factory(vehicle=vehicle, start=(250.0, 0.0, 40.0), speedup=8.0)
+    sim: SimProcess = sim_factory(vehicle=vehicle, start=(250.0, 0.0, 40.0), speedup=8.0)
     proc = subprocess.run(
         [sys.executable, "-m", "rtlctl", "return", "--watch", "--yes", "--connect",
          sim.connect_url],

@@ -5,12 +5,12 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, Unpack
 
 import pytest
 
+from rtlctl.base.snapshot import Snapshot
 from rtlctl.core.planning import (
     VehicleFacts,
     build_report,
@@ -27,6 +27,8 @@ from rtlctl.core.returnlogic import (
     version_for_release,
 )
 from rtlctl.ui.planview import render
+from tests.conftest import SimFactory
+from tests.snapshot_fields import SnapshotChanges
 
 REPO = Path(__file__).resolve().parent.parent
 DEFAULT_PROFILE = REPO / "examples" / "profiles" / "default.yaml"
@@ -199,7 +201,7 @@ def sim_expected(
     ],
 )
 def test_online_equals_returnlogic(
-    sim_factory: Callable[..., Any], vehicle: str, version: str,
+    sim_factory: SimFactory, vehicle: str, version: str,
     start: tuple[float, float, float], rule: Rule,
 ) -> None:
     sim = sim_factory(vehicle=vehicle, start=start, px4_version=version, speedup=1)
@@ -231,7 +233,7 @@ def test_online_equals_returnlogic(
 
 
 @pytest.mark.flight
-def test_online_without_gps_exit_4(sim_factory: Callable[..., Any]) -> None:
+def test_online_without_gps_exit_4(sim_factory: SimFactory) -> None:
     sim = sim_factory(no_gps=True)
     proc = rtlctl("plan", "--connect", sim.connect_url, "--timeout", "10")
     assert proc.returncode == 4, proc.stderr
@@ -254,10 +256,10 @@ def test_check_plan_plot_help_teaches(command: str) -> None:
     assert "default" in proc.stdout.lower()
 
 
-def _snapshot(**changes: object) -> Any:
+def _snapshot(**changes: Unpack[SnapshotChanges]) -> Snapshot:
     from dataclasses import replace
 
-    from rtlctl.base.snapshot import FlightMode, GeoPoint, LandedState, Snapshot, VtolState
+    from rtlctl.base.snapshot import FlightMode, GeoPoint, LandedState, VtolState
     from rtlctl.core.returnlogic import offset_deg
 
     home = GeoPoint(47.397742, 8.545594, 488.0)

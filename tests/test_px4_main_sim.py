@@ -11,12 +11,11 @@ import json
 import subprocess
 import sys
 from pathlib import Path
-from typing import Any
 
 import pytest
 
 from rtlctl.core.returnlogic import offset_deg
-from tests.conftest import wait_until
+from tests.conftest import SimFactory, wait_until
 
 HOME = (47.397742, 8.545594, 488.0)
 
@@ -34,7 +33,7 @@ def rally_file(tmp_path: Path) -> Path:
     return path
 
 
-def test_rally_set_verifies_on_px4_main_and_reads_back_frame_6(sim_factory: Any,
+def test_rally_set_verifies_on_px4_main_and_reads_back_frame_6(sim_factory: SimFactory,
                                                              tmp_path: Path) -> None:
     sim = sim_factory(start=(150, 0, 20), px4_version="1.18")
     proc = rtlctl("rally", "set", str(rally_file(tmp_path)), "--yes", "--connect",
@@ -53,7 +52,7 @@ def test_rally_set_verifies_on_px4_main_and_reads_back_frame_6(sim_factory: Any,
     assert again.returncode == 0 and "already has" in again.stdout + again.stderr
 
 
-def test_return_goes_to_a_frame_6_rally_point_on_px4_main(sim_factory: Any,
+def test_return_goes_to_a_frame_6_rally_point_on_px4_main(sim_factory: SimFactory,
                                                          tmp_path: Path) -> None:
     sim = sim_factory(start=(150, 0, 20), px4_version="1.18")
     sim.send("param RTL_CONE_ANG 0")
@@ -73,7 +72,9 @@ def test_return_goes_to_a_frame_6_rally_point_on_px4_main(sim_factory: Any,
     sim.wait_for(r"^mode AUTO\.RTL", 20, since=mark)
 
 
-def test_frame_6_is_still_refused_on_1_16_naming_how_to_send_anyway(sim_factory: Any) -> None:
+def test_frame_6_is_still_refused_on_1_16_naming_how_to_send_anyway(
+    sim_factory: SimFactory,
+) -> None:
     sim = sim_factory(start=(150, 0, 20), px4_version="1.16")
     lat, lon = offset_deg(HOME[0], HOME[1], 90, 0)
     assert sim.send(f"rally {lat:.8f},{lon:.8f},20,6").startswith("{")
@@ -85,7 +86,7 @@ def test_frame_6_is_still_refused_on_1_16_naming_how_to_send_anyway(sim_factory:
     assert not any(ln.startswith("mode AUTO.RTL") for ln in sim.log_lines()[mark:])
 
 
-def test_px4_main_parameters_and_the_release_alias(sim_factory: Any) -> None:
+def test_px4_main_parameters_and_the_release_alias(sim_factory: SimFactory) -> None:
     sim = sim_factory(start=(150, 0, 20), extra_args=("--px4-release", "1.18"))
     assert sim.send("param COM_RC_OVERRIDE").startswith("error")
     sim.send("param RTL_TYPE 5")
@@ -94,7 +95,7 @@ def test_px4_main_parameters_and_the_release_alias(sim_factory: Any) -> None:
     assert not any("not a value rtlctl knows" in n for n in status["destination"]["notes"])
 
 
-def test_rtl_type_2_without_mission_is_refused_on_1_16_only(sim_factory: Any) -> None:
+def test_rtl_type_2_without_mission_is_refused_on_1_16_only(sim_factory: SimFactory) -> None:
     new = sim_factory(start=(150, 0, 20), px4_version="1.18")
     new.send("param RTL_TYPE 2")
     proc = rtlctl("return", "--yes", "--connect", new.connect_url)
@@ -102,7 +103,7 @@ def test_rtl_type_2_without_mission_is_refused_on_1_16_only(sim_factory: Any) ->
     wait_until(lambda: new.state()["mode"] == "AUTO.RTL", 20)
 
 
-def test_no_parameter_list_before_the_trigger_and_onboard_stream(sim_factory: Any) -> None:
+def test_no_parameter_list_before_the_trigger_and_onboard_stream(sim_factory: SimFactory) -> None:
     """Under PX4's onboard stream, `return --yes` sends Return before any PARAM_REQUEST_LIST
     (the plan's parameters are read by name afterwards)."""
     sim = sim_factory(start=(150, 0, 20), extra_args=("--stream", "onboard"))

@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 
 from rtlctl.base.waypoints import RallyPoint
 from rtlctl.core.destination import (
+    Destination,
     DestinationKind,
     GeoPoint,
     ReturnPath,
@@ -41,7 +42,7 @@ def rally(north_m: float, east_m: float, frame: int, up_m: float = 20.0) -> Rall
 
 
 def dest(release: tuple[int, int] | None, rtl_type: int, points: tuple[RallyPoint, ...],
-         vehicle: GeoPoint | None = None):
+         vehicle: GeoPoint | None = None) -> Destination:
     rule = rule_for_release(*release) if release is not None else Rule.PX4_1_16
     return choose_destination(rule=rule, rtl_type=rtl_type, vehicle=vehicle or at(150, 0),
                               home=HOME, rally_points=points, quirks=px4_quirks(release))

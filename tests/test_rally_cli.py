@@ -10,18 +10,16 @@ import json
 import math
 import subprocess
 import sys
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import pytest
 
 from tests.cli_inproc import run_inproc
-from tests.conftest import REPO, SimProcess, free_udp_port
+from tests.conftest import REPO, SimFactory, SimProcess, free_udp_port
 from tests.mission_raw_gcs import RawGcs, rally_item
 
 pytestmark = pytest.mark.timeout(120)
-SimFactory = Callable[..., SimProcess]
 HOME = (47.397742, 8.545594, 488.0)  # the sim's default home
 RALLY = 2
 
@@ -32,7 +30,7 @@ points:
   - {lat_deg: 47.3967, lon_deg: 8.5466, alt_m: 520.5, frame: amsl}
 """
 
-PLAN_FILE = {
+PLAN_FILE: dict[str, Any] = {  # a QGroundControl .plan (JSON)
     "fileType": "Plan", "version": 1, "groundStation": "QGroundControl",
     "mission": {"version": 2, "firmwareType": 12, "vehicleType": 2, "cruiseSpeed": 15,
                 "hoverSpeed": 5, "plannedHomePosition": [47.397742, 8.545594, 488],

@@ -209,18 +209,19 @@ def test_execute_restore_failing_is_reported() -> None:
     io = FakeIO(OLD)
     io.corrupt = 2  # the restore reads back wrong too
     assert _run(io) is Result.ROLLBACK_INCOMPLETE
-    io = FakeIO(OLD)
+
+    class RestoreLost(FakeIO):
+        async def upload(self, points: Sequence[RallyPoint]) -> None:
+            if points == OLD:
+                raise LinkLostError("gone")
+            await super().upload(points)
+
+    io = RestoreLost(OLD)
     io.corrupt = 1
     io.fail_uploads = []
     io.fail_downloads = []
 
     async def restore_lost() -> Result:
-        async def upload(points: Sequence[RallyPoint]) -> None:
-            if points == OLD:
-                raise LinkLostError("gone")
-            await FakeIO.upload(io, points)
-
-        io.upload = upload  # type: ignore[method-assign]
         return (await execute(io, NEW, OLD)).result
 
     assert asyncio.run(restore_lost()) is Result.ROLLBACK_INCOMPLETE

@@ -17,7 +17,7 @@ from typing import Any
 import pytest
 
 from rtlctl.core.returnlogic import offset_deg
-from tests.conftest import SimProcess, wait_until
+from tests.conftest import SimFactory, SimProcess, wait_until
 from tests.mission_raw_gcs import RawGcs, rally_item
 
 HOME = (47.397742, 8.545594, 488.0)
@@ -51,12 +51,14 @@ def _mode_change(line: str) -> bool:
 
 
 def summary_of(stdout: str) -> dict[str, Any]:
-    records = [json.loads(line) for line in stdout.splitlines() if line.startswith("{")]
+    records: list[dict[str, Any]] = [
+        json.loads(line) for line in stdout.splitlines() if line.startswith("{")
+    ]
     return next(r for r in records if r.get("event") == "summary")
 
 
 @pytest.mark.parametrize("vehicle", ["mc", "fw", "vtol"])
-def test_two_rally_points_returns_to_the_closer_one(sim_factory, vehicle: str) -> None:
+def test_two_rally_points_returns_to_the_closer_one(sim_factory: SimFactory, vehicle: str) -> None:
     """Plan names the closer rally point and the altitude against it (20 m above home: +20 m);
     the flight goes there and lands (mc, vtol) or circles it (fw)."""
     start = {"mc": (150, 0, 15), "fw": (1500, 0, 80), "vtol": (200, 0, 30)}[vehicle]
@@ -109,14 +111,16 @@ def test_two_rally_points_returns_to_the_closer_one(sim_factory, vehicle: str) -
 
 
 @pytest.mark.parametrize(("release", "index"), [("1.11", 0), ("1.16", 1)])
-def test_degree_metric_per_release_in_plan(sim_factory, release: str, index: int) -> None:
+def test_degree_metric_per_release_in_plan(
+    sim_factory: SimFactory, release: str, index: int
+) -> None:
     """Rally 1 100 m north of the vehicle, rally 2 80 m east: v1.11's raw degrees pick rally 1."""
     sim = sim_factory(start=(600, 600, 20), speedup=10, px4_version=release)
     seed_rally(sim, (700, 600, 0, 3), (600, 680, 0, 3))
     assert plan_json(sim)["plan"]["destination"]["index"] == index
 
 
-def test_mission_landing_rtl_type_1_flies_it_as_planned(sim_factory) -> None:
+def test_mission_landing_rtl_type_1_flies_it_as_planned(sim_factory: SimFactory) -> None:
     sim = sim_factory(start=(250, 0, 30), speedup=10)
     sim.send("param RTL_TYPE 1")
     sim.send("param RTL_LAND_DELAY 0")
@@ -142,7 +146,7 @@ def test_mission_landing_rtl_type_1_flies_it_as_planned(sim_factory) -> None:
 
 
 def test_frame_6_rally_point_named_refused_and_hovers_when_accepted(
-    sim_factory, tmp_path: Path
+    sim_factory: SimFactory, tmp_path: Path
 ) -> None:
     sim = sim_factory(start=(150, 0, 20), speedup=10)
     lat, lon = ll(90, 0)
@@ -188,7 +192,7 @@ def test_frame_6_rally_point_named_refused_and_hovers_when_accepted(
 
 @pytest.mark.parametrize("source", ["vehicle", "file"])
 def test_fallback_on_no_rtl_lands_at_the_closer_rally_point(
-    sim_factory, tmp_path: Path, source: str
+    sim_factory: SimFactory, tmp_path: Path, source: str
 ) -> None:
     """Rally points read from the vehicle, or given with --rally FILE (an autopilot that cannot
     store them): the fallback says where it goes before it starts, and lands there."""
@@ -213,7 +217,7 @@ def test_fallback_on_no_rtl_lands_at_the_closer_rally_point(
     assert math.hypot(st["n"] - 90, st["e"] - 40) <= sim.param("NAV_ACC_RAD") + 1
 
 
-def test_rtl_type_2_without_mission_is_refused(sim_factory) -> None:
+def test_rtl_type_2_without_mission_is_refused(sim_factory: SimFactory) -> None:
     sim = sim_factory(start=(150, 0, 15), speedup=10)
     sim.send("param RTL_TYPE 2")
     mark = sim.mark()

@@ -20,18 +20,18 @@ import sys
 import threading
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import pytest
 
 from rtlctl.base.errors import RefusedError
+from rtlctl.base.snapshot import Snapshot
 from rtlctl.core.returnlogic import ReturnParams, Rule, plan_return, rule_for_release
 from rtlctl.flows.returning import ReturnRequest, run_return
 from rtlctl.flows.watch import LineOutput
-from rtlctl.vehicle import connect
-from tests.conftest import until_snapshot
+from rtlctl.vehicle import Vehicle, connect
+from tests.conftest import SimFactory, SimProcess, until_snapshot
 
-SimFactory = Callable[..., Any]
 REPO = Path(__file__).resolve().parent.parent
 SENT = ("NAV_RETURN_TO_LAUNCH", "DO_SET_MODE", "NAV_TAKEOFF", "DO_REPOSITION",
         "COMPONENT_ARM_DISARM", "NAV_LAND")
@@ -39,7 +39,7 @@ SENT = ("NAV_RETURN_TO_LAUNCH", "DO_SET_MODE", "NAV_TAKEOFF", "DO_REPOSITION",
 pytestmark = pytest.mark.flight
 
 
-def commands_sent(sim: Any) -> list[str]:
+def commands_sent(sim: SimProcess) -> list[str]:
     """The vehicle-moving commands the sim received (MAVSDK's own connect requests excluded)."""
     return [ln for ln in sim.log_lines() if ln.startswith("cmd ") and any(c in ln for c in SENT)]
 
@@ -99,12 +99,13 @@ class Cli:
         self._reader.join(timeout=5)
         assert self.proc.stderr is not None
         err = self.proc.stderr.read()
-        self.proc.stdout.close()  # type: ignore[union-attr]
+        assert self.proc.stdout is not None
+        self.proc.stdout.close()
         self.proc.stderr.close()
         return self.proc.returncode, err
 
 
-def cli_return(sim: Any, *extra: str) -> Cli:
+def cli_return(sim: SimProcess, *extra: str) -> Cli:
     return Cli("return", "--watch", "--yes", "--json", "--connect", sim.connect_url, *extra)
 
 
@@ -285,7 +286,7 @@ def test_ctrl_c_stops_watching_never_the_vehicle(sim_factory: SimFactory) -> Non
 # --------------------------------------------------------------------------- refusals
 
 
-def _refused(sim: Any, *extra: str) -> tuple[int, str, list[dict[str, Any]]]:
+def _refused(sim: SimProcess, *extra: str) -> tuple[int, str, list[dict[str, Any]]]:
     cli = Cli("return", "--yes", "--json", "--connect", sim.connect_url, "--timeout", "5", *extra)
     code, err = cli.finish(60)
     return code, err, cli.records()
@@ -381,9 +382,8 @@ class _NeverEngages:
     """Acknowledges Return and stays in Hold (a broken or stripped Return)."""
 
     def __init__(self) -> None:
-        from replay_support import snap as make_snap
-
         from rtlctl.base.snapshot import FlightMode
+        from tests.replay_support import snap as make_snap
 
         self._snap = make_snap(0.0, 50, 0, 20, mode=FlightMode.HOLD)
         self.sent = 0
@@ -391,18 +391,21 @@ class _NeverEngages:
     async def return_to_launch(self) -> None:
         self.sent += 1
 
-    def snapshot(self) -> Any:
+    def snapshot(self) -> Snapshot:
         return self._snap
 
 
 @pytest.mark.parametrize("choice", ["auto", "never"])
-async def test_return_accepted_but_never_engaged(choice: str, monkeypatch: Any) -> None:
+async def test_return_accepted_but_never_engaged(
+    choice: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """auto: the mode never engaging hands over to the fallback; never: exit 4 naming why."""
     from rtlctl.base.errors import RefusedError
     from rtlctl.flows import returning, trigger
 
     monkeypatch.setattr(trigger, "ENGAGE_WAIT_S", 0.0)
-    vehicle = _NeverEngages()
+    never = _NeverEngages()
+    vehicle = cast(Vehicle, never)  # the fake where trigger() takes the Vehicle seam
     req = ReturnRequest(
         connect_url="udpin://127.0.0.1:9", fallback=returning.parse_fallback(choice)
     )
@@ -413,4 +416,4 @@ async def test_return_accepted_but_never_engaged(choice: str, monkeypatch: Any) 
         with pytest.raises(RefusedError) as err:
             await trigger.trigger(vehicle, req)
         assert int(err.value.exit_code) == 4 and "--fallback auto" in err.value.message
-    assert vehicle.sent == 1
+    assert never.sent == 1

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import math
+from typing import NotRequired, TypedDict
 
 import pytest
 from hypothesis import given
@@ -278,9 +279,20 @@ def test_vtol_in_fw_transitions_before_landing() -> None:
     assert Phase.TRANSITION not in mc.phases
 
 
-def _fly(plan_kwargs: dict[str, object]) -> list[Phase]:
+class PlanArgs(TypedDict):
+    """plan_return's arguments, to make the same plan twice."""
+
+    distance_m: float
+    altitude_m: float
+    params: ReturnParams
+    rule: Rule
+    airframe: NotRequired[Airframe]
+    in_fixed_wing: NotRequired[bool | None]
+
+
+def _fly(plan_kwargs: PlanArgs) -> list[Phase]:
     """Drive the phase machine with an idealised vehicle that reaches each target at once."""
-    plan = plan_return(**plan_kwargs)  # type: ignore[arg-type]
+    plan = plan_return(**plan_kwargs)
     phase = first_phase(plan, plan.start_alt_m, landed=False)
     seen = [phase]
     alt, dist, in_fw = plan.start_alt_m, plan.distance_m, plan.fixed_wing_return
@@ -306,7 +318,7 @@ def _fly(plan_kwargs: dict[str, object]) -> list[Phase]:
 @pytest.mark.parametrize("land_delay_s", [-1.0, 0.0, 3.0])
 def test_phase_machine_walks_the_plan(rule: Rule, airframe: Airframe, land_delay_s: float) -> None:
     params = ReturnParams(return_alt_m=50, descend_alt_m=20, land_delay_s=land_delay_s, acc_rad_m=5)
-    kwargs: dict[str, object] = dict(
+    kwargs = PlanArgs(
         distance_m=300.0,
         altitude_m=10.0,
         params=params,
@@ -314,7 +326,7 @@ def test_phase_machine_walks_the_plan(rule: Rule, airframe: Airframe, land_delay
         airframe=airframe,
         in_fixed_wing=airframe is Airframe.VTOL,
     )
-    plan = plan_return(**kwargs)  # type: ignore[arg-type]
+    plan = plan_return(**kwargs)
     assert tuple(_fly(kwargs)) == plan.phases
 
 

@@ -16,6 +16,7 @@ from rtlctl.base.paramcodec import ParamType
 from rtlctl.params.session import Context
 from rtlctl.params.upload import (
     Result,
+    UploadReport,
     WireValue,
     WriteResult,
     execute_or_roll_back,
@@ -53,7 +54,7 @@ class SteppingVehicle:
 @settings(max_examples=30, deadline=None)
 @given(stop_after=st.integers(1, 5))  # PROFILE changes 5 of its 7
 def test_a_ctrl_c_after_any_write_rolls_every_value_back(stop_after: int) -> None:
-    async def scenario() -> tuple[object, dict[str, tuple[ParamType, float]]]:
+    async def scenario() -> tuple[UploadReport, dict[str, tuple[ParamType, float]]]:
         interrupted = asyncio.Event()
         vehicle = SteppingVehicle(dict(BOOT), stop_after, interrupted)
         plan = make_plan(_targets(), await vehicle.read(list(PROFILE), patience_s=1))
@@ -63,9 +64,9 @@ def test_a_ctrl_c_after_any_write_rolls_every_value_back(stop_after: int) -> Non
 
     report, values = asyncio.run(scenario())
     n = sum(1 for name, want in PROFILE.items() if BOOT[name][1] != want)
-    assert report.result is Result.INTERRUPTED  # type: ignore[attr-defined]
-    assert report.exit_code is ExitCode.INTERRUPTED  # type: ignore[attr-defined]
-    assert f"rolled back {n} of {n}" in report.message  # type: ignore[attr-defined]
+    assert report.result is Result.INTERRUPTED
+    assert report.exit_code is ExitCode.INTERRUPTED
+    assert f"rolled back {n} of {n}" in report.message
     assert values == BOOT
 
 

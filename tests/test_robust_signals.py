@@ -20,7 +20,7 @@ from collections.abc import Sequence
 
 import pytest
 
-from tests.conftest import REPO, SimProcess, free_udp_port, wait_until
+from tests.conftest import REPO, SimFactory, free_udp_port, wait_until
 
 pytestmark = pytest.mark.timeout(300)
 
@@ -44,10 +44,12 @@ def _stopped(proc: subprocess.Popen[str]) -> None:
         proc.wait()
 
 
-def test_sighup_during_return_watch_ends_with_the_summary_exit_129(sim_factory: object) -> None:
+def test_sighup_during_return_watch_ends_with_the_summary_exit_129(
+    sim_factory: SimFactory,
+) -> None:
     """The terminal closes while the vehicle returns: the watch ends with its summary (JSON,
     exit_code 129), and the vehicle goes on returning on its own."""
-    sim: SimProcess = sim_factory(vehicle="mc", start=(120.0, 30.0, 15.0), speedup=2)  # type: ignore[operator]
+    sim = sim_factory(vehicle="mc", start=(120.0, 30.0, 15.0), speedup=2)
     proc = _start(["return", "--watch", "--yes", "--json", "--connect", sim.connect_url])
     lines: list[str] = []
     sampling = threading.Event()

@@ -12,16 +12,13 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-from collections.abc import Callable
-from typing import Any
 
 import pytest
 
 from rtlctl.base.duplicates import SourceWatch
-from tests.conftest import REPO, free_udp_port
+from tests.conftest import REPO, SimFactory, free_udp_port
 
 pytestmark = pytest.mark.timeout(240)
-SimFactory = Callable[..., Any]
 
 
 def rtlctl(*args: str) -> subprocess.CompletedProcess[str]:

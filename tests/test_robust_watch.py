@@ -21,14 +21,13 @@ from typing import Any
 
 import pytest
 
-from tests.conftest import REPO, wait_until
+from tests.conftest import REPO, SimFactory, SimProcess, wait_until
 
 pytestmark = [pytest.mark.flight, pytest.mark.timeout(300)]
-SimFactory = Callable[..., Any]
 START = (120.0, 30.0, 15.0)
 
 
-def _return(sim: Any, *extra: str, stdout: Any = subprocess.PIPE,
+def _return(sim: SimProcess, *extra: str, stdout: Any = subprocess.PIPE,
             preexec: Callable[[], None] | None = None, close_stdout: bool = False
             ) -> subprocess.Popen[str]:
     prefix: list[str] = [sys.executable, "-m", "rtlctl"]
@@ -54,7 +53,7 @@ def _finish(proc: subprocess.Popen[str]) -> tuple[int, str]:
     return proc.returncode, err
 
 
-def _landed(sim: Any) -> None:
+def _landed(sim: SimProcess) -> None:
     state = sim.state()
     assert state["landed"] and not state["armed"], state
     assert state["distance_to_home"] < 3.0, state

@@ -6,11 +6,10 @@ import io
 
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from replay_support import HOME, synthetic_mc_return
 from rich.console import Console
 
 from rtlctl.core.monitor import Monitor, MonitorConfig
-from rtlctl.core.returnlogic import ReturnParams, Rule, plan_return
+from rtlctl.core.returnlogic import Plan, ReturnParams, Rule, plan_return
 from rtlctl.ui.dashboard import Context, LiveView, profile_chart
 from rtlctl.ui.dashboard.chart import ProfileChart
 from rtlctl.ui.screen import (
@@ -22,9 +21,10 @@ from rtlctl.ui.screen import (
     plain,
     strip_ansi,
 )
+from tests.replay_support import HOME, synthetic_mc_return
 
 
-def _plan(distance_m: float = 100):  # type: ignore[no-untyped-def]
+def _plan(distance_m: float = 100) -> Plan:
     values = {"RTL_RETURN_ALT": 30, "RTL_DESCEND_ALT": 10, "RTL_LAND_DELAY": 0, "NAV_ACC_RAD": 2}
     return plan_return(
         distance_m=distance_m, altitude_m=10, rule=Rule.PX4_1_16,

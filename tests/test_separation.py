@@ -25,9 +25,8 @@ QUAD = ReturnParams(
 )
 
 
-def quad(sysid: int, d: float, h: float, rule: Rule = Rule.PX4_1_16, **kw: object) -> Returner:
-    params = replace(QUAD, **kw)  # type: ignore[arg-type]
-    return Returner(sysid, d, h, params, (rule,), release=(1, 16))
+def quad(sysid: int, d: float, h: float, rule: Rule = Rule.PX4_1_16) -> Returner:
+    return Returner(sysid, d, h, QUAD, (rule,), release=(1, 16))  # QUAD is frozen: shared
 
 
 def _flown(v: Returner, params: ReturnParams) -> list[float]:

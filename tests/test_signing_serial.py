@@ -10,12 +10,12 @@ import socket
 import subprocess
 import sys
 import threading
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 
-from tests.conftest import REPO, SimProcess, free_udp_port
+from tests.conftest import REPO, SimFactory, free_udp_port
 
 pytestmark = pytest.mark.timeout(240)
 
@@ -73,7 +73,7 @@ def _rtlctl(state: Path, *args: str, key: str | None = None) -> subprocess.Compl
 
 
 def test_setup_over_serial_then_every_command_needs_the_key(
-    sim_factory: Callable[..., SimProcess], tmp_path: Path
+    sim_factory: SimFactory, tmp_path: Path
 ) -> None:
     port = free_udp_port()
     with serial_bridge(port) as url:

@@ -11,22 +11,26 @@ import re
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import pytest
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
 
-from tests.conftest import REPO, SimProcess, free_udp_port, wait_until
+from tests.conftest import REPO, SimFactory, SimProcess, free_udp_port, wait_until
 from tests.pymavlink_gcs import read_param
+
+if TYPE_CHECKING:
+    from rtlctl.base.selection import Selection
+    from rtlctl.base.signingkey import SigningKey
+    from rtlctl.vehicle.signing.relay import SigningRelay
 
 pytestmark = pytest.mark.timeout(240)
 
-SimFactory = Callable[..., SimProcess]
 PASSPHRASE = "crew-7 signing passphrase"
 KEY = hashlib.sha256(PASSPHRASE.encode()).digest()
 SIGNS_MESSAGE = "this vehicle signs its messages: pass --signing-key"
@@ -327,20 +331,20 @@ def test_help_warns_that_an_argv_key_shows_in_ps_and_never_shows_the_key() -> No
 # ------------------------------------------------- without a key: the relay steps aside
 
 
-async def _write_without_key(url: str, selection: Any, value: float,
-                             monkeypatch: pytest.MonkeyPatch) -> list[Any]:
+async def _write_without_key(url: str, selection: Selection, value: float,
+                             monkeypatch: pytest.MonkeyPatch) -> list[dict[str, object]]:
     """connect_fleet without a key, the relay it opened kept for inspection; every chosen
     vehicle gets RTL_RETURN_ALT = value (set_param waits for the vehicle's echo)."""
     from rtlctl.base import signingkey
     from rtlctl.base.paramcodec import ParamType
     from rtlctl.vehicle import connect_fleet, opening
+    from rtlctl.vehicle.signing.gate import open_relay  # what opening calls
 
     signingkey.forget()
-    relays: list[Any] = []
-    real_open = opening.open_relay
+    relays: list[SigningRelay | None] = []
 
-    async def keep(url: str, key: Any) -> Any:
-        opened = await real_open(url, key)
+    async def keep(url: str, key: SigningKey | None) -> tuple[SigningRelay, str] | None:
+        opened = await open_relay(url, key)
         relays.append(opened[0] if opened is not None else None)
         return opened
 
@@ -351,7 +355,11 @@ async def _write_without_key(url: str, selection: Any, value: float,
         for vehicle in vehicles:
             await vehicle.set_param("RTL_RETURN_ALT", value, ParamType.FLOAT)
             assert (await vehicle.get_param("RTL_RETURN_ALT")).value == value
-        return [v.link_stats.as_dict() for v in vehicles]
+        stats: list[dict[str, object]] = []
+        for v in vehicles:
+            assert v.link_stats is not None
+            stats.append(v.link_stats.as_dict())
+        return stats
 
 
 def test_without_a_key_the_relay_steps_aside_and_writes_land(

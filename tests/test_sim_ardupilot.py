@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 import struct
+from collections.abc import Mapping
 
 import pytest
 from hypothesis import given
@@ -122,11 +123,11 @@ def test_c_cast_is_an_integer_in_range_or_a_crash(raw: float, ptype: ApType) -> 
 
 
 def _vehicle(start: tuple[float, float, float] | None, *, no_gps: bool = False,
-             no_rtl: bool = False, **params: float
+             no_rtl: bool = False, params: Mapping[str, float] | None = None,
              ) -> tuple[ArduCopterAutopilot, ArduCommandHandler, list[str]]:
     cfg = SimConfig(autopilot="ardupilot", start=start, no_gps=no_gps, no_rtl=no_rtl)
     store = ArduParamStore()
-    for name, value in params.items():
+    for name, value in (params or {}).items():
         store.set(name, value)
     texts: list[str] = []
     ap = ArduCopterAutopilot(cfg, store, log=lambda _l: None,
@@ -188,7 +189,7 @@ STARTS = [
 def test_rtl_flies_the_pure_rules_altitude_and_lands(
     start: tuple[float, float, float], params: dict[str, float], case: str
 ) -> None:
-    ap, handler, _texts = _vehicle(start, **params)
+    ap, handler, _texts = _vehicle(start, params=params)
     rule = ArduCopterParams.from_ardupilot(ap.params.snapshot())
     n, e, up = start
     want = target_altitude(math.hypot(n, e), up, rule).altitude_m
@@ -217,7 +218,7 @@ def test_rtl_goes_to_the_nearest_rally_point_and_lands_there() -> None:
 
 
 def test_rtl_alt_final_hovers_there_for_ever() -> None:
-    ap, handler, _ = _vehicle((80, 0, 20), RTL_ALT_FINAL=500)
+    ap, handler, _ = _vehicle((80, 0, 20), params={"RTL_ALT_FINAL": 500})
     _peak, arrival, phases = _fly_rtl(ap, handler)
     assert arrival == pytest.approx(20.0, abs=1.0)
     assert phases[-1] is Phase.DESCEND
@@ -294,7 +295,7 @@ def test_guided_velocity_target_times_out_after_guid_timeout() -> None:
     for _ in range(1000):
         ap.step(0.02)
     s = ap.model.state
-    assert (s.e, s.up) == (pytest.approx(stopped_e + 10, abs=0.2), pytest.approx(15.0, abs=0.2))
+    assert (s.e, s.up) == pytest.approx((stopped_e + 10, 15.0), abs=0.2)
 
 
 def test_guided_relative_altitude_is_above_home() -> None:

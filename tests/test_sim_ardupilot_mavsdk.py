@@ -13,14 +13,15 @@ import math
 import os
 import struct
 import time
-from collections.abc import Callable
 from typing import Any
 
 import pytest
+from mavsdk.asyncio.plugins.action import ActionError
 from mavsdk.asyncio.plugins.offboard import PositionNedYaw
+from mavsdk.asyncio.plugins.param import ParamError
 
 from rtlctl.core.arducopter_rtl import ArduCopterParams, target_altitude
-from tests.conftest import SimProcess, free_udp_port, wait_until
+from tests.conftest import SimFactory, SimProcess, free_udp_port, wait_until
 from tests.mavsdk_client import Client, mavsdk_client
 from tests.pymavlink_gcs import gcs, read_param
 
@@ -29,7 +30,6 @@ from pymavlink import mavutil
 
 pytestmark = pytest.mark.flight
 
-SimFactory = Callable[..., SimProcess]
 INT32, REAL32 = 6, 9
 C_CAST = mavutil.mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
 BYTEWISE = mavutil.mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
@@ -121,9 +121,9 @@ async def test_parameter_encoding_and_mavsdks_misreports(sim_factory: SimFactory
             m.mav.param_set_send(1, 1, b"RTL_ALT", bytewise, INT32)
             wait_until(lambda: sim.param("RTL_ALT") == 0, 60)
             # set_param_float on the INT32: WRONG_TYPE, yet the value changed.
-            with pytest.raises(Exception) as err:
+            with pytest.raises(ParamError) as err:
                 await c.param.set_param_float("RTL_ALT", 2000.0)
-            assert err.value.result.name == "WRONG_TYPE"  # type: ignore[attr-defined]
+            assert err.value.result.name == "WRONG_TYPE"
             assert read_param(m, "RTL_ALT") == (2000.0, INT32)
             # set_param_int(RTL_CLIMB_MIN, 40000) wraps to −25536 and reports SUCCESS.
             await c.param.set_param_int("RTL_CLIMB_MIN", 40000)
@@ -186,9 +186,9 @@ async def test_guided_takeoff_offboard_brake_and_arming_rules(sim_factory: SimFa
         await c.action.land()
         await c.wait(c.telemetry.armed, lambda a: not a, 60)
         assert sim.state()["mode"] == "LAND"
-        with pytest.raises(Exception) as err:  # MAVSDK switches to BRAKE first: not armable
+        with pytest.raises(ActionError) as err:  # MAVSDK switches to BRAKE first: not armable
             await c.action.arm()
-        assert err.value.result.name == "FAILED"  # type: ignore[attr-defined]
+        assert err.value.result.name == "FAILED"
         assert sim.state()["mode"] == "BRAKE"
         sim.wait_for(r"statustext Arm: BRAKE mode not armable", 60)
 
@@ -196,9 +196,9 @@ async def test_guided_takeoff_offboard_brake_and_arming_rules(sim_factory: SimFa
 async def test_rtl_without_gps_is_refused(sim_factory: SimFactory) -> None:
     sim, _ = ardu_sim(sim_factory, start=(50, 0, 20), no_gps=True)
     async with mavsdk_client(sim.connect_url) as c:
-        with pytest.raises(Exception) as err:
+        with pytest.raises(ActionError) as err:
             await c.action.return_to_launch()
-        assert err.value.result.name == "FAILED"  # type: ignore[attr-defined]
+        assert err.value.result.name == "FAILED"
     sim.wait_for(r"statustext Mode change to RTL failed: requires position", 60)
     assert sim.state()["mode"] == "ALT_HOLD"
 

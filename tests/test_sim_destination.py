@@ -7,6 +7,7 @@ mission are put in the sim's store as the mission protocol would leave them.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import pytest
 
@@ -19,9 +20,12 @@ from tests.sim_inprocess import in_process_px4
 
 NAN = math.nan
 MAV_CMD_DO_SET_MODE = 176
+Sample = tuple[float, float, float, float, Phase]  # t, north, east, up above home, phase
 
 
-def rally_at(ap: Autopilot, north_m: float, east_m: float, up_m: float = 0.0, frame: int = 3):
+def rally_at(
+    ap: Autopilot, north_m: float, east_m: float, up_m: float = 0.0, frame: int = 3
+) -> RallyPoint:
     lat, lon, alt = ap.to_global(ap.home.n + north_m, ap.home.e + east_m, ap.home.up + up_m)
     return RallyPoint(lat, lon, up_m if frame in (3, 6) else alt, frame)
 
@@ -42,10 +46,13 @@ def landing_items(ap: Autopilot, north_m: float, east_m: float) -> tuple[Mission
     )
 
 
-def fly(ap: Autopilot, handler: CommandHandler, until, max_s: float = 600.0) -> list[tuple]:
+def fly(
+    ap: Autopilot, handler: CommandHandler, until: Callable[[Autopilot], bool],
+    max_s: float = 600.0,
+) -> list[Sample]:
     """Command Return, step until `until(ap)`; the track as (t, n, e, up above home, phase)."""
     assert handler.handle(Command(MAV_CMD_DO_SET_MODE, (1, 4, 5, NAN, NAN, NAN, NAN))) == 0
-    track: list[tuple] = []
+    track: list[Sample] = []
     t, dt = 0.0, 0.05
     while t < max_s:
         ap.step(dt)

@@ -10,13 +10,15 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")
 
 import pytest
 from pymavlink import mavutil
 
-from tests.conftest import REPO, SimProcess, wait_until
+from rtlctl.sim.config import SimConfig
+from tests.conftest import REPO, SimFactory, SimProcess, wait_until
 from tests.mavsdk_client import mavsdk_client
 
 INT32, REAL32 = 6, 9
@@ -31,7 +33,7 @@ def _gcs(sim: SimProcess) -> mavutil.mavfile:
     return conn
 
 
-def _param_value(conn: mavutil.mavfile, timeout_s: float = 5.0):
+def _param_value(conn: mavutil.mavfile, timeout_s: float = 5.0) -> Any:  # a pymavlink message
     return conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=timeout_s)
 
 
@@ -83,7 +85,7 @@ def test_refuse_next_param_echoes_old_value(sim: SimProcess) -> None:
     sim.wait_for(r"^param_set RTL_RETURN_ALT 50.0 -> refused")
 
 
-def test_params_file_persists_across_restarts(sim_factory, tmp_path: Path) -> None:
+def test_params_file_persists_across_restarts(sim_factory: SimFactory, tmp_path: Path) -> None:
     path = tmp_path / "params.json"
     first = sim_factory(params_file=path)
     assert first.send("param RTL_RETURN_ALT 42") == "param RTL_RETURN_ALT 42.0"
@@ -128,7 +130,9 @@ def test_sysid_option_wins_over_a_stored_mav_sys_id(tmp_path: Path) -> None:
     assert ParamStore("mc", 7, path).get("MAV_SYS_ID") == 7
 
 
-async def test_sticks_take_over_return_but_not_offboard_nor_battery_failsafe(sim_factory) -> None:
+async def test_sticks_take_over_return_but_not_offboard_nor_battery_failsafe(
+    sim_factory: SimFactory,
+) -> None:
     sim = sim_factory(start=(100, 0, 20))
     async with mavsdk_client(sim.connect_url) as c:
         await c.action.return_to_launch()
@@ -169,7 +173,7 @@ def test_cut_link_silences_the_link_then_restores(sim: SimProcess) -> None:
         conn.close()
 
 
-def test_clear_home_rejects_return_and_gps_degrades(sim_factory) -> None:
+def test_clear_home_rejects_return_and_gps_degrades(sim_factory: SimFactory) -> None:
     sim = sim_factory(start=(20, 0, 10))
     assert sim.send("gps 2 5 3.5") == "ok gps 2 5 3.5"
     assert sim.state()["gps"] == {"fix": 2, "sats": 5, "hdop": 3.5}
@@ -243,36 +247,32 @@ def test_sticks_in_offboard_need_com_rc_override_bit1() -> None:
     store = ParamStore("mc")
     ap = Autopilot(SimConfig(start=(0, 0, 10)), store, log=lambda _l: None, say=lambda _t, _s: None)
     ap.set_mode(Mode.OFFBOARD)
-    assert ap.sticks() == "ignored (COM_RC_OVERRIDE bit1 not set)"
-    assert ap.mode is Mode.OFFBOARD
+    assert (ap.sticks(), ap.mode) == ("ignored (COM_RC_OVERRIDE bit1 not set)", Mode.OFFBOARD)
     store.set("COM_RC_OVERRIDE", 2)
-    assert ap.sticks() == "POSCTL"
-    assert ap.mode is Mode.POSCTL
+    assert (ap.sticks(), ap.mode) == ("POSCTL", Mode.POSCTL)
     ap.set_mode(Mode.HOLD)
     assert ap.sticks() == "ignored (COM_RC_OVERRIDE bit0 not set)"
 
 
 @pytest.mark.parametrize(
-    ("changes", "names"),
+    ("config", "names"),
     [
-        ({"vehicle": "boat"}, "--vehicle 'boat': expected one of mc, fw, vtol"),
-        ({"px4_version": "1.14"}, "--px4-version '1.14': expected one of 1.11"),
-        ({"speedup": 0.0}, "--speedup 0.0: expected"),
-        ({"loss": 1.0}, "--loss 1.0: expected a fraction in [0, 1)"),
-        ({"latency_ms": -5.0}, "--latency -5.0: expected milliseconds"),
-        ({"sysid": 300}, "--sysid 300: expected 1..255"),
-        ({"gcs_ports": (0,)}, "--gcs-port 0: expected 1..65535"),
-        ({"home": (95.0, 8.0, 488.0)}, "--home"),
+        (SimConfig(vehicle="boat"), "--vehicle 'boat': expected one of mc, fw, vtol"),
+        (SimConfig(px4_version="1.14"), "--px4-version '1.14': expected one of 1.11"),
+        (SimConfig(speedup=0.0), "--speedup 0.0: expected"),
+        (SimConfig(loss=1.0), "--loss 1.0: expected a fraction in [0, 1)"),
+        (SimConfig(latency_ms=-5.0), "--latency -5.0: expected milliseconds"),
+        (SimConfig(sysid=300), "--sysid 300: expected 1..255"),
+        (SimConfig(gcs_ports=(0,)), "--gcs-port 0: expected 1..65535"),
+        (SimConfig(home=(95.0, 8.0, 488.0)), "--home"),
     ],
 )
 def test_every_bad_sim_option_is_named_with_what_is_accepted(
-    changes: dict[str, object], names: str
+    config: SimConfig, names: str
 ) -> None:
     """The CLI prints this one line and exits 2 (shown end to end for --vehicle above)."""
-    from rtlctl.sim.config import SimConfig
-
     with pytest.raises(ValueError) as err:
-        SimConfig(**changes).validate()  # type: ignore[arg-type]
+        config.validate()
     assert str(err.value).startswith(names)
 
 
@@ -285,7 +285,7 @@ def test_bad_triples_name_the_option_and_the_form() -> None:
             parse_triple(text, "--start")
 
 
-def _ack(conn: mavutil.mavfile, command: int):
+def _ack(conn: mavutil.mavfile, command: int) -> Any:  # a pymavlink COMMAND_ACK
     while True:
         ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=10)
         assert ack is not None, f"no COMMAND_ACK for {command}"

@@ -61,10 +61,12 @@ def test_the_boot_clock_never_repeats_even_at_a_crawl() -> None:
     from rtlctl.sim import Simulator
 
     sim = Simulator(SimConfig(gcs_ports=(free_udp_port(),), speedup=0.001, log=lambda _l: None))
-    stamps = []
+    stamps: list[int] = []
     for _ in range(5):
         sim.builder.new_tick()
-        stamps.append(sim.builder.build(30).time_boot_ms)  # ATTITUDE
+        attitude = sim.builder.build(30)  # ATTITUDE
+        assert attitude is not None
+        stamps.append(attitude.time_boot_ms)
         sim.builder.build(33)  # GLOBAL_POSITION_INT in the same tick: same stamp
     assert stamps == sorted(set(stamps)) and len(stamps) == 5
 

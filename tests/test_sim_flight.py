@@ -3,21 +3,25 @@
 from __future__ import annotations
 
 import asyncio
+from collections.abc import Awaitable, Callable
+from typing import TypeVar
 
 import pytest
 from mavsdk.asyncio.plugins.action import ActionError
 from mavsdk.asyncio.plugins.offboard import PositionGlobalYaw, PositionNedYaw, VelocityNedYaw
+from mavsdk.asyncio.plugins.telemetry import Position
 
 from rtlctl.core.returnlogic import haversine_m, offset_deg
 from rtlctl.sim.config import DEFAULT_HOME
-from tests.conftest import SimProcess, wait_until
+from tests.conftest import SimFactory, SimProcess, wait_until
 from tests.mavsdk_client import Client, mavsdk_client
 
 HOME_LAT, HOME_LON, HOME_ALT = DEFAULT_HOME
+T = TypeVar("T")
 
 
-def _dist_home(c_pos: object) -> float:
-    return haversine_m(c_pos.latitude_deg, c_pos.longitude_deg, HOME_LAT, HOME_LON)  # type: ignore[attr-defined]
+def _dist_home(c_pos: Position) -> float:
+    return haversine_m(c_pos.latitude_deg, c_pos.longitude_deg, HOME_LAT, HOME_LON)
 
 
 async def _mode(c: Client, name: str, timeout_s: float = 20.0) -> None:
@@ -36,7 +40,7 @@ async def test_return_on_ground_is_accepted_and_does_nothing(sim: SimProcess) ->
     sim.wait_for(r"^cmd MAV_CMD_DO_SET_MODE from 245/190 -> ACCEPTED")
 
 
-async def test_mc_takeoff_goto_300m_return_lands_at_home(sim_factory) -> None:
+async def test_mc_takeoff_goto_300m_return_lands_at_home(sim_factory: SimFactory) -> None:
     sim = sim_factory(vehicle="mc", speedup=25)
     async with mavsdk_client(sim.connect_url) as c:
         await c.wait(c.telemetry.home, lambda h: abs(h.latitude_deg) > 1)
@@ -60,7 +64,7 @@ async def test_mc_takeoff_goto_300m_return_lands_at_home(sim_factory) -> None:
     assert "statustext Disarmed by landing" in lines
 
 
-async def test_fw_circles_home_at_loiter_radius(sim_factory) -> None:
+async def test_fw_circles_home_at_loiter_radius(sim_factory: SimFactory) -> None:
     sim = sim_factory(vehicle="fw", start=(400, 0, 50), speedup=20)
     async with mavsdk_client(sim.connect_url) as c:
         await c.param.set_param_float("RTL_RETURN_ALT", 60.0)
@@ -85,7 +89,7 @@ async def test_fw_circles_home_at_loiter_radius(sim_factory) -> None:
         assert await c.telemetry.armed()
 
 
-async def test_vtol_returns_in_fw_transitions_and_lands(sim_factory) -> None:
+async def test_vtol_returns_in_fw_transitions_and_lands(sim_factory: SimFactory) -> None:
     sim = sim_factory(vehicle="vtol", start=(300, 0, 40), speedup=20)
     async with mavsdk_client(sim.connect_url) as c:
         await c.param.set_param_float("RTL_RETURN_ALT", 45.0)
@@ -113,7 +117,7 @@ async def test_vtol_returns_in_fw_transitions_and_lands(sim_factory) -> None:
     assert "vtol transition FW" in events[:i_return]
 
 
-async def test_no_rtl_answers_unsupported(sim_factory) -> None:
+async def test_no_rtl_answers_unsupported(sim_factory: SimFactory) -> None:
     sim = sim_factory(start=(50, 0, 20), no_rtl=True)
     async with mavsdk_client(sim.connect_url) as c:
         with pytest.raises(ActionError) as err:
@@ -126,7 +130,7 @@ async def test_no_rtl_answers_unsupported(sim_factory) -> None:
 
 
 async def test_offboard_position_moves_vehicle_and_loss_applies_com_obl_rc_act(
-    sim_factory,
+    sim_factory: SimFactory,
 ) -> None:
     sim = sim_factory(start=(0, 0, 10), speedup=10)
     async with mavsdk_client(sim.connect_url) as c:
@@ -146,7 +150,7 @@ async def test_offboard_position_moves_vehicle_and_loss_applies_com_obl_rc_act(
     assert 0 < stats["interval_p50_ms"] <= stats["interval_p99_ms"] <= stats["interval_max_ms"]
 
 
-async def test_offboard_global_and_velocity_setpoints(sim_factory) -> None:
+async def test_offboard_global_and_velocity_setpoints(sim_factory: SimFactory) -> None:
     sim = sim_factory(start=(0, 0, 10), speedup=10)
     async with mavsdk_client(sim.connect_url) as c:
         lat, lon = offset_deg(HOME_LAT, HOME_LON, 0.0, 15.0)
@@ -163,10 +167,10 @@ async def test_offboard_global_and_velocity_setpoints(sim_factory) -> None:
         await _mode(c, "HOLD")
 
 
-async def test_loss_30_percent_params_still_succeed(sim_factory) -> None:
+async def test_loss_30_percent_params_still_succeed(sim_factory: SimFactory) -> None:
     sim = sim_factory(loss=0.3, seed=7)
 
-    async def retry(op):
+    async def retry(op: Callable[[], Awaitable[T]]) -> T:
         last: Exception | None = None
         for _ in range(4):
             try:
@@ -186,7 +190,7 @@ async def test_loss_30_percent_params_still_succeed(sim_factory) -> None:
     assert sim.stats()["links"][0]["dropped_out"] > 0
 
 
-async def test_two_ground_stations_both_see_and_command(sim_factory) -> None:
+async def test_two_ground_stations_both_see_and_command(sim_factory: SimFactory) -> None:
     from tests.conftest import free_udp_port
 
     ports = [free_udp_port(), free_udp_port()]
@@ -211,7 +215,7 @@ async def test_two_ground_stations_both_see_and_command(sim_factory) -> None:
     assert sim.state()["mode"] == "AUTO.LOITER"
 
 
-def test_vtol_mode_fw_spawns_a_vtol_flying_as_a_plane(sim_factory) -> None:
+def test_vtol_mode_fw_spawns_a_vtol_flying_as_a_plane(sim_factory: SimFactory) -> None:
     sim = sim_factory(vehicle="vtol", start=(300, 0, 40), speedup=10,
                       extra_args=("--vtol-mode", "fw"))
     state = sim.state()

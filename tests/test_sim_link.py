@@ -2,17 +2,23 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Any
+
 import pytest
 from mavsdk.asyncio.plugins.param import ParamError
+from pymavlink.dialects.v20 import common as mavlink
 
 from rtlctl.base.paramcodec import ParamType
 from rtlctl.sim.params import MAIN_ONLY, PARAM_SPECS
-from tests.conftest import SimProcess
+from tests.conftest import SimFactory, SimProcess
 from tests.mavsdk_client import mavsdk_client
+
+if TYPE_CHECKING:
+    from rtlctl.sim.link import GcsLink
 
 
 @pytest.mark.parametrize(("vehicle", "vtype"), [("mc", "MULTICOPTER"), ("fw", "FIXED_WING")])
-async def test_discovered_as_px4(sim_factory, vehicle: str, vtype: str) -> None:
+async def test_discovered_as_px4(sim_factory: SimFactory, vehicle: str, vtype: str) -> None:
     sim = sim_factory(vehicle=vehicle)
     async with mavsdk_client(sim.connect_url) as c:
         assert (await c.system.autopilot_type()).name == "PX4"
@@ -72,9 +78,7 @@ async def test_out_of_range_stored_wrong_type_ignored_unknown_unanswered(sim: Si
     assert sim.param("RTL_CONE_ANG") == 200
 
 
-def _heartbeat() -> object:
-    from rtlctl.sim.link import mavlink
-
+def _heartbeat() -> mavlink.MAVLink_heartbeat_message:
     return mavlink.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3)
 
 
@@ -112,19 +116,16 @@ def test_latency_holds_each_packet_back_by_the_one_way_delay() -> None:
 
 
 def gcs_bytes() -> bytes:
-    from rtlctl.sim.link import mavlink
-
     mav = mavlink.MAVLink(None, srcSystem=245, srcComponent=190)
-    return bytes(_heartbeat().pack(mav))  # type: ignore[attr-defined]
+    return bytes(_heartbeat().pack(mav))
 
 
-def _drain_until_readable(link: object) -> list[object]:
+def _drain_until_readable(link: GcsLink) -> list[Any]:  # pymavlink messages
     import select
 
-    sock = link.sock  # type: ignore[attr-defined]
-    select.select([sock], [], [], 5)
-    link.now = 100.3  # type: ignore[attr-defined]
-    return link.read_socket()  # type: ignore[attr-defined,no-any-return]
+    select.select([link.sock], [], [], 5)
+    link.now = 100.3
+    return link.read_socket()
 
 
 def test_loss_drops_the_given_fraction_each_way_reproducibly_by_seed() -> None:

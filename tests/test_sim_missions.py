@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import asyncio
 import json
-from collections.abc import Callable
 from typing import Any
 
 import pytest
@@ -18,7 +17,7 @@ from mavsdk.plugins.mission_raw import MissionItem as MavsdkItem
 from mavsdk.plugins.mission_raw import MissionRawError
 from pymavlink.dialects.v20 import common as M
 
-from tests.conftest import SimProcess
+from tests.conftest import SimFactory, SimProcess
 from tests.mavsdk_client import mavsdk_client
 from tests.mission_raw_gcs import RawGcs, RawItem, rally_item
 
@@ -41,7 +40,7 @@ def _mission_items() -> list[RawItem]:
     ]
 
 
-def test_raw_rally_upload_download_keeps_frames(sim_factory: Callable[..., SimProcess]) -> None:
+def test_raw_rally_upload_download_keeps_frames(sim_factory: SimFactory) -> None:
     sim = sim_factory()
     items = [rally_item(47.3987, 8.5456, 20.0, 3), rally_item(47.3967, 8.5466, 512.5, 0),
              rally_item(47.3977, 8.5476, 15.0, 6)]
@@ -57,7 +56,7 @@ def test_raw_rally_upload_download_keeps_frames(sim_factory: Callable[..., SimPr
     sim.wait_for(r"^mission_upload rally 3 -> ACCEPTED")
 
 
-def test_raw_mission_upload_download_clear(sim_factory: Callable[..., SimProcess]) -> None:
+def test_raw_mission_upload_download_clear(sim_factory: SimFactory) -> None:
     sim = sim_factory()
     items = _mission_items()
     with RawGcs(sim.gcs_port) as gcs:
@@ -76,7 +75,7 @@ def test_raw_mission_upload_download_clear(sim_factory: Callable[..., SimProcess
 
 
 def test_partial_upload_is_re_requested_then_abandoned(
-    sim_factory: Callable[..., SimProcess],
+    sim_factory: SimFactory,
 ) -> None:
     sim = sim_factory()
     sim.send("rally 47.1,8.1,30,3")
@@ -100,7 +99,7 @@ def test_partial_upload_is_re_requested_then_abandoned(
     assert [round(p["lat_deg"], 4) for p in _sim_rally(sim)] == [47.2]
 
 
-def test_too_many_points_no_space_and_refuse_hook(sim_factory: Callable[..., SimProcess]) -> None:
+def test_too_many_points_no_space_and_refuse_hook(sim_factory: SimFactory) -> None:
     sim = sim_factory()
     with RawGcs(sim.gcs_port) as gcs:
         many = [rally_item(47.0 + i * 1e-3, 8.0, 10.0, 3) for i in range(33)]
@@ -116,7 +115,7 @@ def test_too_many_points_no_space_and_refuse_hook(sim_factory: Callable[..., Sim
         assert back[0].x == many[2].x
 
 
-def test_control_hooks_seed_and_clear(sim_factory: Callable[..., SimProcess]) -> None:
+def test_control_hooks_seed_and_clear(sim_factory: SimFactory) -> None:
     sim = sim_factory()
     reply = json.loads(sim.send("rally 47.39,8.54,20,3;47.40,8.55,500,0"))
     assert [p["frame"] for p in reply["rally"]] == [3, 0]
@@ -134,7 +133,7 @@ def _mavsdk_rally(lat: float, lon: float, alt: float, frame: int, seq: int) -> M
                       x=round(lat * 1e7), y=round(lon * 1e7), z=alt, mission_type=RALLY)
 
 
-def test_mavsdk_mission_raw_against_the_sim(sim_factory: Callable[..., SimProcess]) -> None:
+def test_mavsdk_mission_raw_against_the_sim(sim_factory: SimFactory) -> None:
     sim = sim_factory()
 
     async def body() -> None:
@@ -170,7 +169,7 @@ def test_mavsdk_mission_raw_against_the_sim(sim_factory: Callable[..., SimProces
 
 
 def test_stale_upload_refuses_counts_until_cancelled(
-    sim_factory: Callable[..., SimProcess],
+    sim_factory: SimFactory,
 ) -> None:
     """PX4 answers a new MISSION_COUNT during a half-done upload with ERROR (and keeps waiting);
     MISSION_ACK OPERATION_CANCELLED from the same partner ends it at once."""

@@ -9,6 +9,7 @@ from __future__ import annotations
 import asyncio
 import math
 import time
+from typing import Protocol
 
 import pytest
 
@@ -21,7 +22,8 @@ from rtlctl.core.returnlogic import (
 )
 from rtlctl.sim.autopilot import Autopilot
 from rtlctl.sim.commands import Command, CommandHandler
-from tests.conftest import wait_until
+from rtlctl.sim.modes import Mode
+from tests.conftest import SimFactory, wait_until
 from tests.mavsdk_client import mavsdk_client
 from tests.sim_inprocess import in_process_px4
 
@@ -30,7 +32,9 @@ RELEASES = ("1.11", "1.13", "1.15", "1.16")
 MAV_CMD_DO_SET_MODE = 176
 
 
-def _fly_return(ap: Autopilot, handler: CommandHandler, max_s: float = 400.0):
+def _fly_return(
+    ap: Autopilot, handler: CommandHandler, max_s: float = 400.0
+) -> tuple[list[float], float]:
     """Command Return; step until it settles; return (altitudes in RETURN, settled altitude)."""
     result = handler.handle(Command(MAV_CMD_DO_SET_MODE, (1, 4, 5, NAN, NAN, NAN, NAN)))
     assert result == 0
@@ -114,7 +118,7 @@ def test_statustext_wording_per_release() -> None:
     [("1.11", 10.0), ("1.13", 8.0)],  # 8 m out, 3 m up: v1.11 RTL_DESCEND_ALT; v1.13 the cone
 )
 async def test_mavsdk_flight_flies_the_return_altitude(
-    sim_factory, release: str, expected_m: float
+    sim_factory: SimFactory, release: str, expected_m: float
 ) -> None:
     sim = sim_factory(start=(8, 0, 3), px4_version=release, speedup=10)
     async with mavsdk_client(sim.connect_url) as c:
@@ -140,7 +144,18 @@ async def test_mavsdk_flight_flies_the_return_altitude(
     assert max(alts) == pytest.approx(expected_m, abs=MC_ALT_ACCEPTANCE_M)
 
 
-def _offboard_vehicle(**params: float):
+class Stream(Protocol):
+    def __call__(self, from_s: float, to_s: float, rate_hz: float) -> None: ...
+
+
+def _mode_now(ap: Autopilot) -> Mode:
+    """The autopilot's mode read afresh (mypy would keep `ap.mode` narrowed across a step)."""
+    return ap.mode
+
+
+def _offboard_vehicle(
+    **params: float,
+) -> tuple[Autopilot, CommandHandler, Stream, Command]:
     from rtlctl.sim.offboard import Setpoint, SetpointKind
 
     ap, handler, _store, _texts = in_process_px4("mc", "1.16", (0.0, 0.0, 10.0), **params)
@@ -170,9 +185,9 @@ def test_offboard_needs_a_second_of_setpoints_faster_than_2_hz() -> None:
     assert handler.handle(set_offboard) == 1 and ap.mode is not Mode.OFFBOARD
     stream(20.0, 20.5, rate_hz=10)  # half a second at 10 Hz: accepted, not yet entered
     assert handler.handle(set_offboard) == 0
-    assert ap.mode is not Mode.OFFBOARD
+    assert _mode_now(ap) is not Mode.OFFBOARD
     stream(20.6, 21.1, rate_hz=10)  # a second of stream: PX4 switches now
-    assert ap.mode is Mode.OFFBOARD
+    assert _mode_now(ap) is Mode.OFFBOARD
 
 
 @pytest.mark.parametrize(("action", "mode_name"), [(3, "RETURN"), (4, "LAND"), (5, "HOLD")])

@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import asyncio
-from collections.abc import Callable
-from typing import Any
 
 from rtlctl.vehicle import connect
+from tests.conftest import SimFactory
 
 
-async def test_long_rtl_text_arrives_whole_through_mavsdk(sim_factory: Callable[..., Any]) -> None:
+async def test_long_rtl_text_arrives_whole_through_mavsdk(sim_factory: SimFactory) -> None:
     sim = sim_factory(vehicle="mc", start=(150, 0, 20), speedup=5)
     async with connect(sim.connect_url, 10) as vehicle:
         texts = vehicle.status_texts()

@@ -67,6 +67,7 @@ def test_several_to_a_pass_each_carry_their_own_timestamp() -> None:
     first = b.build(M.MAVLINK_MSG_ID_ATTITUDE)
     b.forget(M.MAVLINK_MSG_ID_ATTITUDE)
     second = b.build(M.MAVLINK_MSG_ID_ATTITUDE)
+    assert first is not None and second is not None
     assert second.time_boot_ms > first.time_boot_ms
     for mid in ONBOARD_RATES_HZ:  # every message of the table has a builder
         assert b.known(mid), mid

@@ -15,7 +15,7 @@ from collections.abc import Callable
 import pytest
 from pymavlink import mavutil
 
-from tests.conftest import SimProcess, wait_until
+from tests.conftest import SimFactory, SimProcess, wait_until
 from tests.datafiles import flight_file
 from tests.fallback_support import Recorder
 from tests.flight_metrics import (
@@ -86,7 +86,7 @@ def _compare(real: dict[str, float], sim: dict[str, float]) -> list[str]:
 
 @pytest.mark.parametrize("flight", list(FLIGHTS))
 def test_the_sim_flies_the_return_px4_flew(
-    sim_factory: Callable[..., SimProcess], flight: str
+    sim_factory: SimFactory, flight: str
 ) -> None:
     vehicle, extra, figures = FLIGHTS[flight]
     recorded = px4_samples(flight_file(flight))

@@ -10,6 +10,7 @@ from typing import Any
 
 import pytest
 
+from tests.conftest import SimFactory, SimProcess
 from tests.fake_px4 import DEFAULT_PARAMS, fake_px4, free_udp_port
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -78,7 +79,7 @@ def test_status_table_against_a_px4_stand_in() -> None:
         assert needle in out
 
 
-def test_status_json_against_rtlctl_sim(sim: Any) -> None:
+def test_status_json_against_rtlctl_sim(sim: SimProcess) -> None:
     result = _status(sim.connect_url, "--json")
     assert result.returncode == 0, result.stderr
     doc = json.loads(result.stdout)
@@ -89,13 +90,13 @@ def test_status_json_against_rtlctl_sim(sim: Any) -> None:
     assert doc["home"] is not None and doc["position"] is not None
 
 
-def test_status_table_against_rtlctl_sim(sim: Any) -> None:
+def test_status_table_against_rtlctl_sim(sim: SimProcess) -> None:
     result = _status(sim.connect_url)
     assert result.returncode == 0, result.stderr
     assert "PX4 1.16.0" in result.stdout and "RTL_CONE_ANG" in result.stdout
 
 
-def test_status_sysid_7_on_the_second_gcs_port_over_a_slow_radio(sim_factory: Any) -> None:
+def test_status_sysid_7_on_the_second_gcs_port_over_a_slow_radio(sim_factory: SimFactory) -> None:
     """MAVSDK targets whatever sysid it discovers; the second ground-station port is served too."""
     ports = [free_udp_port(), free_udp_port()]
     sim_factory(sysid=7, gcs_ports=ports, latency_ms=120)
@@ -107,7 +108,7 @@ def test_status_sysid_7_on_the_second_gcs_port_over_a_slow_radio(sim_factory: An
     assert doc["rtl_params_missing"] == []  # PARAM_REQUEST_READ addressed to 7 is answered
 
 
-def test_status_without_gps_shows_no_position_and_unknown_hdop(sim_factory: Any) -> None:
+def test_status_without_gps_shows_no_position_and_unknown_hdop(sim_factory: SimFactory) -> None:
     sim = sim_factory(no_gps=True)
     result = _status(sim.connect_url, "--json")
     assert result.returncode == 0, result.stderr

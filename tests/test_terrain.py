@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -13,9 +14,9 @@ from hypothesis import strategies as st
 from rtlctl.base.dem import open_dem
 from rtlctl.base.errors import UsageError
 from rtlctl.base.snapshot import GeoPoint
-from rtlctl.core.planning import Places, VehicleFacts, build_report, start_from_offset
+from rtlctl.core.planning import Places, PlanReport, VehicleFacts, build_report, start_from_offset
 from rtlctl.core.returnlogic import Airframe, Rule, offset_deg, version_for_release
-from rtlctl.core.terrain import NOISE_M, check_clearance, sample_path
+from rtlctl.core.terrain import NOISE_M, BoolArray, FloatArray, check_clearance, sample_path
 from rtlctl.flows.terrain import terrain_for
 from tests import dem_files
 from tests.dem_files import HOME
@@ -27,7 +28,7 @@ HOME_POINT = GeoPoint(*HOME)
 
 def report_from(north_m: float, up_m: float, return_alt_m: float = 60.0,
                 rule: Rule = Rule.PX4_1_16, profile: dict[str, float] | None = None,
-                airframe: Airframe = Airframe.MC):
+                airframe: Airframe = Airframe.MC) -> PlanReport:
     lat, lon = offset_deg(HOME[0], HOME[1], north_m, 0.0)
     places = Places(HOME_POINT, GeoPoint(lat, lon, HOME[2] + up_m))
     facts = None if rule.is_px4 else VehicleFacts("ArduPilot", version_for_release(4, 6, 3))
@@ -42,10 +43,11 @@ def report_from(north_m: float, up_m: float, return_alt_m: float = 60.0,
 class FlatSampler:
     """Pure stand-in for base/dem: ground = f(north of home)."""
 
-    def __init__(self, ground_of_north) -> None:
+    def __init__(self, ground_of_north: Callable[[FloatArray], FloatArray]) -> None:
         self.f = ground_of_north
 
-    def heights_m(self, lats, lons):
+    def heights_m(self, lats: Sequence[float] | FloatArray,
+                  lons: Sequence[float] | FloatArray) -> tuple[FloatArray, BoolArray]:
         la = np.asarray(lats, dtype=np.float64)
         north = np.radians(la - HOME[0]) * 6_371_000.0
         return self.f(north), np.zeros(la.shape, dtype=np.bool_)
@@ -72,6 +74,7 @@ def test_suggestion_clears_and_nothing_lower_does(ridge_north: float, top: float
     """The suggested altitude clears terrain + margin, one metre less would not (property)."""
     report = report_from(1000.0, 20.0, ret)
     sampler = FlatSampler(lambda n: HOME[2] + np.where(np.abs(n - ridge_north) < 10, top, 0.0))
+    assert report.places is not None
     s = sample_path(
         [(1000.0, 20.0), (1000.0, report.plan.return_alt_m), (0.0, report.plan.return_alt_m)],
         report.places.vehicle, HOME_POINT, 1.0)
@@ -202,11 +205,10 @@ class RidgeGround:
 
 def test_monitor_warns_while_clearance_is_below_margin() -> None:
     """The in-flight warning: on while over the ridge (30 m return, 0 m over it), off after."""
-    from replay_support import synthetic_mc_return
-
     from rtlctl.core.groundwatch import GroundWatch
     from rtlctl.core.monitor import Monitor, MonitorConfig, Warn
     from rtlctl.core.returnlogic import ReturnParams, plan_return
+    from tests.replay_support import synthetic_mc_return
 
     plan = plan_return(distance_m=100, altitude_m=10, rule=Rule.PX4_1_16, params=ReturnParams.
                        from_px4({"RTL_RETURN_ALT": 30, "RTL_LAND_DELAY": 0, "NAV_ACC_RAD": 2},
@@ -239,7 +241,7 @@ def test_profile_chart_draws_the_ground() -> None:
 def test_plane_circle_over_home_is_checked(tmp_path: Path) -> None:
     """A plane cruising high over flat ground still circles home at RTL_DESCEND_ALT: a hill
     under the circle fails the check and names the descent altitude that clears it."""
-    def hill_ring(north, east):
+    def hill_ring(north: FloatArray, east: FloatArray) -> FloatArray:
         r = np.hypot(north, east)
         return HOME[2] + np.where((r > 60) & (r < 100), 40.0, 0.0)
 

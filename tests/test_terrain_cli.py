@@ -93,10 +93,10 @@ def test_checklist_terrain_step_loads_and_names_a_bad_field(tmp_path: Path) -> N
     good = tmp_path / "good.yaml"
     good.write_text("name: T\nsteps:\n  - terrain_clearance: {margin_m: 20, from: [800, 0, 20]}\n"
                     "  - terrain_clearance\n")
-    steps = load_checklist(good).steps
-    assert all(isinstance(s, TerrainClearanceStep) for s in steps)
-    assert steps[0].margin_m == 20 and steps[0].start_offset == (800, 0, 20)
-    assert steps[1].margin_m == 15
+    first, second = load_checklist(good).steps
+    assert isinstance(first, TerrainClearanceStep) and isinstance(second, TerrainClearanceStep)
+    assert first.margin_m == 20 and first.start_offset == (800, 0, 20)
+    assert second.margin_m == 15
     bad = tmp_path / "bad.yaml"
     bad.write_text("name: T\nsteps:\n  - terrain_clearance: {margin: 20}\n")
     run = run_inproc(["check", str(bad), "--yes", "--terrain", "x.tif"])

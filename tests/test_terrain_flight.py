@@ -15,7 +15,7 @@ from typing import Any
 import pytest
 
 from tests import dem_files
-from tests.conftest import wait_until
+from tests.conftest import SimFactory, SimProcess, wait_until
 from tests.test_return import Cli, commands_sent
 
 pytestmark = [pytest.mark.flight, pytest.mark.timeout(300)]
@@ -27,12 +27,12 @@ def ridge_dem(tmp_path: Path) -> Path:
     return dem_files.geotiff(tmp_path / "ridge.tif", dem_files.ridge(400, 558), north_m=1200)
 
 
-def terrain_sim(sim_factory: Any, dem: Path, **kwargs: Any) -> Any:
+def terrain_sim(sim_factory: SimFactory, dem: Path, **kwargs: Any) -> SimProcess:
     return sim_factory(vehicle="mc", start=START, speedup=20,
                        extra_args=["--terrain", str(dem)], **kwargs)
 
 
-def online_plan(sim: Any, dem: Path) -> dict[str, Any]:
+def online_plan(sim: SimProcess, dem: Path) -> dict[str, Any]:
     out = subprocess.run(
         [sys.executable, "-m", "rtlctl", "plan", "--json", "--connect", sim.connect_url,
          "--terrain", str(dem)], capture_output=True, text=True, timeout=120)
@@ -40,7 +40,9 @@ def online_plan(sim: Any, dem: Path) -> dict[str, Any]:
     return dict(json.loads(out.stdout))
 
 
-def test_return_into_the_ridge_is_refused_then_collides(sim_factory: Any, tmp_path: Path) -> None:
+def test_return_into_the_ridge_is_refused_then_collides(
+    sim_factory: SimFactory, tmp_path: Path
+) -> None:
     dem = ridge_dem(tmp_path)
     sim = terrain_sim(sim_factory, dem)
     terrain = online_plan(sim, dem)["terrain"]
@@ -65,7 +67,7 @@ def test_return_into_the_ridge_is_refused_then_collides(sim_factory: Any, tmp_pa
     assert state["armed"] is False
 
 
-def test_the_suggested_altitude_clears_and_lands(sim_factory: Any, tmp_path: Path) -> None:
+def test_the_suggested_altitude_clears_and_lands(sim_factory: SimFactory, tmp_path: Path) -> None:
     dem = ridge_dem(tmp_path)
     sim = terrain_sim(sim_factory, dem)
     suggested = online_plan(sim, dem)["terrain"]["suggested_return_alt_m"]
@@ -85,7 +87,7 @@ steps:
 """
 
 
-def test_check_step_terrain_clearance(sim_factory: Any, tmp_path: Path) -> None:
+def test_check_step_terrain_clearance(sim_factory: SimFactory, tmp_path: Path) -> None:
     """On the ground at home, a return planned from 800 m out fails over the ridge, then passes
     with RTL_RETURN_ALT at the suggested altitude; without --terrain the checklist is exit 2."""
     dem = ridge_dem(tmp_path)
@@ -111,7 +113,7 @@ def test_check_step_terrain_clearance(sim_factory: Any, tmp_path: Path) -> None:
     assert code == 0, (err, report["steps"][0])
 
 
-def test_set_params_dry_run_terrain(sim_factory: Any, tmp_path: Path) -> None:
+def test_set_params_dry_run_terrain(sim_factory: SimFactory, tmp_path: Path) -> None:
     """The dry run's values checked over the ridge: 85 m clears, the vehicle's own does not;
     --terrain without --dry-run is exit 2 with nothing written."""
     dem = ridge_dem(tmp_path)
@@ -135,7 +137,9 @@ def test_set_params_dry_run_terrain(sim_factory: Any, tmp_path: Path) -> None:
     assert not any(ln.startswith("param_set") for ln in sim.log_lines())
 
 
-def test_arducopter_terrain_following_clears_the_ridge(sim_factory: Any, tmp_path: Path) -> None:
+def test_arducopter_terrain_following_clears_the_ridge(
+    sim_factory: SimFactory, tmp_path: Path
+) -> None:
     """ArduCopter over `sim --terrain`: RTL_ALT_TYPE 0 (30 m above home) flies into a 70 m
     ridge, as the plan says; RTL_ALT_TYPE 1 keeps 30 m above the DEM and lands at home."""
     dem = dem_files.geotiff(tmp_path / "tent.tif", dem_files.tent(400, 70, 0.12), north_m=1200)
@@ -155,7 +159,7 @@ def test_arducopter_terrain_following_clears_the_ridge(sim_factory: Any, tmp_pat
     assert not any("terrain collision" in ln for ln in sim.log_lines())
 
 
-def test_watch_terrain_warns_before_the_collision(sim_factory: Any, tmp_path: Path) -> None:
+def test_watch_terrain_warns_before_the_collision(sim_factory: SimFactory, tmp_path: Path) -> None:
     """`watch --terrain` follows a failsafe Return into the ridge: the terrain-clearance
     warning shows before the ground is hit."""
     dem = ridge_dem(tmp_path)

@@ -10,6 +10,7 @@ from typing import Any
 import pytest
 
 from rtlctl.base.errors import ExitCode, NoVehicleError, RefusedError, UsageError
+from rtlctl.base.paramcodec import ParamType
 from rtlctl.base.snapshot import FlightMode, LandedState
 from rtlctl.vehicle import UnknownParamError, Vehicle, connect
 from rtlctl.vehicle.actions import CommandRefusedError
@@ -80,7 +81,7 @@ async def test_status_texts_arrive_in_order(vehicle: Vehicle, fake: FakePx4) -> 
     assert await asyncio.wait_for(reader, 10) == "RTL: climb to 30 m"
     fake.say("RTL: return at 30 m")
     assert await asyncio.wait_for(texts.__anext__(), 10) == "RTL: return at 30 m"
-    await texts.aclose()  # type: ignore[attr-defined]
+    await texts.aclose()
 
 
 async def test_params_typed_read_write(vehicle: Vehicle, fake: FakePx4) -> None:
@@ -88,9 +89,9 @@ async def test_params_typed_read_write(vehicle: Vehicle, fake: FakePx4) -> None:
     assert (cone.value, cone.type) == (45, "INT32") and isinstance(cone.value, int)
     ret = await vehicle.get_param("RTL_RETURN_ALT")
     assert (ret.value, ret.type) == (30.0, "FLOAT")
-    await vehicle.set_param("RTL_RETURN_ALT", 45.1, "FLOAT")
-    assert (await vehicle.get_param("RTL_RETURN_ALT", "FLOAT")).value == 45.1  # float32 shown short
-    await vehicle.set_param("RTL_CONE_ANG", 25, "INT32")
+    await vehicle.set_param("RTL_RETURN_ALT", 45.1, ParamType.FLOAT)
+    assert (await vehicle.get_param("RTL_RETURN_ALT", ParamType.FLOAT)).value == 45.1  # shown short
+    await vehicle.set_param("RTL_CONE_ANG", 25, ParamType.INT32)
     assert fake.params["RTL_CONE_ANG"] == (25, "INT32")
     everything = await vehicle.get_all_params()
     assert set(everything) == set(DEFAULT_PARAMS)
@@ -99,7 +100,7 @@ async def test_params_typed_read_write(vehicle: Vehicle, fake: FakePx4) -> None:
 
 async def test_param_errors_are_distinct_one_liners(vehicle: Vehicle) -> None:
     with pytest.raises(ParamWrongTypeError) as wrong:
-        await vehicle.set_param("RTL_CONE_ANG", 45.0, "FLOAT")
+        await vehicle.set_param("RTL_CONE_ANG", 45.0, ParamType.FLOAT)
     assert "INT32" in wrong.value.message and wrong.value.exit_code == ExitCode.USAGE
     with pytest.raises(UsageError, match="1-16 characters"):
         await vehicle.get_param("RTL_NAME_FAR_TOO_LONG")

@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from typing import Any
-
 import pytest
 
 from rtlctl.vehicle import connect
@@ -16,9 +13,10 @@ from rtlctl.vehicle.capabilities import (
     is_offboard,
     is_return,
 )
+from tests.conftest import SimFactory
 
 
-async def test_normal_px4_lists_return_and_offboard(sim_factory: Callable[..., Any]) -> None:
+async def test_normal_px4_lists_return_and_offboard(sim_factory: SimFactory) -> None:
     sim = sim_factory(vehicle="mc")
     async with connect(sim.connect_url, 10) as vehicle:
         modes = await available_modes(vehicle, 5)
@@ -33,7 +31,7 @@ async def test_normal_px4_lists_return_and_offboard(sim_factory: Callable[..., A
     assert state["mode"] == "AUTO.LOITER" and not state["armed"]
 
 
-async def test_no_rtl_is_told_apart(sim_factory: Callable[..., Any]) -> None:
+async def test_no_rtl_is_told_apart(sim_factory: SimFactory) -> None:
     sim = sim_factory(vehicle="mc", no_rtl=True)
     async with connect(sim.connect_url, 10) as vehicle:
         modes = await available_modes(vehicle, 5)
@@ -43,7 +41,7 @@ async def test_no_rtl_is_told_apart(sim_factory: Callable[..., Any]) -> None:
         assert await has_return_mode(vehicle, 5) is False
 
 
-async def test_px4_1_13_does_not_support_the_protocol(sim_factory: Callable[..., Any]) -> None:
+async def test_px4_1_13_does_not_support_the_protocol(sim_factory: SimFactory) -> None:
     sim = sim_factory(vehicle="mc", px4_version="1.13")
     async with connect(sim.connect_url, 10) as vehicle:
         assert await available_modes(vehicle, 5) is None
@@ -52,7 +50,7 @@ async def test_px4_1_13_does_not_support_the_protocol(sim_factory: Callable[...,
 
 @pytest.mark.parametrize("no_rtl", [False, True])
 async def test_lossy_link_still_gets_the_whole_list(
-    sim_factory: Callable[..., Any], no_rtl: bool
+    sim_factory: SimFactory, no_rtl: bool
 ) -> None:
     sim = sim_factory(vehicle="mc", loss=0.3, seed=3, no_rtl=no_rtl)
     async with connect(sim.connect_url, 15) as vehicle:

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import asyncio
 import json
-from collections.abc import Callable
 
 import pytest
 
@@ -14,7 +13,7 @@ from rtlctl.base.waypoints import Frame, MavCmd, Mission, MissionItem, RallyPoin
 from rtlctl.cli.runner import run_async
 from rtlctl.vehicle import connect
 from rtlctl.vehicle import mission as vm
-from tests.conftest import SimProcess
+from tests.conftest import SimFactory
 from tests.mission_raw_gcs import RawGcs
 
 pytestmark = pytest.mark.timeout(90)
@@ -25,7 +24,7 @@ POINTS = (
 )
 
 
-def test_rally_round_trip_and_clear(sim_factory: Callable[..., SimProcess]) -> None:
+def test_rally_round_trip_and_clear(sim_factory: SimFactory) -> None:
     sim = sim_factory()
 
     async def body() -> tuple[tuple[RallyPoint, ...], tuple[RallyPoint, ...]]:
@@ -51,7 +50,7 @@ def test_rally_round_trip_and_clear(sim_factory: Callable[..., SimProcess]) -> N
     assert after == ()
 
 
-def test_frame6_point_is_read_as_frame6(sim_factory: Callable[..., SimProcess]) -> None:
+def test_frame6_point_is_read_as_frame6(sim_factory: SimFactory) -> None:
     sim = sim_factory()
     sim.send("rally 47.3987,8.5456,15,6")
 
@@ -63,7 +62,7 @@ def test_frame6_point_is_read_as_frame6(sim_factory: Callable[..., SimProcess]) 
     assert p.frame == 6 and not p.return_safe
 
 
-def test_mission_round_trip(sim_factory: Callable[..., SimProcess]) -> None:
+def test_mission_round_trip(sim_factory: SimFactory) -> None:
     sim = sim_factory()
     mission = Mission((
         MissionItem(0, MavCmd.NAV_TAKEOFF, Frame.GLOBAL_RELATIVE_ALT, 47.3977, 8.5456, 20.0),
@@ -88,7 +87,7 @@ def test_mission_round_trip(sim_factory: Callable[..., SimProcess]) -> None:
         assert gcs.download(0) == []
 
 
-def test_refused_and_link_lost(sim_factory: Callable[..., SimProcess]) -> None:
+def test_refused_and_link_lost(sim_factory: SimFactory) -> None:
     sim = sim_factory()
 
     async def body() -> None:

@@ -2,21 +2,16 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from typing import Any
-
 import pytest
 
 from rtlctl.base.errors import ExitCode
 from rtlctl.base.snapshot import FlightMode
 from rtlctl.vehicle import connect
 from rtlctl.vehicle.actions import CommandRefusedError
-from tests.conftest import until_snapshot, wait_until
-
-SimFactory = Callable[..., Any]
+from tests.conftest import SimFactory, SimProcess, until_snapshot, wait_until
 
 
-async def test_discovers_the_sim_as_px4(sim: Any) -> None:
+async def test_discovers_the_sim_as_px4(sim: SimProcess) -> None:
     async with connect(sim.connect_url, timeout_s=15) as vehicle:
         info = await vehicle.info()
         assert (info.autopilot, info.vehicle_type, info.release) == ("PX4", "mc", "1.16.0")
@@ -25,7 +20,7 @@ async def test_discovers_the_sim_as_px4(sim: Any) -> None:
         assert snap.home is not None and snap.position is not None and not snap.armed
 
 
-async def test_return_while_disarmed_is_accepted(sim: Any) -> None:
+async def test_return_while_disarmed_is_accepted(sim: SimProcess) -> None:
     async with connect(sim.connect_url, timeout_s=15) as vehicle:
         await vehicle.return_to_launch()
         snap = await until_snapshot(vehicle, lambda s: s.flight_mode is FlightMode.RETURN,

@@ -8,12 +8,11 @@ import io
 import json
 import subprocess
 import sys
-from collections.abc import AsyncIterator, Callable
+from collections.abc import AsyncIterator, Sequence
 from pathlib import Path
-from typing import Any
+from typing import cast
 
 import pytest
-from replay_support import HOME, snap, synthetic_mc_return
 from rich.console import Console
 
 from rtlctl.base.errors import ExitCode, PilotTookOverError
@@ -24,14 +23,15 @@ from rtlctl.flows.returning import ReturnRequest, run_return
 from rtlctl.flows.watch import INTERRUPTED_NATIVE, LineOutput, LiveOutput, watch
 from rtlctl.ui.dashboard import FALLBACK_BANNER, Context
 from rtlctl.ui.screen import strip_ansi
-from rtlctl.vehicle import connect
+from rtlctl.vehicle import Vehicle, connect
+from tests.conftest import SimFactory
+from tests.replay_support import HOME, snap, synthetic_mc_return
 
-SimFactory = Callable[..., Any]
 REPO = Path(__file__).resolve().parent.parent
 
 
 class FakeVehicle:
-    def __init__(self, snaps: list[Snapshot], texts: list[str] = ()) -> None:  # type: ignore[assignment]
+    def __init__(self, snaps: list[Snapshot], texts: Sequence[str] = ()) -> None:
         self.snaps = snaps
         self.texts = list(texts)
         self.given = 0
@@ -51,10 +51,17 @@ class FakeVehicle:
         await asyncio.Event().wait()
 
 
+def seam(fake: FakeVehicle) -> Vehicle:
+    """A fake where the flows take a Vehicle (the one seam): it has what watch() and TextFeed
+    use, the snapshots and the STATUSTEXTs, and nothing else."""
+    return cast(Vehicle, fake)
+
 
 def screen_text(console: Console) -> str:
     """What the terminal was sent, without the escape sequences and carriage returns."""
-    return strip_ansi(console.file.getvalue()).replace("\r", "")  # type: ignore[attr-defined]
+    sent = console.file
+    assert isinstance(sent, io.StringIO)  # every console here writes to one
+    return strip_ansi(sent.getvalue()).replace("\r", "")
 
 def _plan() -> Plan:
     values = {"RTL_RETURN_ALT": 30, "RTL_DESCEND_ALT": 10, "RTL_LAND_DELAY": 0, "NAV_ACC_RAD": 2}
@@ -68,7 +75,7 @@ async def test_native_watch_ends_landed_with_texts() -> None:
     plan = _plan()
     vehicle = FakeVehicle(list(synthetic_mc_return(plan, north0=100, up0=10)), ["RTL: climb"])
     out = io.StringIO()
-    summary = await watch(vehicle, Monitor(MonitorConfig(plan, HOME), 0.0),
+    summary = await watch(seam(vehicle), Monitor(MonitorConfig(plan, HOME), 0.0),
                           Context(plan, "quad", "test"), LineOutput(as_json=True, stream=out))
     records = [json.loads(x) for x in out.getvalue().splitlines()]
     assert summary.outcome.code is ExitCode.OK
@@ -96,7 +103,8 @@ async def test_fallback_phase_and_ending_come_from_the_fallback() -> None:
     snaps = [snap(i * 0.01, 100, 0, 10 + i, mode=FlightMode.OFFBOARD) for i in range(2000)]
     out = io.StringIO()
     monitor = Monitor(MonitorConfig(plan, HOME, fallback=True), 0.0)
-    summary = await watch(FakeVehicle(snaps), monitor, Context(plan, "quad", "t", fallback=True),
+    summary = await watch(seam(FakeVehicle(snaps)), monitor,
+                          Context(plan, "quad", "t", fallback=True),
                           LineOutput(as_json=True, stream=out), fallback=FakeFallback())
     records = [json.loads(x) for x in out.getvalue().splitlines()]
     assert summary.outcome.code is ExitCode.PILOT_TOOK_OVER
@@ -111,7 +119,7 @@ async def test_fallback_is_marked_on_the_live_dashboard() -> None:
     plan = _plan()
     snaps = [snap(i * 0.01, 100, 0, 10 + i, mode=FlightMode.OFFBOARD) for i in range(2000)]
     console = Console(record=True, width=80, height=24, force_terminal=True, file=io.StringIO())
-    await watch(FakeVehicle(snaps), Monitor(MonitorConfig(plan, HOME, fallback=True), 0.0),
+    await watch(seam(FakeVehicle(snaps)), Monitor(MonitorConfig(plan, HOME, fallback=True), 0.0),
                 Context(plan, "quad", "t", fallback=True), LiveOutput(console),
                 fallback=FakeFallback())
     assert FALLBACK_BANNER in screen_text(console)
@@ -122,7 +130,7 @@ async def test_stop_event_ends_with_130_and_says_the_vehicle_continues() -> None
     stop = asyncio.Event()
     stop.set()
     snaps = list(synthetic_mc_return(plan, north0=100, up0=10))
-    summary = await watch(FakeVehicle(snaps), Monitor(MonitorConfig(plan, HOME), 0.0),
+    summary = await watch(seam(FakeVehicle(snaps)), Monitor(MonitorConfig(plan, HOME), 0.0),
                           Context(plan, "quad", "t"),
                           LineOutput(as_json=True, stream=io.StringIO()), stop=stop)
     assert summary.outcome.code is ExitCode.INTERRUPTED
@@ -274,11 +282,11 @@ async def test_texts_sent_before_watching_starts_are_shown() -> None:
     vehicle = QueueVehicle(list(synthetic_mc_return(plan, north0=100, up0=10)))
     from rtlctl.flows.watch import TextFeed
 
-    feed = await TextFeed.open(vehicle)
+    feed = await TextFeed.open(seam(vehicle))
     vehicle.say("RTL: start return at 518 m (30 m above destination)")  # before watch()
     await asyncio.sleep(0)
     out = io.StringIO()
-    await watch(vehicle, Monitor(MonitorConfig(plan, HOME), 0.0), Context(plan, "quad", "t"),
+    await watch(seam(vehicle), Monitor(MonitorConfig(plan, HOME), 0.0), Context(plan, "quad", "t"),
                 LineOutput(as_json=True, stream=out), feed=feed)
     texts = [json.loads(x).get("text") for x in out.getvalue().splitlines()]
     assert "RTL: start return at 518 m (30 m above destination)" in texts
@@ -329,7 +337,7 @@ async def test_ctrl_c_during_the_fallback_says_what_the_vehicle_does(
         stop.set()
     snaps = [snap(i * 0.01, 100, 0, 10 + i, mode=FlightMode.OFFBOARD) for i in range(50)]
     monitor = Monitor(MonitorConfig(plan, HOME, fallback=True), 0.0)
-    summary = await watch(FakeVehicle(snaps), monitor,
+    summary = await watch(seam(FakeVehicle(snaps)), monitor,
                           Context(plan, "quad", "t", fallback=True),
                           LineOutput(as_json=True, stream=io.StringIO()), fallback=fallback,
                           stop=stop)

@@ -16,7 +16,7 @@ PROFILE = REPO / "examples" / "profiles" / "default.yaml"
 PREFLIGHT = REPO / "examples" / "checklists" / "preflight.yaml"
 # SIH's simulated battery drains to SIM_BAT_MIN_PCT (50 % by default) within a minute; the
 # checklist wants a charged battery (80 %), as a crew's vehicle has before takeoff.
-PX4_CHARGED = {"SIM_BAT_MIN_PCT": 95}
+PX4_CHARGED: dict[str, float] = {"SIM_BAT_MIN_PCT": 95}
 
 
 @pytest.mark.parametrize("kind", ["px4", "arducopter"])

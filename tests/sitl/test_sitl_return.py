@@ -26,7 +26,7 @@ PX4_HOLD = (4 << 16) | (3 << 24)
 PX4_RETURN = (4 << 16) | (5 << 24)
 AC_GUIDED, AC_LOITER, AC_RTL = 4, 5, 6
 # a quick but faithful quad: return 20 m, descend to 6 m, land at PX4's default speed
-PX4_QUICK = {"RTL_RETURN_ALT": 20, "RTL_DESCEND_ALT": 6, "RTL_LAND_DELAY": 0}
+PX4_QUICK: dict[str, float] = {"RTL_RETURN_ALT": 20, "RTL_DESCEND_ALT": 6, "RTL_LAND_DELAY": 0}
 
 
 def plan_json(ap: Autopilot) -> dict[str, Any]:

@@ -14,7 +14,7 @@ from __future__ import annotations
 import os
 import time
 from collections import Counter
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import pytest
@@ -45,8 +45,8 @@ def sims() -> Iterator[list[SimProcess]]:
         s.stop()
 
 
-def sim_for(sims: list[SimProcess], *args: str, speedup: float = 1, start: Any = None,
-            autopilot: str = "px4") -> SimProcess:
+def sim_for(sims: list[SimProcess], *args: str, speedup: float = 1,
+            start: tuple[float, float, float] | None = None, autopilot: str = "px4") -> SimProcess:
     kw: dict[str, Any] = {"speedup": speedup, "autopilot": autopilot, "extra_args": list(args)}
     if autopilot == "px4":
         kw["px4_version"] = os.environ.get("RTLCTL_SITL_TWIN_PX4", "1.18")
@@ -57,6 +57,11 @@ def sim_for(sims: list[SimProcess], *args: str, speedup: float = 1, start: Any =
     sims.append(sim)  # stopped by the fixture even when it never starts
     sim.wait_started(60)  # beside real autopilots on a loaded machine
     return sim
+
+
+def _once_past(deadline: float) -> Callable[[object], bool]:
+    """A wait_msg predicate: any message once `deadline` (time.monotonic) has passed."""
+    return lambda _m: time.monotonic() > deadline
 
 
 def stream_args(stream: str) -> list[str]:
@@ -126,7 +131,7 @@ def test_arducopter_sends_only_heartbeat_until_asked(autopilots: Autopilots,
         g = Gcs(port, sysid, ask_streams=False)
         autopilots.gcss.append(g)
         t0 = time.monotonic()
-        g.wait_msg("HEARTBEAT", 20, lambda _h, t=t0: time.monotonic() > t + 4)
+        g.wait_msg("HEARTBEAT", 20, _once_past(t0 + 4))
         seen[name] = {k for (src, k) in g.counts if src == sysid} - NAMED_AP_DIFFERENCES
     assert seen["sim"] == seen["real"], seen
 
