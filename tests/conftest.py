@@ -13,14 +13,11 @@ Every process a test starts is stopped by its fixture.
 from __future__ import annotations
 
 import asyncio
-import fcntl
 import json
 import os
 import queue
-import random
 import re
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -28,90 +25,20 @@ import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
-from typing import IO, TYPE_CHECKING, Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import pytest
 
 from rtlctl.base.snapshot import Snapshot
+from tests.ports import free_udp_port
 
 if TYPE_CHECKING:
     from rtlctl.vehicle import Vehicle
 
 T = TypeVar("T")
 
-_handed_out: set[int] = set()
-_port_lock = threading.Lock()
-
 REPO = Path(__file__).resolve().parent.parent
 _REPLY = re.compile(r"^(ok\b|error\b|param \S+ |\{)")
-
-
-def free_udp_port() -> int:
-    """A UDP port on 127.0.0.1 that is free now and handed out to no other test: not before in
-    this process, nor by another xdist worker or another test run on this machine. A port is
-    free between the pick and the bind of the rtlctl that listens on it (the sim already sends
-    to it), and again while a test runs one rtlctl after another against one sim; two sims
-    sending to one port made a test talk to another test's fleet (CI). So the claim is a lock
-    on the port's byte of one shared file, held until this process exits, and the port lies
-    below the kernel's ephemeral range: no socket that binds port 0 or sends unbound (MAVSDK's,
-    pymavlink's, every sim's) can be given it in those gaps (CI: `plan` met BIND_ERROR on a
-    picked port taken so), and above PX4's and ArduCopter's SITL ports."""
-    low, high = _PICK_RANGE
-    for _ in range(400):
-        port = _pick.randrange(low, high)
-        with _port_lock:
-            if port in _handed_out or not _bindable(port) or not _claim(port):
-                continue
-            _handed_out.add(port)
-            return port
-    raise RuntimeError(f"no free UDP port on 127.0.0.1 in {low}-{high - 1}")
-
-
-def _below_ephemeral() -> tuple[int, int]:
-    """20000 up to the ephemeral range's start (Linux: ip_local_port_range, 32768 by default;
-    elsewhere 49152, IANA's)."""
-    try:
-        start = int(Path("/proc/sys/net/ipv4/ip_local_port_range").read_text().split()[0])
-    except (OSError, ValueError, IndexError):
-        start = 49152
-    if start <= 21000:
-        raise RuntimeError(f"the ephemeral port range starts at {start}: tests need 20000-21000 "
-                           "free of it (sysctl net.ipv4.ip_local_port_range)")
-    return 20000, start
-
-
-_PICK_RANGE = _below_ephemeral()
-_pick = random.SystemRandom()
-
-
-def _bindable(port: int) -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        try:
-            s.bind(("127.0.0.1", port))
-        except OSError:
-            return False
-    return True
-
-
-_claims: IO[bytes] | None = None  # the shared file whose byte N is port N's claim
-
-
-def claim_port(port: int) -> bool:
-    """Claim a port this process bound itself (held until it exits), as free_udp_port does."""
-    with _port_lock:
-        _handed_out.add(port)
-        return _claim(port)
-
-
-def _claim(port: int) -> bool:
-    global _claims
-    if _claims is None:
-        _claims = open(Path(tempfile.gettempdir()) / "rtlctl-test-udp-ports.lock", "a+b")  # noqa: SIM115 - held for the process
-    try:
-        fcntl.lockf(_claims.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB, 1, port, os.SEEK_SET)
-    except OSError:
-        return False  # another worker or run has it
-    return True
 
 
 def wait_until(

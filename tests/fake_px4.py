@@ -245,7 +245,7 @@ def fake_px4(gcs_port: int, **kwargs: Any) -> Iterator[FakePx4]:
 
 def free_udp_port() -> int:
     """The suite's one picker (tests/conftest.py): claimed across workers and runs."""
-    from tests.conftest import free_udp_port as claimed
+    from tests.ports import free_udp_port as claimed
 
     return claimed()
 

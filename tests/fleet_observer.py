@@ -44,7 +44,7 @@ class FleetObserver:
         self.port = int(self._conn.port.getsockname()[1])
         # Claimed like every test port (tests/conftest.py): the fleet may still send to it for
         # a moment after the observer closes, and another test must not be handed it then.
-        from tests.conftest import claim_port
+        from tests.ports import claim_port
 
         claim_port(self.port)
         self._thread = threading.Thread(target=self._run, daemon=True, name="fleet-observer")

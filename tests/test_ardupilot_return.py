@@ -23,7 +23,8 @@ from rtlctl.flows.watch import LineOutput
 from rtlctl.params.session import Context, SetRequest, run_set_params
 from rtlctl.params.upload import Plan as UploadPlan
 from rtlctl.vehicle import connect
-from tests.conftest import SimFactory, free_udp_port
+from tests.conftest import SimFactory
+from tests.ports import free_udp_port
 from tests.pymavlink_gcs import gcs, read_param
 
 os.environ.setdefault("MAVLINK20", "1")

@@ -12,7 +12,8 @@ from pathlib import Path
 import pytest
 
 from rtlctl.core.autopilots import ARDUPILOT, PX4
-from tests.conftest import SimFactory, free_udp_port, wait_until
+from tests.conftest import SimFactory, wait_until
+from tests.ports import free_udp_port
 from tests.pymavlink_gcs import gcs
 
 os.environ.setdefault("MAVLINK20", "1")

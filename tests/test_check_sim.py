@@ -14,6 +14,7 @@ from typing import Any
 import pytest
 
 from tests.conftest import SimFactory
+from tests.ports import READ_COMMANDS
 
 REPO = Path(__file__).resolve().parent.parent
 EXAMPLES = REPO / "examples"
@@ -131,7 +132,7 @@ steps:
     sent = sim.log_lines()[mark:]
     assert not [line for line in sent if line.startswith("param_set")], sent
     commands = {line.split()[1] for line in sent if line.startswith("cmd ")}
-    assert commands <= {"MAV_CMD_REQUEST_MESSAGE", "MAV_CMD_SET_MESSAGE_INTERVAL"}, commands
+    assert commands <= READ_COMMANDS, commands
 
 
 def test_stop_on_fail_and_text_output(sim_factory: SimFactory, tmp_path: Path) -> None:

@@ -15,17 +15,14 @@ from typing import Any
 
 import pytest
 
-from tests.conftest import SimFactory, SimProcess, free_udp_port
+from tests.conftest import SimFactory, SimProcess
+from tests.ports import READ_COMMANDS, free_udp_port
 
 REPO = Path(__file__).resolve().parents[1]
 PROFILE = REPO / "examples" / "profiles" / "default.yaml"
 CHECKLIST = Path(__file__).resolve().parent / "data" / "fleet-preflight.yaml"
 DEFAULT = {"RTL_RETURN_ALT": 40.0, "RTL_DESCEND_ALT": 15.0, "RTL_LAND_DELAY": 2.0}
 BOOT = {"RTL_RETURN_ALT": 30.0, "RTL_DESCEND_ALT": 10.0, "RTL_LAND_DELAY": 0.0}
-# Read-only requests made while connecting: MAVSDK's own (AUTOPILOT_VERSION, HOME_POSITION, the
-# EXTENDED_SYS_STATE rate) and rtlctl's (HEARTBEAT and a PX4's clock messages, asked for
-# instead of waited for).
-MAVSDK_DISCOVERY = {"MAV_CMD_REQUEST_MESSAGE", "MAV_CMD_SET_MESSAGE_INTERVAL"}
 
 
 
@@ -47,7 +44,7 @@ def commands_sent(sim: SimProcess) -> list[str]:
     for line in sim.log_lines():
         text = re.sub(r"^@\d+ ", "", line)
         m = re.match(r"cmd (\S+)", text)
-        if (m and m.group(1) not in MAVSDK_DISCOVERY) or text.startswith("param_set"):
+        if (m and m.group(1) not in READ_COMMANDS) or text.startswith("param_set"):
             sent.append(line)
     return sent
 

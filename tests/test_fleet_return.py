@@ -16,8 +16,9 @@ from typing import Any
 
 import pytest
 
-from tests.conftest import SimFactory, SimProcess, free_udp_port, wait_until
+from tests.conftest import SimFactory, SimProcess, wait_until
 from tests.fleet_observer import FleetObserver
+from tests.ports import free_udp_port
 
 REPO = Path(__file__).resolve().parents[1]
 VEHICLES = 10

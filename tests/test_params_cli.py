@@ -19,7 +19,8 @@ from typing import Any
 
 import pytest
 
-from tests.conftest import SimFactory, SimProcess, free_udp_port, wait_until
+from tests.conftest import SimFactory, SimProcess, wait_until
+from tests.ports import free_udp_port
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil

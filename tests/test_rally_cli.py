@@ -16,8 +16,9 @@ from typing import Any
 import pytest
 
 from tests.cli_inproc import run_inproc
-from tests.conftest import REPO, SimFactory, SimProcess, free_udp_port
+from tests.conftest import REPO, SimFactory, SimProcess
 from tests.mission_raw_gcs import RawGcs, rally_item
+from tests.ports import free_udp_port
 
 pytestmark = pytest.mark.timeout(120)
 HOME = (47.397742, 8.545594, 488.0)  # the sim's default home

@@ -19,7 +19,8 @@ from typing import Any
 
 import pytest
 
-from tests.conftest import REPO, SimProcess, free_udp_port
+from tests.conftest import REPO, SimProcess
+from tests.ports import free_udp_port
 
 pytestmark = pytest.mark.timeout(240)
 
@@ -247,7 +248,7 @@ def test_ctrl_c_on_a_held_first_write_puts_it_back(sim: SimProcess) -> None:
 
 @pytest.mark.parametrize("delay_s", [0.2, 0.5, 2.0])
 def test_ctrl_c_while_connecting_says_nothing_was_written(delay_s: float) -> None:
-    from tests.conftest import free_udp_port
+    from tests.ports import free_udp_port
 
     # The interpreter says when it is up (a SIGINT inside Python's own start-up, before any
     # rtlctl code, is the interpreter's to report); the delay then counts from there.

@@ -20,7 +20,8 @@ from collections.abc import Sequence
 
 import pytest
 
-from tests.conftest import REPO, SimFactory, free_udp_port, wait_until
+from tests.conftest import REPO, SimFactory, wait_until
+from tests.ports import free_udp_port
 
 pytestmark = pytest.mark.timeout(300)
 

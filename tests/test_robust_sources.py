@@ -16,7 +16,8 @@ import sys
 import pytest
 
 from rtlctl.base.duplicates import SourceWatch
-from tests.conftest import REPO, SimFactory, free_udp_port
+from tests.conftest import REPO, SimFactory
+from tests.ports import free_udp_port
 
 pytestmark = pytest.mark.timeout(240)
 

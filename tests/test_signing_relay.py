@@ -25,7 +25,7 @@ from rtlctl.base.signingkey import SigningKey
 from rtlctl.vehicle.signing.clock import SigningClock
 from rtlctl.vehicle.signing.relay import SigningRelay
 from tests.cli_inproc import run_inproc
-from tests.conftest import free_udp_port
+from tests.ports import free_udp_port
 
 pytestmark = pytest.mark.timeout(60)
 

@@ -15,7 +15,8 @@ from pathlib import Path
 
 import pytest
 
-from tests.conftest import REPO, SimFactory, free_udp_port
+from tests.conftest import REPO, SimFactory
+from tests.ports import free_udp_port
 
 pytestmark = pytest.mark.timeout(240)
 

@@ -21,7 +21,8 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
 
-from tests.conftest import REPO, SimFactory, SimProcess, free_udp_port, wait_until
+from tests.conftest import REPO, SimFactory, SimProcess, wait_until
+from tests.ports import free_udp_port
 from tests.pymavlink_gcs import read_param
 
 if TYPE_CHECKING:

@@ -21,8 +21,9 @@ from mavsdk.asyncio.plugins.offboard import PositionNedYaw
 from mavsdk.asyncio.plugins.param import ParamError
 
 from rtlctl.core.arducopter_rtl import ArduCopterParams, target_altitude
-from tests.conftest import SimFactory, SimProcess, free_udp_port, wait_until
+from tests.conftest import SimFactory, SimProcess, wait_until
 from tests.mavsdk_client import Client, mavsdk_client
+from tests.ports import free_udp_port
 from tests.pymavlink_gcs import gcs, read_param
 
 os.environ.setdefault("MAVLINK20", "1")

@@ -190,7 +190,7 @@ def test_clear_home_rejects_return_and_gps_degrades(sim_factory: SimFactory) -> 
 
 
 def test_cli_ctrl_c_exits_0_and_bad_option_exits_2() -> None:
-    from tests.conftest import free_udp_port
+    from tests.ports import free_udp_port
 
     proc = subprocess.Popen(
         [sys.executable, "-m", "rtlctl", "sim", "--gcs-port", str(free_udp_port())],
@@ -215,7 +215,7 @@ def test_cli_ctrl_c_exits_0_and_bad_option_exits_2() -> None:
 
 def test_one_sigint_stops_a_background_sim_that_inherited_sigint_ignored() -> None:
     """`rtlctl sim &` in a shell script starts with SIGINT ignored; one SIGINT still stops it."""
-    from tests.conftest import free_udp_port
+    from tests.ports import free_udp_port
 
     def ignore_sigint() -> None:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -360,7 +360,7 @@ print(code, signal.getsignal(signal.SIGINT) is signal.default_int_handler,
 def test_a_sim_run_in_process_puts_the_signal_handlers_back() -> None:
     """Ended in-process, the sim leaves SIGINT/SIGTERM as they were: an ignored SIGINT left
     behind would be inherited by every program the process starts afterwards."""
-    from tests.conftest import free_udp_port
+    from tests.ports import free_udp_port
 
     proc = subprocess.run(
         [sys.executable, "-c", _SIM_IN_PROCESS, str(free_udp_port())],

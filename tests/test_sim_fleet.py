@@ -12,7 +12,7 @@ import pytest
 
 from rtlctl.sim.config import SimConfig
 from rtlctl.sim.fleet import FleetSimulator, vehicle_configs
-from tests.conftest import free_udp_port
+from tests.ports import free_udp_port
 
 REPO = Path(__file__).resolve().parents[1]
 

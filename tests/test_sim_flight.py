@@ -191,7 +191,7 @@ async def test_loss_30_percent_params_still_succeed(sim_factory: SimFactory) -> 
 
 
 async def test_two_ground_stations_both_see_and_command(sim_factory: SimFactory) -> None:
-    from tests.conftest import free_udp_port
+    from tests.ports import free_udp_port
 
     ports = [free_udp_port(), free_udp_port()]
     sim = sim_factory(start=(30, 0, 15), gcs_ports=ports)

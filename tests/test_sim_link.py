@@ -87,7 +87,7 @@ def test_latency_holds_each_packet_back_by_the_one_way_delay() -> None:
     import socket
 
     from rtlctl.sim.link import GcsLink
-    from tests.conftest import free_udp_port
+    from tests.ports import free_udp_port
 
     port = free_udp_port()
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as gcs:
@@ -130,7 +130,7 @@ def _drain_until_readable(link: GcsLink) -> list[Any]:  # pymavlink messages
 
 def test_loss_drops_the_given_fraction_each_way_reproducibly_by_seed() -> None:
     from rtlctl.sim.link import GcsLink
-    from tests.conftest import free_udp_port
+    from tests.ports import free_udp_port
 
     def dropped(seed: int) -> int:
         link = GcsLink(free_udp_port(), sysid=1, loss=0.3, seed=seed)

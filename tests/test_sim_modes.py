@@ -19,7 +19,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import development as mav
 
 from rtlctl.sim import SimConfig, Simulator
-from tests.conftest import free_udp_port
+from tests.ports import free_udp_port
 
 RTL_CUSTOM_MODE = (4 << 16) | (5 << 24)
 OFFBOARD_CUSTOM_MODE = 6 << 16

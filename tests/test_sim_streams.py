@@ -74,6 +74,6 @@ def test_several_to_a_pass_each_carry_their_own_timestamp() -> None:
 
 
 def free_port() -> int:
-    from tests.conftest import free_udp_port
+    from tests.ports import free_udp_port
 
     return free_udp_port()

@@ -31,7 +31,7 @@ from typing import IO
 
 import pytest
 
-from tests.conftest import free_udp_port
+from tests.ports import free_udp_port
 
 REPO = Path(__file__).resolve().parents[2]
 LOCK_DIR = Path(tempfile.gettempdir()) / "rtlctl-sitl-instances"

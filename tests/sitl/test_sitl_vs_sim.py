@@ -19,8 +19,9 @@ from typing import Any
 
 import pytest
 
-from tests.conftest import SimProcess, free_udp_port, sim_args
+from tests.conftest import SimProcess, sim_args
 from tests.mission_raw_gcs import RawGcs, rally_item
+from tests.ports import free_udp_port
 from tests.sitl.autopilots import Autopilot
 from tests.sitl.conftest import Autopilots
 from tests.sitl.gcs import Gcs, offset
