@@ -42,7 +42,7 @@ def free_udp_port() -> int:
     for _ in range(400):
         port = _pick.randrange(low, high)
         with _port_lock:
-            if port in _handed_out or not _bindable(port) or not _claim(port):
+            if port in _handed_out or not bindable(port) or not _claim(port):
                 continue
             _handed_out.add(port)
             return port
@@ -66,10 +66,11 @@ _PICK_RANGE = _below_ephemeral()
 _pick = random.SystemRandom()
 
 
-def _bindable(port: int) -> bool:
+def bindable(port: int, address: str = "127.0.0.1") -> bool:
+    """Nobody holds UDP `port` on `address` now (a bind that is let go at once)."""
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         try:
-            s.bind(("127.0.0.1", port))
+            s.bind((address, port))
         except OSError:
             return False
     return True

@@ -12,7 +12,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -21,7 +20,7 @@ from collections.abc import Sequence
 import pytest
 
 from tests.conftest import REPO, SimFactory, wait_until
-from tests.ports import free_udp_port
+from tests.ports import bindable, free_udp_port
 
 pytestmark = pytest.mark.timeout(300)
 
@@ -85,12 +84,7 @@ def test_sighup_during_return_watch_ends_with_the_summary_exit_129(
 
 def _bound(port: int) -> bool:
     """True once someone (the rtlctl under test) holds `port` on 127.0.0.1."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        try:
-            s.bind(("127.0.0.1", port))
-        except OSError:
-            return True
-    return False
+    return not bindable(port)
 
 
 def test_sigterm_while_waiting_for_a_silent_vehicle_is_one_line_exit_143() -> None:

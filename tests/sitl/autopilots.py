@@ -20,7 +20,6 @@ import fcntl
 import os
 import shutil
 import signal
-import socket
 import subprocess
 import tempfile
 import time
@@ -31,7 +30,7 @@ from typing import IO
 
 import pytest
 
-from tests.ports import free_udp_port
+from tests.ports import bindable, free_udp_port
 
 REPO = Path(__file__).resolve().parents[2]
 LOCK_DIR = Path(tempfile.gettempdir()) / "rtlctl-sitl-instances"
@@ -101,13 +100,7 @@ def _lock_file(path: Path) -> Iterator[None]:
 
 
 def _ports_free(ports: list[int]) -> bool:
-    for port in ports:
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-            try:
-                s.bind(("0.0.0.0", port))
-            except OSError:
-                return False
-    return True
+    return all(bindable(port, "0.0.0.0") for port in ports)
 
 
 def _own_ports(kind: str, n: int) -> list[int]:
